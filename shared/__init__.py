@@ -1,0 +1,1 @@
+"""Shared library: key table, messages, codec, bus helpers, service runner."""

@@ -1,0 +1,280 @@
+"""Wire codec: frozen dataclasses <-> msgpack, numpy arrays as a raw-buffer extension type.
+
+Wire format (every payload on every graspling key; see docs/wire-format.md):
+
+* The payload is one msgpack map. Its keys are the message's field names, plus two header keys:
+  ``"_schema"`` (the message type's name, e.g. ``"ArmState"``) and ``"_v"`` (its schema version, an int).
+  The zenoh encoding of every sample is ``application/msgpack;<schema>@<version>`` as well.
+* A numpy array is a msgpack *ext* of type 1 whose data is::
+
+      u8   length L of the dtype string
+      L    dtype string, numpy ``dtype.str`` (e.g. ``"<f4"``, ``"|u1"``)
+      u8   number of dimensions N
+      N*u32 little-endian shape
+      ...  the raw C-order bytes of the array
+
+  so a plain client needs nothing but msgpack: ``np.frombuffer(data, dtype, offset=2 + L + 4 * N)``.
+* Nested messages are nested maps (without header keys); ``None`` is msgpack nil.
+
+Decoding validates: field types (by msgspec, from the dataclass annotations), array dtype and shape
+(from the field's :class:`ArraySpec`), and finiteness of every float (NaN is only allowed in arrays whose
+spec says so, e.g. a point cloud's missing returns). Any failure raises :class:`DecodeError`, which carries
+the offending field, so a service can answer a structured error instead of crashing.
+
+Arrays are decoded without a copy: msgspec hands the ext data to us as a memoryview into the payload, and
+``np.frombuffer`` wraps it. Decoded arrays are therefore read-only.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import struct
+import typing
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import cache
+from typing import Any, ClassVar, Protocol, TypeVar
+
+import msgspec
+import numpy as np
+
+ARRAY_EXT_CODE = 1
+ENCODING_PREFIX = "application/msgpack;"
+
+
+class Message(Protocol):
+    """What every graspling message class has: a schema name and version."""
+
+    SCHEMA: ClassVar[str]
+    VERSION: ClassVar[int]
+
+
+M = TypeVar("M")
+
+
+@dataclass(frozen=True, slots=True)
+class ArraySpec:
+    """Declared dtype and shape of an array field; ``-1`` in the shape means any length on that axis."""
+
+    dtype: str
+    shape: tuple[int, ...]
+    allow_nan: bool = False
+
+    def check(self, array: np.ndarray, field: str) -> None:
+        """Raise :class:`DecodeError` unless ``array`` has this dtype, shape and finiteness."""
+        if array.dtype != np.dtype(self.dtype):
+            raise DecodeError(f"expected dtype {np.dtype(self.dtype).name}, got {array.dtype.name}", field)
+        if len(array.shape) != len(self.shape) or any(
+            want not in (-1, got) for want, got in zip(self.shape, array.shape, strict=True)
+        ):
+            raise DecodeError(f"expected shape {_shape_text(self.shape)}, got {array.shape}", field)
+        if not self.allow_nan and array.dtype.kind == "f" and not np.isfinite(array).all():
+            raise DecodeError("array holds NaN or infinity", field)
+
+
+def _shape_text(shape: tuple[int, ...]) -> str:
+    return "(" + ", ".join("N" if n == -1 else str(n) for n in shape) + ")"
+
+
+def array_field(
+    dtype: str, shape: tuple[int, ...], *, allow_nan: bool = False, doc: str = ""
+) -> Any:
+    """A dataclass field holding a numpy array of the given dtype and shape (required, no default)."""
+    return dataclasses.field(metadata={"array": ArraySpec(dtype, shape, allow_nan), "doc": doc})
+
+
+def optional_array_field(dtype: str, shape: tuple[int, ...], *, doc: str = "") -> Any:
+    """Like :func:`array_field` but the field may be ``None`` (its default)."""
+    return dataclasses.field(default=None, metadata={"array": ArraySpec(dtype, shape), "doc": doc})
+
+
+class DecodeError(ValueError):
+    """A payload that is not a valid message of the expected type; ``field`` names the culprit."""
+
+    def __init__(self, message: str, field: str | None = None) -> None:
+        super().__init__(message if field is None else f"{message} (at {field})")
+        self.reason = message
+        self.field = field
+
+
+# ---------------------------------------------------------------------------------------------- arrays
+
+
+def _array_to_ext(array: np.ndarray) -> msgspec.msgpack.Ext:
+    array = np.ascontiguousarray(array)
+    dtype = array.dtype.str.encode()
+    header = struct.pack(f"<B{len(dtype)}sB{array.ndim}I", len(dtype), dtype, array.ndim, *array.shape)
+    # One pass over the array: copy it straight behind the header in a buffer made for both.
+    buffer = np.empty(len(header) + array.nbytes, dtype=np.uint8)
+    buffer[: len(header)] = np.frombuffer(header, dtype=np.uint8)
+    buffer[len(header) :] = array.reshape(-1).view(np.uint8)
+    return msgspec.msgpack.Ext(ARRAY_EXT_CODE, memoryview(buffer))
+
+
+def _ext_to_array(code: int, data: memoryview) -> np.ndarray:
+    if code != ARRAY_EXT_CODE:
+        raise DecodeError(f"unknown msgpack extension type {code}")
+    try:
+        dtype_len = data[0]
+        dtype = np.dtype(bytes(data[1 : 1 + dtype_len]).decode())
+        ndim = data[1 + dtype_len]
+        shape_at = 2 + dtype_len
+        shape = struct.unpack_from(f"<{ndim}I", data, shape_at)
+        raw = data[shape_at + 4 * ndim :]
+        if dtype.hasobject or len(raw) != dtype.itemsize * math.prod(shape):
+            raise ValueError("array bytes do not match dtype and shape")
+        return np.frombuffer(raw, dtype=dtype).reshape(shape)
+    except (IndexError, ValueError, TypeError, struct.error, UnicodeDecodeError) as error:
+        raise DecodeError(f"malformed array extension: {error}") from None
+
+
+def _enc_hook(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return _array_to_ext(value)
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"cannot encode {type(value).__name__}")
+
+
+def _dec_hook(target: type, value: Any) -> Any:
+    if target is np.ndarray and isinstance(value, np.ndarray):
+        return value
+    raise msgspec.ValidationError(f"Expected `{target.__name__}`, got `{type(value).__name__}`")
+
+
+_encoder = msgspec.msgpack.Encoder(enc_hook=_enc_hook)
+
+
+# ---------------------------------------------------------------------------------------------- encode
+
+
+def to_builtins(message: Any) -> dict[str, Any]:
+    """The message as a map of its fields (nested messages as maps), arrays left as numpy arrays."""
+    return {f.name: _field_value(getattr(message, f.name)) for f in dataclasses.fields(message)}
+
+
+def _field_value(value: Any) -> Any:
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return to_builtins(value)
+    if isinstance(value, list | tuple):
+        return [_field_value(v) for v in value]
+    return value
+
+
+def encode(message: Any) -> bytes:
+    """Encode a message (a frozen dataclass with SCHEMA and VERSION) into its msgpack payload."""
+    body = to_builtins(message)
+    body["_schema"] = type(message).SCHEMA
+    body["_v"] = type(message).VERSION
+    return _encoder.encode(body)
+
+
+def encoding_of(message_type: type) -> str:
+    """The zenoh encoding string that names a message type: ``application/msgpack;Schema@version``."""
+    return f"{ENCODING_PREFIX}{message_type.SCHEMA}@{message_type.VERSION}"  # type: ignore[attr-defined]
+
+
+# ---------------------------------------------------------------------------------------------- decode
+
+
+@dataclass(frozen=True, slots=True)
+class _Header:
+    _schema: str = ""
+    _v: int = 0
+
+
+_header_decoder = msgspec.msgpack.Decoder(_Header, ext_hook=lambda code, data: None)
+
+
+@cache
+def _decoder_for(message_type: type) -> msgspec.msgpack.Decoder[Any]:
+    return msgspec.msgpack.Decoder(message_type, ext_hook=_ext_to_array, dec_hook=_dec_hook)
+
+
+def decode(payload: bytes | bytearray | memoryview, message_type: type[M]) -> M:
+    """Decode and validate a payload as ``message_type``; raise :class:`DecodeError` on any fault."""
+    try:
+        header = _header_decoder.decode(payload)
+    except (msgspec.DecodeError, msgspec.ValidationError) as error:
+        raise DecodeError(f"not a graspling message: {error}") from None
+    expected = (message_type.SCHEMA, message_type.VERSION)  # type: ignore[attr-defined]
+    if (header._schema, header._v) != expected:
+        raise DecodeError(
+            f"expected schema {expected[0]}@{expected[1]}, got {header._schema or '?'}@{header._v}",
+            "_schema",
+        )
+    try:
+        message = _decoder_for(message_type).decode(payload)
+    except msgspec.ValidationError as error:
+        text = str(error)
+        field = text.rsplit("at `", 1)[1].rstrip("`") if "at `" in text else None
+        raise DecodeError(text.split(" - at ")[0], field) from None
+    except msgspec.DecodeError as error:
+        raise DecodeError(f"malformed msgpack: {error}") from None
+    validate(message)
+    return message
+
+
+def validate(message: Any, path: str = "$") -> None:
+    """Check array specs and finiteness of a (decoded or freshly built) message; raise DecodeError."""
+    for name, spec, kind in _field_checks(type(message)):
+        value = getattr(message, name)
+        where = f"{path}.{name}"
+        if value is None:
+            continue
+        if spec is not None:
+            if not isinstance(value, np.ndarray):
+                raise DecodeError(f"expected an array, got {type(value).__name__}", where)
+            spec.check(value, where)
+        elif kind == "float":
+            if not math.isfinite(value):
+                raise DecodeError("NaN or infinity where a number is required", where)
+        elif kind == "floats":
+            for index, item in enumerate(value):
+                if not math.isfinite(item):
+                    raise DecodeError("NaN or infinity where a number is required", f"{where}[{index}]")
+        elif kind == "float_map":
+            for key, item in value.items():
+                if not math.isfinite(item):
+                    raise DecodeError("NaN or infinity where a number is required", f"{where}.{key}")
+        elif kind == "message":
+            validate(value, where)
+        elif kind == "messages":
+            for index, item in enumerate(value):
+                validate(item, f"{where}[{index}]")
+
+
+@cache
+def _field_checks(message_type: type) -> tuple[tuple[str, ArraySpec | None, str], ...]:
+    hints = typing.get_type_hints(message_type)
+    checks = []
+    for f in dataclasses.fields(message_type):
+        spec = f.metadata.get("array")
+        checks.append((f.name, spec, _kind(hints[f.name])))
+    return tuple(checks)
+
+
+def _kind(hint: Any) -> str:
+    args = [a for a in typing.get_args(hint) if a is not type(None)]
+    origin = typing.get_origin(hint)
+    if hint is float:
+        return "float"
+    if origin in (typing.Union, getattr(__import__("types"), "UnionType", None)) and len(args) == 1:
+        return _kind(args[0])
+    if origin in (list, tuple) and args and args[0] is float:
+        return "floats"
+    if origin is dict and len(args) == 2 and args[1] is float:
+        return "float_map"
+    if dataclasses.is_dataclass(hint):
+        return "message"
+    if origin in (list, tuple) and args and dataclasses.is_dataclass(args[0]):
+        return "messages"
+    return "other"
+
+
+def make_validated(factory: Callable[..., M], **fields: Any) -> M:
+    """Build a message and validate it, so a sender cannot put NaN or a wrong shape on the bus."""
+    message = factory(**fields)
+    validate(message)
+    return message

@@ -1,0 +1,193 @@
+"""The key table: every key graspling speaks, declared once, with kind, message types, rate and QoS.
+
+Services never spell a key string: they name an entry of this table (``keys.ARM_REACH``) and the bus
+helpers put it under the run's namespace (``graspling`` by default, ``graspling/sim2`` for a second
+robot). ``graspling bus contract`` prints this table and ``docs/contract.md`` is generated from it.
+
+Keys mirror the YARP ports of the thesis' setup: ``/icub/right_arm/state:o`` -> ``{ns}/icub/right_arm/state``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import Enum
+from typing import Any
+
+from graspling.shared import messages as m
+
+CONTRACT_VERSION = 1
+DEFAULT_NAMESPACE = "graspling"
+
+
+class Kind(str, Enum):
+    PUB = "pub"
+    RPC = "rpc"
+    LIVELINESS = "liveliness"
+
+
+@dataclass(frozen=True)
+class QoS:
+    """How samples of a key travel.
+
+    ``block``: the publisher waits rather than drop a sample when the network is congested (zenoh's
+    default for puts is to drop, which would silently lose big frames); the subscriber side still counts
+    gaps in ``seq`` as drops. ``express`` sends without batching (lowest latency for small control data).
+    """
+
+    reliable: bool = True
+    block: bool = True
+    express: bool = False
+    priority: str = "data"  # zenoh Priority name: real_time, interactive_high, ..., data, background
+
+
+CONTROL = QoS(reliable=True, block=True, express=True, priority="interactive_high")
+STREAM = QoS(reliable=True, block=True, express=False, priority="data")
+FRAMES = QoS(reliable=True, block=True, express=False, priority="data_high")
+STATUS = QoS(reliable=True, block=False, express=False, priority="background")
+
+
+@dataclass(frozen=True)
+class Key:
+    """One entry of the bus contract."""
+
+    path: str  # relative to the namespace
+    kind: Kind
+    owner: str  # the service that publishes or answers it
+    message: type | None = None  # pub: the sample type
+    request: type | None = None  # rpc: the request type
+    reply: type | None = None  # rpc: the reply type
+    rate_hz: float | None = None  # pub: the least rate a conforming publisher keeps
+    timeout_s: float = 5.0  # rpc: how long a caller waits by default
+    qos: QoS = STREAM
+    sim_only: bool = False  # exists only in simulation; hardware has no such key
+    description: str = ""
+
+    def under(self, namespace: str) -> str:
+        """The full zenoh key expression of this key in ``namespace``."""
+        return f"{namespace}/{self.path}"
+
+    def as_row(self) -> dict[str, Any]:
+        """This key as a plain dict, for the JSON and Markdown listings."""
+        return {
+            "key": self.path,
+            "kind": self.kind.value,
+            "owner": self.owner,
+            "message": self.message.SCHEMA if self.message else None,  # type: ignore[attr-defined]
+            "request": self.request.SCHEMA if self.request else None,  # type: ignore[attr-defined]
+            "reply": self.reply.SCHEMA if self.reply else None,  # type: ignore[attr-defined]
+            "rate_hz": self.rate_hz,
+            "timeout_s": self.timeout_s if self.kind is Kind.RPC else None,
+            "qos": {"reliable": self.qos.reliable, "block": self.qos.block,
+                    "express": self.qos.express, "priority": self.qos.priority},
+            "sim_only": self.sim_only,
+            "description": self.description,
+        }
+
+
+def _pub(path: str, owner: str, message: type, rate_hz: float | None, qos: QoS, description: str,
+         *, sim_only: bool = False) -> Key:
+    return Key(path, Kind.PUB, owner, message=message, rate_hz=rate_hz, qos=qos,
+               sim_only=sim_only, description=description)
+
+
+def _rpc(path: str, owner: str, request: type, reply: type, timeout_s: float, description: str,
+         *, sim_only: bool = False) -> Key:
+    return Key(path, Kind.RPC, owner, request=request, reply=reply, timeout_s=timeout_s, qos=CONTROL,
+               sim_only=sim_only, description=description)
+
+
+# -- icub-sim: the robot ---------------------------------------------------------------------------------
+ARM_STATE = _pub("icub/right_arm/state", "icub-sim", m.ArmState, 50.0, CONTROL,
+                 "7 arm joint angles, hand joint angles, palm pose in the robot frame")
+SKIN = _pub("icub/skin/right_hand", "icub-sim", m.SkinFrame, 50.0, CONTROL,
+            "192 taxels in right_hand_comp layout: fingertips 12 each at 0-59 (index, middle, ring, "
+            "little, thumb), palm 48 at 96-143, other slots 0; 0 = no touch ... 255")
+ARM_REACH = _rpc("icub/right_arm/reach", "icub-sim", m.ReachRequest, m.ReachReply, 30.0,
+                 "minimum-jerk Cartesian reach of the palm to a robot-frame target, palm oriented by "
+                 "grasp style; refused before any motion when unreachable")
+HAND_GRASP = _rpc("icub/right_hand/grasp", "icub-sim", m.GraspRequest, m.GraspReply, 30.0,
+                  "close each finger until its fingertip taxels pass a threshold or a safe joint limit")
+ARM_LIFT = _rpc("icub/right_arm/lift", "icub-sim", m.LiftRequest, m.LiftReply, 30.0,
+                "raise the palm (default 0.10 m) and hold; the tactile verdict")
+HAND_OPEN = _rpc("icub/right_hand/open", "icub-sim", m.Empty, m.MotionReply, 30.0, "open the hand")
+ARM_HOME = _rpc("icub/right_arm/home", "icub-sim", m.Empty, m.MotionReply, 30.0,
+                "return the arm and hand to the home posture")
+
+# -- icub-sim: the world (sim only) ---------------------------------------------------------------------
+WORLD_OBJECTS = _rpc("world/objects", "icub-sim", m.Empty, m.ObjectCatalog, 5.0,
+                     "the object catalog: names, shape, size, mass, set", sim_only=True)
+WORLD_PLACE = _rpc("world/place", "icub-sim", m.PlaceRequest, m.PlaceReply, 30.0,
+                   "put an object on the table at (x, y, yaw), wait until it settles -> scene_seq",
+                   sim_only=True)
+WORLD_STATE = _pub("world/state", "icub-sim", m.WorldState, 30.0, STREAM,
+                   "scene_seq and the pose of every body and robot link", sim_only=True)
+WORLD_GEOMETRY = _rpc("world/geometry", "icub-sim", m.Empty, m.SceneGeometry, 10.0,
+                      "the shapes of every body (table, objects, robot links), for a render replica",
+                      sim_only=True)
+WORLD_TRUTH = _rpc("world/truth", "icub-sim", m.Empty, m.WorldTruth, 5.0,
+                   "ground truth for evaluation and the simulated caregiver: true object pose and "
+                   "height, true palm, the arm's joint-model offsets", sim_only=True)
+
+# -- kinect-sim -------------------------------------------------------------------------------------------
+KINECT_POINTS = _pub("kinect/points", "kinect-sim", m.PointCloudFrame, 30.0, FRAMES,
+                     "organized 480x640x3 float32 XYZ in the kinect frame, NaN where no return")
+KINECT_DEPTH = _pub("kinect/depth", "kinect-sim", m.DepthFrame, 30.0, FRAMES,
+                    "480x640 uint16 depth in mm and the intrinsics")
+KINECT_SNAPSHOT = _rpc("kinect/snapshot", "kinect-sim", m.SnapshotRequest, m.PointCloudFrame, 10.0,
+                       "the newest frame with scene_seq >= N, waiting up to a timeout")
+KINECT_TF = _rpc("tf/kinect/robot", "kinect-sim", m.Empty, m.Transform, 5.0,
+                 "4x4 camera-to-robot transform (the VZ4000 calibration), with its stated error")
+KINECT_TF_TRUTH = _rpc("tf/kinect/robot/truth", "kinect-sim", m.Empty, m.Transform, 5.0,
+                       "the true camera-to-robot transform, for evaluation only", sim_only=True)
+
+# -- featurizer ---------------------------------------------------------------------------------------------
+FEATURES = _rpc("featurizer/features", "featurizer", m.FeaturesRequest, m.ObjectFeatures, 15.0,
+                "the 127 named features of the object of interest in a frame showing scene >= N")
+FEATURES_STREAM = _pub("featurizer/object", "featurizer", m.ObjectFeatures, None, STREAM,
+                       "the same features, for every frame the featurizer keeps up with")
+
+# -- learner ------------------------------------------------------------------------------------------------
+LEARNER_TRIALS = _rpc("learner/trials", "learner", m.TrialRecord, m.TrialAck, 10.0,
+                      "append one trial record; acknowledged only once committed -> id")
+LEARNER_TRAIN = _rpc("learner/train", "learner", m.TrainRequest, m.TrainReply, 120.0,
+                     "fit stage1 / stage2 / control for a style -> model id, selected features, weights")
+LEARNER_PREDICT = _rpc("learner/predict", "learner", m.PredictRequest, m.PredictReply, 10.0,
+                       "offsets and standard deviations from every trained model for a style")
+LEARNER_EVALUATE = _rpc("learner/evaluate", "learner", m.EvaluateRequest, m.EvaluateReply, 600.0,
+                        "k-fold cross-validation with repeats -> per-axis error; threshold sweep")
+
+# -- caregiver-sim and coordinator ----------------------------------------------------------------------
+CAREGIVER_CORRECT = _rpc("caregiver/correct", "caregiver-sim", m.CorrectRequest, m.CorrectReply, 60.0,
+                         "the hand is held before the grasp: move it to where a grasp holds")
+COORDINATOR_STATUS = _pub("coordinator/status", "coordinator", m.CoordinatorStatus, 1.0, STATUS,
+                          "mode, phase, object, trial counts, progress")
+
+# -- liveliness ---------------------------------------------------------------------------------------------
+ALIVE = Key("alive/{service}", Kind.LIVELINESS, "every service",
+            description="liveliness token of a running service, declared at "
+            "@{ns}/alive/{service}/{version}/{contract}")
+
+ALL: tuple[Key, ...] = tuple(value for value in globals().values() if isinstance(value, Key))
+
+
+def by_path(path: str) -> Key:
+    """The table entry for a relative key path (``icub/right_arm/reach``); KeyError if none."""
+    for key in ALL:
+        if key.path == path:
+            return key
+    raise KeyError(f"no key {path!r} in the table; `graspling bus contract` lists them")
+
+
+def owned_by(service: str) -> tuple[Key, ...]:
+    """The keys a service publishes or answers."""
+    return tuple(key for key in ALL if key.owner == service)
+
+
+def alive_key(namespace: str, service: str, version: str) -> str:
+    """The liveliness token key of a service: ``@{ns}/alive/{service}/{version}/c{contract}``."""
+    return f"@{namespace}/alive/{service}/{version}/c{CONTRACT_VERSION}"
+
+
+def alive_pattern(namespace: str) -> str:
+    """The key expression that matches every service's liveliness token in ``namespace``."""
+    return f"@{namespace}/alive/**"

@@ -1,0 +1,57 @@
+"""Every message that travels on graspling's keys: frozen, typed dataclasses with a schema version.
+
+Units are SI (metres, radians, seconds, newtons); positions are in the ``robot`` frame unless a field
+says otherwise; orientations are unit quaternions ``(x, y, z, w)``. Each module holds one domain's
+messages; the key table (:mod:`graspling.shared.keys`) says which key carries which.
+"""
+
+from graspling.shared.messages.common import Empty, ErrorReply, Pose
+from graspling.shared.messages.experiment import CorrectReply, CorrectRequest, CoordinatorStatus
+from graspling.shared.messages.features import FeaturesRequest, ObjectFeatures
+from graspling.shared.messages.icub import (
+    ArmState,
+    FingerContact,
+    GraspReply,
+    GraspRequest,
+    LiftReply,
+    LiftRequest,
+    MotionReply,
+    ReachReply,
+    ReachRequest,
+    SkinFrame,
+)
+from graspling.shared.messages.kinect import DepthFrame, PointCloudFrame, SnapshotRequest, Transform
+from graspling.shared.messages.learner import (
+    AxisError,
+    AxisSelection,
+    EvaluateReply,
+    EvaluateRequest,
+    PredictReply,
+    PredictRequest,
+    SweepPoint,
+    TrainReply,
+    TrainRequest,
+    TrialAck,
+    TrialRecord,
+)
+from graspling.shared.messages.world import (
+    BodyGeometry,
+    CatalogObject,
+    ObjectCatalog,
+    PlaceReply,
+    PlaceRequest,
+    SceneGeometry,
+    Shape,
+    WorldState,
+    WorldTruth,
+)
+
+__all__ = [
+    "ArmState", "AxisError", "AxisSelection", "BodyGeometry", "CatalogObject", "CoordinatorStatus",
+    "CorrectReply", "CorrectRequest", "DepthFrame", "Empty", "ErrorReply", "EvaluateReply",
+    "EvaluateRequest", "FeaturesRequest", "FingerContact", "GraspReply", "GraspRequest", "LiftReply",
+    "LiftRequest", "MotionReply", "ObjectCatalog", "ObjectFeatures", "PlaceReply", "PlaceRequest",
+    "PointCloudFrame", "Pose", "PredictReply", "PredictRequest", "ReachReply", "ReachRequest",
+    "SceneGeometry", "Shape", "SkinFrame", "SnapshotRequest", "SweepPoint", "TrainReply", "TrainRequest",
+    "Transform", "TrialAck", "TrialRecord", "WorldState", "WorldTruth",
+]

@@ -1,0 +1,51 @@
+"""The experiment side: the simulated caregiver's correction and the coordinator's status."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar, Literal
+
+import numpy as np
+
+from graspling.shared.codec import array_field
+
+
+@dataclass(frozen=True)
+class CorrectRequest:
+    """``caregiver/correct``: the hand is held before the grasp; move it to where a grasp would hold."""
+
+    SCHEMA: ClassVar[str] = "CorrectRequest"
+    VERSION: ClassVar[int] = 1
+
+    style: Literal["side", "top"]
+    attempt: int = 0  # 0 for the first correction, 1.. after a failed grasp
+
+
+@dataclass(frozen=True)
+class CorrectReply:
+    SCHEMA: ClassVar[str] = "CorrectReply"
+    VERSION: ClassVar[int] = 1
+
+    correction: np.ndarray = array_field("<f8", (3,), doc="m, palm displacement, robot frame")
+    palm_before: np.ndarray = array_field("<f8", (3,))
+    palm_after: np.ndarray = array_field("<f8", (3,))
+
+
+@dataclass(frozen=True)
+class CoordinatorStatus:
+    """``coordinator/status``: what the experiment is doing."""
+
+    SCHEMA: ClassVar[str] = "CoordinatorStatus"
+    VERSION: ClassVar[int] = 1
+
+    stamp: float
+    seq: int
+    run_id: str
+    mode: str  # stage1, stage2, testing, analysis, done
+    phase: str  # place, perceive, predict, reach, correct, grasp, lift, store
+    style: str
+    object: str
+    trials: int
+    successes: int
+    planned: int
+    progress: float  # 0..1

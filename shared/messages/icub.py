@@ -1,0 +1,138 @@
+"""The simulated (or real) iCub's right arm and hand: state, skin and the reach-grasp-lift rpcs."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar, Literal
+
+import numpy as np
+
+from graspling.shared.codec import array_field
+
+GraspStyle = Literal["side", "top"]
+FINGERS = ("index", "middle", "ring", "little", "thumb")
+SKIN_SLOTS = 192  # iCub's right_hand_comp port: fingertips 12 each at 0-59, palm 48 at 96-143
+
+
+@dataclass(frozen=True)
+class ArmState:
+    """``icub/right_arm/state``: joint angles (rad) and the palm pose in the robot frame."""
+
+    SCHEMA: ClassVar[str] = "ArmState"
+    VERSION: ClassVar[int] = 1
+
+    stamp: float  # s, publisher's wall clock (time.time())
+    seq: int  # increments by one per published sample, so consumers count drops
+    arm_joints: np.ndarray = array_field("<f8", (7,), doc="rad: shoulder pitch, roll, yaw, elbow, "
+                                         "wrist prosup, pitch, yaw")
+    hand_joints: np.ndarray = array_field("<f8", (-1,), doc="rad, the hand's joints in model order")
+    palm_position: np.ndarray = array_field("<f8", (3,), doc="m, robot frame")
+    palm_orientation: np.ndarray = array_field("<f8", (4,), doc="unit quaternion x, y, z, w")
+    moving: bool = False  # an rpc is moving the arm or hand right now
+
+
+@dataclass(frozen=True)
+class SkinFrame:
+    """``icub/skin/right_hand``: 192 taxel values in iCub's right_hand_comp layout (0 = no touch … 255)."""
+
+    SCHEMA: ClassVar[str] = "SkinFrame"
+    VERSION: ClassVar[int] = 1
+
+    stamp: float
+    seq: int
+    taxels: np.ndarray = array_field("|u1", (SKIN_SLOTS,), doc="0 no touch … 255, grows with pressure")
+
+
+@dataclass(frozen=True)
+class ReachRequest:
+    """``icub/right_arm/reach``: move the palm to ``target`` along a minimum-jerk Cartesian path."""
+
+    SCHEMA: ClassVar[str] = "ReachRequest"
+    VERSION: ClassVar[int] = 1
+
+    target: np.ndarray = array_field("<f8", (3,), doc="m, palm target in the robot frame")
+    style: GraspStyle = "side"  # palm orientation: side = parallel to the right surface, top = palm down
+    duration_s: float = 2.0  # s of simulated motion
+
+
+@dataclass(frozen=True)
+class ReachReply:
+    """Where the palm ended up, as the controller believes (its kinematic model), and how far off."""
+
+    SCHEMA: ClassVar[str] = "ReachReply"
+    VERSION: ClassVar[int] = 1
+
+    reached: bool  # within the controller's position tolerance of the target
+    error_m: float  # m, distance from target to the final palm position (controller's estimate)
+    palm_position: np.ndarray = array_field("<f8", (3,))
+    palm_orientation: np.ndarray = array_field("<f8", (4,))
+
+
+@dataclass(frozen=True)
+class GraspRequest:
+    """``icub/right_hand/grasp``: close each finger until its taxels pass a threshold or a safe limit."""
+
+    SCHEMA: ClassVar[str] = "GraspRequest"
+    VERSION: ClassVar[int] = 1
+
+    taxel_threshold: float = 0.0  # sum of a fingertip's taxels that stops it; 0 = the service default
+    duration_s: float = 1.5  # s, the longest the closing may take
+
+
+@dataclass(frozen=True)
+class FingerContact:
+    """One finger after closing: touching?, its taxel sum, why it stopped."""
+
+    SCHEMA: ClassVar[str] = "FingerContact"
+    VERSION: ClassVar[int] = 1
+
+    finger: str  # index, middle, ring, little, thumb
+    contact: bool
+    taxel_sum: float
+    stopped_by: Literal["threshold", "limit", "timeout"]
+
+
+@dataclass(frozen=True)
+class GraspReply:
+    SCHEMA: ClassVar[str] = "GraspReply"
+    VERSION: ClassVar[int] = 1
+
+    fingers: list[FingerContact]
+    contact: bool  # the thumb and at least one opposing finger touch
+
+
+@dataclass(frozen=True)
+class LiftRequest:
+    """``icub/right_arm/lift``: raise the palm straight up, then hold, watching the skin."""
+
+    SCHEMA: ClassVar[str] = "LiftRequest"
+    VERSION: ClassVar[int] = 1
+
+    height_m: float = 0.10
+    hold_s: float = 1.0
+    duration_s: float = 1.5
+
+
+@dataclass(frozen=True)
+class LiftReply:
+    """The tactile verdict: thumb + an opposing finger kept contact through the lift and the hold."""
+
+    SCHEMA: ClassVar[str] = "LiftReply"
+    VERSION: ClassVar[int] = 1
+
+    held: bool  # the tactile verdict, all a real robot knows
+    min_contact_fingers: int  # fewest fingers in contact at any sampled moment of lift + hold
+    palm_position: np.ndarray = array_field("<f8", (3,))
+    palm_orientation: np.ndarray = array_field("<f8", (4,))
+
+
+@dataclass(frozen=True)
+class MotionReply:
+    """``icub/right_hand/open`` and ``icub/right_arm/home``: done, and where the palm is."""
+
+    SCHEMA: ClassVar[str] = "MotionReply"
+    VERSION: ClassVar[int] = 1
+
+    done: bool
+    palm_position: np.ndarray = array_field("<f8", (3,))
+    palm_orientation: np.ndarray = array_field("<f8", (4,))
