@@ -1,0 +1,431 @@
+"""Bus helpers: one session factory, typed publishers and subscribers, rpc over queryables.
+
+Everything here speaks in key-table entries (:mod:`graspling.shared.keys`) and message dataclasses;
+key strings, encodings and QoS come from the table. A service holds one :class:`Bus`::
+
+    from graspling.shared import keys, messages as m
+    from graspling.shared.bus import Bus, BusConfig
+
+    with Bus.open(BusConfig(mode="peer", listen=["tcp/127.0.0.1:7447"])) as bus:
+        bus.serve(keys.WORLD_OBJECTS, lambda request: m.ObjectCatalog(objects=[]))
+        catalog = bus.call(keys.WORLD_OBJECTS, m.Empty())
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import queue
+import threading
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import Any, Generic, TypeVar
+
+import zenoh
+
+from graspling.shared import codec, keys
+from graspling.shared.errors import (
+    BAD_REQUEST,
+    INTERNAL,
+    RpcError,
+    RpcTimeout,
+    RpcUnavailable,
+)
+from graspling.shared.keys import Key, Kind, QoS
+from graspling.shared.messages import ErrorReply
+
+log = logging.getLogger("graspling.bus")
+
+T = TypeVar("T")
+R = TypeVar("R")
+
+DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
+
+
+@dataclass
+class BusConfig:
+    """How a process joins the bus. Every graspling command takes these as flags (see cli_args)."""
+
+    mode: str = "client"  # zenoh mode: client (through a router), peer, or router
+    connect: list[str] = field(default_factory=lambda: [DEFAULT_ROUTER])  # endpoints to connect to
+    listen: list[str] = field(default_factory=list)  # endpoints to listen on (router and peers)
+    namespace: str = keys.DEFAULT_NAMESPACE  # key prefix; a second robot runs under e.g. graspling/sim2
+    zenoh_config: str | None = None  # a zenoh json5 file applied first; the fields above override it
+    multicast: bool = False  # multicast scouting: off, so runs are deterministic and Docker-friendly
+    open_timeout_s: float = 10.0  # how long to keep trying to reach the router when opening
+
+
+def zenoh_config(config: BusConfig) -> zenoh.Config:
+    """The zenoh.Config for a BusConfig: file first, then mode, endpoints, scouting off."""
+    conf = zenoh.Config.from_file(config.zenoh_config) if config.zenoh_config else zenoh.Config()
+    conf.insert_json5("mode", json.dumps(config.mode))
+    conf.insert_json5("connect/endpoints", json.dumps(config.connect))
+    conf.insert_json5("listen/endpoints", json.dumps(config.listen))
+    conf.insert_json5("scouting/multicast/enabled", json.dumps(config.multicast))
+    if config.mode == "client":
+        # A client without a router keeps retrying instead of failing at once, so a service started
+        # before the router (compose, `up`) joins as soon as the router is there.
+        conf.insert_json5("connect/timeout_ms", json.dumps(int(config.open_timeout_s * 1000)))
+    return conf
+
+
+def open_session(config: BusConfig) -> zenoh.Session:
+    """Open a zenoh session for ``config``; raises zenoh.ZError when the router can't be reached."""
+    return zenoh.open(zenoh_config(config))
+
+
+_PRIORITIES = {
+    "real_time": zenoh.Priority.REAL_TIME,
+    "interactive_high": zenoh.Priority.INTERACTIVE_HIGH,
+    "interactive_low": zenoh.Priority.INTERACTIVE_LOW,
+    "data_high": zenoh.Priority.DATA_HIGH,
+    "data": zenoh.Priority.DATA,
+    "data_low": zenoh.Priority.DATA_LOW,
+    "background": zenoh.Priority.BACKGROUND,
+}
+
+
+def _qos_kwargs(qos: QoS) -> dict[str, Any]:
+    return {
+        "congestion_control": zenoh.CongestionControl.BLOCK if qos.block else zenoh.CongestionControl.DROP,
+        "priority": _PRIORITIES[qos.priority],
+        "express": qos.express,
+    }
+
+
+# ---------------------------------------------------------------------------------------- publishing
+
+
+class Publisher(Generic[T]):
+    """Publishes one key's messages; each put validates (no NaN, right shapes) and encodes."""
+
+    def __init__(self, session: zenoh.Session, key: Key, namespace: str) -> None:
+        assert key.kind is Kind.PUB and key.message is not None, f"{key.path} is not a pub key"
+        self.key = key
+        self.key_expr = key.under(namespace)
+        self._encoding = zenoh.Encoding(codec.encoding_of(key.message))
+        self._publisher = session.declare_publisher(
+            self.key_expr,
+            encoding=self._encoding,
+            reliability=zenoh.Reliability.RELIABLE if key.qos.reliable else zenoh.Reliability.BEST_EFFORT,
+            **_qos_kwargs(key.qos),
+        )
+        self.published = 0
+
+    def put(self, message: T) -> None:
+        """Validate, encode and publish one message of this key's type."""
+        if type(message) is not self.key.message:
+            raise TypeError(f"{self.key.path} carries {self.key.message.__name__}, not {type(message).__name__}")  # type: ignore[union-attr]
+        codec.validate(message)
+        self._publisher.put(codec.encode(message))
+        self.published += 1
+
+    def close(self) -> None:
+        self._publisher.undeclare()
+
+
+@dataclass
+class SubscriptionStats:
+    """What a subscriber saw: samples decoded, malformed ones, and gaps in the publisher's ``seq``."""
+
+    received: int = 0
+    malformed: int = 0
+    dropped: int = 0  # samples the publisher numbered but this subscriber never got
+    last_seq: int | None = None
+    last_error: str | None = None
+
+
+class Subscription(Generic[T]):
+    """Decodes one key's samples and hands them to a callback; counts malformed and dropped samples.
+
+    The callback runs on zenoh's receive thread: keep it short (store the message, signal a
+    condition). :class:`Latest` is the usual callback for consumers that only want the newest.
+    """
+
+    def __init__(self, session: zenoh.Session, key: Key, namespace: str,
+                 callback: Callable[[T], None], key_expr: str | None = None) -> None:
+        assert key.kind is Kind.PUB and key.message is not None, f"{key.path} is not a pub key"
+        self.key = key
+        self.stats = SubscriptionStats()
+        self._callback = callback
+        self._type = key.message
+        self._subscriber = session.declare_subscriber(key_expr or key.under(namespace), self._on_sample)
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        try:
+            message = codec.decode(sample.payload.to_bytes(), self._type)
+        except codec.DecodeError as error:
+            self.stats.malformed += 1
+            self.stats.last_error = str(error)
+            if self.stats.malformed in (1, 10, 100) or self.stats.malformed % 1000 == 0:
+                log.warning("malformed sample on %s (%d so far): %s", self.key.path, self.stats.malformed, error)
+            return
+        self.stats.received += 1
+        seq = getattr(message, "seq", None)
+        if isinstance(seq, int):
+            last = self.stats.last_seq
+            if last is not None and seq > last + 1:
+                self.stats.dropped += seq - last - 1
+            self.stats.last_seq = seq
+        try:
+            self._callback(message)
+        except Exception:
+            log.exception("subscriber callback for %s failed", self.key.path)
+
+    def close(self) -> None:
+        self._subscriber.undeclare()
+
+
+class Latest(Generic[T]):
+    """Keeps the newest message of a subscription and lets a thread wait for one that fits."""
+
+    def __init__(self) -> None:
+        self._condition = threading.Condition()
+        self._message: T | None = None
+        self._received_at = 0.0
+
+    def __call__(self, message: T) -> None:
+        with self._condition:
+            self._message = message
+            self._received_at = time.monotonic()
+            self._condition.notify_all()
+
+    def get(self, max_age_s: float | None = None) -> T | None:
+        """The newest message, or None if none arrived (or it is older than ``max_age_s``)."""
+        with self._condition:
+            if max_age_s is not None and time.monotonic() - self._received_at > max_age_s:
+                return None
+            return self._message
+
+    def wait_for(self, predicate: Callable[[T], bool], timeout_s: float) -> T | None:
+        """Block until the newest message satisfies ``predicate``; None after ``timeout_s``."""
+        deadline = time.monotonic() + timeout_s
+        with self._condition:
+            while self._message is None or not predicate(self._message):
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    return None
+                self._condition.wait(remaining)
+            return self._message
+
+
+# ----------------------------------------------------------------------------------------------- rpc
+
+
+def _error_payload(error: RpcError) -> bytes:
+    return codec.encode(error.to_reply())
+
+
+class Server:
+    """Answers one rpc key: decodes the request, calls the handler on its own worker thread, replies.
+
+    Queries are handled one at a time in arrival order (a robot does one motion at a time); different
+    keys have different workers. Malformed requests are answered ``bad_request`` without reaching the
+    handler; a handler's :class:`RpcError` becomes a structured error reply; any other exception is
+    logged and answered ``internal`` — the service stays up.
+    """
+
+    def __init__(self, session: zenoh.Session, key: Key, namespace: str,
+                 handler: Callable[[Any], Any], queue_limit: int = 256) -> None:
+        assert key.kind is Kind.RPC and key.request is not None, f"{key.path} is not an rpc key"
+        self.key = key
+        self.key_expr = key.under(namespace)
+        self.handled = 0
+        self.errors = 0
+        self._handler = handler
+        self._reply_encoding = zenoh.Encoding(codec.encoding_of(key.reply))  # type: ignore[arg-type]
+        self._error_encoding = zenoh.Encoding(codec.encoding_of(ErrorReply))
+        self._queries: queue.Queue[zenoh.Query | None] = queue.Queue(maxsize=queue_limit)
+        self._worker = threading.Thread(target=self._work, name=f"rpc:{key.path}", daemon=True)
+        self._worker.start()
+        self._queryable = session.declare_queryable(self.key_expr, self._on_query, complete=True)
+
+    def _on_query(self, query: zenoh.Query) -> None:
+        try:
+            self._queries.put_nowait(query)
+        except queue.Full:
+            self._reply_error(query, RpcError("busy", f"{self.key.path} has {self._queries.maxsize} "
+                                                      "queries waiting; try again later"))
+
+    def _work(self) -> None:
+        while True:
+            query = self._queries.get()
+            if query is None:
+                return
+            self._answer(query)
+
+    def _answer(self, query: zenoh.Query) -> None:
+        try:
+            payload = query.payload.to_bytes() if query.payload is not None else b""
+            try:
+                request = codec.decode(payload, self.key.request)  # type: ignore[arg-type]
+            except codec.DecodeError as error:
+                raise RpcError(BAD_REQUEST, error.reason, error.field) from None
+            reply = self._handler(request)
+            if type(reply) is not self.key.reply:
+                raise TypeError(f"handler returned {type(reply).__name__}, key declares "
+                                f"{self.key.reply.__name__}")  # type: ignore[union-attr]
+            codec.validate(reply)
+            query.reply(self.key_expr, codec.encode(reply), encoding=self._reply_encoding)
+            self.handled += 1
+        except RpcError as error:
+            self._reply_error(query, error)
+        except Exception as error:  # a bug in a handler must not take the service down
+            log.exception("rpc %s failed", self.key.path)
+            self._reply_error(query, RpcError(INTERNAL, f"{type(error).__name__}: {error}"))
+        finally:
+            query.drop()
+
+    def _reply_error(self, query: zenoh.Query, error: RpcError) -> None:
+        self.errors += 1
+        try:
+            query.reply_err(_error_payload(error), encoding=self._error_encoding)
+        except Exception:
+            log.exception("could not send the error reply on %s", self.key.path)
+
+    def close(self, timeout_s: float = 1.0) -> None:
+        self._queryable.undeclare()
+        self._queries.put(None)
+        self._worker.join(timeout_s)
+
+
+def call(session: zenoh.Session, key: Key, namespace: str, request: Any, timeout: float | None = None,
+         reply_type: type | None = None) -> Any:
+    """Call an rpc key and return its decoded reply.
+
+    Raises :class:`RpcError` for a structured error answer, :class:`RpcTimeout` when a responder
+    exists but did not answer in time, :class:`RpcUnavailable` when nothing answers the key.
+    """
+    assert key.kind is Kind.RPC and key.request is not None, f"{key.path} is not an rpc key"
+    if type(request) is not key.request:
+        raise TypeError(f"{key.path} takes {key.request.__name__}, not {type(request).__name__}")
+    codec.validate(request)
+    timeout_s = key.timeout_s if timeout is None else timeout
+    replies = session.get(
+        key.under(namespace),
+        payload=codec.encode(request),
+        encoding=zenoh.Encoding(codec.encoding_of(key.request)),
+        timeout=timeout_s,
+        target=zenoh.QueryTarget.BEST_MATCHING,
+        consolidation=zenoh.ConsolidationMode.NONE,
+        **_qos_kwargs(key.qos),
+    )
+    started = time.monotonic()
+    # The first reply is the answer; zenoh ends the stream with a "Timeout" error only after the
+    # deadline, so we stop reading at the first reply.
+    for reply in replies:
+        if reply.ok is not None:
+            return codec.decode(reply.ok.payload.to_bytes(), reply_type or key.reply)  # type: ignore[arg-type]
+        error_bytes = reply.err.payload.to_bytes()  # type: ignore[union-attr]
+        try:
+            error = codec.decode(error_bytes, ErrorReply)
+        except codec.DecodeError:
+            break  # zenoh's own error (its timeout), not a service's answer
+        raise RpcError.from_reply(error)
+    if time.monotonic() - started >= timeout_s * 0.9:
+        raise RpcTimeout(f"{key.path}: no reply within {timeout_s:g} s")
+    raise RpcUnavailable(f"{key.path}: no service answers {key.under(namespace)}")
+
+
+# ----------------------------------------------------------------------------------------------- Bus
+
+
+class Bus:
+    """One zenoh session under one namespace; everything declared through it is closed with it."""
+
+    def __init__(self, session: zenoh.Session, namespace: str = keys.DEFAULT_NAMESPACE,
+                 owns_session: bool = True) -> None:
+        self.session = session
+        self.namespace = namespace
+        self._owns_session = owns_session
+        self._declared: list[Any] = []
+        self._lock = threading.Lock()
+
+    @classmethod
+    def open(cls, config: BusConfig) -> Bus:
+        """Open a session for ``config`` and wrap it."""
+        return cls(open_session(config), config.namespace)
+
+    def __enter__(self) -> Bus:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _keep(self, thing: T) -> T:
+        with self._lock:
+            self._declared.append(thing)
+        return thing
+
+    def publisher(self, key: Key) -> Publisher[Any]:
+        """A publisher for a pub key of the table."""
+        return self._keep(Publisher(self.session, key, self.namespace))
+
+    def subscribe(self, key: Key, callback: Callable[[Any], None]) -> Subscription[Any]:
+        """Subscribe to a pub key; ``callback`` gets decoded, validated messages."""
+        return self._keep(Subscription(self.session, key, self.namespace, callback))
+
+    def latest(self, key: Key) -> tuple[Latest[Any], Subscription[Any]]:
+        """Subscribe and keep the newest message: returns the holder and the subscription (its stats)."""
+        holder: Latest[Any] = Latest()
+        return holder, self.subscribe(key, holder)
+
+    def serve(self, key: Key, handler: Callable[[Any], Any]) -> Server:
+        """Answer an rpc key with ``handler(request) -> reply`` (raise RpcError for an error reply)."""
+        return self._keep(Server(self.session, key, self.namespace, handler))
+
+    def call(self, key: Key, request: Any, timeout: float | None = None) -> Any:
+        """Call an rpc key; see :func:`call` for what it raises."""
+        return call(self.session, key, self.namespace, request, timeout)
+
+    def declare_alive(self, service: str, version: str) -> zenoh.LivelinessToken:
+        """Declare this process's liveliness token ``@{ns}/alive/{service}/{version}/c{contract}``."""
+        return self._keep(self.session.liveliness().declare_token(keys.alive_key(self.namespace, service,
+                                                                                  version)))
+
+    def alive(self, timeout_s: float = 1.0) -> list[dict[str, str]]:
+        """The services whose liveliness tokens are visible now, parsed from their keys."""
+        found = []
+        for reply in self.session.liveliness().get(keys.alive_pattern(self.namespace), timeout=timeout_s):
+            if reply.ok is None:
+                continue
+            found.append(parse_alive_key(str(reply.ok.key_expr), self.namespace))
+        return sorted(found, key=lambda entry: entry["service"])
+
+    def close(self) -> None:
+        """Undeclare everything declared through this bus, then close the session if it owns it."""
+        with self._lock:
+            declared, self._declared = self._declared, []
+        for thing in reversed(declared):
+            try:
+                if isinstance(thing, zenoh.LivelinessToken):
+                    thing.undeclare()
+                else:
+                    thing.close()
+            except Exception:
+                log.debug("closing %r failed", thing, exc_info=True)
+        if self._owns_session:
+            self.session.close()
+
+
+def parse_alive_key(key_expr: str, namespace: str) -> dict[str, str]:
+    """Split ``@{ns}/alive/{service}/{version}/c{contract}`` into its parts."""
+    prefix = f"@{namespace}/alive/"
+    rest = key_expr[len(prefix):] if key_expr.startswith(prefix) else key_expr
+    parts = rest.split("/")
+    service = parts[0] if parts else rest
+    version = parts[1] if len(parts) > 1 else "?"
+    contract = parts[2][1:] if len(parts) > 2 and parts[2].startswith("c") else "?"
+    return {"service": service, "version": version, "contract": contract, "key": key_expr}
+
+
+@contextmanager
+def temporary_bus(config: BusConfig) -> Iterator[Bus]:
+    """A bus for one command (CLI verbs, tests): opened, yielded, closed."""
+    bus = Bus.open(config)
+    try:
+        yield bus
+    finally:
+        bus.close()
