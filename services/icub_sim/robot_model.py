@@ -1,0 +1,556 @@
+"""iCub's right arm and hand as kinematic chains, built from iCub's published DH parameters.
+
+The arm is iKin's ``iCubArm("right")`` (version 1): a fixed root transform ``H0``, three torso links held
+at a fixed posture, then the seven arm joints (shoulder pitch, roll, yaw, elbow, wrist pronosupination,
+pitch, yaw) ending in the palm frame. The hand is iKin's ``iCubFinger`` chains (thumb, index, middle,
+ring, little), each hung from the palm frame by its own ``H0``. Every link uses the standard DH
+convention of iKin: ``H = Rz(theta + offset) Tz(d) Tx(a) Rx(alpha)``.
+
+The palm (end-effector) frame of the right hand is iCub's: x points from the wrist to the fingers,
+z is the palm normal (out of the palm, toward a grasped object), y points toward the little finger.
+
+This module also writes the URDF that the physics loads (primitive collision shapes: capsules and
+boxes) and lists every link's shapes for ``world/geometry``. It imports nothing of PyBullet, so the
+controller can run the same kinematics as its (deliberately imperfect) model of the body.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+DEG = math.pi / 180.0
+
+
+@dataclass(frozen=True)
+class DHLink:
+    """One link in iKin's DH convention; ``low``/``high`` are the joint limits in rad."""
+
+    a: float
+    d: float
+    alpha: float
+    offset: float
+    low: float
+    high: float
+
+    def transform(self, theta: float) -> np.ndarray:
+        """The 4x4 transform of this link at joint angle ``theta``."""
+        return rot_z(theta + self.offset) @ trans(0.0, 0.0, self.d) @ trans(self.a, 0.0, 0.0) @ rot_x(self.alpha)
+
+    def constant(self) -> np.ndarray:
+        """The part of the transform that follows the joint rotation: Rz(offset) Tz(d) Tx(a) Rx(alpha)."""
+        return rot_z(self.offset) @ trans(0.0, 0.0, self.d) @ trans(self.a, 0.0, 0.0) @ rot_x(self.alpha)
+
+
+def rot_x(angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[1, 0, 0, 0], [0, c, -s, 0], [0, s, c, 0], [0, 0, 0, 1]], dtype=float)
+
+
+def rot_y(angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, 0, s, 0], [0, 1, 0, 0], [-s, 0, c, 0], [0, 0, 0, 1]], dtype=float)
+
+
+def rot_z(angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s, 0, 0], [s, c, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]], dtype=float)
+
+
+def trans(x: float, y: float, z: float) -> np.ndarray:
+    matrix = np.eye(4)
+    matrix[:3, 3] = (x, y, z)
+    return matrix
+
+
+# -- iCub right arm, iKin iCubArm("right"), version 1 --------------------------------------------------
+ARM_H0 = np.array([[0.0, -1.0, 0.0, 0.0], [0.0, 0.0, -1.0, 0.0], [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
+TORSO_LINKS = (  # torso pitch, roll, yaw (chain order), held fixed
+    DHLink(0.032, 0.0, math.pi / 2, 0.0, -22 * DEG, 84 * DEG),
+    DHLink(0.0, -0.0055, math.pi / 2, -math.pi / 2, -39 * DEG, 39 * DEG),
+    DHLink(-0.0233647, -0.1433, math.pi / 2, -105 * DEG, -59 * DEG, 59 * DEG),
+)
+ARM_LINKS = (
+    DHLink(0.0, -0.10774, math.pi / 2, -math.pi / 2, -95.5 * DEG, 5.0 * DEG),  # shoulder pitch
+    DHLink(0.0, 0.0, -math.pi / 2, -math.pi / 2, 0.0 * DEG, 160.8 * DEG),  # shoulder roll
+    DHLink(-0.015, -0.15228, -math.pi / 2, -105 * DEG, -37 * DEG, 100 * DEG),  # shoulder yaw
+    DHLink(0.015, 0.0, math.pi / 2, 0.0, 5.5 * DEG, 106 * DEG),  # elbow
+    DHLink(0.0, -0.1373, math.pi / 2, -math.pi / 2, -50 * DEG, 50 * DEG),  # wrist pronosupination
+    DHLink(0.0, 0.0, math.pi / 2, math.pi / 2, -65 * DEG, 10 * DEG),  # wrist pitch
+    DHLink(0.0625, 0.016, 0.0, math.pi, -25 * DEG, 25 * DEG),  # wrist yaw -> palm frame
+)
+ARM_JOINT_NAMES = (
+    "r_shoulder_pitch", "r_shoulder_roll", "r_shoulder_yaw", "r_elbow",
+    "r_wrist_prosup", "r_wrist_pitch", "r_wrist_yaw",
+)
+ARM_LINK_NAMES = (
+    "r_shoulder_1", "r_shoulder_2", "r_upper_arm", "r_elbow_1", "r_forearm", "r_wrist_1", "r_hand",
+)
+# Link radii (m) of the capsules that stand in for the arm's covers; iCub's upper arm is ~6 cm thick.
+ARM_LINK_RADII = (0.035, 0.03, 0.03, 0.028, 0.025, 0.02, 0.0)
+ARM_LINK_MASSES = (0.2, 0.2, 0.9, 0.2, 0.6, 0.05, 0.2)  # kg, of the order of iCub's
+_ARM_CONSTANTS = tuple(link.constant() for link in ARM_LINKS)
+ARM_LIMITS = np.array([[link.low, link.high] for link in ARM_LINKS])
+ARM_LOWER = ARM_LIMITS[:, 0]
+ARM_UPPER = ARM_LIMITS[:, 1]
+
+
+def _matrix(rows: list[list[float]], position: tuple[float, float, float]) -> np.ndarray:
+    matrix = np.eye(4)
+    matrix[:3, :3] = np.array(rows)
+    matrix[:3, 3] = position
+    # iKin's finger H0 rotations are measured, so re-orthonormalise them (SVD) to keep URDF exact.
+    u, _, vt = np.linalg.svd(matrix[:3, :3])
+    matrix[:3, :3] = u @ vt
+    return matrix
+
+
+@dataclass(frozen=True)
+class FingerChain:
+    """One finger of the right hand: its base in the palm frame and its DH links (iKin iCubFinger)."""
+
+    name: str
+    base: np.ndarray  # 4x4, in the palm frame
+    links: tuple[DHLink, ...]
+    joint_names: tuple[str, ...]
+    fixed: dict[int, float] = field(default_factory=dict)  # link index -> fixed angle (no joint)
+
+
+FINGERS: tuple[FingerChain, ...] = (
+    FingerChain(
+        "index",
+        _matrix([[0.898138, 0.439714, 0.0], [-0.43804, 0.89472, 0.087156], [0.038324, -0.078278, 0.996195]],
+                (0.00245549, -0.025320433, -0.010973325)),
+        (DHLink(0.0148, 0.0, math.pi / 2, 0.0, 0.0, 20 * DEG),
+         DHLink(0.0259, 0.0, 0.0, 0.0, 0.0, 90 * DEG),
+         DHLink(0.0220, 0.0, 0.0, 0.0, 0.0, 90 * DEG),
+         DHLink(0.0168, 0.0, -math.pi / 2, 0.0, 0.0, 90 * DEG)),
+        ("r_index_proximal", "r_index_middle", "r_index_distal"),
+        {0: 0.0},
+    ),
+    FingerChain(
+        "middle",
+        _matrix([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]], (0.0178, -0.00830233, -0.0118)),
+        (DHLink(0.0285, 0.0, 0.0, 0.0, 0.0, 90 * DEG),
+         DHLink(0.0240, 0.0, 0.0, 0.0, 0.0, 90 * DEG),
+         DHLink(0.0168, 0.0, -math.pi / 2, 0.0, 0.0, 90 * DEG)),
+        ("r_middle_proximal", "r_middle_middle", "r_middle_distal"),
+    ),
+    FingerChain(
+        "ring",
+        _matrix([[0.9998, 0.0192, 0.0], [0.0191, -0.9960, 0.0872], [0.0017, -0.0871, -0.9962]],
+                (0.001569230, 0.007158757, -0.011458935)),
+        (DHLink(0.0148, 0.0, -math.pi / 2, -20 * DEG, 0.0, 20 * DEG),
+         DHLink(0.0259, 0.0, 0.0, 0.0, 0.0, 90 * DEG),
+         DHLink(0.0220, 0.0, 0.0, 0.0, 0.0, 90 * DEG),
+         DHLink(0.0168, 0.0, -math.pi / 2, 0.0, 0.0, 90 * DEG)),
+        ("r_ring_proximal", "r_ring_middle", "r_ring_distal"),
+        {0: 0.0},
+    ),
+    FingerChain(
+        "little",
+        _matrix([[0.9998, 0.0192, 0.0], [0.0191, -0.9960, 0.0872], [0.0017, -0.0871, -0.9962]],
+                (-0.00042147, 0.0232755, -0.00956329)),
+        (DHLink(0.0148, 0.0, -math.pi / 2, -20 * DEG, 0.0, 20 * DEG),
+         DHLink(0.0219, 0.0, 0.0, 0.0, 0.0, 90 * DEG),
+         DHLink(0.0190, 0.0, 0.0, 0.0, 0.0, 90 * DEG),
+         DHLink(0.0168, 0.0, -math.pi / 2, 0.0, 0.0, 90 * DEG)),
+        ("r_little_proximal", "r_little_middle", "r_little_distal"),
+        {0: 0.0},
+    ),
+    FingerChain(
+        "thumb",
+        _matrix([[0.478469, 0.063689, -0.875792], [-0.878095, 0.039246, -0.476873], [0.004, 0.997198, 0.074703]],
+                (-0.024029759, -0.01193433, -0.00168926)),
+        (DHLink(0.0, 0.0, -math.pi / 2, 0.0, 10 * DEG, 90 * DEG),
+         DHLink(0.0210, 0.0056, 0.0, 0.0, 0.0, 0.0),
+         DHLink(0.0260, 0.0, 0.0, 0.0, 0.0, 90 * DEG),
+         DHLink(0.0220, 0.0, 0.0, 0.0, 0.0, 90 * DEG),
+         DHLink(0.0168, 0.0, -math.pi / 2, 0.0, 0.0, 90 * DEG)),
+        ("r_thumb_oppose", "r_thumb_proximal", "r_thumb_middle", "r_thumb_distal"),
+        {1: 0.0},
+    ),
+)
+FINGER_NAMES = tuple(finger.name for finger in FINGERS)
+HAND_JOINT_NAMES: tuple[str, ...] = tuple(name for finger in FINGERS for name in finger.joint_names)
+FINGER_RADIUS = 0.0065  # m; iCub's fingers are ~13 mm wide
+# The palm as a box in the palm frame (m): wrist end to knuckles along x, across the hand along y, and
+# from the back of the hand to the palm surface along z (the palm surface sits just below z = 0).
+PALM_BOX_MIN = np.array([-0.050, -0.030, -0.027])
+PALM_BOX_MAX = np.array([0.022, 0.030, -0.003])
+
+
+@dataclass(frozen=True)
+class TorsoPosture:
+    """The fixed torso angles (rad, chain order pitch, roll, yaw)."""
+
+    pitch: float = 0.0
+    roll: float = 0.0
+    yaw: float = 0.0
+
+
+class ArmKinematics:
+    """Forward kinematics, Jacobian and damped-least-squares IK of the 7-DoF right arm to the palm.
+
+    ``joint_offsets`` are added to every joint angle before the DH chain is evaluated: the simulated body
+    uses the true offsets of the day; the controller's model uses zeros (it does not know them).
+    """
+
+    def __init__(self, torso: TorsoPosture | None = None, joint_offsets: np.ndarray | None = None) -> None:
+        torso = torso or TorsoPosture()
+        base = ARM_H0.copy()
+        for link, angle in zip(TORSO_LINKS, (torso.pitch, torso.roll, torso.yaw), strict=True):
+            base = base @ link.transform(angle)
+        self.base = base
+        self.offsets = np.zeros(7) if joint_offsets is None else np.asarray(joint_offsets, dtype=float)
+
+    def frames(self, q: np.ndarray) -> list[np.ndarray]:
+        """The frame before each joint (7 of them) and the palm frame last (8 matrices)."""
+        frames = [self.base]
+        current = self.base
+        for constant, angle in zip(_ARM_CONSTANTS, np.asarray(q) + self.offsets, strict=True):
+            # current @ Rz(angle) @ constant, with Rz applied to the columns by hand (this is the hot loop
+            # of the IK, and a 4x4 product in numpy costs more than the arithmetic)
+            c, s = math.cos(angle), math.sin(angle)
+            rotated = current.copy()
+            rotated[:, 0] = c * current[:, 0] + s * current[:, 1]
+            rotated[:, 1] = c * current[:, 1] - s * current[:, 0]
+            current = rotated @ constant
+            frames.append(current)
+        return frames
+
+    def palm(self, q: np.ndarray) -> np.ndarray:
+        """The 4x4 palm pose in the robot frame."""
+        return self.frames(q)[-1]
+
+    def jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The 6x7 geometric Jacobian (linear over angular) and the palm pose."""
+        frames = np.array(self.frames(q))
+        end = frames[-1, :3, 3]
+        axes = frames[:7, :3, 2]
+        arms = end - frames[:7, :3, 3]
+        jac = np.empty((6, 7))
+        # cross(axis, arm) by hand: np.cross costs ~30 us a call, far more than this
+        jac[0] = axes[:, 1] * arms[:, 2] - axes[:, 2] * arms[:, 1]
+        jac[1] = axes[:, 2] * arms[:, 0] - axes[:, 0] * arms[:, 2]
+        jac[2] = axes[:, 0] * arms[:, 1] - axes[:, 1] * arms[:, 0]
+        jac[3:] = axes.T
+        return jac, frames[-1]
+
+    def solve(
+        self,
+        position: np.ndarray,
+        rotation: np.ndarray | None,
+        seed: np.ndarray,
+        *,
+        iterations: int = 200,
+        damping: float = 0.02,
+        orientation_weight: float = 0.3,
+        tolerance: float = 1e-4,
+    ) -> tuple[np.ndarray, float, float]:
+        """Damped least squares IK from ``seed``, clamped to the joint limits.
+
+        Returns (joint angles, position error m, orientation error rad). ``orientation_weight`` (m/rad)
+        trades orientation against position; iCub's own Cartesian solver also favours position.
+        """
+        q = np.clip(np.asarray(seed, dtype=float).copy(), ARM_LOWER, ARM_UPPER)
+        weights = np.array([1, 1, 1, orientation_weight, orientation_weight, orientation_weight])
+        position_error = orientation_error = math.inf
+        for _ in range(iterations):
+            jac, pose = self.jacobian(q)
+            error = np.zeros(6)
+            error[:3] = position - pose[:3, 3]
+            if rotation is not None:
+                error[3:] = rotation_error(pose[:3, :3], rotation)
+            position_error = float(np.linalg.norm(error[:3]))
+            orientation_error = float(np.linalg.norm(error[3:]))
+            if position_error < tolerance and orientation_error < 10 * tolerance:
+                break
+            weighted_error = weights * error
+            weighted_jac = weights[:, None] * jac
+            if rotation is None:
+                weighted_jac = weighted_jac[:3]
+                weighted_error = weighted_error[:3]
+            jjt = weighted_jac @ weighted_jac.T
+            step = weighted_jac.T @ np.linalg.solve(jjt + damping**2 * np.eye(len(jjt)), weighted_error)
+            q = np.clip(q + step, ARM_LOWER, ARM_UPPER)
+        pose = self.palm(q)
+        position_error = float(np.linalg.norm(position - pose[:3, 3]))
+        orientation_error = (
+            float(np.linalg.norm(rotation_error(pose[:3, :3], rotation))) if rotation is not None else 0.0
+        )
+        return q, position_error, orientation_error
+
+
+def rotation_error(current: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """The rotation vector (axis * angle, robot frame) that turns ``current`` into ``target``."""
+    relative = target @ current.T
+    cos_angle = max(-1.0, min(1.0, (np.trace(relative) - 1.0) / 2.0))
+    angle = math.acos(cos_angle)
+    axis = np.array([relative[2, 1] - relative[1, 2], relative[0, 2] - relative[2, 0],
+                     relative[1, 0] - relative[0, 1]])
+    norm = np.linalg.norm(axis)
+    if norm < 1e-9:
+        if angle < 1e-6:
+            return np.zeros(3)
+        # 180 degrees: take the axis from the symmetric part
+        values, vectors = np.linalg.eigh((relative + np.eye(3)) / 2.0)
+        return vectors[:, int(np.argmax(values))] * angle
+    return axis / norm * angle
+
+
+def quaternion_from_matrix(rotation: np.ndarray) -> np.ndarray:
+    """Unit quaternion (x, y, z, w) of a 3x3 rotation matrix."""
+    m = rotation
+    trace = m[0, 0] + m[1, 1] + m[2, 2]
+    if trace > 0:
+        s = 2.0 * math.sqrt(trace + 1.0)
+        q = [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, 0.25 * s]
+    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
+        q = [0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s]
+    elif m[1, 1] > m[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
+        q = [(m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s, (m[0, 2] - m[2, 0]) / s]
+    else:
+        s = 2.0 * math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
+        q = [(m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s, (m[1, 0] - m[0, 1]) / s]
+    quaternion = np.array(q)
+    return quaternion / np.linalg.norm(quaternion)
+
+
+def matrix_from_quaternion(quaternion: np.ndarray) -> np.ndarray:
+    """3x3 rotation matrix of a unit quaternion (x, y, z, w)."""
+    x, y, z, w = quaternion
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+# ------------------------------------------------------------------------------------- the body (URDF)
+
+
+@dataclass(frozen=True)
+class ShapeSpec:
+    """A primitive collision and visual shape in its link's frame.
+
+    ``size``: box extents; capsule/cylinder (diameter, diameter, length along the local z axis);
+    sphere (diameter x3), the convention of ``world/geometry``.
+    """
+
+    kind: str
+    size: tuple[float, float, float]
+    local: np.ndarray  # 4x4 in the link frame
+
+
+@dataclass(frozen=True)
+class LinkSpec:
+    """One link of the generated robot: its parent joint and shapes."""
+
+    name: str
+    parent: str | None
+    joint: str | None  # None: the root link; "" with parent: a fixed joint
+    origin: np.ndarray  # 4x4, the joint frame in the parent link frame
+    low: float = 0.0
+    high: float = 0.0
+    mass: float = 0.01
+    shapes: tuple[ShapeSpec, ...] = ()
+    effort: float = 10.0  # N m, the joint motor's torque limit
+    velocity: float = 3.0  # rad/s
+
+
+def _segment_capsule(end: np.ndarray, radius: float) -> ShapeSpec | None:
+    """A capsule along the segment from the link origin to ``end`` (link frame), or None if too short."""
+    length = float(np.linalg.norm(end))
+    if length < 1e-3:
+        return None
+    direction = end / length
+    z_axis = np.array([0.0, 0.0, 1.0])
+    local = np.eye(4)
+    local[:3, :3] = _rotation_between(z_axis, direction)
+    local[:3, 3] = end / 2.0
+    return ShapeSpec("capsule", (2 * radius, 2 * radius, length), local)
+
+
+def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotation that turns unit vector ``a`` into unit vector ``b``."""
+    v = np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+    c = float(np.dot(a, b))
+    if c < -0.999999:
+        axis = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+        axis = axis - a * np.dot(axis, a)
+        axis /= np.linalg.norm(axis)
+        return 2 * np.outer(axis, axis) - np.eye(3)
+    vx = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+    return np.eye(3) + vx + vx @ vx / (1.0 + c)
+
+
+# The torso and hips as boxes in the robot root frame (x backward, y right, z up, origin at the waist):
+# centre (m), extents (m). Fixed, so they are shapes of the root link.
+HIP_BOX = ((0.0, 0.0, -0.06), (0.10, 0.18, 0.10))
+CHEST_EXTENTS = (0.10, 0.16, 0.17)  # along the tilted torso's x, y, z
+
+
+def robot_links(torso: TorsoPosture) -> tuple[LinkSpec, ...]:
+    """Every link of the generated robot: the fixed torso, the 7-joint right arm and the 5-finger hand."""
+    kin = ArmKinematics(torso)
+    # the chest leans with the torso pitch about the waist (the pitch axis is the robot's -y)
+    lean = rot_y(-torso.pitch)
+    chest = lean @ trans(0.0, 0.0, 0.10)
+    root_shapes = (
+        ShapeSpec("box", HIP_BOX[1], trans(*HIP_BOX[0])),
+        ShapeSpec("box", CHEST_EXTENTS, chest),
+    )
+    links: list[LinkSpec] = [LinkSpec("root", None, None, np.eye(4), mass=0.0, shapes=root_shapes)]
+    parent = "root"
+    origin = kin.base
+    efforts = (40.0, 40.0, 30.0, 30.0, 10.0, 10.0, 10.0)  # N m, generous: iCub's arm holds its poses stiffly
+    for index, (link, name, joint) in enumerate(zip(ARM_LINKS, ARM_LINK_NAMES, ARM_JOINT_NAMES, strict=True)):
+        constant = link.constant()
+        shapes: list[ShapeSpec] = []
+        if index < 6:
+            capsule = _segment_capsule(constant[:3, 3], ARM_LINK_RADII[index])
+            if capsule is not None:
+                shapes.append(capsule)
+        else:
+            palm_centre = (PALM_BOX_MIN + PALM_BOX_MAX) / 2.0
+            shapes.append(ShapeSpec("box", tuple(PALM_BOX_MAX - PALM_BOX_MIN), constant @ trans(*palm_centre)))
+        links.append(LinkSpec(name, parent, joint, origin, link.low, link.high, ARM_LINK_MASSES[index],
+                              tuple(shapes), effort=efforts[index], velocity=2.0))
+        parent = name
+        origin = constant
+    palm_in_hand = ARM_LINKS[-1].constant()  # the palm frame in the r_hand link frame
+    for finger in FINGERS:
+        links.extend(_finger_links(finger, palm_in_hand))
+    return tuple(links)
+
+
+def _finger_links(finger: FingerChain, palm_in_hand: np.ndarray) -> list[LinkSpec]:
+    links: list[LinkSpec] = []
+    pending = palm_in_hand @ finger.base  # transform from the last moving link to the next joint
+    parent = "r_hand"
+    names = iter(finger.joint_names)
+    moving = [i for i in range(len(finger.links)) if i not in finger.fixed]
+    for position, index in enumerate(moving):
+        link = finger.links[index]
+        # fold the fixed links that precede this joint into its origin
+        origin = pending
+        # the segment this link carries reaches to the next moving joint (through fixed links)
+        reach = link.constant()
+        following = moving[position + 1] if position + 1 < len(moving) else len(finger.links)
+        for fixed_index in range(index + 1, following):
+            reach = reach @ finger.links[fixed_index].transform(finger.fixed[fixed_index])
+        joint = next(names)
+        link_name = joint.replace("r_", "r_link_", 1)
+        is_tip = position == len(moving) - 1
+        shapes: list[ShapeSpec] = []
+        capsule = _segment_capsule(reach[:3, 3], FINGER_RADIUS)
+        if capsule is not None:
+            shapes.append(capsule)
+        if finger.name == "thumb" and index == 0:
+            mass = 0.02
+        else:
+            mass = 0.008 if not is_tip else 0.006
+        links.append(LinkSpec(link_name, parent, joint, origin, link.low, link.high, mass, tuple(shapes),
+                              effort=1.0, velocity=3.0))
+        parent = link_name
+        pending = reach
+    return links
+
+
+def fingertip_links() -> dict[str, str]:
+    """Finger name -> the name of its distal link (the one that carries the fingertip skin)."""
+    return {finger.name: finger.joint_names[-1].replace("r_", "r_link_", 1) for finger in FINGERS}
+
+
+def fingertip_segment(finger: str) -> tuple[np.ndarray, np.ndarray]:
+    """The distal phalanx's axis in its link frame: (tip end point, pad normal).
+
+    The pad faces the direction the finger flexes toward (the link's +y in iKin's convention), which is
+    where iCub's fingertip taxels sit.
+    """
+    chain = next(c for c in FINGERS if c.name == finger)
+    distal = chain.links[-1]
+    end = distal.constant()[:3, 3]
+    return end, np.array([0.0, 1.0, 0.0])
+
+
+def matrix_to_rpy(rotation: np.ndarray) -> tuple[float, float, float]:
+    """URDF roll, pitch, yaw (fixed-axis X, Y, Z) of a rotation matrix."""
+    sy = math.hypot(rotation[0, 0], rotation[1, 0])
+    if sy > 1e-9:
+        roll = math.atan2(rotation[2, 1], rotation[2, 2])
+        pitch = math.atan2(-rotation[2, 0], sy)
+        yaw = math.atan2(rotation[1, 0], rotation[0, 0])
+    else:
+        roll = math.atan2(-rotation[1, 2], rotation[1, 1])
+        pitch = math.atan2(-rotation[2, 0], sy)
+        yaw = 0.0
+    return roll, pitch, yaw
+
+
+def _origin_xml(matrix: np.ndarray) -> str:
+    x, y, z = matrix[:3, 3]
+    roll, pitch, yaw = matrix_to_rpy(matrix[:3, :3])
+    return f'<origin xyz="{x:.9g} {y:.9g} {z:.9g}" rpy="{roll:.9g} {pitch:.9g} {yaw:.9g}"/>'
+
+
+def _geometry_xml(shape: ShapeSpec) -> str:
+    if shape.kind == "box":
+        return f'<box size="{shape.size[0]:.6g} {shape.size[1]:.6g} {shape.size[2]:.6g}"/>'
+    if shape.kind == "capsule":
+        return f'<capsule radius="{shape.size[0] / 2:.6g}" length="{shape.size[2]:.6g}"/>'
+    if shape.kind == "cylinder":
+        return f'<cylinder radius="{shape.size[0] / 2:.6g}" length="{shape.size[2]:.6g}"/>'
+    if shape.kind == "sphere":
+        return f'<sphere radius="{shape.size[0] / 2:.6g}"/>'
+    raise ValueError(f"no URDF geometry for {shape.kind}")
+
+
+def _inertia_xml(link: LinkSpec) -> str:
+    if link.mass <= 0.0:
+        return ""
+    if link.shapes:
+        centre = np.mean([s.local[:3, 3] for s in link.shapes], axis=0)
+        extent = max(max(s.size) for s in link.shapes)
+    else:
+        centre, extent = np.zeros(3), 0.02
+    # a solid sphere of the link's largest extent, floored: tiny inertias make a stiff hand jitter
+    inertia = max(0.1 * link.mass * extent**2, 2e-6)
+    x, y, z = centre
+    return (f'<inertial><origin xyz="{x:.6g} {y:.6g} {z:.6g}"/><mass value="{link.mass:.6g}"/>'
+            f'<inertia ixx="{inertia:.6g}" iyy="{inertia:.6g}" izz="{inertia:.6g}" ixy="0" ixz="0" iyz="0"/>'
+            "</inertial>")
+
+
+def urdf(links: tuple[LinkSpec, ...], name: str = "icub_right_arm") -> str:
+    """The URDF text of the generated robot (primitive shapes, no meshes)."""
+    parts = [f'<?xml version="1.0"?>\n<robot name="{name}">']
+    for link in links:
+        body = [_inertia_xml(link)]
+        for shape in link.shapes:
+            origin = _origin_xml(shape.local)
+            geometry = _geometry_xml(shape)
+            body.append(f"<visual>{origin}<geometry>{geometry}</geometry></visual>")
+            body.append(f"<collision>{origin}<geometry>{geometry}</geometry></collision>")
+        parts.append(f'<link name="{link.name}">{"".join(body)}</link>')
+        if link.parent is None:
+            continue
+        if link.joint:
+            parts.append(
+                f'<joint name="{link.joint}" type="revolute"><parent link="{link.parent}"/>'
+                f'<child link="{link.name}"/>{_origin_xml(link.origin)}<axis xyz="0 0 1"/>'
+                f'<limit lower="{link.low:.9g}" upper="{link.high:.9g}" effort="{link.effort:.6g}" '
+                f'velocity="{link.velocity:.6g}"/><dynamics damping="0.0" friction="0.0"/></joint>'
+            )
+        else:
+            parts.append(
+                f'<joint name="{link.name}_fixed" type="fixed"><parent link="{link.parent}"/>'
+                f'<child link="{link.name}"/>{_origin_xml(link.origin)}</joint>'
+            )
+    parts.append("</robot>\n")
+    return "\n".join(parts)
