@@ -1,0 +1,68 @@
+"""The newest frame, and waiting for one that shows a given scene (``kinect/snapshot``)."""
+
+from __future__ import annotations
+
+import math
+import threading
+from typing import Generic, Protocol, TypeVar
+
+MAX_SNAPSHOT_WAIT_S = 60.0  # s; a longer wait is a mistake in the request, not patience
+
+
+class HasSceneSeq(Protocol):
+    @property
+    def scene_seq(self) -> int: ...
+
+
+F = TypeVar("F", bound=HasSceneSeq)
+
+
+class StoreClosed(RuntimeError):
+    """The store was closed (the service is stopping) while a caller waited."""
+
+
+class FrameStore(Generic[F]):
+    """Holds the newest frame; lets callers wait, with a timeout, for one showing scene N or later."""
+
+    def __init__(self) -> None:
+        self._condition = threading.Condition()
+        self._newest: F | None = None
+        self._closed = False
+
+    def put(self, frame: F) -> None:
+        """Replace the newest frame and wake everyone waiting."""
+        with self._condition:
+            self._newest = frame
+            self._condition.notify_all()
+
+    def newest(self) -> F | None:
+        """The newest frame, or None before the first."""
+        with self._condition:
+            return self._newest
+
+    def wait_for(self, min_scene_seq: int, timeout_s: float) -> F | None:
+        """The newest frame with ``scene_seq >= min_scene_seq``, waiting up to ``timeout_s`` for one;
+        None on timeout. Raises :class:`StoreClosed` if the store closes meanwhile."""
+        with self._condition:
+            satisfied = self._condition.wait_for(
+                lambda: self._closed or (self._newest is not None
+                                         and self._newest.scene_seq >= min_scene_seq),
+                timeout=max(timeout_s, 0.0))
+            if self._closed:
+                raise StoreClosed("the camera is stopping")
+            return self._newest if satisfied else None
+
+    def close(self) -> None:
+        """Wake every waiter with :class:`StoreClosed`; later waits fail at once."""
+        with self._condition:
+            self._closed = True
+            self._condition.notify_all()
+
+
+def snapshot_request_problem(min_scene_seq: int, timeout_s: float) -> tuple[str, str] | None:
+    """Why a snapshot request makes no sense, as (message, field), or None when it is fine."""
+    if min_scene_seq < 0:
+        return f"min_scene_seq must be >= 0, got {min_scene_seq}", "min_scene_seq"
+    if not math.isfinite(timeout_s) or not 0.0 <= timeout_s <= MAX_SNAPSHOT_WAIT_S:
+        return f"timeout_s must lie in [0, {MAX_SNAPSHOT_WAIT_S:g}] s, got {timeout_s}", "timeout_s"
+    return None

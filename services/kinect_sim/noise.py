@@ -1,0 +1,223 @@
+"""The Kinect v1 depth error model, applied to a clean (exact) depth image.
+
+What a Kinect v1 does to depth, and how each effect is modelled (defaults in :class:`NoiseConfig`):
+
+* Axial noise grows with the square of depth, because depth comes from triangulated disparity:
+  ``sigma_z = axial_sigma_at_1m * z**2`` (Khoshelham & Elberink 2012 fit 1.425 mm at 1 m), plus a term
+  that grows at grazing incidence (Nguyen, Izadi & Lovell 2012: ``0.1 mm / sqrt(z) * theta**2 /
+  (pi/2 - theta)**2``). Drawn afresh every frame, as a sensor's noise is.
+* Quantisation: the sensor measures disparity in 1/8 pixel steps, so depth comes in steps of
+  ``z**2 / (8 fx b)`` (about 2.5 mm at 0.9 m, 7 cm at 5 m), then in whole millimetres (uint16).
+* Missing returns: outside the working range; in the projector's shadow (the IR projector sits
+  ``baseline`` to the camera's right, so a near object hides a band on its left from the pattern — found
+  exactly along each image row, which is an epipolar line); on surfaces seen at grazing incidence
+  (probability rising from ``grazing_start_deg`` to certain loss at ``grazing_max_deg``); on depth
+  edges, where the correlation window straddles two surfaces; and a few random speckles.
+
+The per-pixel work runs in two numba kernels (a 640x480 frame is ~20 full-image numpy passes, ~20 ms on
+one core here; the kernels do it in one pass each, a few ms). :meth:`KinectNoise.prepare` does what
+depends only on the clean image (once per render); :meth:`KinectNoise.apply` draws one frame's noise.
+Random numbers come from the caller's numpy ``Generator`` as raw 64-bit words: the high 32 bits give a
+normal deviate through a tabulated inverse normal CDF (exact to 1e-4 sigma, tails cut at 4.2 sigma),
+the low 32 bits the uniform that decides a dropout.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+from scipy.special import ndtri
+
+_TABLE_BITS = 16
+# Inverse normal CDF at (k + 0.5) / (2**16 + 1), k = 0 .. 2**16: interpolated linearly between entries.
+_INVERSE_NORMAL = ndtri((np.arange(2**_TABLE_BITS + 1) + 0.5) / (2**_TABLE_BITS + 1)).astype(np.float32)
+
+
+@dataclass(frozen=True)
+class NoiseConfig:
+    """The error model's parameters. ``NoiseConfig.exact()`` turns every effect off."""
+
+    axial_sigma_at_1m: float = 1.425e-3  # m, axial std at 1 m; grows with depth squared
+    grazing_sigma: float = 1.0e-4  # m, scale of the extra axial noise at grazing incidence
+    baseline: float = 0.075  # m, IR projector to IR camera, along the camera's +x
+    disparity_subpixel: int = 8  # disparity steps per pixel; 0 = no disparity quantisation
+    quantise_mm: bool = True  # depth leaves the sensor in whole millimetres
+    min_range: float = 0.5  # m, nearer surfaces give no return
+    max_range: float = 4.0  # m, farther ones neither
+    projector_shadow: bool = True  # no return where the projector's pattern cannot reach
+    grazing_start_deg: float = 65.0  # deg of incidence where returns start to go missing
+    grazing_max_deg: float = 80.0  # deg of incidence beyond which no return comes back
+    edge_jump_px: float = 1.0  # px of disparity between neighbours that make a depth edge
+    edge_dropout: float = 0.5  # probability that a pixel on a depth edge has no return
+    speckle_dropout: float = 0.001  # probability that any pixel has no return
+
+    @classmethod
+    def exact(cls) -> NoiseConfig:
+        """No noise, no quantisation, no missing returns: the clean depth of every surface hit."""
+        return cls(axial_sigma_at_1m=0.0, grazing_sigma=0.0, disparity_subpixel=0, quantise_mm=False,
+                   min_range=0.0, max_range=1e6, projector_shadow=False, grazing_start_deg=90.0,
+                   grazing_max_deg=90.0, edge_dropout=0.0, speckle_dropout=0.0)
+
+    def check(self) -> None:
+        """Raise ValueError naming the first parameter out of its sensible range."""
+        if not 0.0 <= self.axial_sigma_at_1m < 0.1:
+            raise ValueError("axial_sigma_at_1m must lie in [0, 0.1) m")
+        if not 0.0 <= self.grazing_sigma < 0.1:
+            raise ValueError("grazing_sigma must lie in [0, 0.1) m")
+        if not 0.0 < self.baseline < 1.0:
+            raise ValueError("baseline must lie in (0, 1) m")
+        if not 0 <= self.disparity_subpixel <= 1024:
+            raise ValueError("disparity_subpixel must lie in 0 .. 1024")
+        if not 0.0 <= self.min_range < self.max_range:
+            raise ValueError("need 0 <= min_range < max_range")
+        if not 0.0 <= self.grazing_start_deg <= self.grazing_max_deg <= 90.0:
+            raise ValueError("need 0 <= grazing_start_deg <= grazing_max_deg <= 90")
+        if not self.edge_jump_px > 0.0:
+            raise ValueError("edge_jump_px must be positive")
+        for name in ("edge_dropout", "speckle_dropout"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"{name} must be a probability")
+
+
+@dataclass(frozen=True)
+class PreparedDepth:
+    """The frame-independent part of the model for one clean image."""
+
+    depth: np.ndarray  # (H, W) float32 m, NaN where no return is possible
+    loss: np.ndarray  # (H, W) float32 probability of a missing return, drawn each frame
+    sigma: np.ndarray  # (H, W) float32 m, axial standard deviation
+
+
+class KinectNoise:
+    """Turns clean depth into Kinect-like depth, frame after frame."""
+
+    def __init__(self, config: NoiseConfig, fx: float) -> None:
+        config.check()
+        self.config = config
+        self._focal_baseline = fx * config.baseline  # px m: disparity (px) = focal_baseline / z
+
+    def prepare(self, depth: np.ndarray, cosine: np.ndarray) -> PreparedDepth:
+        """``depth``: (H, W) float32 z in m, inf where nothing was hit; ``cosine``: |cos| of the angle
+        of incidence per pixel."""
+        c = self.config
+        shape = depth.shape
+        usable, loss, sigma = (np.empty(shape, np.float32) for _ in range(3))
+        disparity = np.empty(shape, np.float32)
+        _prepare_kernel(np.ascontiguousarray(depth, np.float32), np.ascontiguousarray(cosine, np.float32),
+                        self._focal_baseline, c.min_range, c.max_range, c.projector_shadow,
+                        math.radians(c.grazing_start_deg), math.radians(c.grazing_max_deg),
+                        c.edge_jump_px, c.edge_dropout, c.speckle_dropout, c.axial_sigma_at_1m,
+                        c.grazing_sigma, disparity, usable, loss, sigma)
+        return PreparedDepth(usable, loss, sigma)
+
+    def apply(self, prepared: PreparedDepth, rng: np.random.Generator,
+              ray_x: np.ndarray, ray_y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One noisy frame: (depth (H, W) float32 m with NaN = no return, the organized cloud
+        (H, W, 3) float32 back-projected from it through the normalised ray grid ``ray_x`` (W,) and
+        ``ray_y`` (H,), and the uint16 millimetre image with 0 = no return)."""
+        c = self.config
+        shape = prepared.depth.shape
+        random_words = rng.bit_generator.random_raw(shape[0] * shape[1]).reshape(shape)
+        depth = np.empty(shape, np.float32)
+        points = np.empty(shape + (3,), np.float32)
+        depth_mm = np.empty(shape, np.uint16)
+        _apply_kernel(prepared.depth, prepared.loss, prepared.sigma, random_words, _INVERSE_NORMAL,
+                      self._focal_baseline * c.disparity_subpixel, c.quantise_mm, c.min_range,
+                      c.max_range, ray_x, ray_y, depth, points, depth_mm)
+        return depth, points, depth_mm
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _fast_acos(x: float) -> float:  # pragma: no cover
+    """acos on [0, 1] to within 7e-5 rad (Abramowitz & Stegun 4.4.45), a third the cost of libm's."""
+    return math.sqrt(1.0 - x) * (1.5707288 + x * (-0.2121144 + x * (0.0742610 - 0.0187293 * x)))
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _prepare_kernel(depth, cosine, focal_baseline, min_range, max_range, projector_shadow,
+                    grazing_start, grazing_max, edge_jump_px, edge_dropout, speckle_dropout,
+                    axial_sigma_at_1m, grazing_sigma, disparity, usable, loss, sigma):  # pragma: no cover
+    height, width = depth.shape
+    for v in range(height):
+        for u in range(width):
+            z = depth[v, u]
+            disparity[v, u] = focal_baseline / z if np.isfinite(z) and z > 0.0 else 0.0
+    for v in range(height):
+        # A point at column u, disparity d, lies on projector column u - d. What hides it from the
+        # projector is on the same projector column but nearer, hence at a larger camera column: the
+        # pixel is in shadow when some pixel to its right has a smaller projector column.
+        nearest_right = np.inf
+        for u in range(width - 1, -1, -1):
+            projector_column = u - disparity[v, u]
+            z = depth[v, u]
+            returns = np.isfinite(z) and min_range <= z <= max_range
+            if projector_shadow and nearest_right < projector_column - 0.25:
+                returns = False
+            nearest_right = min(nearest_right, projector_column)
+            angle = _fast_acos(min(max(cosine[v, u], 0.0), 1.0))
+            if grazing_max < math.pi / 2 and angle >= grazing_max:
+                returns = False
+            if not returns:
+                usable[v, u], loss[v, u], sigma[v, u] = np.nan, 0.0, 0.0
+                continue
+            keep = 1.0
+            if angle > grazing_start:
+                keep = 1.0 - min((angle - grazing_start) / max(grazing_max - grazing_start, 1e-9), 1.0)
+            if edge_dropout > 0.0:
+                d = disparity[v, u]
+                edge = False
+                for dv, du in ((0, -1), (0, 1), (-1, 0), (1, 0)):
+                    vv, uu = v + dv, u + du
+                    if 0 <= vv < height and 0 <= uu < width:
+                        other = disparity[vv, uu]
+                        if other == 0.0 or abs(other - d) > edge_jump_px:
+                            edge = True
+                if edge:
+                    keep *= 1.0 - edge_dropout
+            keep *= 1.0 - speckle_dropout
+            theta = min(angle, math.radians(89.0))
+            usable[v, u] = z
+            loss[v, u] = 1.0 - keep
+            sigma[v, u] = (axial_sigma_at_1m * z * z
+                           + grazing_sigma / math.sqrt(z) * theta * theta / (math.pi / 2 - theta) ** 2)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _apply_kernel(usable, loss, sigma, random_words, inverse_normal, disparity_step, quantise_mm,
+                  min_range, max_range, ray_x, ray_y, depth, points, depth_mm):  # pragma: no cover
+    height, width = usable.shape
+    table_shift = np.uint64(32 + 16)  # the top 16 bits index the table ...
+    fraction_mask = np.uint64(0xFFFF)  # ... the next 16 interpolate
+    low_mask = np.uint64(0xFFFFFFFF)
+    for v in range(height):
+        for u in range(width):
+            z = usable[v, u]
+            word = random_words[v, u]
+            if np.isfinite(z) and (word & low_mask) * (1.0 / 4294967296.0) >= loss[v, u]:
+                index = int(word >> table_shift)
+                fraction = float((word >> np.uint64(32)) & fraction_mask) * (1.0 / 65536.0)
+                low, high = inverse_normal[index], inverse_normal[index + 1]
+                normal = low + fraction * (high - low)
+                z = z + sigma[v, u] * normal
+                if disparity_step > 0.0 and z > 0.0:
+                    z = disparity_step / round(disparity_step / z)  # disparity in 1/subpixel px steps
+                if quantise_mm:
+                    z = round(z * 1000.0) * 0.001
+                if not min_range <= z <= max_range:
+                    z = np.nan
+            else:
+                z = np.nan
+            depth[v, u] = z
+            if np.isfinite(z):
+                points[v, u, 0] = ray_x[u] * z
+                points[v, u, 1] = ray_y[v] * z
+                points[v, u, 2] = z
+                depth_mm[v, u] = min(int(round(z * 1000.0)), 65535)
+            else:
+                points[v, u, 0] = np.nan
+                points[v, u, 1] = np.nan
+                points[v, u, 2] = np.nan
+                depth_mm[v, u] = 0

@@ -1,0 +1,204 @@
+"""kinect-sim's logic without the bus: world states and geometry in, Kinect frames out.
+
+:class:`KinectSim` keeps the newest ``world/state``, knows when the replica needs (new) geometry from
+``world/geometry``, re-renders only when the scene moved, and re-noises every frame, as a real sensor's
+noise changes from frame to frame. Every frame carries the ``scene_seq`` of the world state it shows. A
+frame never claims a scene whose bodies it cannot draw yet: while new geometry is on its way, frames keep
+showing the last scene that was drawn completely (and say so by its ``scene_seq``).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+from dataclasses import dataclass
+
+import numpy as np
+from graspling.services.kinect_sim.calibration import Calibration, CameraPlacement, calibrate
+from graspling.services.kinect_sim.camera import DepthCamera, Intrinsics
+from graspling.services.kinect_sim.frames import FrameStore
+from graspling.services.kinect_sim.geometry import ShapeError
+from graspling.services.kinect_sim.noise import NoiseConfig, PreparedDepth
+from graspling.services.kinect_sim.replica import ReplicaScene
+from graspling.shared import messages as m
+
+log = logging.getLogger(__name__)
+
+POSITION_TOLERANCE = 1e-5  # m; bodies that moved less than this since the last render are not re-drawn
+ORIENTATION_TOLERANCE = 1e-5  # quaternion component change below which a body counts as still
+WORKSPACE_LIMIT = 100.0  # m; a body farther from the robot than this is a broken message
+
+
+class BadWorldState(ValueError):
+    """A ``world/state`` sample that cannot be right (rows that disagree, zero quaternions, ...)."""
+
+
+def check_world_state(state: m.WorldState) -> None:
+    """Raise :class:`BadWorldState` unless the state's rows line up and hold plausible poses.
+
+    (The codec already refused NaN, wrong dtypes and wrong column counts.)
+    """
+    count = len(state.names)
+    if state.positions.shape[0] != count or state.orientations.shape[0] != count:
+        raise BadWorldState(f"{count} names but {state.positions.shape[0]} positions and "
+                            f"{state.orientations.shape[0]} orientations")
+    if len(set(state.names)) != count:
+        raise BadWorldState("body names repeat")
+    if count and np.abs(state.positions).max() > WORKSPACE_LIMIT:
+        raise BadWorldState(f"a body lies more than {WORKSPACE_LIMIT:g} m from the robot")
+    if count and not np.all(np.abs(np.linalg.norm(state.orientations, axis=1) - 1.0) < 0.1):
+        raise BadWorldState("orientations must be unit quaternions")
+    if state.scene_seq < 0:
+        raise BadWorldState("scene_seq must be >= 0")
+
+
+@dataclass
+class SensorStats:
+    """Counters for the logs and the tests."""
+
+    frames: int = 0  # frames produced
+    renders: int = 0  # clean renders (the rest were re-noised)
+    states: int = 0  # world states accepted
+    rejected_states: int = 0  # world states refused as malformed
+    geometries: int = 0  # geometries installed
+    rejected_geometries: int = 0  # geometries refused
+
+
+class KinectSim:
+    """The simulated Kinect: thread-safe intake of world states and geometry, one frame per call."""
+
+    def __init__(self, placement: CameraPlacement | None = None, intrinsics: Intrinsics | None = None,
+                 noise: NoiseConfig | None = None, rotation_error_deg: float = 1.5,
+                 translation_error_m: float = 0.01, seed: int = 0) -> None:
+        placement = placement or CameraPlacement()
+        self.calibration: Calibration = calibrate(placement.camera_to_robot(), rotation_error_deg,
+                                                  translation_error_m, seed)
+        self.camera = DepthCamera(self.calibration.true_camera_to_robot, intrinsics, noise,
+                                  seed=int(np.random.SeedSequence([seed, 0x4E01]).generate_state(1)[0]))
+        self.frames: FrameStore[m.PointCloudFrame] = FrameStore()
+        self.stats = SensorStats()
+        self._lock = threading.Lock()
+        self._state: m.WorldState | None = None
+        self._replica: ReplicaScene | None = None
+        self._asked: tuple[frozenset[str], int] | None = None  # names and scene of the last geometry ask
+        # The render that frames are being noised from, and the state it shows.
+        self._rendered_state: m.WorldState | None = None
+        self._rendered_replica: ReplicaScene | None = None
+        self._prepared: PreparedDepth | None = None
+        self._seq = 0
+
+    # -- intake (any thread) --------------------------------------------------------------------------
+    def on_world_state(self, state: m.WorldState) -> None:
+        """Take a ``world/state`` sample; raise :class:`BadWorldState` (and keep the old one) if broken."""
+        try:
+            check_world_state(state)
+        except BadWorldState:
+            with self._lock:
+                self.stats.rejected_states += 1
+            raise
+        with self._lock:
+            if self._state is not None and state.scene_seq < self._state.scene_seq:
+                return  # an older scene arriving late: the world never goes back
+            self._state = state
+            self.stats.states += 1
+
+    def geometry_wanted(self) -> bool:
+        """Whether ``world/geometry`` should be fetched now: no replica yet, or the newest state names
+        bodies the replica lacks and the world changed (other names, or a newer scene) since the last
+        ask. Returning True records this ask; :meth:`geometry_failed` forgets it so it is retried."""
+        with self._lock:
+            state = self._state
+            if state is None:
+                return False
+            ask = (frozenset(state.names), state.scene_seq)
+            if self._replica is not None:
+                if not self._replica.missing(state.names):
+                    return False
+                if self._asked is not None and ask[0] == self._asked[0] and ask[1] <= self._asked[1]:
+                    return False
+            elif self._asked is not None:
+                return False  # the first geometry is on its way
+            self._asked = ask
+            return True
+
+    def geometry_failed(self) -> None:
+        """The last geometry fetch failed: let :meth:`geometry_wanted` ask again."""
+        with self._lock:
+            self._asked = None
+
+    def on_geometry(self, geometry: m.SceneGeometry) -> None:
+        """Install a ``world/geometry`` reply as the replica; raise ShapeError if none of it is usable."""
+        try:
+            replica = ReplicaScene(geometry)
+        except ShapeError:
+            with self._lock:
+                self.stats.rejected_geometries += 1
+                self._asked = None
+            raise
+        with self._lock:
+            self._replica = replica
+            self.stats.geometries += 1
+            if self._asked is not None:  # the geometry answers for its own scene at least
+                self._asked = (self._asked[0], max(self._asked[1], geometry.scene_seq))
+
+    # -- output (the frame loop's thread) -----------------------------------------------------------
+    def next_frame(self, stamp: float) -> tuple[m.PointCloudFrame, m.DepthFrame] | None:
+        """The next frame (points and depth, same ``seq``), or None while there is nothing to show yet
+        (no world state, no geometry). Renders only if the scene moved since the last render."""
+        with self._lock:
+            state, replica = self._state, self._replica
+        if state is not None and replica is not None and self._needs_render(state, replica):
+            drawable = not replica.missing(state.names) or replica.scene_seq >= state.scene_seq
+            if drawable:
+                self._prepared = self.camera.prepare(self.camera.render_clean(replica, state))
+                self._rendered_state, self._rendered_replica = state, replica
+                self.stats.renders += 1
+        if self._prepared is None or self._rendered_state is None:
+            return None
+        measurement = self.camera.measure(self._prepared)
+        self._seq += 1
+        scene_seq = self._rendered_state.scene_seq
+        intrinsics = self.camera.intrinsics
+        points = m.PointCloudFrame(stamp=stamp, seq=self._seq, scene_seq=scene_seq,
+                                   points=measurement.points)
+        depth = m.DepthFrame(stamp=stamp, seq=self._seq, scene_seq=scene_seq, fx=intrinsics.fx,
+                             fy=intrinsics.fy, cx=intrinsics.cx, cy=intrinsics.cy,
+                             depth_mm=measurement.depth_mm)
+        self.frames.put(points)
+        self.stats.frames += 1
+        return points, depth
+
+    def _needs_render(self, state: m.WorldState, replica: ReplicaScene) -> bool:
+        last = self._rendered_state
+        if last is None or replica is not self._rendered_replica:
+            return True
+        if state is last:
+            return False
+        if state.scene_seq != last.scene_seq or list(state.names) != list(last.names):
+            return True
+        return bool(np.abs(state.positions - last.positions).max(initial=0.0) > POSITION_TOLERANCE
+                    or np.abs(state.orientations - last.orientations).max(initial=0.0)
+                    > ORIENTATION_TOLERANCE)
+
+    # -- calibration --------------------------------------------------------------------------------
+    def published_transform(self) -> m.Transform:
+        """``tf/kinect/robot``: the calibrated (slightly wrong) camera-to-robot transform."""
+        return self._transform(self.calibration.published_camera_to_robot)
+
+    def true_transform(self) -> m.Transform:
+        """``tf/kinect/robot/truth``: the camera's true pose, for evaluation only."""
+        return self._transform(self.calibration.true_camera_to_robot)
+
+    def _transform(self, matrix: np.ndarray) -> m.Transform:
+        return m.Transform(source_frame="kinect", target_frame="robot",
+                           stated_error_m=self.calibration.translation_error_m,
+                           stated_error_deg=self.calibration.rotation_error_deg,
+                           matrix=np.ascontiguousarray(matrix, dtype=np.float64))
+
+
+def frame_period(rate_hz: float) -> float:
+    """Seconds between frames at ``rate_hz``; ValueError for a rate no Kinect could keep."""
+    if not (math.isfinite(rate_hz) and 0.1 <= rate_hz <= 120.0):
+        raise ValueError("rate_hz must lie in [0.1, 120]")
+    return 1.0 / rate_hz

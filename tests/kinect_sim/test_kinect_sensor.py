@@ -1,0 +1,108 @@
+"""KinectSim: world states and geometry in, frames with the right scene_seq out."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from graspling.services.kinect_sim.sensor import BadWorldState, KinectSim
+from graspling.shared import codec
+from graspling.shared import messages as m
+from kinect_scenes import TABLE_POSITION, geometry, shape, table_top_scene, world_state
+
+
+def test_no_frame_before_world_and_geometry_then_frames_of_that_scene():
+    sim = KinectSim(seed=1)
+    assert sim.next_frame(0.0) is None and not sim.geometry_wanted()
+    geo, state = table_top_scene(scene_seq=5)
+    sim.on_world_state(state)
+    assert sim.geometry_wanted() and not sim.geometry_wanted()  # asked once
+    assert sim.next_frame(0.0) is None
+    sim.on_geometry(geo)
+    points, depth = sim.next_frame(1.5)
+    assert (points.seq, points.scene_seq, depth.seq, depth.scene_seq) == (1, 5, 1, 5)
+    assert points.stamp == depth.stamp == 1.5 and depth.fx == 525.0
+    codec.validate(points)
+    codec.validate(depth)
+    assert sim.frames.newest() is points
+    assert np.isfinite(points.points[..., 2]).mean() > 0.3
+
+
+def test_renders_only_when_the_scene_moves_but_renoises_every_frame():
+    sim = KinectSim(seed=1)
+    geo, state = table_top_scene()
+    sim.on_world_state(state)
+    sim.on_geometry(geo)
+    first = sim.next_frame(0.0)[0]
+    second = sim.next_frame(0.1)[0]
+    assert sim.stats.renders == 1 and second.seq == first.seq + 1
+    assert not np.array_equal(first.points, second.points, equal_nan=True)
+    sim.on_world_state(state)  # the same poses again: nothing to draw
+    sim.next_frame(0.2)
+    assert sim.stats.renders == 1
+    _, moved = table_top_scene(object_xy=(-0.40, 0.20), scene_seq=2)
+    sim.on_world_state(moved)
+    assert sim.next_frame(0.3)[0].scene_seq == 2 and sim.stats.renders == 2
+
+
+def test_a_new_body_waits_for_geometry_and_frames_keep_the_old_scene():
+    sim = KinectSim(seed=2)
+    geo, state = table_top_scene(scene_seq=1)
+    sim.on_world_state(state)
+    sim.geometry_wanted()
+    sim.on_geometry(geo)
+    assert sim.next_frame(0.0)[0].scene_seq == 1
+    names_with_cup = {"table": (TABLE_POSITION,), "object": ((-0.35, 0.15, -0.025),),
+                      "cup": ((-0.40, 0.25, -0.05),)}
+    sim.on_world_state(world_state(names_with_cup, scene_seq=2))
+    assert sim.geometry_wanted()
+    assert sim.next_frame(0.1)[0].scene_seq == 1  # cannot draw the cup yet: still scene 1
+    sim.geometry_failed()
+    assert sim.geometry_wanted()  # a failed fetch is retried
+    bodies = {"table": [shape("box", (0.6, 1.0, 0.05))], "object": [shape("box", (0.06, 0.06, 0.15))],
+              "cup": [shape("cylinder", (0.08, 0.08, 0.1))]}
+    sim.on_geometry(geometry(bodies, scene_seq=2))
+    assert sim.next_frame(0.2)[0].scene_seq == 2
+    assert not sim.geometry_wanted()
+
+
+def test_a_body_without_geometry_in_an_up_to_date_replica_does_not_block_frames():
+    sim = KinectSim(seed=2)
+    geo, _ = table_top_scene(scene_seq=3)
+    sim.on_world_state(world_state({"table": (TABLE_POSITION,), "object": ((-0.35, 0.15, -0.025),),
+                                    "marker": ((0.0, 0.0, 0.0),)}, scene_seq=3))
+    sim.geometry_wanted()
+    sim.on_geometry(geo)  # geometry of scene 3 has no "marker": it has nothing to draw
+    assert sim.next_frame(0.0)[0].scene_seq == 3
+    assert not sim.geometry_wanted()  # the same names and scene: asking again would not help
+
+
+def test_bad_world_states_are_refused_and_the_old_one_kept():
+    sim = KinectSim(seed=3)
+    geo, state = table_top_scene()
+    sim.on_world_state(state)
+    sim.on_geometry(geo)
+    bad = [
+        m.WorldState(stamp=0, seq=2, scene_seq=1, names=["a", "b"], positions=np.zeros((1, 3)),
+                     orientations=np.zeros((1, 4))),
+        m.WorldState(stamp=0, seq=2, scene_seq=1, names=["a"], positions=np.zeros((1, 3)),
+                     orientations=np.zeros((1, 4))),
+        m.WorldState(stamp=0, seq=2, scene_seq=1, names=["a", "a"], positions=np.zeros((2, 3)),
+                     orientations=np.tile([0, 0, 0, 1.0], (2, 1))),
+        m.WorldState(stamp=0, seq=2, scene_seq=1, names=["a"], positions=np.full((1, 3), 1e6),
+                     orientations=np.array([[0, 0, 0, 1.0]])),
+    ]
+    for state_ in bad:
+        with pytest.raises(BadWorldState):
+            sim.on_world_state(state_)
+    assert sim.stats.rejected_states == len(bad)
+    assert sim.next_frame(0.0)[0].scene_seq == 1
+
+
+def test_an_older_scene_arriving_late_is_ignored():
+    sim = KinectSim(seed=3)
+    geo, newer = table_top_scene(scene_seq=4)
+    _, older = table_top_scene(object_xy=(-0.4, 0.0), scene_seq=3)
+    sim.on_world_state(newer)
+    sim.on_world_state(older)
+    sim.on_geometry(geo)
+    assert sim.next_frame(0.0)[0].scene_seq == 4
