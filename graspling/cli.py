@@ -1,1 +1,214 @@
-def main(): print("ok")
+"""The `graspling` command.
+
+    graspling up                         # router + every service on this machine (Ctrl-C stops all)
+    graspling run icub-sim               # one service alone (compose, hardware swaps)
+    graspling router                     # zenoh's router mode on tcp/127.0.0.1:7447
+    graspling bus ls --json              # who is alive
+    graspling bus hz icub/skin/right_hand --seconds 5
+    graspling bus call world/objects '{}'
+    graspling bus contract --markdown
+    graspling bus check --service icub-sim
+    graspling bench bus --json
+    graspling experiment --config quick  # the whole experiment, ending in a report
+
+Every verb takes the bus flags (--mode, --connect, --listen, --ns, --zenoh-config) and --json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from graspling.busflags import add_bus_arguments, bus_config_from
+from graspling.shared.bus import DEFAULT_ROUTER, temporary_bus
+from graspling.shared.services import SERVICES, service
+
+BENCHES = {
+    "bus": "graspling.bench.bus",
+    "sim": "graspling.services.icub_sim.bench",
+    "perception": "graspling.bench.perception",
+    "learner": "graspling.services.learner.bench",
+}
+
+
+def _print(args: argparse.Namespace, data: Any, text: str | None = None) -> None:
+    if getattr(args, "json", False) or text is None:
+        print(json.dumps(data, indent=2))
+    else:
+        print(text)
+
+
+# ------------------------------------------------------------------------------------------- verbs
+
+
+def cmd_run(args: argparse.Namespace, rest: list[str]) -> int:
+    entry = service(args.service)
+    module = importlib.import_module(entry.module)
+    return int(module.main(rest) or 0)
+
+
+def cmd_router(args: argparse.Namespace) -> int:
+    from graspling.router import run_router
+
+    listen = args.listen or [DEFAULT_ROUTER]
+    return run_router(listen, args.zenoh_config)
+
+
+def cmd_up(args: argparse.Namespace) -> int:
+    from graspling.launcher import Launcher
+
+    names = [e.name for e in SERVICES if e.always_on]
+    if args.only:
+        wanted = [n.strip() for n in args.only.split(",") if n.strip()]
+        for name in wanted:
+            service(name)  # unknown names fail here, naming the known ones
+        names = wanted
+    bus = bus_config_from(args)
+    bus.mode = "client"
+    bus.listen = []
+    router_listen = None if args.no_router else (args.listen or bus.connect)
+    launcher = Launcher(names, bus, router_listen, Path(args.log_dir), emit_json=args.json)
+    return launcher.run()
+
+
+def cmd_bus(args: argparse.Namespace) -> int:
+    from graspling import bustools, contract
+
+    if args.bus_verb == "contract":
+        if args.markdown:
+            print(contract.contract_markdown())
+        elif args.json:
+            print(contract.dumps(contract.contract_json()))
+        else:
+            print(contract.contract_text())
+        return 0
+    if args.bus_verb == "check":
+        from graspling.checks import run_checks
+
+        with temporary_bus(bus_config_from(args)) as bus:
+            report = run_checks(bus, services=args.service or None, seconds=args.seconds)
+        _print(args, report.as_json(), report.as_text())
+        return 0 if report.passed else 1
+    with temporary_bus(bus_config_from(args)) as bus:
+        if args.bus_verb == "ls":
+            time.sleep(args.settle)
+            alive = bustools.list_alive(bus, args.timeout)
+            text = "\n".join(f"{a['service']:<14} {a['version']:<8} contract {a['contract']}" for a in alive)
+            _print(args, {"namespace": bus.namespace, "services": alive}, text or "(no services alive)")
+            return 0
+        if args.bus_verb == "echo":
+            samples = bustools.echo(bus, args.key, args.count, args.timeout, args.full)
+            for sample in samples:
+                print(json.dumps(sample, indent=None if args.json else 2))
+            return 0 if samples else 1
+        if args.bus_verb == "hz":
+            report = bustools.measure_rate(bus, args.key, args.seconds)
+            data = report.__dict__
+            text = (f"{report.key}: {report.rate_hz or 0:.1f} Hz from publisher stamps "
+                    f"({report.arrival_rate_hz:.1f} Hz arrivals), {report.samples} samples in "
+                    f"{report.seconds:.1f} s, {report.dropped} dropped, {report.malformed} malformed"
+                    + (f"; declared >= {report.declared_hz:g} Hz" if report.declared_hz else ""))
+            _print(args, data, text)
+            return 0 if report.samples else 1
+        if args.bus_verb == "call":
+            outcome = bustools.call_json(bus, args.key, args.body, args.timeout)
+            print(json.dumps(outcome.body, indent=2))
+            return outcome.exit_code
+    raise AssertionError(args.bus_verb)
+
+
+def cmd_bench(args: argparse.Namespace, rest: list[str]) -> int:
+    module = importlib.import_module(BENCHES[args.bench])
+    return int(module.main(rest + (["--json"] if args.json else [])) or 0)
+
+
+def cmd_experiment(args: argparse.Namespace, rest: list[str]) -> int:
+    module = importlib.import_module("graspling.experiment")
+    return int(module.main(rest) or 0)
+
+
+def cmd_perceive(args: argparse.Namespace, rest: list[str]) -> int:
+    module = importlib.import_module("graspling.perceive")
+    return int(module.main(rest) or 0)
+
+
+# ------------------------------------------------------------------------------------------ parser
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="graspling", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    verbs = parser.add_subparsers(dest="verb", required=True)
+
+    run = verbs.add_parser("run", help="run one service (its own flags follow; see run SERVICE --help)",
+                           add_help=False)
+    run.add_argument("service", choices=[e.name for e in SERVICES])
+
+    router = verbs.add_parser("router", help="run zenoh's router mode (the embedded router)")
+    add_bus_arguments(router)
+
+    up = verbs.add_parser("up", help="router + every service as child processes; Ctrl-C stops all")
+    add_bus_arguments(up)
+    up.add_argument("--only", help="comma-separated services to start (default: all always-on ones)")
+    up.add_argument("--no-router", action="store_true", help="use a router that is already running")
+    up.add_argument("--log-dir", default="logs", help="one log file per service here (default logs/)")
+    up.add_argument("--json", action="store_true", help="events as JSON lines")
+
+    bus = verbs.add_parser("bus", help="inspect and probe a running bus")
+    bus_verbs = bus.add_subparsers(dest="bus_verb", required=True)
+    ls = bus_verbs.add_parser("ls", help="services alive (liveliness tokens), with versions")
+    ls.add_argument("--timeout", type=float, default=1.0, help="s to collect tokens")
+    ls.add_argument("--settle", type=float, default=0.3, help="s to let the session learn tokens first")
+    echo = bus_verbs.add_parser("echo", help="print decoded samples of a key (arrays summarised)")
+    echo.add_argument("key")
+    echo.add_argument("--count", type=int, default=1)
+    echo.add_argument("--timeout", type=float, default=5.0)
+    echo.add_argument("--full", action="store_true", help="print arrays whole")
+    hz = bus_verbs.add_parser("hz", help="rate of a key from its publisher's stamps, plus drops")
+    hz.add_argument("key")
+    hz.add_argument("--seconds", type=float, default=5.0)
+    call = bus_verbs.add_parser("call", help="call an rpc with a JSON body; exit 0 result, 2 error, 1 none")
+    call.add_argument("key")
+    call.add_argument("body", nargs="?", default="{}")
+    call.add_argument("--timeout", type=float, default=None, help="s (default: the key's own timeout)")
+    contract = bus_verbs.add_parser("contract", help="the key table")
+    contract.add_argument("--markdown", action="store_true")
+    check = bus_verbs.add_parser("check", help="hold live services against the contract")
+    check.add_argument("--service", action="append", help="only this service's keys (repeatable)")
+    check.add_argument("--seconds", type=float, default=3.0, help="s to watch each publication")
+    for sub in (ls, echo, hz, call, contract, check):
+        add_bus_arguments(sub)
+        sub.add_argument("--json", action="store_true")
+
+    bench = verbs.add_parser("bench", help="benchmarks; each prints {'figures': ...} with --json",
+                             add_help=False)
+    bench.add_argument("bench", choices=sorted(BENCHES))
+    bench.add_argument("--json", action="store_true")
+
+    verbs.add_parser("experiment", help="the whole experiment, ending in a report (see --help)", add_help=False)
+    verbs.add_parser("perceive", help="Figure 5.1/5.2 pictures of the placed object", add_help=False)
+    return parser
+
+
+PASSTHROUGH = {"run": cmd_run, "bench": cmd_bench, "experiment": cmd_experiment, "perceive": cmd_perceive}
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    parser = build_parser()
+    args, rest = parser.parse_known_args(argv)
+    if args.verb in PASSTHROUGH:
+        return PASSTHROUGH[args.verb](args, rest)
+    if rest:
+        parser.error(f"unrecognized arguments: {' '.join(rest)}")
+    handlers = {"router": cmd_router, "up": cmd_up, "bus": cmd_bus}
+    return handlers[args.verb](args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

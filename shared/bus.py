@@ -291,8 +291,7 @@ class Server:
         self._worker.join(timeout_s)
 
 
-def call(session: zenoh.Session, key: Key, namespace: str, request: Any, timeout: float | None = None,
-         reply_type: type | None = None) -> Any:
+def call(session: zenoh.Session, key: Key, namespace: str, request: Any, timeout: float | None = None) -> Any:
     """Call an rpc key and return its decoded reply.
 
     Raises :class:`RpcError` for a structured error answer, :class:`RpcTimeout` when a responder
@@ -302,25 +301,33 @@ def call(session: zenoh.Session, key: Key, namespace: str, request: Any, timeout
     if type(request) is not key.request:
         raise TypeError(f"{key.path} takes {key.request.__name__}, not {type(request).__name__}")
     codec.validate(request)
+    reply = request_raw(session, key, namespace, codec.encode(request), timeout)
+    return codec.decode(reply, key.reply)  # type: ignore[arg-type]
+
+
+def request_raw(session: zenoh.Session, key: Key, namespace: str, payload: bytes,
+                timeout: float | None = None) -> bytes:
+    """Send an already-encoded request to an rpc key; return the reply's payload bytes.
+
+    Raises like :func:`call`. The first reply is the answer; zenoh ends the stream with its own
+    "Timeout" error only after the deadline, so reading stops at the first reply.
+    """
     timeout_s = key.timeout_s if timeout is None else timeout
+    started = time.monotonic()
     replies = session.get(
         key.under(namespace),
-        payload=codec.encode(request),
-        encoding=zenoh.Encoding(codec.encoding_of(key.request)),
+        payload=payload,
+        encoding=zenoh.Encoding(codec.encoding_of(key.request)),  # type: ignore[arg-type]
         timeout=timeout_s,
         target=zenoh.QueryTarget.BEST_MATCHING,
         consolidation=zenoh.ConsolidationMode.NONE,
         **_qos_kwargs(key.qos),
     )
-    started = time.monotonic()
-    # The first reply is the answer; zenoh ends the stream with a "Timeout" error only after the
-    # deadline, so we stop reading at the first reply.
     for reply in replies:
         if reply.ok is not None:
-            return codec.decode(reply.ok.payload.to_bytes(), reply_type or key.reply)  # type: ignore[arg-type]
-        error_bytes = reply.err.payload.to_bytes()  # type: ignore[union-attr]
+            return reply.ok.payload.to_bytes()
         try:
-            error = codec.decode(error_bytes, ErrorReply)
+            error = codec.decode(reply.err.payload.to_bytes(), ErrorReply)  # type: ignore[union-attr]
         except codec.DecodeError:
             break  # zenoh's own error (its timeout), not a service's answer
         raise RpcError.from_reply(error)

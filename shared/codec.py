@@ -170,6 +170,14 @@ def encode(message: Any) -> bytes:
     return _encoder.encode(body)
 
 
+def pack(value: Any) -> bytes:
+    """Pack plain data (maps, lists, numbers, numpy arrays as the array ext) with no header or checks.
+
+    For probes that must send what a person wrote, right or wrong (``graspling bus call``).
+    """
+    return _encoder.encode(value)
+
+
 def encoding_of(message_type: type) -> str:
     """The zenoh encoding string that names a message type: ``application/msgpack;Schema@version``."""
     return f"{ENCODING_PREFIX}{message_type.SCHEMA}@{message_type.VERSION}"  # type: ignore[attr-defined]

@@ -10,7 +10,7 @@ Keys mirror the YARP ports of the thesis' setup: ``/icub/right_arm/state:o`` -> 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from enum import Enum
+from enum import StrEnum
 from typing import Any
 
 from graspling.shared import messages as m
@@ -19,7 +19,7 @@ CONTRACT_VERSION = 1
 DEFAULT_NAMESPACE = "graspling"
 
 
-class Kind(str, Enum):
+class Kind(StrEnum):
     PUB = "pub"
     RPC = "rpc"
     LIVELINESS = "liveliness"

@@ -91,7 +91,9 @@ def _coerce(value: Any, hint: Any, name: str) -> Any:
         return _coerce(value, args[0], name)
     if origin is list:
         if isinstance(value, str):
-            value = [item for item in value.split(",") if item]
+            value = [value]
+        value = [part for item in value for part in (item.split(",") if isinstance(item, str) else [item])
+                 if part != ""]
         return [_coerce(item, args[0] if args else str, name) for item in value]
     if hint is bool:
         if isinstance(value, str):
@@ -118,6 +120,8 @@ def load_config(config_type: type[C], argv: list[str] | None, prog: str, descrip
         help_text = comments.get(f.name, "") + f"  [env GRASPLING_{f.name.upper()}]"
         if f.name == "namespace":
             parser.add_argument("--ns", flag, dest=f.name, help=help_text)
+        elif typing.get_origin(hints[f.name]) is list:
+            parser.add_argument(flag, dest=f.name, action="append", help=help_text + " (repeatable)")
         elif hints[f.name] is bool:
             parser.add_argument(flag, dest=f.name, action=argparse.BooleanOptionalAction, default=None,
                                 help=help_text)

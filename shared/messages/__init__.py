@@ -6,7 +6,7 @@ messages; the key table (:mod:`graspling.shared.keys`) says which key carries wh
 """
 
 from graspling.shared.messages.common import Empty, ErrorReply, Pose
-from graspling.shared.messages.experiment import CorrectReply, CorrectRequest, CoordinatorStatus
+from graspling.shared.messages.experiment import CoordinatorStatus, CorrectReply, CorrectRequest
 from graspling.shared.messages.features import FeaturesRequest, ObjectFeatures
 from graspling.shared.messages.icub import (
     ArmState,

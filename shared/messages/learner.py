@@ -98,6 +98,8 @@ class PredictRequest:
     style: Style
     feature_names: list[str]
     features: np.ndarray = array_field("<f8", (-1,))
+    # stage -> model id to use instead of the run's newest model of that stage (e.g. to replay a test)
+    model_ids: dict[str, str] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -134,6 +136,9 @@ class EvaluateRequest:
     k: int = 7
     threshold: float = 0.04
     sweep_thresholds: list[float] = field(default_factory=list)  # also sweep these thresholds
+    # False: kernel hyper-parameters fitted once per axis on all the trials and held in every fold (fast,
+    # the default); True: re-fitted in every fold (slow: keep folds x repeats small). See docs/learner.md.
+    refit_per_fold: bool = False
 
 
 @dataclass(frozen=True)
@@ -153,7 +158,7 @@ class SweepPoint:
 
     threshold: float
     axes: list[AxisError]
-    feature_counts: list[int]  # per axis x, y, z
+    feature_counts: list[int]  # per axis x, y, z: features selected on all the evaluated trials
 
 
 @dataclass(frozen=True)
@@ -167,3 +172,5 @@ class EvaluateReply:
     axes: list[AxisError]
     sweep: list[SweepPoint]
     seconds: float  # wall time the evaluation took
+    feature_counts: list[int] = field(default_factory=list)  # per axis, selected on all the trials
+    refit_per_fold: bool = False  # whether kernel hyper-parameters were re-fitted in every fold

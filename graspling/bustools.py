@@ -1,0 +1,121 @@
+"""`graspling bus …`: look at a running bus — who is alive, what a key carries, how fast, call an rpc.
+
+    graspling bus ls --json
+    graspling bus echo icub/right_arm/state --count 3
+    graspling bus hz kinect/points --seconds 10
+    graspling bus call world/place '{"object": "soup_can", "x": -0.3, "y": 0.15}'
+    graspling bus contract --markdown
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any
+
+from graspling.jsonmsg import payload_from_json, to_json
+from graspling.shared import codec, keys
+from graspling.shared.bus import Bus, Subscription, request_raw
+from graspling.shared.errors import CallFailed, RpcError
+from graspling.shared.keys import Key, Kind
+
+
+def list_alive(bus: Bus, timeout_s: float = 1.0) -> list[dict[str, str]]:
+    """Every service alive in the bus's namespace (from liveliness tokens)."""
+    return bus.alive(timeout_s)
+
+
+def pub_key(path: str) -> Key:
+    key = keys.by_path(path)
+    if key.kind is not Kind.PUB:
+        raise SystemExit(f"{path} is an {key.kind.value} key, not a publication")
+    return key
+
+
+def echo(bus: Bus, path: str, count: int, timeout_s: float, raw_arrays: bool) -> list[Any]:
+    """Receive up to ``count`` samples of a pub key, as JSON-able data (arrays summarised)."""
+    key = pub_key(path)
+    got: list[Any] = []
+    done = threading.Event()
+
+    def keep(message: Any) -> None:
+        if len(got) < count:
+            got.append(to_json(message, summarise_arrays=not raw_arrays))
+        if len(got) >= count:
+            done.set()
+
+    bus.subscribe(key, keep)
+    done.wait(timeout_s)
+    return got
+
+
+@dataclass
+class RateReport:
+    key: str
+    samples: int
+    seconds: float
+    rate_hz: float | None  # from the publisher's stamps: (n - 1) / (last stamp - first stamp)
+    arrival_rate_hz: float  # samples / seconds of listening
+    dropped: int  # gaps in the publisher's seq
+    malformed: int
+    declared_hz: float | None
+    meets_declared: bool | None
+
+
+def measure_rate(bus: Bus, path: str, seconds: float) -> RateReport:
+    """Listen to a pub key for ``seconds`` and report its rate, drops and malformed samples."""
+    key = pub_key(path)
+    stamps: list[float] = []
+    lock = threading.Lock()
+
+    def keep(message: Any) -> None:
+        stamp = getattr(message, "stamp", None)
+        with lock:
+            stamps.append(stamp if isinstance(stamp, float) else time.time())
+
+    subscription: Subscription[Any] = bus.subscribe(key, keep)
+    started = time.monotonic()
+    time.sleep(seconds)
+    elapsed = time.monotonic() - started
+    subscription.close()
+    with lock:
+        n = len(stamps)
+        span = (max(stamps) - min(stamps)) if n > 1 else 0.0
+    rate = (n - 1) / span if n > 1 and span > 0 else None
+    declared = key.rate_hz
+    return RateReport(
+        key=path, samples=n, seconds=round(elapsed, 3), rate_hz=round(rate, 2) if rate else None,
+        arrival_rate_hz=round(n / elapsed, 2), dropped=subscription.stats.dropped,
+        malformed=subscription.stats.malformed, declared_hz=declared,
+        meets_declared=None if declared is None else bool(rate and rate >= declared),
+    )
+
+
+@dataclass
+class CallOutcome:
+    exit_code: int  # 0 result, 2 structured error, 1 no answer
+    body: Any
+
+
+def call_json(bus: Bus, path: str, body_text: str, timeout_s: float | None) -> CallOutcome:
+    """Call an rpc key with a JSON body (sent as written, so the service judges it)."""
+    key = keys.by_path(path)
+    if key.kind is not Kind.RPC:
+        raise SystemExit(f"{path} is a {key.kind.value} key, not an rpc")
+    try:
+        body = json.loads(body_text) if body_text.strip() else {}
+    except json.JSONDecodeError as error:
+        return CallOutcome(2, {"code": "bad_request", "message": f"the body is not JSON: {error}", "field": None})
+    payload = payload_from_json(body, key.request)  # type: ignore[arg-type]
+    try:
+        reply = request_raw(bus.session, key, bus.namespace, payload, timeout_s)
+    except RpcError as error:
+        return CallOutcome(2, to_json(error.to_reply()))
+    except CallFailed as error:
+        return CallOutcome(1, {"error": type(error).__name__, "message": str(error)})
+    try:
+        return CallOutcome(0, to_json(codec.decode(reply, key.reply)))  # type: ignore[arg-type]
+    except codec.DecodeError as error:
+        return CallOutcome(1, {"error": "bad_reply", "message": f"the reply is not a {key.reply.__name__}: {error}"})  # type: ignore[union-attr]

@@ -1,0 +1,166 @@
+"""`graspling up`: the embedded stack — a zenoh router and every service as child processes.
+
+    graspling up                      # router on tcp/127.0.0.1:7447 + all always-on services
+    graspling up --only icub-sim,learner --ns graspling/sim2
+
+Each child's output goes to ``<log-dir>/<service>.log``. A child that dies is restarted with a
+backoff (0.5 s doubling to 10 s, reset after 30 s of healthy running). Ctrl-C (or SIGTERM) stops every
+child — SIGTERM first, SIGKILL after a grace period — and the children are bound to this process's
+life (PR_SET_PDEATHSIG), so none outlives it even if it is killed outright.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO
+
+from graspling.shared.bus import BusConfig
+
+GRACE_S = 3.0  # after SIGTERM, children get this long before SIGKILL
+HEALTHY_S = 30.0  # a child that ran this long resets its restart backoff
+MAX_BACKOFF_S = 10.0
+
+_PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent() -> None:
+    """Runs in the child before exec: receive SIGTERM when the parent (the launcher) dies."""
+    with contextlib.suppress(OSError):
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+    os.setpgrp()  # own process group, so a terminal's Ctrl-C reaches only the launcher, which then
+    # stops the children in order
+
+
+@dataclass
+class Child:
+    """One supervised process."""
+
+    name: str
+    argv: list[str]
+    log_path: Path
+    process: subprocess.Popen[bytes] | None = None
+    started_at: float = 0.0
+    restarts: int = 0
+    backoff_s: float = 0.5
+    restart_at: float | None = None
+    log_file: IO[bytes] | None = field(default=None, repr=False)
+
+    def start(self, env: dict[str, str]) -> None:
+        if self.log_file is None:
+            self.log_file = self.log_path.open("ab")
+        self.process = subprocess.Popen(self.argv, stdout=self.log_file, stderr=subprocess.STDOUT,
+                                        stdin=subprocess.DEVNULL, env=env, preexec_fn=_die_with_parent)
+        self.started_at = time.monotonic()
+        self.restart_at = None
+
+
+def graspling_command() -> list[str]:
+    """How to start a graspling subcommand from here: this interpreter, the CLI module."""
+    return [sys.executable, "-m", "graspling"]
+
+
+class Launcher:
+    """Starts, watches, restarts and stops the router and the services."""
+
+    def __init__(self, services: list[str], bus: BusConfig, router_listen: list[str] | None,
+                 log_dir: Path, emit_json: bool = False, extra_args: dict[str, list[str]] | None = None) -> None:
+        self.bus = bus
+        self.log_dir = log_dir
+        self.emit_json = emit_json
+        self._stop = threading.Event()
+        self.children: list[Child] = []
+        log_dir.mkdir(parents=True, exist_ok=True)
+        base = graspling_command()
+        if router_listen:
+            self.children.append(Child("router", base + ["router"] + sum((["--listen", e] for e in router_listen), []),
+                                       log_dir / "router.log"))
+        from graspling.busflags import service_flags
+
+        for name in services:
+            argv = base + ["run", name] + service_flags(bus) + (extra_args or {}).get(name, [])
+            self.children.append(Child(name, argv, log_dir / f"{name}.log"))
+
+    def event(self, kind: str, child: Child, **extra: object) -> None:
+        if self.emit_json:
+            print(json.dumps({"event": kind, "service": child.name,
+                              "pid": child.process.pid if child.process else None, **extra}), flush=True)
+        else:
+            details = " ".join(f"{k}={v}" for k, v in extra.items())
+            pid = child.process.pid if child.process else "-"
+            print(f"[up] {kind:<9} {child.name:<14} pid {pid} {details}".rstrip(), flush=True)
+
+    def start(self) -> None:
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        for child in self.children:
+            child.start(env)
+            self.event("started", child, log=str(child.log_path))
+            if child.name == "router":
+                time.sleep(0.3)  # let it bind before clients try; they retry anyway
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def supervise(self, poll_s: float = 0.2) -> None:
+        """Restart children that exit until stop() is called (or SIGINT / SIGTERM arrives)."""
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        while not self._stop.wait(poll_s):
+            now = time.monotonic()
+            for child in self.children:
+                process = child.process
+                if process is None:
+                    continue
+                if child.restart_at is not None:
+                    if now >= child.restart_at:
+                        child.restarts += 1
+                        child.start(env)
+                        self.event("restarted", child, restarts=child.restarts)
+                    continue
+                code = process.poll()
+                if code is None:
+                    if now - child.started_at > HEALTHY_S:
+                        child.backoff_s = 0.5
+                    continue
+                self.event("exited", child, code=code, restart_in_s=child.backoff_s)
+                child.restart_at = now + child.backoff_s
+                child.backoff_s = min(child.backoff_s * 2, MAX_BACKOFF_S)
+
+    def shutdown(self) -> None:
+        """SIGTERM every child (services first, router last), SIGKILL what is left after the grace."""
+        ordered = [c for c in self.children if c.name != "router"] + [c for c in self.children if c.name == "router"]
+        for child in ordered:
+            if child.process and child.process.poll() is None:
+                child.process.terminate()
+        deadline = time.monotonic() + GRACE_S
+        for child in ordered:
+            if child.process is None:
+                continue
+            try:
+                child.process.wait(max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                child.process.kill()
+                child.process.wait(1.0)
+            self.event("stopped", child, code=child.process.returncode)
+            if child.log_file:
+                child.log_file.close()
+
+    def run(self) -> int:
+        """start(), supervise() until a signal, shutdown(). Returns the exit code for the CLI."""
+        previous = {sig: signal.signal(sig, lambda *_: self.stop()) for sig in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            self.start()
+            self.supervise()
+        finally:
+            self.shutdown()
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
+        return 0
