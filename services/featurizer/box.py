@@ -1,0 +1,116 @@
+"""The object's bounding box (thesis §5.1: the first seven features), completed where the camera cannot see.
+
+The thesis' box is axis-aligned in the robot frame, each face touching the object's extreme point along
+that axis, plus the yaw of the box about the vertical. A camera sees only the side of an object facing it,
+so the extremes of the visible points fall short of the object's on two counts, and the box completes
+them by two physical assumptions, each checked against the data rather than taken on faith:
+
+* **It stands on the table.** Points closer than the segmentation's ``min_height`` to the table are
+  table, not object, so the lowest few millimetres are never seen. The box's bottom is the table plane at
+  the object's position: an object placed on the table touches it.
+* **Its hidden back mirrors its visible front when it is a solid of revolution.** A prism (a box, an
+  upright cylinder) shows its whole footprint in its top face, which a camera above the table always
+  sees; a rounded object (a sphere, a bottle's shoulder) hides the far half of its widest section. For a
+  solid of revolution about a vertical axis every surface normal's horizontal part points away from the
+  axis, so the axis is the point the horizontal normal lines meet (least squares over the side points,
+  a 2x2 system). If they do meet - the root-mean-square distance of the axis from the lines is below
+  ``revolution_residual`` (a box's faces give centimetres: parallel lines meet nowhere) - the visible
+  points are reflected through the axis and the box spans both; otherwise the object is taken as a prism
+  and nothing is added. The residual and the decision are reported.
+
+Yaw: the direction of the longer edge of the minimum-area rectangle around the footprint (the points'
+x-y, reflected ones included), in [-pi/2, pi/2) from the robot's x axis towards y. A solid of revolution
+has no yaw: it is reported as 0, so that a rolling sphere's arbitrary rectangle does not look like
+information to the learner.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from graspling.services.featurizer.geometry import Plane, Rectangle, min_area_rectangle
+
+
+@dataclass(frozen=True)
+class BoxConfig:
+    """How the visible points are completed into the object's box."""
+
+    revolution_residual: float = 0.005  # m: rms distance of the axis from the normal lines that makes
+    #                                     a solid of revolution (curved objects: 1-3 mm; boxes: >= 9 mm)
+    min_side_normal: float = 0.5  # |horizontal part| of a unit normal for it to vote for the axis: side
+    #                               surfaces vote, tops (whose horizontal part is noise) do not
+    min_side_points: int = 30  # fewer side points and the axis is not trusted
+    axis_prior: float = 0.05  # weight (per voting point) pulling the axis towards the visible centre,
+    #                           so that a direction the normals do not constrain keeps the visible value
+
+
+@dataclass(frozen=True)
+class ObjectBox:
+    """The completed axis-aligned box, its yaw and how it was completed."""
+
+    center: np.ndarray  # (3,) m, robot frame
+    size: np.ndarray  # (3,) m, extents along robot x, y, z
+    yaw: float  # rad in [-pi/2, pi/2), 0 for a solid of revolution
+    footprint: Rectangle  # minimum-area rectangle around the (completed) footprint
+    revolution: bool  # the hidden side was completed by reflection through a vertical axis
+    axis_xy: np.ndarray | None  # (2,) m, that axis, when one was estimated
+    axis_residual: float  # m, rms distance of the axis from the normal lines (inf when not estimated)
+
+    def corners(self) -> np.ndarray:
+        """The eight corners of the axis-aligned box, (8, 3)."""
+        low, high = self.center - self.size / 2, self.center + self.size / 2
+        return np.array([[x, y, z] for x in (low[0], high[0]) for y in (low[1], high[1])
+                         for z in (low[2], high[2])])
+
+
+def revolution_axis(points: np.ndarray, normals: np.ndarray, prior_xy: np.ndarray,
+                    config: BoxConfig) -> tuple[np.ndarray, float] | None:
+    """Least-squares meeting point of the horizontal normal lines through the side points and its rms
+    distance from them; None when too few points face sideways."""
+    horizontal = normals[:, :2]
+    strength = np.linalg.norm(horizontal, axis=1)
+    side = strength >= config.min_side_normal
+    if side.sum() < config.min_side_points:
+        return None
+    directions = horizontal[side] / strength[side, None]
+    positions = points[side, :2].astype(np.float64)
+    weights = strength[side] ** 2  # near-horizontal normals are the most reliable voters
+    # Distance of c from the line (p, d) is |P (c - p)| with P = I - d d^T.
+    projectors = np.eye(2)[None] - directions[:, :, None] * directions[:, None, :]
+    weighted = projectors * weights[:, None, None]
+    total = weights.sum()
+    lhs = weighted.sum(axis=0) + config.axis_prior * total * np.eye(2)
+    rhs = np.einsum("nij,nj->i", weighted, positions) + config.axis_prior * total * prior_xy
+    axis = np.linalg.solve(lhs, rhs)
+    offsets = np.einsum("nij,nj->ni", projectors, axis - positions)
+    residual = float(np.sqrt((weights * (offsets**2).sum(axis=1)).sum() / total))
+    return axis, residual
+
+
+def fit_box(points: np.ndarray, surface_points: np.ndarray, surface_normals: np.ndarray, table: Plane,
+            config: BoxConfig) -> ObjectBox:
+    """The object's completed box (see module doc).
+
+    ``points`` (N, 3): every object point (depth-smoothed), robot frame; ``surface_points`` and
+    ``surface_normals`` (M, 3): the points that have surface estimates and their outward normals.
+    """
+    low = points.min(axis=0).astype(np.float64)
+    high = points.max(axis=0).astype(np.float64)
+    footprint_xy = points[:, :2].astype(np.float64)
+    visible_centre = (low[:2] + high[:2]) / 2
+    estimate = revolution_axis(surface_points, surface_normals, visible_centre, config)
+    axis_xy, residual = (None, float("inf")) if estimate is None else estimate
+    revolution = axis_xy is not None and residual <= config.revolution_residual
+    if revolution:
+        assert axis_xy is not None
+        mirrored = 2.0 * axis_xy - footprint_xy
+        low[:2] = np.minimum(low[:2], mirrored.min(axis=0))
+        high[:2] = np.maximum(high[:2], mirrored.max(axis=0))
+        footprint_xy = np.concatenate([footprint_xy, mirrored])
+    centre_xy = (low[:2] + high[:2]) / 2
+    low[2] = table.z_at(float(centre_xy[0]), float(centre_xy[1]))
+    footprint = min_area_rectangle(footprint_xy)
+    return ObjectBox(center=(low + high) / 2, size=high - low, yaw=0.0 if revolution else footprint.yaw,
+                     footprint=footprint, revolution=revolution, axis_xy=axis_xy, axis_residual=residual)

@@ -1,0 +1,273 @@
+"""Per-point differential geometry of the object's surface: normals, signed principal curvatures, shape
+index, from local quadric fits over organized-cloud neighbourhoods (all vectorised numpy).
+
+Neighbourhoods. The object's points keep their pixel positions, so each point's neighbours are read off
+the image: the pixels of a ``(2 * half_window + 1)^2`` window sampled every ``window_stride`` pixels that
+belong to the same object and lie within ``radius`` of the point (the integral-image idea of PCL's normal
+estimator the thesis used: no k-d tree, constant cost per point).
+
+Normals. The eigenvector of the smallest eigenvalue of the neighbourhood's covariance (a plane fit),
+flipped to face the camera, so that on a convex object they point outwards.
+
+Curvatures. In the frame (u, v, n) of that normal, the neighbours' heights are fitted by least squares
+with the quadric ``h = a u^2 + b uv + c v^2 + d u + e v + f``; the principal curvatures are the
+eigenvalues of the shape operator of that Monge patch at the point (first and second fundamental forms
+of the fit, so a tilted fit is handled exactly). They are *signed*: positive where the surface curves away
+from its (outward, camera-facing) normal, i.e. convex as seen from the camera, negative where concave;
+``k1 <= k2``. (PCL's principal curvatures are eigenvalues of a covariance of projected normals, never
+negative, which is why they cannot give a shape index.)
+
+Shape index. ``S = (2/pi) atan((k1 + k2) / (k2 - k1))`` (thesis §5.1), in [-1, 1]: +1 a convex cap (a
+sphere seen from outside), +0.5 a ridge (a cylinder's side), 0 a saddle, -0.5 a rut, -1 a cup. It is
+evaluated as ``(2/pi) atan2(k1 + k2, k2 - k1)``, the continuous extension at umbilics (k1 = k2: +1 or -1
+by the sign of the curvature). Where the surface is flat - curvedness ``sqrt((k1^2 + k2^2) / 2)`` below
+``flat_curvedness`` - the index has no meaning (it is the *direction* of the curvature, and a plane has
+none; sensor noise alone would scatter it over [-1, 1]), and the point is given S = 0, the middle of
+the scale; so a box's faces fill the middle bins, its edges the ridge bins.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class SurfaceConfig:
+    """Neighbourhood and fit parameters of the per-point surface estimates."""
+
+    half_window: int = 6  # px: neighbours come from a 13x13 pixel window (about 2.5 cm at 1 m) ...
+    window_stride: int = 2  # px: ... read every 2nd pixel: 49 neighbours, a quarter of the cost
+    radius: float = 0.014  # m: neighbours farther than this in space are dropped (depth edges)
+    min_neighbours: int = 12  # fewer and the point gets no estimate (isolated or fringe points)
+    flat_curvedness: float = 8.0  # 1/m: flatter than a 12.5 cm radius counts as flat for the shape index
+    max_estimates: int = 1500  # estimates per object at most (every 2nd/3rd pixel on big objects): the
+    #                            histograms are fractions, 1500 samples pin them, and the cost stays bounded
+
+
+@dataclass(frozen=True)
+class SurfaceEstimates:
+    """Per-point estimates for the object's points that have enough neighbours (``valid``)."""
+
+    indices: np.ndarray  # (M,) int: the object points these estimates are for
+    normals: np.ndarray  # (M,3) unit, robot frame, towards the camera
+    k1: np.ndarray  # (M,) 1/m, minimum principal curvature (signed, convex positive)
+    k2: np.ndarray  # (M,) 1/m, maximum principal curvature, k2 >= k1
+    shape_index: np.ndarray  # (M,) in [-1, 1]
+    denoised: np.ndarray  # (M,3) m: each point moved onto its fitted quadric (a moving-least-squares step)
+
+
+def _window_offsets(config: SurfaceConfig) -> np.ndarray:
+    steps = np.arange(-config.half_window, config.half_window + 1, config.window_stride)
+    dr, dc = np.meshgrid(steps, steps, indexing="ij")
+    return np.stack([dr.ravel(), dc.ravel()], axis=1)
+
+
+def _smallest_eigenvectors(cxx, cxy, cxz, cyy, cyz, czz) -> np.ndarray:
+    """Unit eigenvectors of the smallest eigenvalue of symmetric 3x3 matrices given by their six entries
+    (closed form: trigonometric eigenvalues, then the largest cross product of two rows of A - lambda I;
+    several times faster than a batched ``eigh`` on thousands of tiny matrices)."""
+    q = (cxx + cyy + czz) / 3.0
+    off = cxy**2 + cxz**2 + cyz**2
+    p = np.sqrt(((cxx - q) ** 2 + (cyy - q) ** 2 + (czz - q) ** 2 + 2.0 * off) / 6.0)
+    safe_p = np.where(p > 0, p, 1.0)
+    bxx, byy, bzz = (cxx - q) / safe_p, (cyy - q) / safe_p, (czz - q) / safe_p
+    bxy, bxz, byz = cxy / safe_p, cxz / safe_p, cyz / safe_p
+    det_b = bxx * (byy * bzz - byz**2) - bxy * (bxy * bzz - byz * bxz) + bxz * (bxy * byz - byy * bxz)
+    phi = np.arccos(np.clip(det_b / 2.0, -1.0, 1.0)) / 3.0
+    smallest = q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)
+    row0 = np.stack([cxx - smallest, cxy, cxz], axis=1)
+    row1 = np.stack([cxy, cyy - smallest, cyz], axis=1)
+    row2 = np.stack([cxz, cyz, czz - smallest], axis=1)
+    crosses = np.stack([np.cross(row0, row1), np.cross(row0, row2), np.cross(row1, row2)], axis=1)
+    lengths = np.linalg.norm(crosses, axis=2)
+    best = np.argmax(lengths, axis=1)
+    picked = crosses[np.arange(len(best)), best]
+    length = lengths[np.arange(len(best)), best]
+    # An isotropic neighbourhood (p = 0) has no preferred normal; any unit vector is as good as another.
+    picked[length <= 0] = (0.0, 0.0, 1.0)
+    return picked / np.where(length > 0, length, 1.0)[:, None]
+
+
+def _solve_spd(matrix: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """Solve many small symmetric positive definite systems (N, n, n) x = (N, n) by a Cholesky
+    factorisation vectorised over N (numpy's batched ``solve`` calls LAPACK once per tiny matrix)."""
+    n = matrix.shape[1]
+    lower = np.zeros_like(matrix)
+    for j in range(n):
+        diagonal = matrix[:, j, j] - (lower[:, j, :j] ** 2).sum(axis=1)
+        lower[:, j, j] = np.sqrt(np.maximum(diagonal, 1e-30))
+        for i in range(j + 1, n):
+            lower[:, i, j] = (matrix[:, i, j] - (lower[:, i, :j] * lower[:, j, :j]).sum(axis=1)) / lower[:, j, j]
+    forward = np.zeros_like(rhs)
+    for i in range(n):
+        forward[:, i] = (rhs[:, i] - (lower[:, i, :i] * forward[:, :i]).sum(axis=1)) / lower[:, i, i]
+    solution = np.zeros_like(rhs)
+    for i in reversed(range(n)):
+        solution[:, i] = (forward[:, i] - (lower[:, i + 1:, i] * solution[:, i + 1:]).sum(axis=1)
+                          ) / lower[:, i, i]
+    return solution
+
+
+def _box_sums(image: np.ndarray, rows: np.ndarray, cols: np.ndarray, half_window: int) -> np.ndarray:
+    """Sum of ``image`` over the (2 * half_window + 1)^2 window around each (row, col), clipped to the
+    image, from one integral image (constant cost whatever the window)."""
+    integral = np.zeros((image.shape[0] + 1, image.shape[1] + 1))
+    np.cumsum(np.cumsum(image, axis=0), axis=1, out=integral[1:, 1:])
+    top = np.clip(rows - half_window, 0, image.shape[0])
+    bottom = np.clip(rows + half_window + 1, 0, image.shape[0])
+    left = np.clip(cols - half_window, 0, image.shape[1])
+    right = np.clip(cols + half_window + 1, 0, image.shape[1])
+    return integral[bottom, right] - integral[top, right] - integral[bottom, left] + integral[top, left]
+
+
+def smooth_depth(points_kinect: np.ndarray, rows: np.ndarray, cols: np.ndarray, half_window: int) -> np.ndarray:
+    """The object's points with their depth replaced by a local linear fit of depth over the object's
+    pixels in a (2 * half_window + 1)^2 window, evaluated at each pixel; (N, 3) float32, kinect frame.
+
+    A Kinect's error is along the ray (depth noise and its quantisation into disparity steps), so each
+    point stays on its ray and only its depth is re-estimated. A plane in depth over the window (rather
+    than a mean) keeps slanted faces and one-sided windows at the object's rim unbiased; only the
+    object's own pixels take part, so the background never bleeds in. Integral images of the nine
+    moments make it a few image passes.
+    """
+    row0, col0 = rows.min(), cols.min()
+    shape = (rows.max() - row0 + 1, cols.max() - col0 + 1)
+    local_rows, local_cols = rows - row0, cols - col0
+    observed = points_kinect[rows, cols].astype(np.float64)
+    depth = observed[:, 2]
+
+    def sums_of(values: np.ndarray) -> np.ndarray:
+        image = np.zeros(shape)
+        image[local_rows, local_cols] = values
+        return _box_sums(image, local_rows, local_cols, half_window)
+
+    # Moments about each window's own centre pixel, from moments about the image origin.
+    u, v = local_cols.astype(np.float64), local_rows.astype(np.float64)
+    n, su, sv = sums_of(np.ones_like(depth)), sums_of(u), sums_of(v)
+    suu, suv, svv = sums_of(u * u), sums_of(u * v), sums_of(v * v)
+    sz, szu, szv = sums_of(depth), sums_of(depth * u), sums_of(depth * v)
+    du, dv = su - u * n, sv - v * n
+    duu = suu - 2 * u * su + u * u * n
+    dvv = svv - 2 * v * sv + v * v * n
+    duv = suv - u * sv - v * su + u * v * n
+    dz, dzu, dzv = sz, szu - u * sz, szv - v * sz
+    # Cramer's rule for the constant term of [n du dv; du duu duv; dv duv dvv] [a b c] = [dz dzu dzv].
+    det = n * (duu * dvv - duv * duv) - du * (du * dvv - duv * dv) + dv * (du * duv - duu * dv)
+    det_a = dz * (duu * dvv - duv * duv) - du * (dzu * dvv - duv * dzv) + dv * (dzu * duv - duu * dzv)
+    # A window whose pixels lie on one line cannot fit a plane: fall back to the mean depth there.
+    planar = np.abs(det) > 1e-6 * n**3
+    fitted = np.where(planar, det_a / np.where(planar, det, 1.0), dz / n)
+    return (observed * (fitted / depth)[:, None]).astype(np.float32)
+
+
+# The quadric's monomials as powers (i, j) of x^i y^j, in the order of the coefficients a..f.
+_MONOMIALS = ((2, 0), (1, 1), (0, 2), (1, 0), (0, 1), (0, 0))
+
+
+def estimate_surface(points: np.ndarray, rows: np.ndarray, cols: np.ndarray, camera_position: np.ndarray,
+                     config: SurfaceConfig) -> SurfaceEstimates:
+    """Normals, signed principal curvatures and shape index of an object's points (see module doc).
+
+    ``points`` (N, 3) robot frame; ``rows``/``cols`` their pixels in the organized frame;
+    ``camera_position`` (3,) the camera's origin in the robot frame (the normals are turned towards it).
+    Estimates are made at the points on every ``stride``-th pixel, the smallest stride that keeps them
+    within ``config.max_estimates``; their neighbourhoods always use every point. All per-neighbour
+    work runs on (M, K) float32 arrays, one per coordinate, which numpy streams fastest.
+    """
+    count = len(points)
+    stride = 1
+    while np.count_nonzero((rows % stride == 0) & (cols % stride == 0)) > config.max_estimates:
+        stride += 1
+    centres = np.flatnonzero((rows % stride == 0) & (cols % stride == 0))
+    row0, col0 = rows.min(), cols.min()
+    pad = config.half_window
+    index = np.full((rows.max() - row0 + 1 + 2 * pad, cols.max() - col0 + 1 + 2 * pad), count,
+                    dtype=np.int64)
+    index[rows - row0 + pad, cols - col0 + pad] = np.arange(count)
+    offsets = _window_offsets(config)
+    neighbours = index[(rows[centres] - row0 + pad)[:, None] + offsets[:, 0],
+                       (cols[centres] - col0 + pad)[:, None] + offsets[:, 1]]  # (M, K); count = none
+    # One extra point far away stands for "no neighbour", so that gathers need no masking.
+    coords = [np.append(points[:, axis].astype(np.float32), np.float32(1e3)) for axis in range(3)]
+    deltas = [coord[neighbours] - coord[centres, None] for coord in coords]  # 3 x (M, K)
+    inside = deltas[0] ** 2 + deltas[1] ** 2 + deltas[2] ** 2 < np.float32(config.radius**2)
+    neighbour_count = inside.sum(axis=1)
+    valid = neighbour_count >= config.min_neighbours
+    centres = centres[valid]
+    inside, neighbour_count = inside[valid], neighbour_count[valid].astype(np.float64)
+    # Zeroed outsiders contribute nothing to any sum below; only the counts need the mask.
+    dx, dy, dz = (np.where(inside, delta[valid], np.float32(0.0)) for delta in deltas)
+
+    # Plane fit: covariance of the neighbourhood about its mean.
+    mean = [component.sum(axis=1, dtype=np.float64) / neighbour_count for component in (dx, dy, dz)]
+    def covariance(p: np.ndarray, q: np.ndarray, mp: np.ndarray, mq: np.ndarray) -> np.ndarray:
+        return (p * q).sum(axis=1, dtype=np.float64) / neighbour_count - mp * mq
+    cxx, cyy, czz = covariance(dx, dx, mean[0], mean[0]), covariance(dy, dy, mean[1], mean[1]), covariance(
+        dz, dz, mean[2], mean[2])
+    cxy, cxz, cyz = covariance(dx, dy, mean[0], mean[1]), covariance(dx, dz, mean[0], mean[2]), covariance(
+        dy, dz, mean[1], mean[2])
+    normals = _smallest_eigenvectors(cxx, cxy, cxz, cyy, cyz, czz)
+    towards_camera = np.asarray(camera_position, np.float64)[None, :] - points[centres].astype(np.float64)
+    normals *= np.where((normals * towards_camera).sum(axis=1) < 0, -1.0, 1.0)[:, None]
+
+    # Tangent frame (u, v, n): u is any unit vector orthogonal to n (built from the axis n is least
+    # aligned with, so it never degenerates), v = n x u.
+    helper = np.zeros_like(normals)
+    helper[np.arange(len(normals)), np.argmin(np.abs(normals), axis=1)] = 1.0
+    u = np.cross(normals, helper)
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    v = np.cross(normals, u)
+    # Coordinates in units of the neighbourhood radius keep the normal equations well scaled.
+    scale = config.radius
+    def project(axis: np.ndarray) -> np.ndarray:
+        axis32 = (axis / scale).astype(np.float32)
+        return dx * axis32[:, 0:1] + dy * axis32[:, 1:2] + dz * axis32[:, 2:3]
+    x, y, h = project(u), project(v), project(normals)
+
+    # Quadric fit h = a x^2 + b xy + c y^2 + d x + e y + f by least squares: the normal equations' entries
+    # are the moments sum(x^i y^j) for i + j <= 4 (15 of them) and sum(h x^i y^j) for i + j <= 2.
+    x_powers = [None, x, x * x, None, None]
+    x_powers[3], x_powers[4] = x_powers[2] * x, x_powers[2] * x_powers[2]
+    y_powers = [None, y, y * y, None, None]
+    y_powers[3], y_powers[4] = y_powers[2] * y, y_powers[2] * y_powers[2]
+    def monomial(i: int, j: int) -> np.ndarray | None:
+        if i == 0 and j == 0:
+            return None
+        if j == 0:
+            return x_powers[i]
+        if i == 0:
+            return y_powers[j]
+        return x_powers[i] * y_powers[j]
+    moments: dict[tuple[int, int], np.ndarray] = {(0, 0): neighbour_count}
+    for i in range(5):
+        for j in range(5 - i):
+            if (i, j) != (0, 0):
+                moments[(i, j)] = monomial(i, j).sum(axis=1, dtype=np.float64)  # type: ignore[union-attr]
+    normal_matrix = np.empty((len(x), 6, 6))
+    for row, (ri, rj) in enumerate(_MONOMIALS):
+        for col, (ci, cj) in enumerate(_MONOMIALS):
+            normal_matrix[:, row, col] = moments[(ri + ci, rj + cj)]
+    rhs = np.stack([h.sum(axis=1, dtype=np.float64) if (i, j) == (0, 0)
+                    else (h * monomial(i, j)).sum(axis=1, dtype=np.float64) for i, j in _MONOMIALS], axis=1)
+    # A tiny ridge keeps the fit defined when neighbours are nearly collinear (a thin rim).
+    normal_matrix += np.eye(6) * 1e-9 * neighbour_count[:, None, None]
+    a, b, c, d, e, f = _solve_spd(normal_matrix, rhs).T
+    a, b, c, f = a / scale, b / scale, c / scale, f * scale  # back to metres (d, e are slopes)
+
+    # Shape operator of the Monge patch at the origin, with the inward normal so that convex is positive.
+    g = 1.0 + d * d + e * e
+    first_e, first_f, first_g = 1.0 + d * d, d * e, 1.0 + e * e
+    second_l, second_m, second_n = -2.0 * a / np.sqrt(g), -b / np.sqrt(g), -2.0 * c / np.sqrt(g)
+    denominator = first_e * first_g - first_f**2
+    mean_curvature = (first_e * second_n - 2.0 * first_f * second_m + first_g * second_l) / (2.0 * denominator)
+    gaussian_curvature = (second_l * second_n - second_m**2) / denominator
+    spread = np.sqrt(np.maximum(mean_curvature**2 - gaussian_curvature, 0.0))
+    k1, k2 = mean_curvature - spread, mean_curvature + spread
+    shape_index = (2.0 / np.pi) * np.arctan2(k1 + k2, k2 - k1)
+    curvedness = np.sqrt((k1 * k1 + k2 * k2) / 2.0)
+    shape_index[curvedness < config.flat_curvedness] = 0.0
+    denoised = points[centres].astype(np.float64) + f[:, None] * normals
+    return SurfaceEstimates(indices=centres, normals=normals, k1=k1, k2=k2, shape_index=shape_index,
+                            denoised=denoised)
