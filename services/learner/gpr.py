@@ -259,6 +259,12 @@ class AxisGP:
     log_marginal_likelihood: float = math.nan
     _factor: Factorization | None = None
 
+    def __post_init__(self) -> None:
+        # C order always, as from_dict builds them: numpy sums the same numbers in another layout in
+        # another order, and a reloaded model must predict bitwise the same.
+        self.inputs = np.array(self.inputs, dtype=np.float64, order="C")
+        self.targets = np.array(self.targets, dtype=np.float64, order="C")
+
     def factor(self) -> Factorization:
         """The conditioned GP (computed once, then reused by every prediction)."""
         if self._factor is None:
