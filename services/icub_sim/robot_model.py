@@ -554,3 +554,22 @@ def urdf(links: tuple[LinkSpec, ...], name: str = "icub_right_arm") -> str:
             )
     parts.append("</robot>\n")
     return "\n".join(parts)
+
+
+def finger_points(hand_angles: np.ndarray) -> np.ndarray:
+    """Every phalanx end point of the hand at ``hand_angles`` (model order), in the palm frame."""
+    angles = iter(np.asarray(hand_angles, dtype=float))
+    points = []
+    for finger in FINGERS:
+        current = finger.base.copy()
+        for index, link in enumerate(finger.links):
+            angle = finger.fixed[index] if index in finger.fixed else next(angles)
+            current = current @ link.transform(float(angle))
+            points.append(current[:3, 3])
+    return np.array(points)
+
+
+def palm_corners() -> np.ndarray:
+    """The 8 corners of the palm box, in the palm frame."""
+    return np.array([[x, y, z] for x in (PALM_BOX_MIN[0], PALM_BOX_MAX[0])
+                     for y in (PALM_BOX_MIN[1], PALM_BOX_MAX[1]) for z in (PALM_BOX_MIN[2], PALM_BOX_MAX[2])])

@@ -1,0 +1,477 @@
+"""The iCub's behaviours on the simulated body: reach, grasp, lift, open, home, and the grasp verdict.
+
+The controller sees the robot as a real one would: encoders, skin, and its own kinematic model (the
+iCub DH chain without the body's joint offsets). It never reads the true pose of anything; the
+``truth`` the trials record comes from the world and is kept apart.
+
+Every behaviour steps the physics itself (as fast as the CPU allows, not real time) and calls
+``on_tick`` after each control tick so the service can publish state and skin while the arm moves.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from graspling.services.icub_sim import robot_model as model
+from graspling.services.icub_sim.skin import Skin
+from graspling.services.icub_sim.world import TIME_STEP, World
+from graspling.shared.messages.icub import FINGERS
+
+STYLE_ROTATIONS = {
+    # columns: palm x (toward the fingers), y (toward the little finger), z (palm normal) in the robot frame
+    "top": np.column_stack([[-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]]),  # palm down
+    "side": np.column_stack([[-1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, -1.0, 0.0]]),  # palm faces -y
+}
+CONTROL_STEPS = 2  # physics steps per control tick (120 Hz control, like iCub's Cartesian controller)
+
+
+class Refused(Exception):
+    """A request the controller will not execute; ``code`` is the structured error code."""
+
+    def __init__(self, code: str, message: str, field: str | None = None) -> None:
+        super().__init__(message)
+        self.code = code
+        self.field = field
+
+
+@dataclass
+class ControllerConfig:
+    """Behaviour settings (units in the comments)."""
+
+    position_tolerance_m: float = 0.01  # reach counts as reached within this (controller's estimate)
+    ik_position_tolerance_m: float = 0.003  # a target the IK cannot get this close to is unreachable
+    ik_orientation_tolerance_rad: float = 0.35  # the palm may tilt this far from the style's ideal
+    orientation_weight: float = 0.15  # m/rad in the IK: position first, as iCub's Cartesian solver
+    approach_distance_m: float = 0.06  # the reach passes through target - this * palm normal
+    approach_fraction: float = 0.65  # share of the reach duration spent getting to the approach point
+    table_clearance_m: float = 0.003  # hand points planned below table top + this are refused
+    thumb_oppose_rad: float = math.radians(75)  # pre-grasp thumb opposition
+    preshape_rad: float = 0.0  # pre-grasp flexion of the fingers
+    close_time_s: float = 1.0  # s to close a free finger from open to its safe limit
+    safe_limit: float = 0.95  # fraction of the joint range a closing finger may reach
+    squeeze: float = 0.25  # after contact, the target moves this far (fraction of range) past contact
+    finger_torque_nm: float = 0.25  # torque cap of each finger joint motor: caps the grip force
+    taxel_threshold: float = 150.0  # fingertip taxel sum that stops a closing finger
+    contact_threshold: float = 30.0  # fingertip taxel sum that counts as "touching" for the verdict
+    settle_s: float = 0.3  # s to let the arm settle after a Cartesian path
+    lift_rise_fraction: float = 0.5  # truth: the object rose at least this share of the lift height
+    home_duration_s: float = 1.0  # s of simulated motion back home
+    open_duration_s: float = 0.4
+    wall_timeout_s: float = 30.0  # s of wall time after which a motion stops and holds
+    # deg, the home posture: forearm raised, hand beside the table at about (-0.18, 0.28, 0.08) m, out of
+    # the way of the objects and of the camera's view of them
+    home_arm_deg: tuple[float, ...] = (5.0, 20.0, -35.0, 105.0, -11.0, -53.0, -25.0)
+
+
+@dataclass
+class ReachResult:
+    reached: bool
+    error_m: float
+    palm: np.ndarray  # 4x4, controller's estimate
+
+
+@dataclass
+class FingerResult:
+    finger: str
+    contact: bool
+    taxel_sum: float
+    stopped_by: str
+
+
+@dataclass
+class LiftResult:
+    held: bool  # the tactile verdict
+    min_contact_fingers: int
+    palm: np.ndarray
+    object_rose: bool  # ground truth: the object rose with the hand (sim only)
+    object_lift_m: float
+
+
+@dataclass
+class TrialTruth:
+    """What really happened in the last grasp attempt (sim only)."""
+
+    object_rose: bool = False
+    object_lift_m: float = 0.0
+    tactile_held: bool = False
+
+
+@dataclass
+class HandState:
+    """The closing state of the hand: one closure value per finger, in 0..1 of the safe range."""
+
+    closure: dict[str, float] = field(default_factory=lambda: dict.fromkeys(FINGERS, 0.0))
+
+
+class MotionTimeout(Exception):
+    """A motion overran its wall-clock budget; the arm now holds where it is."""
+
+
+class Controller:
+    """Reach, grasp, lift, open and home on one world, with the controller's own kinematic model."""
+
+    def __init__(self, world: World, config: ControllerConfig | None = None,
+                 on_tick: Callable[[], None] | None = None) -> None:
+        self.world = world
+        self.config = config or ControllerConfig()
+        self.kinematics = model.ArmKinematics(world.torso)  # the model: no joint offsets
+        self.skin = Skin(world.link_index)
+        self.on_tick = on_tick or (lambda: None)
+        self.moving = False
+        self.truth = TrialTruth()
+        self._tip_links = [world.link_index[name] for name in model.fingertip_links().values()]
+        self._skin_link_ids = self.skin.skin_links
+        self._hand_limits = self._hand_joint_limits()
+        self._seeds = self._ik_seeds()
+        self.home_arm = self._solve_home()
+        self.hand = HandState()
+        self.open_hand = self.hand_targets(dict.fromkeys(FINGERS, 0.0))
+        world.reset_robot(self.home_arm, self.open_hand)
+        world.command_hand(self.open_hand, self._hand_forces())
+        world.step(24)
+
+    # ------------------------------------------------------------------------------------ kinematics
+
+    def _hand_joint_limits(self) -> dict[str, tuple[float, float]]:
+        return {link.joint: (link.low, link.high) for link in self.world.links if link.joint}
+
+    def _ik_seeds(self) -> list[np.ndarray]:
+        """A few arm postures the IK starts from: the middle of the range and typical grasp postures."""
+        middle = (model.ARM_LOWER + model.ARM_UPPER) / 2
+        return [
+            np.array([-0.40, 0.80, 0.50, 1.40, 0.0, -0.2, 0.0]),
+            np.array([-0.40, 0.80, 0.40, 1.00, -0.7, 0.0, -0.4]),
+            np.array([-0.70, 0.40, 0.80, 1.20, 0.5, -0.3, 0.2]),
+            np.array([-0.20, 1.20, 0.20, 1.60, -0.3, -0.5, 0.0]),
+            middle,
+        ]
+
+    def _solve_home(self) -> np.ndarray:
+        return np.clip(np.radians(self.config.home_arm_deg), model.ARM_LOWER, model.ARM_UPPER)
+
+    def solve(self, position: np.ndarray, rotation: np.ndarray,
+              seed: np.ndarray | None = None) -> tuple[np.ndarray, float, float]:
+        """IK to a palm pose: (joints, position error, orientation error), best over the seeds."""
+        cfg = self.config
+        seeds = ([seed] if seed is not None else []) + self._seeds
+        best: tuple[np.ndarray, float, float] | None = None
+        for start in seeds:
+            q, position_error, orientation_error = self.kinematics.solve(
+                position, rotation, start, orientation_weight=cfg.orientation_weight, iterations=150)
+            score = position_error + 0.02 * orientation_error
+            if best is None or score < best[1] + 0.02 * best[2]:
+                best = (q, position_error, orientation_error)
+            if (position_error < cfg.ik_position_tolerance_m / 3
+                    and orientation_error < cfg.ik_orientation_tolerance_rad / 3):
+                break
+        assert best is not None
+        return best
+
+    def palm_estimate(self) -> np.ndarray:
+        """The palm pose the controller believes in: its model evaluated at the encoders."""
+        return self.kinematics.palm(self.world.arm_encoders())
+
+    def hand_targets(self, closure: dict[str, float]) -> np.ndarray:
+        """Hand joint targets (model order) for per-finger closures in 0..1 (iCub's motor couplings)."""
+        cfg = self.config
+        targets = []
+        for finger in model.FINGERS:
+            amount = closure[finger.name]
+            for joint in finger.joint_names:
+                low, high = self._hand_limits[joint]
+                if joint == "r_thumb_oppose":
+                    targets.append(min(max(cfg.thumb_oppose_rad, low), high))
+                    continue
+                flex = cfg.preshape_rad + amount * (high * cfg.safe_limit - cfg.preshape_rad)
+                targets.append(min(max(flex, low), high))
+        return np.array(targets)
+
+    def _hand_forces(self) -> np.ndarray:
+        cfg = self.config
+        return np.array([1.0 if name == "r_thumb_oppose" else cfg.finger_torque_nm
+                         for name in model.HAND_JOINT_NAMES])
+
+    # --------------------------------------------------------------------------------------- stepping
+
+    def _tick(self, deadline: float) -> None:
+        self.world.step(CONTROL_STEPS)
+        self.on_tick()
+        if time.monotonic() > deadline:
+            self.hold()
+            raise MotionTimeout("the motion overran its time budget and stopped; the arm holds")
+
+    def hold(self) -> None:
+        """Stop: command the arm to stay where its encoders are now."""
+        self.world.command_arm(self.world.arm_encoders())
+
+    def _deadline(self) -> float:
+        return time.monotonic() + self.config.wall_timeout_s
+
+    # ------------------------------------------------------------------------------------------ skin
+
+    def skin_frame(self) -> np.ndarray:
+        """The 192-value skin frame now."""
+        contacts = self.world.contacts()
+        if len(contacts.links) == 0:
+            return self.skin.frame(np.zeros(len(self.skin.link_ids)))
+        poses = {link: self.world.link_pose(link) for link in self._skin_link_ids
+                 if np.any(contacts.links == link)}
+        felt = self.skin.forces(poses, contacts.links, contacts.positions, contacts.normal_forces)
+        return self.skin.frame(felt)
+
+    def fingers_in_contact(self, frame: np.ndarray) -> set[str]:
+        sums = self.skin.finger_sums(frame)
+        return {finger for finger, total in sums.items() if total >= self.config.contact_threshold}
+
+    def tactile_grip(self, frame: np.ndarray) -> tuple[bool, int]:
+        """(thumb and an opposing finger touch, number of fingertips touching)."""
+        touching = self.fingers_in_contact(frame)
+        return "thumb" in touching and len(touching) >= 2, len(touching)
+
+    # ----------------------------------------------------------------------------------------- reach
+
+    def plan_reach(self, target: np.ndarray, style: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Check a reach before any motion: (goal joints, approach joints, goal rotation), or Refused."""
+        cfg = self.config
+        if style not in STYLE_ROTATIONS:
+            raise Refused("bad_request", f"unknown grasp style {style!r}; use side or top", "style")
+        target = np.asarray(target, dtype=float)
+        if target.shape != (3,) or not np.isfinite(target).all():
+            raise Refused("bad_request", "target must be 3 finite numbers (m)", "target")
+        rotation = STYLE_ROTATIONS[style]
+        if np.linalg.norm(target - self.kinematics.frames(np.zeros(7))[1][:3, 3]) > 0.42:
+            raise Refused("unreachable", "target is beyond the arm's length from the shoulder", "target")
+        goal, position_error, orientation_error = self.solve(target, rotation)
+        if position_error > cfg.ik_position_tolerance_m or orientation_error > cfg.ik_orientation_tolerance_rad:
+            raise Refused("unreachable", f"no arm posture puts the palm there with a {style} grasp "
+                          f"(best {position_error * 100:.1f} cm, {math.degrees(orientation_error):.0f} deg off)",
+                          "target")
+        margin = 1e-3
+        if np.any(goal <= model.ARM_LOWER + margin) or np.any(goal >= model.ARM_UPPER - margin):
+            joint = int(np.argmax((goal <= model.ARM_LOWER + margin) | (goal >= model.ARM_UPPER - margin)))
+            raise Refused("unreachable", f"the target needs {model.ARM_JOINT_NAMES[joint]} at its limit", "target")
+        palm = self.kinematics.palm(goal)
+        self._check_table(palm, target)
+        approach_point = target - cfg.approach_distance_m * rotation[:, 2]
+        approach, approach_error, _ = self.solve(approach_point, rotation, seed=goal)
+        if approach_error > 3 * cfg.ik_position_tolerance_m:
+            raise Refused("unreachable", "the approach to the target is out of reach", "target")
+        return goal, approach, rotation
+
+    def _check_table(self, palm: np.ndarray, target: np.ndarray) -> None:
+        preshape = self.hand_targets(dict.fromkeys(FINGERS, 0.0))
+        points = np.concatenate([model.palm_corners(), model.finger_points(preshape)])
+        world_points = points @ palm[:3, :3].T + palm[:3, 3]
+        lowest = float(world_points[:, 2].min()) - model.FINGER_RADIUS
+        if lowest < self.world.config.table_top_z + self.config.table_clearance_m:
+            raise Refused("unreachable", f"the hand would go {100 * (self.world.config.table_top_z - lowest):.1f} cm "
+                          "into the table", "target")
+
+    def reach(self, target: np.ndarray, style: str, duration_s: float = 2.0) -> ReachResult:
+        """Minimum-jerk Cartesian path to ``target`` through an approach point, palm oriented by style."""
+        cfg = self.config
+        if not math.isfinite(duration_s) or not 0.2 <= duration_s <= 20.0:
+            raise Refused("bad_request", "duration_s must lie in 0.2 .. 20 s", "duration_s")
+        goal, approach_joints, rotation = self.plan_reach(target, style)
+        target = np.asarray(target, dtype=float)
+        approach_point = target - cfg.approach_distance_m * rotation[:, 2]
+        deadline = self._deadline()
+        self.moving = True
+        try:
+            start_q = self.world.arm_encoders()
+            start = self.kinematics.palm(start_q)
+            first = duration_s * cfg.approach_fraction
+            q = start_q
+            q = self._cartesian_path(start[:3, 3], approach_point, start[:3, :3], rotation, first, q, deadline)
+            q = self._cartesian_path(approach_point, target, rotation, rotation, duration_s - first, q, deadline)
+            self.world.command_arm(goal)
+            self._settle(deadline)
+        finally:
+            self.moving = False
+        palm = self.palm_estimate()
+        error = float(np.linalg.norm(palm[:3, 3] - target))
+        return ReachResult(error <= cfg.position_tolerance_m, error, palm)
+
+    def _cartesian_path(self, start: np.ndarray, end: np.ndarray, start_rotation: np.ndarray,
+                        end_rotation: np.ndarray, duration: float, q: np.ndarray, deadline: float) -> np.ndarray:
+        ticks = max(1, round(duration / (CONTROL_STEPS * TIME_STEP)))
+        relative = model.rotation_error(start_rotation, end_rotation)
+        angle = float(np.linalg.norm(relative))
+        axis = relative / angle if angle > 1e-9 else np.zeros(3)
+        solve_every = 3  # ticks between IK solutions; the position motors interpolate in between
+        for tick in range(1, ticks + 1):
+            if tick % solve_every == 0 or tick == ticks:
+                s = _min_jerk(tick / ticks)
+                position = start + s * (end - start)
+                rotation = _axis_angle(axis, s * angle) @ start_rotation
+                q, _, _ = self.kinematics.solve(position, rotation, q, iterations=8,
+                                                orientation_weight=self.config.orientation_weight)
+                self.world.command_arm(q)
+            self._tick(deadline)
+        return q
+
+    def _settle(self, deadline: float) -> None:
+        for _ in range(max(1, round(self.config.settle_s / (CONTROL_STEPS * TIME_STEP)))):
+            self._tick(deadline)
+
+    # ----------------------------------------------------------------------------------------- grasp
+
+    def grasp(self, taxel_threshold: float = 0.0, duration_s: float = 1.5) -> list[FingerResult]:
+        """Close each finger until its fingertip taxel sum passes the threshold or it reaches its limit."""
+        cfg = self.config
+        if not math.isfinite(taxel_threshold) or taxel_threshold < 0 or taxel_threshold > 12 * 255:
+            raise Refused("bad_request", "taxel_threshold must lie in 0 .. 3060 (0 = default)", "taxel_threshold")
+        if not math.isfinite(duration_s) or not 0.1 <= duration_s <= 20.0:
+            raise Refused("bad_request", "duration_s must lie in 0.1 .. 20 s", "duration_s")
+        threshold = taxel_threshold or cfg.taxel_threshold
+        deadline = self._deadline()
+        rate = CONTROL_STEPS * TIME_STEP / cfg.close_time_s
+        closure = dict(self.hand.closure)
+        stopped: dict[str, str] = {}
+        self.moving = True
+        try:
+            ticks = max(1, round(duration_s / (CONTROL_STEPS * TIME_STEP)))
+            for _ in range(ticks):
+                frame = self.skin_frame()
+                sums = self.skin.finger_sums(frame)
+                for finger in FINGERS:
+                    if finger in stopped:
+                        continue
+                    if sums[finger] >= threshold:
+                        stopped[finger] = "threshold"
+                        closure[finger] = min(1.0, closure[finger] + cfg.squeeze)
+                    elif closure[finger] >= 1.0:
+                        stopped[finger] = "limit"
+                    else:
+                        closure[finger] = min(1.0, closure[finger] + rate)
+                self.world.command_hand(self.hand_targets(closure), self._hand_forces())
+                self._tick(deadline)
+                if len(stopped) == len(FINGERS):
+                    break
+            for _ in range(round(0.15 / (CONTROL_STEPS * TIME_STEP))):
+                self._tick(deadline)
+        finally:
+            self.moving = False
+            self.hand.closure = closure
+        frame = self.skin_frame()
+        sums = self.skin.finger_sums(frame)
+        return [FingerResult(finger, sums[finger] >= cfg.contact_threshold, sums[finger],
+                             stopped.get(finger, "timeout")) for finger in FINGERS]
+
+    # ------------------------------------------------------------------------------------------ lift
+
+    def lift(self, height_m: float = 0.10, hold_s: float = 1.0, duration_s: float = 1.5) -> LiftResult:
+        """Raise the palm straight up, hold, and judge the grasp by touch (and record the truth)."""
+        cfg = self.config
+        for name, value, low, high in (("height_m", height_m, 0.0, 0.25), ("hold_s", hold_s, 0.0, 10.0),
+                                       ("duration_s", duration_s, 0.2, 20.0)):
+            if not math.isfinite(value) or not low <= value <= high:
+                raise Refused("bad_request", f"{name} must lie in {low} .. {high}", name)
+        start_q = self.world.arm_encoders()
+        start = self.kinematics.palm(start_q)
+        end = start[:3, 3] + np.array([0.0, 0.0, height_m])
+        goal, error, _ = self.solve(end, start[:3, :3], seed=start_q)
+        if error > 3 * cfg.ik_position_tolerance_m:
+            raise Refused("unreachable", "the arm cannot lift that high from here", "height_m")
+        deadline = self._deadline()
+        min_fingers = len(FINGERS)
+        held = True
+        self.moving = True
+        try:
+            ticks = max(1, round(duration_s / (CONTROL_STEPS * TIME_STEP)))
+            q = start_q
+            for tick in range(1, ticks + 1):
+                if tick % 3 == 0 or tick == ticks:
+                    position = start[:3, 3] + _min_jerk(tick / ticks) * (end - start[:3, 3])
+                    q, _, _ = self.kinematics.solve(position, start[:3, :3], q, iterations=8,
+                                                    orientation_weight=cfg.orientation_weight)
+                    self.world.command_arm(q)
+                self._tick(deadline)
+                if tick % 5 == 0:
+                    grip, count = self.tactile_grip(self.skin_frame())
+                    held &= grip
+                    min_fingers = min(min_fingers, count)
+            for tick in range(max(1, round(hold_s / (CONTROL_STEPS * TIME_STEP)))):
+                self._tick(deadline)
+                if tick % 5 == 0:
+                    grip, count = self.tactile_grip(self.skin_frame())
+                    held &= grip
+                    min_fingers = min(min_fingers, count)
+            grip, count = self.tactile_grip(self.skin_frame())
+            held &= grip
+            min_fingers = min(min_fingers, count)
+        finally:
+            self.moving = False
+        lift = self.world.object_lift()
+        rose = self.world.object_id is not None and lift >= cfg.lift_rise_fraction * height_m \
+            and self.world.object_height() > 0.01
+        self.truth = TrialTruth(object_rose=bool(rose), object_lift_m=lift, tactile_held=bool(held))
+        return LiftResult(bool(held), int(min_fingers), self.palm_estimate(), bool(rose), lift)
+
+    # ------------------------------------------------------------------------------------- open, home
+
+    def open(self) -> np.ndarray:
+        """Open the hand (release); returns the palm estimate."""
+        deadline = self._deadline()
+        self.moving = True
+        try:
+            start = dict(self.hand.closure)
+            ticks = max(1, round(self.config.open_duration_s / (CONTROL_STEPS * TIME_STEP)))
+            for tick in range(1, ticks + 1):
+                s = _min_jerk(tick / ticks)
+                closure = {finger: (1 - s) * start[finger] for finger in FINGERS}
+                self.world.command_hand(self.hand_targets(closure), self._hand_forces())
+                self._tick(deadline)
+            self.hand.closure = dict.fromkeys(FINGERS, 0.0)
+        finally:
+            self.moving = False
+        return self.palm_estimate()
+
+    def home(self) -> np.ndarray:
+        """Open the hand, then move the arm back to the home posture along a joint-space min-jerk path."""
+        if any(value > 0 for value in self.hand.closure.values()):
+            self.open()
+        deadline = self._deadline()
+        self.moving = True
+        try:
+            start = self.world.arm_encoders()
+            # rise first if the hand is low, so the way home does not sweep the table
+            palm = self.kinematics.palm(start)
+            if palm[2, 3] < self.kinematics.palm(self.home_arm)[2, 3] - 0.05:
+                up = palm[:3, 3] + np.array([0.0, 0.0, 0.06])
+                q, error, _ = self.solve(up, palm[:3, :3], seed=start)
+                if error < 0.01:
+                    self._joint_path(start, q, 0.3, deadline)
+                    start = q
+            self._joint_path(start, self.home_arm, self.config.home_duration_s, deadline)
+            self._settle(deadline)
+        finally:
+            self.moving = False
+        return self.palm_estimate()
+
+    def _joint_path(self, start: np.ndarray, end: np.ndarray, duration: float, deadline: float) -> None:
+        ticks = max(1, round(duration / (CONTROL_STEPS * TIME_STEP)))
+        for tick in range(1, ticks + 1):
+            self.world.command_arm(start + _min_jerk(tick / ticks) * (end - start))
+            self._tick(deadline)
+
+
+def _min_jerk(s: float) -> float:
+    """The minimum-jerk time scaling 10 s^3 - 15 s^4 + 6 s^5 on 0..1."""
+    s = min(max(s, 0.0), 1.0)
+    return s**3 * (10 - 15 * s + 6 * s * s)
+
+
+def _axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
+    if angle == 0.0 or not axis.any():
+        return np.eye(3)
+    x, y, z = axis
+    c, s, t = math.cos(angle), math.sin(angle), 1 - math.cos(angle)
+    return np.array([[t * x * x + c, t * x * y - s * z, t * x * z + s * y],
+                     [t * x * y + s * z, t * y * y + c, t * y * z - s * x],
+                     [t * x * z - s * y, t * y * z + s * x, t * z * z + c]])

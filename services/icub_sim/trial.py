@@ -1,0 +1,81 @@
+"""One grasp trial on the bus-free simulation, as the experiment will run it over the bus.
+
+place -> bounding box of the object (here from the catalog size and the settled pose; the experiment
+gets it from the featurizer) -> reach to the surface centre (+y side for a side grasp, top for a top
+grasp) plus offsets -> grasp -> lift -> open -> home. Used by the bench, the success maps and tests.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from graspling.services.icub_sim.catalog import ObjectSpec
+from graspling.services.icub_sim.controller import Controller, Refused
+from graspling.services.icub_sim.world import World
+
+# The two fixed stage-1 object positions (thesis Figure 7.1 a, b): (x, y) in the robot frame, m.
+# They differ mainly in x (near and far), both where both grasp styles reach with +-3 cm offsets.
+FIXED_POSITIONS: tuple[tuple[float, float], ...] = ((-0.26, 0.16), (-0.32, 0.16))
+
+
+@dataclass
+class TrialResult:
+    """Outcome of one trial: the tactile verdict, the ground truth and what stopped it."""
+
+    object: str
+    style: str
+    offset: tuple[float, float, float]
+    refused: str | None  # error code when the reach was refused (nothing moved)
+    reach_error_m: float
+    grasp_contact: bool
+    held: bool  # tactile verdict (all a real robot knows)
+    object_rose: bool  # ground truth
+    min_contact_fingers: int
+
+    @property
+    def success(self) -> bool:
+        return self.held
+
+    @property
+    def agree(self) -> bool:
+        return self.held == self.object_rose
+
+
+def surface_centre(spec: ObjectSpec, position: np.ndarray, yaw: float, style: str) -> np.ndarray:
+    """The centre of the bounding box's right (+y) face for side, or its top face for top, robot frame.
+
+    The box is the axis-aligned box of the object's footprint at its yaw (as a featurizer sees it).
+    """
+    sx, sy, sz = spec.size
+    c, s = abs(math.cos(yaw)), abs(math.sin(yaw))
+    if spec.shape in ("cylinder", "sphere", "capsule") or (spec.shape == "mesh" and sx == sy):
+        half_y = sy / 2
+    else:
+        half_y = (s * sx + c * sy) / 2
+    bottom = position[2] - sz / 2
+    if style == "side":
+        return np.array([position[0], position[1] + half_y, bottom + sz / 2])
+    return np.array([position[0], position[1], bottom + sz])
+
+
+def run_trial(world: World, controller: Controller, spec: ObjectSpec, xy: tuple[float, float],
+              style: str, offset: tuple[float, float, float], *, yaw: float = 0.0,
+              reach_s: float = 2.0) -> TrialResult:
+    """place -> reach(surface centre + offset) -> grasp -> lift -> open -> home."""
+    position, _ = world.place(spec, xy[0], xy[1], yaw)
+    target = surface_centre(spec, position, yaw, style) + np.asarray(offset)
+    try:
+        reach = controller.reach(target, style, reach_s)
+    except Refused as refusal:
+        return TrialResult(spec.name, style, offset, refusal.code, math.nan, False, False, False, 0)
+    fingers = controller.grasp()
+    contact = any(f.contact for f in fingers if f.finger == "thumb") and \
+        any(f.contact for f in fingers if f.finger != "thumb")
+    lift = controller.lift()
+    controller.open()
+    controller.home()
+    return TrialResult(spec.name, style, offset, None, reach.error_m, contact, lift.held, lift.object_rose,
+                       lift.min_contact_fingers)

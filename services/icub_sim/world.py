@@ -1,0 +1,362 @@
+"""The physics world of icub-sim: the generated iCub arm and hand, a table and one object, in PyBullet.
+
+The PyBullet world frame *is* the robot frame (x backward, y right, z up, origin at the waist), so
+every position here is in the ``robot`` frame. Physics steps only when a behaviour asks it to (no
+background stepping), which makes a trial a pure function of the seed and the calls made.
+
+The body differs from the controller's model by small joint offsets (``joint_offsets``): the motors
+are commanded in *encoder* angles, and the physical joint sits at encoder + offset, as on a robot whose
+encoders or kinematic calibration are a little off. ``arm_encoders()`` reports what the robot's
+encoders say; the true palm comes from the physics.
+"""
+
+from __future__ import annotations
+
+import math
+import tempfile
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pybullet
+from pybullet_utils.bullet_client import BulletClient
+
+from graspling.services.icub_sim import robot_model as model
+from graspling.services.icub_sim.catalog import ObjectSpec, scaled_mesh
+
+TIME_STEP = 1.0 / 240.0  # s; PyBullet's default and what the bench figures are quoted at
+
+
+@dataclass
+class WorldConfig:
+    """Physics and lab settings of the world (units in the field comments)."""
+
+    seed: int = 0  # draws the joint offsets
+    gui: bool = False  # a PyBullet window for people; DIRECT (headless) by default
+    torso_pitch_deg: float = 20.0  # deg, fixed forward lean over the table (torso joints do not move)
+    table_top_z: float = -0.05  # m, table top height in the robot frame (5 cm below the waist)
+    table_near_x: float = -0.14  # m, the table edge nearest the robot
+    table_far_x: float = -0.62  # m
+    table_y: tuple[float, float] = (-0.35, 0.45)  # m, its extent across
+    joint_offset_std_deg: float = 1.0  # deg, std of the seeded body-minus-model offsets per arm joint
+    joint_offset_max_deg: float = 2.0  # deg, offsets are clipped to this magnitude
+    joint_offsets_deg: tuple[float, ...] | None = None  # deg, exact offsets (overrides the draw)
+    solver_iterations: int = 30  # PyBullet constraint-solver iterations per step
+    finger_friction: float = 1.2  # Coulomb friction of the finger pads and palm (rubber skin)
+    table_friction: float = 0.5
+    arm_position_gain: float = 0.25  # PyBullet position-control gain of the arm motors
+    hand_position_gain: float = 0.2
+    settle_timeout_s: float = 1.5  # s (sim), longest a placed object may take to come to rest
+    extra: dict[str, float] = field(default_factory=dict)  # experimental knobs, documented where used
+
+
+@dataclass(frozen=True)
+class ContactSample:
+    """The robot's contacts with other bodies at one instant, arrays over contact points."""
+
+    links: np.ndarray  # robot link index
+    positions: np.ndarray  # (N, 3) world position on the robot
+    normal_forces: np.ndarray  # N
+
+
+class World:
+    """One PyBullet world: robot, table, at most one object. Not thread-safe: guard it with a lock."""
+
+    def __init__(self, config: WorldConfig | None = None) -> None:
+        self.config = config or WorldConfig()
+        cfg = self.config
+        self.torso = model.TorsoPosture(pitch=math.radians(cfg.torso_pitch_deg))
+        self.links = model.robot_links(self.torso)
+        self.kinematics_truth = model.ArmKinematics(self.torso, self.joint_offsets_from(cfg))
+        self.joint_offsets = self.kinematics_truth.offsets.copy()
+        self.sim_time = 0.0
+        self.steps = 0
+        self.scene_seq = 0
+        self.object_spec: ObjectSpec | None = None
+        self.object_id: int | None = None
+        self.object_rest_z = 0.0
+        self._client = BulletClient(connection_mode=pybullet.GUI if cfg.gui else pybullet.DIRECT)
+        client = self._client
+        client.setTimeStep(TIME_STEP)
+        client.setGravity(0.0, 0.0, -9.81)
+        client.setPhysicsEngineParameter(numSolverIterations=cfg.solver_iterations, deterministicOverlappingPairs=1)
+        self._tmp = tempfile.TemporaryDirectory(prefix="icub_sim_")
+        urdf_path = Path(self._tmp.name) / "icub_right_arm.urdf"
+        urdf_path.write_text(model.urdf(self.links))
+        self.robot = client.loadURDF(str(urdf_path), useFixedBase=True,
+                                     flags=pybullet.URDF_USE_INERTIA_FROM_FILE)
+        self.joint_index: dict[str, int] = {}
+        self.link_index: dict[str, int] = {"root": -1}
+        for index in range(client.getNumJoints(self.robot)):
+            info = client.getJointInfo(self.robot, index)
+            self.joint_index[info[1].decode()] = index
+            self.link_index[info[12].decode()] = index
+        self.link_names = {index: name for name, index in self.link_index.items()}
+        self.arm_joints = [self.joint_index[name] for name in model.ARM_JOINT_NAMES]
+        self.hand_joints = [self.joint_index[name] for name in model.HAND_JOINT_NAMES]
+        self.palm_in_hand = model.ARM_LINKS[-1].constant()
+        for index in [-1, *self.link_index.values()]:
+            client.changeDynamics(self.robot, index, lateralFriction=cfg.finger_friction,
+                                  linearDamping=0.0, angularDamping=0.0, jointDamping=0.02)
+        # The position motors replace PyBullet's default velocity motors (which would brake every joint).
+        self._arm_target = np.zeros(7)
+        self._arm_force = np.array([link.effort for link in self.links if link.joint in model.ARM_JOINT_NAMES])
+        self._hand_target = np.zeros(len(self.hand_joints))
+        self._hand_force = np.full(len(self.hand_joints), 0.5)
+        self.table = self._make_table()
+        self.apply_motors()
+
+    @staticmethod
+    def joint_offsets_from(cfg: WorldConfig) -> np.ndarray:
+        """The body-minus-model joint offsets (rad): given exactly, or drawn from the seed."""
+        if cfg.joint_offsets_deg is not None:
+            if len(cfg.joint_offsets_deg) != 7:
+                raise ValueError("joint_offsets_deg needs 7 values, one per arm joint")
+            return np.radians(np.asarray(cfg.joint_offsets_deg, dtype=float))
+        rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 0x1C0B]))
+        draw = rng.normal(0.0, cfg.joint_offset_std_deg, 7)
+        return np.radians(np.clip(draw, -cfg.joint_offset_max_deg, cfg.joint_offset_max_deg))
+
+    # -------------------------------------------------------------------------------------- life cycle
+
+    def close(self) -> None:
+        """Disconnect the physics and remove the generated URDF."""
+        try:
+            self._client.disconnect()
+        except pybullet.error:
+            pass
+        self._tmp.cleanup()
+
+    def __enter__(self) -> World:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ------------------------------------------------------------------------------------------ table
+
+    def _make_table(self) -> int:
+        cfg = self.config
+        client = self._client
+        thickness = 0.04
+        extents = np.array([cfg.table_near_x - cfg.table_far_x, cfg.table_y[1] - cfg.table_y[0], thickness])
+        centre = [(cfg.table_near_x + cfg.table_far_x) / 2, sum(cfg.table_y) / 2, cfg.table_top_z - thickness / 2]
+        collision = client.createCollisionShape(pybullet.GEOM_BOX, halfExtents=(extents / 2).tolist())
+        visual = client.createVisualShape(pybullet.GEOM_BOX, halfExtents=(extents / 2).tolist(),
+                                          rgbaColor=[0.55, 0.4, 0.25, 1])
+        table = client.createMultiBody(0.0, collision, visual, basePosition=centre)
+        client.changeDynamics(table, -1, lateralFriction=cfg.table_friction)
+        self.table_extents = extents
+        self.table_centre = np.array(centre)
+        return table
+
+    # ----------------------------------------------------------------------------------------- motors
+
+    def command_arm(self, encoder_targets: np.ndarray) -> None:
+        """Set the arm motors' targets in encoder angles (the body goes to encoder + offset)."""
+        self._arm_target = np.clip(np.asarray(encoder_targets, dtype=float), model.ARM_LOWER, model.ARM_UPPER)
+
+    def command_hand(self, targets: np.ndarray, forces: np.ndarray | None = None) -> None:
+        """Set the hand joints' targets (rad, model order) and torque caps (N m)."""
+        self._hand_target = np.asarray(targets, dtype=float).copy()
+        if forces is not None:
+            self._hand_force = np.asarray(forces, dtype=float).copy()
+
+    def apply_motors(self) -> None:
+        cfg = self.config
+        client = self._client
+        client.setJointMotorControlArray(
+            self.robot, self.arm_joints, pybullet.POSITION_CONTROL,
+            targetPositions=(self._arm_target + self.joint_offsets).tolist(),
+            forces=self._arm_force.tolist(), positionGains=[cfg.arm_position_gain] * 7,
+            velocityGains=[1.0] * 7,
+        )
+        client.setJointMotorControlArray(
+            self.robot, self.hand_joints, pybullet.POSITION_CONTROL,
+            targetPositions=self._hand_target.tolist(), forces=self._hand_force.tolist(),
+            positionGains=[cfg.hand_position_gain] * len(self.hand_joints),
+            velocityGains=[1.0] * len(self.hand_joints),
+        )
+
+    def step(self, count: int = 1) -> None:
+        """Advance the physics ``count`` steps of TIME_STEP with the current motor commands."""
+        self.apply_motors()
+        for _ in range(count):
+            self._client.stepSimulation()
+        self.steps += count
+        self.sim_time += count * TIME_STEP
+
+    def reset_robot(self, encoder_angles: np.ndarray, hand_angles: np.ndarray) -> None:
+        """Teleport the arm and hand to a posture (used once at start-up, never with an object held)."""
+        body = np.asarray(encoder_angles) + self.joint_offsets
+        for index, angle in zip(self.arm_joints, body, strict=True):
+            self._client.resetJointState(self.robot, index, float(angle))
+        for index, angle in zip(self.hand_joints, hand_angles, strict=True):
+            self._client.resetJointState(self.robot, index, float(angle))
+        self.command_arm(encoder_angles)
+        self.command_hand(hand_angles)
+
+    # ---------------------------------------------------------------------------------------- sensing
+
+    def _joint_positions(self, indices: list[int]) -> np.ndarray:
+        return np.array([state[0] for state in self._client.getJointStates(self.robot, indices)])
+
+    def arm_encoders(self) -> np.ndarray:
+        """What the arm's encoders read (rad): the body's angle minus the offset the model does not know."""
+        return self._joint_positions(self.arm_joints) - self.joint_offsets
+
+    def hand_angles(self) -> np.ndarray:
+        """The hand joints' angles (rad, model order)."""
+        return self._joint_positions(self.hand_joints)
+
+    def true_palm(self) -> np.ndarray:
+        """The palm's true 4x4 pose in the robot frame, from the physics."""
+        state = self._client.getLinkState(self.robot, self.joint_index["r_wrist_yaw"], computeForwardKinematics=1)
+        return _pose_matrix(state[4], state[5]) @ self.palm_in_hand
+
+    def link_pose(self, link: int) -> np.ndarray:
+        """A robot link's frame (URDF link frame) in the robot frame."""
+        if link == -1:
+            position, orientation = self._client.getBasePositionAndOrientation(self.robot)
+            return _pose_matrix(position, orientation)
+        state = self._client.getLinkState(self.robot, link, computeForwardKinematics=1)
+        return _pose_matrix(state[4], state[5])
+
+    def link_poses(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """Every robot link's (position, quaternion xyzw)."""
+        poses: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        position, orientation = self._client.getBasePositionAndOrientation(self.robot)
+        poses["root"] = (np.array(position), np.array(orientation))
+        indices = list(self.link_names)
+        indices.remove(-1)
+        states = self._client.getLinkStates(self.robot, indices, computeForwardKinematics=1)
+        for index, state in zip(indices, states, strict=True):
+            poses[self.link_names[index]] = (np.array(state[4]), np.array(state[5]))
+        return poses
+
+    def contacts(self) -> ContactSample:
+        """The robot's contact points with the table and the object, and their normal forces."""
+        points = self._client.getContactPoints(bodyA=self.robot)
+        if not points:
+            return ContactSample(np.zeros(0, dtype=int), np.zeros((0, 3)), np.zeros(0))
+        links = np.fromiter((p[3] for p in points), dtype=int, count=len(points))
+        positions = np.array([p[5] for p in points])
+        forces = np.fromiter((p[9] for p in points), dtype=float, count=len(points))
+        return ContactSample(links, positions, forces)
+
+    def object_contact_links(self) -> set[int]:
+        """Robot links touching the object right now."""
+        if self.object_id is None:
+            return set()
+        return {p[3] for p in self._client.getContactPoints(bodyA=self.robot, bodyB=self.object_id)}
+
+    # ---------------------------------------------------------------------------------------- objects
+
+    def remove_object(self) -> None:
+        if self.object_id is not None:
+            self._client.removeBody(self.object_id)
+        self.object_id = None
+        self.object_spec = None
+
+    def place(self, spec: ObjectSpec, x: float, y: float, yaw: float) -> tuple[np.ndarray, np.ndarray]:
+        """Put ``spec`` on the table at (x, y, yaw), removing any other object; settle; bump scene_seq.
+
+        Returns the settled (position, quaternion). Raises ValueError if the pose is off the table.
+        """
+        cfg = self.config
+        half = max(spec.size[0], spec.size[1]) / 2
+        if not (cfg.table_far_x + half <= x <= cfg.table_near_x - half
+                and cfg.table_y[0] + half <= y <= cfg.table_y[1] - half):
+            raise ValueError(f"({x:.3f}, {y:.3f}) puts {spec.name} off the table")
+        self.remove_object()
+        self.object_id = self._make_body(spec, x, y, yaw)
+        self.object_spec = spec
+        self.settle()
+        position, orientation = self.object_pose()
+        self.object_rest_z = float(position[2])
+        self.scene_seq += 1
+        return position, orientation
+
+    def settle(self) -> None:
+        """Step until the object is at rest (or settle_timeout_s of sim time passed)."""
+        assert self.object_id is not None
+        steps_at_rest = 0
+        for _ in range(int(self.config.settle_timeout_s / TIME_STEP) // 4):
+            self.step(4)
+            linear, angular = self._client.getBaseVelocity(self.object_id)
+            if np.linalg.norm(linear) < 2e-3 and np.linalg.norm(angular) < 2e-2:
+                steps_at_rest += 1
+                if steps_at_rest >= 5:
+                    break
+            else:
+                steps_at_rest = 0
+
+    def _make_body(self, spec: ObjectSpec, x: float, y: float, yaw: float) -> int:
+        client = self._client
+        color = [*spec.color, 1.0]
+        sx, sy, sz = spec.size
+        frame_offset = [0.0, 0.0, 0.0]
+        if spec.shape == "box":
+            half = [sx / 2, sy / 2, sz / 2]
+            collision = client.createCollisionShape(pybullet.GEOM_BOX, halfExtents=half)
+            visual = client.createVisualShape(pybullet.GEOM_BOX, halfExtents=half, rgbaColor=color)
+        elif spec.shape == "cylinder":
+            collision = client.createCollisionShape(pybullet.GEOM_CYLINDER, radius=sx / 2, height=sz)
+            visual = client.createVisualShape(pybullet.GEOM_CYLINDER, radius=sx / 2, length=sz, rgbaColor=color)
+        elif spec.shape == "sphere":
+            collision = client.createCollisionShape(pybullet.GEOM_SPHERE, radius=sx / 2)
+            visual = client.createVisualShape(pybullet.GEOM_SPHERE, radius=sx / 2, rgbaColor=color)
+        elif spec.shape == "capsule":
+            length = max(sz - sx, 1e-3)
+            collision = client.createCollisionShape(pybullet.GEOM_CAPSULE, radius=sx / 2, height=length)
+            visual = client.createVisualShape(pybullet.GEOM_CAPSULE, radius=sx / 2, length=length, rgbaColor=color)
+        else:
+            vertices, triangles = scaled_mesh(spec)
+            collision = client.createCollisionShape(pybullet.GEOM_MESH, vertices=vertices.tolist())
+            visual = client.createVisualShape(pybullet.GEOM_MESH, vertices=vertices.tolist(),
+                                              indices=triangles.reshape(-1).tolist(), rgbaColor=color)
+        position = [x, y, self.config.table_top_z + sz / 2 + 1e-3]
+        orientation = pybullet.getQuaternionFromEuler([0.0, 0.0, yaw])
+        body = client.createMultiBody(spec.mass, collision, visual, basePosition=position,
+                                      baseOrientation=orientation, baseInertialFramePosition=frame_offset)
+        rolling = 0.002 if spec.shape in ("sphere", "capsule", "cylinder") else 0.0
+        client.changeDynamics(body, -1, lateralFriction=spec.friction, rollingFriction=rolling,
+                              spinningFriction=0.001)
+        return body
+
+    def object_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """The object's (position, quaternion xyzw); zeros and identity when there is none."""
+        if self.object_id is None:
+            return np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0])
+        position, orientation = self._client.getBasePositionAndOrientation(self.object_id)
+        return np.array(position), np.array(orientation)
+
+    def object_height(self) -> float:
+        """The object's lowest point above the table top (m); 0 when resting, 0 with no object."""
+        if self.object_id is None:
+            return 0.0
+        low, _ = self._client.getAABB(self.object_id)
+        return max(0.0, float(low[2]) - self.config.table_top_z)
+
+    def object_lift(self) -> float:
+        """How far (m) the object's centre has risen above where it settled."""
+        if self.object_id is None:
+            return 0.0
+        return float(self.object_pose()[0][2] - self.object_rest_z)
+
+    def body_poses(self) -> Iterable[tuple[str, np.ndarray, np.ndarray]]:
+        """(name, position, quaternion) of the table, the object and every robot link."""
+        yield "table", self.table_centre, np.array([0.0, 0.0, 0.0, 1.0])
+        if self.object_spec is not None:
+            position, orientation = self.object_pose()
+            yield f"object/{self.object_spec.name}", position, orientation
+        for name, (position, orientation) in self.link_poses().items():
+            yield f"robot/{name}", position, orientation
+
+
+def _pose_matrix(position: Iterable[float], orientation: Iterable[float]) -> np.ndarray:
+    matrix = np.eye(4)
+    matrix[:3, :3] = model.matrix_from_quaternion(np.asarray(list(orientation)))
+    matrix[:3, 3] = list(position)
+    return matrix
