@@ -14,6 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 from graspling.services.kinect_sim.geometry import axis_angle_matrix, look_at
 
 

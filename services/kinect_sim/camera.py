@@ -17,6 +17,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
+
 from graspling.services.kinect_sim import raster
 from graspling.services.kinect_sim.geometry import invert_rigid
 from graspling.services.kinect_sim.noise import KinectNoise, NoiseConfig, PreparedDepth

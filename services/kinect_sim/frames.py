@@ -6,7 +6,9 @@ import math
 import threading
 from typing import Generic, Protocol, TypeVar
 
-MAX_SNAPSHOT_WAIT_S = 60.0  # s; a longer wait is a mistake in the request, not patience
+# s; the rpc answers snapshot requests one at a time, so one long wait would hold up every other caller;
+# callers give up after the key table's 10 s anyway.
+MAX_SNAPSHOT_WAIT_S = 10.0
 
 
 class HasSceneSeq(Protocol):

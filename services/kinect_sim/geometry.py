@@ -1,8 +1,8 @@
 """Rigid-transform helpers and the tessellation of world shapes into triangle meshes.
 
-Everything the camera sees is triangles: boxes exactly, cylinders, spheres and capsules as fine
-polyhedra (48 segments around the axis: the facets deviate from the true surface by under 0.2 % of the
-radius, far below the Kinect's depth noise), meshes as they come.
+Everything the camera sees is triangles: boxes exactly, meshes as they come, and cylinders, spheres and
+capsules as polyhedra fine enough that no facet strays more than ``FACET_TOLERANCE`` (0.1 mm) from the
+true surface, a tenth of the Kinect's depth noise at the table.
 """
 
 from __future__ import annotations
@@ -10,10 +10,17 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 from graspling.shared import messages as m
 
-AROUND_SEGMENTS = 48  # facets around a cylinder, sphere or capsule axis
-SPHERE_RINGS = 24  # latitude bands of a sphere (two hemispheres of a capsule share them)
+FACET_TOLERANCE = 1e-4  # m, the most a facet's middle may lie inside the true curved surface
+MIN_SEGMENTS, MAX_SEGMENTS = 12, 96  # facets around an axis, whatever the radius
+
+
+def segments_for(radius: float) -> int:
+    """Facets around an axis so that the chord's sagitta r (1 - cos(pi / n)) stays under FACET_TOLERANCE."""
+    needed = np.pi / np.arccos(max(1.0 - FACET_TOLERANCE / max(radius, 1e-9), -1.0))
+    return int(np.clip(np.ceil(needed), MIN_SEGMENTS, MAX_SEGMENTS))
 
 
 # ----------------------------------------------------------------------------------------------- poses
@@ -151,27 +158,29 @@ def _revolved_mesh(profile_radius: np.ndarray, profile_z: np.ndarray, segments: 
     return TriangleMesh(vertices, np.concatenate(faces).astype(np.int32), closed_outward=True)
 
 
-def cylinder_mesh(radius: float, length: float, segments: int = AROUND_SEGMENTS) -> TriangleMesh:
+def cylinder_mesh(radius: float, length: float, segments: int | None = None) -> TriangleMesh:
     """A closed cylinder along z, centred at the origin."""
+    segments = segments or segments_for(radius)
     half = length / 2.0
     profile_radius = np.array([0.0, radius, radius, 0.0])
     profile_z = np.array([-half, -half, half, half])
     return _revolved_mesh(profile_radius, profile_z, segments)
 
 
-def ellipsoid_mesh(radii: np.ndarray, segments: int = AROUND_SEGMENTS,
-                   rings: int = SPHERE_RINGS) -> TriangleMesh:
+def ellipsoid_mesh(radii: np.ndarray, segments: int | None = None) -> TriangleMesh:
     """An ellipsoid (a sphere when the radii are equal) centred at the origin."""
+    segments = segments or segments_for(float(np.max(radii)))
+    rings = max(segments // 2, 4)  # latitude bands: as fine along a meridian as around the axis
     polar = np.linspace(np.pi, 0.0, rings + 1)  # from the bottom pole to the top pole
     unit = _revolved_mesh(np.sin(polar), np.cos(polar), segments)
     return TriangleMesh(unit.vertices * np.asarray(radii, dtype=np.float64), unit.triangles, True)
 
 
-def capsule_mesh(radius: float, length: float, segments: int = AROUND_SEGMENTS,
-                 rings: int = SPHERE_RINGS) -> TriangleMesh:
+def capsule_mesh(radius: float, length: float, segments: int | None = None) -> TriangleMesh:
     """A capsule along z: a cylinder of ``length`` (between the hemisphere centres, PyBullet's
     convention) capped by two hemispheres of ``radius``; total extent ``length + 2 radius``."""
-    half_rings = max(rings // 2, 2)
+    segments = segments or segments_for(radius)
+    half_rings = max(segments // 4, 2)  # latitude bands per hemisphere
     polar_bottom = np.linspace(np.pi, np.pi / 2.0, half_rings + 1)
     polar_top = np.linspace(np.pi / 2.0, 0.0, half_rings + 1)
     profile_radius = np.concatenate([radius * np.sin(polar_bottom), radius * np.sin(polar_top)])

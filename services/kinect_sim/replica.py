@@ -6,6 +6,7 @@ import logging
 from collections.abc import Mapping, Sequence
 
 import numpy as np
+
 from graspling.services.kinect_sim.geometry import ShapeError, merge_meshes, pose_matrices, shape_mesh
 from graspling.shared import messages as m
 

@@ -15,6 +15,7 @@ import threading
 from dataclasses import dataclass
 
 import numpy as np
+
 from graspling.services.kinect_sim.calibration import Calibration, CameraPlacement, calibrate
 from graspling.services.kinect_sim.camera import DepthCamera, Intrinsics
 from graspling.services.kinect_sim.frames import FrameStore

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+
 from graspling.services.kinect_sim.geometry import look_at, pose_matrix
 from graspling.shared import messages as m
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from graspling.services.kinect_sim.calibration import CameraPlacement, calibrate
 from graspling.services.kinect_sim.geometry import invert_rigid, rotation_angle
 from graspling.services.kinect_sim.sensor import KinectSim

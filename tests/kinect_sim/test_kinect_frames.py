@@ -7,6 +7,7 @@ import time
 from dataclasses import dataclass
 
 import pytest
+
 from graspling.services.kinect_sim.frames import FrameStore, StoreClosed, snapshot_request_problem
 
 
@@ -80,4 +81,4 @@ def test_absurd_requests_are_refused(scene, timeout, field):
 
 def test_sensible_requests_pass():
     assert snapshot_request_problem(0, 0.0) is None
-    assert snapshot_request_problem(10**9, 30.0) is None
+    assert snapshot_request_problem(10**9, 10.0) is None

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from kinect_scenes import CAMERA_AT_ORIGIN, geometry, matrix, shape
+
 from graspling.services.kinect_sim.camera import DepthCamera
 from graspling.services.kinect_sim.geometry import (
     ShapeError,
@@ -17,7 +19,6 @@ from graspling.services.kinect_sim.geometry import (
 )
 from graspling.services.kinect_sim.noise import NoiseConfig
 from graspling.services.kinect_sim.replica import ReplicaScene
-from kinect_scenes import CAMERA_AT_ORIGIN, geometry, matrix, shape
 
 
 def _signed_volume(mesh) -> float:

@@ -1,0 +1,184 @@
+"""kinect-sim on the bus: a simulated Kinect v1 watching the table of ``world/state``.
+
+    graspling run kinect-sim                      # with the router of `graspling up` on localhost
+    python -m graspling.services.kinect_sim.service --connect tcp/127.0.0.1:7447 --seed 3
+
+Publishes ``kinect/points`` and ``kinect/depth`` at 30 Hz (wall clock); answers ``kinect/snapshot``,
+``tf/kinect/robot`` and the sim-only ``tf/kinect/robot/truth``. Reads ``world/state`` and fetches
+``world/geometry`` whenever the world names bodies the replica lacks. The logic lives in
+:mod:`.sensor`; this module only wires it to the bus.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from dataclasses import dataclass, field
+
+from graspling.services.kinect_sim.calibration import CameraPlacement
+from graspling.services.kinect_sim.camera import Intrinsics
+from graspling.services.kinect_sim.frames import StoreClosed, snapshot_request_problem
+from graspling.services.kinect_sim.geometry import ShapeError
+from graspling.services.kinect_sim.noise import NoiseConfig
+from graspling.services.kinect_sim.sensor import BadWorldState, KinectSim, frame_period
+from graspling.shared import keys
+from graspling.shared import messages as m
+from graspling.shared.bus import Bus
+from graspling.shared.errors import BAD_REQUEST, NOT_READY, TIMEOUT, CallFailed, RpcError
+from graspling.shared.runner import ServiceConfig, run_service
+
+log = logging.getLogger("graspling.kinect_sim")
+
+SERVICE = "kinect-sim"
+STATS_EVERY_S = 30.0  # s between the log lines that report frame and render counts
+MAX_CATCH_UP_S = 0.5  # s; frames this far behind schedule are made up back to back, beyond it skipped
+
+
+def _default_eye() -> list[float]:
+    return list(CameraPlacement().eye)
+
+
+def _default_target() -> list[float]:
+    return list(CameraPlacement().target)
+
+
+@dataclass
+class Config(ServiceConfig):
+    seed: int = 0  # seeds the calibration error and the depth noise
+    rate_hz: float = 30.0  # frames per second, paced by the wall clock (a Kinect v1 runs at 30)
+    camera_eye: list[float] = field(default_factory=_default_eye)  # m, robot frame: the camera's centre
+    camera_target: list[float] = field(default_factory=_default_target)  # m, robot frame: looked at
+    camera_up: list[float] = field(default_factory=lambda: [0.0, 0.0, 1.0])  # robot-frame up in image
+    fx: float = 525.0  # px, focal length (the ROS openni driver's value for a Kinect v1)
+    fy: float = 525.0  # px
+    cx: float = 319.5  # px, principal point
+    cy: float = 239.5  # px
+    rotation_error_deg: float = 1.5  # deg, size of the published calibration's rotation error
+    translation_error_m: float = 0.01  # m, size of the published calibration's translation error
+    noise: bool = True  # False: exact depth, no missing returns (for debugging, not for experiments)
+    axial_sigma_at_1m: float = 1.425e-3  # m, depth noise std at 1 m; grows with depth squared
+    min_range: float = 0.5  # m, nearer surfaces give no return
+    max_range: float = 4.0  # m, farther surfaces give no return
+    edge_dropout: float = 0.5  # probability of a missing return on a depth edge
+    speckle_dropout: float = 0.001  # probability of a missing return anywhere
+    geometry_retry_s: float = 1.0  # s between world/geometry attempts while it fails
+
+
+def build_sensor(config: Config) -> KinectSim:
+    """The sensor logic a config describes; ValueError for a config that makes no sense."""
+    for name in ("camera_eye", "camera_target", "camera_up"):
+        if len(getattr(config, name)) != 3:
+            raise ValueError(f"{name} needs three numbers (x, y, z), got {getattr(config, name)}")
+    placement = CameraPlacement(eye=tuple(config.camera_eye), target=tuple(config.camera_target),
+                                up=tuple(config.camera_up))
+    intrinsics = Intrinsics(fx=config.fx, fy=config.fy, cx=config.cx, cy=config.cy)
+    if config.noise:
+        noise = NoiseConfig(axial_sigma_at_1m=config.axial_sigma_at_1m, min_range=config.min_range,
+                            max_range=config.max_range, edge_dropout=config.edge_dropout,
+                            speckle_dropout=config.speckle_dropout)
+    else:
+        noise = NoiseConfig.exact()
+    return KinectSim(placement, intrinsics, noise, config.rotation_error_deg, config.translation_error_m,
+                     config.seed)
+
+
+def serve(config: Config, bus: Bus, stopping: threading.Event) -> None:
+    """Run the camera until ``stopping`` is set."""
+    sim = build_sensor(config)
+    period = frame_period(config.rate_hz)
+    points_out = bus.publisher(keys.KINECT_POINTS)
+    depth_out = bus.publisher(keys.KINECT_DEPTH)
+
+    def on_world_state(state: m.WorldState) -> None:
+        try:
+            sim.on_world_state(state)
+        except BadWorldState as error:
+            rejected = sim.stats.rejected_states
+            if rejected in (1, 10, 100) or rejected % 1000 == 0:
+                log.warning("ignoring a bad world/state (%d so far): %s", rejected, error)
+
+    def snapshot(request: m.SnapshotRequest) -> m.PointCloudFrame:
+        problem = snapshot_request_problem(request.min_scene_seq, request.timeout_s)
+        if problem is not None:
+            raise RpcError(BAD_REQUEST, *problem)
+        try:
+            frame = sim.frames.wait_for(request.min_scene_seq, request.timeout_s)
+        except StoreClosed:
+            raise RpcError(NOT_READY, "kinect-sim is stopping") from None
+        if frame is None:
+            newest = sim.frames.newest()
+            shown = "no frame yet" if newest is None else f"the newest frame shows scene {newest.scene_seq}"
+            raise RpcError(TIMEOUT, f"no frame of scene >= {request.min_scene_seq} within "
+                                    f"{request.timeout_s:g} s ({shown})", "min_scene_seq")
+        return frame
+
+    bus.subscribe(keys.WORLD_STATE, on_world_state)
+    bus.serve(keys.KINECT_SNAPSHOT, snapshot)
+    bus.serve(keys.KINECT_TF, lambda _request: sim.published_transform())
+    bus.serve(keys.KINECT_TF_TRUTH, lambda _request: sim.true_transform())
+    fetcher = threading.Thread(target=_fetch_geometry, args=(sim, bus, stopping, config.geometry_retry_s),
+                               name="kinect-geometry", daemon=True)
+    fetcher.start()
+    calibration = sim.calibration
+    log.info("camera at %s looking at %s; calibration off by %.2f deg and %.3f m (seed %d)",
+             config.camera_eye, config.camera_target, calibration.rotation_error_deg,
+             calibration.translation_error_m, config.seed)
+    try:
+        _frame_loop(sim, points_out.put, depth_out.put, period, stopping)
+    finally:
+        sim.frames.close()
+        fetcher.join(timeout=1.0)
+
+
+def _frame_loop(sim: KinectSim, put_points, put_depth, period: float, stopping: threading.Event) -> None:
+    """One frame per period of the wall clock. A frame that comes late (the machine was busy) is made up
+    by the next ones following at once, so the rate holds on average; after a stall longer than
+    ``MAX_CATCH_UP_S`` the schedule restarts instead (those frames are skipped, never numbered)."""
+    next_due = time.monotonic()
+    next_report = next_due + STATS_EVERY_S
+    stalls = 0
+    while not stopping.is_set():
+        now = time.monotonic()
+        if now < next_due:
+            stopping.wait(next_due - now)
+            continue
+        frame = sim.next_frame(time.time())
+        if frame is not None:
+            put_points(frame[0])
+            put_depth(frame[1])
+        next_due += period
+        if time.monotonic() > next_due + MAX_CATCH_UP_S:
+            stalls += 1
+            next_due = time.monotonic()
+        if now > next_report:
+            stats = sim.stats
+            log.info("%d frames, %d renders, %d stalls, %d world states (%d refused), %d geometries",
+                     stats.frames, stats.renders, stalls, stats.states, stats.rejected_states, stats.geometries)
+            next_report = now + STATS_EVERY_S
+
+
+def _fetch_geometry(sim: KinectSim, bus: Bus, stopping: threading.Event, retry_s: float) -> None:
+    """Fetch ``world/geometry`` whenever the sensor wants it, off the frame loop's thread."""
+    while not stopping.is_set():
+        if not sim.geometry_wanted():
+            stopping.wait(0.05)
+            continue
+        try:
+            geometry = bus.call(keys.WORLD_GEOMETRY, m.Empty())
+            sim.on_geometry(geometry)
+            log.info("replica rebuilt from world/geometry of scene %d: %d bodies", geometry.scene_seq,
+                     len(geometry.bodies))
+        except (RpcError, CallFailed, ShapeError) as error:
+            log.warning("world/geometry failed (%s); retrying in %.1f s", error, retry_s)
+            sim.geometry_failed()
+            stopping.wait(retry_s)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``graspling run kinect-sim``."""
+    return run_service(SERVICE, Config, serve, argv, description=__doc__ or "")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
