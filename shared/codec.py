@@ -101,10 +101,14 @@ class DecodeError(ValueError):
 # ---------------------------------------------------------------------------------------------- arrays
 
 
+def _array_header(array: np.ndarray) -> bytes:
+    dtype = array.dtype.str.encode()
+    return struct.pack(f"<B{len(dtype)}sB{array.ndim}I", len(dtype), dtype, array.ndim, *array.shape)
+
+
 def _array_to_ext(array: np.ndarray) -> msgspec.msgpack.Ext:
     array = np.ascontiguousarray(array)
-    dtype = array.dtype.str.encode()
-    header = struct.pack(f"<B{len(dtype)}sB{array.ndim}I", len(dtype), dtype, array.ndim, *array.shape)
+    header = _array_header(array)
     # One pass over the array: copy it straight behind the header in a buffer made for both.
     buffer = np.empty(len(header) + array.nbytes, dtype=np.uint8)
     buffer[: len(header)] = np.frombuffer(header, dtype=np.uint8)
@@ -140,7 +144,7 @@ def _enc_hook(value: Any) -> Any:
 def _dec_hook(target: type, value: Any) -> Any:
     if target is np.ndarray and isinstance(value, np.ndarray):
         return value
-    raise msgspec.ValidationError(f"Expected `{target.__name__}`, got `{type(value).__name__}`")
+    raise TypeError(f"Expected `{target.__name__}`, got `{type(value).__name__}`")  # msgspec adds the path
 
 
 _encoder = msgspec.msgpack.Encoder(enc_hook=_enc_hook)
@@ -150,24 +154,59 @@ _encoder = msgspec.msgpack.Encoder(enc_hook=_enc_hook)
 
 
 def to_builtins(message: Any) -> dict[str, Any]:
-    """The message as a map of its fields (nested messages as maps), arrays left as numpy arrays."""
-    return {f.name: _field_value(getattr(message, f.name)) for f in dataclasses.fields(message)}
+    """The message as a map of its fields (nested messages stay dataclasses; msgspec encodes them)."""
+    return {name: getattr(message, name) for name in _field_names(type(message))}
 
 
-def _field_value(value: Any) -> Any:
-    if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return to_builtins(value)
-    if isinstance(value, list | tuple):
-        return [_field_value(v) for v in value]
-    return value
+@cache
+def _field_names(message_type: type) -> tuple[str, ...]:
+    return tuple(f.name for f in dataclasses.fields(message_type))
 
 
-def encode(message: Any) -> bytes:
+LARGE_ARRAY_BYTES = 1 << 16  # top-level arrays from this size on are written by _encode_large
+
+
+def encode(message: Any) -> bytes | bytearray:
     """Encode a message (a frozen dataclass with SCHEMA and VERSION) into its msgpack payload."""
     body = to_builtins(message)
     body["_schema"] = type(message).SCHEMA
     body["_v"] = type(message).VERSION
+    if any(isinstance(value, np.ndarray) and value.nbytes >= LARGE_ARRAY_BYTES for value in body.values()):
+        return _encode_large(body)
     return _encoder.encode(body)
+
+
+def _encode_large(body: dict[str, Any]) -> bytearray:
+    """The same msgpack bytes as ``_encoder.encode(body)``, with one copy of each large array.
+
+    Written by hand because msgspec copies extension data through its own growing buffer, which costs
+    two extra passes over a 3.7 MB point cloud at 30 Hz. Here every part is encoded on its own and
+    the arrays are copied straight into one buffer of the final size.
+    """
+    parts: list[bytes | np.ndarray] = [_map_header(len(body))]
+    for name, value in body.items():
+        parts.append(_encoder.encode(name))
+        if isinstance(value, np.ndarray) and value.nbytes >= LARGE_ARRAY_BYTES:
+            array = np.ascontiguousarray(value)
+            header = _array_header(array)
+            parts.append(b"\xc9" + struct.pack(">Ib", len(header) + array.nbytes, ARRAY_EXT_CODE) + header)
+            parts.append(array)
+        else:
+            parts.append(_encoder.encode(value))
+    out = bytearray(sum(part.nbytes if isinstance(part, np.ndarray) else len(part) for part in parts))
+    view = np.frombuffer(out, dtype=np.uint8)
+    at = 0
+    for part in parts:
+        raw = part.reshape(-1).view(np.uint8) if isinstance(part, np.ndarray) else np.frombuffer(part, np.uint8)
+        view[at : at + raw.size] = raw
+        at += raw.size
+    return out
+
+
+def _map_header(count: int) -> bytes:
+    if count < 16:
+        return bytes([0x80 | count])
+    return b"\xde" + struct.pack(">H", count)
 
 
 def pack(value: Any) -> bytes:

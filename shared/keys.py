@@ -162,6 +162,11 @@ CAREGIVER_CORRECT = _rpc("caregiver/correct", "caregiver-sim", m.CorrectRequest,
 COORDINATOR_STATUS = _pub("coordinator/status", "coordinator", m.CoordinatorStatus, 1.0, STATUS,
                           "mode, phase, object, trial counts, progress")
 
+# -- benchmarks and tests (no service owns these; `graspling bench bus` and the tests use them) -------------
+BENCH_FRAMES = _pub("bench/frames", "bench", m.PointCloudFrame, None, FRAMES,
+                    "full-size point-cloud frames for `graspling bench bus`")
+BENCH_ECHO = _rpc("bench/echo", "bench", m.Echo, m.Echo, 5.0, "a 64-byte echo for `graspling bench bus`")
+
 # -- liveliness ---------------------------------------------------------------------------------------------
 ALIVE = Key("alive/{service}", Kind.LIVELINESS, "every service",
             description="liveliness token of a running service, declared at "

@@ -5,7 +5,7 @@ says otherwise; orientations are unit quaternions ``(x, y, z, w)``. Each module 
 messages; the key table (:mod:`graspling.shared.keys`) says which key carries which.
 """
 
-from graspling.shared.messages.common import Empty, ErrorReply, Pose
+from graspling.shared.messages.common import Echo, Empty, ErrorReply, Pose
 from graspling.shared.messages.experiment import CoordinatorStatus, CorrectReply, CorrectRequest
 from graspling.shared.messages.features import FeaturesRequest, ObjectFeatures
 from graspling.shared.messages.icub import (
@@ -48,7 +48,7 @@ from graspling.shared.messages.world import (
 
 __all__ = [
     "ArmState", "AxisError", "AxisSelection", "BodyGeometry", "CatalogObject", "CoordinatorStatus",
-    "CorrectReply", "CorrectRequest", "DepthFrame", "Empty", "ErrorReply", "EvaluateReply",
+    "CorrectReply", "CorrectRequest", "DepthFrame", "Echo", "Empty", "ErrorReply", "EvaluateReply",
     "EvaluateRequest", "FeaturesRequest", "FingerContact", "GraspReply", "GraspRequest", "LiftReply",
     "LiftRequest", "MotionReply", "ObjectCatalog", "ObjectFeatures", "PlaceReply", "PlaceRequest",
     "PointCloudFrame", "Pose", "PredictReply", "PredictRequest", "ReachReply", "ReachRequest",

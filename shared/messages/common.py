@@ -46,3 +46,14 @@ class Pose:
 
     position: np.ndarray = array_field("<f8", (3,), doc="m")
     orientation: np.ndarray = array_field("<f8", (4,), doc="unit quaternion x, y, z, w")
+
+
+@dataclass(frozen=True)
+class Echo:
+    """A small request answered with itself: the rpc benchmark's and the tests' probe."""
+
+    SCHEMA: ClassVar[str] = "Echo"
+    VERSION: ClassVar[int] = 1
+
+    seq: int
+    data: bytes = b""  # opaque filler, to size the message

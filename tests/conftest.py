@@ -1,0 +1,80 @@
+"""Fixtures shared by every test: free loopback ports, a router process, bus sessions, subprocess hygiene."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from graspling.shared.bus import Bus, BusConfig
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that nothing listens on right now."""
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def graspling_cmd(*args: str) -> list[str]:
+    """The graspling CLI as a subprocess command line (this interpreter, so the venv is used)."""
+    return [sys.executable, "-m", "graspling", *args]
+
+
+def wait_until(predicate, timeout_s: float, interval_s: float = 0.1):  # type: ignore[no-untyped-def]
+    """Poll ``predicate`` until it returns something truthy; that value, or None after the timeout."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(interval_s)
+    return None
+
+
+def stop_process(process: subprocess.Popen, timeout_s: float = 5.0) -> int | None:  # type: ignore[type-arg]
+    """SIGTERM, then SIGKILL after ``timeout_s``; returns the exit code."""
+    if process.poll() is None:
+        process.send_signal(signal.SIGTERM)
+        try:
+            process.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait(5)
+    return process.returncode
+
+
+@pytest.fixture
+def router_endpoint() -> Iterator[str]:
+    """A `graspling router` process on a free loopback port, stopped after the test."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    process = subprocess.Popen(graspling_cmd("router", "--listen", endpoint), stdout=subprocess.DEVNULL,
+                               stderr=subprocess.DEVNULL, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    time.sleep(0.5)
+    try:
+        yield endpoint
+    finally:
+        stop_process(process)
+
+
+@pytest.fixture
+def peer_pair() -> Iterator[tuple[Bus, Bus]]:
+    """Two peer sessions on explicit loopback endpoints, multicast off: a listener and a connector."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    listener = Bus.open(BusConfig(mode="peer", listen=[endpoint], connect=[]))
+    connector = Bus.open(BusConfig(mode="peer", connect=[endpoint]))
+    time.sleep(0.3)
+    try:
+        yield listener, connector
+    finally:
+        connector.close()
+        listener.close()
