@@ -23,11 +23,12 @@ class CameraPlacement:
     """Where the Kinect stands, in the robot frame (x backward, y right, z up, origin at the waist).
 
     The default faces the robot across the table, as in the thesis' lab, raised and tilted down at the
-    workspace: 0.75 m in front of the workspace centre and 0.55 m above the table top, 0.93 m from it.
+    workspace: 0.75 m beyond the workspace centre and 0.5 m above icub-sim's table top (z = -0.05), so
+    0.9 m from the objects, looking down at 34 degrees. The robot's torso and arm are in view too.
     """
 
     eye: tuple[float, float, float] = (-1.10, 0.15, 0.45)  # m, the IR camera's optical centre
-    target: tuple[float, float, float] = (-0.35, 0.15, -0.10)  # m, where the optical axis points
+    target: tuple[float, float, float] = (-0.35, 0.15, -0.05)  # m, where the optical axis points
     up: tuple[float, float, float] = (0.0, 0.0, 1.0)  # robot-frame direction that is up in the image
 
     def camera_to_robot(self) -> np.ndarray:

@@ -36,11 +36,11 @@ def matrix(position, orientation=IDENTITY_QUATERNION) -> np.ndarray:
 # A camera at the origin of its own "world": the camera frame is the world frame.
 CAMERA_AT_ORIGIN = np.eye(4)
 
-# The table-top scene of the project: a table and one object in front of the robot, the camera across the
-# table (the default placement), robot frame.
-TABLE_TOP = -0.10
-TABLE_SIZE = (0.6, 1.0, 0.05)
-TABLE_POSITION = (-0.55, 0.15, TABLE_TOP - TABLE_SIZE[2] / 2)
+# The table-top scene of the project, as icub-sim builds it: a table and one object in front of the robot,
+# the camera across the table (the default placement), robot frame.
+TABLE_TOP = -0.05
+TABLE_SIZE = (0.48, 0.80, 0.04)  # x from -0.14 to -0.62, y from -0.35 to 0.45
+TABLE_POSITION = (-0.38, 0.05, TABLE_TOP - TABLE_SIZE[2] / 2)
 
 
 def table_top_scene(object_xy=(-0.35, 0.15), object_size=(0.06, 0.06, 0.15), kind="box", scene_seq=1):

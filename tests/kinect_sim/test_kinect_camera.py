@@ -141,11 +141,11 @@ def test_the_default_placement_sees_the_whole_workspace():
     intrinsics = Intrinsics()
     for x in (-0.25, -0.30, -0.40, -0.45):
         for y in (0.0, 0.15, 0.30):
-            for z in (-0.10, 0.15):  # table top and the top of a tall object
+            for z in (-0.05, 0.20):  # table top and the top of a tall object
                 p = world_to_camera @ np.array([x, y, z, 1.0])
                 u = intrinsics.fx * p[0] / p[2] + intrinsics.cx
                 v = intrinsics.fy * p[1] / p[2] + intrinsics.cy
-                assert 20 < u < 620 and 20 < v < 460 and 0.7 < p[2] < 1.3, (x, y, z, u, v, p[2])
+                assert 20 < u < 620 and 20 < v < 460 and 0.55 < p[2] < 1.3, (x, y, z, u, v, p[2])
 
 
 def test_field_of_view_of_the_default_intrinsics():

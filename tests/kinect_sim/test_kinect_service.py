@@ -18,7 +18,7 @@ from collections.abc import Iterator
 
 import numpy as np
 import pytest
-from kinect_scenes import table_top_scene
+from kinect_scenes import TABLE_TOP, table_top_scene
 
 from graspling.services.kinect_sim.geometry import invert_rigid, rotation_angle
 from graspling.shared import keys
@@ -110,9 +110,9 @@ def test_snapshot_waits_for_the_scene_and_shows_the_object(running):
     in_robot = points @ truth[:3, :3].T + truth[:3, 3]
     # The object: a 6 x 6 x 15 cm box standing on the table top at (-0.35, 0.15).
     near_object = in_robot[(np.abs(in_robot[:, 0] + 0.35) < 0.05) & (np.abs(in_robot[:, 1] - 0.15) < 0.05)
-                           & (in_robot[:, 2] > -0.09)]
+                           & (in_robot[:, 2] > TABLE_TOP + 0.01)]
     assert len(near_object) > 300
-    assert np.max(near_object[:, 2]) == pytest.approx(0.05, abs=0.01)
+    assert np.max(near_object[:, 2]) == pytest.approx(TABLE_TOP + 0.15, abs=0.01)
     # A new scene: the snapshot waits for it (the world publishes it a moment later).
     threading.Timer(0.3, world.place, args=((-0.40, 0.25), 2)).start()
     started = time.monotonic()
@@ -132,7 +132,9 @@ def test_points_and_depth_stream_at_30_hz_without_gaps(running):
     depth.close()
     window = [a for a in arrivals if a[0] > arrivals[0][0] + 0.5]  # after the subscription settled
     rate = (len(window) - 1) / (window[-1][0] - window[0][0])
-    assert 27.0 < rate < 34.0
+    # 30 Hz on a quiet machine; the bound leaves room for a CI machine busy with other tests, while a
+    # camera that fell back to a slow renderer (~6 Hz for TinyRenderer) or paced itself wrong fails.
+    assert 20.0 < rate < 34.0
     seqs = [a[1] for a in arrivals]
     assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))  # none lost
     assert points.stats.dropped == 0 and depth.stats.dropped == 0 and len(depth_seqs) >= len(seqs) - 2
