@@ -1,0 +1,90 @@
+"""`graspling up`: every service that exists comes up behind the embedded router, and Ctrl-C ends them all."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import psutil
+import pytest
+
+from graspling.shared.services import SERVICES
+from tests.conftest import free_port, graspling_cmd, wait_until
+
+pytestmark = pytest.mark.system
+
+
+def existing_services() -> list[str]:
+    return [e.name for e in SERVICES if e.always_on and importlib.util.find_spec(e.module) is not None]
+
+
+def bus_ls(endpoint: str) -> list[str]:
+    out = subprocess.run(graspling_cmd("bus", "ls", "--json", "--connect", endpoint), capture_output=True,
+                         text=True, timeout=30)
+    if out.returncode != 0:
+        return []
+    return sorted(entry["service"] for entry in json.loads(out.stdout)["services"])
+
+
+def test_up_brings_every_service_alive_and_ctrl_c_stops_them_all(tmp_path: Path) -> None:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    expected = sorted(existing_services() + ["router"])
+    up = subprocess.Popen(graspling_cmd("up", "--connect", endpoint, "--log-dir", str(tmp_path / "logs")),
+                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                          env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    try:
+        started = time.monotonic()
+        seen = wait_until(lambda: (names := bus_ls(endpoint)) == expected and names, 60, interval_s=0.5)
+        took = time.monotonic() - started
+        logs = {p.name: p.read_text()[-1500:] for p in (tmp_path / "logs").glob("*.log")}
+        assert seen == expected, f"alive: {bus_ls(endpoint)}, expected {expected}; logs: {logs}"
+        print(f"all of {expected} alive after {took:.1f} s")
+        children = psutil.Process(up.pid).children(recursive=True)
+        assert len(children) >= len(expected)
+        up.send_signal(signal.SIGINT)
+        stopped_at = time.monotonic()
+        up.wait(10)
+        assert time.monotonic() - stopped_at < 5.0
+        assert up.returncode == 0
+        assert wait_until(lambda: not any(c.is_running() and c.status() != psutil.STATUS_ZOMBIE
+                                          for c in children), 2), "children outlived `graspling up`"
+    finally:
+        if up.poll() is None:
+            up.kill()
+            up.wait(5)
+
+
+def test_up_restarts_a_killed_service(tmp_path: Path) -> None:
+    names = existing_services()
+    if not names:
+        pytest.skip("no service implemented yet")
+    victim = names[0]
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    up = subprocess.Popen(graspling_cmd("up", "--only", victim, "--connect", endpoint, "--json",
+                                        "--log-dir", str(tmp_path / "logs")),
+                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        assert wait_until(lambda: victim in bus_ls(endpoint), 60, interval_s=0.5)
+        child = next(c for c in psutil.Process(up.pid).children() if "run" in c.cmdline() and victim in c.cmdline())
+        child.kill()
+        assert wait_until(lambda: victim not in bus_ls(endpoint), 15, interval_s=0.3)
+        assert wait_until(lambda: victim in bus_ls(endpoint), 60, interval_s=0.5), "not restarted"
+    finally:
+        up.send_signal(signal.SIGINT)
+        try:
+            up.wait(10)
+        except subprocess.TimeoutExpired:
+            up.kill()
+    events = [json.loads(line) for line in (up.stdout.read() if up.stdout else "").splitlines()
+              if line.startswith("{")]
+    assert any(e["event"] == "restarted" and e["service"] == victim for e in events)
+
+
+if __name__ == "__main__":
+    sys.exit(pytest.main([__file__, "-v"]))
