@@ -82,3 +82,42 @@ def feature_vector(box: ObjectBox, surface: SurfaceEstimates) -> np.ndarray:
     vector = np.concatenate([np.asarray(part, dtype=np.float64) for part in parts])
     assert len(vector) == len(FEATURE_NAMES)
     return vector
+
+
+_BOX_MEANINGS = {
+    "bbox_size_x": "box extent along robot x (m)", "bbox_size_y": "box extent along robot y (m)",
+    "bbox_size_z": "box extent along robot z: table to top (m)", "bbox_center_x": "box centre, robot x (m)",
+    "bbox_center_y": "box centre, robot y (m)", "bbox_center_z": "box centre, robot z (m)",
+    "bbox_yaw": "yaw of the footprint's longer edge from robot x, [-pi/2, pi/2) (rad); 0 for a solid of revolution",
+}
+_FAMILY_MEANINGS = {
+    "azimuth": ("normal azimuth atan2(n_x, n_z)", "deg", np.degrees),
+    "zenith": ("normal zenith arccos(n_y)", "deg", np.degrees),
+    "shape_index": ("shape index", "", lambda value: value),
+    "k1": ("minimum curvature k1", "1/m", lambda value: value),
+    "k2": ("maximum curvature k2", "1/m", lambda value: value),
+}
+_STATISTIC_UNITS = {"azimuth": "rad", "zenith": "rad", "shape_index": "", "k1": "1/m", "k2": "1/m"}
+
+
+def feature_table() -> str:
+    """The Markdown table of every feature (index, name, meaning) that ``docs/featurizer.md`` carries."""
+    lines = ["| # | name | meaning |", "|---|---|---|"]
+    meanings: list[str] = [_BOX_MEANINGS[name] for name in FEATURE_NAMES[:7]]
+    for family, spec in HISTOGRAM_SPECS.items():
+        label, unit, show = _FAMILY_MEANINGS[family]
+        edges = spec.edges()
+        for index in range(HISTOGRAM_BINS):
+            low, high = show(edges[index]), show(edges[index + 1])
+            closing = "]" if index == HISTOGRAM_BINS - 1 and family in ("zenith", "shape_index") else ")"
+            beyond = ""
+            if family in ("k1", "k2", "shape_index") and index in (0, HISTOGRAM_BINS - 1):
+                beyond = ", and beyond" if family != "shape_index" else ""
+            meanings.append(f"fraction of samples with {label} in [{low:g}, {high:g}{closing} {unit}{beyond}".rstrip())
+        statistic_unit = _STATISTIC_UNITS[family]
+        for statistic in ("min", "max", "mean", "std"):
+            word = {"min": "minimum", "max": "maximum", "mean": "mean", "std": "standard deviation"}[statistic]
+            meanings.append(f"{word} of {label}" + (f" ({statistic_unit})" if statistic_unit else ""))
+    for index, (name, meaning) in enumerate(zip(FEATURE_NAMES, meanings, strict=True)):
+        lines.append(f"| {index} | `{name}` | {meaning} |")
+    return "\n".join(lines)

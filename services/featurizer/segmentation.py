@@ -47,7 +47,8 @@ class SegmentationConfig:
     min_table_points: int = 400  # samples on the plane for it to count as a table (~6% of the crop)
     min_height: float = 0.008  # m above the plane: closer points are table (noise) not object
     max_height: float = 0.35  # m above the plane: objects are at most 0.20 m tall; above is the arm
-    grow_reach: int = 2  # px: region growing bridges holes of one missing pixel
+    grow_reach: int = 1  # px: 8-connected growing (a lone missing pixel is walked around; 2 would
+    #                      also bridge a missing line, at three times the cost)
     grow_distance: float = 0.012  # m: neighbours closer than this belong to the same surface
     min_cluster_points: int = 60  # a smaller cluster is noise or a fragment, not an object
     support_gap: float = 0.03  # m: a candidate's lowest point is at most this far above the table

@@ -90,36 +90,16 @@ def _smallest_eigenvectors(cxx, cxy, cxz, cyy, cyz, czz) -> np.ndarray:
     return picked / np.where(length > 0, length, 1.0)[:, None]
 
 
-def _solve_spd(matrix: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-    """Solve many small symmetric positive definite systems (N, n, n) x = (N, n) by a Cholesky
-    factorisation vectorised over N (numpy's batched ``solve`` calls LAPACK once per tiny matrix)."""
-    n = matrix.shape[1]
-    lower = np.zeros_like(matrix)
-    for j in range(n):
-        diagonal = matrix[:, j, j] - (lower[:, j, :j] ** 2).sum(axis=1)
-        lower[:, j, j] = np.sqrt(np.maximum(diagonal, 1e-30))
-        for i in range(j + 1, n):
-            lower[:, i, j] = (matrix[:, i, j] - (lower[:, i, :j] * lower[:, j, :j]).sum(axis=1)) / lower[:, j, j]
-    forward = np.zeros_like(rhs)
-    for i in range(n):
-        forward[:, i] = (rhs[:, i] - (lower[:, i, :i] * forward[:, :i]).sum(axis=1)) / lower[:, i, i]
-    solution = np.zeros_like(rhs)
-    for i in reversed(range(n)):
-        solution[:, i] = (forward[:, i] - (lower[:, i + 1:, i] * solution[:, i + 1:]).sum(axis=1)
-                          ) / lower[:, i, i]
-    return solution
-
-
-def _box_sums(image: np.ndarray, rows: np.ndarray, cols: np.ndarray, half_window: int) -> np.ndarray:
-    """Sum of ``image`` over the (2 * half_window + 1)^2 window around each (row, col), clipped to the
-    image, from one integral image (constant cost whatever the window)."""
-    integral = np.zeros((image.shape[0] + 1, image.shape[1] + 1))
-    np.cumsum(np.cumsum(image, axis=0), axis=1, out=integral[1:, 1:])
-    top = np.clip(rows - half_window, 0, image.shape[0])
-    bottom = np.clip(rows + half_window + 1, 0, image.shape[0])
-    left = np.clip(cols - half_window, 0, image.shape[1])
-    right = np.clip(cols + half_window + 1, 0, image.shape[1])
-    return integral[bottom, right] - integral[top, right] - integral[bottom, left] + integral[top, left]
+def _window_sums(images: np.ndarray, rows: np.ndarray, cols: np.ndarray, half_window: int) -> np.ndarray:
+    """Sums of each of a stack of images (C, H, W) over the (2 * half_window + 1)^2 window around each
+    (row, col), clipped to the image: (C, N), from integral images (constant cost whatever the window)."""
+    channels, height, width = images.shape
+    integral = np.zeros((channels, height + 1, width + 1))
+    np.cumsum(np.cumsum(images, axis=1), axis=2, out=integral[:, 1:, 1:])
+    top, bottom = np.clip(rows - half_window, 0, height), np.clip(rows + half_window + 1, 0, height)
+    left, right = np.clip(cols - half_window, 0, width), np.clip(cols + half_window + 1, 0, width)
+    return (integral[:, bottom, right] - integral[:, top, right] - integral[:, bottom, left]
+            + integral[:, top, left])
 
 
 def smooth_depth(points_kinect: np.ndarray, rows: np.ndarray, cols: np.ndarray, half_window: int) -> np.ndarray:
@@ -133,21 +113,17 @@ def smooth_depth(points_kinect: np.ndarray, rows: np.ndarray, cols: np.ndarray, 
     moments make it a few image passes.
     """
     row0, col0 = rows.min(), cols.min()
-    shape = (rows.max() - row0 + 1, cols.max() - col0 + 1)
     local_rows, local_cols = rows - row0, cols - col0
     observed = points_kinect[rows, cols].astype(np.float64)
     depth = observed[:, 2]
-
-    def sums_of(values: np.ndarray) -> np.ndarray:
-        image = np.zeros(shape)
-        image[local_rows, local_cols] = values
-        return _box_sums(image, local_rows, local_cols, half_window)
-
-    # Moments about each window's own centre pixel, from moments about the image origin.
+    # Pixel coordinates about the window's own centre are (u - u0, v - v0); the moments about the
+    # centre follow from moments about the image origin, so one set of integral images serves all.
     u, v = local_cols.astype(np.float64), local_rows.astype(np.float64)
-    n, su, sv = sums_of(np.ones_like(depth)), sums_of(u), sums_of(v)
-    suu, suv, svv = sums_of(u * u), sums_of(u * v), sums_of(v * v)
-    sz, szu, szv = sums_of(depth), sums_of(depth * u), sums_of(depth * v)
+    images = np.zeros((9, rows.max() - row0 + 1, cols.max() - col0 + 1))
+    for channel, values in enumerate((np.ones_like(depth), u, v, u * u, u * v, v * v, depth, depth * u,
+                                      depth * v)):
+        images[channel, local_rows, local_cols] = values
+    n, su, sv, suu, suv, svv, sz, szu, szv = _window_sums(images, local_rows, local_cols, half_window)
     du, dv = su - u * n, sv - v * n
     duu = suu - 2 * u * su + u * u * n
     dvv = svv - 2 * v * sv + v * v * n
@@ -162,10 +138,6 @@ def smooth_depth(points_kinect: np.ndarray, rows: np.ndarray, cols: np.ndarray, 
     return (observed * (fitted / depth)[:, None]).astype(np.float32)
 
 
-# The quadric's monomials as powers (i, j) of x^i y^j, in the order of the coefficients a..f.
-_MONOMIALS = ((2, 0), (1, 1), (0, 2), (1, 0), (0, 1), (0, 0))
-
-
 def estimate_surface(points: np.ndarray, rows: np.ndarray, cols: np.ndarray, camera_position: np.ndarray,
                      config: SurfaceConfig) -> SurfaceEstimates:
     """Normals, signed principal curvatures and shape index of an object's points (see module doc).
@@ -173,8 +145,8 @@ def estimate_surface(points: np.ndarray, rows: np.ndarray, cols: np.ndarray, cam
     ``points`` (N, 3) robot frame; ``rows``/``cols`` their pixels in the organized frame;
     ``camera_position`` (3,) the camera's origin in the robot frame (the normals are turned towards it).
     Estimates are made at the points on every ``stride``-th pixel, the smallest stride that keeps them
-    within ``config.max_estimates``; their neighbourhoods always use every point. All per-neighbour
-    work runs on (M, K) float32 arrays, one per coordinate, which numpy streams fastest.
+    within ``config.max_estimates``; their neighbourhoods always use every point. The per-neighbour sums
+    are batched matrix products over (M, K, .) arrays, a handful of numpy calls for all points.
     """
     count = len(points)
     stride = 1
@@ -190,25 +162,25 @@ def estimate_surface(points: np.ndarray, rows: np.ndarray, cols: np.ndarray, cam
     neighbours = index[(rows[centres] - row0 + pad)[:, None] + offsets[:, 0],
                        (cols[centres] - col0 + pad)[:, None] + offsets[:, 1]]  # (M, K); count = none
     # One extra point far away stands for "no neighbour", so that gathers need no masking.
-    coords = [np.append(points[:, axis].astype(np.float32), np.float32(1e3)) for axis in range(3)]
-    deltas = [coord[neighbours] - coord[centres, None] for coord in coords]  # 3 x (M, K)
-    inside = deltas[0] ** 2 + deltas[1] ** 2 + deltas[2] ** 2 < np.float32(config.radius**2)
+    # Offsets are float32 in units of the radius (|offset| <= 1 inside): float32 halves the memory
+    # traffic that dominates the cost, and unit-scale numbers keep the normal equations well conditioned.
+    scale = config.radius
+    padded = np.concatenate([points.astype(np.float32), np.full((1, 3), 1e3, np.float32)]) / np.float32(scale)
+    deltas = np.take(padded, neighbours, axis=0) - padded[centres, None, :]  # (M, K, 3) neighbour - centre
+    inside = (deltas[:, :, 0] ** 2 + deltas[:, :, 1] ** 2 + deltas[:, :, 2] ** 2) < 1.0
     neighbour_count = inside.sum(axis=1)
     valid = neighbour_count >= config.min_neighbours
-    centres = centres[valid]
-    inside, neighbour_count = inside[valid], neighbour_count[valid].astype(np.float64)
+    centres, inside = centres[valid], inside[valid]
+    neighbour_count = neighbour_count[valid].astype(np.float64)
     # Zeroed outsiders contribute nothing to any sum below; only the counts need the mask.
-    dx, dy, dz = (np.where(inside, delta[valid], np.float32(0.0)) for delta in deltas)
+    deltas = deltas[valid] * inside[:, :, None]
 
-    # Plane fit: covariance of the neighbourhood about its mean.
-    mean = [component.sum(axis=1, dtype=np.float64) / neighbour_count for component in (dx, dy, dz)]
-    def covariance(p: np.ndarray, q: np.ndarray, mp: np.ndarray, mq: np.ndarray) -> np.ndarray:
-        return (p * q).sum(axis=1, dtype=np.float64) / neighbour_count - mp * mq
-    cxx, cyy, czz = covariance(dx, dx, mean[0], mean[0]), covariance(dy, dy, mean[1], mean[1]), covariance(
-        dz, dz, mean[2], mean[2])
-    cxy, cxz, cyz = covariance(dx, dy, mean[0], mean[1]), covariance(dx, dz, mean[0], mean[2]), covariance(
-        dy, dz, mean[1], mean[2])
-    normals = _smallest_eigenvectors(cxx, cxy, cxz, cyy, cyz, czz)
+    # Plane fit: covariance of the neighbourhood about its mean (one batched matmul for all sums).
+    mean = deltas.sum(axis=1).astype(np.float64) / neighbour_count[:, None]
+    second = (deltas.transpose(0, 2, 1) @ deltas).astype(np.float64) / neighbour_count[:, None, None]
+    cov = second - mean[:, :, None] * mean[:, None, :]
+    normals = _smallest_eigenvectors(cov[:, 0, 0], cov[:, 0, 1], cov[:, 0, 2], cov[:, 1, 1], cov[:, 1, 2],
+                                     cov[:, 2, 2])
     towards_camera = np.asarray(camera_position, np.float64)[None, :] - points[centres].astype(np.float64)
     normals *= np.where((normals * towards_camera).sum(axis=1) < 0, -1.0, 1.0)[:, None]
 
@@ -219,41 +191,23 @@ def estimate_surface(points: np.ndarray, rows: np.ndarray, cols: np.ndarray, cam
     u = np.cross(normals, helper)
     u /= np.linalg.norm(u, axis=1, keepdims=True)
     v = np.cross(normals, u)
-    # Coordinates in units of the neighbourhood radius keep the normal equations well scaled.
-    scale = config.radius
-    def project(axis: np.ndarray) -> np.ndarray:
-        axis32 = (axis / scale).astype(np.float32)
-        return dx * axis32[:, 0:1] + dy * axis32[:, 1:2] + dz * axis32[:, 2:3]
-    x, y, h = project(u), project(v), project(normals)
+    frame = np.stack([u, v, normals], axis=2).astype(np.float32)  # (M, 3, 3): columns u, v, n
+    local = deltas @ frame  # (M, K, 3): x, y, h of every neighbour
+    x, y, h = local[:, :, 0], local[:, :, 1], local[:, :, 2]
 
-    # Quadric fit h = a x^2 + b xy + c y^2 + d x + e y + f by least squares: the normal equations' entries
-    # are the moments sum(x^i y^j) for i + j <= 4 (15 of them) and sum(h x^i y^j) for i + j <= 2.
-    x_powers = [None, x, x * x, None, None]
-    x_powers[3], x_powers[4] = x_powers[2] * x, x_powers[2] * x_powers[2]
-    y_powers = [None, y, y * y, None, None]
-    y_powers[3], y_powers[4] = y_powers[2] * y, y_powers[2] * y_powers[2]
-    def monomial(i: int, j: int) -> np.ndarray | None:
-        if i == 0 and j == 0:
-            return None
-        if j == 0:
-            return x_powers[i]
-        if i == 0:
-            return y_powers[j]
-        return x_powers[i] * y_powers[j]
-    moments: dict[tuple[int, int], np.ndarray] = {(0, 0): neighbour_count}
-    for i in range(5):
-        for j in range(5 - i):
-            if (i, j) != (0, 0):
-                moments[(i, j)] = monomial(i, j).sum(axis=1, dtype=np.float64)  # type: ignore[union-attr]
-    normal_matrix = np.empty((len(x), 6, 6))
-    for row, (ri, rj) in enumerate(_MONOMIALS):
-        for col, (ci, cj) in enumerate(_MONOMIALS):
-            normal_matrix[:, row, col] = moments[(ri + ci, rj + cj)]
-    rhs = np.stack([h.sum(axis=1, dtype=np.float64) if (i, j) == (0, 0)
-                    else (h * monomial(i, j)).sum(axis=1, dtype=np.float64) for i, j in _MONOMIALS], axis=1)
+    # Quadric fit h = a x^2 + b xy + c y^2 + d x + e y + f by least squares (normal equations by one
+    # batched matmul; outsiders have zero rows because x = y = 0 and the constant column is the mask).
+    design = np.empty(x.shape + (6,), np.float32)  # (M, K, 6)
+    np.multiply(x, x, out=design[:, :, 0])
+    np.multiply(x, y, out=design[:, :, 1])
+    np.multiply(y, y, out=design[:, :, 2])
+    design[:, :, 3], design[:, :, 4], design[:, :, 5] = x, y, inside
+    transposed = design.transpose(0, 2, 1)
+    normal_matrix = (transposed @ design).astype(np.float64)
+    rhs = (transposed @ h[:, :, None])[:, :, 0].astype(np.float64)
     # A tiny ridge keeps the fit defined when neighbours are nearly collinear (a thin rim).
     normal_matrix += np.eye(6) * 1e-9 * neighbour_count[:, None, None]
-    a, b, c, d, e, f = _solve_spd(normal_matrix, rhs).T
+    a, b, c, d, e, f = np.linalg.solve(normal_matrix, rhs[:, :, None])[:, :, 0].T
     a, b, c, f = a / scale, b / scale, c / scale, f * scale  # back to metres (d, e are slopes)
 
     # Shape operator of the Monge patch at the origin, with the inward normal so that convex is positive.

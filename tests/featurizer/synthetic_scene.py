@@ -19,7 +19,7 @@ import open3d as o3d
 
 WIDTH, HEIGHT = 640, 480
 FOCAL_PX = 525.0
-TABLE_TOP_Z = -0.10  # m, robot frame
+TABLE_TOP_Z = -0.05  # m, robot frame (as icub-sim builds its table)
 
 
 @dataclass(frozen=True)
@@ -87,23 +87,45 @@ class Camera:
 
 @dataclass
 class Scene:
-    """A table (and a floor below it) with any number of primitives on or above it."""
+    """A table (and a floor below it) with any number of primitives on or above it, and any other
+    meshes (robot frame) in ``extra``."""
 
     objects: list[Primitive] = field(default_factory=list)
     table: bool = True
+    floor: bool = True
     table_top_z: float = TABLE_TOP_Z
+    table_tilt_deg: float = 0.0  # about the robot's y axis, through the workspace centre
+    extra: list[o3d.geometry.TriangleMesh] = field(default_factory=list)
 
     def meshes(self) -> list[o3d.geometry.TriangleMesh]:
         meshes = []
         if self.table:
             table = o3d.geometry.TriangleMesh.create_box(0.9, 1.4, 0.04)
             table.translate((-0.8, -0.55, self.table_top_z - 0.04))
+            if self.table_tilt_deg:
+                tilt = o3d.geometry.get_rotation_matrix_from_xyz((0.0, np.radians(self.table_tilt_deg), 0.0))
+                table.rotate(tilt, center=(-0.35, 0.15, self.table_top_z))
             meshes.append(table)
-        floor = o3d.geometry.TriangleMesh.create_box(6.0, 6.0, 0.01)
-        floor.translate((-3.0, -3.0, self.table_top_z - 0.75))
-        meshes.append(floor)
+        if self.floor:
+            floor = o3d.geometry.TriangleMesh.create_box(6.0, 6.0, 0.01)
+            floor.translate((-3.0, -3.0, self.table_top_z - 0.75))
+            meshes.append(floor)
         meshes.extend(obj.mesh(self.table_top_z) for obj in self.objects)
+        meshes.extend(self.extra)
         return meshes
+
+
+def height_field_mesh(height, half_size: float, centre: tuple[float, float, float],
+                      resolution: int = 120) -> o3d.geometry.TriangleMesh:
+    """A square surface z = centre_z + height(x, y) over |x|, |y| <= half_size around ``centre``."""
+    steps = np.linspace(-half_size, half_size, resolution)
+    x, y = np.meshgrid(steps, steps, indexing="ij")
+    vertices = np.stack([x + centre[0], y + centre[1], height(x, y) + centre[2]], axis=-1).reshape(-1, 3)
+    index = np.arange(resolution * resolution).reshape(resolution, resolution)
+    a, b = index[:-1, :-1].ravel(), index[1:, :-1].ravel()
+    c, d = index[1:, 1:].ravel(), index[:-1, 1:].ravel()
+    triangles = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
+    return o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(vertices), o3d.utility.Vector3iVector(triangles))
 
 
 def render(scene: Scene, camera: Camera | None = None, *, noise_at_1m: float = 0.0015,
