@@ -21,6 +21,7 @@ import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+from functools import cache
 from typing import Any, Generic, TypeVar
 
 import zenoh
@@ -87,6 +88,12 @@ _PRIORITIES = {
 }
 
 
+@cache
+def _encoding(message_type: type) -> zenoh.Encoding:
+    return zenoh.Encoding(codec.encoding_of(message_type))
+
+
+@cache
 def _qos_kwargs(qos: QoS) -> dict[str, Any]:
     return {
         "congestion_control": zenoh.CongestionControl.BLOCK if qos.block else zenoh.CongestionControl.DROP,
@@ -105,7 +112,7 @@ class Publisher(Generic[T]):
         assert key.kind is Kind.PUB and key.message is not None, f"{key.path} is not a pub key"
         self.key = key
         self.key_expr = key.under(namespace)
-        self._encoding = zenoh.Encoding(codec.encoding_of(key.message))
+        self._encoding = _encoding(key.message)
         self._publisher = session.declare_publisher(
             self.key_expr,
             encoding=self._encoding,
@@ -239,8 +246,8 @@ class Server:
         self.handled = 0
         self.errors = 0
         self._handler = handler
-        self._reply_encoding = zenoh.Encoding(codec.encoding_of(key.reply))  # type: ignore[arg-type]
-        self._error_encoding = zenoh.Encoding(codec.encoding_of(ErrorReply))
+        self._reply_encoding = _encoding(key.reply)  # type: ignore[arg-type]
+        self._error_encoding = _encoding(ErrorReply)
         self._closing = False
         # zenoh's own channel hands queries to the worker: its blocking recv releases the GIL and
         # wakes faster than a Python queue (measured: ~40 us less per call).
@@ -329,7 +336,7 @@ def request_raw(session: zenoh.Session, key: Key, namespace: str, payload: bytes
     replies = session.get(
         key.under(namespace),
         payload=payload,
-        encoding=zenoh.Encoding(codec.encoding_of(key.request)),  # type: ignore[arg-type]
+        encoding=_encoding(key.request),  # type: ignore[arg-type]
         timeout=timeout_s,
         target=zenoh.QueryTarget.BEST_MATCHING,
         consolidation=zenoh.ConsolidationMode.NONE,
