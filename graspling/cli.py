@@ -30,7 +30,7 @@ from graspling.shared.services import SERVICES, service
 
 BENCHES = {
     "bus": "graspling.bench.bus",
-    "sim": "graspling.services.icub_sim.bench",
+    "sim": "graspling.bench.sim",
     "perception": "graspling.bench.perception",
     "learner": "graspling.services.learner.bench",
 }

@@ -1,0 +1,48 @@
+"""`graspling perceive`: Figure 5.1 / 5.2 analogues of the object on the table, from a live bus.
+
+    graspling perceive --png runs/pictures
+    graspling perceive --place soup_can --x -0.32 --y 0.12 --png runs/pictures
+
+Optionally places an object first (world/place, simulation only), then takes a frame that shows that
+scene (kinect/snapshot) and the camera-to-robot calibration (tf/kinect/robot), and writes the raw cloud,
+the segmented object with its box, the normals, the curvature and shape-index colouring and the
+feature histograms as PNGs.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from graspling.busflags import add_bus_arguments, bus_config_from
+from graspling.shared import keys
+from graspling.shared import messages as m
+from graspling.shared.bus import temporary_bus
+from graspling.shared.errors import CallFailed, RpcError
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="graspling perceive", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_bus_arguments(parser)
+    parser.add_argument("--png", type=Path, required=True, help="folder for the pictures")
+    parser.add_argument("--place", metavar="OBJECT", help="place this catalog object first (simulation)")
+    parser.add_argument("--x", type=float, default=-0.32, help="m, robot frame, with --place")
+    parser.add_argument("--y", type=float, default=0.12, help="m, robot frame, with --place")
+    parser.add_argument("--yaw", type=float, default=0.0, help="rad, with --place")
+    args = parser.parse_args(argv)
+    from graspling.services.featurizer.pictures import write_pictures
+
+    with temporary_bus(bus_config_from(args)) as bus:
+        try:
+            scene = 0
+            if args.place:
+                scene = bus.call(keys.WORLD_PLACE, m.PlaceRequest(object=args.place, x=args.x, y=args.y,
+                                                                  yaw=args.yaw)).scene_seq
+            frame = bus.call(keys.KINECT_SNAPSHOT, m.SnapshotRequest(min_scene_seq=scene, timeout_s=5.0))
+            transform = bus.call(keys.KINECT_TF, m.Empty())
+        except (RpcError, CallFailed) as error:
+            parser.exit(2, f"graspling perceive: {error}\n")
+    for path in write_pictures(frame.points, transform.matrix, args.png):
+        print(path)
+    return 0
