@@ -215,11 +215,17 @@ def _padded_rows(masks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def _predict_held(data: TrainingData, plan: _FoldPlan, feature_masks: np.ndarray, axis: int,
                   full: OffsetModel, predictions: np.ndarray) -> None:
-    """Every fold's predictions of one axis with the full-data hyper-parameters, in numpy batches."""
+    """Every fold's predictions of one axis with the full-data hyper-parameters, in numpy batches.
+
+    Each fold's GP sees only its selected columns, gathered (and padded to the widest selection, the
+    padding masked out), so a fold costs a 27 x 7 problem, not 27 x 127.
+    """
     design = _design(data, axis)
-    input_masks = feature_masks
-    if data.stage == "stage2":  # the stage-1 offset is always an input
-        input_masks = np.hstack([feature_masks, np.ones((len(feature_masks), 1), bool)])
+    n_features = len(data.feature_names)
+    columns, column_valid = _padded_rows(feature_masks)  # (s, w) selected feature columns per fold
+    if data.stage == "stage2":  # the stage-1 offset (the design's last column) is always an input
+        columns = np.hstack([columns, np.full((len(columns), 1), n_features)])
+        column_valid = np.hstack([column_valid, np.ones((len(columns), 1), bool)])
     params = full.axes[axis].gp.params
     scales = _held_length_scales(full, axis, design.shape[1])
     targets = data.targets[:, axis]
@@ -227,11 +233,12 @@ def _predict_held(data: TrainingData, plan: _FoldPlan, feature_masks: np.ndarray
         batch = slice(start, start + _FOLDS_PER_BATCH)
         train_rows, train_valid = _padded_rows(plan.train_masks[batch])
         test_rows, test_valid = _padded_rows(~plan.train_masks[batch])
+        fold_columns = columns[batch]
         size = len(train_rows)
-        factor = factorize(design[train_rows], targets[train_rows], scales[None, :],
-                           np.full(size, params.constant), np.full(size, params.noise),
-                           train_valid, input_masks[batch])
-        mean, _ = posterior(factor, design[test_rows], with_std=False)
+        factor = factorize(design[train_rows[:, :, None], fold_columns[:, None, :]], targets[train_rows],
+                           scales[fold_columns], np.full(size, params.constant),
+                           np.full(size, params.noise), train_valid, column_valid[batch])
+        mean, _ = posterior(factor, design[test_rows[:, :, None], fold_columns[:, None, :]], with_std=False)
         fold_index, slot = np.nonzero(test_valid)
         predictions[plan.repeat_of[batch][fold_index], test_rows[fold_index, slot], axis] = mean[
             fold_index, slot]

@@ -1,0 +1,85 @@
+"""learner on the bus: the trial store, RReliefF and the per-axis GPRs behind four rpcs.
+
+    graspling run learner                                    # with the router of `graspling up`
+    graspling run learner --run-dir runs/exp-01              # the store is runs/exp-01/trials.db
+    python -m graspling.services.learner.service --store /tmp/trials.db --mode peer --listen tcp/127.0.0.1:7460
+
+Answers ``learner/trials`` (append one trial; the ack is sent only after the commit), ``learner/train``,
+``learner/predict`` and ``learner/evaluate``. The logic lives in :mod:`.learner`; this module only opens
+the store and binds the logic to its keys. Structured errors (LearnerError) travel as ErrorReply.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+
+from graspling.services.learner.gpr import one_blas_thread
+from graspling.services.learner.learner import Learner, LearnerSettings
+from graspling.services.learner.store import TrialStore
+from graspling.shared import keys
+from graspling.shared.bus import Bus
+from graspling.shared.runner import ServiceConfig, run_service
+
+log = logging.getLogger("graspling.learner")
+
+SERVICE = "learner"
+STORE_NAME = "trials.db"
+
+
+@dataclass
+class Config(ServiceConfig):
+    store: str | None = None  # the SQLite trial store file; overrides run_dir
+    run_dir: str = "runs/learner"  # the run folder; the store is <run_dir>/trials.db (several runs share it)
+    kernel: str = "isotropic"  # isotropic (one length scale, the thesis' form), ard, or auto (CV picks per axis)
+    restarts: int = 4  # extra L-BFGS starts per hyper-parameter fit (scikit-learn n_restarts_optimizer)
+    seed: int = 0  # seeds the optimiser restarts
+    neighbours: int = 10  # RReliefF neighbours (the thesis uses 10)
+    min_train_trials: int = 5  # fewer successful trials than this: train and evaluate answer not_ready
+    max_repeats: int = 5000  # evaluate refuses more repeats (a bound on the rpc's time)
+
+    def store_path(self) -> Path:
+        """Where the trial store lives."""
+        return Path(self.store) if self.store else Path(self.run_dir) / STORE_NAME
+
+    def settings(self) -> LearnerSettings:
+        """The learner logic's settings; ValueError for values that make no sense."""
+        if self.kernel not in ("isotropic", "ard", "auto"):
+            raise ValueError(f"kernel must be isotropic, ard or auto, got {self.kernel!r}")
+        if self.restarts < 0 or self.neighbours < 1 or self.min_train_trials < 2:
+            raise ValueError("restarts >= 0, neighbours >= 1 and min_train_trials >= 2 are required")
+        return LearnerSettings(kernel=self.kernel, restarts=self.restarts, seed=self.seed,  # type: ignore[arg-type]
+                               n_neighbors=self.neighbours, min_train_trials=self.min_train_trials,
+                               max_repeats=self.max_repeats)
+
+
+def serve(config: Config, bus: Bus, stopping: threading.Event) -> None:
+    """Open the store, answer the four rpcs until ``stopping`` is set, close the store."""
+    settings = config.settings()
+    path = config.store_path()
+    # Tiny matrices: one BLAS thread is faster than two, and leaves the other core to the simulator.
+    blas = one_blas_thread()
+    with TrialStore(path) as store:
+        learner = Learner(store, settings)
+        log.info("trial store %s: %d trials", path, store.trial_count())
+        bus.serve(keys.LEARNER_TRIALS, learner.append)
+        bus.serve(keys.LEARNER_TRAIN, learner.train)
+        bus.serve(keys.LEARNER_PREDICT, learner.predict)
+        bus.serve(keys.LEARNER_EVALUATE, learner.evaluate)
+        try:
+            stopping.wait()
+        finally:
+            blas.restore_original_limits()
+            # The runner closes the servers after serve() returns; an append still in flight then finds
+            # the store closed and is answered "internal" (not acked), never half-stored.
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``graspling run learner``: run the learner until SIGINT / SIGTERM."""
+    return run_service(SERVICE, Config, serve, argv, description=__doc__ or "")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
