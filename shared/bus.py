@@ -124,14 +124,14 @@ class Publisher(Generic[T]):
     def put(self, message: T) -> None:
         """Validate, encode and publish one message of this key's type."""
         if type(message) is not self.key.message:
-            raise TypeError(f"{self.key.path} carries {self.key.message.__name__}, not {type(message).__name__}")  # type: ignore[union-attr]
+            raise TypeError(f"{self.key.path} carries {self.key.message.__name__}, not {type(message).__name__}")
         codec.validate(message)
         self._publisher.put(codec.encode(message))
         self.published += 1
 
     def has_subscribers(self) -> bool:
         """Whether any subscriber matches this key now (zenoh's matching status)."""
-        return bool(self._publisher.matching_status.matching)
+        return bool(getattr(self._publisher.matching_status, "matching", False))
 
     def close(self) -> None:
         self._publisher.undeclare()
@@ -225,7 +225,7 @@ class Latest(Generic[T]):
 # ----------------------------------------------------------------------------------------------- rpc
 
 
-def _error_payload(error: RpcError) -> bytes:
+def _error_payload(error: RpcError) -> bytes | bytearray:
     return codec.encode(error.to_reply())
 
 
@@ -246,7 +246,7 @@ class Server:
         self.handled = 0
         self.errors = 0
         self._handler = handler
-        self._reply_encoding = _encoding(key.reply)  # type: ignore[arg-type]
+        self._reply_encoding = _encoding(key.reply)
         self._error_encoding = _encoding(ErrorReply)
         self._closing = False
         # zenoh's own channel hands queries to the worker: its blocking recv releases the GIL and
@@ -272,13 +272,13 @@ class Server:
         try:
             payload = query.payload.to_bytes() if query.payload is not None else b""
             try:
-                request = codec.decode(payload, self.key.request)  # type: ignore[arg-type]
+                request = codec.decode(payload, self.key.request)
             except codec.DecodeError as error:
                 raise RpcError(BAD_REQUEST, error.reason, error.field) from None
             reply = self._handler(request)
             if type(reply) is not self.key.reply:
                 raise TypeError(f"handler returned {type(reply).__name__}, key declares "
-                                f"{self.key.reply.__name__}")  # type: ignore[union-attr]
+                                f"{self.key.reply.__name__}")
             codec.validate(reply)
             query.reply(self.key_expr, codec.encode(reply), encoding=self._reply_encoding)
             self.handled += 1
@@ -321,7 +321,7 @@ def call(session: zenoh.Session, key: Key, namespace: str, request: Any, timeout
         raise TypeError(f"{key.path} takes {key.request.__name__}, not {type(request).__name__}")
     codec.validate(request)
     reply = request_raw(session, key, namespace, codec.encode(request), timeout)
-    return codec.decode(reply, key.reply)  # type: ignore[arg-type]
+    return codec.decode(reply, key.reply)
 
 
 def request_raw(session: zenoh.Session, key: Key, namespace: str, payload: bytes,
@@ -336,7 +336,7 @@ def request_raw(session: zenoh.Session, key: Key, namespace: str, payload: bytes
     replies = session.get(
         key.under(namespace),
         payload=payload,
-        encoding=_encoding(key.request),  # type: ignore[arg-type]
+        encoding=_encoding(key.request),
         timeout=timeout_s,
         target=zenoh.QueryTarget.BEST_MATCHING,
         consolidation=zenoh.ConsolidationMode.NONE,
@@ -344,9 +344,10 @@ def request_raw(session: zenoh.Session, key: Key, namespace: str, payload: bytes
     )
     for reply in replies:
         if reply.ok is not None:
-            return reply.ok.payload.to_bytes()
+            answer: bytes = reply.ok.payload.to_bytes()
+            return answer
         try:
-            error = codec.decode(reply.err.payload.to_bytes(), ErrorReply)  # type: ignore[union-attr]
+            error = codec.decode(reply.err.payload.to_bytes(), ErrorReply)
         except codec.DecodeError:
             break  # zenoh's own error (its timeout), not a service's answer
         raise RpcError.from_reply(error)

@@ -31,9 +31,7 @@ import dataclasses
 import math
 import struct
 import typing
-from collections.abc import Callable
 from dataclasses import dataclass
-from functools import cache
 from typing import Any, ClassVar, Protocol, TypeVar
 
 import msgspec
@@ -113,7 +111,7 @@ def _array_to_ext(array: np.ndarray) -> msgspec.msgpack.Ext:
     buffer = np.empty(len(header) + array.nbytes, dtype=np.uint8)
     buffer[: len(header)] = np.frombuffer(header, dtype=np.uint8)
     buffer[len(header) :] = array.reshape(-1).view(np.uint8)
-    return msgspec.msgpack.Ext(ARRAY_EXT_CODE, memoryview(buffer))
+    return msgspec.msgpack.Ext(ARRAY_EXT_CODE, memoryview(buffer))  # type: ignore[arg-type]
 
 
 def _ext_to_array(code: int, data: memoryview) -> np.ndarray:
@@ -158,9 +156,14 @@ def to_builtins(message: Any) -> dict[str, Any]:
     return {name: getattr(message, name) for name in _field_names(type(message))}
 
 
-@cache
+_FIELD_NAMES: dict[type, tuple[str, ...]] = {}
+
+
 def _field_names(message_type: type) -> tuple[str, ...]:
-    return tuple(f.name for f in dataclasses.fields(message_type))
+    names = _FIELD_NAMES.get(message_type)
+    if names is None:
+        names = _FIELD_NAMES[message_type] = tuple(f.name for f in dataclasses.fields(message_type))
+    return names
 
 
 LARGE_ARRAY_BYTES = 1 << 16  # top-level arrays from this size on are written by _encode_large
@@ -173,7 +176,8 @@ def encode(message: Any) -> bytes | bytearray:
     body["_v"] = type(message).VERSION
     if any(isinstance(value, np.ndarray) and value.nbytes >= LARGE_ARRAY_BYTES for value in body.values()):
         return _encode_large(body)
-    return _encoder.encode(body)
+    encoded: bytes = _encoder.encode(body)
+    return encoded
 
 
 def _encode_large(body: dict[str, Any]) -> bytearray:
@@ -234,9 +238,15 @@ class _Header:
 _header_decoder = msgspec.msgpack.Decoder(_Header, ext_hook=lambda code, data: None)
 
 
-@cache
+_DECODERS: dict[type, msgspec.msgpack.Decoder[Any]] = {}
+
+
 def _decoder_for(message_type: type) -> msgspec.msgpack.Decoder[Any]:
-    return msgspec.msgpack.Decoder(message_type, ext_hook=_ext_to_array, dec_hook=_dec_hook)
+    decoder = _DECODERS.get(message_type)
+    if decoder is None:
+        decoder = _DECODERS[message_type] = msgspec.msgpack.Decoder(message_type, ext_hook=_ext_to_array,
+                                                                    dec_hook=_dec_hook)
+    return decoder
 
 
 def decode(payload: bytes | bytearray | memoryview, message_type: type[M]) -> M:
@@ -252,7 +262,7 @@ def decode(payload: bytes | bytearray | memoryview, message_type: type[M]) -> M:
             "_schema",
         )
     try:
-        message = _decoder_for(message_type).decode(payload)
+        message: M = _decoder_for(message_type).decode(payload)
     except msgspec.ValidationError as error:
         text = str(error)
         field = text.rsplit("at `", 1)[1].rstrip("`") if "at `" in text else None
@@ -292,14 +302,16 @@ def validate(message: Any, path: str = "$") -> None:
                 validate(item, f"{where}[{index}]")
 
 
-@cache
+_CHECKS: dict[type, tuple[tuple[str, ArraySpec | None, str], ...]] = {}
+
+
 def _field_checks(message_type: type) -> tuple[tuple[str, ArraySpec | None, str], ...]:
-    hints = typing.get_type_hints(message_type)
-    checks = []
-    for f in dataclasses.fields(message_type):
-        spec = f.metadata.get("array")
-        checks.append((f.name, spec, _kind(hints[f.name])))
-    return tuple(checks)
+    checks = _CHECKS.get(message_type)
+    if checks is None:
+        hints = typing.get_type_hints(message_type)
+        checks = _CHECKS[message_type] = tuple(
+            (f.name, f.metadata.get("array"), _kind(hints[f.name])) for f in dataclasses.fields(message_type))
+    return checks
 
 
 def _kind(hint: Any) -> str:
@@ -318,10 +330,3 @@ def _kind(hint: Any) -> str:
     if origin in (list, tuple) and args and dataclasses.is_dataclass(args[0]):
         return "messages"
     return "other"
-
-
-def make_validated(factory: Callable[..., M], **fields: Any) -> M:
-    """Build a message and validate it, so a sender cannot put NaN or a wrong shape on the bus."""
-    message = factory(**fields)
-    validate(message)
-    return message
