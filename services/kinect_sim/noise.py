@@ -89,6 +89,8 @@ class PreparedDepth:
     depth: np.ndarray  # (H, W) float32 m, NaN where no return is possible
     loss: np.ndarray  # (H, W) float32 probability of a missing return, drawn each frame
     sigma: np.ndarray  # (H, W) float32 m, axial standard deviation
+    level: np.ndarray  # (H, W) float32 disparity in quantisation steps (focal_baseline * subpixel / z)
+    level_sigma: np.ndarray  # (H, W) float32 the axial noise as disparity steps
 
 
 class KinectNoise:
@@ -98,20 +100,33 @@ class KinectNoise:
         config.check()
         self.config = config
         self._focal_baseline = fx * config.baseline  # px m: disparity (px) = focal_baseline / z
+        # With quantised disparity only a few hundred depths can come out (0.5 m .. 4 m: ~560 levels at
+        # 1/8 px): tabulate them, already in whole millimetres, with NaN outside the working range.
+        self._level_step = self._focal_baseline * config.disparity_subpixel  # m per 1/level
+        if config.disparity_subpixel:
+            count = int(np.ceil(self._level_step / max(config.min_range, 0.02))) + 2
+            with np.errstate(divide="ignore"):
+                depths = self._level_step / np.arange(count, dtype=np.float64)
+            if config.quantise_mm:
+                depths = np.round(depths * 1000.0) / 1000.0
+            depths[(depths < config.min_range) | (depths > config.max_range) | ~np.isfinite(depths)] = np.nan
+            self._level_depth = depths.astype(np.float32)
+        else:
+            self._level_depth = np.zeros(0, np.float32)
 
     def prepare(self, depth: np.ndarray, cosine: np.ndarray) -> PreparedDepth:
         """``depth``: (H, W) float32 z in m, inf where nothing was hit; ``cosine``: |cos| of the angle
         of incidence per pixel."""
         c = self.config
         shape = depth.shape
-        usable, loss, sigma = (np.empty(shape, np.float32) for _ in range(3))
+        usable, loss, sigma, level, level_sigma = (np.empty(shape, np.float32) for _ in range(5))
         disparity = np.empty(shape, np.float32)
         _prepare_kernel(np.ascontiguousarray(depth, np.float32), np.ascontiguousarray(cosine, np.float32),
                         self._focal_baseline, c.min_range, c.max_range, c.projector_shadow,
                         math.radians(c.grazing_start_deg), math.radians(c.grazing_max_deg),
                         c.edge_jump_px, c.edge_dropout, c.speckle_dropout, c.axial_sigma_at_1m,
-                        c.grazing_sigma, disparity, usable, loss, sigma)
-        return PreparedDepth(usable, loss, sigma)
+                        c.grazing_sigma, self._level_step, disparity, usable, loss, sigma, level, level_sigma)
+        return PreparedDepth(usable, loss, sigma, level, level_sigma)
 
     def apply(self, prepared: PreparedDepth, rng: np.random.Generator,
               ray_x: np.ndarray, ray_y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -124,9 +139,9 @@ class KinectNoise:
         depth = np.empty(shape, np.float32)
         points = np.empty(shape + (3,), np.float32)
         depth_mm = np.empty(shape, np.uint16)
-        _apply_kernel(prepared.depth, prepared.loss, prepared.sigma, random_words, _INVERSE_NORMAL,
-                      self._focal_baseline * c.disparity_subpixel, c.quantise_mm, c.min_range,
-                      c.max_range, ray_x, ray_y, depth, points, depth_mm)
+        _apply_kernel(prepared.depth, prepared.loss, prepared.sigma, prepared.level, prepared.level_sigma,
+                      random_words, _INVERSE_NORMAL, self._level_depth, c.disparity_subpixel > 0,
+                      c.quantise_mm, c.min_range, c.max_range, ray_x, ray_y, depth, points, depth_mm)
         return depth, points, depth_mm
 
 
@@ -139,7 +154,8 @@ def _fast_acos(x: float) -> float:  # pragma: no cover
 @njit(cache=True, nogil=True, error_model="numpy")
 def _prepare_kernel(depth, cosine, focal_baseline, min_range, max_range, projector_shadow,
                     grazing_start, grazing_max, edge_jump_px, edge_dropout, speckle_dropout,
-                    axial_sigma_at_1m, grazing_sigma, disparity, usable, loss, sigma):  # pragma: no cover
+                    axial_sigma_at_1m, grazing_sigma, level_step, disparity, usable, loss, sigma, level,
+                    level_sigma):  # pragma: no cover
     height, width = depth.shape
     for v in range(height):
         for u in range(width):
@@ -162,6 +178,7 @@ def _prepare_kernel(depth, cosine, focal_baseline, min_range, max_range, project
                 returns = False
             if not returns:
                 usable[v, u], loss[v, u], sigma[v, u] = np.nan, 0.0, 0.0
+                level[v, u], level_sigma[v, u] = 0.0, 0.0
                 continue
             keep = 1.0
             if angle > grazing_start:
@@ -181,41 +198,51 @@ def _prepare_kernel(depth, cosine, focal_baseline, min_range, max_range, project
             theta = min(angle, math.radians(89.0))
             usable[v, u] = z
             loss[v, u] = 1.0 - keep
-            sigma[v, u] = (axial_sigma_at_1m * z * z
-                           + grazing_sigma / math.sqrt(z) * theta * theta / (math.pi / 2 - theta) ** 2)
+            axial = (axial_sigma_at_1m * z * z
+                     + grazing_sigma / math.sqrt(z) * theta * theta / (math.pi / 2 - theta) ** 2)
+            sigma[v, u] = axial
+            # The same noise as disparity: d = step / z, so a depth error e is a disparity error step e / z^2.
+            level[v, u] = level_step / z
+            level_sigma[v, u] = level_step * axial / (z * z)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _apply_kernel(usable, loss, sigma, random_words, inverse_normal, disparity_step, quantise_mm,
-                  min_range, max_range, ray_x, ray_y, depth, points, depth_mm):  # pragma: no cover
+def _apply_kernel(usable, loss, sigma, level, level_sigma, random_words, inverse_normal, level_depth,
+                  quantise_disparity, quantise_mm, min_range, max_range, ray_x, ray_y, depth, points,
+                  depth_mm):  # pragma: no cover
     height, width = usable.shape
     table_shift = np.uint64(32 + 16)  # the top 16 bits index the table ...
     fraction_mask = np.uint64(0xFFFF)  # ... the next 16 interpolate
     low_mask = np.uint64(0xFFFFFFFF)
+    level_count = level_depth.shape[0]
     for v in range(height):
+        y_ray = ray_y[v]
         for u in range(width):
             z = usable[v, u]
             word = random_words[v, u]
-            if np.isfinite(z) and (word & low_mask) * (1.0 / 4294967296.0) >= loss[v, u]:
+            if z == z and (word & low_mask) * (1.0 / 4294967296.0) >= loss[v, u]:
                 index = int(word >> table_shift)
                 fraction = float((word >> np.uint64(32)) & fraction_mask) * (1.0 / 65536.0)
                 low, high = inverse_normal[index], inverse_normal[index + 1]
                 normal = low + fraction * (high - low)
-                z = z + sigma[v, u] * normal
-                if disparity_step > 0.0 and z > 0.0:
-                    z = disparity_step / round(disparity_step / z)  # disparity in 1/subpixel px steps
-                if quantise_mm:
-                    z = round(z * 1000.0) * 0.001
-                if not min_range <= z <= max_range:
-                    z = np.nan
+                if quantise_disparity:
+                    # Noise lives in disparity; the sensor reports whole disparity steps.
+                    k = int(math.floor(level[v, u] + level_sigma[v, u] * normal + 0.5))
+                    z = level_depth[k] if 0 < k < level_count else np.nan
+                else:
+                    z = z + sigma[v, u] * normal
+                    if quantise_mm:
+                        z = math.floor(z * 1000.0 + 0.5) * 0.001
+                    if not min_range <= z <= max_range:
+                        z = np.nan
             else:
                 z = np.nan
             depth[v, u] = z
-            if np.isfinite(z):
+            if z == z:
                 points[v, u, 0] = ray_x[u] * z
-                points[v, u, 1] = ray_y[v] * z
+                points[v, u, 1] = y_ray * z
                 points[v, u, 2] = z
-                depth_mm[v, u] = min(int(round(z * 1000.0)), 65535)
+                depth_mm[v, u] = min(int(z * 1000.0 + 0.5), 65535)
             else:
                 points[v, u, 0] = np.nan
                 points[v, u, 1] = np.nan

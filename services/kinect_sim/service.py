@@ -132,9 +132,12 @@ def serve(config: Config, bus: Bus, stopping: threading.Event) -> None:
 
 
 def _frame_loop(sim: KinectSim, put_points, put_depth, period: float, stopping: threading.Event) -> None:
-    """One frame per period of the wall clock. A frame that comes late (the machine was busy) is made up
-    by the next ones following at once, so the rate holds on average; after a stall longer than
-    ``MAX_CATCH_UP_S`` the schedule restarts instead (those frames are skipped, never numbered)."""
+    """One frame per tick of a 30 Hz frame clock, stamped with its tick's wall-clock time (a sensor
+    stamps the capture, not the moment the host got round to it). A frame that comes late (the machine
+    was busy) is made up by the next ones following at once, so the rate holds on average; after a stall
+    longer than ``MAX_CATCH_UP_S`` the clock restarts instead (those ticks are skipped, never numbered,
+    so no frame goes missing from the ``seq`` count)."""
+    wall_minus_monotonic = time.time() - time.monotonic()
     next_due = time.monotonic()
     next_report = next_due + STATS_EVERY_S
     stalls = 0
@@ -143,7 +146,7 @@ def _frame_loop(sim: KinectSim, put_points, put_depth, period: float, stopping: 
         if now < next_due:
             stopping.wait(next_due - now)
             continue
-        frame = sim.next_frame(time.time())
+        frame = sim.next_frame(next_due + wall_minus_monotonic)
         if frame is not None:
             put_points(frame[0])
             put_depth(frame[1])

@@ -4,7 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from kinect_scenes import (
+
+from graspling.services.kinect_sim.calibration import CameraPlacement
+from graspling.services.kinect_sim.camera import DepthCamera, Intrinsics
+from graspling.services.kinect_sim.geometry import axis_angle_matrix, invert_rigid
+from graspling.services.kinect_sim.noise import NoiseConfig
+from tests.kinect_sim.kinect_scenes import (
     CAMERA_AT_ORIGIN,
     box_surface_distance,
     geometry,
@@ -12,11 +17,6 @@ from kinect_scenes import (
     shape,
     table_top_scene,
 )
-
-from graspling.services.kinect_sim.calibration import CameraPlacement
-from graspling.services.kinect_sim.camera import DepthCamera, Intrinsics
-from graspling.services.kinect_sim.geometry import axis_angle_matrix, invert_rigid
-from graspling.services.kinect_sim.noise import NoiseConfig
 
 EXACT = NoiseConfig.exact()
 PURE_AXIAL = NoiseConfig(disparity_subpixel=0, quantise_mm=False, projector_shadow=False,

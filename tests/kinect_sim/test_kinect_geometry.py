@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from kinect_scenes import CAMERA_AT_ORIGIN, geometry, matrix, shape
 
 from graspling.services.kinect_sim.camera import DepthCamera
 from graspling.services.kinect_sim.geometry import (
@@ -19,6 +18,7 @@ from graspling.services.kinect_sim.geometry import (
 )
 from graspling.services.kinect_sim.noise import NoiseConfig
 from graspling.services.kinect_sim.replica import ReplicaScene
+from tests.kinect_sim.kinect_scenes import CAMERA_AT_ORIGIN, geometry, matrix, shape
 
 
 def _signed_volume(mesh) -> float:

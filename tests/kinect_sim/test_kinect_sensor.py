@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from kinect_scenes import TABLE_POSITION, geometry, shape, table_top_scene, world_state
 
 from graspling.services.kinect_sim.sensor import BadWorldState, KinectSim
 from graspling.shared import codec
 from graspling.shared import messages as m
+from tests.kinect_sim.kinect_scenes import TABLE_POSITION, geometry, shape, table_top_scene, world_state
 
 
 def test_no_frame_before_world_and_geometry_then_frames_of_that_scene():

@@ -8,8 +8,6 @@ measure the test, not the camera. The test plays icub-sim: it publishes ``world/
 
 from __future__ import annotations
 
-import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -18,21 +16,16 @@ from collections.abc import Iterator
 
 import numpy as np
 import pytest
-from kinect_scenes import TABLE_TOP, table_top_scene
 
 from graspling.services.kinect_sim.geometry import invert_rigid, rotation_angle
 from graspling.shared import keys
 from graspling.shared import messages as m
 from graspling.shared.bus import Bus, BusConfig
 from graspling.shared.errors import RpcError
+from tests.conftest import free_port, stop_process
+from tests.kinect_sim.kinect_scenes import TABLE_TOP, table_top_scene
 
 pytestmark = pytest.mark.timeout(120)
-
-
-def _free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        return probe.getsockname()[1]
 
 
 class FakeWorld:
@@ -70,7 +63,7 @@ class FakeWorld:
 
 @pytest.fixture(scope="module")
 def running() -> Iterator[tuple[Bus, FakeWorld]]:
-    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     test_bus = Bus.open(BusConfig(mode="peer", connect=[], listen=[endpoint]))
     world = FakeWorld(test_bus)
     camera = subprocess.Popen([sys.executable, "-m", "graspling.services.kinect_sim.service", "--seed", "5",
@@ -89,12 +82,7 @@ def running() -> Iterator[tuple[Bus, FakeWorld]]:
         yield test_bus, world
         assert camera.poll() is None, "the camera died during the tests"
     finally:
-        camera.send_signal(signal.SIGTERM)
-        try:
-            code = camera.wait(timeout=10.0)
-        except subprocess.TimeoutExpired:
-            camera.kill()
-            code = camera.wait(timeout=5.0)
+        code = stop_process(camera, timeout_s=10.0)
         world.stop()
         test_bus.close()
     assert code == 0
