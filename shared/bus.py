@@ -226,7 +226,8 @@ class Latest(Generic[T]):
 
 
 def _error_payload(error: RpcError) -> bytes | bytearray:
-    return codec.encode(error.to_reply())
+    reply: ErrorReply = error.to_reply()
+    return codec.encode(reply)  # type: ignore[no-any-return]  # mypy cannot follow the package mapping
 
 
 class Server:
