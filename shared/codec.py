@@ -171,13 +171,49 @@ LARGE_ARRAY_BYTES = 1 << 16  # top-level arrays from this size on are written by
 
 def encode(message: Any) -> bytes | bytearray:
     """Encode a message (a frozen dataclass with SCHEMA and VERSION) into its msgpack payload."""
+    message_type = type(message)
+    if message_type in _HAS_ARRAYS_CACHE and not _HAS_ARRAYS_CACHE[message_type]:
+        return _with_header(_encoder.encode(message), message_type)
     body = to_builtins(message)
-    body["_schema"] = type(message).SCHEMA
-    body["_v"] = type(message).VERSION
     if any(isinstance(value, np.ndarray) and value.nbytes >= LARGE_ARRAY_BYTES for value in body.values()):
+        body["_schema"] = message_type.SCHEMA
+        body["_v"] = message_type.VERSION
         return _encode_large(body)
-    encoded: bytes = _encoder.encode(body)
-    return encoded
+    _HAS_ARRAYS_CACHE.setdefault(message_type, _may_hold_large_arrays(message_type))
+    return _with_header(_encoder.encode(message), message_type)
+
+
+_HAS_ARRAYS_CACHE: dict[type, bool] = {}
+_HEADER_SUFFIX: dict[type, bytes] = {}
+
+
+def _may_hold_large_arrays(message_type: type) -> bool:
+    """Whether a top-level field is an array with no fixed small size (so it may need _encode_large)."""
+    for _name, spec, _kind in _field_checks(message_type):
+        if spec is not None and (-1 in spec.shape or math.prod(spec.shape) * np.dtype(spec.dtype).itemsize
+                                 >= LARGE_ARRAY_BYTES):
+            return True
+    return False
+
+
+def _with_header(encoded: bytes, message_type: type) -> bytes:
+    """Add the ``_schema`` and ``_v`` entries to msgspec's encoding of a dataclass (a msgpack map).
+
+    msgspec encodes a dataclass in C, five times faster than building a dict first; the two header
+    entries go at the end of the map, and the map's entry count in front is raised by two.
+    """
+    suffix = _HEADER_SUFFIX.get(message_type)
+    if suffix is None:
+        suffix = _HEADER_SUFFIX[message_type] = (_encoder.encode("_schema") + _encoder.encode(message_type.SCHEMA)  # type: ignore[attr-defined]
+                                                 + _encoder.encode("_v") + _encoder.encode(message_type.VERSION))  # type: ignore[attr-defined]
+    first = encoded[0]
+    if 0x80 <= first <= 0x8F:
+        count, rest = first & 0x0F, encoded[1:]
+    elif first == 0xDE:
+        count, rest = struct.unpack_from(">H", encoded, 1)[0], encoded[3:]
+    else:  # 0xdf, a map32: no message has that many fields, but stay correct
+        count, rest = struct.unpack_from(">I", encoded, 1)[0], encoded[5:]
+    return _map_header(count + 2) + rest + suffix
 
 
 def _encode_large(body: dict[str, Any]) -> bytearray:
@@ -210,7 +246,9 @@ def _encode_large(body: dict[str, Any]) -> bytearray:
 def _map_header(count: int) -> bytes:
     if count < 16:
         return bytes([0x80 | count])
-    return b"\xde" + struct.pack(">H", count)
+    if count < 1 << 16:
+        return b"\xde" + struct.pack(">H", count)
+    return b"\xdf" + struct.pack(">I", count)
 
 
 def pack(value: Any) -> bytes:
@@ -309,8 +347,8 @@ def _field_checks(message_type: type) -> tuple[tuple[str, ArraySpec | None, str]
     checks = _CHECKS.get(message_type)
     if checks is None:
         hints = typing.get_type_hints(message_type)
-        checks = _CHECKS[message_type] = tuple(
-            (f.name, f.metadata.get("array"), _kind(hints[f.name])) for f in dataclasses.fields(message_type))
+        every = ((f.name, f.metadata.get("array"), _kind(hints[f.name])) for f in dataclasses.fields(message_type))
+        checks = _CHECKS[message_type] = tuple(c for c in every if c[1] is not None or c[2] != "other")
     return checks
 
 
