@@ -32,7 +32,8 @@ WARMUP_FRAMES = 5  # untimed frames first (numba compiles or loads its cache on 
 
 
 def run_bench() -> dict:
-    """The figures, measured in a single-threaded child pinned to one CPU: {"figures": {...}}."""
+    """The figures, measured in a single-threaded child pinned to one CPU: {"figures": {...},
+    "scene": {...}}."""
     env = {**os.environ, **SINGLE_THREAD_ENV}
     result = subprocess.run([sys.executable, "-m", "graspling.services.kinect_sim.bench", "--child"],
                             env=env, capture_output=True, text=True, timeout=600, check=False)
@@ -124,9 +125,7 @@ def _measure() -> dict:
         "raster_ms_median": median_ms(raster_wall),
         "renoise_ms_median": median_ms(renoise_wall),
         "renoise_cpu_ms_median": median_ms(renoise_cpu),
-        "triangles": int(len(replica.triangles)),
-        "frames": FRAMES,
-    }}
+    }, "scene": {"triangles": int(len(replica.triangles)), "bodies": len(replica.body_names), "frames": FRAMES}}
 
 
 def _child() -> None:

@@ -4,7 +4,8 @@
 ``world/geometry``, re-renders only when the scene moved, and re-noises every frame, as a real sensor's
 noise changes from frame to frame. Every frame carries the ``scene_seq`` of the world state it shows. A
 frame never claims a scene whose bodies it cannot draw yet: while new geometry is on its way, frames keep
-showing the last scene that was drawn completely (and say so by its ``scene_seq``).
+showing the last scene that was drawn completely (and say so by its ``scene_seq``). A geometry reply
+speaks for every body the world named before it was asked for; one it leaves out has no shapes.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from __future__ import annotations
 import logging
 import math
 import threading
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -82,7 +84,9 @@ class KinectSim:
         self._lock = threading.Lock()
         self._state: m.WorldState | None = None
         self._replica: ReplicaScene | None = None
-        self._asked: tuple[frozenset[str], int] | None = None  # names and scene of the last geometry ask
+        self._first_seen: dict[str, float] = {}  # body name -> monotonic time it joined the world state
+        self._fetch_started: float | None = None  # monotonic time of the geometry fetch under way
+        self._replica_requested_at = 0.0  # monotonic time the replica's geometry was asked for
         # The render that frames are being noised from, and the state it shows.
         self._rendered_state: m.WorldState | None = None
         self._rendered_replica: ReplicaScene | None = None
@@ -98,50 +102,58 @@ class KinectSim:
             with self._lock:
                 self.stats.rejected_states += 1
             raise
+        now = time.monotonic()
         with self._lock:
             if self._state is not None and state.scene_seq < self._state.scene_seq:
                 return  # an older scene arriving late: the world never goes back
+            if self._state is None or state.names != self._state.names:
+                # A body that left and came back is new again: its old shapes may not be its shapes.
+                self._first_seen = {name: self._first_seen.get(name, now) for name in state.names}
             self._state = state
             self.stats.states += 1
 
     def geometry_wanted(self) -> bool:
-        """Whether ``world/geometry`` should be fetched now: no replica yet, or the newest state names
-        bodies the replica lacks and the world changed (other names, or a newer scene) since the last
-        ask. Returning True records this ask; :meth:`geometry_failed` forgets it so it is retried."""
+        """Whether ``world/geometry`` should be fetched now: the newest state names a body the replica
+        has no word on, and no fetch is under way. Returning True starts a fetch: answer it with
+        :meth:`on_geometry` or :meth:`geometry_failed`."""
         with self._lock:
-            state = self._state
-            if state is None:
+            if self._state is None or self._fetch_started is not None:
                 return False
-            ask = (frozenset(state.names), state.scene_seq)
-            if self._replica is not None:
-                if not self._replica.missing(state.names):
-                    return False
-                if self._asked is not None and ask[0] == self._asked[0] and ask[1] <= self._asked[1]:
-                    return False
-            elif self._asked is not None:
-                return False  # the first geometry is on its way
-            self._asked = ask
+            if self._replica is not None and not self._unresolved(self._state, self._replica,
+                                                                  self._replica_requested_at):
+                return False
+            self._fetch_started = time.monotonic()
             return True
 
     def geometry_failed(self) -> None:
-        """The last geometry fetch failed: let :meth:`geometry_wanted` ask again."""
+        """The fetch :meth:`geometry_wanted` started failed: let it ask again."""
         with self._lock:
-            self._asked = None
+            self._fetch_started = None
 
     def on_geometry(self, geometry: m.SceneGeometry) -> None:
-        """Install a ``world/geometry`` reply as the replica; raise ShapeError if none of it is usable."""
+        """Install a ``world/geometry`` reply as the replica; raise ShapeError if none of it is usable.
+
+        The reply speaks for every body the world had named before it was asked for: a body it does not
+        list has no shapes, and is not drawn (nor asked about again)."""
+        requested_at = self._fetch_started
         try:
             replica = ReplicaScene(geometry)
         except ShapeError:
             with self._lock:
                 self.stats.rejected_geometries += 1
-                self._asked = None
+                self._fetch_started = None
             raise
         with self._lock:
             self._replica = replica
+            self._replica_requested_at = time.monotonic() if requested_at is None else requested_at
+            self._fetch_started = None
             self.stats.geometries += 1
-            if self._asked is not None:  # the geometry answers for its own scene at least
-                self._asked = (self._asked[0], max(self._asked[1], geometry.scene_seq))
+
+    def _unresolved(self, state: m.WorldState, replica: ReplicaScene, requested_at: float) -> list[str]:
+        """Bodies of ``state`` missing from ``replica`` that the world named only after the replica's
+        geometry was asked for: the replica cannot know them."""
+        return [name for name in replica.missing(state.names)
+                if self._first_seen.get(name, requested_at) > requested_at]
 
     # -- output (the frame loop's thread) -----------------------------------------------------------
     def next_frame(self, stamp: float) -> tuple[m.PointCloudFrame, m.DepthFrame] | None:
@@ -149,12 +161,12 @@ class KinectSim:
         (no world state, no geometry). Renders only if the scene moved since the last render."""
         with self._lock:
             state, replica = self._state, self._replica
-        if state is not None and replica is not None and self._needs_render(state, replica):
-            drawable = not replica.missing(state.names) or replica.scene_seq >= state.scene_seq
-            if drawable:
-                self._prepared = self.camera.prepare(self.camera.render_clean(replica, state))
-                self._rendered_state, self._rendered_replica = state, replica
-                self.stats.renders += 1
+            drawable = (state is not None and replica is not None
+                        and not self._unresolved(state, replica, self._replica_requested_at))
+        if drawable and state is not None and replica is not None and self._needs_render(state, replica):
+            self._prepared = self.camera.prepare(self.camera.render_clean(replica, state))
+            self._rendered_state, self._rendered_replica = state, replica
+            self.stats.renders += 1
         if self._prepared is None or self._rendered_state is None:
             return None
         measurement = self.camera.measure(self._prepared)

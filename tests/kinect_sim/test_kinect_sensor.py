@@ -56,6 +56,7 @@ def test_a_new_body_waits_for_geometry_and_frames_keep_the_old_scene():
                       "cup": ((-0.40, 0.25, -0.05),)}
     sim.on_world_state(world_state(names_with_cup, scene_seq=2))
     assert sim.geometry_wanted()
+    assert not sim.geometry_wanted()  # one fetch at a time
     assert sim.next_frame(0.1)[0].scene_seq == 1  # cannot draw the cup yet: still scene 1
     sim.geometry_failed()
     assert sim.geometry_wanted()  # a failed fetch is retried
@@ -66,15 +67,20 @@ def test_a_new_body_waits_for_geometry_and_frames_keep_the_old_scene():
     assert not sim.geometry_wanted()
 
 
-def test_a_body_without_geometry_in_an_up_to_date_replica_does_not_block_frames():
+def test_a_body_the_geometry_leaves_out_is_shapeless_and_does_not_block_frames():
     sim = KinectSim(seed=2)
     geo, _ = table_top_scene(scene_seq=3)
-    sim.on_world_state(world_state({"table": (TABLE_POSITION,), "object": ((-0.35, 0.15, -0.025),),
-                                    "marker": ((0.0, 0.0, 0.0),)}, scene_seq=3))
-    sim.geometry_wanted()
-    sim.on_geometry(geo)  # geometry of scene 3 has no "marker": it has nothing to draw
+    with_marker = {"table": (TABLE_POSITION,), "object": ((-0.35, 0.15, -0.025),), "marker": ((0.0, 0.0, 0.0),)}
+    sim.on_world_state(world_state(with_marker, scene_seq=3))
+    assert sim.geometry_wanted()
+    sim.on_geometry(geo)  # asked for after "marker" appeared, and without it: it has nothing to draw
     assert sim.next_frame(0.0)[0].scene_seq == 3
-    assert not sim.geometry_wanted()  # the same names and scene: asking again would not help
+    assert not sim.geometry_wanted()
+    # The arm moves: new scenes with the same names neither need geometry nor wait for it.
+    with_marker["object"] = ((-0.36, 0.15, -0.025),)
+    sim.on_world_state(world_state(with_marker, scene_seq=4))
+    assert not sim.geometry_wanted()
+    assert sim.next_frame(0.1)[0].scene_seq == 4
 
 
 def test_bad_world_states_are_refused_and_the_old_one_kept():
