@@ -19,8 +19,8 @@ class PointCloudFrame:
     SCHEMA: ClassVar[str] = "PointCloudFrame"
     VERSION: ClassVar[int] = 1
 
-    stamp: float
-    seq: int
+    stamp: float  # s since the epoch: the frame's capture tick on the camera's frame clock
+    seq: int  # frames counted from 1 without gaps; kinect/depth carries the same seq for the same reading
     scene_seq: int  # the world scene this frame shows
     points: np.ndarray = array_field("<f4", (HEIGHT, WIDTH, 3), allow_nan=True,
                                      doc="m, kinect frame (x right, y down, z forward); NaN = no return")
@@ -33,7 +33,7 @@ class DepthFrame:
     SCHEMA: ClassVar[str] = "DepthFrame"
     VERSION: ClassVar[int] = 1
 
-    stamp: float
+    stamp: float  # s since the epoch, as the PointCloudFrame of the same seq
     seq: int
     scene_seq: int
     fx: float  # px
