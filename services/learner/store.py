@@ -19,7 +19,6 @@ Schema (version 1, ``PRAGMA user_version``; see docs/learner.md for the column r
 from __future__ import annotations
 
 import json
-import math
 import sqlite3
 import threading
 import time
@@ -305,9 +304,3 @@ def _record(row: dict[str, object]) -> TrialRecord:
         started_at=float(row["started_at"]), finished_at=float(row["finished_at"]),  # type: ignore[arg-type]
     )
 
-
-def is_finite_record(record: TrialRecord) -> bool:
-    """True when every number of a record is finite (the codec checks this on the wire already)."""
-    arrays = [record.pose, record.features, record.offset, record.stage1_prediction, record.correction]
-    numbers = [record.started_at, record.finished_at, *record.tactile_summary.values()]
-    return all(a is None or np.isfinite(a).all() for a in arrays) and all(math.isfinite(v) for v in numbers)
