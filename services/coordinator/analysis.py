@@ -1,0 +1,363 @@
+"""The analysis of chapter 7 from a run's journal: success rates with Wilson intervals, the CV tables,
+the relevant features, the threshold sweep, the correction sweep and the learning curve — and the
+thesis' own numbers to set beside them.
+
+Everything here is a pure function of journaled records and step replies (no bus, no robot), so the
+report of a finished run can be rebuilt from its folder alone.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from graspling.services.coordinator.plan import AXES, ExperimentConfig, distance_to_fixed
+from graspling.shared.messages import EvaluateReply, TrainReply, TrialRecord
+
+Z95 = 1.959963984540054  # standard normal quantile of 0.975
+
+# ------------------------------------------------------------------------------------ the thesis
+
+# Chapter 7 of the thesis, as printed: CV errors in cm (mean, std), 3-fold x 500 repeats.
+THESIS_CV_CM: dict[str, dict[str, dict[str, tuple[float, float]]]] = {
+    "side": {  # Tables 7.2 and 7.3
+        "stage1": {"x": (0.3754, 0.6902), "y": (0.2582, 0.5168), "z": (0.298, 0.1287)},
+        "two_stage": {"x": (0.7462, 0.8018), "y": (0.6594, 0.6871), "z": (0.7011, 0.4287)},
+        "control": {"x": (1.4172, 1.0759), "y": (1.2161, 1.1098), "z": (0.9863, 1.1203)},
+    },
+    "top": {  # Tables 7.5 and 7.6
+        "stage1": {"x": (0.2431, 0.4453), "y": (0.6140, 0.8185), "z": (0.3606, 0.4066)},
+        "two_stage": {"x": (0.6713, 0.8885), "y": (0.8317, 0.6759), "z": (0.6667, 0.5098)},
+        "control": {"x": (1.3926, 0.9759), "y": (1.2356, 1.1238), "z": (1.0210, 1.2087)},
+    },
+}
+
+# Success rates of §7.2.2, §7.2.3, §7.3.2, §7.3.3: (successes, attempts).
+THESIS_SUCCESS: dict[str, dict[str, tuple[int, int]]] = {
+    "side": {"stage1-only": (9, 10), "two-stage": (35, 40)},
+    "top": {"stage1-only": (10, 10), "two-stage": (35, 40)},
+}
+
+# Tables 7.1 and 7.4: relevant features and their ReliefF weights in x, y, z (None: not listed).
+W = tuple[float | None, float | None, float | None]
+THESIS_FEATURES: dict[str, dict[str, list[tuple[str, W]]]] = {
+    "side": {
+        "stage1": [
+            ("pos-x", (0.142, 0.15235, 0.0724)),
+            ("azimuth-histogram-2", (0.1108, 0.28174, 0.072032)),
+            ("minimum-curvature-3", (0.097885, 0.06905, 0.203645)),
+            ("max-curvature-7", (0.116914, 0.15235, 0.189726)),
+            ("size-z", (0.0118924, 0.0173586, 0.05498)),
+            ("shapeIndexHist-13", (0.021176, 0.08417, 0.101555)),
+            ("zenith-histogram-5", (0.01691, 0.05498, 0.0835)),
+        ],
+        "stage2": [
+            ("pos-y", (0.027663, 0.014653, 0.026193)),
+            ("size-x", (0.1806534, 0.010793, 0.004329)),
+            ("size-z", (0.0363765, 0.01945, 0.020156)),
+            ("pos-x", (0.0452528, 0.019771, 0.028391)),
+            ("max-curvature-min", (0.0575996, 0.038201, 0.027957)),
+            ("max-curvature-max", (0.05441, 0.030992, 0.036341)),
+            ("zenith-hist-0", (0.0919471, 0.05406, 0.050457)),
+            ("Stage1-offset-x", (0.0781851, None, None)),
+            ("Stage1-offset-y", (None, 0.001955, None)),
+            ("Stage1-offset-z", (None, None, 0.058499)),
+        ],
+    },
+    "top": {
+        "stage1": [
+            ("azimuth-histogram-2", (0.042261, 0.043715, 0.081257)),
+            ("posX", (0.074493, 0.1487792, 0.092685)),
+            ("sizeZ", (0.041469, 0.0371963, 0.032757)),
+            ("zenith-max", (0.021964, 0.0227086, 0.015426)),
+            ("shapeIndexHist-13", (0.026946, 0.0101919, 0.01148)),
+            ("posZ", (0.031739, 0.0464673, 0.144823)),
+        ],
+        "stage2": [
+            ("sizeY", (0.0100158, 0.0485481, 0.027101)),
+            ("sizeX", (0.071398, 0.0222245, 0.034275)),
+            ("MaxCurvatureHist-18", (0.034256, 0.0263685, 0.009715)),
+            ("posX", (0.026482, 0.0088496, 0.004509)),
+            ("posY", (0.009244, 0.0134686, 0.00556)),
+            ("MinCurvatureHist-3", (0.054685, 0.0239432, 0.058273)),
+            ("MaxCurvatureHist-17", (0.042723, 0.0172533, 0.01709)),
+            ("Stage-1-offset-x", (0.013118, None, None)),
+            ("Stage-1-offset-y", (None, 0.0485481, None)),
+            ("Stage-1-offset-z", (None, None, 0.014581)),
+        ],
+    },
+}
+THESIS_BEST_THRESHOLD = 0.04  # §7.4: the best overall relevancy threshold
+
+
+# ------------------------------------------------------------------------------------ statistics
+
+
+@dataclass(frozen=True)
+class Rate:
+    """A success rate with its Wilson 95 % interval."""
+
+    successes: int
+    n: int
+
+    @property
+    def rate(self) -> float | None:
+        return self.successes / self.n if self.n else None
+
+    @property
+    def ci95(self) -> tuple[float, float] | None:
+        return wilson_interval(self.successes, self.n)
+
+    def as_dict(self) -> dict[str, Any]:
+        interval = self.ci95
+        return {"rate": self.rate, "n": self.n, "successes": self.successes,
+                "ci95": None if interval is None else [interval[0], interval[1]]}
+
+    def text(self) -> str:
+        if not self.n:
+            return "—"
+        lo, hi = self.ci95  # type: ignore[misc]
+        return f"{100 * self.rate:.1f} % ({self.successes}/{self.n}; 95 % CI {100 * lo:.1f}–{100 * hi:.1f} %)"  # type: ignore[operator]
+
+
+def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, float] | None:
+    """Wilson score interval of a binomial proportion (None for n = 0).
+
+    Unlike the normal approximation it stays inside [0, 1] and is honest at 0 % and 100 %: 50 of 50
+    gives (0.929, 1.0), not a zero-width interval.
+    """
+    if n <= 0:
+        return None
+    if not 0 <= successes <= n:
+        raise ValueError(f"{successes} successes out of {n}")
+    p = successes / n
+    denominator = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / denominator
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denominator
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def success_of(record: TrialRecord) -> bool:
+    """The verdict the analysis counts: the ground truth where there is one, else the tactile verdict."""
+    return bool(record.true_success) if record.true_success is not None else bool(record.tactile_success)
+
+
+def rate_of(records: Iterable[TrialRecord], tactile: bool = False) -> Rate:
+    rows = list(records)
+    wins = sum(bool(r.tactile_success) if tactile else success_of(r) for r in rows)
+    return Rate(wins, len(rows))
+
+
+# --------------------------------------------------------------------------------------- tables
+
+
+def cv_table(reply: EvaluateReply | None) -> dict[str, dict[str, float]] | None:
+    """{axis: {"mean": cm, "std": cm}} of an evaluation, None if it did not run."""
+    if reply is None:
+        return None
+    return {a.axis: {"mean": float(a.mean_cm), "std": float(a.std_cm)} for a in reply.axes}
+
+
+def cv_means(reply: EvaluateReply | None) -> dict[str, float] | None:
+    table = cv_table(reply)
+    return None if table is None else {axis: table[axis]["mean"] for axis in AXES if axis in table}
+
+
+def feature_table(reply: TrainReply | None) -> list[tuple[str, list[float | None]]]:
+    """Relevant features of a trained model, as Tables 7.1 / 7.4: one row per feature selected on any
+    axis, its ReliefF weight on each axis where it was selected (None elsewhere); best first."""
+    if reply is None:
+        return []
+    weights: dict[str, list[float | None]] = {}
+    best: dict[str, float] = {}
+    for axis_index, axis in enumerate(reply.axes):
+        for name, weight in zip(axis.features, axis.weights, strict=True):
+            row = weights.setdefault(name, [None, None, None])
+            row[axis_index] = float(weight)
+            best[name] = max(best.get(name, -math.inf), float(weight))
+    stage1_inputs = [n for n in weights if n.startswith("stage1")]
+    ordered = sorted((n for n in weights if n not in stage1_inputs), key=lambda n: -best[n]) + sorted(stage1_inputs)
+    return [(name, weights[name]) for name in ordered]
+
+
+def sweep_table(reply: EvaluateReply | None) -> list[dict[str, Any]]:
+    """Figures 7.2 / 7.3: per threshold, the CV error per axis (cm) and the features selected per axis."""
+    if reply is None:
+        return []
+    rows = []
+    for point in reply.sweep:
+        rows.append({"threshold": float(point.threshold),
+                     "error_cm": {a.axis: float(a.mean_cm) for a in point.axes},
+                     "features": dict(zip(AXES, (int(c) for c in point.feature_counts), strict=False))})
+    return sorted(rows, key=lambda row: row["threshold"])
+
+
+def best_threshold(rows: Sequence[dict[str, Any]]) -> float | None:
+    """The threshold with the lowest mean error over the three axes."""
+    if not rows:
+        return None
+    return min(rows, key=lambda row: float(np.mean(list(row["error_cm"].values()))))["threshold"]
+
+
+# ----------------------------------------------------------------------------------- the analysis
+
+
+def by(records: Iterable[TrialRecord], **match: Any) -> list[TrialRecord]:
+    """The records whose fields equal every ``match`` value."""
+    return [r for r in records if all(getattr(r, key) == value for key, value in match.items())]
+
+
+def stage1_exploration(records: Sequence[TrialRecord], style: str, strategies: Sequence[str]) -> dict[str, Any]:
+    """Attempts per success of each strategy, and each strategy's running count for the figure."""
+    out: dict[str, Any] = {}
+    for strategy in strategies:
+        rows = [r for r in records if r.style == style and r.stage == "stage1" and r.condition == f"explore-{strategy}"]
+        successes = sum(bool(r.tactile_success) for r in rows)
+        per_group: dict[str, list[bool]] = defaultdict(list)
+        for record in sorted(rows, key=lambda r: r.trial_key):
+            per_group[record.trial_key.rsplit("/", 1)[0]].append(bool(record.tactile_success))
+        out[strategy] = {
+            "attempts": len(rows), "successes": successes,
+            "attempts_per_success": (len(rows) / successes) if successes else None,
+            "pairs": len(per_group),
+            "pairs_without_success": sum(1 for outcomes in per_group.values() if not any(outcomes)),
+            "attempts_to_first_success": [outcomes.index(True) + 1 if True in outcomes else None
+                                          for outcomes in per_group.values()],
+        }
+    return out
+
+
+def correction_sweep(records: Sequence[TrialRecord], style: str,
+                     config: ExperimentConfig) -> dict[str, list[dict[str, Any]]]:
+    """Figure 7.6: mean |correction| along an axis at each position of that axis' line (cm)."""
+    out: dict[str, list[dict[str, Any]]] = {}
+    for axis_index, axis in enumerate(("x", "y")):
+        rows = [r for r in records if r.style == style and r.condition == f"correction-sweep-{axis}"
+                and r.correction is not None]
+        by_position: dict[float, list[TrialRecord]] = defaultdict(list)
+        for record in rows:
+            by_position[round(float(record.pose[axis_index]), 4)].append(record)
+        points = []
+        for position in sorted(by_position, reverse=True):  # from the stage-1 position outwards
+            group = by_position[position]
+            magnitudes = [abs(float(r.correction[axis_index])) * 100 for r in group]  # type: ignore[index]
+            norms = [float(np.linalg.norm(r.correction)) * 100 for r in group]  # type: ignore[arg-type]
+            x, y = float(group[0].pose[0]), float(group[0].pose[1])
+            points.append({"position_m": position, "distance_cm": 100 * distance_to_fixed(config, x, y),
+                           "mean_abs_correction_cm": float(np.mean(magnitudes)),
+                           "mean_correction_norm_cm": float(np.mean(norms)), "n": len(group),
+                           "success": rate_of(group).as_dict()})
+        out[axis] = points
+    return out
+
+
+def stage2_summary(records: Sequence[TrialRecord], style: str, run_id: str) -> dict[str, Any]:
+    rows = [r for r in records if r.style == style and r.stage == "stage2" and r.run_id == run_id]
+    first = [r for r in rows if r.trial_key.endswith("/0")]
+    poses = {r.trial_key.rsplit("/", 1)[0] for r in rows}
+    held = {r.trial_key.rsplit("/", 1)[0] for r in rows if r.tactile_success}
+    corrections = np.array([r.correction for r in rows if r.correction is not None]).reshape(-1, 3) * 100
+    return {
+        "poses": len(poses), "attempts": len(rows), "poses_held": len(held),
+        "first_correction_success": rate_of(first, tactile=True).as_dict(),
+        "mean_abs_correction_cm": ({axis: float(np.mean(np.abs(corrections[:, i]))) for i, axis in enumerate(AXES)}
+                                   if len(corrections) else None),
+    }
+
+
+def verdict_agreement(records: Sequence[TrialRecord]) -> Rate:
+    """How often the tactile verdict matched the ground truth, over attempts that lifted (sim only)."""
+    rows = [r for r in records if r.true_success is not None and "refused" not in r.tactile_summary]
+    return Rate(sum(bool(r.tactile_success) == bool(r.true_success) for r in rows), len(rows))
+
+
+def learning_curve(records: Sequence[TrialRecord], style: str, run_id: str, config: ExperimentConfig,
+                   n_stage2_full: int) -> list[dict[str, Any]]:
+    """Novel-object success versus the number of stage-2 training trials, two-stage and control."""
+    points = []
+    for size in config.curve_sizes:
+        curve_run = f"{run_id}.curve-{size}"
+        rows = [r for r in records if r.run_id == curve_run and r.style == style and r.stage == "test"]
+        if rows:
+            points.append({"stage2_trials": size,
+                           "two_stage": rate_of(by(rows, condition="two-stage")).as_dict(),
+                           "control": rate_of(by(rows, condition="control")).as_dict()})
+    main = [r for r in records if r.run_id == run_id and r.style == style and r.stage == "test"]
+    if by(main, condition="two-stage"):
+        points.append({"stage2_trials": n_stage2_full, "two_stage": rate_of(by(main, condition="two-stage")).as_dict(),
+                       "control": rate_of(by(main, condition="control")).as_dict()})
+    return sorted(points, key=lambda p: p["stage2_trials"])
+
+
+def analyse(records: Sequence[TrialRecord], steps: dict[str, Any], config: ExperimentConfig, run_id: str,
+            styles: Sequence[str]) -> dict[str, Any]:
+    """metrics.json's ``styles`` part: everything the report shows, per style."""
+    out: dict[str, Any] = {}
+    for style in styles:
+        main = [r for r in records if r.run_id == run_id and r.style == style]
+        tests = by(main, stage="test")
+        evaluations = {name: steps.get(f"{style}/evaluate/{name}")
+                       for name in ("stage1", "two_stage", "control", "sweep")}
+        trains = {stage: steps.get(f"{style}/train/{stage}") for stage in ("stage1", "stage2", "control")}
+        exploration = stage1_exploration(records, style, config.exploration)
+        stage2 = stage2_summary(records, style, run_id)
+        sweep = sweep_table(evaluations["sweep"])
+        style_records = [r for r in records if r.style == style]
+        agreement = verdict_agreement(style_records)
+        out[style] = {
+            "stage1_cv_cm": cv_means(evaluations["stage1"]),
+            "two_stage_cv_cm": cv_means(evaluations["two_stage"]),
+            "control_cv_cm": cv_means(evaluations["control"]),
+            "cv_tables_cm": {name: cv_table(evaluations[name]) for name in ("stage1", "two_stage", "control")},
+            "cv_settings": {name: ({"folds": reply.folds, "repeats": reply.repeats, "n_trials": reply.n_trials,
+                                    "seconds": reply.seconds} if reply is not None else None)
+                            for name, reply in evaluations.items()},
+            "novel_success": rate_of(by(tests, condition="two-stage")).as_dict(),
+            "control_success": rate_of(by(tests, condition="control")).as_dict(),
+            "handcoded_success": rate_of(by(tests, condition="hand-coded")).as_dict(),
+            "stage1_fixed_success": rate_of(by(tests, condition="stage1-only")).as_dict(),
+            "novel_success_tactile": rate_of(by(tests, condition="two-stage"), tactile=True).as_dict(),
+            "stage1_attempts_per_success": {name: data["attempts_per_success"] for name, data in exploration.items()},
+            "stage1_exploration": exploration,
+            "stage2": stage2,
+            "verdict_agreement": agreement.rate,
+            "verdict_agreement_n": agreement.n,
+            "features": {stage: [{"feature": name, "weights": weights} for name, weights in feature_table(reply)]
+                         for stage, reply in trains.items()},
+            "threshold_sweep": sweep,
+            "best_threshold": best_threshold(sweep),
+            "correction_sweep": correction_sweep(main, style, config),
+            "learning_curve": learning_curve(records, style, run_id, config, stage2["attempts"]),
+            "trials": _counts(style_records),
+        }
+    return out
+
+
+def _counts(records: Sequence[TrialRecord]) -> dict[str, int]:
+    counts: dict[str, int] = defaultdict(int)
+    for record in records:
+        counts[f"{record.stage}/{record.condition}"] += 1
+    return dict(sorted(counts.items()))
+
+
+def verdicts(metrics: dict[str, Any]) -> list[str]:
+    """The done-criteria of the issue, checked plainly, one sentence each."""
+    lines = []
+    for style, data in metrics.items():
+        novel = data["novel_success"]
+        if novel["n"]:
+            ok = novel["rate"] >= 0.95 and novel["n"] >= 50
+            lines.append(f"{style}: two-stage novel-object success {100 * novel['rate']:.1f} % over {novel['n']} "
+                         f"trials — {'meets' if ok else 'does NOT meet'} the target of >= 95 % over >= 50.")
+        two, control = data["two_stage_cv_cm"], data["control_cv_cm"]
+        if two and control:
+            below = [axis for axis in AXES if two.get(axis, math.inf) < control.get(axis, -math.inf)]
+            lines.append(f"{style}: two-stage CV error is below the control's on "
+                         f"{', '.join(below) if below else 'no axis'}"
+                         f"{' (every axis)' if len(below) == 3 else ' — NOT on every axis'}.")
+    return lines

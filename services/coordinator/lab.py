@@ -1,0 +1,109 @@
+"""The coordinator's view of the lab: a robot (with its world, camera and caregiver) and a learner.
+
+The trial flow and the experiment are written against these two small interfaces, so they run the
+same over the bus (``service.BusRobot``), with a person at a terminal (``terminal``), or against a
+test double. Every method takes and returns the bus messages of ``graspling.shared.messages``; a call
+whose service is gone raises :class:`ServiceLost` (the adapter's translation of an rpc that nothing
+answered or that timed out), and a structured refusal raises :class:`RpcError` as on the bus.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+
+from graspling.shared.errors import RpcError
+from graspling.shared.messages import (
+    CatalogObject,
+    CorrectReply,
+    EvaluateReply,
+    EvaluateRequest,
+    GraspReply,
+    LiftReply,
+    ObjectFeatures,
+    PlaceReply,
+    PredictReply,
+    PredictRequest,
+    ReachReply,
+    TrainReply,
+    TrainRequest,
+    TrialAck,
+    TrialRecord,
+    WorldTruth,
+)
+
+__all__ = ["Learner", "Robot", "RpcError", "ServiceLost"]
+
+
+class ServiceLost(Exception):
+    """A service did not answer (it died, or is restarting): wait for it, then redo the trial."""
+
+    def __init__(self, service: str, key: str, cause: str) -> None:
+        super().__init__(f"{service} lost during {key}: {cause}")
+        self.service = service
+        self.key = key
+        self.cause = cause
+
+
+class Robot(Protocol):
+    """One robot and its surroundings: world (or a person placing objects), camera, caregiver."""
+
+    name: str  # the namespace it lives under, for logs and the report
+
+    def catalog(self) -> list[CatalogObject]:
+        """The objects this lab can place."""
+        ...
+
+    def place(self, obj: str, x: float, y: float, yaw: float) -> PlaceReply:
+        """Put ``obj`` on the table and wait until it rests."""
+        ...
+
+    def features(self, min_scene_seq: int) -> ObjectFeatures:
+        """The features of the object of interest in a frame showing scene ``min_scene_seq`` or later."""
+        ...
+
+    def reach(self, target: np.ndarray, style: str, duration_s: float) -> ReachReply:
+        """Move the palm to ``target`` (robot frame) for ``style``; RpcError('unreachable') if refused."""
+        ...
+
+    def correct(self, style: str, attempt: int) -> CorrectReply:
+        """The hand is held before the grasp: the caregiver moves it; the palm's displacement."""
+        ...
+
+    def grasp(self) -> GraspReply:
+        ...
+
+    def lift(self, height_m: float) -> LiftReply:
+        ...
+
+    def truth(self) -> WorldTruth | None:
+        """Ground truth of the world (simulation only); None where there is none."""
+        ...
+
+    def release(self) -> None:
+        """Open the hand and go home."""
+        ...
+
+    def wait_for(self, service: str, timeout_s: float) -> bool:
+        """Block until ``service`` is alive again (True), or ``timeout_s`` passed (False)."""
+        ...
+
+
+class Learner(Protocol):
+    """The learner's four rpcs."""
+
+    def append(self, record: TrialRecord) -> TrialAck:
+        ...
+
+    def train(self, request: TrainRequest) -> TrainReply:
+        ...
+
+    def predict(self, request: PredictRequest) -> PredictReply:
+        ...
+
+    def evaluate(self, request: EvaluateRequest) -> EvaluateReply:
+        ...
+
+    def wait_for(self, service: str, timeout_s: float) -> bool:
+        ...

@@ -1,0 +1,515 @@
+"""The Experiment Manager of thesis §6.5: stage-1 training, stage-2 training and testing, per style.
+
+For each grasp style, in order:
+
+1. **stage 1** — every training object at the two fixed positions; offsets from an explorer until
+   ``stage1_successes`` grasps hold per object and position. The first strategy in
+   ``config.exploration`` (random, as in the thesis) trains the stage-1 model; every other one runs the
+   same protocol under its own run id (``<run>.explore-guided``) so attempts per success compare side by
+   side without changing how much data stage 1 trains on.
+2. **stage-1 test** (§7.2.2) — novel objects at the fixed positions with the stage-1 prediction alone.
+3. **stage 2** — training objects at random poses; the stage-1 prediction; the caregiver corrects the
+   held hand; the attempt is stored whatever happens; after a failed grasp the caregiver tries again
+   (``max_corrections`` in all).
+4. **training** — stage 1, stage 2 (the correction GPRs) and the control group (one GPR per axis on the
+   stage-2 data without the stage-1 prediction).
+5. **tests** — novel objects at random poses, each pose tried with the two-stage offsets, the control's
+   and the hand-coded behaviour's (zero offsets, §7.6): the same objects, poses and perception.
+6. **correction sweep** (Figure 7.6) and the **learning curve** (success vs stage-2 training trials).
+7. **evaluations** — cross-validation of stage 1, two-stage and control (Tables 7.2, 7.3, 7.5, 7.6) and
+   the relevancy-threshold sweep (Figures 7.2, 7.3).
+
+Every attempt goes through the :class:`Journal` first, then the learner; a resumed run replays what is
+journaled instead of running it again.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any, Protocol
+
+import numpy as np
+
+from graspling.services.coordinator.exploration import ExploreContext, Explorer, make_explorer
+from graspling.services.coordinator.journal import Journal
+from graspling.services.coordinator.lab import Learner, Robot, RpcError, ServiceLost
+from graspling.services.coordinator.plan import (
+    ExperimentConfig,
+    ObjectInfo,
+    Style,
+    TrialSpec,
+    choose_objects,
+    rng_for,
+    stage2_specs,
+    sweep_positions,
+    test_poses,
+)
+from graspling.services.coordinator.pool import RobotPool
+from graspling.services.coordinator.trial import (
+    Attempt,
+    OffsetChoice,
+    PerceptionCache,
+    TrialSettings,
+    release,
+    run_attempt,
+)
+from graspling.shared.messages import (
+    EvaluateReply,
+    EvaluateRequest,
+    ObjectFeatures,
+    PredictReply,
+    PredictRequest,
+    TrainReply,
+    TrainRequest,
+    TrialRecord,
+)
+
+log = logging.getLogger("graspling.coordinator")
+
+LEARNER = "learner"
+
+
+class ProgressSink(Protocol):
+    """Where the manager reports what it does (the progress bar and the status publisher)."""
+
+    def set_mode(self, mode: str, style: str) -> None: ...
+
+    def set_phase(self, phase: str, spec: TrialSpec) -> None: ...
+
+    def add_planned(self, count: int) -> None: ...
+
+    def trial_done(self, attempt: Attempt, replayed: bool) -> None: ...
+
+    def note(self, text: str) -> None: ...
+
+
+class NullProgress:
+    """A ProgressSink that reports nothing (tests, library use)."""
+
+    def set_mode(self, mode: str, style: str) -> None:
+        return None
+
+    def set_phase(self, phase: str, spec: TrialSpec) -> None:
+        return None
+
+    def add_planned(self, count: int) -> None:
+        return None
+
+    def trial_done(self, attempt: Attempt, replayed: bool) -> None:
+        return None
+
+    def note(self, text: str) -> None:
+        return None
+
+
+@dataclass
+class StyleModels:
+    stage1: TrainReply | None = None
+    stage2: TrainReply | None = None
+    control: TrainReply | None = None
+
+
+@dataclass
+class ExperimentOutcome:
+    """What the run produced, for the analysis: the journal holds every trial and every step."""
+
+    run_id: str
+    config: ExperimentConfig
+    wall_s: float
+    robots: list[str]
+    objects: dict[str, list[ObjectInfo]] = field(default_factory=dict)
+    hardware: dict[str, bool] = field(default_factory=dict)
+
+
+class ExperimentManager:
+    """Runs the experiment of one config on a pool of robots and a learner, journaling everything."""
+
+    def __init__(self, config: ExperimentConfig, run_id: str, robots: Sequence[Robot], learner: Learner,
+                 journal: Journal, progress: ProgressSink | None = None,
+                 settings: TrialSettings | None = None) -> None:
+        self.config = config
+        self.run_id = run_id
+        self.pool: RobotPool[Robot] = RobotPool(robots)
+        self.learner = learner
+        self.journal = journal
+        self.progress = progress or NullProgress()
+        self.settings = settings or TrialSettings(
+            reach_duration_s=config.reach_duration_s, lift_height_m=config.lift_height_m,
+            rose_threshold_m=config.rose_threshold_m, reuse_perception=config.reuse_perception,
+            max_retries=config.max_trial_retries)
+        self.cache = PerceptionCache(self.settings.pose_tolerance_m)
+        self.models: dict[str, StyleModels] = {}
+        self.retries = 0  # attempts redone because a service was lost
+        self._lock = threading.Lock()
+
+    # ------------------------------------------------------------------------------------- the run
+
+    def run(self, styles: Sequence[Style] | None = None) -> ExperimentOutcome:
+        """Everything, for each style; returns once the last evaluation is journaled."""
+        started = time.monotonic()
+        catalog = [ObjectInfo(o.name, o.set, tuple(float(v) for v in o.size))  # type: ignore[arg-type]
+                   for o in self.pool.robots[0].catalog()]
+        training, novel = choose_objects(catalog, self.config)
+        self.resend_journal()
+        styles = list(styles or self.config.styles)
+        self.progress.add_planned(sum(self.estimate_trials(len(training), len(novel)) for _ in styles))
+        for style in styles:
+            self.run_style(style, training, novel)
+        self.journal.set_meta("completed", True)
+        wall = time.monotonic() - started
+        return ExperimentOutcome(self.run_id, self.config, wall, [r.name for r in self.pool.robots],
+                                 {"training": training, "novel": novel})
+
+    def estimate_trials(self, n_training: int, n_novel: int) -> int:
+        """A guess of one style's attempts, for the progress bar (stage 1 depends on luck)."""
+        c = self.config
+        pairs = n_training * len(c.fixed_positions)
+        stage1 = pairs * c.stage1_successes * 4 * len(c.exploration)
+        return (stage1 + n_novel * len(c.fixed_positions) * c.test_fixed_per_position
+                + int(n_training * c.stage2_positions * 1.2) + c.test_random * len(c.test_conditions)
+                + 2 * (c.correction_sweep_steps + 1) * c.correction_sweep_objects
+                + len(c.curve_sizes) * c.curve_test_trials * 2)
+
+    def run_style(self, style: Style, training: list[ObjectInfo], novel: list[ObjectInfo]) -> None:
+        models = self.models.setdefault(style, StyleModels())
+        for index, strategy in enumerate(self.config.exploration):
+            self.progress.set_mode(f"stage1-{strategy}", style)
+            self.stage1(style, strategy, training, self.exploration_run_id(index))
+        self.progress.set_mode("training", style)
+        models.stage1 = self.train(style, "stage1")
+        self.progress.set_mode("stage1-test", style)
+        self.stage1_test(style, novel)
+        self.progress.set_mode("stage2", style)
+        self.stage2(style, training)
+        self.progress.set_mode("training", style)
+        models.stage2 = self.train(style, "stage2")
+        models.control = self.train(style, "control")
+        self.progress.set_mode("testing", style)
+        self.tests(style, novel)
+        self.progress.set_mode("correction-sweep", style)
+        self.correction_sweep(style, training)
+        self.progress.set_mode("learning-curve", style)
+        self.learning_curve(style, novel)
+        self.progress.set_mode("analysis", style)
+        self.evaluations(style)
+
+    def exploration_run_id(self, index: int) -> str:
+        """The run id a stage-1 strategy stores under: the run's own for the first, a sibling otherwise."""
+        if index == 0:
+            return self.run_id
+        return f"{self.run_id}.explore-{self.config.exploration[index]}"
+
+    # ------------------------------------------------------------------------------------- storing
+
+    def resend_journal(self) -> None:
+        """Send every journaled record to the learner again (its trial key makes this idempotent).
+
+        Pending records were journaled but maybe never acknowledged; acknowledged ones are re-sent too, so
+        a learner whose store was replaced still ends up with every trial of the run.
+        """
+        entries = self.journal.trials()
+        if not entries:
+            return
+        resent = 0
+        for record, _extras, state in entries:
+            ack = self._append(record)
+            if state == "pending":
+                self.journal.mark_acked(record.trial_key, ack.trial_id)
+                resent += 1
+        self.progress.note(f"resumed: {len(entries)} journaled trials ({resent} were not yet acknowledged)")
+
+    def _append(self, record: TrialRecord) -> Any:
+        return self._learner_call(lambda: self.learner.append(record))
+
+    def _learner_call(self, call: Callable[[], Any]) -> Any:
+        for retry in range(self.settings.max_retries + 1):
+            try:
+                return call()
+            except ServiceLost as lost:
+                if retry >= self.settings.max_retries:
+                    raise
+                log.warning("%s; waiting for the learner", lost)
+                if not self.learner.wait_for(LEARNER, self.settings.service_timeout_s):
+                    raise
+        raise AssertionError("unreachable")
+
+    def attempt(self, robot: Robot, spec: TrialSpec, choose: Callable[[ObjectFeatures], OffsetChoice],
+                correct: bool = False) -> Attempt:
+        """Run (or replay from the journal) one attempt; journal it, store it, release the hand."""
+        known = self.journal.get(spec.trial_key)
+        if known is not None:
+            record, extras, _state = known
+            attempt = Attempt(record, extras)
+            self.progress.trial_done(attempt, replayed=True)
+            return attempt
+
+        def on_retry(_lost: ServiceLost) -> None:
+            with self._lock:
+                self.retries += 1
+
+        attempt = run_attempt(robot, spec, choose, self.settings, self.cache, correct,
+                              on_phase=self.progress.set_phase, on_retry=on_retry)
+        self.progress.set_phase("store", spec)
+        self.journal.add_pending(attempt.record, attempt.extras)
+        ack = self._append(attempt.record)
+        self.journal.mark_acked(spec.trial_key, ack.trial_id)
+        release(robot, self.settings)
+        self.progress.trial_done(attempt, replayed=False)
+        return attempt
+
+    # ------------------------------------------------------------------------------------- stage 1
+
+    def stage1(self, style: Style, strategy: str, training: list[ObjectInfo], run_id: str) -> list[dict[str, Any]]:
+        """Explore at the fixed positions until enough grasps hold per object and position."""
+        explorer = make_explorer(strategy, self.config.offset_ranges, self.config.guided_candidates)
+        jobs = [self._stage1_job(style, strategy, explorer, obj, index, run_id)
+                for obj in training for index in range(len(self.config.fixed_positions))]
+        return self.pool.map(jobs)
+
+    def _stage1_job(self, style: Style, strategy: str, explorer: Explorer, obj: ObjectInfo, position_index: int,
+                    run_id: str) -> Callable[[Robot], dict[str, Any]]:
+        config = self.config
+        x, y = config.fixed_positions[position_index]
+
+        def job(robot: Robot) -> dict[str, Any]:
+            successes = attempts = 0
+            for attempt_index in range(config.stage1_max_attempts):
+                spec = TrialSpec(run_id, style, "stage1", f"explore-{strategy}", obj.name, obj.set, (x, y, 0.0),
+                                 f"{obj.name}@{position_index}", attempt_index)
+
+                def choose(features: ObjectFeatures, spec: TrialSpec = spec) -> OffsetChoice:
+                    rng = rng_for(config.seed, "explore", strategy, style, obj.name, position_index, spec.attempt)
+                    return OffsetChoice(explorer.propose(_context(style, obj.name, position_index, features), rng))
+
+                result = self.attempt(robot, spec, choose)
+                attempts += 1
+                context = ExploreContext(style, obj.name, position_index,
+                                         tuple(result.extras["bbox_center"]),  # type: ignore[arg-type]
+                                         tuple(result.extras["bbox_size"]))  # type: ignore[arg-type]
+                explorer.observe(context, np.asarray(result.record.offset), result.success)
+                if result.success:
+                    successes += 1
+                    if successes >= config.stage1_successes:
+                        break
+            return {"object": obj.name, "position": position_index, "attempts": attempts, "successes": successes}
+
+        return job
+
+    # ------------------------------------------------------------------------------------ training
+
+    def train(self, style: Style, stage: str, run_id: str | None = None, step: str | None = None) -> TrainReply:
+        """Train (or take the journaled result of training) one model family."""
+        run_id = run_id or self.run_id
+        name = step or f"{style}/train/{stage}"
+        known = self.journal.step(name, TrainReply)
+        if known is not None:
+            return known
+        reply = self._learner_call(lambda: self.learner.train(TrainRequest(run_id=run_id, style=style, stage=stage)))  # type: ignore[arg-type]
+        self.journal.set_step(name, reply)
+        self.progress.note(f"{style}: trained {stage} on {reply.n_trials} trials ({reply.model_id})")
+        return reply
+
+    def predict(self, style: Style, features: ObjectFeatures, model_ids: dict[str, str],
+                run_id: str | None = None) -> PredictReply:
+        request = PredictRequest(run_id=run_id or self.run_id, style=style, feature_names=list(features.names),
+                                 features=np.asarray(features.values, dtype=float), model_ids=dict(model_ids))
+        return self._learner_call(lambda: self.learner.predict(request))
+
+    def model_ids(self, style: Style, *stages: str) -> dict[str, str]:
+        models = self.models[style]
+        ids = {}
+        for stage in stages:
+            reply = getattr(models, stage)
+            if reply is None:
+                raise RuntimeError(f"{style} {stage} is not trained yet")
+            ids[stage] = reply.model_id
+        return ids
+
+    # ------------------------------------------------------------------------------- stage-1 test
+
+    def stage1_test(self, style: Style, novel: list[ObjectInfo]) -> list[Attempt]:
+        """§7.2.2: novel objects at the fixed positions, reached with the stage-1 prediction alone."""
+        ids = self.model_ids(style, "stage1")
+        jobs = []
+        for obj in novel:
+            for position_index, (x, y) in enumerate(self.config.fixed_positions):
+                for repeat in range(self.config.test_fixed_per_position):
+                    spec = TrialSpec(self.run_id, style, "test", "stage1-only", obj.name, obj.set, (x, y, 0.0),
+                                     f"{obj.name}@{position_index}#{repeat}")
+                    jobs.append(self._single_job(spec, lambda f: self._stage1_choice(style, f, ids)))
+        return self.pool.map(jobs)
+
+    def _stage1_choice(self, style: Style, features: ObjectFeatures, ids: dict[str, str],
+                       run_id: str | None = None) -> OffsetChoice:
+        prediction = self.predict(style, features, ids, run_id)
+        if prediction.stage1 is None:
+            raise RuntimeError("the learner returned no stage-1 prediction")
+        return OffsetChoice(np.array(prediction.stage1), np.array(prediction.stage1), prediction)
+
+    def _single_job(self, spec: TrialSpec, choose: Callable[[ObjectFeatures], OffsetChoice],
+                    correct: bool = False) -> Callable[[Robot], Attempt]:
+        return lambda robot: self.attempt(robot, spec, choose, correct)
+
+    # ------------------------------------------------------------------------------------- stage 2
+
+    def stage2(self, style: Style, training: list[ObjectInfo]) -> list[list[Attempt]]:
+        """Training objects at random poses; stage-1 offsets; the caregiver corrects (bounded retries)."""
+        ids = self.model_ids(style, "stage1")
+
+        def job_for(first: TrialSpec) -> Callable[[Robot], list[Attempt]]:
+            def job(robot: Robot) -> list[Attempt]:
+                attempts = []
+                for attempt_index in range(self.config.max_corrections):
+                    spec = replace(first, attempt=attempt_index)
+                    result = self.attempt(robot, spec, lambda f: self._stage1_choice(style, f, ids), correct=True)
+                    attempts.append(result)
+                    if result.success:
+                        break
+                return attempts
+            return job
+
+        return self.pool.map([job_for(spec) for spec in stage2_specs(self.config, self.run_id, style, training)])
+
+    # --------------------------------------------------------------------------------------- tests
+
+    def tests(self, style: Style, novel: list[ObjectInfo], run_id: str | None = None,
+              conditions: Sequence[str] | None = None, count: int | None = None, purpose: str = "test",
+              model_ids: dict[str, str] | None = None) -> list[list[Attempt]]:
+        """Novel objects at random poses; each pose tried once per condition, on the same perception."""
+        run_id = run_id or self.run_id
+        conditions = list(conditions or self.config.test_conditions)
+        ids = model_ids or self.model_ids(style, "stage1", "stage2", "control")
+        poses = test_poses(self.config, style, novel, self.config.test_random if count is None else count, purpose)
+
+        def job_for(index: int, obj: ObjectInfo, pose: tuple[float, float, float]) -> Callable[[Robot], list[Attempt]]:
+            def job(robot: Robot) -> list[Attempt]:
+                # one prediction per perception: conditions that reuse the features reuse the prediction
+                last: list[tuple[ObjectFeatures, PredictReply]] = []
+
+                def choose_for(condition: str) -> Callable[[ObjectFeatures], OffsetChoice]:
+                    def choose(features: ObjectFeatures) -> OffsetChoice:
+                        if not last or last[0][0] is not features:
+                            last[:] = [(features, self.predict(style, features, ids, run_id))]
+                        return _condition_offsets(condition, last[0][1])
+                    return choose
+
+                results = []
+                for condition in conditions:
+                    spec = TrialSpec(run_id, style, "test", condition, obj.name, obj.set, pose, f"t{index:03d}")
+                    results.append(self.attempt(robot, spec, choose_for(condition)))
+                return results
+            return job
+
+        return self.pool.map([job_for(i, obj, pose) for i, (obj, pose) in enumerate(poses)])
+
+    # ---------------------------------------------------------------------------- correction sweep
+
+    def correction_sweep(self, style: Style, training: list[ObjectInfo]) -> list[Attempt]:
+        """Figure 7.6: training objects moved away from a stage-1 position along x and along y; the
+        caregiver corrects the stage-1 prediction at each position, and the correction is recorded."""
+        ids = self.model_ids(style, "stage1")
+        jobs = []
+        for axis, positions in sweep_positions(self.config).items():
+            for step_index, (x, y) in enumerate(positions):
+                for obj in training[: self.config.correction_sweep_objects]:
+                    spec = TrialSpec(self.run_id, style, "test", f"correction-sweep-{axis}", obj.name, obj.set,
+                                     (x, y, 0.0), f"{axis}{step_index}-{obj.name}")
+                    jobs.append(self._single_job(spec, lambda f: self._stage1_choice(style, f, ids), correct=True))
+        return self.pool.map(jobs)
+
+    # ------------------------------------------------------------------------------ learning curve
+
+    def stage2_records(self, style: Style) -> list[TrialRecord]:
+        """This run's stage-2 attempts of a style, in plan order (pose, then attempt)."""
+        records = [r for r, _e, _s in self.journal.trials() if r.run_id == self.run_id and r.style == style
+                   and r.stage == "stage2"]
+        return sorted(records, key=lambda r: r.trial_key)
+
+    def learning_curve(self, style: Style, novel: list[ObjectInfo]) -> None:
+        """Success on novel objects after training on the first n stage-2 trials, two-stage vs control.
+
+        Each point is its own learner run (``<run>.curve-<n>``) holding copies of the first n stage-2
+        records; the stage-1 model stays the run's. The full-data point is the main test.
+        """
+        records = self.stage2_records(style)
+        for size in self.config.curve_sizes:
+            if size >= len(records):
+                continue
+            curve_run = self.curve_run_id(size)
+            subset = records[:size]
+            if sum(r.tactile_success for r in subset) < 3:
+                self.progress.note(f"{style}: learning-curve point {size} skipped (too few successes)")
+                continue
+            for record in subset:  # idempotent: copies carry their own keys
+                self._append(replace(record, run_id=curve_run, trial_key=f"{curve_run}/{record.trial_key}"))
+            stage2 = self.train(style, "stage2", curve_run, f"{style}/curve-{size}/train/stage2")
+            control = self.train(style, "control", curve_run, f"{style}/curve-{size}/train/control")
+            ids = {"stage1": self.model_ids(style, "stage1")["stage1"], "stage2": stage2.model_id,
+                   "control": control.model_id}
+            self.tests(style, novel, run_id=curve_run, conditions=("two-stage", "control"),
+                       count=self.config.curve_test_trials, purpose=f"curve-{size}", model_ids=ids)
+
+    def curve_run_id(self, size: int) -> str:
+        return f"{self.run_id}.curve-{size}"
+
+    # --------------------------------------------------------------------------------- evaluations
+
+    def evaluations(self, style: Style) -> dict[str, EvaluateReply | None]:
+        """Cross-validation (Tables 7.2, 7.3, 7.5, 7.6) and the relevancy-threshold sweep (Figures 7.2, 7.3)."""
+        c = self.config
+        results: dict[str, EvaluateReply | None] = {}
+        plan = {
+            "stage1": EvaluateRequest(run_id=self.run_id, style=style, stage="stage1", folds=c.cv_folds,
+                                      repeats=c.cv_repeats, seed=c.seed),
+            "two_stage": EvaluateRequest(run_id=self.run_id, style=style, stage="two_stage", folds=c.cv_folds,
+                                         repeats=c.cv_repeats, seed=c.seed),
+            "control": EvaluateRequest(run_id=self.run_id, style=style, stage="control", folds=c.cv_folds,
+                                       repeats=c.cv_repeats, seed=c.seed),
+            "sweep": EvaluateRequest(run_id=self.run_id, style=style, stage="two_stage", folds=c.cv_folds,
+                                     repeats=max(1, c.cv_repeats // 5), seed=c.seed, selection="threshold",
+                                     sweep_thresholds=list(c.sweep_thresholds)),
+        }
+        for name, request in plan.items():
+            step = f"{style}/evaluate/{name}"
+            known = self.journal.step(step, EvaluateReply)
+            if known is not None:
+                results[name] = known
+                continue
+            try:
+                reply = self._learner_call(lambda request=request: self.learner.evaluate(request))
+            except RpcError as error:  # too few trials for k folds, say: the report says so
+                self.progress.note(f"{style}: evaluation {name} refused: {error}")
+                results[name] = None
+                continue
+            self.journal.set_step(step, reply)
+            results[name] = reply
+        return results
+
+
+def _context(style: str, obj: str, position_index: int, features: ObjectFeatures) -> ExploreContext:
+    return ExploreContext(style, obj, position_index, tuple(float(v) for v in features.bbox_center),  # type: ignore[arg-type]
+                          tuple(float(v) for v in features.bbox_size))  # type: ignore[arg-type]
+
+
+def _condition_offsets(condition: str, prediction: PredictReply) -> OffsetChoice:
+    """The offsets a test condition reaches with, from one prediction of every model."""
+    stage1 = None if prediction.stage1 is None else np.array(prediction.stage1)
+    if condition == "two-stage":
+        if prediction.combined is None:
+            raise RuntimeError("the learner returned no two-stage (combined) prediction")
+        return OffsetChoice(np.array(prediction.combined), stage1, prediction)
+    if condition == "control":
+        if prediction.control is None:
+            raise RuntimeError("the learner returned no control prediction")
+        return OffsetChoice(np.array(prediction.control), stage1, prediction)
+    if condition == "stage1-only":
+        if stage1 is None:
+            raise RuntimeError("the learner returned no stage-1 prediction")
+        return OffsetChoice(stage1, stage1, prediction)
+    if condition == "hand-coded":
+        return OffsetChoice(np.zeros(3), stage1, prediction)  # §7.6: straight to the surface centre
+    raise KeyError(f"no test condition {condition!r}")

@@ -1,0 +1,251 @@
+"""What an experiment does and how much of it: the configs (thesis, quick, large), poses and seeds.
+
+Everything the coordinator decides before a single trial runs lives here, as plain data: which objects
+train and which test, where the two stage-1 positions are, how random poses and random offsets are
+drawn, how many successes each stage collects. Every random draw comes from a generator seeded by the
+run's seed *and the name of the draw* (``rng_for(seed, "stage2", "side", 3)``), so a resumed run draws
+exactly what the interrupted one drew, whatever order the trials ran in.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import zlib
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+Style = Literal["side", "top"]
+STYLES: tuple[Style, ...] = ("side", "top")
+AXES = ("x", "y", "z")
+
+# The two fixed stage-1 object positions (thesis Figure 7.1 a, b), (x, y) in the robot frame, m: the
+# same as icub-sim's (services/icub_sim/trial.py FIXED_POSITIONS, docs/icub-sim.md); near and far in x.
+FIXED_POSITIONS: tuple[tuple[float, float], ...] = ((-0.26, 0.16), (-0.32, 0.16))
+
+
+@dataclass(frozen=True)
+class Box3:
+    """An axis-aligned range in three axes (m): ``low[i] <= value[i] <= high[i]``."""
+
+    low: tuple[float, float, float]
+    high: tuple[float, float, float]
+
+    def draw(self, rng: np.random.Generator) -> np.ndarray:
+        """A uniform draw inside the range."""
+        return rng.uniform(np.asarray(self.low), np.asarray(self.high))
+
+    def contains(self, value: Sequence[float]) -> bool:
+        return all(lo - 1e-12 <= v <= hi + 1e-12 for lo, v, hi in zip(self.low, value, self.high, strict=True))
+
+
+@dataclass(frozen=True)
+class Workspace:
+    """Where random object poses are drawn (robot frame): x, y in m, yaw in rad."""
+
+    x: tuple[float, float] = (-0.36, -0.22)  # m: near-to-far reach of the right arm over the table
+    y: tuple[float, float] = (0.08, 0.26)  # m: right of the body, where both grasp styles reach
+    yaw: tuple[float, float] = (-0.3, 0.3)  # rad: the objects stand roughly facing the robot
+
+    def draw(self, rng: np.random.Generator) -> tuple[float, float, float]:
+        return (float(rng.uniform(*self.x)), float(rng.uniform(*self.y)), float(rng.uniform(*self.yaw)))
+
+
+def default_offset_ranges() -> dict[str, Box3]:
+    """Stage-1 random offsets per style (m, robot frame, from the bounding-box surface centre).
+
+    Wide enough that most draws fail, as a naive explorer's would, and centred so the region of stable
+    grasps icub-sim documents (docs/icub-sim.md, "success maps") lies inside: the explorer must find it.
+    """
+    return {
+        "side": Box3((-0.03, -0.01, -0.03), (0.03, 0.03, 0.03)),
+        "top": Box3((-0.03, -0.03, -0.01), (0.03, 0.03, 0.03)),
+    }
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """One experiment's amounts and settings. ``thesis()``, ``quick()`` and ``large()`` build the presets."""
+
+    name: str
+    seed: int = 0  # seeds every draw of the run (poses, random offsets, the guided explorer's candidates)
+    styles: tuple[Style, ...] = STYLES
+    training_objects: int = 10  # taken from the catalog's training set, in catalog order
+    novel_objects: int = 5  # taken from the catalog's novel set
+    # stage 1 (exploration at the fixed positions)
+    fixed_positions: tuple[tuple[float, float], ...] = FIXED_POSITIONS
+    stage1_successes: int = 1  # per object and fixed position: 10 objects x 2 positions -> 20 (thesis)
+    stage1_max_attempts: int = 40  # per object and position: an explorer that finds nothing stops here
+    offset_ranges: dict[str, Box3] = field(default_factory=default_offset_ranges)
+    exploration: tuple[str, ...] = ("random", "guided")  # strategies run; the first trains stage 1
+    guided_candidates: int = 256  # offsets the guided explorer scores per attempt
+    # stage 2 (caregiver corrections at random positions)
+    stage2_positions: int = 4  # random poses per training object: 10 x 4 = 40 (thesis)
+    max_corrections: int = 3  # caregiver tries per stage-2 pose before it is given up (bounded)
+    workspace: Workspace = field(default_factory=Workspace)
+    # testing
+    test_fixed_per_position: int = 1  # stage-1-only test: per novel object and fixed position (5 x 2 = 10)
+    test_random: int = 50  # novel objects at random poses, two-stage vs control vs hand-coded (thesis: 40)
+    test_conditions: tuple[str, ...] = ("two-stage", "control", "hand-coded")
+    # analysis
+    cv_folds: int = 3
+    cv_repeats: int = 500  # thesis: 3-fold x 500 repeats
+    sweep_thresholds: tuple[float, ...] = (0.0, 0.01, 0.02, 0.03, 0.04, 0.05, 0.06, 0.08, 0.10)
+    correction_sweep_steps: int = 4  # Figure 7.6: positions along x and along y from a stage-1 position
+    correction_sweep_step_m: float = 0.04  # m between those positions
+    correction_sweep_objects: int = 2  # training objects placed along each line
+    curve_sizes: tuple[int, ...] = (10, 20)  # learning curve: stage-2 trials trained on (full = stage 2)
+    curve_test_trials: int = 20  # novel-object test poses per curve point and condition
+    # the trial itself
+    reach_duration_s: float = 2.0  # s of simulated motion per reach
+    lift_height_m: float = 0.10  # thesis §6.6.1: the palm rises 10 cm
+    rose_threshold_m: float = 0.03  # m: the object counts as lifted (ground truth) above the table by this
+    reuse_perception: bool = True  # re-placing the same object at the same pose keeps its features
+    max_trial_retries: int = 5  # redo a trial from place this often when a service dies during it
+
+    def with_overrides(self, **changes: object) -> ExperimentConfig:
+        """A copy with some fields changed (names as the fields)."""
+        return dataclasses.replace(self, **changes)  # type: ignore[arg-type]
+
+    def to_dict(self) -> dict[str, object]:
+        """JSON-able description of this config, for metrics.json and the report."""
+        data = dataclasses.asdict(self)
+        data["offset_ranges"] = {style: {"low": box.low, "high": box.high} for style, box in self.offset_ranges.items()}
+        return data
+
+
+def thesis() -> ExperimentConfig:
+    """The thesis' amounts: 10 training / 5 novel objects; 20 stage-1 and 40 stage-2 successes; tests 10 + 50."""
+    return ExperimentConfig(name="thesis")
+
+
+def quick() -> ExperimentConfig:
+    """Small enough for CI (a few minutes on 2 cores): every step runs, on fewer objects and trials."""
+    return ExperimentConfig(
+        name="quick", training_objects=4, novel_objects=2, stage1_max_attempts=25, stage2_positions=2,
+        test_fixed_per_position=1, test_random=6, cv_repeats=20, correction_sweep_steps=2,
+        correction_sweep_objects=1, curve_sizes=(4,), curve_test_trials=4,
+        sweep_thresholds=(0.0, 0.02, 0.04, 0.08), guided_candidates=128,
+    )
+
+
+def large() -> ExperimentConfig:
+    """About 5x the thesis' data, for the learning curve."""
+    return ExperimentConfig(
+        name="large", stage1_successes=5, stage2_positions=20, test_random=100,
+        curve_sizes=(10, 20, 40, 80, 120, 160), curve_test_trials=40, correction_sweep_steps=6,
+        correction_sweep_objects=4,
+    )
+
+
+PRESETS = {"thesis": thesis, "quick": quick, "large": large}
+
+
+def preset(name: str) -> ExperimentConfig:
+    """A config by name (thesis, quick, large); KeyError naming the known ones."""
+    if name not in PRESETS:
+        raise KeyError(f"no config {name!r}; known: {', '.join(PRESETS)}")
+    return PRESETS[name]()
+
+
+# ------------------------------------------------------------------------------------------- seeds
+
+
+def rng_for(seed: int, *names: object) -> np.random.Generator:
+    """A generator for one named draw: the same (seed, names) always gives the same numbers.
+
+    Names are hashed with CRC-32 (stable across processes, unlike ``hash``) so each draw has its own
+    stream and adding a draw elsewhere never shifts this one.
+    """
+    words = [seed & 0xFFFFFFFF] + [zlib.crc32(str(name).encode()) for name in names]
+    return np.random.default_rng(np.random.SeedSequence(words))
+
+
+# ------------------------------------------------------------------------------------------- plans
+
+
+@dataclass(frozen=True)
+class ObjectInfo:
+    """What the coordinator knows of an object before perceiving it: its name and set."""
+
+    name: str
+    set: Literal["training", "novel"]
+    size: tuple[float, float, float] = (0.0, 0.0, 0.0)  # m, the catalog's extents (for the report only)
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    """One planned attempt: where, what, how its offsets are chosen, and its idempotency key."""
+
+    run_id: str
+    style: Style
+    stage: Literal["stage1", "stage2", "test"]
+    condition: str  # explore-random, explore-guided, caregiver, two-stage, control, hand-coded, ...
+    object: str
+    object_set: Literal["training", "novel"]
+    pose: tuple[float, float, float]  # x (m), y (m), yaw (rad)
+    group: str  # the unit of work this attempt belongs to (a pose, an object-position pair)
+    attempt: int = 0
+
+    @property
+    def trial_key(self) -> str:
+        """The learner's idempotency key: a retried append of this attempt is stored once."""
+        return f"{self.run_id}/{self.style}/{self.stage}/{self.condition}/{self.group}/{self.attempt}"
+
+
+def choose_objects(catalog: Sequence[ObjectInfo],
+                   config: ExperimentConfig) -> tuple[list[ObjectInfo], list[ObjectInfo]]:
+    """The training and novel objects of this config, in catalog order; ValueError if too few."""
+    training = [o for o in catalog if o.set == "training"][: config.training_objects]
+    novel = [o for o in catalog if o.set == "novel"][: config.novel_objects]
+    if len(training) < config.training_objects or len(novel) < config.novel_objects:
+        raise ValueError(f"config {config.name} needs {config.training_objects} training and "
+                         f"{config.novel_objects} novel objects; the catalog has {len(training)} and {len(novel)}")
+    return training, novel
+
+
+def random_poses(config: ExperimentConfig, purpose: str, style: str, count: int) -> list[tuple[float, float, float]]:
+    """``count`` random poses for one purpose (stage2, test, curve-20 ...) and style, seeded by name."""
+    rng = rng_for(config.seed, "poses", purpose, style)
+    return [config.workspace.draw(rng) for _ in range(count)]
+
+
+def stage2_specs(config: ExperimentConfig, run_id: str, style: Style,
+                 training: Sequence[ObjectInfo]) -> list[TrialSpec]:
+    """Stage 2: every training object at ``stage2_positions`` random poses (attempt 0 of each)."""
+    poses = random_poses(config, "stage2", style, len(training) * config.stage2_positions)
+    specs = []
+    for index, pose in enumerate(poses):
+        obj = training[index % len(training)]
+        specs.append(TrialSpec(run_id, style, "stage2", "caregiver", obj.name, obj.set, pose, f"p{index:03d}"))
+    return specs
+
+
+def test_poses(config: ExperimentConfig, style: str, novel: Sequence[ObjectInfo], count: int,
+               purpose: str = "test") -> list[tuple[ObjectInfo, tuple[float, float, float]]]:
+    """Novel objects at random poses, objects in turn so each gets count / len(novel) of them."""
+    poses = random_poses(config, purpose, style, count)
+    return [(novel[index % len(novel)], pose) for index, pose in enumerate(poses)]
+
+
+def sweep_positions(config: ExperimentConfig) -> dict[str, list[tuple[float, float]]]:
+    """Figure 7.6: positions leaving the far stage-1 position along -x and along -y (as Figures 7.4, 7.5).
+
+    The first position of each line is the stage-1 position itself, so the line starts where the
+    stage-1 model was trained and the correction should be smallest.
+    """
+    start_x, start_y = config.fixed_positions[-1]
+    step = config.correction_sweep_step_m
+    n = config.correction_sweep_steps + 1
+    return {
+        "x": [(start_x - i * step, start_y) for i in range(n)],
+        "y": [(start_x, start_y - i * step) for i in range(n)],
+    }
+
+
+def distance_to_fixed(config: ExperimentConfig, x: float, y: float) -> float:
+    """Distance (m) from (x, y) to the nearest stage-1 position."""
+    return min(math.hypot(x - fx, y - fy) for fx, fy in config.fixed_positions)

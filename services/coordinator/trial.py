@@ -1,0 +1,247 @@
+"""One grasp attempt, the thesis' reach-grasp-lift (§6.6.1), against the Robot interface.
+
+place -> features (scene >= the place's scene_seq) -> offsets -> reach(bounding-box surface centre +
+offsets) -> [stage 2: the caregiver corrects] -> grasp -> lift -> ground truth (read while lifted) ->
+the TrialRecord. Storing it and releasing the hand are the caller's (the experiment journals the
+record first, so an acknowledged trial is never lost and a retried one is never stored twice).
+
+A service lost in the middle (:class:`ServiceLost`) aborts the attempt; ``run_attempt`` waits for the
+service to be back and redoes the attempt from place, with the same offsets and the same trial key.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from graspling.services.coordinator.lab import Robot, RpcError, ServiceLost
+from graspling.services.coordinator.plan import TrialSpec
+from graspling.shared.messages import CorrectReply, ObjectFeatures, PlaceReply, PredictReply, TrialRecord
+
+log = logging.getLogger("graspling.coordinator")
+
+REFUSALS = ("unreachable", "bad_request", "failed", "timeout")  # reach answers that end an attempt early
+
+
+def surface_centre(bbox_center: np.ndarray, bbox_size: np.ndarray, style: str) -> np.ndarray:
+    """The reach reference of §5.4.1: the right (+y) face's centre for side, the top face's for top."""
+    centre = np.asarray(bbox_center, dtype=float).copy()
+    size = np.asarray(bbox_size, dtype=float)
+    if style == "side":
+        centre[1] += size[1] / 2
+    elif style == "top":
+        centre[2] += size[2] / 2
+    else:
+        raise ValueError(f"unknown grasp style {style!r}")
+    return centre
+
+
+@dataclass(frozen=True)
+class OffsetChoice:
+    """The offsets an attempt reaches with, and what they came from."""
+
+    offset: np.ndarray  # m, added to the surface centre
+    stage1_prediction: np.ndarray | None = None  # m, what the stage-1 model said (stage 2 stores it)
+    prediction: PredictReply | None = None
+
+
+@dataclass
+class TrialSettings:
+    reach_duration_s: float = 2.0
+    lift_height_m: float = 0.10
+    rose_threshold_m: float = 0.03
+    reuse_perception: bool = True
+    max_retries: int = 5
+    service_timeout_s: float = 120.0  # s to wait for a lost service to come back
+    pose_tolerance_m: float = 0.002  # a re-placed object this close to the cached pose keeps its features
+
+
+@dataclass
+class Attempt:
+    """An attempt's record plus what only the coordinator keeps (for the analysis and the report)."""
+
+    record: TrialRecord
+    extras: dict[str, object] = field(default_factory=dict)
+
+    @property
+    def success(self) -> bool:
+        """The robot's own verdict (tactile), which is what the experiment acts on."""
+        return self.record.tactile_success
+
+
+class PerceptionCache:
+    """Features of the last perception of each (object, pose), reused while the placed object is where
+    it was: re-placing an object on the same spot shows the camera the same scene, so perceiving it again
+    would cost a frame and a featurization and add nothing (the thesis, too, featurized once per placing).
+    """
+
+    def __init__(self, tolerance_m: float = 0.002) -> None:
+        self.tolerance_m = tolerance_m
+        self._entries: dict[tuple[str, str], tuple[np.ndarray, np.ndarray, ObjectFeatures]] = {}
+        self._lock = threading.Lock()
+
+    @staticmethod
+    def _key(robot: str, obj: str) -> tuple[str, str]:
+        return (robot, obj)
+
+    def get(self, robot: str, obj: str, placed: PlaceReply) -> ObjectFeatures | None:
+        with self._lock:
+            entry = self._entries.get(self._key(robot, obj))
+        if entry is None:
+            return None
+        position, orientation, features = entry
+        same_spot = float(np.linalg.norm(position - placed.position)) <= self.tolerance_m
+        same_turn = abs(float(np.dot(orientation, placed.orientation))) >= math.cos(0.01)  # ~1 deg
+        return features if same_spot and same_turn else None
+
+    def put(self, robot: str, obj: str, placed: PlaceReply, features: ObjectFeatures) -> None:
+        with self._lock:
+            self._entries[self._key(robot, obj)] = (np.array(placed.position), np.array(placed.orientation), features)
+
+
+Chooser = Callable[[ObjectFeatures], OffsetChoice]
+PhaseHook = Callable[[str, TrialSpec], None]
+
+
+def run_once(robot: Robot, spec: TrialSpec, choose: Chooser, settings: TrialSettings,
+             cache: PerceptionCache | None = None, correct: bool = False,
+             on_phase: PhaseHook | None = None) -> Attempt:
+    """One attempt from place to the ground truth; raises ServiceLost if a service vanished meanwhile."""
+    phase = on_phase or (lambda _phase, _spec: None)
+    started = time.time()
+    x, y, yaw = spec.pose
+    phase("place", spec)
+    placed = robot.place(spec.object, x, y, yaw)
+    features = cache.get(robot.name, spec.object, placed) if cache is not None and settings.reuse_perception else None
+    reused = features is not None
+    if features is None:
+        phase("perceive", spec)
+        features = robot.features(placed.scene_seq)
+        if cache is not None:
+            cache.put(robot.name, spec.object, placed, features)
+    phase("predict", spec)
+    choice = choose(features)
+    reference = surface_centre(features.bbox_center, features.bbox_size, spec.style)
+    target = reference + np.asarray(choice.offset, dtype=float)
+    extras: dict[str, object] = {
+        "robot": robot.name, "scene_seq": placed.scene_seq, "features_reused": reused,
+        "placed_position": [float(v) for v in placed.position],
+        "bbox_center": [float(v) for v in features.bbox_center],
+        "bbox_size": [float(v) for v in features.bbox_size],
+        "point_count": int(features.point_count), "target": [float(v) for v in target],
+    }
+    summary: dict[str, float] = {}
+    correction: CorrectReply | None = None
+    tactile = False
+    rose: bool | None = None
+    phase("reach", spec)
+    try:
+        reach = robot.reach(target, spec.style, settings.reach_duration_s)
+    except RpcError as error:
+        if error.code not in REFUSALS:
+            raise
+        extras["refused"] = f"{error.code}: {error.message}"
+        summary["refused"] = 1.0
+        reach = None
+    if reach is not None:
+        summary["reach_error_m"] = float(reach.error_m)
+        summary["reached"] = float(reach.reached)
+        if correct:
+            phase("correct", spec)
+            correction = robot.correct(spec.style, spec.attempt)
+            extras["palm_before"] = [float(v) for v in correction.palm_before]
+            extras["palm_after"] = [float(v) for v in correction.palm_after]
+        phase("grasp", spec)
+        grasp = robot.grasp()
+        for finger in grasp.fingers:
+            summary[f"{finger.finger}_taxel_sum"] = float(finger.taxel_sum)
+            summary[f"{finger.finger}_contact"] = float(finger.contact)
+        summary["grasp_contact"] = float(grasp.contact)
+        phase("lift", spec)
+        lift = robot.lift(settings.lift_height_m)
+        tactile = bool(lift.held)
+        summary["min_contact_fingers"] = float(lift.min_contact_fingers)
+        truth = robot.truth()  # while the hand is up: did the object really rise with it?
+        if truth is None:
+            rose = None
+        else:
+            rose = bool(truth.object == spec.object and truth.object_height_m > settings.rose_threshold_m)
+            summary["object_height_m"] = float(truth.object_height_m)
+    else:
+        # nothing moved: the object stayed on the table (in simulation the truth can say so)
+        rose = None if robot.truth() is None else False
+        if correct:
+            extras["correction_skipped"] = "the reach was refused"
+    record = TrialRecord(
+        run_id=spec.run_id, trial_key=spec.trial_key, stage=spec.stage, condition=spec.condition,
+        style=spec.style, object=spec.object, object_set=spec.object_set,
+        feature_names=list(features.names), tactile_success=tactile,
+        true_success=rose,
+        pose=np.array(spec.pose, dtype=float), features=np.array(features.values, dtype=float),
+        offset=np.array(choice.offset, dtype=float),
+        stage1_prediction=None if choice.stage1_prediction is None else np.array(choice.stage1_prediction, dtype=float),
+        correction=None if correction is None else np.array(correction.correction, dtype=float),
+        tactile_summary=summary, started_at=started, finished_at=time.time(),
+    )
+    if spec.stage == "stage2" and record.correction is None:
+        # a refused reach never reached the caregiver; the learner needs a correction on stage-2 rows
+        record = replace(record, correction=np.zeros(3))
+    return Attempt(record, extras)
+
+
+def run_attempt(robot: Robot, spec: TrialSpec, choose: Chooser, settings: TrialSettings,
+                cache: PerceptionCache | None = None, correct: bool = False,
+                on_phase: PhaseHook | None = None, on_retry: Callable[[ServiceLost], None] | None = None) -> Attempt:
+    """``run_once``, redone from place while a service is lost (up to ``settings.max_retries`` times).
+
+    The offsets are chosen once: a redo reaches with the same ones (the choice is remembered), so a
+    service dying mid-trial changes nothing about what the trial tests.
+    """
+    remembered: dict[str, OffsetChoice] = {}
+
+    def choose_once(features: ObjectFeatures) -> OffsetChoice:
+        if "choice" not in remembered:
+            remembered["choice"] = choose(features)
+        return remembered["choice"]
+
+    for retry in range(settings.max_retries + 1):
+        try:
+            return run_once(robot, spec, choose_once, settings, cache, correct, on_phase)
+        except ServiceLost as lost:
+            if retry >= settings.max_retries:
+                raise
+            log.warning("%s: %s; waiting for it, then redoing %s from place", robot.name, lost, spec.trial_key)
+            if on_retry is not None:
+                on_retry(lost)
+            if not robot.wait_for(lost.service, settings.service_timeout_s):
+                raise
+            _release_quietly(robot)
+    raise AssertionError("unreachable")
+
+
+def release(robot: Robot, settings: TrialSettings) -> None:
+    """Open and go home; a service lost meanwhile is waited for (a restarted robot starts at home)."""
+    for _ in range(settings.max_retries + 1):
+        try:
+            robot.release()
+            return
+        except ServiceLost as lost:
+            log.warning("%s: %s while releasing; waiting for it", robot.name, lost)
+            if not robot.wait_for(lost.service, settings.service_timeout_s):
+                raise
+        except RpcError as error:
+            log.warning("%s: release refused (%s); going on", robot.name, error)
+            return
+
+
+def _release_quietly(robot: Robot) -> None:
+    try:
+        robot.release()
+    except (ServiceLost, RpcError) as error:
+        log.info("%s: release before the redo failed (%s); the redo places anew", robot.name, error)
