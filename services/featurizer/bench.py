@@ -9,10 +9,12 @@ placement, with the *true* camera pose as the calibration (calibration error off
 the featurizer, not the calibration). Each frame is featurized and its box compared with the object's
 true axis-aligned box; the yaw with the true yaw for boxes.
 
-Timing: ``featurize_ms`` is the wall time of :meth:`Featurizer.featurize` on a full 640x480 frame, with
-BLAS/OpenMP limited to one thread (``threadpoolctl``; the featurizer itself is single-threaded numpy /
-scipy), median over every frame of the table, each featurized ``repeats`` times. The CPU time of the
-same calls is reported too: on a shared machine it is the steadier number.
+Timing: ``featurize_ms_median`` is the time one core spends in :meth:`Featurizer.featurize` on a full
+640x480 frame - the calling thread's CPU time (``time.thread_time``), with BLAS/OpenMP limited to one
+thread (``threadpoolctl``; the featurizer itself is single-threaded numpy / scipy) - median over every
+frame of the table, each featurized ``repeats`` times. The wall time of the same calls is reported as
+``featurize_wall_ms_median``: on an idle machine the two agree; on a shared one the wall time also counts
+the other tenants' turns on the core.
 
 A bench is not a service: it may import the other services' simulators (kinect-sim's camera, icub-sim's
 catalog), which the featurizer service never does.
@@ -122,14 +124,36 @@ def yaw_error_deg(estimated: float, true_yaw: float, size: tuple[float, float, f
     return float(abs(np.degrees(difference)))
 
 
-def run_bench(poses: tuple[tuple[float, float, float], ...] = BENCH_POSES, repeats: int = 3,
-              seed: int = 7, catalog: Path | None = None) -> dict:
-    """Featurize every catalog object at every pose; the timing figures and the accuracy table."""
+def render_object(obj: BenchObject, x: float, y: float, yaw_deg: float, seed: int = 7,
+                  camera_to_robot: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """One Kinect frame of ``obj`` standing on the table at (x, y, yaw) from kinect-sim's default
+    placement: (organized points in the kinect frame, the true 4x4 kinect->robot transform)."""
     from graspling.services.kinect_sim.calibration import CameraPlacement
     from graspling.services.kinect_sim.camera import DepthCamera
 
-    camera_to_robot = CameraPlacement().camera_to_robot()
+    camera_to_robot = CameraPlacement().camera_to_robot() if camera_to_robot is None else camera_to_robot
     camera = DepthCamera(camera_to_robot, seed=seed)
+    return camera.render(scene_geometry(obj), _world_poses(obj, x, y, np.radians(yaw_deg)))[0], camera_to_robot
+
+
+def _world_poses(obj: BenchObject, x: float, y: float, yaw: float) -> dict[str, np.ndarray]:
+    table = _pose(np.array([sum(TABLE_X) / 2, sum(TABLE_Y) / 2, TABLE_TOP_Z - TABLE_THICKNESS / 2]), 0.0)
+    return {"table": table, obj.name: _pose(np.array([x, y, TABLE_TOP_Z + obj.size[2] / 2]), yaw)}
+
+
+def run_bench(poses: tuple[tuple[float, float, float], ...] = BENCH_POSES, repeats: int = 3,
+              seed: int = 7, catalog: Path | None = None,
+              calibration_error: tuple[float, float] = (0.0, 0.0)) -> dict:
+    """Featurize every catalog object at every pose; the timing figures and the accuracy table.
+
+    ``calibration_error`` (deg, m): featurize with a calibration off by that much, as kinect-sim
+    publishes it (the default, none, measures the featurizer alone)."""
+    from graspling.services.kinect_sim.calibration import CameraPlacement, calibrate
+    from graspling.services.kinect_sim.camera import DepthCamera
+
+    true_camera_to_robot = CameraPlacement().camera_to_robot()
+    camera_to_robot = calibrate(true_camera_to_robot, *calibration_error, seed=seed).published_camera_to_robot
+    camera = DepthCamera(true_camera_to_robot, seed=seed)
     featurizer = Featurizer(FeaturizerConfig())
     rows: list[dict] = []
     wall_ms: list[float] = []
@@ -137,19 +161,17 @@ def run_bench(poses: tuple[tuple[float, float, float], ...] = BENCH_POSES, repea
     with threadpool_limits(limits=1):
         for obj in catalog_objects(catalog):
             geometry = scene_geometry(obj)
-            table_pose = _pose(np.array([sum(TABLE_X) / 2, sum(TABLE_Y) / 2, TABLE_TOP_Z - TABLE_THICKNESS / 2]), 0.0)
             for x, y, yaw_deg in poses:
                 yaw = np.radians(yaw_deg)
                 centre, size = true_box(obj, x, y, yaw)
-                body_centre = np.array([x, y, TABLE_TOP_Z + obj.size[2] / 2])
-                points, _ = camera.render(geometry, {"table": table_pose, obj.name: _pose(body_centre, yaw)})
+                points, _ = camera.render(geometry, _world_poses(obj, x, y, yaw))
                 row: dict = {"object": obj.name, "shape": obj.shape, "x": x, "y": y, "yaw_deg": yaw_deg}
                 try:
                     for _ in range(repeats):
-                        start_wall, start_cpu = time.perf_counter(), time.process_time()
+                        start_wall, start_cpu = time.perf_counter(), time.thread_time()
                         result = featurizer.featurize(points, camera_to_robot)
                         wall_ms.append(1e3 * (time.perf_counter() - start_wall))
-                        cpu_ms.append(1e3 * (time.process_time() - start_cpu))
+                        cpu_ms.append(1e3 * (time.thread_time() - start_cpu))
                 except FeaturizerError as error:
                     row.update(error=f"{error.code}: {error.message}")
                     rows.append(row)
@@ -183,12 +205,21 @@ def run_bench(poses: tuple[tuple[float, float, float], ...] = BENCH_POSES, repea
     }
     return {
         "figures": {
-            "featurize_ms_median": round(float(np.median(wall_ms)), 2) if wall_ms else None,
-            "featurize_ms_p90": round(float(np.percentile(wall_ms, 90)), 2) if wall_ms else None,
-            "featurize_cpu_ms_median": round(float(np.median(cpu_ms)), 2) if cpu_ms else None,
+            "featurize_ms_median": _median(cpu_ms),
+            "featurize_ms_p90": _percentile(cpu_ms, 90),
+            "featurize_wall_ms_median": _median(wall_ms),
+            "featurize_wall_ms_p90": _percentile(wall_ms, 90),
         },
         "accuracy": {"summary": summary, "rows": rows},
     }
+
+
+def _median(values: list[float]) -> float | None:
+    return round(float(np.median(values)), 2) if values else None
+
+
+def _percentile(values: list[float], q: float) -> float | None:
+    return round(float(np.percentile(values, q)), 2) if values else None
 
 
 def markdown_table(bench: dict) -> str:
@@ -208,5 +239,43 @@ def markdown_table(bench: dict) -> str:
     return "\n".join(lines)
 
 
+# The objects and poses of the pictures in docs/featurizer.md: a prism and a solid of revolution.
+PICTURE_SCENES: tuple[tuple[str, float, float, float], ...] = (
+    ("juice_box", -0.35, 0.12, 30.0), ("water_bottle", -0.33, 0.18, 0.0),
+)
+
+
+def write_doc_pictures(out_dir: Path) -> list[Path]:
+    """The featurizer's pictures of :data:`PICTURE_SCENES` (``featurizer_<object>_*.png``)."""
+    from graspling.services.featurizer.pictures import write_pictures
+
+    objects = {obj.name: obj for obj in catalog_objects()}
+    paths: list[Path] = []
+    for name, x, y, yaw_deg in PICTURE_SCENES:
+        points, camera_to_robot = render_object(objects[name], x, y, yaw_deg)
+        paths += write_pictures(points, camera_to_robot, out_dir, prefix=f"featurizer_{name}")
+    return paths
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m graspling.services.featurizer.bench [--markdown] [--pictures DIR]``."""
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0] if __doc__ else None)
+    parser.add_argument("--markdown", action="store_true", help="print the accuracy table as Markdown")
+    parser.add_argument("--pictures", type=Path, help="write the docs' pictures into this folder instead")
+    parser.add_argument("--repeats", type=int, default=3, help="featurize each frame this many times")
+    parser.add_argument("--calibration-error", type=float, nargs=2, default=(0.0, 0.0), metavar=("DEG", "M"),
+                        help="featurize with a calibration off by this rotation and translation")
+    args = parser.parse_args(argv)
+    if args.pictures:
+        for path in write_doc_pictures(args.pictures):
+            print(path)
+        return 0
+    bench = run_bench(repeats=args.repeats, calibration_error=tuple(args.calibration_error))
+    print(markdown_table(bench) if args.markdown else json.dumps(bench, indent=1))
+    return 0
+
+
 if __name__ == "__main__":
-    print(json.dumps(run_bench(), indent=1))
+    raise SystemExit(main())

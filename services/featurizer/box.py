@@ -8,20 +8,21 @@ them by two physical assumptions, each checked against the data rather than take
 * **It stands on the table.** Points closer than the segmentation's ``min_height`` to the table are
   table, not object, so the lowest few millimetres are never seen. The box's bottom is the table plane at
   the object's position: an object placed on the table touches it.
-* **Its hidden back mirrors its visible front when it is a solid of revolution.** A prism (a box, an
+* **A solid of revolution is as wide behind as in front.** A prism (a box, an
   upright cylinder) shows its whole footprint in its top face, which a camera above the table always
   sees; a rounded object (a sphere, a bottle's shoulder) hides the far half of its widest section. For a
   solid of revolution about a vertical axis every surface normal's horizontal part points away from the
   axis, so the axis is the point the horizontal normal lines meet (least squares over the side points,
   a 2x2 system). If they do meet - the root-mean-square distance of the axis from the lines is below
-  ``revolution_residual`` (a box's faces give centimetres: parallel lines meet nowhere) - the visible
-  points are reflected through the axis and the box spans both; otherwise the object is taken as a prism
-  and nothing is added. The residual and the decision are reported.
+  ``revolution_residual`` (a box's faces give centimetres: parallel lines meet nowhere) - the object's
+  footprint is the circle about that axis whose radius is the widest cross-section's, measured where the
+  surface is vertical (the ``radius_quantile`` percentile of those points' distance from the axis), and
+  the box's x-y extent is that circle's. Otherwise the object is taken as a prism and its visible x-y
+  extent is kept. The residual and the decision are reported.
 
-Yaw: the direction of the longer edge of the minimum-area rectangle around the footprint (the points'
-x-y, reflected ones included), in [-pi/2, pi/2) from the robot's x axis towards y. A solid of revolution
-has no yaw: it is reported as 0, so that a rolling sphere's arbitrary rectangle does not look like
-information to the learner.
+Yaw: the direction of the longer edge of the minimum-area rectangle around the visible footprint (the
+points' x-y), in [-pi/2, pi/2) from the robot's x axis towards y. A solid of revolution has no yaw: it is
+reported as 0, so that a sphere's arbitrary rectangle does not look like information to the learner.
 """
 
 from __future__ import annotations
@@ -42,6 +43,8 @@ class BoxConfig:
     min_side_normal: float = 0.5  # |horizontal part| of a unit normal for it to vote for the axis: side
     #                               surfaces vote, tops (whose horizontal part is noise) do not
     min_side_points: int = 30  # fewer side points and the axis is not trusted
+    vertical_normal: float = 0.5  # |n_z| below this: the surface is within 30 deg of vertical there
+    radius_quantile: float = 75.0  # percentile of the vertical points' distances taken as the radius
     axis_prior: float = 0.05  # weight (per voting point) pulling the axis towards the visible centre,
     #                           so that a direction the normals do not constrain keeps the visible value
 
@@ -53,8 +56,8 @@ class ObjectBox:
     center: np.ndarray  # (3,) m, robot frame
     size: np.ndarray  # (3,) m, extents along robot x, y, z
     yaw: float  # rad in [-pi/2, pi/2), 0 for a solid of revolution
-    footprint: Rectangle  # minimum-area rectangle around the (completed) footprint
-    revolution: bool  # the hidden side was completed by reflection through a vertical axis
+    footprint: Rectangle  # the footprint: minimum-area rectangle, or the square around the circle
+    revolution: bool  # a solid of revolution: the x-y extent is the circle about a vertical axis
     axis_xy: np.ndarray | None  # (2,) m, that axis, when one was estimated
     axis_residual: float  # m, rms distance of the axis from the normal lines (inf when not estimated)
 
@@ -103,14 +106,24 @@ def fit_box(points: np.ndarray, surface_points: np.ndarray, surface_normals: np.
     estimate = revolution_axis(surface_points, surface_normals, visible_centre, config)
     axis_xy, residual = (None, float("inf")) if estimate is None else estimate
     revolution = axis_xy is not None and residual <= config.revolution_residual
+    radius = float("nan")
     if revolution:
         assert axis_xy is not None
-        mirrored = 2.0 * axis_xy - footprint_xy
-        low[:2] = np.minimum(low[:2], mirrored.min(axis=0))
-        high[:2] = np.maximum(high[:2], mirrored.max(axis=0))
-        footprint_xy = np.concatenate([footprint_xy, mirrored])
+        # The widest cross-section is where the surface is vertical (a cylinder's side, a sphere's
+        # equator, a bottle's body): its radius is a high quantile of those points' distance from the
+        # axis, robust to the noise a single extreme point carries.
+        vertical = np.abs(surface_normals[:, 2]) < config.vertical_normal
+        distances = np.linalg.norm(surface_points[vertical, :2] - axis_xy, axis=1)
+        if len(distances) >= config.min_side_points:
+            radius = float(np.percentile(distances, config.radius_quantile))
+            low[:2], high[:2] = axis_xy - radius, axis_xy + radius
+        else:
+            revolution = False
     centre_xy = (low[:2] + high[:2]) / 2
     low[2] = table.z_at(float(centre_xy[0]), float(centre_xy[1]))
-    footprint = min_area_rectangle(footprint_xy)
-    return ObjectBox(center=(low + high) / 2, size=high - low, yaw=0.0 if revolution else footprint.yaw,
-                     footprint=footprint, revolution=revolution, axis_xy=axis_xy, axis_residual=residual)
+    if revolution:
+        footprint = Rectangle(center=centre_xy, length=2 * radius, width=2 * radius, yaw=0.0)
+    else:
+        footprint = min_area_rectangle(footprint_xy)
+    return ObjectBox(center=(low + high) / 2, size=high - low, yaw=footprint.yaw, footprint=footprint,
+                     revolution=revolution, axis_xy=axis_xy, axis_residual=residual)

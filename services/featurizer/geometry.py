@@ -39,16 +39,19 @@ class Plane:
 
 
 def fit_horizontal_plane(points: np.ndarray, rng: np.random.Generator, *, iterations: int,
-                         inlier_distance: float, max_tilt_deg: float) -> Plane | None:
+                         inlier_distance: float, max_tilt_deg: float, score_points: int = 2000) -> Plane | None:
     """RANSAC: the plane with the most points within ``inlier_distance`` (m) among planes tilted at most
     ``max_tilt_deg`` from horizontal, refined by least squares on its inliers; None if no such plane.
 
-    All ``iterations`` hypotheses are scored at once (one (N, iterations) distance matrix), which is what
-    makes RANSAC cheap in numpy; the tilt limit keeps walls and the robot's body from winning.
+    All ``iterations`` hypotheses are scored at once (one (n, iterations) distance matrix) on a random
+    ``score_points`` of the points - enough to rank planes that differ by thousands of inliers - which is
+    what makes RANSAC cheap in numpy; the refinement and the final count use every point. The tilt limit
+    keeps walls and the robot's body from winning.
     """
     if len(points) < 3:
         return None
-    samples = points[rng.integers(0, len(points), size=(iterations, 3))].astype(np.float64)
+    scored = points if len(points) <= score_points else points[rng.choice(len(points), score_points, replace=False)]
+    samples = scored[rng.integers(0, len(scored), size=(iterations, 3))].astype(np.float64)
     normals = np.cross(samples[:, 1] - samples[:, 0], samples[:, 2] - samples[:, 0])
     lengths = np.linalg.norm(normals, axis=1)
     usable = lengths > 1e-9
@@ -59,9 +62,10 @@ def fit_horizontal_plane(points: np.ndarray, rng: np.random.Generator, *, iterat
         return None
     normals, samples = normals[usable], samples[usable]
     offsets = -np.einsum("ij,ij->i", normals, samples[:, 0])
-    distances = np.abs(points @ normals.T.astype(points.dtype) + offsets.astype(points.dtype))
+    distances = np.abs(scored @ normals.T.astype(points.dtype) + offsets.astype(points.dtype))
     best = int(np.argmax((distances < inlier_distance).sum(axis=0)))
-    inliers = points[distances[:, best] < inlier_distance].astype(np.float64)
+    best_distance = np.abs(points @ normals[best].astype(points.dtype) + points.dtype.type(offsets[best]))
+    inliers = points[best_distance < inlier_distance].astype(np.float64)
     # Least-squares refinement: the plane through the inliers' centroid normal to their least spread.
     centroid = inliers.mean(axis=0)
     normal = np.linalg.svd(inliers - centroid, full_matrices=False)[2][2]

@@ -28,7 +28,7 @@ from graspling.services.featurizer.featurizer import FeatureResult, Featurizer
 from graspling.services.featurizer.geometry import transform_points
 
 DPI = 90
-SCENE_POINTS = 25_000  # raw points drawn at most (a full frame would take long to draw and look grey)
+SCENE_POINTS = 12_000  # raw points drawn at most (a full frame would take long to draw and look grey)
 _BOX_EDGES = [(0, 1), (0, 2), (1, 3), (2, 3), (4, 5), (4, 6), (5, 7), (6, 7), (0, 4), (1, 5), (2, 6), (3, 7)]
 
 
@@ -83,7 +83,7 @@ def _scene(result: FeatureResult, points_kinect: np.ndarray, kinect_to_robot: np
 def _object(result: FeatureResult, path: Path) -> Path:
     figure = Figure(figsize=(6.4, 5.6))
     box = result.box
-    completion = "mirrored through its axis" if box.revolution else "prism: top face gives the footprint"
+    completion = "circle about its axis" if box.revolution else "prism: top face gives the footprint"
     axes = _axes_3d(figure, 111, result, f"segmented object, {len(result.points)} points, "
                     f"{result.segmentation.candidates} candidate(s)\nbox {np.round(box.size * 100, 1)} cm, "
                     f"yaw {np.degrees(box.yaw):.0f} deg ({completion})", 0.02)

@@ -173,12 +173,15 @@ def estimate_surface(points: np.ndarray, rows: np.ndarray, cols: np.ndarray, cam
     centres, inside = centres[valid], inside[valid]
     neighbour_count = neighbour_count[valid].astype(np.float64)
     # Zeroed outsiders contribute nothing to any sum below; only the counts need the mask.
-    deltas = deltas[valid] * inside[:, :, None]
+    deltas = deltas[valid]
+    deltas *= inside[:, :, None]
 
-    # Plane fit: covariance of the neighbourhood about its mean (one batched matmul for all sums).
-    mean = deltas.sum(axis=1).astype(np.float64) / neighbour_count[:, None]
-    second = (deltas.transpose(0, 2, 1) @ deltas).astype(np.float64) / neighbour_count[:, None, None]
-    cov = second - mean[:, :, None] * mean[:, None, :]
+    # Plane fit: covariance of the neighbourhood about its mean. One batched matmul of [offsets, mask]
+    # with itself gives every sum of products and every sum at once.
+    augmented = np.concatenate([deltas, inside[:, :, None].astype(np.float32)], axis=2)  # (M, K, 4)
+    gram = (augmented.transpose(0, 2, 1) @ augmented).astype(np.float64)
+    mean = gram[:, 3, :3] / neighbour_count[:, None]
+    cov = gram[:, :3, :3] / neighbour_count[:, None, None] - mean[:, :, None] * mean[:, None, :]
     normals = _smallest_eigenvectors(cov[:, 0, 0], cov[:, 0, 1], cov[:, 0, 2], cov[:, 1, 1], cov[:, 1, 2],
                                      cov[:, 2, 2])
     towards_camera = np.asarray(camera_position, np.float64)[None, :] - points[centres].astype(np.float64)

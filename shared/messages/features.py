@@ -25,18 +25,23 @@ class FeaturesRequest:
 
 @dataclass(frozen=True)
 class ObjectFeatures:
-    """``featurizer/features`` reply and ``featurizer/object`` samples."""
+    """``featurizer/features`` reply and ``featurizer/object`` samples (docs/featurizer.md).
+
+    ``values`` follow ``names``; the first seven are ``bbox_size`` (x, y, z), ``bbox_center`` (x, y, z)
+    and ``bbox_yaw``, repeated below as fields for callers that only want the box.
+    """
 
     SCHEMA: ClassVar[str] = "ObjectFeatures"
     VERSION: ClassVar[int] = 1
 
-    stamp: float
+    stamp: float  # s, the featurized frame's stamp (its capture time), not when it was featurized
     frame_seq: int  # the kinect frame featurized
     scene_seq: int  # the scene it shows
     names: list[str]  # FEATURE_COUNT names, in the documented stable order
     point_count: int  # points of the object of interest
-    candidates: int  # object clusters found on the table (the object of interest is one of them)
-    bbox_yaw: float  # rad, yaw of the yaw-only box on the table plane
+    candidates: int  # objects found standing on the table in the workspace (the object of interest,
+    #                  the one with the most points, is one of them)
+    bbox_yaw: float  # rad in [-pi/2, pi/2): the footprint's longer edge from robot x; 0 for round objects
     values: np.ndarray = array_field("<f8", (FEATURE_COUNT,))
     bbox_center: np.ndarray = array_field("<f8", (3,), doc="m, robot frame")
     bbox_size: np.ndarray = array_field("<f8", (3,), doc="m, axis-aligned extents in the robot frame")
