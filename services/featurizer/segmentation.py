@@ -15,9 +15,13 @@ on the organized Kinect cloud, in the ``robot`` frame:
    clusters (the organized cloud makes neighbour search free).
 4. **Object of interest.** A cluster is a *candidate* when it has at least ``min_cluster_points`` points,
    rests on the table (its lowest point is within ``support_gap`` of the plane, so an arm link or hand
-   hovering above the table is not an object) and its centroid lies inside the workspace (so the robot's
-   body at the workspace edge and clutter beyond it are not). The object of interest is the candidate with
-   the most points; the number of candidates is reported so a caller sees when there were several.
+   hovering above the table is not an object), its centroid lies inside the workspace (so clutter beyond
+   it is not), and it is whole inside the crop (no point within ``boundary_tolerance`` of the grown
+   workspace's sides or of the ``max_height`` ceiling: a cluster that goes on beyond them is part of
+   something larger - the robot's arm reaching in from above or from its side of the table, its body at
+   the table's edge - since an object in the workspace is at most ``crop_margin`` from its edge and far
+   below the ceiling). The object of interest is the candidate with the most points; the number of
+   candidates is reported so a caller sees when there were several.
 """
 
 from __future__ import annotations
@@ -52,6 +56,8 @@ class SegmentationConfig:
     grow_distance: float = 0.012  # m: neighbours closer than this belong to the same surface
     min_cluster_points: int = 60  # a smaller cluster is noise or a fragment, not an object
     support_gap: float = 0.03  # m: a candidate's lowest point is at most this far above the table
+    boundary_tolerance: float = 0.01  # m: a cluster this close to the crop's sides or ceiling goes on
+    #                                   beyond it (an arm, the robot's body): not a candidate
 
 
 @dataclass(frozen=True)
@@ -172,13 +178,18 @@ def segment(points_kinect: np.ndarray, kinect_to_robot: np.ndarray, config: Segm
     lowest = np.minimum.reduceat(heights[order], np.searchsorted(labels[order], np.arange(cluster_count)))
     centroid_xy = np.stack([np.bincount(labels, points[:, axis], cluster_count) for axis in (0, 1)], axis=1)
     centroid_xy /= np.maximum(sizes, 1)[:, None]
-    qualified = ((sizes >= config.min_cluster_points) & (lowest <= config.support_gap)
+    inner = config.crop_margin - config.boundary_tolerance
+    at_boundary = (~_in_box(points, config.workspace_x, config.workspace_y, inner)
+                   | (heights > config.max_height - config.boundary_tolerance))
+    cut = np.bincount(labels, at_boundary, cluster_count) > 0
+    qualified = ((sizes >= config.min_cluster_points) & (lowest <= config.support_gap) & ~cut
                  & _in_box(centroid_xy, config.workspace_x, config.workspace_y))
     candidates = int(qualified.sum())
     if candidates == 0:
         raise FeaturizerError(
             "not_found", f"no object: {cluster_count} cluster(s) above the table, none with at least "
-            f"{config.min_cluster_points} points resting on the table inside the workspace")
+            f"{config.min_cluster_points} points resting on the table inside the workspace "
+            f"({int(cut.sum())} reach beyond it: the robot or clutter)")
     chosen = int(np.argmax(np.where(qualified, sizes, -1)))
     members = labels == chosen
     return Segmentation(table=table, points=points[members], rows=point_rows[members] + row0,

@@ -64,6 +64,22 @@ def test_hovering_arm_and_objects_outside_the_workspace_are_not_candidates() -> 
     assert result.points[:, 2].max() < TABLE_TOP_Z + 0.085  # no arm points in the object
 
 
+def test_an_arm_resting_on_the_table_is_not_an_object() -> None:
+    # A forearm lying on the table from the robot's side into the workspace, its upper arm rising to the
+    # shoulder: it touches the table and its centroid is in the workspace, but it goes on beyond the crop.
+    forearm = o3d.geometry.TriangleMesh.create_box(0.30, 0.06, 0.05)
+    forearm.translate((-0.33, 0.22, TABLE_TOP_Z + 0.002))
+    upper_arm = o3d.geometry.TriangleMesh.create_box(0.06, 0.06, 0.45)
+    upper_arm.translate((-0.09, 0.22, TABLE_TOP_Z + 0.002))
+    block = Primitive("box", (0.05, 0.05, 0.05), x=-0.40, y=0.05)
+    result, _, _ = _segment(Scene([block], extra=[forearm, upper_arm]))
+    assert result.candidates == 1
+    assert np.linalg.norm(result.points.mean(axis=0)[:2] - (block.x, block.y)) < 0.02
+    with pytest.raises(FeaturizerError) as caught:
+        _segment(Scene([], extra=[forearm, upper_arm]))
+    assert caught.value.code == "not_found" and "beyond" in caught.value.message
+
+
 def test_errors_for_bad_frames() -> None:
     points, transform = render(Scene([Primitive("box", (0.05, 0.05, 0.05))]), seed=1)
     rng = np.random.default_rng(0)
