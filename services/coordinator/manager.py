@@ -144,6 +144,7 @@ class ExperimentManager:
         self.cache = PerceptionCache(self.settings.pose_tolerance_m)
         self.models: dict[str, StyleModels] = {}
         self.retries = 0  # attempts redone because a service was lost
+        self.attempts_seen = 0  # attempts run or replayed by this manager
         self._lock = threading.Lock()
 
     # ------------------------------------------------------------------------------------- the run
@@ -156,46 +157,56 @@ class ExperimentManager:
         training, novel = choose_objects(catalog, self.config)
         self.resend_journal()
         styles = list(styles or self.config.styles)
-        self.progress.add_planned(sum(self.estimate_trials(len(training), len(novel)) for _ in styles))
+        estimates = self.estimates(len(training), len(novel))
+        self.progress.add_planned(len(styles) * sum(estimates.values()))
         for style in styles:
-            self.run_style(style, training, novel)
+            self.run_style(style, training, novel, estimates)
         self.journal.set_meta("completed", True)
         wall = time.monotonic() - started
         return ExperimentOutcome(self.run_id, self.config, wall, [r.name for r in self.pool.robots],
                                  {"training": training, "novel": novel})
 
-    def estimate_trials(self, n_training: int, n_novel: int) -> int:
-        """A guess of one style's attempts, for the progress bar (stage 1 depends on luck)."""
+    def estimates(self, n_training: int, n_novel: int) -> dict[str, int]:
+        """A guess of each phase's attempts for one style, for the progress bar (stage 1 depends on luck);
+        each phase corrects the bar by what it really took once it is done."""
         c = self.config
-        pairs = n_training * len(c.fixed_positions)
-        stage1 = pairs * c.stage1_successes * 4 * len(c.exploration)
-        return (stage1 + n_novel * len(c.fixed_positions) * c.test_fixed_per_position
-                + int(n_training * c.stage2_positions * 1.2) + c.test_random * len(c.test_conditions)
-                + 2 * (c.correction_sweep_steps + 1) * c.correction_sweep_objects
-                + len(c.curve_sizes) * c.curve_test_trials * 2)
+        estimates = {f"stage1-{name}": n_training * len(c.fixed_positions) * c.stage1_successes * 4
+                     for name in c.exploration}
+        estimates["stage1-test"] = n_novel * len(c.fixed_positions) * c.test_fixed_per_position
+        estimates["stage2"] = int(n_training * c.stage2_positions * 1.3)
+        estimates["testing"] = c.test_random * len(c.test_conditions)
+        estimates["correction-sweep"] = 2 * (c.correction_sweep_steps + 1) * min(c.correction_sweep_objects, n_training)
+        stage2_attempts = n_training * c.stage2_positions
+        estimates["learning-curve"] = sum(c.curve_test_trials * 2 for size in c.curve_sizes if size < stage2_attempts)
+        return estimates
 
-    def run_style(self, style: Style, training: list[ObjectInfo], novel: list[ObjectInfo]) -> None:
+    def _phase(self, mode: str, style: Style, estimates: dict[str, int], work: Callable[[], Any]) -> Any:
+        """Run one phase under its progress mode, then correct the bar by the attempts it really took."""
+        self.progress.set_mode(mode, style)
+        before = self.attempts_seen
+        result = work()
+        if mode in estimates:
+            self.progress.add_planned((self.attempts_seen - before) - estimates[mode])
+        return result
+
+    def run_style(self, style: Style, training: list[ObjectInfo], novel: list[ObjectInfo],
+                  estimates: dict[str, int] | None = None) -> None:
+        """Every mode of the experiment for one grasp style (see the module docstring)."""
+        estimates = estimates or self.estimates(len(training), len(novel))
         models = self.models.setdefault(style, StyleModels())
         for index, strategy in enumerate(self.config.exploration):
-            self.progress.set_mode(f"stage1-{strategy}", style)
-            self.stage1(style, strategy, training, self.exploration_run_id(index))
-        self.progress.set_mode("training", style)
-        models.stage1 = self.train(style, "stage1")
-        self.progress.set_mode("stage1-test", style)
-        self.stage1_test(style, novel)
-        self.progress.set_mode("stage2", style)
-        self.stage2(style, training)
-        self.progress.set_mode("training", style)
-        models.stage2 = self.train(style, "stage2")
-        models.control = self.train(style, "control")
-        self.progress.set_mode("testing", style)
-        self.tests(style, novel)
-        self.progress.set_mode("correction-sweep", style)
-        self.correction_sweep(style, training)
-        self.progress.set_mode("learning-curve", style)
-        self.learning_curve(style, novel)
-        self.progress.set_mode("analysis", style)
-        self.evaluations(style)
+            self._phase(f"stage1-{strategy}", style, estimates,
+                        lambda index=index, strategy=strategy: self.stage1(style, strategy, training,
+                                                                           self.exploration_run_id(index)))
+        models.stage1 = self._phase("training", style, estimates, lambda: self.train(style, "stage1"))
+        self._phase("stage1-test", style, estimates, lambda: self.stage1_test(style, novel))
+        self._phase("stage2", style, estimates, lambda: self.stage2(style, training))
+        models.stage2 = self._phase("training", style, estimates, lambda: self.train(style, "stage2"))
+        models.control = self._phase("training", style, estimates, lambda: self.train(style, "control"))
+        self._phase("testing", style, estimates, lambda: self.tests(style, novel))
+        self._phase("correction-sweep", style, estimates, lambda: self.correction_sweep(style, training))
+        self._phase("learning-curve", style, estimates, lambda: self.learning_curve(style, novel))
+        self._phase("analysis", style, estimates, lambda: self.evaluations(style))
 
     def exploration_run_id(self, index: int) -> str:
         """The run id a stage-1 strategy stores under: the run's own for the first, a sibling otherwise."""
@@ -244,6 +255,8 @@ class ExperimentManager:
         if known is not None:
             record, extras, _state = known
             attempt = Attempt(record, extras)
+            with self._lock:
+                self.attempts_seen += 1
             self.progress.trial_done(attempt, replayed=True)
             return attempt
 
@@ -258,6 +271,8 @@ class ExperimentManager:
         ack = self._append(attempt.record)
         self.journal.mark_acked(spec.trial_key, ack.trial_id)
         release(robot, self.settings)
+        with self._lock:
+            self.attempts_seen += 1
         self.progress.trial_done(attempt, replayed=False)
         return attempt
 

@@ -249,3 +249,46 @@ def sweep_positions(config: ExperimentConfig) -> dict[str, list[tuple[float, flo
 def distance_to_fixed(config: ExperimentConfig, x: float, y: float) -> float:
     """Distance (m) from (x, y) to the nearest stage-1 position."""
     return min(math.hypot(x - fx, y - fy) for fx, fy in config.fixed_positions)
+
+
+# ------------------------------------------------------------------------------- (de)serialising
+
+
+def config_from_dict(data: dict[str, object]) -> ExperimentConfig:
+    """The config ``ExperimentConfig.to_dict`` described (how a resumed run gets its config back)."""
+    values = dict(data)
+    ranges = values.pop("offset_ranges", None)
+    workspace = values.pop("workspace", None)
+    fields = {f.name: f for f in dataclasses.fields(ExperimentConfig)}
+    unknown = set(values) - set(fields)
+    if unknown:
+        raise ValueError(f"unknown config fields {sorted(unknown)}")
+    config = ExperimentConfig(**{name: _as_tuple(value) for name, value in values.items()})  # type: ignore[arg-type]
+    if isinstance(ranges, dict):
+        config = dataclasses.replace(config, offset_ranges={
+            style: Box3(tuple(box["low"]), tuple(box["high"])) for style, box in ranges.items()})  # type: ignore[index]
+    if isinstance(workspace, dict):
+        config = dataclasses.replace(config, workspace=Workspace(**{k: tuple(v) for k, v in workspace.items()}))
+    return config
+
+
+def _as_tuple(value: object) -> object:
+    """JSON lists back to the tuples the config holds (nested: positions are tuples of tuples)."""
+    if isinstance(value, list):
+        return tuple(_as_tuple(item) for item in value)
+    return value
+
+
+def apply_overrides(config: ExperimentConfig, assignments: Sequence[str]) -> ExperimentConfig:
+    """``FIELD=VALUE`` assignments (VALUE in YAML: ``test_random=20``, ``styles=[side]``) over a config."""
+    import yaml
+
+    data = config.to_dict()
+    for assignment in assignments:
+        name, sep, text = assignment.partition("=")
+        name = name.strip().replace("-", "_")
+        if not sep or name not in data:
+            raise ValueError(f"--set {assignment!r}: expected FIELD=VALUE with a field of the config "
+                             f"({', '.join(sorted(data))})")
+        data[name] = yaml.safe_load(text)
+    return config_from_dict(data)

@@ -1,0 +1,208 @@
+"""The Robot and Learner of :mod:`.lab` over the bus — and, where a simulated key is absent, a person.
+
+``BusRobot`` calls the keys of one robot namespace (icub, world, featurizer, caregiver); an rpc nothing
+answered or that timed out becomes :class:`ServiceLost` naming the key's owner, so the trial flow can
+wait for the service's liveliness token and redo the trial. The hardware path: without ``world/*`` a
+:class:`TerminalWorld` asks the person at the terminal to place each object; without
+``caregiver/correct`` a :class:`TerminalCaregiver` asks them to move the hand, and the correction is
+the palm's displacement read from ``icub/right_arm/state``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from graspling.services.coordinator.lab import ServiceLost
+from graspling.services.coordinator.stack import alive_in
+from graspling.shared import keys
+from graspling.shared import messages as m
+from graspling.shared.bus import Bus, Latest
+from graspling.shared.errors import CallFailed, RpcError
+from graspling.shared.keys import Key
+
+
+def call(bus: Bus, key: Key, request: Any, timeout: float | None = None) -> Any:
+    """``bus.call``, with "nobody answered" turned into ServiceLost (structured errors pass through)."""
+    try:
+        return bus.call(key, request, timeout)
+    except CallFailed as error:
+        raise ServiceLost(key.owner, key.path, str(error)) from None
+
+
+def wait_alive(bus: Bus, service: str, timeout_s: float, poll_s: float = 0.3) -> bool:
+    """Block until ``service`` has a liveliness token in the bus's namespace (True) or time runs out."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if any(entry["service"] == service for entry in alive_in(bus, bus.namespace)):
+            return True
+        time.sleep(poll_s)
+    return False
+
+
+# ------------------------------------------------------------------------------------ the person
+
+
+Prompt = Callable[[str], str]
+
+
+def load_catalog_file(path: Path) -> list[m.CatalogObject]:
+    """Objects from a catalog YAML in icub-sim's format (``objects: [{name, set, shape, size, ...}]``)."""
+    data = yaml.safe_load(Path(path).read_text()) or {}
+    objects = []
+    for entry in data.get("objects", []):
+        objects.append(m.CatalogObject(
+            name=str(entry["name"]), set=entry.get("set", "training"), shape=entry.get("shape", "box"),
+            mass=float(entry.get("mass", 0.2)), friction=float(entry.get("friction", 0.8)),
+            size=np.array(entry.get("size", [0.0, 0.0, 0.0]), dtype=float),
+            color=np.array(entry.get("color", [0.5, 0.5, 0.5]), dtype=float)))
+    if not objects:
+        raise ValueError(f"{path}: no objects")
+    return objects
+
+
+class TerminalWorld:
+    """world/* for a real lab: the person places the object where asked and confirms with Enter."""
+
+    def __init__(self, catalog: list[m.CatalogObject], prompt: Prompt = input) -> None:
+        self.objects = catalog
+        self.prompt = prompt
+        self.placements = 0
+
+    def place(self, obj: str, x: float, y: float, yaw: float) -> m.PlaceReply:
+        self.prompt(f"\nPlace the {obj} on the table at x = {x:+.3f} m, y = {y:+.3f} m (robot frame), turned "
+                    f"{math.degrees(yaw):+.0f} deg; clear the table of anything else; then press Enter: ")
+        self.placements += 1
+        # a frame newer than the confirmation: scene counters are the simulator's; a real camera's newest
+        # frame after the person stepped back is what shows the placed object
+        time.sleep(0.5)
+        half = yaw / 2
+        return m.PlaceReply(scene_seq=0, position=np.array([x, y, 0.0]),
+                            orientation=np.array([0.0, 0.0, math.sin(half), math.cos(half)]))
+
+
+class TerminalCaregiver:
+    """caregiver/correct for a real lab: the person moves the held hand and presses Enter."""
+
+    def __init__(self, palm_now: Callable[[], np.ndarray], prompt: Prompt = input) -> None:
+        self.palm_now = palm_now
+        self.prompt = prompt
+
+    def correct(self, style: str, attempt: int) -> m.CorrectReply:
+        before = self.palm_now()
+        again = " again" if attempt else ""
+        self.prompt(f"\nThe hand is held before a {style} grasp. Move it{again} to where the grasp would hold, "
+                    "let go, then press Enter: ")
+        after = self.palm_now()
+        return m.CorrectReply(correction=after - before, palm_before=before, palm_after=after)
+
+
+# ------------------------------------------------------------------------------------- the robot
+
+
+class BusRobot:
+    """A Robot over the keys of one namespace (see :mod:`.lab`)."""
+
+    def __init__(self, bus: Bus, world: TerminalWorld | None = None, caregiver: TerminalCaregiver | None = None,
+                 features_timeout_s: float = 5.0) -> None:
+        self.bus = bus
+        self.name = bus.namespace
+        self.world = world  # None: the world keys answer (simulation)
+        self.caregiver = caregiver  # None: caregiver-sim answers
+        self.features_timeout_s = features_timeout_s
+        self._arm: Latest[m.ArmState] | None = None
+
+    def arm_state(self) -> Latest[m.ArmState]:
+        if self._arm is None:
+            self._arm, _ = self.bus.latest(keys.ARM_STATE)
+        return self._arm
+
+    def palm_now(self, timeout_s: float = 2.0) -> np.ndarray:
+        """The palm position from the newest arm state (the robot's own estimate)."""
+        state = self.arm_state().wait_for(lambda s: True, timeout_s)
+        if state is None:
+            raise ServiceLost("icub-sim", keys.ARM_STATE.path, "no arm state")
+        return np.array(state.palm_position, dtype=float)
+
+    def catalog(self) -> list[m.CatalogObject]:
+        if self.world is not None:
+            return list(self.world.objects)
+        return list(call(self.bus, keys.WORLD_OBJECTS, m.Empty()).objects)
+
+    def place(self, obj: str, x: float, y: float, yaw: float) -> m.PlaceReply:
+        if self.world is not None:
+            return self.world.place(obj, x, y, yaw)
+        return call(self.bus, keys.WORLD_PLACE, m.PlaceRequest(object=obj, x=x, y=y, yaw=yaw))
+
+    def features(self, min_scene_seq: int) -> m.ObjectFeatures:
+        request = m.FeaturesRequest(min_scene_seq=min_scene_seq, timeout_s=self.features_timeout_s)
+        return call(self.bus, keys.FEATURES, request, timeout=self.features_timeout_s + keys.FEATURES.timeout_s)
+
+    def reach(self, target: np.ndarray, style: str, duration_s: float) -> m.ReachReply:
+        request = m.ReachRequest(target=np.asarray(target, dtype=float), style=style,  # type: ignore[arg-type]
+                                 duration_s=duration_s)
+        return call(self.bus, keys.ARM_REACH, request)
+
+    def correct(self, style: str, attempt: int) -> m.CorrectReply:
+        if self.caregiver is not None:
+            return self.caregiver.correct(style, attempt)
+        return call(self.bus, keys.CAREGIVER_CORRECT, m.CorrectRequest(style=style, attempt=attempt))  # type: ignore[arg-type]
+
+    def grasp(self) -> m.GraspReply:
+        return call(self.bus, keys.HAND_GRASP, m.GraspRequest())
+
+    def lift(self, height_m: float) -> m.LiftReply:
+        return call(self.bus, keys.ARM_LIFT, m.LiftRequest(height_m=height_m))
+
+    def truth(self) -> m.WorldTruth | None:
+        if self.world is not None:
+            return None
+        return call(self.bus, keys.WORLD_TRUTH, m.Empty())
+
+    def release(self) -> None:
+        call(self.bus, keys.HAND_OPEN, m.Empty())
+        call(self.bus, keys.ARM_HOME, m.Empty())
+
+    def wait_for(self, service: str, timeout_s: float) -> bool:
+        if service == "caregiver-sim" and self.caregiver is not None:
+            return True
+        return wait_alive(self.bus, service, timeout_s)
+
+
+class BusLearner:
+    """The Learner of :mod:`.lab` over the learner's four keys."""
+
+    def __init__(self, bus: Bus) -> None:
+        self.bus = bus
+
+    def append(self, record: m.TrialRecord) -> m.TrialAck:
+        return call(self.bus, keys.LEARNER_TRIALS, record)
+
+    def train(self, request: m.TrainRequest) -> m.TrainReply:
+        return call(self.bus, keys.LEARNER_TRAIN, request)
+
+    def predict(self, request: m.PredictRequest) -> m.PredictReply:
+        return call(self.bus, keys.LEARNER_PREDICT, request)
+
+    def evaluate(self, request: m.EvaluateRequest) -> m.EvaluateReply:
+        return call(self.bus, keys.LEARNER_EVALUATE, request)
+
+    def wait_for(self, service: str, timeout_s: float) -> bool:
+        return wait_alive(self.bus, service, timeout_s)
+
+
+def world_present(bus: Bus, timeout_s: float = 3.0) -> bool:
+    """Whether ``world/objects`` answers in the bus's namespace (simulation) or not (a real lab)."""
+    try:
+        bus.call(keys.WORLD_OBJECTS, m.Empty(), timeout=timeout_s)
+        return True
+    except CallFailed:
+        return False
+    except RpcError:
+        return True  # it answered, with an error: it exists

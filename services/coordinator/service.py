@@ -1,0 +1,276 @@
+"""coordinator on the bus: ``graspling experiment`` — the whole experiment, ending in a report.
+
+    graspling experiment                               # thesis config, both styles -> runs/thesis-<time>/
+    graspling experiment --config quick --out runs/ci  # small enough for CI
+    graspling experiment --config large --style side --sims 2
+    graspling experiment --resume runs/thesis-20270101-120000   # continue an interrupted run
+
+It uses the services that are alive on the bus (``graspling up``, ``docker compose up``) and starts the
+missing ones itself — the router too, when nothing listens on ``--connect`` — as supervised children
+that are restarted if they die, logging into ``<run folder>/logs/``; it stops what it started at the end.
+``--sims N`` runs N simulated robots (icub-sim, kinect-sim, featurizer, caregiver-sim under
+``graspling/sim1`` … ``simN``; one learner under ``graspling``) and spreads the trials over them.
+
+The run folder gets the learner's SQLite store (``trials.db``, when this command started the learner),
+the coordinator's journal (``coordinator.sqlite``), ``metrics.json``, ``report.md`` and the PNG figures.
+With ``--use-running`` nothing is started; where ``world/*`` is absent a person is asked at the terminal
+to place each object, and where ``caregiver/correct`` is absent to move the hand (the hardware path).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from graspling.busflags import add_bus_arguments, bus_config_from
+from graspling.services.coordinator import analysis, plan
+from graspling.services.coordinator.buslab import (
+    BusLearner,
+    BusRobot,
+    TerminalCaregiver,
+    TerminalWorld,
+    load_catalog_file,
+    world_present,
+)
+from graspling.services.coordinator.journal import Journal
+from graspling.services.coordinator.manager import ExperimentManager
+from graspling.services.coordinator.pool import Interrupted
+from graspling.services.coordinator.progress import ConsoleProgress, LogHandler
+from graspling.services.coordinator.report import write_report
+from graspling.services.coordinator.stack import Stack, alive_in, robot_namespaces
+from graspling.shared import keys
+from graspling.shared.bus import Bus, open_session
+from graspling.shared.messages import EvaluateReply, TrainReply
+
+log = logging.getLogger("graspling.coordinator")
+
+SERVICE = "coordinator"
+JOURNAL_NAME = "coordinator.sqlite"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="graspling experiment", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--config", default="thesis", choices=sorted(plan.PRESETS),
+                        help="amounts: thesis (the thesis' amounts), quick (CI), large (5x, for the learning curve)")
+    parser.add_argument("--style", default="both", choices=["side", "top", "both"], help="grasp style(s)")
+    parser.add_argument("--out", help="the run folder (default runs/<config>-<date>-<time>)")
+    parser.add_argument("--resume", metavar="DIR", help="continue the interrupted run in DIR")
+    parser.add_argument("--sims", type=int, default=1, help="simulated robots running trials in parallel")
+    parser.add_argument("--catalog", help="object catalog YAML (icub-sim's format): the objects to use; "
+                                          "passed to an icub-sim this command starts")
+    parser.add_argument("--seed", type=int, help="seed of every draw of the run (default: the config's, 0)")
+    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                        help="override a config field (YAML value), e.g. --set test_random=20 (repeatable)")
+    parser.add_argument("--use-running", action="store_true",
+                        help="start nothing; use the services alive on the bus, asking a person where "
+                             "world/* or caregiver/correct is absent")
+    parser.add_argument("--startup-timeout", type=float, default=240.0, help="s to wait for the services")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar (logs instead)")
+    parser.add_argument("--json", action="store_true", help="print metrics.json at the end")
+    add_bus_arguments(parser)
+    return parser
+
+
+# ----------------------------------------------------------------------------------------- set-up
+
+
+def _run_folder(args: argparse.Namespace) -> tuple[Path, str, plan.ExperimentConfig, tuple[str, ...], bool]:
+    """(folder, run id, config, styles, resumed) from the flags, or from the journal of --resume."""
+    if args.resume:
+        folder = Path(args.resume)
+        journal_path = folder / JOURNAL_NAME
+        if not journal_path.exists():
+            raise SystemExit(f"--resume {folder}: no {JOURNAL_NAME} there; is it a run folder?")
+        journal = Journal(journal_path)
+        try:
+            config = plan.config_from_dict(journal.meta("config"))
+            run_id = journal.meta("run_id")
+            styles = tuple(journal.meta("styles"))
+        finally:
+            journal.close()
+        return folder, run_id, config, styles, True
+    config = plan.preset(args.config)
+    if args.seed is not None:
+        config = config.with_overrides(seed=args.seed)
+    if args.set:
+        config = plan.apply_overrides(config, args.set)
+    styles = tuple(plan.STYLES) if args.style == "both" else (args.style,)
+    config = config.with_overrides(styles=styles)
+    folder = Path(args.out) if args.out else Path("runs") / f"{config.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    if (folder / JOURNAL_NAME).exists():
+        raise SystemExit(f"{folder} already holds a run; continue it with --resume {folder}, or pick another --out")
+    return folder, folder.name, config, styles, False
+
+
+def _setup_logging(folder: Path, progress: ConsoleProgress | None) -> None:
+    folder.mkdir(parents=True, exist_ok=True)
+    root = logging.getLogger()
+    root.setLevel(logging.INFO)
+    for handler in list(root.handlers):
+        root.removeHandler(handler)
+    to_file = logging.FileHandler(folder / "coordinator.log")
+    to_file.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+    root.addHandler(to_file)
+    terminal: logging.Handler = LogHandler(progress) if progress is not None else logging.StreamHandler(sys.stderr)
+    terminal.setLevel(logging.WARNING)
+    terminal.setFormatter(logging.Formatter("%(levelname)s %(message)s"))
+    root.addHandler(terminal)
+
+
+def _status_publisher(bus: Bus, progress: ConsoleProgress, stopping: threading.Event) -> threading.Thread:
+    publisher = bus.publisher(keys.COORDINATOR_STATUS)
+
+    def publish() -> None:
+        while not stopping.wait(1.0):
+            try:
+                publisher.put(progress.status())
+            except Exception:
+                log.debug("status not published", exc_info=True)
+
+    thread = threading.Thread(target=publish, name="status", daemon=True)
+    thread.start()
+    return thread
+
+
+def _robots(session: Any, namespaces: list[str], catalog: Path | None, use_running: bool) -> list[BusRobot]:
+    robots = []
+    for namespace in namespaces:
+        bus = Bus(session, namespace, owns_session=False)
+        world = caregiver = None
+        if use_running and not world_present(bus):
+            if catalog is None:
+                raise SystemExit(f"{namespace}: world/* is absent (a real lab?); give the objects with --catalog FILE")
+            world = TerminalWorld(load_catalog_file(catalog))
+            log.warning("%s: no world/* — a person places the objects", namespace)
+        robot = BusRobot(bus, world)
+        if use_running and not any(e["service"] == "caregiver-sim" for e in alive_in(bus, namespace)):
+            caregiver = TerminalCaregiver(robot.palm_now)
+            robot.caregiver = caregiver
+            log.warning("%s: no caregiver-sim — a person corrects the hand", namespace)
+        robots.append(robot)
+    return robots
+
+
+def _steps(journal: Journal) -> dict[str, Any]:
+    return {name: journal.step(name, TrainReply if "/train/" in name else EvaluateReply)
+            for name in journal.step_names()}
+
+
+def build_metrics(journal: Journal, config: plan.ExperimentConfig, run_id: str, styles: tuple[str, ...],
+                  extra: dict[str, Any]) -> dict[str, Any]:
+    """metrics.json from the journal (every trial and step of the run) and the session's figures."""
+    records = [record for record, _extras, _state in journal.trials()]
+    metrics: dict[str, Any] = {"run_id": run_id, **extra, "config": config.to_dict(),
+                               "trials_total": len(records),
+                               "styles": analysis.analyse(records, _steps(journal), config, run_id, styles)}
+    return json.loads(json.dumps(metrics, default=_jsonable))
+
+
+def _jsonable(value: Any) -> Any:
+    if hasattr(value, "tolist"):
+        return value.tolist()
+    if isinstance(value, tuple | set):
+        return list(value)
+    return str(value)
+
+
+# ------------------------------------------------------------------------------------------- main
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``graspling experiment``: run (or resume) an experiment and write its report."""
+    began = time.monotonic()
+    args = build_parser().parse_args(argv)
+    folder, run_id, config, styles, resumed = _run_folder(args)
+    progress = ConsoleProgress(run_id, enabled=not args.no_progress)
+    _setup_logging(folder, None if args.no_progress else progress)
+    journal = Journal(folder / JOURNAL_NAME)
+    if not resumed:
+        journal.set_meta("run_id", run_id)
+        journal.set_meta("config", config.to_dict())
+        journal.set_meta("styles", list(styles))
+        journal.set_meta("sessions", [])
+    bus_config = bus_config_from(args)
+    bus_config.mode, bus_config.listen = "client", []
+    namespaces = robot_namespaces(bus_config.namespace, max(1, args.sims))
+    extra_args = {"learner": ["--run-dir", str(folder)]}
+    if args.catalog:
+        extra_args["icub-sim"] = ["--catalog", str(args.catalog)]
+    stack = Stack(bus_config, namespaces, folder, extra_args)
+
+    def on_term(_signum: int, _frame: object) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, on_term)
+    stopping = threading.Event()
+    session = None
+    code = 0
+    try:
+        progress.note(f"run {run_id} ({config.name}, {', '.join(styles)}) in {folder}"
+                      + (" — resuming" if resumed else ""))
+        if not args.use_running:
+            stack.start_router_if_needed()
+        session = open_session(bus_config)
+        base = Bus(session, bus_config.namespace, owns_session=False)
+        if args.use_running:
+            started: dict[str, list[str]] = {}
+            for namespace, absent in stack.missing(base).items():
+                log.warning("%s: not alive: %s (--use-running starts nothing)", namespace, ", ".join(absent))
+        else:
+            started = stack.ensure(base, timeout_s=args.startup_timeout)
+        if started:
+            progress.note("started " + "; ".join(f"{ns}: {', '.join(s)}" for ns, s in started.items()))
+        startup_s = time.monotonic() - began
+        robots = _robots(session, namespaces, Path(args.catalog) if args.catalog else None, args.use_running)
+        _status_publisher(base, progress, stopping)
+        manager = ExperimentManager(config, run_id, robots, BusLearner(base), journal, progress)
+        outcome = manager.run(styles)  # type: ignore[arg-type]
+        progress.close()
+        sessions = [*journal.meta("sessions", []), {"wall_s": time.monotonic() - began, "startup_s": startup_s,
+                                                    "experiment_s": outcome.wall_s, "resumed": resumed}]
+        journal.set_meta("sessions", sessions)
+        metrics = build_metrics(journal, config, run_id, styles, {
+            "wall_s": sum(s["wall_s"] for s in sessions), "startup_s": startup_s, "experiment_s": outcome.wall_s,
+            "sessions": sessions, "robots": outcome.robots, "retried_trials": manager.retries,
+            "service_restarts": stack.restarts(), "started_services": stack.started,
+            "mode_seconds": dict(progress.mode_seconds)})
+        (folder / "metrics.json").write_text(json.dumps(metrics, indent=1))
+        report = write_report(folder, metrics)
+        for line in analysis.verdicts(metrics["styles"]):
+            print(line)
+        print(f"wall time {metrics['wall_s']:.0f} s; report: {report}")
+        if args.json:
+            print(json.dumps(metrics, indent=1))
+    except (KeyboardInterrupt, Interrupted):
+        progress.close()
+        print(f"\ninterrupted: {journal.count('acked')} trials are safe in {folder}; continue with\n"
+              f"  graspling experiment --resume {folder}", file=sys.stderr)
+        code = 130
+    except RuntimeError as error:
+        progress.close()
+        log.error("%s", error)
+        print(f"experiment failed: {error}", file=sys.stderr)
+        code = 1
+    finally:
+        stopping.set()
+        signal.signal(signal.SIGTERM, previous)
+        if session is not None:
+            try:
+                session.close()
+            except Exception:
+                log.debug("closing the session failed", exc_info=True)
+        stack.stop()
+        journal.close()
+    return code
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

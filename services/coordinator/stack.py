@@ -1,0 +1,164 @@
+"""The services an experiment needs: use the ones that run, start (and later stop) the missing ones.
+
+An experiment needs, in every robot namespace, icub-sim, kinect-sim, featurizer and caregiver-sim, and
+one learner under the base namespace. ``Stack.ensure`` looks at the liveliness tokens: what is alive is
+used as it is (a `graspling up`, a compose deployment, a hardware bridge); what is missing is started
+as supervised child processes with graspling's :class:`~graspling.launcher.Launcher` — which restarts a
+child that dies, as `graspling up` does — and the router too when nothing listens on the endpoint.
+Children's logs go to ``<run folder>/logs/``; ``Stack.stop`` stops only what this stack started.
+"""
+
+from __future__ import annotations
+
+import logging
+import socket
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from urllib.parse import urlsplit
+
+from graspling.launcher import Child, Launcher
+from graspling.shared.bus import Bus, BusConfig
+
+log = logging.getLogger("graspling.coordinator")
+
+ROBOT_SERVICES = ("icub-sim", "kinect-sim", "featurizer", "caregiver-sim")
+BASE_SERVICES = ("learner",)
+
+
+def robot_namespaces(base: str, sims: int) -> list[str]:
+    """One robot: the base namespace itself; N robots: ``<base>/sim1`` … ``<base>/simN``."""
+    return [base] if sims <= 1 else [f"{base}/sim{i}" for i in range(1, sims + 1)]
+
+
+def endpoint_listening(endpoint: str, timeout_s: float = 0.5) -> bool:
+    """Whether something accepts TCP connections at a zenoh endpoint like ``tcp/127.0.0.1:7447``."""
+    kind, _, address = endpoint.partition("/")
+    if kind != "tcp":
+        return True  # other transports: let zenoh find out
+    parsed = urlsplit(f"//{address}")
+    if parsed.hostname is None or parsed.port is None:
+        return True
+    try:
+        with socket.create_connection((parsed.hostname, parsed.port), timeout=timeout_s):
+            return True
+    except OSError:
+        return False
+
+
+class QuietLauncher(Launcher):
+    """A Launcher that logs its events (started, exited, restarted) instead of printing them: the
+    terminal belongs to the progress bar. ``events`` keeps them: (wall time, kind, service, pid)."""
+
+    def __init__(self, *args: object, **kwargs: object) -> None:
+        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
+        self.events: list[tuple[float, str, str, int | None]] = []
+
+    def event(self, kind: str, child: Child, **extra: object) -> None:
+        pid = child.process.pid if child.process else None
+        details = " ".join(f"{k}={v}" for k, v in extra.items())
+        level = logging.WARNING if kind in ("exited", "restarted") else logging.INFO
+        log.log(level, "[stack] %s %s pid %s %s", kind, child.name, pid, details)
+        self.events.append((time.time(), kind, child.name, pid))
+
+
+@dataclass
+class Stack:
+    """The services of one experiment, found alive or started here."""
+
+    bus_config: BusConfig  # how the coordinator reaches the router (client mode)
+    namespaces: list[str]  # the robots' namespaces
+    run_dir: Path  # the learner's store and the children's logs go here when this stack starts them
+    extra_args: dict[str, list[str]] = field(default_factory=dict)  # per service, for started children
+    launchers: list[QuietLauncher] = field(default_factory=list)
+    _threads: list[threading.Thread] = field(default_factory=list)
+
+    @property
+    def started(self) -> list[str]:
+        return [f"{launcher.bus.namespace}:{child.name}" for launcher in self.launchers for child in launcher.children]
+
+    def start_router_if_needed(self) -> bool:
+        """Start a router on the endpoint when nothing listens there; True if one was started."""
+        endpoint = self.bus_config.connect[0]
+        if endpoint_listening(endpoint):
+            return False
+        log.info("no router at %s: starting one", endpoint)
+        self._launch([], self.bus_config.namespace, router_listen=[endpoint])
+        deadline = time.monotonic() + 15.0
+        while not endpoint_listening(endpoint):
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"the router started on {endpoint} does not listen (see {self.run_dir}/logs)")
+            time.sleep(0.1)
+        return True
+
+    def missing(self, bus: Bus) -> dict[str, list[str]]:
+        """Per namespace, the services with no liveliness token."""
+        wanted = {ns: list(ROBOT_SERVICES) for ns in self.namespaces}
+        wanted.setdefault(self.bus_config.namespace, []).extend(BASE_SERVICES)
+        out = {}
+        for namespace, services in wanted.items():
+            alive = {entry["service"] for entry in alive_in(bus, namespace)}
+            absent = [s for s in services if s not in alive]
+            if absent:
+                out[namespace] = absent
+        return out
+
+    def ensure(self, bus: Bus, start: bool = True, timeout_s: float = 240.0) -> dict[str, list[str]]:
+        """Start what is missing (unless ``start`` is False) and wait until every service is alive.
+
+        Returns what was started, per namespace. Raises RuntimeError naming what never came up.
+        """
+        missing = self.missing(bus)
+        if missing and start:
+            for namespace, services in missing.items():
+                log.info("starting %s under %s", ", ".join(services), namespace)
+                self._launch(services, namespace)
+        deadline = time.monotonic() + timeout_s
+        still = missing
+        while still:
+            if time.monotonic() > deadline:
+                absent = "; ".join(f"{ns}: {', '.join(s)}" for ns, s in still.items())
+                raise RuntimeError(f"not alive after {timeout_s:.0f} s: {absent} (logs in {self.run_dir / 'logs'})")
+            if not start:
+                raise RuntimeError("not running: " + "; ".join(f"{ns}: {', '.join(s)}" for ns, s in still.items()))
+            time.sleep(0.5)
+            still = self.missing(bus)
+        return missing
+
+    def _launch(self, services: list[str], namespace: str, router_listen: list[str] | None = None) -> None:
+        config = BusConfig(mode="client", connect=list(self.bus_config.connect), listen=[], namespace=namespace,
+                           zenoh_config=self.bus_config.zenoh_config)
+        extra = {name: list(self.extra_args.get(name, [])) for name in services}
+        launcher = QuietLauncher(services, config, router_listen, self.run_dir / "logs", extra_args=extra)
+        if namespace != self.bus_config.namespace:  # one log file per service and robot
+            suffix = namespace.rsplit("/", 1)[-1]
+            for child in launcher.children:
+                child.log_path = self.run_dir / "logs" / f"{child.name}-{suffix}.log"
+        launcher.start()
+        thread = threading.Thread(target=launcher.supervise, name=f"supervise:{namespace}", daemon=True)
+        thread.start()
+        self.launchers.append(launcher)
+        self._threads.append(thread)
+
+    def restarts(self) -> int:
+        """How many children the launchers restarted (services that died during the run)."""
+        return sum(child.restarts for launcher in self.launchers for child in launcher.children)
+
+    def stop(self) -> None:
+        """Stop every child this stack started (services first, the router last)."""
+        router_launchers = [la for la in self.launchers if any(c.name == "router" for c in la.children)]
+        for launcher in [*(la for la in self.launchers if la not in router_launchers), *router_launchers]:
+            launcher.stop()
+        for thread in self._threads:
+            thread.join(2.0)
+        for launcher in [*(la for la in self.launchers if la not in router_launchers), *router_launchers]:
+            launcher.shutdown()
+        self.launchers.clear()
+        self._threads.clear()
+
+
+def alive_in(bus: Bus, namespace: str, timeout_s: float = 0.5) -> list[dict[str, str]]:
+    """The liveliness tokens in ``namespace`` (only that namespace, not its sub-namespaces)."""
+    view = Bus(bus.session, namespace, owns_session=False)
+    return [entry for entry in view.alive(timeout_s) if "/" not in entry["service"]]
