@@ -209,6 +209,7 @@ def run_bench(poses: tuple[tuple[float, float, float], ...] = BENCH_POSES, repea
             "featurize_ms_p90": _percentile(cpu_ms, 90),
             "featurize_wall_ms_median": _median(wall_ms),
             "featurize_wall_ms_p90": _percentile(wall_ms, 90),
+            "featurize_wall_ms_min": round(min(wall_ms), 2) if wall_ms else None,
         },
         "accuracy": {"summary": summary, "rows": rows},
     }

@@ -208,8 +208,9 @@ def estimate_surface(points: np.ndarray, rows: np.ndarray, cols: np.ndarray, cam
     transposed = design.transpose(0, 2, 1)
     normal_matrix = (transposed @ design).astype(np.float64)
     rhs = (transposed @ h[:, :, None])[:, :, 0].astype(np.float64)
-    # A tiny ridge keeps the fit defined when neighbours are nearly collinear (a thin rim).
-    normal_matrix += np.eye(6) * 1e-9 * neighbour_count[:, None, None]
+    # A tiny ridge keeps every system solvable when neighbours are nearly collinear (a thin rim); on unit-
+    # scale coordinates it moves a well-posed fit by about a millionth.
+    normal_matrix += np.eye(6) * 1e-6 * neighbour_count[:, None, None]
     a, b, c, d, e, f = np.linalg.solve(normal_matrix, rhs[:, :, None])[:, :, 0].T
     a, b, c, f = a / scale, b / scale, c / scale, f * scale  # back to metres (d, e are slopes)
 

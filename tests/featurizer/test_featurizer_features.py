@@ -86,3 +86,12 @@ def test_the_same_frame_gives_the_same_features() -> None:
     first = FEATURIZER.featurize(points, transform).values
     second = Featurizer().featurize(points.copy(), transform.copy()).values
     np.testing.assert_array_equal(first, second)
+
+
+def test_a_third_of_the_returns_missing_still_gives_the_box() -> None:
+    box = OBJECTS[0]
+    points, transform = render(Scene([box]), dropout=0.3, seed=9)
+    result = FEATURIZER.featurize(points, transform)
+    assert result.segmentation.candidates == 1
+    np.testing.assert_allclose(result.box.size, box.axis_aligned_size(), atol=0.01)
+    np.testing.assert_allclose(result.box.center, box.center, atol=0.01)

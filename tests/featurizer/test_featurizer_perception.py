@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from graspling.services.featurizer.errors import FeaturizerError
 from graspling.services.featurizer.featurizer import Featurizer
@@ -90,3 +92,28 @@ def test_bad_frames_are_structured_errors_never_crashes(scene) -> None:
                               points=rng.normal(0, 1, frame.points.shape).astype(np.float32))
     assert _error(lambda: manager.features_of(noise, calibration)).code in ("failed", "not_found")
     assert manager.stats.failed == 3
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**31 - 1), nan_fraction=st.floats(0.0, 1.0), height=st.integers(8, 60),
+       width=st.integers(8, 80), scale=st.floats(1e-3, 1e3))
+def test_garbage_frames_give_structured_errors_or_finite_features(seed, nan_fraction, height, width, scale) -> None:
+    rng = np.random.default_rng(seed)
+    points = (rng.normal(0.0, 1.0, (height, width, 3)) * scale).astype(np.float32)
+    points[rng.random((height, width)) < nan_fraction] = np.nan
+    # Half the time: a table-like plane in front of the camera, to get past the table test.
+    if seed % 2:
+        rows, cols = np.mgrid[0:height, 0:width]
+        points[..., 0] = (cols - width / 2) * 0.01
+        points[..., 1] = 0.2 + rng.normal(0, 0.002, (height, width))
+        points[..., 2] = 0.5 + rows * 0.02
+    rotation = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+    rotation *= np.sign(np.linalg.det(rotation))
+    transform = np.eye(4)
+    transform[:3, :3], transform[:3, 3] = rotation, rng.normal(0, 1, 3)
+    try:
+        result = Featurizer().featurize(points, transform)
+    except FeaturizerError as error:
+        assert error.code in ("bad_request", "failed", "not_found")
+    else:
+        assert np.isfinite(result.values).all() and len(result.values) == 127
