@@ -133,10 +133,11 @@ def render_object(obj: BenchObject, x: float, y: float, yaw_deg: float, seed: in
 
     camera_to_robot = CameraPlacement().camera_to_robot() if camera_to_robot is None else camera_to_robot
     camera = DepthCamera(camera_to_robot, seed=seed)
-    return camera.render(scene_geometry(obj), _world_poses(obj, x, y, np.radians(yaw_deg)))[0], camera_to_robot
+    return camera.render(scene_geometry(obj), world_poses(obj, x, y, np.radians(yaw_deg)))[0], camera_to_robot
 
 
-def _world_poses(obj: BenchObject, x: float, y: float, yaw: float) -> dict[str, np.ndarray]:
+def world_poses(obj: BenchObject, x: float, y: float, yaw: float) -> dict[str, np.ndarray]:
+    """Body name -> 4x4 pose in the robot frame: the table and ``obj`` standing at (x, y) turned by ``yaw``."""
     table = _pose(np.array([sum(TABLE_X) / 2, sum(TABLE_Y) / 2, TABLE_TOP_Z - TABLE_THICKNESS / 2]), 0.0)
     return {"table": table, obj.name: _pose(np.array([x, y, TABLE_TOP_Z + obj.size[2] / 2]), yaw)}
 
@@ -164,7 +165,7 @@ def run_bench(poses: tuple[tuple[float, float, float], ...] = BENCH_POSES, repea
             for x, y, yaw_deg in poses:
                 yaw = np.radians(yaw_deg)
                 centre, size = true_box(obj, x, y, yaw)
-                points, _ = camera.render(geometry, _world_poses(obj, x, y, yaw))
+                points, _ = camera.render(geometry, world_poses(obj, x, y, yaw))
                 row: dict = {"object": obj.name, "shape": obj.shape, "x": x, "y": y, "yaw_deg": yaw_deg}
                 try:
                     for _ in range(repeats):

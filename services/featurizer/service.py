@@ -46,7 +46,7 @@ def _default_workspace_y() -> list[float]:
 @dataclass
 class Config(ServiceConfig):
     seed: int = 0  # seeds RANSAC's sampling (re-seeded per frame: the same frame, the same features)
-    workspace_x: list[float] = field(default_factory=_default_workspace_x)  # m, robot x: objects stand here
+    workspace_x: list[float] = field(default_factory=_default_workspace_x)  # m, robot x range (min,max) of objects
     workspace_y: list[float] = field(default_factory=_default_workspace_y)  # m, robot y range (min, max)
     max_frame_age_s: float = 2.0  # s; an older frame is stale and refused (0: any age)
     calibration_refresh_s: float = 10.0  # s between re-reads of tf/kinect/robot (a restarted camera)

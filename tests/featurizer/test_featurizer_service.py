@@ -10,7 +10,6 @@ scouting off.
 from __future__ import annotations
 
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -24,6 +23,7 @@ from graspling.shared import codec, keys
 from graspling.shared import messages as m
 from graspling.shared.bus import Bus, BusConfig, request_raw
 from graspling.shared.errors import RpcError
+from tests.conftest import free_port
 from tests.featurizer.synthetic_scene import Primitive, Scene, render
 
 pytestmark = pytest.mark.timeout(180)
@@ -31,12 +31,6 @@ pytestmark = pytest.mark.timeout(180)
 CAN = Primitive("cylinder", (0.066, 0.066, 0.102), x=-0.33, y=0.12)
 # scene_seq -> what the camera shows: 1 a can, 2 an empty table, 3 nothing at all, 4 a frame 10 s old
 STALE_SCENE = 4
-
-
-def _free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        return probe.getsockname()[1]
 
 
 class FakeKinect:
@@ -81,7 +75,7 @@ class FakeKinect:
 
 @pytest.fixture(scope="module")
 def running() -> Iterator[tuple[Bus, subprocess.Popen]]:
-    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     test_bus = Bus.open(BusConfig(mode="peer", connect=[], listen=[endpoint]))
     kinect = FakeKinect(test_bus)
     featurizer = subprocess.Popen([sys.executable, "-m", "graspling.services.featurizer.service", "--mode", "peer",
