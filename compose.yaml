@@ -9,7 +9,8 @@
 #
 # Docker networks carry no multicast: nothing is scouted, every service names the router by its explicit
 # endpoint tcp/router:7447 on the `bus` network. The router's port is published on the host's loopback
-# only (GRASPLING_ROUTER_PORT, default 7447), so host tools can join the bus and nothing else can.
+# only by default (GRASPLING_ROUTER_PORT, default 7447), so host tools can join the bus and nothing
+# else can.
 #
 # Works with `docker compose` (v2) and Debian's `docker-compose` 1.29.
 
@@ -33,7 +34,8 @@ services:
     command: [router, --listen, "tcp/0.0.0.0:7447",
               --zenoh-config, /etc/graspling/zenoh/router.json5]
     ports:
-      - "127.0.0.1:${GRASPLING_ROUTER_PORT:-7447}:7447"
+      # GRASPLING_ROUTER_HOST_IP=<this host's LAN address> lets a hardware bridge on another machine join.
+      - "${GRASPLING_ROUTER_HOST_IP:-127.0.0.1}:${GRASPLING_ROUTER_PORT:-7447}:7447"
 
   icub-sim:
     <<: *service

@@ -1,0 +1,162 @@
+"""`docker compose up` for real: build the image, start the router and every always-on service that is
+written so far, and see each one's liveliness token on the bus, from the host (through the router's
+port published on 127.0.0.1) and from a container on the compose network. Cleans up even on failure.
+
+Needs a Docker engine (`deploy/start-dockerd.sh` starts one where dockerd is installed) and
+`docker compose` or `docker-compose`. Without a reachable image registry the base image is made
+locally by `deploy/make-base-image.sh` (debootstrap), cached for the next run.
+Set GRASPLING_DOCKER_TESTS=0 to skip it even where an engine answers.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import time
+import uuid
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+import graspling
+from graspling.shared.services import SERVICES
+
+REPO = Path(__file__).resolve().parents[2]
+IMAGE = "graspling:compose-test"
+BUILD_TIMEOUT_S = 1200  # a cold build: debootstrap ~2 min, wheelhouse ~0.5 min, image ~4 min here
+TOKENS_TIMEOUT_S = 240  # every service imports its stack, opens a session and declares its token
+POLL_INTERVAL_S = 2.0
+
+pytestmark = [pytest.mark.docker, pytest.mark.system]
+
+
+def _engine_answers() -> bool:
+    if shutil.which("docker") is None:
+        return False
+    try:
+        return subprocess.run(["docker", "info"], capture_output=True, timeout=30).returncode == 0
+    except subprocess.TimeoutExpired:
+        return False
+
+
+def _compose_command() -> list[str] | None:
+    if shutil.which("docker") and subprocess.run(["docker", "compose", "version"], capture_output=True,
+                                                 timeout=30).returncode == 0:
+        return ["docker", "compose"]
+    return ["docker-compose"] if shutil.which("docker-compose") else None
+
+
+def _skip_reason() -> str | None:
+    if os.environ.get("GRASPLING_DOCKER_TESTS") == "0":
+        return "GRASPLING_DOCKER_TESTS=0"
+    if not _engine_answers():
+        return "no Docker engine answers `docker info` (deploy/start-dockerd.sh starts one if dockerd is installed)"
+    if _compose_command() is None:
+        return "neither `docker compose` nor `docker-compose` is installed"
+    return None
+
+
+def expected_services() -> list[str]:
+    """The always-on services whose module exists: the list grows as services are written."""
+    return [entry.name for entry in SERVICES
+            if entry.always_on and importlib.util.find_spec(entry.module) is not None]
+
+
+def _free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def _run(command: list[str], timeout: float, env: dict[str, str] | None = None,
+         check: bool = True) -> subprocess.CompletedProcess[str]:
+    result = subprocess.run(command, capture_output=True, text=True, timeout=timeout, env=env, cwd=REPO)
+    if check and result.returncode != 0:
+        raise AssertionError(f"{' '.join(command)} exited {result.returncode}\n"
+                             f"--- stdout\n{result.stdout[-4000:]}\n--- stderr\n{result.stderr[-4000:]}")
+    return result
+
+
+def alive(connect: str, via: list[str] | None = None) -> tuple[set[tuple[str, str, int]], str]:
+    """(service, version, contract) of every token `graspling bus ls --json` sees, and its raw output."""
+    command = [*(via or [sys.executable, "-m", "graspling"]), "bus", "ls", "--json",
+               "--connect", connect, "--timeout", "1.5"]
+    try:
+        result = subprocess.run(command, capture_output=True, text=True, timeout=60)
+    except subprocess.TimeoutExpired:
+        return set(), "bus ls timed out"
+    if result.returncode != 0:
+        return set(), result.stderr[-2000:]
+    listed = json.loads(result.stdout)["services"]
+    return {(s["service"], s["version"], s["contract"]) for s in listed}, result.stdout
+
+
+@pytest.fixture(scope="module")
+def compose_project() -> Iterator[dict[str, object]]:
+    """Build the image, `compose up -d` router + expected services; `compose down -v` afterwards."""
+    reason = _skip_reason()
+    if reason:
+        pytest.skip(reason)
+    compose = _compose_command()
+    assert compose is not None
+    services = expected_services()
+    if not services:
+        pytest.skip("no always-on service is written yet")
+    timings: dict[str, float] = {}
+
+    start = time.monotonic()
+    build = _run([str(REPO / "deploy/build-image.sh"), IMAGE], timeout=BUILD_TIMEOUT_S)
+    timings["image_build_s"] = round(time.monotonic() - start, 1)
+    print(build.stderr[-3000:])  # the build script's own timings: base, wheelhouse, docker build
+
+    project = f"grasplingtest{uuid.uuid4().hex[:8]}"
+    port = _free_port()
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("GRASPLING_", "COMPOSE_"))}
+    env.update(GRASPLING_IMAGE=IMAGE, GRASPLING_ROUTER_PORT=str(port), COMPOSE_PROJECT_NAME=project)
+    base = [*compose, "--project-directory", str(REPO), "-f", str(REPO / "compose.yaml"), "-p", project]
+    try:
+        start = time.monotonic()
+        _run([*base, "up", "-d", "router", *services], timeout=300, env=env)
+        timings["compose_up_returned_s"] = round(time.monotonic() - start, 1)
+        yield {"services": services, "port": port, "project": project, "base": base, "env": env,
+               "timings": timings, "up_started": start}
+    finally:
+        logs = _run([*base, "logs", "--no-color", "--tail", "40"], timeout=120, env=env, check=False)
+        print(f"--- compose logs (last lines of each container)\n{logs.stdout[-12000:]}")
+        _run([*base, "down", "-v", "--remove-orphans", "-t", "5"], timeout=300, env=env, check=False)
+        print(f"timings: {json.dumps(timings)}")
+
+
+@pytest.mark.timeout(BUILD_TIMEOUT_S + TOKENS_TIMEOUT_S + 600)
+def test_compose_up_brings_every_service_token_to_the_bus(compose_project: dict[str, object]) -> None:
+    services = compose_project["services"]
+    timings = compose_project["timings"]
+    assert isinstance(services, list) and isinstance(timings, dict)
+    wanted = {(name, graspling.__version__) for name in services} | {("router", graspling.__version__)}
+
+    deadline = time.monotonic() + TOKENS_TIMEOUT_S
+    seen: set[tuple[str, str, int]] = set()
+    output = ""
+    while time.monotonic() < deadline:
+        seen, output = alive(f"tcp/127.0.0.1:{compose_project['port']}")
+        if wanted <= {(name, version) for name, version, _ in seen}:
+            break
+        time.sleep(POLL_INTERVAL_S)
+    timings["up_to_all_tokens_s"] = round(time.monotonic() - float(compose_project["up_started"]), 1)
+    print(f"tokens seen from the host: {sorted(seen)}")
+    missing = wanted - {(name, version) for name, version, _ in seen}
+    assert not missing, f"no token for {sorted(missing)} within {TOKENS_TIMEOUT_S} s; last `bus ls`:\n{output}"
+
+    # The same from inside the compose network, by service name, with the image's own CLI.
+    network = f"{compose_project['project']}_bus"
+    inside, output = alive("tcp/router:7447", via=["docker", "run", "--rm", "--network", network, IMAGE])
+    print(f"tokens seen from a container on {network}: {sorted(inside)}")
+    assert wanted <= {(name, version) for name, version, _ in inside}, output
+    contracts = {contract for _, _, contract in seen}
+    assert len(contracts) == 1, f"services disagree on the contract version: {sorted(seen)}"
