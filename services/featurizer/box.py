@@ -39,7 +39,7 @@ class BoxConfig:
     """How the visible points are completed into the object's box."""
 
     revolution_residual: float = 0.005  # m: rms distance of the axis from the normal lines that makes
-    #                                     a solid of revolution (curved objects: 1-3 mm; boxes: >= 9 mm)
+    #                                     a solid of revolution (bench: round objects <= 2.1 mm, boxes >= 10 mm)
     min_side_normal: float = 0.5  # |horizontal part| of a unit normal for it to vote for the axis: side
     #                               surfaces vote, tops (whose horizontal part is noise) do not
     min_side_points: int = 30  # fewer side points and the axis is not trusted
