@@ -169,7 +169,7 @@ def _field_names(message_type: type) -> tuple[str, ...]:
 LARGE_ARRAY_BYTES = 1 << 16  # top-level arrays from this size on are written by _encode_large
 
 
-def encode(message: Any) -> bytes | bytearray:
+def encode(message: Any) -> bytes:
     """Encode a message (a frozen dataclass with SCHEMA and VERSION) into its msgpack payload."""
     message_type = type(message)
     if message_type in _HAS_ARRAYS_CACHE and not _HAS_ARRAYS_CACHE[message_type]:
@@ -216,7 +216,7 @@ def _with_header(encoded: bytes, message_type: type) -> bytes:
     return _map_header(count + 2) + rest + suffix
 
 
-def _encode_large(body: dict[str, Any]) -> bytearray:
+def _encode_large(body: dict[str, Any]) -> bytes:
     """The same msgpack bytes as ``_encoder.encode(body)``, with one copy of each large array.
 
     Written by hand because msgspec copies extension data through its own growing buffer, which costs
@@ -233,14 +233,9 @@ def _encode_large(body: dict[str, Any]) -> bytearray:
             parts.append(array)
         else:
             parts.append(_encoder.encode(value))
-    out = bytearray(sum(part.nbytes if isinstance(part, np.ndarray) else len(part) for part in parts))
-    view = np.frombuffer(out, dtype=np.uint8)
-    at = 0
-    for part in parts:
-        raw = part.reshape(-1).view(np.uint8) if isinstance(part, np.ndarray) else np.frombuffer(part, np.uint8)
-        view[at : at + raw.size] = raw
-        at += raw.size
-    return out
+    # bytes.join copies each part once into a new immutable bytes object: one pass over each array, and
+    # zenoh can send bytes without copying them again (a bytearray it would have to copy).
+    return b"".join(memoryview(part).cast("B") if isinstance(part, np.ndarray) else part for part in parts)
 
 
 def _map_header(count: int) -> bytes:

@@ -52,7 +52,8 @@ def frames_pub(session: zenoh.Session, impl: str, count: int) -> dict[str, float
             time.sleep(0.05)
         time.sleep(0.3)
         for seq in range(count):
-            bare.put(frame.tobytes(), attachment=struct.pack("<dq", time.time(), seq))
+            stamp = time.time()  # before the copy, as graspling's stamp is taken before encoding
+            bare.put(frame.tobytes(), attachment=struct.pack("<dq", stamp, seq))
     time.sleep(0.5)  # let the last frames leave before the session closes
     return {"sent": count}
 
