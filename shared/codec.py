@@ -235,7 +235,7 @@ def _encode_large(body: dict[str, Any]) -> bytes:
             parts.append(_encoder.encode(value))
     # bytes.join copies each part once into a new immutable bytes object: one pass over each array, and
     # zenoh can send bytes without copying them again (a bytearray it would have to copy).
-    return b"".join(memoryview(part).cast("B") if isinstance(part, np.ndarray) else part for part in parts)
+    return b"".join(part.reshape(-1).view(np.uint8).data if isinstance(part, np.ndarray) else part for part in parts)
 
 
 def _map_header(count: int) -> bytes:
