@@ -17,9 +17,10 @@ What a Kinect v1 does to depth, and how each effect is modelled (defaults in :cl
 The per-pixel work runs in two numba kernels (a 640x480 frame is ~20 full-image numpy passes, ~20 ms on
 one core here; the kernels do it in one pass each, a few ms). :meth:`KinectNoise.prepare` does what
 depends only on the clean image (once per render); :meth:`KinectNoise.apply` draws one frame's noise.
-Random numbers come from the caller's numpy ``Generator`` as raw 64-bit words: the high 32 bits give a
-normal deviate through a tabulated inverse normal CDF (exact to 1e-4 sigma, tails cut at 4.2 sigma),
-the low 32 bits the uniform that decides a dropout.
+Random numbers come from the caller's numpy ``Generator``, one uniform double per pixel: its top 32 bits
+give a normal deviate through a tabulated inverse normal CDF (exact to 1e-4 sigma, tails cut at 4.2
+sigma), its last 21 bits the uniform that decides a dropout. Output images come from pools
+(:mod:`.buffers`): fresh pages cost more to fault in than to fill.
 """
 
 from __future__ import annotations
@@ -30,6 +31,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 from scipy.special import ndtri
+
+from graspling.services.kinect_sim.buffers import ArrayPool
 
 _TABLE_BITS = 16
 # Inverse normal CDF at (k + 0.5) / (2**16 + 1), k = 0 .. 2**16: interpolated linearly between entries.
@@ -113,14 +116,28 @@ class KinectNoise:
             self._level_depth = depths.astype(np.float32)
         else:
             self._level_depth = np.zeros(0, np.float32)
+        self._pools: dict[tuple[tuple[int, ...], str], ArrayPool] = {}
+        self._scratch: dict[tuple[int, ...], np.ndarray] = {}
+
+    def _take(self, shape: tuple[int, ...], dtype: type) -> np.ndarray:
+        key = (shape, np.dtype(dtype).str)
+        if key not in self._pools:
+            self._pools[key] = ArrayPool(shape, dtype)
+        return self._pools[key].take()
+
+    def _scratch_for(self, shape: tuple[int, ...]) -> np.ndarray:
+        """A float array private to this object, overwritten by every call that uses it."""
+        if shape not in self._scratch:
+            self._scratch[shape] = np.empty(shape, np.float64)
+        return self._scratch[shape]
 
     def prepare(self, depth: np.ndarray, cosine: np.ndarray) -> PreparedDepth:
         """``depth``: (H, W) float32 z in m, inf where nothing was hit; ``cosine``: |cos| of the angle
         of incidence per pixel."""
         c = self.config
         shape = depth.shape
-        usable, loss, sigma, level, level_sigma = (np.empty(shape, np.float32) for _ in range(5))
-        disparity = np.empty(shape, np.float32)
+        usable, loss, sigma, level, level_sigma = (self._take(shape, np.float32) for _ in range(5))
+        disparity = self._take(shape, np.float32)
         _prepare_kernel(np.ascontiguousarray(depth, np.float32), np.ascontiguousarray(cosine, np.float32),
                         self._focal_baseline, c.min_range, c.max_range, c.projector_shadow,
                         math.radians(c.grazing_start_deg), math.radians(c.grazing_max_deg),
@@ -135,20 +152,14 @@ class KinectNoise:
         ``ray_y`` (H,), and the uint16 millimetre image with 0 = no return)."""
         c = self.config
         shape = prepared.depth.shape
-        random_words = rng.bit_generator.random_raw(shape[0] * shape[1]).reshape(shape)
-        depth = np.empty(shape, np.float32)
-        points = np.empty(shape + (3,), np.float32)
-        depth_mm = np.empty(shape, np.uint16)
+        uniforms = rng.random(out=self._scratch_for(shape))
+        depth = self._take(shape, np.float32)
+        points = self._take(shape + (3,), np.float32)
+        depth_mm = self._take(shape, np.uint16)
         _apply_kernel(prepared.depth, prepared.loss, prepared.sigma, prepared.level, prepared.level_sigma,
-                      random_words, _INVERSE_NORMAL, self._level_depth, c.disparity_subpixel > 0,
+                      uniforms, _INVERSE_NORMAL, self._level_depth, c.disparity_subpixel > 0,
                       c.quantise_mm, c.min_range, c.max_range, ray_x, ray_y, depth, points, depth_mm)
         return depth, points, depth_mm
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
-def _fast_acos(x: float) -> float:  # pragma: no cover
-    """acos on [0, 1] to within 7e-5 rad (Abramowitz & Stegun 4.4.45), a third the cost of libm's."""
-    return math.sqrt(1.0 - x) * (1.5707288 + x * (-0.2121144 + x * (0.0742610 - 0.0187293 * x)))
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -161,19 +172,23 @@ def _prepare_kernel(depth, cosine, focal_baseline, min_range, max_range, project
         for u in range(width):
             z = depth[v, u]
             disparity[v, u] = focal_baseline / z if np.isfinite(z) and z > 0.0 else 0.0
+    shadowed = np.zeros(width, np.bool_)
     for v in range(height):
-        # A point at column u, disparity d, lies on projector column u - d. What hides it from the
-        # projector is on the same projector column but nearer, hence at a larger camera column: the
-        # pixel is in shadow when some pixel to its right has a smaller projector column.
-        nearest_right = np.inf
-        for u in range(width - 1, -1, -1):
-            projector_column = u - disparity[v, u]
+        if projector_shadow:
+            # A point at column u, disparity d, lies on projector column u - d. What hides it from the
+            # projector is on the same projector column but nearer, hence at a larger camera column: the
+            # pixel is in shadow when some pixel to its right has a smaller projector column.
+            nearest_right = np.inf
+            for u in range(width - 1, -1, -1):
+                projector_column = u - disparity[v, u]
+                shadowed[u] = nearest_right < projector_column - 0.25
+                nearest_right = min(nearest_right, projector_column)
+        for u in range(width):  # forwards: the outputs fill page by page (backwards costs ~40 % more)
             z = depth[v, u]
-            returns = np.isfinite(z) and min_range <= z <= max_range
-            if projector_shadow and nearest_right < projector_column - 0.25:
-                returns = False
-            nearest_right = min(nearest_right, projector_column)
-            angle = _fast_acos(min(max(cosine[v, u], 0.0), 1.0))
+            returns = np.isfinite(z) and min_range <= z <= max_range and not shadowed[u]
+            # acos to within 7e-5 rad (Abramowitz & Stegun 4.4.45), a third the cost of libm's
+            c = min(max(cosine[v, u], 0.0), 1.0)
+            angle = math.sqrt(1.0 - c) * (1.5707288 + c * (-0.2121144 + c * (0.0742610 - 0.0187293 * c)))
             if grazing_max < math.pi / 2 and angle >= grazing_max:
                 returns = False
             if not returns:
@@ -184,14 +199,22 @@ def _prepare_kernel(depth, cosine, focal_baseline, min_range, max_range, project
             if angle > grazing_start:
                 keep = 1.0 - min((angle - grazing_start) / max(grazing_max - grazing_start, 1e-9), 1.0)
             if edge_dropout > 0.0:
+                # On a depth edge: a 4-neighbour sees no surface, or one over edge_jump_px px of disparity
+                # away. (Written out: a helper call per pixel costs more than the whole rest.)
                 d = disparity[v, u]
                 edge = False
-                for dv, du in ((0, -1), (0, 1), (-1, 0), (1, 0)):
-                    vv, uu = v + dv, u + du
-                    if 0 <= vv < height and 0 <= uu < width:
-                        other = disparity[vv, uu]
-                        if other == 0.0 or abs(other - d) > edge_jump_px:
-                            edge = True
+                if u > 0:
+                    other = disparity[v, u - 1]
+                    edge |= other == 0.0 or abs(other - d) > edge_jump_px
+                if u + 1 < width:
+                    other = disparity[v, u + 1]
+                    edge |= other == 0.0 or abs(other - d) > edge_jump_px
+                if v > 0:
+                    other = disparity[v - 1, u]
+                    edge |= other == 0.0 or abs(other - d) > edge_jump_px
+                if v + 1 < height:
+                    other = disparity[v + 1, u]
+                    edge |= other == 0.0 or abs(other - d) > edge_jump_px
                 if edge:
                     keep *= 1.0 - edge_dropout
             keep *= 1.0 - speckle_dropout
@@ -207,22 +230,24 @@ def _prepare_kernel(depth, cosine, focal_baseline, min_range, max_range, project
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _apply_kernel(usable, loss, sigma, level, level_sigma, random_words, inverse_normal, level_depth,
+def _apply_kernel(usable, loss, sigma, level, level_sigma, uniforms, inverse_normal, level_depth,
                   quantise_disparity, quantise_mm, min_range, max_range, ray_x, ray_y, depth, points,
                   depth_mm):  # pragma: no cover
     height, width = usable.shape
-    table_shift = np.uint64(32 + 16)  # the top 16 bits index the table ...
-    fraction_mask = np.uint64(0xFFFF)  # ... the next 16 interpolate
-    low_mask = np.uint64(0xFFFFFFFF)
+    table_size = inverse_normal.shape[0] - 1
     level_count = level_depth.shape[0]
     for v in range(height):
         y_ray = ray_y[v]
         for u in range(width):
             z = usable[v, u]
-            word = random_words[v, u]
-            if z == z and (word & low_mask) * (1.0 / 4294967296.0) >= loss[v, u]:
-                index = int(word >> table_shift)
-                fraction = float((word >> np.uint64(32)) & fraction_mask) * (1.0 / 65536.0)
+            # One uniform's 53 random bits, split: the top 16 pick the inverse-CDF table entry, the next
+            # 16 interpolate it, the last 21 decide a dropout (resolution 5e-7, fine for 1e-3 odds).
+            scaled = uniforms[v, u] * table_size
+            index = int(scaled)
+            spread = (scaled - index) * 65536.0
+            middle = int(spread)
+            if z == z and spread - middle >= loss[v, u]:
+                fraction = middle * (1.0 / 65536.0)
                 low, high = inverse_normal[index], inverse_normal[index + 1]
                 normal = low + fraction * (high - low)
                 if quantise_disparity:
