@@ -8,9 +8,9 @@ them by two physical assumptions, each checked against the data rather than take
 * **It stands on the table.** Points closer than the segmentation's ``min_height`` to the table are
   table, not object, so the lowest few millimetres are never seen. The box's bottom is the table plane at
   the object's position: an object placed on the table touches it.
-* **A solid of revolution is as wide behind as in front.** A prism (a box, an
-  upright cylinder) shows its whole footprint in its top face, which a camera above the table always
-  sees; a rounded object (a sphere, a bottle's shoulder) hides the far half of its widest section. For a
+* **A solid of revolution is as wide behind as in front.** A prism (a box, an upright cylinder) shows
+  its whole footprint in its top face, which a camera above the table always sees; a rounded object (a
+  sphere, a bottle's shoulder) hides the far half of its widest section. For a
   solid of revolution about a vertical axis every surface normal's horizontal part points away from the
   axis, so the axis is the point the horizontal normal lines meet (least squares over the side points,
   a 2x2 system). If they do meet - the root-mean-square distance of the axis from the lines is below
@@ -101,7 +101,6 @@ def fit_box(points: np.ndarray, surface_points: np.ndarray, surface_normals: np.
     """
     low = points.min(axis=0).astype(np.float64)
     high = points.max(axis=0).astype(np.float64)
-    footprint_xy = points[:, :2].astype(np.float64)
     visible_centre = (low[:2] + high[:2]) / 2
     estimate = revolution_axis(surface_points, surface_normals, visible_centre, config)
     axis_xy, residual = (None, float("inf")) if estimate is None else estimate
@@ -124,6 +123,6 @@ def fit_box(points: np.ndarray, surface_points: np.ndarray, surface_normals: np.
     if revolution:
         footprint = Rectangle(center=centre_xy, length=2 * radius, width=2 * radius, yaw=0.0)
     else:
-        footprint = min_area_rectangle(footprint_xy)
+        footprint = min_area_rectangle(points[:, :2].astype(np.float64))
     return ObjectBox(center=(low + high) / 2, size=high - low, yaw=footprint.yaw, footprint=footprint,
                      revolution=revolution, axis_xy=axis_xy, axis_residual=residual)

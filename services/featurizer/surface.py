@@ -1,5 +1,6 @@
 """Per-point differential geometry of the object's surface: normals, signed principal curvatures, shape
-index, from local quadric fits over organized-cloud neighbourhoods (all vectorised numpy).
+index, from local quadric fits over organized-cloud neighbourhoods (all vectorised numpy); and the depth
+smoothing along the Kinect's rays that comes before them (:func:`smooth_depth`).
 
 Neighbourhoods. The object's points keep their pixel positions, so each point's neighbours are read off
 the image: the pixels of a ``(2 * half_window + 1)^2`` window sampled every ``window_stride`` pixels that
@@ -48,7 +49,7 @@ class SurfaceConfig:
 
 @dataclass(frozen=True)
 class SurfaceEstimates:
-    """Per-point estimates for the object's points that have enough neighbours (``valid``)."""
+    """Per-point estimates at the object's sampled points that have enough neighbours (``indices``)."""
 
     indices: np.ndarray  # (M,) int: the object points these estimates are for
     normals: np.ndarray  # (M,3) unit, robot frame, towards the camera
