@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from graspling.services.kinect_sim import raster
+from graspling.services.kinect_sim.buffers import ArrayPool
 from graspling.services.kinect_sim.geometry import invert_rigid
 from graspling.services.kinect_sim.noise import KinectNoise, NoiseConfig, PreparedDepth
 from graspling.services.kinect_sim.replica import ReplicaScene
@@ -97,6 +98,11 @@ class DepthCamera:
         self._noise = KinectNoise(noise, intrinsics.fx)
         self._rng = np.random.default_rng(seed)
         self._ray_x, self._ray_y = intrinsics.ray_grid()
+        shape = (intrinsics.height, intrinsics.width)
+        # Reused once the CleanImage that carried them is gone (see buffers.py: fresh pages are dear).
+        self._depth_pool = ArrayPool(shape, np.float32)
+        self._cosine_pool = ArrayPool(shape, np.float32)
+        self._triangle_pool = ArrayPool(shape, np.int32)
         self._cached_geometry: m.SceneGeometry | None = None
         self._cached_scene: ReplicaScene | None = None
 
@@ -120,10 +126,10 @@ class DepthCamera:
         body_to_camera = np.ascontiguousarray((self._world_to_camera @ body_to_world)[:, :3, :])
         vertices = np.empty_like(scene.vertices)
         raster.transform_vertices(scene.vertices, scene.vertex_body, body_to_camera, vertices)
-        shape = (self.intrinsics.height, self.intrinsics.width)
-        depth = np.full(shape, np.inf, np.float32)
-        cosine = np.zeros(shape, np.float32)
-        triangles = np.full(shape, raster.NO_TRIANGLE, np.int32)
+        depth, cosine, triangles = self._depth_pool.take(), self._cosine_pool.take(), self._triangle_pool.take()
+        depth.fill(np.inf)
+        cosine.fill(0.0)
+        triangles.fill(raster.NO_TRIANGLE)
         intrinsics = self.intrinsics
         raster.rasterize(vertices, scene.triangles, scene.cullable, present[scene.triangle_body],
                          intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy, intrinsics.near,
