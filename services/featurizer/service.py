@@ -167,7 +167,8 @@ def _stream(bus: Bus, manager: PerceptionManager, calibration: Calibration, out:
             if not out.publisher.has_subscribers():
                 if subscription is not None:
                     subscription.close()
-                    subscription, last_seq = None, None
+                    # Forget the last frame too: when someone listens again it would be stale.
+                    subscription, newest, last_seq = None, Latest(), None
                 stopping.wait(IDLE_POLL_S)
                 continue
             if subscription is None:
