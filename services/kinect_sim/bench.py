@@ -12,7 +12,8 @@ the point cloud and millimetre image; publishing is not included.
 The measurement runs in a child process pinned to one CPU with one thread for numpy, BLAS, OpenMP and
 numba (``OMP_NUM_THREADS=1`` etc. and ``sched_setaffinity``), so the figure is one core's, whatever the
 machine. ``render_ms_median`` is wall-clock; ``render_cpu_ms_median`` is the same frames' thread CPU time,
-which stays honest when other work shares the core.
+which stays honest when other work shares the core, and ``render_ms_min`` the fastest frame, the best
+guess of the core's own speed on a crowded machine.
 """
 
 from __future__ import annotations
@@ -122,6 +123,7 @@ def _measure() -> dict:
         "render_ms_median": median_ms(full_wall),
         "render_cpu_ms_median": median_ms(full_cpu),
         "render_ms_p90": round(float(np.quantile(full_wall, 0.9)) * 1e3, 2),
+        "render_ms_min": round(float(np.min(full_wall)) * 1e3, 2),  # the core's own speed, when shared
         "raster_ms_median": median_ms(raster_wall),
         "renoise_ms_median": median_ms(renoise_wall),
         "renoise_cpu_ms_median": median_ms(renoise_cpu),
