@@ -68,7 +68,8 @@ def fit_horizontal_plane(points: np.ndarray, rng: np.random.Generator, *, iterat
     inliers = points[best_distance < inlier_distance].astype(np.float64)
     # Least-squares refinement: the plane through the inliers' centroid normal to their least spread.
     centroid = inliers.mean(axis=0)
-    normal = np.linalg.svd(inliers - centroid, full_matrices=False)[2][2]
+    centred = inliers - centroid
+    normal = np.linalg.eigh(centred.T @ centred)[1][:, 0]  # direction of least spread
     if normal[2] < 0:
         normal = -normal
     if normal[2] < np.cos(np.radians(max_tilt_deg)):

@@ -113,7 +113,8 @@ def segment(points_kinect: np.ndarray, kinect_to_robot: np.ndarray, config: Segm
 
     # 1. The table, from a sparse sample of the frame.
     sample = points_kinect[::stride, ::stride].reshape(-1, 3)
-    sample_valid = np.isfinite(sample).all(axis=1)
+    # One pass for all three coordinates: a NaN or an infinity anywhere makes the sum non-finite.
+    sample_valid = np.isfinite(sample[:, 0] + sample[:, 1] + sample[:, 2])
     if not sample_valid.any():
         raise FeaturizerError("failed", "the frame holds no valid points (empty or all NaN)", "points")
     sample_index = np.flatnonzero(sample_valid)
@@ -141,7 +142,7 @@ def segment(points_kinect: np.ndarray, kinect_to_robot: np.ndarray, config: Segm
     row0, row1 = max(int(rows.min()) - stride, 0), min(int(rows.max()) + stride + 1, height)
     col0, col1 = max(int(cols.min()) - stride, 0), min(int(cols.max()) + stride + 1, width)
     crop = points_kinect[row0:row1, col0:col1]
-    crop_valid = np.isfinite(crop).all(axis=2)
+    crop_valid = np.isfinite(crop[..., 0] + crop[..., 1] + crop[..., 2])
     crop_robot = np.full(crop.shape, np.nan, dtype=np.float32)
     crop_robot[crop_valid] = transform_points(crop[crop_valid], transform)
     with np.errstate(invalid="ignore"):
