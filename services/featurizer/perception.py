@@ -16,7 +16,8 @@ from graspling.services.featurizer.errors import FeaturizerError
 from graspling.services.featurizer.featurizer import FeatureResult, Featurizer
 from graspling.shared import messages as m
 
-MAX_REQUEST_TIMEOUT_S = 60.0  # s; a caller asking to wait longer has made a mistake
+MAX_REQUEST_TIMEOUT_S = 10.0  # s; as long as kinect/snapshot waits for a frame (featurizer/features'
+#                                callers wait 15 s: the wait, the transfer and the featurizing fit)
 
 
 def check_request(request: m.FeaturesRequest) -> None:

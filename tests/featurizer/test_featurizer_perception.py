@@ -53,7 +53,7 @@ def test_bad_requests_name_their_field(scene) -> None:
     manager = _manager()
     for request, field in [(m.FeaturesRequest(min_scene_seq=-1), "min_scene_seq"),
                            (m.FeaturesRequest(timeout_s=0.0), "timeout_s"),
-                           (m.FeaturesRequest(timeout_s=600.0), "timeout_s")]:
+                           (m.FeaturesRequest(timeout_s=10.5), "timeout_s")]:
         error = _error(lambda request=request: manager.answer(request, lambda s, w: frame, lambda: calibration))
         assert (error.code, error.field) == ("bad_request", field)
 
