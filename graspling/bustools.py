@@ -89,7 +89,8 @@ def measure_rate(bus: Bus, path: str, seconds: float) -> RateReport:
         key=path, samples=n, seconds=round(elapsed, 3), rate_hz=round(rate, 2) if rate else None,
         arrival_rate_hz=round(n / elapsed, 2), dropped=subscription.stats.dropped,
         malformed=subscription.stats.malformed, declared_hz=declared,
-        meets_declared=None if declared is None else bool(rate and rate >= declared),
+        # 1 % slack: a window of exactly periodic stamps measures a hair under the true rate.
+        meets_declared=None if declared is None else bool(rate and rate >= 0.99 * declared),
     )
 
 
