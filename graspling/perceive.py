@@ -31,6 +31,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--y", type=float, default=0.12, help="m, robot frame, with --place")
     parser.add_argument("--yaw", type=float, default=0.0, help="rad, with --place")
     args = parser.parse_args(argv)
+    from graspling.services.featurizer.errors import FeaturizerError
     from graspling.services.featurizer.pictures import write_pictures
 
     with temporary_bus(bus_config_from(args)) as bus:
@@ -43,6 +44,10 @@ def main(argv: list[str] | None = None) -> int:
             transform = bus.call(keys.KINECT_TF, m.Empty())
         except (RpcError, CallFailed) as error:
             parser.exit(2, f"graspling perceive: {error}\n")
-    for path in write_pictures(frame.points, transform.matrix, args.png):
+    try:
+        paths = write_pictures(frame.points, transform.matrix, args.png)
+    except FeaturizerError as error:
+        parser.exit(2, f"graspling perceive: {error}\n")
+    for path in paths:
         print(path)
     return 0
