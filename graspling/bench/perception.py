@@ -15,7 +15,7 @@ from typing import Any
 
 def run_bench() -> dict[str, Any]:
     """{"figures": {"render_ms_median", "featurize_ms_median", ...}, "accuracy": {...}}."""
-    from graspling.services.featurizer.bench import run_bench as featurizer_bench
+    from graspling.bench.featurize import run_bench as featurizer_bench
     from graspling.services.kinect_sim.bench import run_bench as render_bench
 
     render = render_bench()
@@ -33,7 +33,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         print(json.dumps(result, indent=2))
     else:
-        from graspling.services.featurizer.bench import markdown_table
+        from graspling.bench.featurize import markdown_table
 
         print("\n".join(f"{k}: {v}" for k, v in result["figures"].items()))
         print()

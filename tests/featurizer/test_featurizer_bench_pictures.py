@@ -14,7 +14,7 @@ from tests.featurizer.synthetic_scene import Primitive, Scene, render
 def test_every_catalog_object_is_featurized_within_1cm_at_the_workspace_centre() -> None:
     pytest.importorskip("graspling.services.kinect_sim.camera")
     pytest.importorskip("graspling.services.icub_sim.catalog")
-    from graspling.services.featurizer.bench import markdown_table, run_bench
+    from graspling.bench.featurize import markdown_table, run_bench
 
     bench = run_bench(poses=((-0.35, 0.15, 40.0),), repeats=1)
     rows = bench["accuracy"]["rows"]

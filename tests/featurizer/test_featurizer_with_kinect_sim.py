@@ -26,7 +26,7 @@ pytestmark = [pytest.mark.system, pytest.mark.timeout(240)]
 pytest.importorskip("graspling.services.kinect_sim.service")
 pytest.importorskip("graspling.services.icub_sim.catalog")
 
-from graspling.services.featurizer.bench import (  # noqa: E402  (after the skips: needs both simulators)
+from graspling.bench.featurize import (  # noqa: E402  (after the skips: needs both simulators)
     catalog_objects,
     scene_geometry,
     true_box,

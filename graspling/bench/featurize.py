@@ -1,6 +1,6 @@
 """The perception bench: how fast the featurizer is, and how well its box matches the truth.
 
-    python -m graspling.services.featurizer.bench            # prints the JSON (graspling bench perception)
+    python -m graspling.bench.featurize            # prints the JSON (graspling bench perception)
 
 Every catalog object (``services/icub_sim/catalog/objects.yaml``) is placed on the simulated table at
 several poses and seen by kinect-sim's Kinect model (``DepthCamera``, full Kinect v1 noise: axial noise,
@@ -260,7 +260,7 @@ def write_doc_pictures(out_dir: Path) -> list[Path]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m graspling.services.featurizer.bench [--markdown] [--pictures DIR]``."""
+    """``python -m graspling.bench.featurize [--markdown] [--pictures DIR]``."""
     import argparse
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0] if __doc__ else None)
