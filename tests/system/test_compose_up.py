@@ -140,16 +140,21 @@ def test_compose_up_brings_every_service_token_to_the_bus(compose_project: dict[
     assert isinstance(services, list) and isinstance(timings, dict)
     wanted = {(name, graspling.__version__) for name in services} | {("router", graspling.__version__)}
 
+    up_started = float(compose_project["up_started"])
     deadline = time.monotonic() + TOKENS_TIMEOUT_S
     seen: set[tuple[str, str, int]] = set()
+    first_seen: dict[str, float] = {}  # s after `compose up` started, per service
     output = ""
     while time.monotonic() < deadline:
         seen, output = alive(f"tcp/127.0.0.1:{compose_project['port']}")
+        for name, _, _ in seen:
+            first_seen.setdefault(name, round(time.monotonic() - up_started, 1))
         if wanted <= {(name, version) for name, version, _ in seen}:
             break
         time.sleep(POLL_INTERVAL_S)
-    timings["up_to_all_tokens_s"] = round(time.monotonic() - float(compose_project["up_started"]), 1)
-    print(f"tokens seen from the host: {sorted(seen)}")
+    timings["up_to_all_tokens_s"] = round(time.monotonic() - up_started, 1)
+    timings["token_first_seen_s"] = first_seen
+    print(f"tokens seen from the host: {sorted(seen)}; first seen after (s): {first_seen}")
     missing = wanted - {(name, version) for name, version, _ in seen}
     assert not missing, f"no token for {sorted(missing)} within {TOKENS_TIMEOUT_S} s; last `bus ls`:\n{output}"
 
