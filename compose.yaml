@@ -65,20 +65,25 @@ services:
               --zenoh-config, /etc/graspling/zenoh/client.json5]
 
   # One experiment, then the container exits: `docker compose --profile experiment run --rm experiment`.
+  # graspling-wait holds it until every service's liveliness token is on the bus (compose only orders
+  # the starts), and --use-running keeps it from starting services of its own beside these.
   experiment:
     <<: *graspling
     profiles: [experiment]
     restart: "no"
     depends_on: [router, icub-sim, kinect-sim, featurizer, learner, caregiver-sim]
-    command: [experiment, --connect, "tcp/router:7447", --config, quick,
+    entrypoint: [graspling-wait]
+    command: [experiment, --connect, "tcp/router:7447", --config, quick, --use-running, --no-progress,
               --out, "/runs/${GRASPLING_RUN_ID:-compose-quick}"]
     environment:
       GRASPLING_NAMESPACE: ${GRASPLING_NAMESPACE:-graspling}
       GRASPLING_LOG_FORMAT: ${GRASPLING_LOG_FORMAT:-text}
+      GRASPLING_CONNECT: "tcp/router:7447"
       GRASPLING_MODE: client
       GRASPLING_ZENOH_CONFIG: /etc/graspling/zenoh/client.json5
+      GRASPLING_WAIT_FOR: icub-sim,kinect-sim,featurizer,learner,caregiver-sim
     volumes:
-      - "${GRASPLING_RUNS:-runs}:/runs"     # runs/<run-id>/: database, metrics.json, report.md, figures
+      - "${GRASPLING_RUNS:-runs}:/runs"     # runs/<run-id>/: journal, metrics.json, report.md, figures
 
 networks:
   bus: {}

@@ -58,6 +58,7 @@ RUN /opt/graspling/bin/pip install --no-cache-dir --disable-pip-version-check --
     && rm -rf /src /tmp/check-install.py
 
 COPY deploy/zenoh/ /etc/graspling/zenoh/
+COPY deploy/wait-for-services.sh /usr/local/bin/graspling-wait
 ENV PATH=/opt/graspling/bin:/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin \
     PYTHONUNBUFFERED=1 \
     MPLBACKEND=Agg \

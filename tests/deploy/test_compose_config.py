@@ -131,8 +131,14 @@ def test_experiment_is_a_one_shot_profile_writing_to_the_runs_volume(config: dic
     assert option(command, "--connect") == ROUTER_ENDPOINT
     assert option(command, "--config") == "quick"
     assert option(command, "--out").startswith("/runs/")
-    assert experiment["environment"]["GRASPLING_MODE"] == "client"
-    assert experiment["environment"]["GRASPLING_ZENOH_CONFIG"] == f"{ZENOH_DIR_IN_IMAGE}/client.json5"
+    # It waits for every service's token, then uses those and starts none of its own.
+    assert "--use-running" in command
+    assert experiment["entrypoint"] == ["graspling-wait"]
+    environment = experiment["environment"]
+    assert environment["GRASPLING_WAIT_FOR"].split(",") == [entry.name for entry in ALWAYS_ON]
+    assert environment["GRASPLING_CONNECT"] == ROUTER_ENDPOINT
+    assert environment["GRASPLING_MODE"] == "client"
+    assert environment["GRASPLING_ZENOH_CONFIG"] == f"{ZENOH_DIR_IN_IMAGE}/client.json5"
     assert set(experiment["depends_on"]) == {"router"} | {entry.name for entry in ALWAYS_ON}
     volumes = experiment["volumes"]
     targets = [v["target"] if isinstance(v, dict) else v.split(":")[1] for v in volumes]
@@ -160,8 +166,10 @@ def test_zenoh_files_turn_multicast_off_and_name_explicit_endpoints() -> None:
     assert client.get_json("connect/endpoints") == f'["{ROUTER_ENDPOINT}"]'
     for conf in (router, client):
         assert conf.get_json("scouting/multicast/enabled") == "false"
-    # The image carries these files where the compose commands look for them.
-    assert f"COPY deploy/zenoh/ {ZENOH_DIR_IN_IMAGE}/" in (REPO / "deploy/Dockerfile").read_text()
+    # The image carries these files (and the experiment's entrypoint) where compose looks for them.
+    dockerfile = (REPO / "deploy/Dockerfile").read_text()
+    assert f"COPY deploy/zenoh/ {ZENOH_DIR_IN_IMAGE}/" in dockerfile
+    assert "COPY deploy/wait-for-services.sh /usr/local/bin/graspling-wait" in dockerfile
 
 
 def test_router_command_parses_with_the_cli(config: dict[str, Any]) -> None:
@@ -184,3 +192,15 @@ def test_service_command_parses_with_the_service_runner(config: dict[str, Any], 
     assert service_config.connect == [ROUTER_ENDPOINT]
     assert service_config.mode == "client"
     assert service_config.zenoh_config == f"{ZENOH_DIR_IN_IMAGE}/client.json5"
+
+
+def test_experiment_command_parses_with_the_experiment_cli(config: dict[str, Any]) -> None:
+    module_name = "graspling.services.coordinator.service"
+    if importlib.util.find_spec(module_name) is None:
+        pytest.skip(f"{module_name} is not written yet")
+    module = importlib.import_module(module_name)
+    command = config["services"]["experiment"]["command"]
+    args, rest = build_parser().parse_known_args(command)
+    assert args.verb == "experiment"
+    parsed = module.build_parser().parse_args(rest)
+    assert (parsed.config, parsed.use_running, parsed.connect) == ("quick", True, [ROUTER_ENDPOINT])
