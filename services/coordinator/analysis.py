@@ -333,15 +333,17 @@ def analyse(records: Sequence[TrialRecord], steps: dict[str, Any], config: Exper
             "best_threshold": best_threshold(sweep),
             "correction_sweep": correction_sweep(main, style, config),
             "learning_curve": learning_curve(records, style, run_id, config, stage2["attempts"]),
-            "trials": _counts(style_records),
+            "trials": _counts(style_records, run_id),
         }
     return out
 
 
-def _counts(records: Sequence[TrialRecord]) -> dict[str, int]:
+def _counts(records: Sequence[TrialRecord], run_id: str) -> dict[str, int]:
+    """Attempts per stage/condition; those of sibling runs (learning-curve points) prefixed by their suffix."""
     counts: dict[str, int] = defaultdict(int)
     for record in records:
-        counts[f"{record.stage}/{record.condition}"] += 1
+        sibling = record.run_id[len(run_id) + 1:] if record.run_id != run_id and "explore-" not in record.run_id else ""
+        counts[f"{sibling + '/' if sibling else ''}{record.stage}/{record.condition}"] += 1
     return dict(sorted(counts.items()))
 
 

@@ -154,7 +154,12 @@ def run_once(robot: Robot, spec: TrialSpec, choose: Chooser, settings: TrialSett
         summary["reached"] = float(reach.reached)
         if correct:
             phase("correct", spec)
-            correction = robot.correct(spec.style, spec.attempt)
+            try:
+                correction = robot.correct(spec.style, spec.attempt)
+            except RpcError as error:
+                if error.code == "not_ready":  # the caregiver lost the robot (it restarts): redo the trial
+                    raise ServiceLost("caregiver-sim", "caregiver/correct", str(error)) from None
+                raise
             extras["palm_before"] = [float(v) for v in correction.palm_before]
             extras["palm_after"] = [float(v) for v in correction.palm_after]
         phase("grasp", spec)

@@ -100,6 +100,8 @@ class ToyRobot:
         self.position = np.array([x, y, TABLE_Z + self.object.size[2] / 2])
         self.lifted = False
         self.scene_seq += 1
+        # noise drawn from the placement itself, so a redone or resumed trial sees what the first one saw
+        self.rng = np.random.default_rng([self.seed, int(obj[3:]), int(1e4 * (x + 1)), int(1e4 * (y + 1))])
         return PlaceReply(scene_seq=self.scene_seq, position=self.position.copy(), orientation=np.array([0, 0, 0, 1.0]))
 
     def features(self, min_scene_seq: int) -> ObjectFeatures:
@@ -182,7 +184,7 @@ class ToyLearner:
 
     def __init__(self, folder: Path, lose_append_on: int | None = None) -> None:
         self.store = TrialStore(folder / "trials.sqlite")
-        self.learner = Learner(self.store, LearnerSettings(restarts=1))
+        self.learner = Learner(self.store, LearnerSettings(restarts=0))
         self.appends = 0
         self.lose_append_on = lose_append_on
 

@@ -1,0 +1,205 @@
+"""Calibrate the caregiver's grasp rules in simulation: where must the palm be for a grasp to hold?
+
+    graspling up --only icub-sim &                 # any icub-sim on the bus
+    python -m graspling.services.caregiver_sim.calibrate --out services/caregiver_sim/calibration.yaml
+
+For each style and each calibration object (placed at the stage-1 positions), the person's own way of
+moving the hand (:class:`~.caregiver.Caregiver`, without noise) puts the true palm at each point of a
+grid of offsets from the true bounding box's surface centre; the robot grasps and lifts; the ground truth
+says whether the object rose. The rule's base is the grid point with the most successes in its
+neighbourhood, over all objects (the centre of the region where grasps hold, not its edge); with
+``--per-size`` the best point of each object is regressed on the object's height as well. Finally the rule
+is checked with the person's 3 mm of noise on every calibration object, and the check goes into the file.
+Only the bus is used (world/place, world/truth, icub/*): the caregiver never imports the simulator.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from graspling.busflags import add_bus_arguments, bus_config_from
+from graspling.services.caregiver_sim.caregiver import Caregiver, CaregiverSettings
+from graspling.services.caregiver_sim.rules import CALIBRATION_FILE, GraspRule, rotated_extents, save_rules
+from graspling.services.caregiver_sim.service import BusArm
+from graspling.shared import keys
+from graspling.shared import messages as m
+from graspling.shared.bus import Bus, temporary_bus
+from graspling.shared.errors import RpcError
+
+STAGE1_POSITIONS = ((-0.26, 0.16), (-0.32, 0.16))  # m, the stage-1 positions (docs/icub-sim.md)
+DEFAULT_GRID = {  # m, per style: offsets tried along x, y, z from the true surface centre
+    "side": (np.linspace(-0.03, 0.03, 5), np.linspace(-0.01, 0.03, 5), np.linspace(-0.03, 0.03, 5)),
+    "top": (np.linspace(-0.03, 0.03, 5), np.linspace(-0.03, 0.03, 5), np.linspace(-0.01, 0.03, 5)),
+}
+
+
+@dataclass
+class Outcome:
+    style: str
+    object: str
+    position: tuple[float, float]
+    offset: tuple[float, float, float]
+    held: bool  # tactile
+    rose: bool  # ground truth
+    palm_error_m: float  # true palm to the aimed-at spot after the caregiver's pushes
+
+
+def run_one(bus: Bus, arm: BusArm, caregiver: Caregiver, style: str, obj: str, position: tuple[float, float],
+            rose_threshold_m: float = 0.03) -> tuple[bool, bool, float]:
+    """Place, reach near the spot, let the (noiseless or noisy) caregiver put the palm there, grasp, lift."""
+    bus.call(keys.WORLD_PLACE, m.PlaceRequest(object=obj, x=position[0], y=position[1], yaw=0.0))
+    truth = arm.truth()
+    spot = caregiver.rules[style].palm_target(truth, style, caregiver.round_objects.get(obj, False))
+    try:
+        arm.reach(spot, style, 2.0)
+        caregiver.correct(arm, style)
+        bus.call(keys.HAND_GRASP, m.GraspRequest())
+        lift = bus.call(keys.ARM_LIFT, m.LiftRequest())
+        rose = arm.truth().object_height_m > rose_threshold_m
+        held = bool(lift.held)
+    except RpcError:
+        held = rose = False
+    error = caregiver.last.final_error_m if caregiver.last else float("nan")
+    bus.call(keys.HAND_OPEN, m.Empty())
+    bus.call(keys.ARM_HOME, m.Empty())
+    return held, bool(rose), error
+
+
+def sweep(bus: Bus, style: str, objects: list[str], positions: list[tuple[float, float]],
+          grid: tuple[np.ndarray, np.ndarray, np.ndarray], progress: bool = True) -> list[Outcome]:
+    """Every grid offset on every object and position, with a noiseless caregiver."""
+    arm = BusArm(bus)
+    shapes = arm.shapes()
+    outcomes = []
+    points = list(itertools.product(*grid))
+    total = len(points) * len(objects) * len(positions)
+    started = time.monotonic()
+    for obj, position in itertools.product(objects, positions):
+        for offset in points:
+            rule = GraspRule(np.array(offset))
+            caregiver = Caregiver({style: rule}, CaregiverSettings(noise_m=0.0))
+            caregiver.round_objects = shapes
+            held, rose, error = run_one(bus, arm, caregiver, style, obj, position)
+            outcomes.append(Outcome(style, obj, position, tuple(float(v) for v in offset), held, rose, error))  # type: ignore[arg-type]
+            if progress and len(outcomes) % 25 == 0:
+                rate = len(outcomes) / (time.monotonic() - started)
+                print(f"  {style}: {len(outcomes)}/{total} ({rate:.2f} trials/s, "
+                      f"{sum(o.rose for o in outcomes)} held)", file=sys.stderr, flush=True)
+    return outcomes
+
+
+def best_offset(outcomes: list[Outcome],
+                grid: tuple[np.ndarray, np.ndarray, np.ndarray]) -> tuple[np.ndarray, float]:
+    """The grid point whose neighbourhood (itself and the 26 around it) held most often, and that rate."""
+    shape = tuple(len(axis) for axis in grid)
+    successes = np.zeros(shape)
+    counts = np.zeros(shape)
+    cells = itertools.product(*(range(n) for n in shape))
+    index = {tuple(round(v, 6) for v in point): idx for point, idx in zip(itertools.product(*grid), cells, strict=True)}
+    for outcome in outcomes:
+        idx = index[tuple(round(v, 6) for v in outcome.offset)]
+        successes[idx] += outcome.rose
+        counts[idx] += 1
+    padded_s = np.pad(successes, 1)
+    padded_c = np.pad(counts, 1)
+    smooth_s = sum(np.roll(np.roll(np.roll(padded_s, i, 0), j, 1), k, 2)
+                   for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1))[1:-1, 1:-1, 1:-1]
+    smooth_c = sum(np.roll(np.roll(np.roll(padded_c, i, 0), j, 1), k, 2)
+                   for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1))[1:-1, 1:-1, 1:-1]
+    # the point itself must hold too: the neighbourhood only breaks ties toward the region's middle
+    own = np.divide(successes, counts, out=np.zeros(shape), where=counts > 0)
+    score = own + np.divide(smooth_s, smooth_c, out=np.zeros(shape), where=smooth_c > 0)
+    best = np.unravel_index(int(np.argmax(score)), shape)
+    return np.array([grid[axis][best[axis]] for axis in range(3)]), float(own[best])
+
+
+def check(bus: Bus, rules: dict[str, GraspRule], objects: list[str], positions: list[tuple[float, float]],
+          noise_m: float, repeats: int) -> dict[str, dict[str, float]]:
+    """The rules with the person's noise: success rate per style over objects x positions x repeats."""
+    arm = BusArm(bus)
+    shapes = arm.shapes()
+    out = {}
+    for style in rules:
+        caregiver = Caregiver(rules, CaregiverSettings(noise_m=noise_m, seed=1))
+        caregiver.round_objects = shapes
+        results = [run_one(bus, arm, caregiver, style, obj, position)
+                   for obj, position, _ in itertools.product(objects, positions, range(repeats))]
+        out[style] = {"trials": len(results), "held_rate": float(np.mean([r[1] for r in results])),
+                      "tactile_rate": float(np.mean([r[0] for r in results])),
+                      "mean_palm_error_mm": float(1000 * np.nanmean([r[2] for r in results]))}
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m graspling.services.caregiver_sim.calibrate", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--styles", default="side,top")
+    parser.add_argument("--objects", default="", help="comma-separated (default: 4 training objects of the catalog)")
+    parser.add_argument("--out", default=str(CALIBRATION_FILE))
+    parser.add_argument("--check-repeats", type=int, default=2)
+    parser.add_argument("--noise-m", type=float, default=0.003)
+    parser.add_argument("--raw", help="also write every sweep outcome as JSON here")
+    add_bus_arguments(parser)
+    args = parser.parse_args(argv)
+    with temporary_bus(bus_config_from(args)) as bus:
+        catalog = bus.call(keys.WORLD_OBJECTS, m.Empty()).objects
+        training = [o for o in catalog if o.set == "training"]
+        names = [n for n in args.objects.split(",") if n] or _spread(training, 4)
+        positions = list(STAGE1_POSITIONS)
+        rules: dict[str, GraspRule] = {}
+        raw = []
+        for style in [s for s in args.styles.split(",") if s]:
+            started = time.monotonic()
+            grid = DEFAULT_GRID[style]
+            outcomes = sweep(bus, style, names, positions, grid)
+            raw += [o.__dict__ for o in outcomes]
+            base, own = best_offset(outcomes, grid)
+            held = float(np.mean([o.rose for o in outcomes]))
+            agree = float(np.mean([o.rose == o.held for o in outcomes]))
+            rules[style] = GraspRule(base, np.zeros((3, 3)), {
+                "objects": names, "positions": [list(p) for p in positions], "grid_points": len(outcomes),
+                "grid_success_rate": round(held, 3), "success_at_rule_point": round(own, 3),
+                "tactile_truth_agreement": round(agree, 3), "sweep_s": round(time.monotonic() - started, 1)})
+            print(f"{style}: rule base {np.round(100 * base, 2).tolist()} cm; {own:.0%} of objects x positions held "
+                  f"there; {held:.0%} of the grid held", file=sys.stderr)
+        checked = check(bus, rules, names, positions, args.noise_m, args.check_repeats)
+        for style, result in checked.items():
+            rounded = {k: round(v, 3) for k, v in result.items()}
+            rules[style].notes["check_with_noise"] = {"noise_m": args.noise_m, **rounded}
+            print(f"{style}: with {1000 * args.noise_m:.0f} mm noise: {result['held_rate']:.0%} held over "
+                  f"{result['trials']:.0f} trials", file=sys.stderr)
+        extents = {o.name: [round(float(v), 4) for v in rotated_extents(o.size, np.array([0, 0, 0, 1.0]))]
+                   for o in catalog if o.name in names}
+        save_rules(rules, Path(args.out), {"made": time.strftime("%Y-%m-%d"), "object_extents_m": extents})
+        if args.raw:
+            Path(args.raw).write_text(json.dumps(raw))
+    print(f"wrote {args.out}", file=sys.stderr)
+    return 0
+
+
+def _spread(objects: list[m.CatalogObject], count: int) -> list[str]:
+    """Up to ``count`` objects of different shapes first (box, cylinder, sphere, mesh ...), catalog order."""
+    chosen: list[str] = []
+    for shape in ("box", "cylinder", "sphere", "mesh", "capsule"):
+        for obj in objects:
+            if obj.shape == shape and len(chosen) < count:
+                chosen.append(obj.name)
+                break
+    for obj in objects:
+        if len(chosen) >= count:
+            break
+        if obj.name not in chosen:
+            chosen.append(obj.name)
+    return chosen
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

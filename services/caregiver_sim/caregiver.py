@@ -1,0 +1,114 @@
+"""The simulated caregiver of stage 2: a person who moves the held hand to where a grasp holds.
+
+What the person knows: where the object really is and how big it is (``world/truth``, the sim-only key
+a person's eyes stand in for) and a grasp rule — where the palm goes relative to the object for each
+grasp style, learned by "practice" in simulation (``calibrate.py``, stored in ``calibration.yaml``).
+What the person does: look at the hand, push it toward where it should be, look again, and push again
+(at most ``max_pushes`` times, until it is within ``tolerance_m``). Each push is an
+``icub/right_arm/reach`` from where the controller believes the palm is by the error the person sees
+— the same motion a push on a compliant arm would cause. The person is not exact: the spot they aim at
+carries Gaussian noise (σ = 3 mm by default), drawn anew for every correction.
+
+The correction is the palm's displacement as the robot measures it (the controller's palm estimate
+after minus before), so the learner can add it to the offsets the robot reached with: reaching with
+offset + correction puts the palm where the person put it.
+
+Nothing here knows of a bus: the person acts through an :class:`Arm` (truth, reach, palm estimate).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from graspling.services.caregiver_sim.rules import GraspRule, true_surface_centre
+from graspling.shared.errors import NOT_READY, RpcError
+from graspling.shared.messages import CorrectReply, ReachReply, WorldTruth
+
+
+class Arm(Protocol):
+    """What the caregiver needs of the robot and the world."""
+
+    def truth(self) -> WorldTruth:
+        """Where the object and the palm really are."""
+        ...
+
+    def palm_estimate(self) -> np.ndarray:
+        """Where the controller believes the palm is (m, robot frame)."""
+        ...
+
+    def reach(self, target: np.ndarray, style: str, duration_s: float) -> ReachReply:
+        """Move the palm to ``target`` in the controller's frame; RpcError if refused."""
+        ...
+
+
+@dataclass
+class CaregiverSettings:
+    noise_m: float = 0.003  # m, std per axis of where the person aims (human imprecision)
+    max_pushes: int = 3  # pushes per correction: push, look, push again
+    tolerance_m: float = 0.0015  # m, close enough: the person stops pushing
+    push_duration_s: float = 1.0  # s of simulated motion per push
+    seed: int = 0  # seeds the person's imprecision
+
+
+@dataclass
+class CorrectionLog:
+    """What one correction did, for logs and tests."""
+
+    aimed_at: np.ndarray  # m, the true palm position the person aimed at (rule + noise)
+    pushes: int
+    final_error_m: float  # m, true palm to the aimed-at spot after the last push
+    refused: str | None = None  # the reach's refusal, if a push was refused
+    true_palm_after: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+
+class Caregiver:
+    """Corrects the held hand by the grasp rule of each style."""
+
+    def __init__(self, rules: dict[str, GraspRule], settings: CaregiverSettings | None = None) -> None:
+        self.rules = rules
+        self.settings = settings or CaregiverSettings()
+        self.corrections = 0  # how many corrections so far: each draws its own noise
+        self.round_objects: dict[str, bool] = {}  # object -> its footprint is round (yaw changes nothing)
+        self.last: CorrectionLog | None = None
+
+    def aim(self, style: str, truth: WorldTruth, rng: np.random.Generator) -> np.ndarray:
+        """Where the person wants the true palm: the rule's spot for this object, plus their imprecision."""
+        if style not in self.rules:
+            raise RpcError("bad_request", f"no grasp rule for style {style!r}; known: {', '.join(self.rules)}",
+                           "style")
+        spot = self.rules[style].palm_target(truth, style, self.round_objects.get(truth.object or '', False))
+        return spot + rng.normal(0.0, self.settings.noise_m, 3)
+
+    def correct(self, arm: Arm, style: str, attempt: int = 0) -> CorrectReply:
+        """Move the held hand to where a grasp of the object holds; the palm's displacement."""
+        truth = arm.truth()
+        if truth.object is None:
+            raise RpcError(NOT_READY, "there is no object on the table to grasp")
+        rng = np.random.default_rng(np.random.SeedSequence([self.settings.seed, self.corrections, attempt]))
+        self.corrections += 1
+        aimed = self.aim(style, truth, rng)
+        before = np.asarray(arm.palm_estimate(), dtype=float)
+        believed = before.copy()  # where the controller thinks the palm is, after each push
+        true_palm = np.asarray(truth.palm_position, dtype=float)
+        pushes = 0
+        refused = None
+        for _ in range(self.settings.max_pushes):
+            error = aimed - true_palm
+            if float(np.linalg.norm(error)) <= self.settings.tolerance_m:
+                break
+            try:
+                reply = arm.reach(believed + error, style, self.settings.push_duration_s)
+            except RpcError as refusal:  # the arm will not go there: the person stops where it is
+                refused = f"{refusal.code}: {refusal.message}"
+                break
+            pushes += 1
+            believed = np.asarray(reply.palm_position, dtype=float)
+            true_palm = np.asarray(arm.truth().palm_position, dtype=float)
+        self.last = CorrectionLog(aimed, pushes, float(np.linalg.norm(aimed - true_palm)), refused, true_palm)
+        return CorrectReply(correction=believed - before, palm_before=before, palm_after=believed)
+
+
+__all__ = ["Arm", "Caregiver", "CaregiverSettings", "CorrectionLog", "true_surface_centre"]

@@ -1,0 +1,103 @@
+"""The caregiver's grasp rule: where the palm goes, relative to the true object, for each grasp style.
+
+A rule is ``palm = surface centre of the object's true bounding box + base + per_size @ size``: a fixed
+offset from the face the style approaches (the right, +y face for side; the top face for top) plus a
+part that grows with the object's extents (a taller object is held lower down its side, say). The numbers
+come from ``calibrate.py``, which tried palm positions around real objects in simulation and kept the
+centre of the region where grasps held; they are stored in ``calibration.yaml`` next to this file.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from graspling.shared.messages import WorldTruth
+
+CALIBRATION_FILE = Path(__file__).with_name("calibration.yaml")
+
+
+def rotated_extents(size: np.ndarray, orientation: np.ndarray, round_footprint: bool = False) -> np.ndarray:
+    """Axis-aligned extents (m) of an object of ``size`` turned by quaternion ``orientation`` (x, y, z, w).
+
+    A round footprint (cylinder, sphere, a round mesh) keeps its extents whatever its yaw.
+    """
+    size = np.asarray(size, dtype=float)
+    if round_footprint:
+        return size.copy()
+    x, y, z, w = (float(v) for v in orientation)
+    rotation = np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+    return np.abs(rotation) @ size
+
+
+def true_surface_centre(truth: WorldTruth, style: str, round_footprint: bool = False) -> np.ndarray:
+    """The centre of the true bounding box's right (+y) face for side, or its top face for top (m)."""
+    extents = rotated_extents(truth.object_size, truth.object_orientation, round_footprint)
+    centre = np.asarray(truth.object_position, dtype=float).copy()
+    if style == "side":
+        centre[1] += extents[1] / 2
+    elif style == "top":
+        centre[2] += extents[2] / 2
+    else:
+        raise ValueError(f"unknown grasp style {style!r}")
+    return centre
+
+
+@dataclass
+class GraspRule:
+    """Where the palm goes for one style: surface centre + base + per_size @ object extents (m)."""
+
+    base: np.ndarray  # m, (3,)
+    per_size: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))  # m per m of extent, (3, 3)
+    notes: dict[str, Any] = field(default_factory=dict)  # how it was calibrated
+
+    def offset(self, extents: np.ndarray) -> np.ndarray:
+        return np.asarray(self.base, dtype=float) + np.asarray(self.per_size, dtype=float) @ np.asarray(extents)
+
+    def palm_target(self, truth: WorldTruth, style: str, round_footprint: bool = False) -> np.ndarray:
+        """The true palm position this rule wants for the object in ``truth``."""
+        extents = rotated_extents(truth.object_size, truth.object_orientation, round_footprint)
+        return true_surface_centre(truth, style, round_footprint) + self.offset(extents)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"base_m": [round(float(v), 5) for v in self.base],
+                "per_size": [[round(float(v), 4) for v in row] for row in np.asarray(self.per_size)],
+                "notes": self.notes}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> GraspRule:
+        base = np.asarray(data["base_m"], dtype=float)
+        per_size = np.asarray(data.get("per_size", np.zeros((3, 3))), dtype=float)
+        finite = np.isfinite(base).all() and np.isfinite(per_size).all()
+        if base.shape != (3,) or per_size.shape != (3, 3) or not finite:
+            raise ValueError("a grasp rule needs base_m (3 numbers) and per_size (3 x 3 numbers)")
+        return cls(base, per_size, dict(data.get("notes", {})))
+
+
+def load_rules(path: Path | None = None) -> dict[str, GraspRule]:
+    """The calibrated rules per style from ``calibration.yaml`` (or another file)."""
+    data = yaml.safe_load(Path(path or CALIBRATION_FILE).read_text()) or {}
+    rules = {style: GraspRule.from_dict(entry) for style, entry in (data.get("rules") or {}).items()}
+    if not rules:
+        raise ValueError(f"{path or CALIBRATION_FILE}: no rules")
+    return rules
+
+
+def save_rules(rules: dict[str, GraspRule], path: Path, header: dict[str, Any] | None = None) -> None:
+    """Write rules (and how they were made) to a calibration YAML."""
+    data = {"about": header or {}, "rules": {style: rule.to_dict() for style, rule in rules.items()}}
+    text = ("# The simulated caregiver's grasp rules, written by "
+            "`python -m graspling.services.caregiver_sim.calibrate` (docs/caregiver.md).\n")
+    path.write_text(text + yaml.safe_dump(data, sort_keys=False))
+
+
+__all__ = ["CALIBRATION_FILE", "GraspRule", "load_rules", "rotated_extents", "save_rules",
+           "true_surface_centre"]

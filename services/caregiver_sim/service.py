@@ -1,0 +1,113 @@
+"""caregiver-sim on the bus: the simulated person of stage 2, answering ``caregiver/correct``.
+
+    graspling run caregiver-sim                         # with the router of `graspling up`
+    graspling run caregiver-sim --noise-m 0.005 --ns graspling/sim2
+
+While the hand is held before the grasp, a correction looks at ``world/truth`` (where the object and the
+palm really are), aims the palm at the calibrated grasp rule's spot (plus σ = 3 mm of human imprecision)
+and pushes the hand there with ``icub/right_arm/reach`` — the motion a push on a compliant arm would
+cause. It answers the correction as the robot measured it (controller palm after − before). The logic
+lives in :mod:`.caregiver`; the rules in ``calibration.yaml`` (see docs/caregiver.md).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from graspling.services.caregiver_sim.caregiver import Caregiver, CaregiverSettings
+from graspling.services.caregiver_sim.rules import CALIBRATION_FILE, load_rules
+from graspling.shared import keys
+from graspling.shared import messages as m
+from graspling.shared.bus import Bus, Latest
+from graspling.shared.errors import NOT_READY, CallFailed, RpcError
+from graspling.shared.runner import ServiceConfig, run_service
+
+log = logging.getLogger("graspling.caregiver")
+
+SERVICE = "caregiver-sim"
+ROUND_SHAPES = ("cylinder", "sphere", "capsule")
+
+
+@dataclass
+class Config(ServiceConfig):
+    noise_m: float = 0.003  # m, std per axis of where the person aims (human imprecision; the issue's default)
+    max_pushes: int = 3  # pushes per correction (push, look, push again)
+    tolerance_m: float = 0.0015  # m: this close to the aimed-at spot, the person stops pushing
+    push_duration_s: float = 1.0  # s of simulated motion per push
+    seed: int = 0  # seeds the person's imprecision
+    calibration: str = ""  # grasp-rule YAML; empty = the calibration.yaml shipped with the service
+
+
+class BusArm:
+    """The caregiver's Arm over the robot's keys: world/truth, icub/right_arm/reach, the arm state."""
+
+    def __init__(self, bus: Bus) -> None:
+        self.bus = bus
+        self.state: Latest[m.ArmState]
+        self.state, _ = bus.latest(keys.ARM_STATE)
+
+    def truth(self) -> m.WorldTruth:
+        return self._call(keys.WORLD_TRUTH, m.Empty())
+
+    def palm_estimate(self) -> np.ndarray:
+        state = self.state.wait_for(lambda s: not s.moving, 2.0)
+        if state is None:
+            raise RpcError(NOT_READY, "no (still) arm state on icub/right_arm/state within 2 s")
+        return np.array(state.palm_position, dtype=float)
+
+    def reach(self, target: np.ndarray, style: str, duration_s: float) -> m.ReachReply:
+        request = m.ReachRequest(target=np.asarray(target, dtype=float), style=style,  # type: ignore[arg-type]
+                                 duration_s=duration_s)
+        return self._call(keys.ARM_REACH, request)
+
+    def shapes(self) -> dict[str, bool]:
+        """Which catalog objects have a round footprint (their extents do not turn with yaw)."""
+        catalog = self._call(keys.WORLD_OBJECTS, m.Empty())
+        return {o.name: o.shape in ROUND_SHAPES or (o.shape == "mesh" and abs(o.size[0] - o.size[1]) < 1e-6)
+                for o in catalog.objects}
+
+    def _call(self, key: keys.Key, request: object) -> object:
+        try:
+            return self.bus.call(key, request)
+        except CallFailed as error:  # the robot is gone: the coordinator waits for it and redoes the trial
+            raise RpcError(NOT_READY, f"{key.path}: {error}") from None
+
+
+def serve(config: Config, bus: Bus, stopping: threading.Event) -> None:
+    """Answer caregiver/correct until ``stopping`` is set."""
+    path = Path(config.calibration) if config.calibration else CALIBRATION_FILE
+    rules = load_rules(path)
+    settings = CaregiverSettings(noise_m=config.noise_m, max_pushes=config.max_pushes,
+                                 tolerance_m=config.tolerance_m, push_duration_s=config.push_duration_s,
+                                 seed=config.seed)
+    caregiver = Caregiver(rules, settings)
+    arm = BusArm(bus)
+    log.info("grasp rules from %s for %s; noise %.1f mm", path, ", ".join(rules), 1000 * config.noise_m)
+
+    def correct(request: m.CorrectRequest) -> m.CorrectReply:
+        if not caregiver.round_objects:
+            caregiver.round_objects = arm.shapes()
+        reply = caregiver.correct(arm, request.style, request.attempt)
+        done = caregiver.last
+        if done is not None:
+            log.info("correction %s attempt %d: %s cm in %d pushes, %.1f mm from the aimed spot%s", request.style,
+                     request.attempt, np.round(100 * reply.correction, 2).tolist(), done.pushes,
+                     1000 * done.final_error_m, f" (refused: {done.refused})" if done.refused else "")
+        return reply
+
+    bus.serve(keys.CAREGIVER_CORRECT, correct)
+    stopping.wait()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``graspling run caregiver-sim``: run the simulated caregiver until SIGINT / SIGTERM."""
+    return run_service(SERVICE, Config, serve, argv, description=__doc__ or "")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

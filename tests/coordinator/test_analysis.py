@@ -1,0 +1,93 @@
+"""Wilson intervals, the CV / feature / sweep tables and the verdicts, on built messages."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from graspling.services.coordinator import analysis, plan
+from graspling.shared.messages import AxisError, AxisSelection, EvaluateReply, SweepPoint, TrainReply, TrialRecord
+
+
+def test_wilson_interval_matches_published_values():
+    # Newcombe (1998), Table I: 81/263 -> 0.2553 .. 0.3662; and the edges stay inside [0, 1]
+    lo, hi = analysis.wilson_interval(81, 263)
+    assert lo == pytest.approx(0.2553, abs=1e-4) and hi == pytest.approx(0.3662, abs=1e-4)
+    lo, hi = analysis.wilson_interval(50, 50)
+    assert hi == 1.0 and lo == pytest.approx(0.9287, abs=1e-4)
+    lo, hi = analysis.wilson_interval(0, 10)
+    assert lo == 0.0 and hi == pytest.approx(0.2775, abs=1e-4)
+    assert analysis.wilson_interval(0, 0) is None
+    with pytest.raises(ValueError):
+        analysis.wilson_interval(3, 2)
+
+
+def test_rate_text_and_dict():
+    rate = analysis.Rate(35, 40)
+    assert rate.as_dict()["rate"] == 0.875 and rate.as_dict()["n"] == 40
+    assert rate.text().startswith("87.5 % (35/40; 95 % CI 73.9")
+
+
+def _record(key: str, stage: str, condition: str, tactile: bool, true: bool | None, correction=None, pose=(0, 0, 0),
+            run_id: str = "run", style: str = "side") -> TrialRecord:
+    return TrialRecord(run_id=run_id, trial_key=key, stage=stage, condition=condition, style=style, object="o",
+                       object_set="novel", feature_names=["a"], tactile_success=tactile, true_success=true,
+                       pose=np.array(pose, dtype=float), features=np.zeros(1), offset=np.zeros(3),
+                       correction=None if correction is None else np.array(correction, dtype=float))
+
+
+def test_success_counts_the_ground_truth_and_agreement_counts_lifted_attempts():
+    records = [_record("a", "test", "two-stage", True, True), _record("b", "test", "two-stage", True, False),
+               _record("c", "test", "two-stage", False, False)]
+    assert analysis.rate_of(records).successes == 1
+    assert analysis.rate_of(records, tactile=True).successes == 2
+    agreement = analysis.verdict_agreement(records)
+    assert (agreement.successes, agreement.n) == (2, 3)
+    hardware = [_record("d", "test", "two-stage", True, None)]
+    assert analysis.rate_of(hardware).successes == 1 and analysis.verdict_agreement(hardware).n == 0
+
+
+def _axes(values):
+    return [AxisError(axis=a, mean_cm=v, std_cm=v / 2) for a, v in zip("xyz", values, strict=True)]
+
+
+def test_cv_and_sweep_tables_and_best_threshold():
+    reply = EvaluateReply(n_trials=40, folds=3, repeats=10, axes=_axes([0.5, 0.6, 0.7]), seconds=1.0, sweep=[
+        SweepPoint(threshold=0.02, axes=_axes([0.9, 0.9, 0.9]), feature_counts=[30, 20, 10]),
+        SweepPoint(threshold=0.04, axes=_axes([0.4, 0.5, 0.6]), feature_counts=[8, 6, 4]),
+        SweepPoint(threshold=0.06, axes=_axes([0.3, 0.9, 0.9]), feature_counts=[3, 2, 1])])
+    assert analysis.cv_means(reply) == {"x": 0.5, "y": 0.6, "z": 0.7}
+    rows = analysis.sweep_table(reply)
+    assert [r["threshold"] for r in rows] == [0.02, 0.04, 0.06] and rows[0]["features"] == {"x": 30, "y": 20, "z": 10}
+    assert analysis.best_threshold(rows) == 0.04
+    assert analysis.cv_means(None) is None and analysis.sweep_table(None) == []
+
+
+def test_feature_table_merges_axes_and_lists_stage1_inputs_last():
+    reply = TrainReply(model_id="m", style="side", stage="stage2", n_trials=40, axes=[
+        AxisSelection(axis="x", features=["size_x", "stage1-offset-x"], weights=[0.2, 0.1]),
+        AxisSelection(axis="y", features=["size_x", "pos_y", "stage1-offset-y"], weights=[0.05, 0.3, 0.01]),
+        AxisSelection(axis="z", features=["stage1-offset-z"], weights=[0.02])])
+    table = dict(analysis.feature_table(reply))
+    names = [name for name, _ in analysis.feature_table(reply)]
+    assert names[:2] == ["pos_y", "size_x"] and names[2:] == ["stage1-offset-x", "stage1-offset-y", "stage1-offset-z"]
+    assert table["size_x"] == [0.2, 0.05, None] and table["stage1-offset-z"] == [None, None, 0.02]
+
+
+def test_correction_sweep_and_verdicts():
+    config = plan.quick()
+    lines = plan.sweep_positions(config)
+    records = []
+    for axis_index, axis in enumerate(("x", "y")):
+        for step, (x, y) in enumerate(lines[axis]):
+            correction = [0.0, 0.0, 0.0]
+            correction[axis_index] = 0.01 * step
+            records.append(_record(f"{axis}{step}", "test", f"correction-sweep-{axis}", True, True, correction,
+                                   (x, y, 0.0)))
+    sweep = analysis.correction_sweep(records, "side", config)
+    assert [p["mean_abs_correction_cm"] for p in sweep["x"]] == pytest.approx([0.0, 1.0, 2.0])
+    assert sweep["y"][0]["distance_cm"] == pytest.approx(0.0)
+    verdicts = analysis.verdicts({"side": {"novel_success": {"rate": 0.96, "n": 50},
+                                           "two_stage_cv_cm": {"x": 0.5, "y": 0.5, "z": 0.5},
+                                           "control_cv_cm": {"x": 1.0, "y": 0.4, "z": 1.0}}})
+    assert "meets" in verdicts[0] and "NOT on every axis" in verdicts[1] and "x, z" in verdicts[1]

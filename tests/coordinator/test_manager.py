@@ -1,0 +1,136 @@
+"""The experiment manager end to end on the toy lab: every mode, resume, and services lost mid-trial."""
+
+from __future__ import annotations
+
+import json
+from collections import Counter
+
+import pytest
+
+from graspling.services.coordinator import analysis, plan
+from graspling.services.coordinator.journal import Journal
+from graspling.services.coordinator.manager import ExperimentManager
+from graspling.services.coordinator.report import write_report
+from graspling.services.coordinator.service import build_metrics
+from tests.coordinator.toylab import ToyLearner, ToyRobot
+
+SMALL = plan.quick().with_overrides(
+    training_objects=4, novel_objects=2, stage2_positions=2, test_random=4, cv_repeats=3, correction_sweep_steps=1,
+    curve_sizes=(6,), curve_test_trials=2, stage1_max_attempts=30, sweep_thresholds=(0.0, 0.04))
+# resume and faults: the trial flow matters, not the analysis
+LEAN = SMALL.with_overrides(exploration=("random",), curve_sizes=(), correction_sweep_steps=0, cv_repeats=1,
+                            sweep_thresholds=())
+
+
+class StopAfter(Exception):
+    pass
+
+
+class CountingProgress:
+    """Counts attempts; optionally raises after ``stop_after`` of them (a Ctrl-C stand-in)."""
+
+    def __init__(self, stop_after: int | None = None) -> None:
+        self.done = 0
+        self.replayed = 0
+        self.stop_after = stop_after
+
+    def set_mode(self, mode, style):
+        pass
+
+    def set_phase(self, phase, spec):
+        pass
+
+    def add_planned(self, count):
+        pass
+
+    def note(self, text):
+        pass
+
+    def trial_done(self, attempt, replayed):
+        self.done += 1
+        self.replayed += int(replayed)
+        if self.stop_after is not None and self.done >= self.stop_after:
+            raise StopAfter
+
+
+def _run(tmp_path, robot=None, learner=None, progress=None, config=SMALL, styles=("side",)):
+    journal = Journal(tmp_path / "coordinator.sqlite")
+    learner = learner or ToyLearner(tmp_path)
+    manager = ExperimentManager(config, "run", [robot or ToyRobot()], learner, journal, progress or CountingProgress())
+    try:
+        manager.run(styles)
+    finally:
+        journal.close()
+    return manager, learner
+
+
+def _keys(path):
+    journal = Journal(path / "coordinator.sqlite")
+    try:
+        return [r.trial_key for r, _e, state in journal.trials() if state == "acked"], journal.count("pending")
+    finally:
+        journal.close()
+
+
+def test_every_mode_runs_and_the_report_is_written(tmp_path):
+    manager, learner = _run(tmp_path)
+    journal = Journal(tmp_path / "coordinator.sqlite")
+    metrics = build_metrics(journal, SMALL, "run", ("side",), {"wall_s": 1.0, "robots": ["toy"]})
+    side = metrics["styles"]["side"]
+    counts = side["trials"]
+    assert counts["stage2/caregiver"] >= 8 and counts["test/two-stage"] == 4 and counts["test/hand-coded"] == 4
+    assert counts["curve-6/test/two-stage"] == 2
+    assert counts["test/stage1-only"] == 4 and counts["test/correction-sweep-x"] == 2
+    assert side["novel_success"]["n"] == 4 and side["stage1_attempts_per_success"]["random"] >= 1
+    assert side["stage1_cv_cm"] is not None and side["two_stage_cv_cm"] is not None
+    assert side["learning_curve"] and side["learning_curve"][0]["stage2_trials"] == 6
+    # the journal and the learner's store hold the same attempts (curve copies live under their own runs)
+    stored = learner.store.trial_keys("run")
+    assert stored == {r.trial_key for r, _e, _s in journal.trials() if r.run_id == "run"}
+    report = write_report(tmp_path, metrics).read_text()
+    assert "Table 7.1" in report and "Table 7.3" in report and "![threshold sweep](sweep_side.png)" in report
+    assert (tmp_path / "sweep_side.png").exists() and (tmp_path / "correction_side.png").exists()
+    json.dumps(metrics)
+    journal.close()
+
+
+def test_resume_continues_without_redoing_or_losing_a_trial(tmp_path):
+    straight = tmp_path / "straight"
+    straight.mkdir()
+    _run(straight, config=LEAN)
+    expected, _ = _keys(straight)
+
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    learner = ToyLearner(broken)
+    with pytest.raises(StopAfter):
+        _run(broken, learner=learner, progress=CountingProgress(stop_after=37), config=LEAN)
+    before, _ = _keys(broken)
+    assert 0 < len(before) < len(expected)
+    progress = CountingProgress()
+    _run(broken, learner=learner, progress=progress, config=LEAN)
+    after, pending = _keys(broken)
+    assert pending == 0
+    assert after[: len(before)] == before  # nothing journaled was redone or dropped
+    assert sorted(after) == sorted(expected) and len(set(after)) == len(after)
+    assert progress.replayed == len(before)
+    assert learner.store.trial_keys("run") == set(k for k in after if k.startswith("run/"))
+
+
+def test_a_service_lost_mid_trial_redoes_it_from_place_and_stores_it_once(tmp_path):
+    robot = ToyRobot(lose_on={"grasp": 5, "lift": 40, "correct": 3})
+    learner = ToyLearner(tmp_path, lose_append_on=12)  # committed, ack lost: the resend is a duplicate
+    manager, learner = _run(tmp_path, robot=robot, learner=learner, config=LEAN)
+    assert robot.lost == 3 and manager.retries == 3
+    keys, pending = _keys(tmp_path)
+    assert pending == 0 and len(keys) == len(set(keys))
+    stored = learner.store.trial_keys("run")
+    assert stored == {k for k in keys if k.startswith("run/")}
+    assert learner.store.trial_count("run") == len(stored)
+    counts = Counter(k.split("/")[2] for k in keys)
+    assert counts["stage2"] >= 8
+
+
+def test_analysis_reads_the_thesis_numbers():
+    assert analysis.THESIS_CV_CM["side"]["two_stage"]["x"] == (0.7462, 0.8018)
+    assert analysis.THESIS_SUCCESS["top"]["stage1-only"] == (10, 10)
