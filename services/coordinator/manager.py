@@ -53,6 +53,7 @@ from graspling.services.coordinator.trial import (
     Attempt,
     OffsetChoice,
     PerceptionCache,
+    PerceptionFailed,
     TrialSettings,
     release,
     run_attempt,
@@ -145,6 +146,7 @@ class ExperimentManager:
         self.models: dict[str, StyleModels] = {}
         self.retries = 0  # attempts redone because a service was lost
         self.attempts_seen = 0  # attempts run or replayed by this manager
+        self.perception_failures: list[str] = []  # attempts given up: the object was not perceived
         self._lock = threading.Lock()
 
     # ------------------------------------------------------------------------------------- the run
@@ -249,8 +251,12 @@ class ExperimentManager:
         raise AssertionError("unreachable")
 
     def attempt(self, robot: Robot, spec: TrialSpec, choose: Callable[[ObjectFeatures], OffsetChoice],
-                correct: bool = False) -> Attempt:
-        """Run (or replay from the journal) one attempt; journal it, store it, release the hand."""
+                correct: bool = False) -> Attempt | None:
+        """Run (or replay from the journal) one attempt; journal it, store it, release the hand.
+
+        None when the object could not be perceived (after re-placing it): nothing is stored, the
+        failure is counted in ``perception_failures`` and the caller goes on without this attempt.
+        """
         known = self.journal.get(spec.trial_key)
         if known is not None:
             record, extras, _state = known
@@ -264,8 +270,15 @@ class ExperimentManager:
             with self._lock:
                 self.retries += 1
 
-        attempt = run_attempt(robot, spec, choose, self.settings, self.cache, correct,
-                              on_phase=self.progress.set_phase, on_retry=on_retry)
+        try:
+            attempt = run_attempt(robot, spec, choose, self.settings, self.cache, correct,
+                                  on_phase=self.progress.set_phase, on_retry=on_retry)
+        except PerceptionFailed as failure:
+            with self._lock:
+                self.perception_failures.append(f"{spec.trial_key}: {failure}")
+            self.progress.note(f"given up on {spec.trial_key}: {failure}")
+            release(robot, self.settings)
+            return None
         self.progress.set_phase("store", spec)
         self.journal.add_pending(attempt.record, attempt.extras)
         ack = self._append(attempt.record)
@@ -301,6 +314,8 @@ class ExperimentManager:
                     return OffsetChoice(explorer.propose(_context(style, obj.name, position_index, features), rng))
 
                 result = self.attempt(robot, spec, choose)
+                if result is None:
+                    continue
                 attempts += 1
                 context = ExploreContext(style, obj.name, position_index,
                                          tuple(result.extras["bbox_center"]),  # type: ignore[arg-type]
@@ -346,7 +361,7 @@ class ExperimentManager:
 
     # ------------------------------------------------------------------------------- stage-1 test
 
-    def stage1_test(self, style: Style, novel: list[ObjectInfo]) -> list[Attempt]:
+    def stage1_test(self, style: Style, novel: list[ObjectInfo]) -> list[Attempt | None]:
         """§7.2.2: novel objects at the fixed positions, reached with the stage-1 prediction alone."""
         ids = self.model_ids(style, "stage1")
         jobs = []
@@ -366,7 +381,7 @@ class ExperimentManager:
         return OffsetChoice(np.array(prediction.stage1), np.array(prediction.stage1), prediction)
 
     def _single_job(self, spec: TrialSpec, choose: Callable[[ObjectFeatures], OffsetChoice],
-                    correct: bool = False) -> Callable[[Robot], Attempt]:
+                    correct: bool = False) -> Callable[[Robot], Attempt | None]:
         return lambda robot: self.attempt(robot, spec, choose, correct)
 
     # ------------------------------------------------------------------------------------- stage 2
@@ -381,6 +396,8 @@ class ExperimentManager:
                 for attempt_index in range(self.config.max_corrections):
                     spec = replace(first, attempt=attempt_index)
                     result = self.attempt(robot, spec, lambda f: self._stage1_choice(style, f, ids), correct=True)
+                    if result is None:
+                        continue
                     attempts.append(result)
                     if result.success:
                         break
@@ -415,7 +432,9 @@ class ExperimentManager:
                 results = []
                 for condition in conditions:
                     spec = TrialSpec(run_id, style, "test", condition, obj.name, obj.set, pose, f"t{index:03d}")
-                    results.append(self.attempt(robot, spec, choose_for(condition)))
+                    result = self.attempt(robot, spec, choose_for(condition))
+                    if result is not None:
+                        results.append(result)
                 return results
             return job
 
@@ -423,7 +442,7 @@ class ExperimentManager:
 
     # ---------------------------------------------------------------------------- correction sweep
 
-    def correction_sweep(self, style: Style, training: list[ObjectInfo]) -> list[Attempt]:
+    def correction_sweep(self, style: Style, training: list[ObjectInfo]) -> list[Attempt | None]:
         """Figure 7.6: training objects moved away from a stage-1 position along x and along y; the
         caregiver corrects the stage-1 prediction at each position, and the correction is recorded."""
         ids = self.model_ids(style, "stage1")

@@ -240,6 +240,7 @@ def main(argv: list[str] | None = None) -> int:
         metrics = build_metrics(journal, config, run_id, styles, {
             "wall_s": sum(s["wall_s"] for s in sessions), "startup_s": startup_s, "experiment_s": outcome.wall_s,
             "sessions": sessions, "robots": outcome.robots, "retried_trials": manager.retries,
+            "perception_failures": manager.perception_failures,
             "service_restarts": stack.restarts(), "started_services": stack.started,
             "mode_seconds": dict(progress.mode_seconds)})
         (folder / "metrics.json").write_text(json.dumps(metrics, indent=1))

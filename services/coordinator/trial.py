@@ -27,6 +27,11 @@ from graspling.shared.messages import CorrectReply, ObjectFeatures, PlaceReply, 
 log = logging.getLogger("graspling.coordinator")
 
 REFUSALS = ("unreachable", "bad_request", "failed", "timeout")  # reach answers that end an attempt early
+PERCEPTION_RETRIES = 2  # re-place and perceive again this often before an attempt is given up
+
+
+class PerceptionFailed(Exception):
+    """The object could not be perceived where it was placed (no object found, or found elsewhere)."""
 
 
 def surface_centre(bbox_center: np.ndarray, bbox_size: np.ndarray, style: str) -> np.ndarray:
@@ -60,6 +65,7 @@ class TrialSettings:
     max_retries: int = 5
     service_timeout_s: float = 120.0  # s to wait for a lost service to come back
     pose_tolerance_m: float = 0.002  # a re-placed object this close to the cached pose keeps its features
+    perception_tolerance_m: float = 0.06  # m: a box centre farther than this from the placed object is wrong
 
 
 @dataclass
@@ -122,7 +128,14 @@ def run_once(robot: Robot, spec: TrialSpec, choose: Chooser, settings: TrialSett
     reused = features is not None
     if features is None:
         phase("perceive", spec)
-        features = robot.features(placed.scene_seq)
+        try:
+            features = robot.features(placed.scene_seq)
+        except RpcError as error:
+            raise PerceptionFailed(f"{spec.object}: {error}") from None
+        # the object of interest must be where it was put: a box far from it is a stale scene or a wrong cluster
+        misplaced = float(np.linalg.norm(np.asarray(features.bbox_center[:2]) - np.asarray(placed.position[:2])))
+        if misplaced > settings.perception_tolerance_m:
+            raise PerceptionFailed(f"{spec.object}: perceived {100 * misplaced:.1f} cm from where it was placed")
         if cache is not None:
             cache.put(robot.name, spec.object, placed, features)
     phase("predict", spec)
@@ -215,9 +228,16 @@ def run_attempt(robot: Robot, spec: TrialSpec, choose: Chooser, settings: TrialS
             remembered["choice"] = choose(features)
         return remembered["choice"]
 
-    for retry in range(settings.max_retries + 1):
+    perception_failures = 0
+    for retry in range(settings.max_retries + PERCEPTION_RETRIES + 1):
         try:
             return run_once(robot, spec, choose_once, settings, cache, correct, on_phase)
+        except PerceptionFailed as failure:
+            perception_failures += 1
+            log.warning("%s: %s (try %d)", robot.name, failure, perception_failures)
+            if perception_failures > PERCEPTION_RETRIES:
+                raise
+            _release_quietly(robot)
         except ServiceLost as lost:
             if retry >= settings.max_retries:
                 raise
