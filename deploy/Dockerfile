@@ -18,6 +18,8 @@ COPY pyproject.toml /pyproject.toml
 RUN python3 -c 'import tomllib; print("\n".join(tomllib.load(open("/pyproject.toml", "rb"))["project"]["dependencies"]))' > /requirements.txt
 
 FROM ${BASE_IMAGE}
+# build-image.sh prunes this project's superseded (dangling) images by this label, and no one else's.
+LABEL io.graspling.image="graspling"
 
 # Where pip finds packages: unset, its default index. build-image.sh passes PIP_NO_INDEX=1 and
 # PIP_FIND_LINKS=<its wheelhouse server>; PIP_INDEX_URL=... points at a mirror. Empty ones are ignored.

@@ -79,5 +79,7 @@ fi
 
 step=$SECONDS
 say "docker build -t $tag (base $base)"
-docker build "${build_args[@]}" -f "$here/Dockerfile" -t "$tag" "$repo" >&2
+docker build --force-rm "${build_args[@]}" -f "$here/Dockerfile" -t "$tag" "$repo" >&2
 say "image $tag built in $((SECONDS - step)) s; total $((SECONDS - start)) s"
+# Each rebuild leaves the previous image untagged (2.5 GB); drop those of this project only.
+docker image prune --force --filter "label=io.graspling.image=graspling" >/dev/null || true
