@@ -40,6 +40,7 @@ PROBES: dict[str, list[Callable[[], Any]]] = {
     keys.KINECT_TF.path: [m.Empty],
     keys.KINECT_TF_TRUTH.path: [m.Empty],
     keys.KINECT_SNAPSHOT.path: [lambda: m.SnapshotRequest(min_scene_seq=0, timeout_s=2.0)],
+    keys.FEATURES.path: [lambda: m.FeaturesRequest(min_scene_seq=0, timeout_s=2.0)],
     keys.WORLD_PLACE.path: [lambda: m.PlaceRequest(object="no-such-object", x=-0.3, y=0.1)],
     keys.ARM_REACH.path: [lambda: m.ReachRequest(target=np.array([5.0, 5.0, 5.0]), style="side")],
     keys.LEARNER_PREDICT.path: [lambda: m.PredictRequest(run_id="contract-check", style="side",
