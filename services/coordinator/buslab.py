@@ -197,12 +197,18 @@ class BusLearner:
         return wait_alive(self.bus, service, timeout_s)
 
 
-def world_present(bus: Bus, timeout_s: float = 3.0) -> bool:
-    """Whether ``world/objects`` answers in the bus's namespace (simulation) or not (a real lab)."""
-    try:
-        bus.call(keys.WORLD_OBJECTS, m.Empty(), timeout=timeout_s)
-        return True
-    except CallFailed:
-        return False
-    except RpcError:
-        return True  # it answered, with an error: it exists
+def world_present(bus: Bus, timeout_s: float = 3.0, tries: int = 3) -> bool:
+    """Whether ``world/objects`` answers in the bus's namespace (simulation) or not (a real lab).
+
+    Asked a few times: a session opened a moment ago may not have learned every route yet.
+    """
+    for attempt in range(tries):
+        try:
+            bus.call(keys.WORLD_OBJECTS, m.Empty(), timeout=timeout_s)
+            return True
+        except CallFailed:
+            if attempt + 1 < tries:
+                time.sleep(1.0)
+        except RpcError:
+            return True  # it answered, with an error: it exists
+    return False

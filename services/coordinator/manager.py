@@ -155,7 +155,7 @@ class ExperimentManager:
         """Everything, for each style; returns once the last evaluation is journaled."""
         started = time.monotonic()
         catalog = [ObjectInfo(o.name, o.set, tuple(float(v) for v in o.size))  # type: ignore[arg-type]
-                   for o in self.pool.robots[0].catalog()]
+                   for o in self._robot_call(self.pool.robots[0], lambda robot: robot.catalog())]
         training, novel = choose_objects(catalog, self.config)
         self.resend_journal()
         styles = list(styles or self.config.styles)
@@ -234,6 +234,18 @@ class ExperimentManager:
                 self.journal.mark_acked(record.trial_key, ack.trial_id)
                 resent += 1
         self.progress.note(f"resumed: {len(entries)} journaled trials ({resent} were not yet acknowledged)")
+
+    def _robot_call(self, robot: Robot, call: Callable[[Robot], Any]) -> Any:
+        """A robot call outside a trial, waited through a lost service like the trials are."""
+        for retry in range(self.settings.max_retries + 1):
+            try:
+                return call(robot)
+            except ServiceLost as lost:
+                if retry >= self.settings.max_retries:
+                    raise
+                if not robot.wait_for(lost.service, self.settings.service_timeout_s):
+                    raise
+        raise AssertionError("unreachable")
 
     def _append(self, record: TrialRecord) -> Any:
         return self._learner_call(lambda: self.learner.append(record))

@@ -1,0 +1,122 @@
+"""Faults during an experiment: a service SIGKILLed mid-run, and the experiment itself interrupted.
+
+* kill test: `graspling up` runs the services; the experiment uses them. icub-sim, then the featurizer
+  and the learner, are SIGKILLed while trials run; `up` restarts them, the coordinator waits for their
+  liveliness and redoes the interrupted trial. The run completes with every planned trial stored once.
+* resume test: the experiment (with its own embedded stack) is interrupted; `--resume` continues it;
+  every trial acknowledged before the interruption is kept unchanged, none is stored twice, and the
+  planned phases are complete.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sqlite3
+import subprocess
+from pathlib import Path
+
+import psutil
+import pytest
+
+from tests.conftest import free_port, graspling_cmd, stop_process, wait_until
+from tests.system.test_experiment_quick import graspling_processes, journal_keys, store_keys
+
+pytestmark = pytest.mark.system
+
+# A small experiment: one style, the thesis' exploration only, no learning curve: ~40 trials.
+SMALL = ["--config", "quick", "--style", "side", "--set", "exploration=[random]", "--set", "curve_sizes=[]",
+         "--set", "correction_sweep_steps=0", "--set", "test_random=4", "--set", "cv_repeats=5",
+         "--set", "sweep_thresholds=[0.02,0.04]"]
+
+
+def acked(folder: Path) -> int:
+    try:
+        return len(journal_keys(folder)[0])
+    except sqlite3.Error:
+        return 0
+
+
+def records(folder: Path) -> dict[str, bytes]:
+    with sqlite3.connect(folder / "coordinator.sqlite") as db:
+        rows = db.execute("SELECT trial_key, record FROM trials WHERE state = 'acked'")
+        return {key: bytes(record) for key, record in rows}
+
+
+def check_complete(folder: Path, store: Path) -> dict:
+    metrics = json.loads((folder / "metrics.json").read_text())
+    run_id = metrics["run_id"]
+    keys, pending = journal_keys(folder, run_id)
+    assert pending == 0
+    assert len(keys) == len(set(keys))
+    stored = store_keys(store, run_id)
+    assert sorted(stored) == sorted(keys), "the learner's store and the journal disagree"
+    counts = metrics["styles"]["side"]["trials"]
+    # every planned test pose was tried once per condition; every stage-2 pose at least once
+    assert counts["test/two-stage"] == counts["test/control"] == counts["test/hand-coded"] == 4
+    assert counts["test/stage1-only"] == 4
+    assert metrics["styles"]["side"]["stage2"]["poses"] == 8
+    return metrics
+
+
+def test_services_killed_mid_run_are_restarted_and_no_trial_is_lost_or_doubled(tmp_path: Path) -> None:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    up = subprocess.Popen(graspling_cmd("up", "--connect", endpoint, "--json", "--log-dir", str(tmp_path / "logs")),
+                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path,
+                          env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    out = tmp_path / "run"
+    experiment = None
+    try:
+        experiment = subprocess.Popen(
+            graspling_cmd("experiment", "--out", str(out), "--connect", endpoint, "--no-progress", *SMALL),
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path,
+            env=dict(os.environ, PYTHONUNBUFFERED="1"))
+        killed = []
+        for victim, after in (("icub-sim", 5), ("featurizer", 14), ("learner", 24)):
+            assert wait_until(lambda after=after: acked(out) >= after or experiment.poll() is not None, 600,
+                              interval_s=0.2), f"no progress to {after} trials"
+            assert experiment.poll() is None, experiment.stdout.read()[-3000:] if experiment.stdout else ""
+            child = next(c for c in psutil.Process(up.pid).children()
+                         if "run" in c.cmdline() and victim in c.cmdline())
+            child.send_signal(signal.SIGKILL)
+            killed.append((victim, acked(out)))
+        code = experiment.wait(900)
+        output = experiment.stdout.read() if experiment.stdout else ""
+        assert code == 0, output[-4000:]
+    finally:
+        if experiment is not None and experiment.poll() is None:
+            experiment.kill()
+        stop_process(up, 10)
+    metrics = check_complete(out, tmp_path / "runs" / "learner" / "trials.db")
+    print(f"killed {killed}; {metrics['retried_trials']} attempts redone; {metrics['trials_total']} trials")
+
+
+def test_an_interrupted_experiment_resumes_without_losing_or_repeating_a_trial(tmp_path: Path) -> None:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    out = tmp_path / "run"
+    command = graspling_cmd("experiment", "--out", str(out), "--connect", endpoint, "--no-progress", *SMALL)
+    first = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path,
+                             env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    try:
+        assert wait_until(lambda: acked(out) >= 18 or first.poll() is not None, 600, interval_s=0.2)
+        assert first.poll() is None
+        first.send_signal(signal.SIGINT)
+        first.wait(60)
+    finally:
+        if first.poll() is None:
+            first.kill()
+            first.wait(10)
+    assert first.returncode == 130, first.stdout.read()[-3000:] if first.stdout else ""
+    assert wait_until(lambda: not graspling_processes(endpoint), 15), "the interrupted run left processes"
+    before = records(out)
+    assert not (out / "metrics.json").exists() and len(before) >= 18
+
+    resumed = subprocess.run(graspling_cmd("experiment", "--resume", str(out), "--connect", endpoint, "--no-progress"),
+                             capture_output=True, text=True, timeout=900, cwd=tmp_path)
+    assert resumed.returncode == 0, resumed.stdout[-3000:] + resumed.stderr[-3000:]
+    after = records(out)
+    assert all(after[key] == record for key, record in before.items()), "a journaled trial changed on resume"
+    metrics = check_complete(out, out / "trials.db")
+    assert len(metrics["sessions"]) == 2
+    print(f"{len(before)} trials before the interruption, {len(after)} after resuming")
