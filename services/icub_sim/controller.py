@@ -27,7 +27,11 @@ STYLE_ROTATIONS = {
     "top": np.column_stack([[-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]]),  # palm down
     "side": np.column_stack([[-1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, -1.0, 0.0]]),  # palm faces -y
 }
-CONTROL_STEPS = 2  # physics steps per control tick (120 Hz control, like iCub's Cartesian controller)
+CONTROL_STEPS = 2  # physics steps per control tick (120 Hz control)
+TRACK_EVERY = 5  # control ticks between Cartesian IK updates along a path (24 Hz, a min-jerk path is smooth)
+
+
+DEBUG = False
 
 
 class Refused(Exception):
@@ -38,6 +42,9 @@ class Refused(Exception):
         self.code = code
         self.field = field
 
+    def __reduce__(self):  # type: ignore[no-untyped-def]
+        return (Refused, (self.code, str(self), self.field))
+
 
 @dataclass
 class ControllerConfig:
@@ -45,17 +52,24 @@ class ControllerConfig:
 
     position_tolerance_m: float = 0.01  # reach counts as reached within this (controller's estimate)
     ik_position_tolerance_m: float = 0.003  # a target the IK cannot get this close to is unreachable
-    ik_orientation_tolerance_rad: float = 0.35  # the palm may tilt this far from the style's ideal
-    orientation_weight: float = 0.15  # m/rad in the IK: position first, as iCub's Cartesian solver
-    approach_distance_m: float = 0.06  # the reach passes through target - this * palm normal
+    ik_orientation_tolerance_rad: float = 0.25  # the palm normal may tilt this far from the style's ideal
+    orientation_weight: float = 0.05  # m/rad in the IK: position first, as iCub's Cartesian solver
+    twist_weight: float = 0.01  # m/rad, for turning about the palm normal (the hand's yaw is freer)
+    ik_iterations: int = 40  # DLS iterations from each seed (stops early once one seed converged)
+    ik_twist_tolerance_rad: float = math.radians(40)  # fingers may turn this far about the palm normal
+    approach_distance_m: float = 0.07  # the reach passes through target - this * palm normal
     approach_fraction: float = 0.65  # share of the reach duration spent getting to the approach point
     table_clearance_m: float = 0.003  # hand points planned below table top + this are refused
-    thumb_oppose_rad: float = math.radians(75)  # pre-grasp thumb opposition
+    thumb_open_rad: float = math.radians(30)  # thumb opposition while reaching: back, out of the way
+    thumb_oppose_rad: float = math.radians(75)  # thumb opposition when closing: facing the fingers
+    thumb_swing_share: float = 0.35  # share of the thumb's closure spent swinging into opposition
+    thumb_flex_start: float = 0.35  # share of the thumb's closure before it starts to flex
     preshape_rad: float = 0.0  # pre-grasp flexion of the fingers
+    curl_ratio: float = 0.8  # middle and distal joints close at this share of the proximal's pace
     close_time_s: float = 1.0  # s to close a free finger from open to its safe limit
     safe_limit: float = 0.95  # fraction of the joint range a closing finger may reach
-    squeeze: float = 0.25  # after contact, the target moves this far (fraction of range) past contact
-    finger_torque_nm: float = 0.25  # torque cap of each finger joint motor: caps the grip force
+    squeeze: float = 0.4  # after contact, the target moves this far (fraction of range) past contact
+    finger_torque_nm: float = 0.8  # torque cap of each finger joint motor: caps the grip force
     taxel_threshold: float = 150.0  # fingertip taxel sum that stops a closing finger
     contact_threshold: float = 30.0  # fingertip taxel sum that counts as "touching" for the verdict
     settle_s: float = 0.3  # s to let the arm settle after a Cartesian path
@@ -135,42 +149,75 @@ class Controller:
         world.command_hand(self.open_hand, self._hand_forces())
         world.step(24)
 
+    def reset(self) -> None:
+        """Clear the table and teleport the robot home with the hand open (between trials of a map)."""
+        self.world.remove_object()
+        self.hand = HandState()
+        self.world.reset_robot(self.home_arm, self.open_hand)
+        self.world.command_hand(self.open_hand, self._hand_forces())
+        self.world.step(12)
+
     # ------------------------------------------------------------------------------------ kinematics
 
     def _hand_joint_limits(self) -> dict[str, tuple[float, float]]:
         return {link.joint: (link.low, link.high) for link in self.world.links if link.joint}
 
-    def _ik_seeds(self) -> list[np.ndarray]:
-        """A few arm postures the IK starts from: the middle of the range and typical grasp postures."""
-        middle = (model.ARM_LOWER + model.ARM_UPPER) / 2
-        return [
-            np.array([-0.40, 0.80, 0.50, 1.40, 0.0, -0.2, 0.0]),
-            np.array([-0.40, 0.80, 0.40, 1.00, -0.7, 0.0, -0.4]),
-            np.array([-0.70, 0.40, 0.80, 1.20, 0.5, -0.3, 0.2]),
-            np.array([-0.20, 1.20, 0.20, 1.60, -0.3, -0.5, 0.0]),
-            middle,
-        ]
+    def _ik_seeds(self) -> np.ndarray:
+        """Arm postures the IK starts from: typical grasp postures and a seeded spread over the ranges."""
+        typical = np.array([
+            [-0.40, 0.80, 0.50, 1.40, 0.0, -0.2, 0.0],
+            [-0.40, 0.80, 0.40, 1.00, -0.7, 0.0, -0.4],
+            [-0.70, 0.40, 0.80, 1.20, 0.5, -0.3, 0.2],
+            [-0.20, 1.20, 0.20, 1.60, -0.3, -0.5, 0.0],
+        ])
+        rng = np.random.default_rng(12345)
+        spread = rng.uniform(model.ARM_LOWER, model.ARM_UPPER, (12, 7))
+        return np.vstack([typical, spread])
 
     def _solve_home(self) -> np.ndarray:
         return np.clip(np.radians(self.config.home_arm_deg), model.ARM_LOWER, model.ARM_UPPER)
 
     def solve(self, position: np.ndarray, rotation: np.ndarray,
               seed: np.ndarray | None = None) -> tuple[np.ndarray, float, float]:
-        """IK to a palm pose: (joints, position error, orientation error), best over the seeds."""
+        """IK to a palm pose: (joints, position error, orientation error), best over many seeds.
+
+        The seeds (a fixed, seeded set spread over the joint ranges, plus ``seed``) run in one
+        vectorised batch, so a target the arm can reach is found whatever the starting posture.
+        """
         cfg = self.config
-        seeds = ([seed] if seed is not None else []) + self._seeds
-        best: tuple[np.ndarray, float, float] | None = None
-        for start in seeds:
-            q, position_error, orientation_error = self.kinematics.solve(
-                position, rotation, start, orientation_weight=cfg.orientation_weight, iterations=150)
-            score = position_error + 0.02 * orientation_error
-            if best is None or score < best[1] + 0.02 * best[2]:
-                best = (q, position_error, orientation_error)
-            if (position_error < cfg.ik_position_tolerance_m / 3
-                    and orientation_error < cfg.ik_orientation_tolerance_rad / 3):
-                break
-        assert best is not None
-        return best
+        if seed is not None:
+            # a nearby posture usually converges alone: try it before the whole batch
+            near, position_errors, orientation_errors = self.kinematics.solve_many(
+                position, rotation, np.asarray(seed)[None], orientation_weight=cfg.orientation_weight,
+                twist_weight=cfg.twist_weight, iterations=cfg.ik_iterations)
+            if position_errors[0] < cfg.ik_position_tolerance_m / 3 and \
+                    orientation_errors[0] < cfg.ik_orientation_tolerance_rad:
+                return near[0], float(position_errors[0]), float(orientation_errors[0])
+        seeds = self._seeds if seed is None else np.vstack([seed, self._seeds])
+        q, position_errors, orientation_errors = self.kinematics.solve_many(
+            position, rotation, seeds, orientation_weight=cfg.orientation_weight,
+            twist_weight=cfg.twist_weight, iterations=cfg.ik_iterations)
+        # first preference: within tolerance, then the least position error; prefer the given seed's
+        # branch when it is good, so a motion does not flip elbow or wrist
+        ok = (position_errors < cfg.ik_position_tolerance_m / 3) & (orientation_errors < cfg.ik_orientation_tolerance_rad)
+        if ok.any():
+            index = int(np.flatnonzero(ok)[0]) if seed is not None and ok[0] else \
+                int(np.argmin(np.where(ok, orientation_errors, np.inf)))
+        else:
+            index = int(np.argmin(position_errors + 0.02 * orientation_errors))
+        # polish the winner
+        polished, position_error, orientation_error = self.kinematics.solve_many(
+            position, rotation, q[index:index + 1], orientation_weight=cfg.orientation_weight,
+            twist_weight=cfg.twist_weight, iterations=30)
+        return polished[0], float(position_error[0]), float(orientation_error[0])
+
+    def _track(self, position: np.ndarray, rotation: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """A few IK iterations from the current command: follows a path point by point."""
+        cfg = self.config
+        tracked, _, _ = self.kinematics.solve_many(position, rotation, q[None], iterations=5,
+                                                   orientation_weight=cfg.orientation_weight,
+                                                   twist_weight=cfg.twist_weight)
+        return tracked[0]
 
     def palm_estimate(self) -> np.ndarray:
         """The palm pose the controller believes in: its model evaluated at the encoders."""
@@ -185,9 +232,19 @@ class Controller:
             for joint in finger.joint_names:
                 low, high = self._hand_limits[joint]
                 if joint == "r_thumb_oppose":
-                    targets.append(min(max(cfg.thumb_oppose_rad, low), high))
+                    # the thumb swings in front of the palm first (iCub's opposition motor), then flexes
+                    swing = min(1.0, amount / cfg.thumb_swing_share)
+                    opposition = cfg.thumb_open_rad + swing * (cfg.thumb_oppose_rad - cfg.thumb_open_rad)
+                    targets.append(min(max(opposition, low), high))
                     continue
-                flex = cfg.preshape_rad + amount * (high * cfg.safe_limit - cfg.preshape_rad)
+                bend = amount
+                if finger.name == "thumb":
+                    bend = max(0.0, (amount - cfg.thumb_flex_start) / (1.0 - cfg.thumb_flex_start))
+                if not joint.endswith("_proximal"):
+                    # iCub's distal motor drives the middle and distal phalanges together, and the
+                    # grasp controller runs it slower than the proximal one: the pad meets the object
+                    bend *= cfg.curl_ratio
+                flex = cfg.preshape_rad + bend * (high * cfg.safe_limit - cfg.preshape_rad)
                 targets.append(min(max(flex, low), high))
         return np.array(targets)
 
@@ -236,7 +293,7 @@ class Controller:
     # ----------------------------------------------------------------------------------------- reach
 
     def plan_reach(self, target: np.ndarray, style: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Check a reach before any motion: (goal joints, approach joints, goal rotation), or Refused."""
+        """Check a reach before any motion: (goal joints, approach point, goal rotation), or Refused."""
         cfg = self.config
         if style not in STYLE_ROTATIONS:
             raise Refused("bad_request", f"unknown grasp style {style!r}; use side or top", "style")
@@ -247,21 +304,23 @@ class Controller:
         if np.linalg.norm(target - self.kinematics.frames(np.zeros(7))[1][:3, 3]) > 0.42:
             raise Refused("unreachable", "target is beyond the arm's length from the shoulder", "target")
         goal, position_error, orientation_error = self.solve(target, rotation)
-        if position_error > cfg.ik_position_tolerance_m or orientation_error > cfg.ik_orientation_tolerance_rad:
+        twist = model.twist_angle(self.kinematics.palm(goal)[:3, :3], rotation)
+        if (position_error > cfg.ik_position_tolerance_m or orientation_error > cfg.ik_orientation_tolerance_rad
+                or twist > cfg.ik_twist_tolerance_rad):
             raise Refused("unreachable", f"no arm posture puts the palm there with a {style} grasp "
-                          f"(best {position_error * 100:.1f} cm, {math.degrees(orientation_error):.0f} deg off)",
-                          "target")
-        margin = 1e-3
-        if np.any(goal <= model.ARM_LOWER + margin) or np.any(goal >= model.ARM_UPPER - margin):
-            joint = int(np.argmax((goal <= model.ARM_LOWER + margin) | (goal >= model.ARM_UPPER - margin)))
-            raise Refused("unreachable", f"the target needs {model.ARM_JOINT_NAMES[joint]} at its limit", "target")
+                          f"(best {position_error * 100:.1f} cm off, palm tilted {math.degrees(orientation_error):.0f}"
+                          f" deg, turned {math.degrees(twist):.0f} deg)", "target")
+        # the IK clamps every joint to its range, so a target past the joint limits shows up above as
+        # a position or orientation error the arm cannot close
         palm = self.kinematics.palm(goal)
         self._check_table(palm, target)
-        approach_point = target - cfg.approach_distance_m * rotation[:, 2]
-        approach, approach_error, _ = self.solve(approach_point, rotation, seed=goal)
-        if approach_error > 3 * cfg.ik_position_tolerance_m:
-            raise Refused("unreachable", "the approach to the target is out of reach", "target")
-        return goal, approach, rotation
+        # the approach point backs off along the palm normal; nearer ones are tried when it is out of reach
+        for distance in (cfg.approach_distance_m, 0.66 * cfg.approach_distance_m, 0.33 * cfg.approach_distance_m):
+            approach_point = target - distance * rotation[:, 2]
+            approach, approach_error, _ = self.solve(approach_point, rotation, seed=goal)
+            if approach_error <= 3 * cfg.ik_position_tolerance_m:
+                return goal, approach_point, rotation
+        raise Refused("unreachable", "the approach to the target is out of reach", "target")
 
     def _check_table(self, palm: np.ndarray, target: np.ndarray) -> None:
         preshape = self.hand_targets(dict.fromkeys(FINGERS, 0.0))
@@ -277,9 +336,8 @@ class Controller:
         cfg = self.config
         if not math.isfinite(duration_s) or not 0.2 <= duration_s <= 20.0:
             raise Refused("bad_request", "duration_s must lie in 0.2 .. 20 s", "duration_s")
-        goal, approach_joints, rotation = self.plan_reach(target, style)
+        goal, approach_point, rotation = self.plan_reach(target, style)
         target = np.asarray(target, dtype=float)
-        approach_point = target - cfg.approach_distance_m * rotation[:, 2]
         deadline = self._deadline()
         self.moving = True
         try:
@@ -303,14 +361,13 @@ class Controller:
         relative = model.rotation_error(start_rotation, end_rotation)
         angle = float(np.linalg.norm(relative))
         axis = relative / angle if angle > 1e-9 else np.zeros(3)
-        solve_every = 3  # ticks between IK solutions; the position motors interpolate in between
+        solve_every = TRACK_EVERY  # ticks between IK solutions; the position motors smooth in between
         for tick in range(1, ticks + 1):
             if tick % solve_every == 0 or tick == ticks:
                 s = _min_jerk(tick / ticks)
                 position = start + s * (end - start)
                 rotation = _axis_angle(axis, s * angle) @ start_rotation
-                q, _, _ = self.kinematics.solve(position, rotation, q, iterations=8,
-                                                orientation_weight=self.config.orientation_weight)
+                q = self._track(position, rotation, q)
                 self.world.command_arm(q)
             self._tick(deadline)
         return q
@@ -339,21 +396,35 @@ class Controller:
             for _ in range(ticks):
                 frame = self.skin_frame()
                 sums = self.skin.finger_sums(frame)
+                # the fingers close first, the thumb swings into opposition and waits until a finger
+                # holds the far side: a thumb that arrives first only pushes the object away
+                fingers_set = any(stopped.get(f) == "threshold" for f in FINGERS if f != "thumb") or \
+                    all(f in stopped for f in FINGERS if f != "thumb")
                 for finger in FINGERS:
                     if finger in stopped:
                         continue
-                    if sums[finger] >= threshold:
+                    thumb_waits = finger == "thumb" and not fingers_set
+                    if sums[finger] >= threshold and not thumb_waits:
                         stopped[finger] = "threshold"
-                        closure[finger] = min(1.0, closure[finger] + cfg.squeeze)
                     elif closure[finger] >= 1.0:
                         stopped[finger] = "limit"
+                    elif thumb_waits and closure[finger] >= cfg.thumb_swing_share:
+                        continue
                     else:
                         closure[finger] = min(1.0, closure[finger] + rate)
                 self.world.command_hand(self.hand_targets(closure), self._hand_forces())
                 self._tick(deadline)
+                if DEBUG:
+                    print("grasp", {f: round(closure[f], 2) for f in FINGERS}, {f: int(v) for f, v in sums.items()},
+                          stopped, self.world.object_pose()[0].round(3))
                 if len(stopped) == len(FINGERS):
                     break
-            for _ in range(round(0.15 / (CONTROL_STEPS * TIME_STEP))):
+            # every finger that touched now squeezes at once, so no finger pushes the object alone
+            for finger, reason in stopped.items():
+                if reason == "threshold":
+                    closure[finger] = min(1.0, closure[finger] + cfg.squeeze)
+            self.world.command_hand(self.hand_targets(closure), self._hand_forces())
+            for _ in range(round(0.2 / (CONTROL_STEPS * TIME_STEP))):
                 self._tick(deadline)
         finally:
             self.moving = False
@@ -386,10 +457,9 @@ class Controller:
             ticks = max(1, round(duration_s / (CONTROL_STEPS * TIME_STEP)))
             q = start_q
             for tick in range(1, ticks + 1):
-                if tick % 3 == 0 or tick == ticks:
+                if tick % TRACK_EVERY == 0 or tick == ticks:
                     position = start[:3, 3] + _min_jerk(tick / ticks) * (end - start[:3, 3])
-                    q, _, _ = self.kinematics.solve(position, start[:3, :3], q, iterations=8,
-                                                    orientation_weight=cfg.orientation_weight)
+                    q = self._track(position, start[:3, :3], q)
                     self.world.command_arm(q)
                 self._tick(deadline)
                 if tick % 5 == 0:

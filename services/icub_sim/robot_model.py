@@ -97,10 +97,11 @@ ARM_LOWER = ARM_LIMITS[:, 0]
 ARM_UPPER = ARM_LIMITS[:, 1]
 
 
-def _matrix(rows: list[list[float]], position: tuple[float, float, float]) -> np.ndarray:
+def _matrix(rows: list[list[float]], position: tuple[float, float, float], shift: float = 0.0) -> np.ndarray:
     matrix = np.eye(4)
     matrix[:3, :3] = np.array(rows)
     matrix[:3, 3] = position
+    matrix[0, 3] += shift
     # iKin's finger H0 rotations are measured, so re-orthonormalise them (SVD) to keep URDF exact.
     u, _, vt = np.linalg.svd(matrix[:3, :3])
     matrix[:3, :3] = u @ vt
@@ -118,21 +119,36 @@ class FingerChain:
     fixed: dict[int, float] = field(default_factory=dict)  # link index -> fixed angle (no joint)
 
 
+# The abduction joint (iCub's hand_finger motor) is held with the fingers side by side (20 deg on the
+# chain, 60 deg on the motor): the grasps here are power grasps, and a spread hand only hits the table.
+FINGERS_TOGETHER = 20 * DEG
+
+# The thumb's base in the palm frame. iCub's own thumb sits at the proximal radial corner of a palm
+# that is ~4 cm from thumb to knuckles, which wraps nothing wider than ~3.5 cm from above. The
+# objects of the experiment are 4.5-8 cm across, so the simulated thumb is hung 2.5 cm further toward
+# the wrist, on the palm's midline, pointing back along the palm (-x) with its flexion axis parallel
+# to the fingers' (+y): opposing it turns it out of the palm and toward the fingers.
+THUMB_BASE = np.array([[-1.0, 0.0, 0.0, -0.045], [0.0, 0.0, 1.0, -0.006], [0.0, 1.0, 0.0, -0.011],
+                       [0.0, 0.0, 0.0, 1.0]])
+# The four fingers keep iCub's base frames relative to each other, moved 3 cm toward the fingertips so
+# the palm frame sits at the middle of the grasp (between the thumb's base and the knuckles).
+KNUCKLE_SHIFT = 0.030
+
 FINGERS: tuple[FingerChain, ...] = (
     FingerChain(
         "index",
         _matrix([[0.898138, 0.439714, 0.0], [-0.43804, 0.89472, 0.087156], [0.038324, -0.078278, 0.996195]],
-                (0.00245549, -0.025320433, -0.010973325)),
+                (0.00245549, -0.025320433, -0.010973325), KNUCKLE_SHIFT),
         (DHLink(0.0148, 0.0, math.pi / 2, 0.0, 0.0, 20 * DEG),
          DHLink(0.0259, 0.0, 0.0, 0.0, 0.0, 90 * DEG),
          DHLink(0.0220, 0.0, 0.0, 0.0, 0.0, 90 * DEG),
          DHLink(0.0168, 0.0, -math.pi / 2, 0.0, 0.0, 90 * DEG)),
         ("r_index_proximal", "r_index_middle", "r_index_distal"),
-        {0: 0.0},
+        {0: FINGERS_TOGETHER},
     ),
     FingerChain(
         "middle",
-        _matrix([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]], (0.0178, -0.00830233, -0.0118)),
+        _matrix([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]], (0.0178, -0.00830233, -0.0118), KNUCKLE_SHIFT),
         (DHLink(0.0285, 0.0, 0.0, 0.0, 0.0, 90 * DEG),
          DHLink(0.0240, 0.0, 0.0, 0.0, 0.0, 90 * DEG),
          DHLink(0.0168, 0.0, -math.pi / 2, 0.0, 0.0, 90 * DEG)),
@@ -141,36 +157,36 @@ FINGERS: tuple[FingerChain, ...] = (
     FingerChain(
         "ring",
         _matrix([[0.9998, 0.0192, 0.0], [0.0191, -0.9960, 0.0872], [0.0017, -0.0871, -0.9962]],
-                (0.001569230, 0.007158757, -0.011458935)),
+                (0.001569230, 0.007158757, -0.011458935), KNUCKLE_SHIFT),
         (DHLink(0.0148, 0.0, -math.pi / 2, -20 * DEG, 0.0, 20 * DEG),
          DHLink(0.0259, 0.0, 0.0, 0.0, 0.0, 90 * DEG),
          DHLink(0.0220, 0.0, 0.0, 0.0, 0.0, 90 * DEG),
          DHLink(0.0168, 0.0, -math.pi / 2, 0.0, 0.0, 90 * DEG)),
         ("r_ring_proximal", "r_ring_middle", "r_ring_distal"),
-        {0: 0.0},
+        {0: FINGERS_TOGETHER},
     ),
     FingerChain(
         "little",
         _matrix([[0.9998, 0.0192, 0.0], [0.0191, -0.9960, 0.0872], [0.0017, -0.0871, -0.9962]],
-                (-0.00042147, 0.0232755, -0.00956329)),
+                (-0.00042147, 0.0232755, -0.00956329), KNUCKLE_SHIFT),
         (DHLink(0.0148, 0.0, -math.pi / 2, -20 * DEG, 0.0, 20 * DEG),
          DHLink(0.0219, 0.0, 0.0, 0.0, 0.0, 90 * DEG),
          DHLink(0.0190, 0.0, 0.0, 0.0, 0.0, 90 * DEG),
          DHLink(0.0168, 0.0, -math.pi / 2, 0.0, 0.0, 90 * DEG)),
         ("r_little_proximal", "r_little_middle", "r_little_distal"),
-        {0: 0.0},
+        {0: FINGERS_TOGETHER},
     ),
     FingerChain(
+        # iCub's thumb chain (metacarpal 21 mm, phalanges 26, 22, 16.8 mm, four joints: opposition,
+        # proximal, middle, distal), hung from the wrist end of the palm so that it closes against the
+        # four fingers across the palm, like a jaw: see THUMB_BASE below for why
         "thumb",
-        _matrix([[0.478469, 0.063689, -0.875792], [-0.878095, 0.039246, -0.476873], [0.004, 0.997198, 0.074703]],
-                (-0.024029759, -0.01193433, -0.00168926)),
-        (DHLink(0.0, 0.0, -math.pi / 2, 0.0, 10 * DEG, 90 * DEG),
-         DHLink(0.0210, 0.0056, 0.0, 0.0, 0.0, 0.0),
+        THUMB_BASE,
+        (DHLink(0.0210, 0.0, 0.0, 0.0, 0 * DEG, 100 * DEG),
          DHLink(0.0260, 0.0, 0.0, 0.0, 0.0, 90 * DEG),
          DHLink(0.0220, 0.0, 0.0, 0.0, 0.0, 90 * DEG),
          DHLink(0.0168, 0.0, -math.pi / 2, 0.0, 0.0, 90 * DEG)),
         ("r_thumb_oppose", "r_thumb_proximal", "r_thumb_middle", "r_thumb_distal"),
-        {1: 0.0},
     ),
 )
 FINGER_NAMES = tuple(finger.name for finger in FINGERS)
@@ -178,8 +194,8 @@ HAND_JOINT_NAMES: tuple[str, ...] = tuple(name for finger in FINGERS for name in
 FINGER_RADIUS = 0.0065  # m; iCub's fingers are ~13 mm wide
 # The palm as a box in the palm frame (m): wrist end to knuckles along x, across the hand along y, and
 # from the back of the hand to the palm surface along z (the palm surface sits just below z = 0).
-PALM_BOX_MIN = np.array([-0.050, -0.030, -0.027])
-PALM_BOX_MAX = np.array([0.022, 0.030, -0.003])
+PALM_BOX_MIN = np.array([-0.052, -0.030, -0.027])
+PALM_BOX_MAX = np.array([0.045, 0.030, -0.003])
 
 
 @dataclass(frozen=True)
@@ -282,6 +298,103 @@ class ArmKinematics:
             float(np.linalg.norm(rotation_error(pose[:3, :3], rotation))) if rotation is not None else 0.0
         )
         return q, position_error, orientation_error
+
+
+    def solve_many(
+        self,
+        position: np.ndarray,
+        rotation: np.ndarray,
+        seeds: np.ndarray,
+        *,
+        iterations: int = 120,
+        damping: float = 0.02,
+        orientation_weight: float = 0.3,
+        twist_weight: float | None = None,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Damped least squares from many seeds at once (vectorised): a global-ish IK.
+
+        ``orientation_weight`` (m/rad) weighs the tilt of the palm normal away from the target's z axis,
+        ``twist_weight`` the rotation about that normal (defaults to the same). Returns (joints (S, 7),
+        position errors (S,), orientation errors (S,)) for the S seeds.
+        """
+        q = np.clip(np.array(seeds, dtype=float), ARM_LOWER, ARM_UPPER)
+        count = len(q)
+        twist = orientation_weight if twist_weight is None else twist_weight
+        # orientation rows are expressed in the target frame so the twist about its z can weigh less
+        to_target = rotation.T
+        weights = np.array([1, 1, 1, orientation_weight, orientation_weight, twist])
+        eye = np.eye(6) * damping**2
+        for iteration in range(iterations):
+            frames = self._frames_many(q)
+            end = frames[:, -1, :3, 3]
+            axes = frames[:, :7, :3, 2]
+            arms = end[:, None, :] - frames[:, :7, :3, 3]
+            jac = np.empty((count, 6, 7))
+            jac[:, 0] = axes[..., 1] * arms[..., 2] - axes[..., 2] * arms[..., 1]
+            jac[:, 1] = axes[..., 2] * arms[..., 0] - axes[..., 0] * arms[..., 2]
+            jac[:, 2] = axes[..., 0] * arms[..., 1] - axes[..., 1] * arms[..., 0]
+            jac[:, 3:] = to_target @ np.swapaxes(axes, 1, 2)
+            error = np.empty((count, 6))
+            error[:, :3] = position - end
+            error[:, 3:] = _rotation_errors(frames[:, -1, :3, :3], rotation) @ to_target.T
+            if iteration % 5 == 4 and np.any((np.abs(error[:, :3]).max(axis=1) < 2e-4)
+                                             & (np.abs(error[:, 3:5]).max(axis=1) < 2e-3)):
+                break  # one seed has converged: the caller takes the best
+            weighted_jac = weights[None, :, None] * jac
+            weighted_error = weights * error
+            jjt = weighted_jac @ np.swapaxes(weighted_jac, 1, 2) + eye
+            step = np.einsum("sji,sj->si", weighted_jac, np.linalg.solve(jjt, weighted_error[..., None])[..., 0])
+            q = np.clip(q + step, ARM_LOWER, ARM_UPPER)
+        frames = self._frames_many(q)
+        position_errors = np.linalg.norm(position - frames[:, -1, :3, 3], axis=1)
+        return q, position_errors, tilt_angles(frames[:, -1, :3, :3], rotation)
+
+    def _frames_many(self, q: np.ndarray) -> np.ndarray:
+        """Frames of many joint vectors at once: (S, 8, 4, 4)."""
+        count = len(q)
+        frames = np.empty((count, 8, 4, 4))
+        current = np.broadcast_to(self.base, (count, 4, 4)).copy()
+        frames[:, 0] = current
+        angles = q + self.offsets
+        for index, constant in enumerate(_ARM_CONSTANTS):
+            c = np.cos(angles[:, index])[:, None]
+            s = np.sin(angles[:, index])[:, None]
+            rotated = current.copy()
+            rotated[:, :, 0] = c * current[:, :, 0] + s * current[:, :, 1]
+            rotated[:, :, 1] = c * current[:, :, 1] - s * current[:, :, 0]
+            current = rotated @ constant
+            frames[:, index + 1] = current
+        return frames
+
+
+def tilt_angles(current: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Angles (rad) between each current palm normal (z column of (S, 3, 3)) and the target's."""
+    return np.arccos(np.clip(current[:, :, 2] @ target[:, 2], -1.0, 1.0))
+
+
+def twist_angle(current: np.ndarray, target: np.ndarray) -> float:
+    """Angle (rad) between the finger directions (x columns) after projecting out the target normal."""
+    normal = target[:, 2]
+    fingers = current[:, 0] - normal * float(current[:, 0] @ normal)
+    norm = float(np.linalg.norm(fingers))
+    if norm < 1e-9:
+        return math.pi / 2
+    return math.acos(max(-1.0, min(1.0, float(fingers @ target[:, 0]) / norm)))
+
+
+def _rotation_errors(current: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Rotation vectors turning each of ``current`` (S, 3, 3) into ``target``, robot frame (S, 3).
+
+    Uses the skew part (sin-scaled axis, rescaled to the angle), exact away from 180 degrees.
+    """
+    relative = target[None] @ np.swapaxes(current, 1, 2)
+    axis = np.stack([relative[:, 2, 1] - relative[:, 1, 2], relative[:, 0, 2] - relative[:, 2, 0],
+                     relative[:, 1, 0] - relative[:, 0, 1]], axis=1) / 2.0
+    sin_angle = np.linalg.norm(axis, axis=1)
+    cos_angle = np.clip((np.trace(relative, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
+    angle = np.arctan2(sin_angle, cos_angle)
+    scale = np.where(sin_angle > 1e-9, angle / np.maximum(sin_angle, 1e-12), 1.0)
+    return axis * scale[:, None]
 
 
 def rotation_error(current: np.ndarray, target: np.ndarray) -> np.ndarray:
@@ -519,8 +632,9 @@ def _inertia_xml(link: LinkSpec) -> str:
         extent = max(max(s.size) for s in link.shapes)
     else:
         centre, extent = np.zeros(3), 0.02
-    # a solid sphere of the link's largest extent, floored: tiny inertias make a stiff hand jitter
-    inertia = max(0.1 * link.mass * extent**2, 2e-6)
+    # a solid sphere of the link's largest extent, floored at 1e-5 kg m2: with the true ~1e-6 of a
+    # phalanx the solver lets a position-controlled finger chain oscillate by tens of degrees
+    inertia = max(0.1 * link.mass * extent**2, 1e-5)
     x, y, z = centre
     return (f'<inertial><origin xyz="{x:.6g} {y:.6g} {z:.6g}"/><mass value="{link.mass:.6g}"/>'
             f'<inertia ixx="{inertia:.6g}" iyy="{inertia:.6g}" izz="{inertia:.6g}" ixy="0" ixz="0" iyz="0"/>'

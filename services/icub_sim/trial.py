@@ -18,7 +18,7 @@ from graspling.services.icub_sim.world import World
 
 # The two fixed stage-1 object positions (thesis Figure 7.1 a, b): (x, y) in the robot frame, m.
 # They differ mainly in x (near and far), both where both grasp styles reach with +-3 cm offsets.
-FIXED_POSITIONS: tuple[tuple[float, float], ...] = ((-0.26, 0.16), (-0.32, 0.16))
+FIXED_POSITIONS: tuple[tuple[float, float], ...] = ((-0.35, 0.15), (-0.40, 0.13))
 
 
 @dataclass
@@ -63,19 +63,38 @@ def surface_centre(spec: ObjectSpec, position: np.ndarray, yaw: float, style: st
 
 def run_trial(world: World, controller: Controller, spec: ObjectSpec, xy: tuple[float, float],
               style: str, offset: tuple[float, float, float], *, yaw: float = 0.0,
-              reach_s: float = 2.0) -> TrialResult:
-    """place -> reach(surface centre + offset) -> grasp -> lift -> open -> home."""
+              reach_s: float = 2.0, fast: bool = False) -> TrialResult:
+    """place -> reach(surface centre + offset) -> grasp -> lift -> open -> home.
+
+    ``fast``: instead of opening and going home through the physics, teleport the robot home and clear
+    the table after the lift (for maps of many trials; every trial then starts from the same state).
+    """
+    if fast:
+        controller.reset()
     position, _ = world.place(spec, xy[0], xy[1], yaw)
     target = surface_centre(spec, position, yaw, style) + np.asarray(offset)
     try:
         reach = controller.reach(target, style, reach_s)
     except Refused as refusal:
+        if fast:
+            controller.reset()
         return TrialResult(spec.name, style, offset, refusal.code, math.nan, False, False, False, 0)
     fingers = controller.grasp()
     contact = any(f.contact for f in fingers if f.finger == "thumb") and \
         any(f.contact for f in fingers if f.finger != "thumb")
-    lift = controller.lift()
-    controller.open()
-    controller.home()
+    try:
+        lift = controller.lift()
+    except Refused as refusal:  # the arm cannot rise from where the reach left it: a failed grasp
+        if fast:
+            controller.reset()
+        else:
+            controller.open()
+            controller.home()
+        return TrialResult(spec.name, style, offset, refusal.code, reach.error_m, contact, False, False, 0)
+    if fast:
+        controller.reset()
+    else:
+        controller.open()
+        controller.home()
     return TrialResult(spec.name, style, offset, None, reach.error_m, contact, lift.held, lift.object_rose,
                        lift.min_contact_fingers)

@@ -34,7 +34,7 @@ class WorldConfig:
 
     seed: int = 0  # draws the joint offsets
     gui: bool = False  # a PyBullet window for people; DIRECT (headless) by default
-    torso_pitch_deg: float = 20.0  # deg, fixed forward lean over the table (torso joints do not move)
+    torso_pitch_deg: float = 30.0  # deg, fixed forward lean over the table (torso joints do not move)
     table_top_z: float = -0.05  # m, table top height in the robot frame (5 cm below the waist)
     table_near_x: float = -0.14  # m, the table edge nearest the robot
     table_far_x: float = -0.62  # m
@@ -42,8 +42,8 @@ class WorldConfig:
     joint_offset_std_deg: float = 1.0  # deg, std of the seeded body-minus-model offsets per arm joint
     joint_offset_max_deg: float = 2.0  # deg, offsets are clipped to this magnitude
     joint_offsets_deg: tuple[float, ...] | None = None  # deg, exact offsets (overrides the draw)
-    solver_iterations: int = 30  # PyBullet constraint-solver iterations per step
-    finger_friction: float = 1.2  # Coulomb friction of the finger pads and palm (rubber skin)
+    solver_iterations: int = 15  # PyBullet constraint-solver iterations per step
+    finger_friction: float = 2.0  # Coulomb friction of the finger pads and palm (rubber skin)
     table_friction: float = 0.5
     arm_position_gain: float = 0.25  # PyBullet position-control gain of the arm motors
     hand_position_gain: float = 0.2

@@ -1,0 +1,102 @@
+"""Bench of icub-sim: physics steps per second, full trials per second, skin cost per step.
+
+    python -m graspling.services.icub_sim.bench --seconds 10      # graspling bench sim --json
+
+``steps_per_s``: world steps (robot + table + one object, the arm's and hand's motors on, the hand
+holding the object) per wall second; ``trials_per_s``: full trials (place + settle, reach 2 s, grasp,
+lift 0.10 m, 1 s hold, open, home) per wall second; ``skin_ms_per_step``: wall ms to compute one
+192-value skin frame from the contacts of a grasp. Medians over repeats, since the machine is shared.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+
+import numpy as np
+
+from graspling.services.icub_sim.catalog import load_catalog
+from graspling.services.icub_sim.controller import Controller
+from graspling.services.icub_sim.trial import FIXED_POSITIONS, run_trial, surface_centre
+from graspling.services.icub_sim.world import World, WorldConfig
+
+BENCH_OBJECT = "soup_can"
+BENCH_OFFSETS = {"side": (0.0, 0.0, 0.0), "top": (0.0, 0.0, 0.0)}
+
+
+def _steps_per_s(world: World, seconds: float) -> list[float]:
+    rates = []
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        started = time.perf_counter()
+        world.step(240)
+        rates.append(240 / (time.perf_counter() - started))
+    return rates
+
+
+def _skin_ms(controller: Controller, repeats: int = 200) -> list[float]:
+    times = []
+    for _ in range(repeats):
+        started = time.perf_counter()
+        controller.skin_frame()
+        times.append((time.perf_counter() - started) * 1e3)
+    return times
+
+
+def run_bench(seconds: float = 10.0) -> dict:
+    """Run the three measurements within about ``seconds`` of wall time; {"figures": {...}, ...}."""
+    catalog = load_catalog()
+    spec = catalog[BENCH_OBJECT]
+    world = World(WorldConfig(seed=0))
+    try:
+        controller = Controller(world)
+        # 1. a full trial per style, repeated while the trial budget lasts (about half the time)
+        trial_times: list[float] = []
+        outcomes = []
+        budget = time.monotonic() + seconds * 0.5
+        styles = ("side", "top")
+        index = 0
+        while time.monotonic() < budget or len(trial_times) < 2:
+            style = styles[index % 2]
+            started = time.perf_counter()
+            result = run_trial(world, controller, spec, FIXED_POSITIONS[0], style, BENCH_OFFSETS[style])
+            trial_times.append(time.perf_counter() - started)
+            outcomes.append(result.held)
+            index += 1
+        # 2. skin cost with the hand closed on the object (contacts present)
+        position, _ = world.place(spec, *FIXED_POSITIONS[0], 0.0)
+        controller.reach(surface_centre(spec, position, 0.0, "top") + np.array(BENCH_OFFSETS["top"]), "top")
+        controller.grasp()
+        contacts = len(world.contacts().links)
+        skin = _skin_ms(controller)
+        # 3. steps per second in that state: robot + table + the object in the hand, motors on
+        rates = _steps_per_s(world, seconds * 0.4)
+    finally:
+        world.close()
+    return {
+        "figures": {
+            "steps_per_s": round(statistics.median(rates), 1),
+            "trials_per_s": round(1.0 / statistics.median(trial_times), 3),
+            "skin_ms_per_step": round(statistics.median(skin), 4),
+        },
+        "trials": len(trial_times),
+        "trial_s_median": round(statistics.median(trial_times), 3),
+        "trials_held": int(sum(outcomes)),
+        "contacts_during_skin": contacts,
+        "object": BENCH_OBJECT,
+        "time_step_s": 1.0 / 240.0,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--seconds", type=float, default=10.0)
+    arguments = parser.parse_args(argv)
+    print(json.dumps(run_bench(arguments.seconds), indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,124 @@
+"""icub-sim on the bus: the simulated iCub right arm, its tactile hand, the table and the objects.
+
+    graspling run icub-sim                        # with the router of `graspling up` on localhost
+    python -m graspling.services.icub_sim.service --connect tcp/127.0.0.1:7447 --seed 3 --gui
+
+Publishes ``icub/right_arm/state`` and ``icub/skin/right_hand`` (``state_rate_hz``, wall clock) and
+``world/state`` (``world_rate_hz`` and on every scene change); answers the ``icub/*`` behaviours and the
+sim-only ``world/*`` keys. The logic lives in :mod:`.sim`; this module only wires it to the bus.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from dataclasses import dataclass
+
+from graspling.services.icub_sim.controller import ControllerConfig, Refused
+from graspling.services.icub_sim.sim import IcubSim
+from graspling.services.icub_sim.world import WorldConfig
+from graspling.shared import keys
+from graspling.shared import messages as m
+from graspling.shared.bus import Bus
+from graspling.shared.errors import RpcError
+from graspling.shared.runner import ServiceConfig, run_service
+
+log = logging.getLogger("graspling.icub_sim")
+
+SERVICE = "icub-sim"
+
+
+@dataclass
+class Config(ServiceConfig):
+    seed: int = 0  # draws the body-minus-model joint offsets (the lab's kinematic error)
+    gui: bool = False  # open a PyBullet window (people watching); headless DIRECT otherwise
+    catalog: str | None = None  # object catalog YAML; the shipped 15 objects when unset
+    state_rate_hz: float = 100.0  # Hz, arm state and skin publishing (wall clock; the contract asks >= 50)
+    world_rate_hz: float = 40.0  # Hz, world/state publishing (wall clock; the contract asks >= 30)
+    joint_offset_std_deg: float = 1.0  # deg, std of the seeded joint offsets (0 = a perfect model)
+    joint_offset_max_deg: float = 2.0  # deg, the offsets are clipped to this
+    torso_pitch_deg: float = 30.0  # deg, the fixed forward lean of the torso over the table
+    table_top_z: float = -0.05  # m, table top in the robot frame
+    motion_timeout_s: float = 30.0  # s of wall time after which a motion stops and holds
+
+
+def build_sim(config: Config) -> IcubSim:
+    """The plain-logic simulation the config describes."""
+    world = WorldConfig(seed=config.seed, gui=config.gui, torso_pitch_deg=config.torso_pitch_deg,
+                        table_top_z=config.table_top_z, joint_offset_std_deg=config.joint_offset_std_deg,
+                        joint_offset_max_deg=config.joint_offset_max_deg)
+    controller = ControllerConfig(wall_timeout_s=config.motion_timeout_s)
+    return IcubSim(world, controller, config.catalog)
+
+
+def _guard(handler):  # type: ignore[no-untyped-def]
+    """Turn the logic's refusals into structured rpc errors."""
+
+    def wrapped(request):  # type: ignore[no-untyped-def]
+        try:
+            return handler(request)
+        except Refused as refusal:
+            raise RpcError(refusal.code, str(refusal), refusal.field) from None
+
+    return wrapped
+
+
+def serve(config: Config, bus: Bus, stopping: threading.Event) -> None:
+    """Declare the publishers and servers of icub-sim, publish until ``stopping`` is set."""
+    if config.state_rate_hz <= 0 or config.world_rate_hz <= 0:
+        raise ValueError("state_rate_hz and world_rate_hz must be positive")
+    sim = build_sim(config)
+    try:
+        arm_publisher = bus.publisher(keys.ARM_STATE)
+        skin_publisher = bus.publisher(keys.SKIN)
+        world_publisher = bus.publisher(keys.WORLD_STATE)
+        bus.serve(keys.ARM_REACH, _guard(sim.reach))
+        bus.serve(keys.HAND_GRASP, _guard(sim.grasp))
+        bus.serve(keys.ARM_LIFT, _guard(sim.lift))
+        bus.serve(keys.HAND_OPEN, _guard(lambda _request: sim.open()))
+        bus.serve(keys.ARM_HOME, _guard(lambda _request: sim.home()))
+        bus.serve(keys.WORLD_OBJECTS, _guard(lambda _request: sim.objects()))
+        bus.serve(keys.WORLD_PLACE, _guard(sim.place))
+        bus.serve(keys.WORLD_GEOMETRY, _guard(lambda _request: sim.geometry()))
+        bus.serve(keys.WORLD_TRUTH, _guard(lambda _request: sim.truth()))
+        log.info("icub-sim up: %d objects, joint offsets (deg) %s", len(sim.catalog),
+                 [round(float(v), 2) for v in sim.world.joint_offsets * 57.29578])
+        _publish(sim, config, arm_publisher, skin_publisher, world_publisher, stopping)
+    finally:
+        sim.close()
+
+
+def _publish(sim: IcubSim, config: Config, arm_publisher, skin_publisher, world_publisher,  # type: ignore[no-untyped-def]
+             stopping: threading.Event) -> None:
+    """Pace the publishers by the wall clock; world/state also goes out at once on a scene change."""
+    state_period = 1.0 / config.state_rate_hz
+    world_period = 1.0 / config.world_rate_hz
+    state_seq = world_seq = 0
+    next_state = next_world = time.monotonic()
+    last_scene = -1
+    while not stopping.is_set():
+        now = time.monotonic()
+        snapshot = sim.snapshot(max_age_s=state_period / 2)
+        if now >= next_state:
+            arm_publisher.put(sim.arm_state(snapshot, state_seq))
+            skin_publisher.put(sim.skin_frame(snapshot, state_seq))
+            state_seq += 1
+            next_state = max(next_state + state_period, now - state_period)
+        if now >= next_world or snapshot.scene_seq != last_scene:
+            world_publisher.put(sim.world_state(snapshot, world_seq))
+            world_seq += 1
+            last_scene = snapshot.scene_seq
+            next_world = max(next_world + world_period, now - world_period)
+        stopping.wait(max(0.0, min(next_state, next_world) - time.monotonic()))
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_service(SERVICE, Config, serve, argv, description=__doc__.split("\n\n")[0])
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
+
+
+__all__ = ["Config", "build_sim", "main", "serve", "m"]
