@@ -157,8 +157,8 @@ class BusRobot:
     def grasp(self) -> m.GraspReply:
         return call(self.bus, keys.HAND_GRASP, m.GraspRequest())
 
-    def lift(self, height_m: float) -> m.LiftReply:
-        return call(self.bus, keys.ARM_LIFT, m.LiftRequest(height_m=height_m))
+    def lift(self, height_m: float, duration_s: float = 1.5, hold_s: float = 1.0) -> m.LiftReply:
+        return call(self.bus, keys.ARM_LIFT, m.LiftRequest(height_m=height_m, hold_s=hold_s, duration_s=duration_s))
 
     def truth(self) -> m.WorldTruth | None:
         if self.world is not None:

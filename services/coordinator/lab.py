@@ -74,7 +74,8 @@ class Robot(Protocol):
     def grasp(self) -> GraspReply:
         ...
 
-    def lift(self, height_m: float) -> LiftReply:
+    def lift(self, height_m: float, duration_s: float, hold_s: float) -> LiftReply:
+        """Raise the palm ``height_m`` in ``duration_s``, hold ``hold_s``: the tactile verdict."""
         ...
 
     def truth(self) -> WorldTruth | None:

@@ -140,6 +140,7 @@ class ExperimentManager:
         self.progress = progress or NullProgress()
         self.settings = settings or TrialSettings(
             reach_duration_s=config.reach_duration_s, lift_height_m=config.lift_height_m,
+            lift_duration_s=config.lift_duration_s, lift_hold_s=config.lift_hold_s,
             rose_threshold_m=config.rose_threshold_m, reuse_perception=config.reuse_perception,
             max_retries=config.max_trial_retries)
         self.cache = PerceptionCache(self.settings.pose_tolerance_m)

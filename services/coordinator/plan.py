@@ -102,6 +102,8 @@ class ExperimentConfig:
     # the trial itself
     reach_duration_s: float = 2.0  # s of simulated motion per reach
     lift_height_m: float = 0.10  # thesis §6.6.1: the palm rises 10 cm
+    lift_duration_s: float = 1.5  # s of simulated motion for the lift
+    lift_hold_s: float = 1.0  # s the lifted object is held while the skin is watched (a slip shows here)
     rose_threshold_m: float = 0.03  # m: the object counts as lifted (ground truth) above the table by this
     reuse_perception: bool = True  # re-placing the same object at the same pose keeps its features
     max_trial_retries: int = 5  # redo a trial from place this often when a service dies during it

@@ -60,6 +60,8 @@ class OffsetChoice:
 class TrialSettings:
     reach_duration_s: float = 2.0
     lift_height_m: float = 0.10
+    lift_duration_s: float = 1.5
+    lift_hold_s: float = 1.0
     rose_threshold_m: float = 0.03
     reuse_perception: bool = True
     max_retries: int = 5
@@ -182,7 +184,7 @@ def run_once(robot: Robot, spec: TrialSpec, choose: Chooser, settings: TrialSett
             summary[f"{finger.finger}_contact"] = float(finger.contact)
         summary["grasp_contact"] = float(grasp.contact)
         phase("lift", spec)
-        lift = robot.lift(settings.lift_height_m)
+        lift = robot.lift(settings.lift_height_m, settings.lift_duration_s, settings.lift_hold_s)
         tactile = bool(lift.held)
         summary["min_contact_fingers"] = float(lift.min_contact_fingers)
         truth = robot.truth()  # while the hand is up: did the object really rise with it?

@@ -159,7 +159,7 @@ class ToyRobot:
         error = self.true_palm - (self._true_surface() + good_offset(self.style, np.asarray(self.object.size)))
         return bool(np.all(np.abs(error) < self.tolerance_m))
 
-    def lift(self, height_m: float) -> LiftReply:
+    def lift(self, height_m: float, duration_s: float = 1.5, hold_s: float = 1.0) -> LiftReply:
         self._count("lift")
         self.lifted = self._holds()
         return LiftReply(held=self.lifted, min_contact_fingers=5 if self.lifted else 0,
