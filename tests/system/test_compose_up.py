@@ -32,6 +32,7 @@ IMAGE = "graspling:compose-test"
 BUILD_TIMEOUT_S = 1200  # a cold build: debootstrap ~2 min, wheelhouse ~0.5 min, image ~4 min here
 TOKENS_TIMEOUT_S = 240  # every service imports its stack, opens a session and declares its token
 POLL_INTERVAL_S = 2.0
+CRASH_RESTARTS = 2  # a container restarted this often is crashing: fail now, not at the timeout
 
 pytestmark = [pytest.mark.docker, pytest.mark.system]
 
@@ -97,6 +98,22 @@ def alive(connect: str, via: list[str] | None = None) -> tuple[set[tuple[str, st
     return {(s["service"], s["version"], s["contract"]) for s in listed}, result.stdout
 
 
+def restart_counts(base: list[str], env: dict[str, str]) -> dict[str, int]:
+    """How often compose has restarted each service's container (its restart policy after a crash)."""
+    ids = _run([*base, "ps", "-q"], timeout=60, env=env, check=False).stdout.split()
+    if not ids:
+        return {}
+    result = _run(["docker", "inspect", "--format",
+                   '{{index .Config.Labels "com.docker.compose.service"}} {{.RestartCount}}', *ids],
+                  timeout=60, check=False)
+    counts = {}
+    for line in result.stdout.splitlines():
+        name, _, count = line.rpartition(" ")
+        if name and count.isdigit():
+            counts[name] = int(count)
+    return counts
+
+
 @pytest.fixture(scope="module")
 def compose_project() -> Iterator[dict[str, object]]:
     """Build the image, `compose up -d` router + expected services; `compose down -v` afterwards."""
@@ -144,6 +161,7 @@ def test_compose_up_brings_every_service_token_to_the_bus(compose_project: dict[
     deadline = time.monotonic() + TOKENS_TIMEOUT_S
     seen: set[tuple[str, str, int]] = set()
     first_seen: dict[str, float] = {}  # s after `compose up` started, per service
+    timings["token_first_seen_s"] = first_seen  # printed at teardown, even when this test fails
     output = ""
     while time.monotonic() < deadline:
         seen, output = alive(f"tcp/127.0.0.1:{compose_project['port']}")
@@ -151,9 +169,14 @@ def test_compose_up_brings_every_service_token_to_the_bus(compose_project: dict[
             first_seen.setdefault(name, round(time.monotonic() - up_started, 1))
         if wanted <= {(name, version) for name, version, _ in seen}:
             break
+        base, env = compose_project["base"], compose_project["env"]
+        assert isinstance(base, list) and isinstance(env, dict)
+        crashing = {name: count for name, count in restart_counts(base, env).items()
+                    if count >= CRASH_RESTARTS and name not in first_seen}
+        assert not crashing, (f"crashing before declaring a token (restarts): {crashing}; "
+                              f"tokens so far: {sorted(seen)} (the logs follow below)")
         time.sleep(POLL_INTERVAL_S)
     timings["up_to_all_tokens_s"] = round(time.monotonic() - up_started, 1)
-    timings["token_first_seen_s"] = first_seen
     print(f"tokens seen from the host: {sorted(seen)}; first seen after (s): {first_seen}")
     missing = wanted - {(name, version) for name, version, _ in seen}
     assert not missing, f"no token for {sorted(missing)} within {TOKENS_TIMEOUT_S} s; last `bus ls`:\n{output}"
