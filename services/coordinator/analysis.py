@@ -272,7 +272,8 @@ def stage2_summary(records: Sequence[TrialRecord], style: str, run_id: str) -> d
 
 def verdict_agreement(records: Sequence[TrialRecord]) -> Rate:
     """How often the tactile verdict matched the ground truth, over attempts that lifted (sim only)."""
-    rows = [r for r in records if r.true_success is not None and "refused" not in r.tactile_summary]
+    rows = [r for r in records if r.true_success is not None
+            and not any(name.startswith("refused") for name in r.tactile_summary)]
     return Rate(sum(bool(r.tactile_success) == bool(r.true_success) for r in rows), len(rows))
 
 

@@ -24,7 +24,7 @@ AXES = ("x", "y", "z")
 
 # The two fixed stage-1 object positions (thesis Figure 7.1 a, b), (x, y) in the robot frame, m: the
 # same as icub-sim's (services/icub_sim/trial.py FIXED_POSITIONS, docs/icub-sim.md); near and far in x.
-FIXED_POSITIONS: tuple[tuple[float, float], ...] = ((-0.26, 0.16), (-0.32, 0.16))
+FIXED_POSITIONS: tuple[tuple[float, float], ...] = ((-0.35, 0.15), (-0.40, 0.13))
 
 
 @dataclass(frozen=True)
@@ -95,7 +95,7 @@ class ExperimentConfig:
     cv_repeats: int = 500  # thesis: 3-fold x 500 repeats
     sweep_thresholds: tuple[float, ...] = (0.0, 0.01, 0.02, 0.03, 0.04, 0.05, 0.06, 0.08, 0.10)
     correction_sweep_steps: int = 4  # Figure 7.6: positions along x and along y from a stage-1 position
-    correction_sweep_step_m: float = 0.04  # m between those positions
+    correction_sweep_step_m: float = 0.025  # m between those positions
     correction_sweep_objects: int = 2  # training objects placed along each line
     curve_sizes: tuple[int, ...] = (10, 20)  # learning curve: stage-2 trials trained on (full = stage 2)
     curve_test_trials: int = 20  # novel-object test poses per curve point and condition
@@ -234,12 +234,13 @@ def test_poses(config: ExperimentConfig, style: str, novel: Sequence[ObjectInfo]
 
 
 def sweep_positions(config: ExperimentConfig) -> dict[str, list[tuple[float, float]]]:
-    """Figure 7.6: positions leaving the far stage-1 position along -x and along -y (as Figures 7.4, 7.5).
+    """Figure 7.6: positions leaving the first stage-1 position along -x and along -y (Figures 7.4, 7.5).
 
-    The first position of each line is the stage-1 position itself, so the line starts where the
-    stage-1 model was trained and the correction should be smallest.
+    Each line starts at the stage-1 position itself, where the stage-1 model was trained and the
+    correction should be smallest; the x line then passes between and past the second position (as the
+    thesis' did), the y line leaves both.
     """
-    start_x, start_y = config.fixed_positions[-1]
+    start_x, start_y = config.fixed_positions[0]
     step = config.correction_sweep_step_m
     n = config.correction_sweep_steps + 1
     return {

@@ -39,7 +39,7 @@ class ConsoleProgress:
         self._lock = threading.Lock()
         self.bar = tqdm(total=0, unit="trial", file=sys.stderr, disable=not enabled, dynamic_ncols=True,
                         smoothing=0.05,
-                        bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}<{remaining}] {postfix}")
+                        bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} trials [{elapsed}<{remaining}{postfix}]")
 
     def set_mode(self, mode: str, style: str) -> None:
         with self._lock:

@@ -255,10 +255,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"\ninterrupted: {journal.count('acked')} trials are safe in {folder}; continue with\n"
               f"  graspling experiment --resume {folder}", file=sys.stderr)
         code = 130
-    except RuntimeError as error:
+    except Exception as error:  # the journal stays whole: say so, and how to go on
         progress.close()
-        log.error("%s", error)
-        print(f"experiment failed: {error}", file=sys.stderr)
+        log.exception("the experiment failed")
+        print(f"experiment failed: {type(error).__name__}: {error} (traceback in {folder / 'coordinator.log'});\n"
+              f"{journal.count('acked')} trials are safe; continue with  graspling experiment --resume {folder}",
+              file=sys.stderr)
         code = 1
     finally:
         stopping.set()

@@ -178,15 +178,21 @@ def run_once(robot: Robot, spec: TrialSpec, choose: Chooser, settings: TrialSett
             extras["palm_before"] = [float(v) for v in correction.palm_before]
             extras["palm_after"] = [float(v) for v in correction.palm_after]
         phase("grasp", spec)
-        grasp = robot.grasp()
-        for finger in grasp.fingers:
-            summary[f"{finger.finger}_taxel_sum"] = float(finger.taxel_sum)
-            summary[f"{finger.finger}_contact"] = float(finger.contact)
-        summary["grasp_contact"] = float(grasp.contact)
-        phase("lift", spec)
-        lift = robot.lift(settings.lift_height_m, settings.lift_duration_s, settings.lift_hold_s)
-        tactile = bool(lift.held)
-        summary["min_contact_fingers"] = float(lift.min_contact_fingers)
+        try:
+            grasp = robot.grasp()
+            for finger in grasp.fingers:
+                summary[f"{finger.finger}_taxel_sum"] = float(finger.taxel_sum)
+                summary[f"{finger.finger}_contact"] = float(finger.contact)
+            summary["grasp_contact"] = float(grasp.contact)
+            phase("lift", spec)
+            lift = robot.lift(settings.lift_height_m, settings.lift_duration_s, settings.lift_hold_s)
+            tactile = bool(lift.held)
+            summary["min_contact_fingers"] = float(lift.min_contact_fingers)
+        except RpcError as error:  # e.g. a lift the arm cannot make from here: the attempt failed
+            if error.code not in REFUSALS:
+                raise
+            extras["refused"] = f"{error.code}: {error.message}"
+            summary["refused_after_reach"] = 1.0
         truth = robot.truth()  # while the hand is up: did the object really rise with it?
         if truth is None:
             rose = None
