@@ -1,0 +1,56 @@
+"""Parallel robots: every job runs once, results keep job order, an error stops the pool."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+
+from graspling.services.coordinator import plan
+from graspling.services.coordinator.journal import Journal
+from graspling.services.coordinator.manager import ExperimentManager
+from graspling.services.coordinator.pool import RobotPool
+from tests.coordinator.toylab import ToyLearner, ToyRobot
+
+
+def test_jobs_spread_over_robots_and_come_back_in_order():
+    pool = RobotPool(["a", "b", "c"])
+    used: list[str] = []
+    lock = threading.Lock()
+
+    def job(index):
+        def run(robot):
+            time.sleep(0.01)
+            with lock:
+                used.append(robot)
+            return index * 10
+        return run
+
+    assert pool.map([job(i) for i in range(12)]) == [i * 10 for i in range(12)]
+    assert len(used) == 12 and len(set(used)) == 3
+
+
+def test_an_error_in_a_job_is_raised_on_the_caller():
+    pool = RobotPool(["a", "b"])
+
+    def bad(robot):
+        raise ValueError("boom")
+
+    with pytest.raises(ValueError, match="boom"):
+        pool.map([lambda r: 1, bad, lambda r: 2])
+
+
+def test_two_toy_robots_run_the_experiment_with_every_trial_once(tmp_path):
+    config = plan.quick().with_overrides(
+        training_objects=4, novel_objects=2, stage2_positions=2, test_random=4, cv_repeats=1,
+        exploration=("random", "guided"), curve_sizes=(), correction_sweep_steps=0, sweep_thresholds=())
+    robots = [ToyRobot(name="sim1"), ToyRobot(name="sim2")]
+    journal = Journal(tmp_path / "coordinator.sqlite")
+    learner = ToyLearner(tmp_path)
+    ExperimentManager(config, "run", robots, learner, journal).run(("side",))
+    keys = [r.trial_key for r, _e, _s in journal.trials()]
+    assert len(keys) == len(set(keys)) and journal.count("pending") == 0
+    assert all(robot.calls.get("place", 0) > 5 for robot in robots)  # both robots worked
+    assert learner.store.trial_keys("run") == {k for k in keys if k.startswith("run/")}
+    journal.close()
