@@ -66,12 +66,14 @@ class ControllerConfig:
     thumb_flex_start: float = 0.35  # share of the thumb's closure before it starts to flex
     preshape_rad: float = 0.0  # pre-grasp flexion of the fingers
     curl_ratio: float = 0.8  # middle and distal joints close at this share of the proximal's pace
+    thumb_curl_ratio: float = 0.8  # the thumb stays straighter, so its pad (not a knuckle) presses
     close_time_s: float = 1.0  # s to close a free finger from open to its safe limit
     safe_limit: float = 0.95  # fraction of the joint range a closing finger may reach
     squeeze: float = 0.4  # after contact, the target moves this far (fraction of range) past contact
     finger_torque_nm: float = 0.8  # torque cap of each finger joint motor: caps the grip force
     taxel_threshold: float = 150.0  # fingertip taxel sum that stops a closing finger
     contact_threshold: float = 30.0  # fingertip taxel sum that counts as "touching" for the verdict
+    contact_dropout_s: float = 0.1  # s, a loss of touch shorter than this does not break the verdict
     settle_s: float = 0.3  # s to let the arm settle after a Cartesian path
     lift_rise_fraction: float = 0.5  # truth: the object rose at least this share of the lift height
     home_duration_s: float = 1.0  # s of simulated motion back home
@@ -199,7 +201,8 @@ class Controller:
             twist_weight=cfg.twist_weight, iterations=cfg.ik_iterations)
         # first preference: within tolerance, then the least position error; prefer the given seed's
         # branch when it is good, so a motion does not flip elbow or wrist
-        ok = (position_errors < cfg.ik_position_tolerance_m / 3) & (orientation_errors < cfg.ik_orientation_tolerance_rad)
+        ok = (position_errors < cfg.ik_position_tolerance_m / 3) & \
+            (orientation_errors < cfg.ik_orientation_tolerance_rad)
         if ok.any():
             index = int(np.flatnonzero(ok)[0]) if seed is not None and ok[0] else \
                 int(np.argmin(np.where(ok, orientation_errors, np.inf)))
@@ -243,7 +246,7 @@ class Controller:
                 if not joint.endswith("_proximal"):
                     # iCub's distal motor drives the middle and distal phalanges together, and the
                     # grasp controller runs it slower than the proximal one: the pad meets the object
-                    bend *= cfg.curl_ratio
+                    bend *= cfg.thumb_curl_ratio if finger.name == "thumb" else cfg.curl_ratio
                 flex = cfg.preshape_rad + bend * (high * cfg.safe_limit - cfg.preshape_rad)
                 targets.append(min(max(flex, low), high))
         return np.array(targets)
@@ -450,8 +453,7 @@ class Controller:
         if error > 3 * cfg.ik_position_tolerance_m:
             raise Refused("unreachable", "the arm cannot lift that high from here", "height_m")
         deadline = self._deadline()
-        min_fingers = len(FINGERS)
-        held = True
+        tracker = _GripTracker(round(cfg.contact_dropout_s / (5 * CONTROL_STEPS * TIME_STEP)))
         self.moving = True
         try:
             ticks = max(1, round(duration_s / (CONTROL_STEPS * TIME_STEP)))
@@ -463,20 +465,15 @@ class Controller:
                     self.world.command_arm(q)
                 self._tick(deadline)
                 if tick % 5 == 0:
-                    grip, count = self.tactile_grip(self.skin_frame())
-                    held &= grip
-                    min_fingers = min(min_fingers, count)
+                    tracker.sample(*self.tactile_grip(self.skin_frame()))
             for tick in range(max(1, round(hold_s / (CONTROL_STEPS * TIME_STEP)))):
                 self._tick(deadline)
                 if tick % 5 == 0:
-                    grip, count = self.tactile_grip(self.skin_frame())
-                    held &= grip
-                    min_fingers = min(min_fingers, count)
-            grip, count = self.tactile_grip(self.skin_frame())
-            held &= grip
-            min_fingers = min(min_fingers, count)
+                    tracker.sample(*self.tactile_grip(self.skin_frame()))
+            tracker.sample(*self.tactile_grip(self.skin_frame()), final=True)
         finally:
             self.moving = False
+        held, min_fingers = tracker.held, tracker.min_fingers
         lift = self.world.object_lift()
         rose = self.world.object_id is not None and lift >= cfg.lift_rise_fraction * height_m \
             and self.world.object_height() > 0.01
@@ -529,6 +526,25 @@ class Controller:
         for tick in range(1, ticks + 1):
             self.world.command_arm(start + _min_jerk(tick / ticks) * (end - start))
             self._tick(deadline)
+
+
+class _GripTracker:
+    """The tactile verdict over a lift: the grip must hold at every sample, forgiving dropouts of up to
+    ``tolerated`` consecutive samples (a taxel reading flickers as a pad rolls on the surface), but never
+    at the last sample."""
+
+    def __init__(self, tolerated: int) -> None:
+        self.tolerated = tolerated
+        self.held = True
+        self.min_fingers = len(FINGERS)
+        self._missing = 0
+
+    def sample(self, grip: bool, fingers: int, final: bool = False) -> None:
+        self._missing = 0 if grip else self._missing + 1
+        if self._missing > self.tolerated or (final and not grip):
+            self.held = False
+        if grip or self._missing > self.tolerated or final:
+            self.min_fingers = min(self.min_fingers, fingers)
 
 
 def _min_jerk(s: float) -> float:

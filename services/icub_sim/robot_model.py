@@ -564,10 +564,7 @@ def _finger_links(finger: FingerChain, palm_in_hand: np.ndarray) -> list[LinkSpe
         capsule = _segment_capsule(reach[:3, 3], FINGER_RADIUS)
         if capsule is not None:
             shapes.append(capsule)
-        if finger.name == "thumb" and index == 0:
-            mass = 0.02
-        else:
-            mass = 0.008 if not is_tip else 0.006
+        mass = 0.02 if finger.name == "thumb" and index == 0 else 0.008 if not is_tip else 0.006
         links.append(LinkSpec(link_name, parent, joint, origin, link.low, link.high, mass, tuple(shapes),
                               effort=1.0, velocity=3.0))
         parent = link_name

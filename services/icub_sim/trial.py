@@ -18,7 +18,7 @@ from graspling.services.icub_sim.world import World
 
 # The two fixed stage-1 object positions (thesis Figure 7.1 a, b): (x, y) in the robot frame, m.
 # They differ mainly in x (near and far), both where both grasp styles reach with +-3 cm offsets.
-FIXED_POSITIONS: tuple[tuple[float, float], ...] = ((-0.35, 0.15), (-0.40, 0.13))
+FIXED_POSITIONS: tuple[tuple[float, float], ...] = ((-0.37, 0.14), (-0.40, 0.12))
 
 
 @dataclass

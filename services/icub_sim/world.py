@@ -12,6 +12,7 @@ encoders say; the true palm comes from the physics.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import tempfile
 from collections.abc import Iterable
@@ -122,10 +123,8 @@ class World:
 
     def close(self) -> None:
         """Disconnect the physics and remove the generated URDF."""
-        try:
+        with contextlib.suppress(pybullet.error):
             self._client.disconnect()
-        except pybullet.error:
-            pass
         self._tmp.cleanup()
 
     def __enter__(self) -> World:

@@ -1,0 +1,130 @@
+"""Behaviours and the world through IcubSim (no bus): refusals move nothing, determinism, a real lift."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from graspling.services.icub_sim.controller import Refused
+from graspling.services.icub_sim.sim import IcubSim
+from graspling.services.icub_sim.trial import FIXED_POSITIONS, run_trial
+from graspling.services.icub_sim.world import WorldConfig
+from graspling.shared import messages as m
+
+pytestmark = pytest.mark.timeout(600)
+
+
+@pytest.fixture(scope="module")
+def sim():
+    simulation = IcubSim(WorldConfig(seed=1))
+    yield simulation
+    simulation.close()
+
+
+def _state(sim: IcubSim) -> tuple[np.ndarray, int]:
+    return sim.world.arm_encoders(), sim.world.steps
+
+
+@pytest.mark.parametrize(
+    ("target", "style", "code"),
+    [
+        ((math.nan, 0.1, 0.0), "side", "bad_request"),
+        ((-0.37, 0.17, 0.0), "sideways", "bad_request"),
+        ((-1.5, 0.2, 0.0), "side", "unreachable"),  # beyond the arm
+        ((-0.37, 0.17, -0.20), "side", "unreachable"),  # into the table
+        ((0.30, -0.30, 0.40), "top", "unreachable"),  # behind the robot, across its body
+        ((-0.37, 0.14, -0.04), "top", "unreachable"),  # the palm-down hand would sink into the table
+    ],
+)
+def test_bad_reaches_are_refused_before_any_motion(sim, target, style, code) -> None:
+    before, steps = _state(sim)
+    with pytest.raises(Refused) as refused:
+        sim.reach(m.ReachRequest(target=np.array(target), style=style, duration_s=2.0))
+    assert refused.value.code == code
+    encoders, steps_after = _state(sim)
+    assert steps_after == steps
+    np.testing.assert_array_equal(encoders, before)
+
+
+@pytest.mark.parametrize(
+    ("call", "field"),
+    [
+        (lambda s: s.reach(m.ReachRequest(target=np.array([-0.37, 0.17, 0.0]), style="side", duration_s=-1.0)),
+         "duration_s"),
+        (lambda s: s.grasp(m.GraspRequest(taxel_threshold=-5.0)), "taxel_threshold"),
+        (lambda s: s.lift(m.LiftRequest(height_m=3.0)), "height_m"),
+        (lambda s: s.place(m.PlaceRequest(object="soup_can", x=math.inf, y=0.1)), "x"),
+        (lambda s: s.place(m.PlaceRequest(object="soup_can", x=0.5, y=0.1)), "x"),  # off the table
+    ],
+)
+def test_bad_numbers_are_bad_requests(sim, call, field) -> None:
+    before, steps = _state(sim)
+    with pytest.raises(Refused) as refused:
+        call(sim)
+    assert (refused.value.code, refused.value.field) == ("bad_request", field)
+    assert _state(sim)[1] == steps
+
+
+def test_unknown_object_is_not_found(sim) -> None:
+    with pytest.raises(Refused) as refused:
+        sim.place(m.PlaceRequest(object="unicorn", x=-0.37, y=0.14))
+    assert refused.value.code == "not_found"
+
+
+def test_catalog_geometry_state_and_truth_agree(sim) -> None:
+    catalog = sim.objects()
+    assert len(catalog.objects) == 15
+    reply = sim.place(m.PlaceRequest(object="soup_can", x=-0.37, y=0.14, yaw=0.3))
+    assert reply.scene_seq == sim.world.scene_seq and abs(reply.position[2] - (-0.05 + 0.051)) < 0.005
+    state = sim.world_state(sim.snapshot(max_age_s=0.0), seq=0)
+    geometry = sim.geometry()
+    assert state.scene_seq == geometry.scene_seq == reply.scene_seq
+    assert set(state.names) == {body.name for body in geometry.bodies}
+    assert "object/soup_can" in state.names and "robot/r_hand" in state.names and "table" in state.names
+    truth = sim.truth()
+    assert truth.object == "soup_can" and truth.object_height_m < 0.005
+    np.testing.assert_allclose(truth.object_position, reply.position, atol=1e-6)
+    assert np.abs(truth.joint_offsets).max() > 0
+
+
+def test_place_needs_the_arm_home(sim) -> None:
+    sim.place(m.PlaceRequest(object="tea_box", x=-0.37, y=0.14))
+    sim.reach(m.ReachRequest(target=np.array([-0.30, 0.25, 0.10]), style="top", duration_s=1.0))
+    with pytest.raises(Refused) as refused:
+        sim.place(m.PlaceRequest(object="tea_box", x=-0.37, y=0.14))
+    assert refused.value.code == "not_ready"
+    sim.home()
+    sim.place(m.PlaceRequest(object="tea_box", x=-0.37, y=0.14))
+
+
+def test_same_seed_same_trial_same_result() -> None:
+    outcomes = []
+    for _ in range(2):
+        simulation = IcubSim(WorldConfig(seed=5))
+        try:
+            spec = simulation.catalog["juice_box"]
+            result = run_trial(simulation.world, simulation.controller, spec, FIXED_POSITIONS[0], "side",
+                               (0.01, 0.0, 0.0), reach_s=1.5)
+            outcomes.append((result, simulation.world.object_pose()[0].round(9).tolist(),
+                             simulation.world.arm_encoders().round(9).tolist()))
+        finally:
+            simulation.close()
+    assert outcomes[0] == outcomes[1]
+
+
+def test_a_side_grasp_really_lifts_a_can_and_the_skin_feels_it() -> None:
+    simulation = IcubSim(WorldConfig(seed=0))
+    try:
+        spec = simulation.catalog["soup_can"]
+        position, _ = simulation.world.place(spec, *FIXED_POSITIONS[0], 0.0)
+        target = np.array([position[0] + 0.01, position[1] + 0.033, position[2]])
+        simulation.reach(m.ReachRequest(target=target, style="side", duration_s=2.0))
+        grasp = simulation.grasp(m.GraspRequest())
+        assert any(f.contact for f in grasp.fingers)
+        simulation.lift(m.LiftRequest())
+        assert simulation.truth().object_height_m > 0.05  # the can left the table with the hand
+        assert simulation.snapshot(max_age_s=0.0).taxels.sum() > 0
+    finally:
+        simulation.close()

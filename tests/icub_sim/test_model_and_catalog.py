@@ -1,0 +1,103 @@
+"""The generated iCub arm: DH model against the physics, IK, joint offsets; the object catalog."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from graspling.services.icub_sim import robot_model as model
+from graspling.services.icub_sim.catalog import CatalogError, load_catalog, scaled_mesh
+from graspling.services.icub_sim.controller import STYLE_ROTATIONS, Controller
+from graspling.services.icub_sim.world import World, WorldConfig
+
+
+@pytest.fixture(scope="module")
+def perfect_world():
+    world = World(WorldConfig(seed=0, joint_offset_std_deg=0.0))
+    yield world
+    world.close()
+
+
+def test_generated_body_has_the_icub_joints(perfect_world) -> None:
+    assert len(perfect_world.arm_joints) == 7
+    assert len(perfect_world.hand_joints) == len(model.HAND_JOINT_NAMES) == 16
+    assert set(model.fingertip_links()) == {"index", "middle", "ring", "little", "thumb"}
+
+
+def test_dh_model_matches_the_physics(perfect_world) -> None:
+    rng = np.random.default_rng(4)
+    kinematics = model.ArmKinematics(perfect_world.torso)
+    for _ in range(5):
+        q = rng.uniform(model.ARM_LOWER, model.ARM_UPPER)
+        perfect_world.reset_robot(q, np.zeros(16))
+        np.testing.assert_allclose(perfect_world.true_palm(), kinematics.palm(q), atol=1e-5)
+
+
+def test_joint_offsets_move_the_true_palm_but_not_the_encoders() -> None:
+    world = World(WorldConfig(seed=7, joint_offsets_deg=(1.5, -1.0, 1.0, 2.0, -1.5, 1.0, -1.0)))
+    try:
+        q = np.radians([-30.0, 40.0, 20.0, 70.0, 0.0, -10.0, 0.0])
+        world.reset_robot(q, np.zeros(16))
+        np.testing.assert_allclose(world.arm_encoders(), q, atol=1e-9)
+        believed = model.ArmKinematics(world.torso).palm(q)[:3, 3]
+        error = np.linalg.norm(world.true_palm()[:3, 3] - believed)
+        assert 0.003 < error < 0.03  # iCub's reach error is near a centimetre
+        np.testing.assert_allclose(world.kinematics_truth.palm(q), world.true_palm(), atol=1e-5)
+    finally:
+        world.close()
+
+
+def test_seeded_offsets_are_reproducible_and_bounded() -> None:
+    first = World.joint_offsets_from(WorldConfig(seed=3))
+    np.testing.assert_array_equal(first, World.joint_offsets_from(WorldConfig(seed=3)))
+    assert not np.allclose(first, World.joint_offsets_from(WorldConfig(seed=4)))
+    assert np.abs(np.degrees(first)).max() <= 2.0 + 1e-9
+
+
+@pytest.mark.parametrize("style", ["side", "top"])
+def test_ik_reaches_a_table_target_with_the_style_orientation(perfect_world, style) -> None:
+    controller = Controller(perfect_world)
+    target = np.array([-0.37, 0.17 if style == "side" else 0.14, 0.0 if style == "side" else 0.06])
+    q, position_error, tilt = controller.solve(target, STYLE_ROTATIONS[style])
+    assert position_error < 0.003 and tilt < 0.1
+    np.testing.assert_allclose(controller.kinematics.palm(q)[:3, 3], target, atol=0.003)
+
+
+def test_shipped_catalog_has_ten_training_and_five_novel_objects() -> None:
+    catalog = load_catalog()
+    assert len(catalog) == 15
+    assert sum(spec.set == "training" for spec in catalog.values()) == 10
+    assert sum(spec.set == "novel" for spec in catalog.values()) == 5
+    for spec in catalog.values():
+        assert min(spec.size[:2]) >= 0.04 and max(spec.size[:2]) <= 0.08, spec.name
+        if spec.shape == "mesh":
+            vertices, triangles = scaled_mesh(spec)
+            np.testing.assert_allclose(vertices.max(axis=0) - vertices.min(axis=0), spec.size, atol=1e-6)
+            assert triangles.max() < len(vertices)
+
+
+def test_catalog_errors_name_the_object_and_field(tmp_path: Path) -> None:
+    cases = {
+        "objects: [{name: a, shape: box, size: [0.05, 0.05, 0.05]}, {name: a, shape: box, size: [0.05, 0.05, 0.05]}]":
+            "twice",
+        "objects: [{name: a, shape: cone, size: [0.05, 0.05, 0.05]}]": "shape",
+        "objects: [{name: a, shape: mesh, size: [0.05, 0.05, 0.05], mesh: missing.obj}]": "mesh",
+        "objects: [{name: a, shape: box, size: [0.05, .nan, 0.05]}]": "size",
+        "objects: [{name: a, shape: box, size: [0.05, 0.05, 0.05], mass: -1}]": "mass",
+    }
+    for text, word in cases.items():
+        path = tmp_path / "catalog.yaml"
+        path.write_text(text)
+        with pytest.raises(CatalogError, match=word):
+            load_catalog(path)
+
+
+def test_user_catalog_with_its_own_mesh(tmp_path: Path) -> None:
+    (tmp_path / "tri.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n")
+    (tmp_path / "mine.yaml").write_text(
+        "objects:\n  - {name: wedge, set: novel, shape: mesh, size: [0.05, 0.05, 0.06], mesh: tri.obj}\n")
+    catalog = load_catalog(tmp_path / "mine.yaml")
+    vertices, _ = scaled_mesh(catalog["wedge"])
+    np.testing.assert_allclose(vertices.max(axis=0) - vertices.min(axis=0), (0.05, 0.05, 0.06))
