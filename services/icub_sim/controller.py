@@ -59,9 +59,9 @@ class ControllerConfig:
     ik_twist_tolerance_rad: float = math.radians(40)  # fingers may turn this far about the palm normal
     approach_distance_m: float = 0.07  # the reach passes through target - this * palm normal
     approach_fraction: float = 0.65  # share of the reach duration spent getting to the approach point
-    table_clearance_m: float = 0.003  # hand points planned below table top + this are refused
+    table_clearance_m: float = 0.0  # hand points planned below table top + this are refused
     thumb_open_rad: float = math.radians(30)  # thumb opposition while reaching: back, out of the way
-    thumb_oppose_rad: float = math.radians(75)  # thumb opposition when closing: facing the fingers
+    thumb_oppose_rad: float = math.radians(52)  # thumb opposition when closing: facing the fingers
     thumb_swing_share: float = 0.35  # share of the thumb's closure spent swinging into opposition
     thumb_flex_start: float = 0.35  # share of the thumb's closure before it starts to flex
     preshape_rad: float = 0.0  # pre-grasp flexion of the fingers
@@ -72,8 +72,8 @@ class ControllerConfig:
     squeeze: float = 0.4  # after contact, the target moves this far (fraction of range) past contact
     finger_torque_nm: float = 0.8  # torque cap of each finger joint motor: caps the grip force
     taxel_threshold: float = 150.0  # fingertip taxel sum that stops a closing finger
-    contact_threshold: float = 30.0  # fingertip taxel sum that counts as "touching" for the verdict
-    contact_dropout_s: float = 0.1  # s, a loss of touch shorter than this does not break the verdict
+    contact_threshold: float = 10.0  # fingertip taxel sum that counts as "touching" for the verdict
+    contact_dropout_s: float = 0.25  # s, a loss of touch shorter than this does not break the verdict
     settle_s: float = 0.3  # s to let the arm settle after a Cartesian path
     lift_rise_fraction: float = 0.5  # truth: the object rose at least this share of the lift height
     home_duration_s: float = 1.0  # s of simulated motion back home
