@@ -12,7 +12,8 @@
 # only by default (GRASPLING_ROUTER_PORT, default 7447), so host tools can join the bus and nothing
 # else can.
 #
-# Works with `docker compose` (v2) and Debian's `docker-compose` 1.29.
+# Written to the Compose Specification for `docker compose` (v2); tested here with Debian's `docker-compose`
+# 1.29, which reads it as it is (no v2 plugin was at hand to run it with).
 
 x-graspling: &graspling
   image: ${GRASPLING_IMAGE:-graspling:latest}
