@@ -23,17 +23,19 @@ from graspling.services.icub_sim.trial import FIXED_POSITIONS, run_trial, surfac
 from graspling.services.icub_sim.world import World, WorldConfig
 
 BENCH_OBJECT = "soup_can"
-BENCH_OFFSETS = {"side": (0.0, 0.0, 0.0), "top": (0.0, 0.0, 0.0)}
+BENCH_OFFSETS = {"side": (0.01, 0.0, 0.0), "top": (0.01, 0.0, 0.0)}  # good ones for the can (docs)
 
 
-def _steps_per_s(world: World, seconds: float) -> list[float]:
-    rates = []
+def _steps_per_s(world: World, seconds: float) -> tuple[list[float], list[float]]:
+    """Steps per wall second and per CPU second of this process, in blocks of 240 steps."""
+    rates, cpu_rates = [], []
     deadline = time.monotonic() + seconds
     while time.monotonic() < deadline:
-        started = time.perf_counter()
+        started, cpu_started = time.perf_counter(), time.process_time()
         world.step(240)
         rates.append(240 / (time.perf_counter() - started))
-    return rates
+        cpu_rates.append(240 / max(time.process_time() - cpu_started, 1e-9))
+    return rates, cpu_rates
 
 
 def _skin_ms(controller: Controller, repeats: int = 200) -> list[float]:
@@ -54,15 +56,17 @@ def run_bench(seconds: float = 10.0) -> dict:
         controller = Controller(world)
         # 1. a full trial per style, repeated while the trial budget lasts (about half the time)
         trial_times: list[float] = []
+        trial_cpu: list[float] = []
         outcomes = []
         budget = time.monotonic() + seconds * 0.5
         styles = ("side", "top")
         index = 0
         while time.monotonic() < budget or len(trial_times) < 2:
             style = styles[index % 2]
-            started = time.perf_counter()
+            started, cpu_started = time.perf_counter(), time.process_time()
             result = run_trial(world, controller, spec, FIXED_POSITIONS[0], style, BENCH_OFFSETS[style])
             trial_times.append(time.perf_counter() - started)
+            trial_cpu.append(time.process_time() - cpu_started)
             outcomes.append(result.held)
             index += 1
         # 2. skin cost with the hand closed on the object (contacts present)
@@ -72,7 +76,7 @@ def run_bench(seconds: float = 10.0) -> dict:
         contacts = len(world.contacts().links)
         skin = _skin_ms(controller)
         # 3. steps per second in that state: robot + table + the object in the hand, motors on
-        rates = _steps_per_s(world, seconds * 0.4)
+        rates, cpu_rates = _steps_per_s(world, seconds * 0.4)
     finally:
         world.close()
     return {
@@ -81,6 +85,9 @@ def run_bench(seconds: float = 10.0) -> dict:
             "trials_per_s": round(1.0 / statistics.median(trial_times), 3),
             "skin_ms_per_step": round(statistics.median(skin), 4),
         },
+        # per CPU second of this process: what the figures would be on a machine of its own
+        "cpu_steps_per_s": round(statistics.median(cpu_rates), 1),
+        "cpu_trials_per_s": round(1.0 / statistics.median(trial_cpu), 3),
         "trials": len(trial_times),
         "trial_s_median": round(statistics.median(trial_times), 3),
         "trials_held": int(sum(outcomes)),

@@ -76,7 +76,7 @@ class ControllerConfig:
     contact_dropout_s: float = 0.25  # s, a loss of touch shorter than this does not break the verdict
     settle_s: float = 0.3  # s to let the arm settle after a Cartesian path
     lift_rise_fraction: float = 0.5  # truth: the object rose at least this share of the lift height
-    home_duration_s: float = 1.0  # s of simulated motion back home
+    home_duration_s: float = 0.8  # s of simulated motion back home
     open_duration_s: float = 0.4
     wall_timeout_s: float = 30.0  # s of wall time after which a motion stops and holds
     # deg, the home posture: forearm raised, hand beside the table at about (-0.18, 0.28, 0.08) m, out of
@@ -516,7 +516,8 @@ class Controller:
                     self._joint_path(start, q, 0.3, deadline)
                     start = q
             self._joint_path(start, self.home_arm, self.config.home_duration_s, deadline)
-            self._settle(deadline)
+            for _ in range(round(0.1 / (CONTROL_STEPS * TIME_STEP))):
+                self._tick(deadline)
         finally:
             self.moving = False
         return self.palm_estimate()
