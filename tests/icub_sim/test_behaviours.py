@@ -128,3 +128,30 @@ def test_a_side_grasp_really_lifts_a_can_and_the_skin_feels_it() -> None:
         assert simulation.snapshot(max_age_s=0.0).taxels.sum() > 0
     finally:
         simulation.close()
+
+
+def test_a_motion_that_overruns_its_time_stops_holds_and_says_timeout() -> None:
+    from graspling.services.icub_sim.controller import ControllerConfig
+
+    simulation = IcubSim(WorldConfig(seed=2), ControllerConfig(wall_timeout_s=0.05))
+    try:
+        with pytest.raises(Refused) as refused:
+            simulation.reach(m.ReachRequest(target=np.array([-0.30, 0.25, 0.10]), style="top", duration_s=10.0))
+        assert refused.value.code == "timeout"
+        held_at = simulation.world.arm_encoders()
+        np.testing.assert_allclose(simulation.world._arm_target, held_at, atol=1e-3)  # commanded to stay
+        simulation.world.step(120)
+        np.testing.assert_allclose(simulation.world.arm_encoders(), held_at, atol=0.02)
+        assert simulation.objects().objects  # still answering
+    finally:
+        simulation.close()
+
+
+def test_state_snapshots_refresh_while_the_arm_moves() -> None:
+    simulation = IcubSim(WorldConfig(seed=2), snapshot_period_s=0.0)
+    try:
+        before = simulation.snapshots_taken
+        simulation.reach(m.ReachRequest(target=np.array([-0.30, 0.25, 0.10]), style="top", duration_s=1.0))
+        assert simulation.snapshots_taken - before > 50  # one per control tick at this period
+    finally:
+        simulation.close()
