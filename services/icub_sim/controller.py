@@ -31,9 +31,6 @@ CONTROL_STEPS = 2  # physics steps per control tick (120 Hz control)
 TRACK_EVERY = 5  # control ticks between Cartesian IK updates along a path (24 Hz, a min-jerk path is smooth)
 
 
-DEBUG = False
-
-
 class Refused(Exception):
     """A request the controller will not execute; ``code`` is the structured error code."""
 
@@ -417,9 +414,6 @@ class Controller:
                         closure[finger] = min(1.0, closure[finger] + rate)
                 self.world.command_hand(self.hand_targets(closure), self._hand_forces())
                 self._tick(deadline)
-                if DEBUG:
-                    print("grasp", {f: round(closure[f], 2) for f in FINGERS}, {f: int(v) for f, v in sums.items()},
-                          stopped, self.world.object_pose()[0].round(3))
                 if len(stopped) == len(FINGERS):
                     break
             # every finger that touched now squeezes at once, so no finger pushes the object alone

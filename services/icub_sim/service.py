@@ -19,7 +19,6 @@ from graspling.services.icub_sim.controller import ControllerConfig, Refused
 from graspling.services.icub_sim.sim import IcubSim
 from graspling.services.icub_sim.world import WorldConfig
 from graspling.shared import keys
-from graspling.shared import messages as m
 from graspling.shared.bus import Bus
 from graspling.shared.errors import RpcError
 from graspling.shared.runner import ServiceConfig, run_service
@@ -120,5 +119,3 @@ def main(argv: list[str] | None = None) -> int:
 if __name__ == "__main__":
     raise SystemExit(main())
 
-
-__all__ = ["Config", "build_sim", "main", "serve", "m"]

@@ -22,7 +22,6 @@ from graspling.services.icub_sim.catalog import ObjectSpec, load_catalog, scaled
 from graspling.services.icub_sim.controller import Controller, ControllerConfig, MotionTimeout, Refused
 from graspling.services.icub_sim.world import World, WorldConfig
 from graspling.shared import messages as m
-from graspling.shared.messages.icub import FINGERS
 
 HOME_TOLERANCE_M = 0.05  # m: place() wants the palm this close to home, so the hand is out of the way
 
@@ -241,5 +240,3 @@ def object_shape(spec: ObjectSpec) -> m.Shape:
                        triangles=triangles.astype(np.int32))
     return m.Shape(spec.shape, size, np.zeros(3), identity)  # type: ignore[arg-type]
 
-
-FINGER_NAMES = FINGERS

@@ -16,7 +16,7 @@ import contextlib
 import math
 import tempfile
 from collections.abc import Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -49,7 +49,6 @@ class WorldConfig:
     arm_position_gain: float = 0.25  # PyBullet position-control gain of the arm motors
     hand_position_gain: float = 0.2
     settle_timeout_s: float = 1.5  # s (sim), longest a placed object may take to come to rest
-    extra: dict[str, float] = field(default_factory=dict)  # experimental knobs, documented where used
 
 
 @dataclass(frozen=True)
