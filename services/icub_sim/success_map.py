@@ -49,15 +49,16 @@ def offset_vector(style: str, along: float, normal: float, across: float) -> tup
 
 
 _worlds: dict[int, tuple[World, Controller]] = {}
-# ControllerConfig fields to override in the workers (for tuning runs; empty for the shipped maps)
+# ControllerConfig / WorldConfig fields to override in the workers (tuning runs; empty for the shipped maps)
 CONTROLLER_OVERRIDES: dict[str, float] = {}
+WORLD_OVERRIDES: dict[str, float] = {}
 _catalog = load_catalog()
 
 
 def _run(job: Job) -> TrialResult:
     # one world per seed per worker process: the joint offsets are the seed's
     if job.seed not in _worlds:
-        world = World(WorldConfig(seed=job.seed))
+        world = World(WorldConfig(seed=job.seed, **WORLD_OVERRIDES))
         _worlds[job.seed] = (world, Controller(world, ControllerConfig(**CONTROLLER_OVERRIDES)))
     world, controller = _worlds[job.seed]
     return run_trial(world, controller, _catalog[job.object], job.position, job.style, job.offset,
