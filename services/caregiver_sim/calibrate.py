@@ -34,10 +34,10 @@ from graspling.shared import messages as m
 from graspling.shared.bus import Bus, temporary_bus
 from graspling.shared.errors import RpcError
 
-STAGE1_POSITIONS = ((-0.26, 0.16), (-0.32, 0.16))  # m, the stage-1 positions (docs/icub-sim.md)
+STAGE1_POSITIONS = ((-0.35, 0.15), (-0.40, 0.13))  # m, the stage-1 positions (docs/icub-sim.md)
 DEFAULT_GRID = {  # m, per style: offsets tried along x, y, z from the true surface centre
-    "side": (np.linspace(-0.03, 0.03, 5), np.linspace(-0.01, 0.03, 5), np.linspace(-0.03, 0.03, 5)),
-    "top": (np.linspace(-0.03, 0.03, 5), np.linspace(-0.03, 0.03, 5), np.linspace(-0.01, 0.03, 5)),
+    "side": (np.linspace(-0.02, 0.02, 5), np.linspace(-0.035, 0.005, 5), np.linspace(-0.02, 0.02, 5)),
+    "top": (np.linspace(-0.03, 0.01, 5), np.linspace(-0.02, 0.02, 5), np.linspace(-0.015, 0.015, 5)),
 }
 
 
@@ -142,7 +142,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m graspling.services.caregiver_sim.calibrate", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--styles", default="side,top")
-    parser.add_argument("--objects", default="", help="comma-separated (default: 4 training objects of the catalog)")
+    parser.add_argument("--objects", default="", help="comma-separated (default: 3 training objects of the catalog)")
+    parser.add_argument("--positions", type=int, default=1, help="how many stage-1 positions the sweep uses")
     parser.add_argument("--out", default=str(CALIBRATION_FILE))
     parser.add_argument("--check-repeats", type=int, default=2)
     parser.add_argument("--noise-m", type=float, default=0.003)
@@ -152,8 +153,8 @@ def main(argv: list[str] | None = None) -> int:
     with temporary_bus(bus_config_from(args)) as bus:
         catalog = bus.call(keys.WORLD_OBJECTS, m.Empty()).objects
         training = [o for o in catalog if o.set == "training"]
-        names = [n for n in args.objects.split(",") if n] or _spread(training, 4)
-        positions = list(STAGE1_POSITIONS)
+        names = [n for n in args.objects.split(",") if n] or _spread(training, 3)
+        positions = list(STAGE1_POSITIONS[: args.positions])
         rules: dict[str, GraspRule] = {}
         raw = []
         for style in [s for s in args.styles.split(",") if s]:
@@ -170,7 +171,7 @@ def main(argv: list[str] | None = None) -> int:
                 "tactile_truth_agreement": round(agree, 3), "sweep_s": round(time.monotonic() - started, 1)})
             print(f"{style}: rule base {np.round(100 * base, 2).tolist()} cm; {own:.0%} of objects x positions held "
                   f"there; {held:.0%} of the grid held", file=sys.stderr)
-        checked = check(bus, rules, names, positions, args.noise_m, args.check_repeats)
+        checked = check(bus, rules, names, list(STAGE1_POSITIONS), args.noise_m, args.check_repeats)
         for style, result in checked.items():
             rounded = {k: round(v, 3) for k, v in result.items()}
             rules[style].notes["check_with_noise"] = {"noise_m": args.noise_m, **rounded}

@@ -96,7 +96,7 @@ def save_rules(rules: dict[str, GraspRule], path: Path, header: dict[str, Any] |
     data = {"about": header or {}, "rules": {style: rule.to_dict() for style, rule in rules.items()}}
     text = ("# The simulated caregiver's grasp rules, written by "
             "`python -m graspling.services.caregiver_sim.calibrate` (docs/caregiver.md).\n")
-    path.write_text(text + yaml.safe_dump(data, sort_keys=False))
+    path.write_text(text + yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=110))
 
 
 __all__ = ["CALIBRATION_FILE", "GraspRule", "load_rules", "rotated_extents", "save_rules",

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from graspling.services.coordinator.plan import AXES, ExperimentConfig, distance_to_fixed
+from graspling.services.coordinator.plan import AXES, ExperimentConfig, distance_to_fixed, sweep_positions
 from graspling.shared.messages import EvaluateReply, TrainReply, TrialRecord
 
 Z95 = 1.959963984540054  # standard normal quantile of 0.975
@@ -242,8 +242,10 @@ def correction_sweep(records: Sequence[TrialRecord], style: str,
         by_position: dict[float, list[TrialRecord]] = defaultdict(list)
         for record in rows:
             by_position[round(float(record.pose[axis_index]), 4)].append(record)
+        line = [round(point[axis_index], 4) for point in sweep_positions(config)[axis]]
+        order = [p for p in line if p in by_position] + sorted(p for p in by_position if p not in line)
         points = []
-        for position in sorted(by_position, reverse=True):  # from the stage-1 position outwards
+        for position in order:  # from the stage-1 position outwards
             group = by_position[position]
             magnitudes = [abs(float(r.correction[axis_index])) * 100 for r in group]  # type: ignore[index]
             norms = [float(np.linalg.norm(r.correction)) * 100 for r in group]  # type: ignore[arg-type]

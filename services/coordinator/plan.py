@@ -24,7 +24,7 @@ AXES = ("x", "y", "z")
 
 # The two fixed stage-1 object positions (thesis Figure 7.1 a, b), (x, y) in the robot frame, m: the
 # same as icub-sim's (services/icub_sim/trial.py FIXED_POSITIONS, docs/icub-sim.md); near and far in x.
-FIXED_POSITIONS: tuple[tuple[float, float], ...] = ((-0.35, 0.15), (-0.40, 0.13))
+FIXED_POSITIONS: tuple[tuple[float, float], ...] = ((-0.37, 0.14), (-0.40, 0.12))
 
 
 @dataclass(frozen=True)
@@ -46,8 +46,10 @@ class Box3:
 class Workspace:
     """Where random object poses are drawn (robot frame): x, y in m, yaw in rad."""
 
-    x: tuple[float, float] = (-0.36, -0.22)  # m: near-to-far reach of the right arm over the table
-    y: tuple[float, float] = (0.08, 0.26)  # m: right of the body, where both grasp styles reach
+    # icub-sim's palm-down (top) posture reaches table heights only in x -0.35 .. -0.41 m at y 0.12 .. 0.2 m
+    # (docs/icub-sim.md, "The lab"); random poses stay inside that band so both styles can try each one
+    x: tuple[float, float] = (-0.41, -0.35)  # m, robot frame (x backward: -0.41 is the farthest)
+    y: tuple[float, float] = (0.12, 0.20)  # m, right of the body
     yaw: tuple[float, float] = (-0.3, 0.3)  # rad: the objects stand roughly facing the robot
 
     def draw(self, rng: np.random.Generator) -> tuple[float, float, float]:
@@ -94,8 +96,8 @@ class ExperimentConfig:
     cv_folds: int = 3
     cv_repeats: int = 500  # thesis: 3-fold x 500 repeats
     sweep_thresholds: tuple[float, ...] = (0.0, 0.01, 0.02, 0.03, 0.04, 0.05, 0.06, 0.08, 0.10)
-    correction_sweep_steps: int = 4  # Figure 7.6: positions along x and along y from a stage-1 position
-    correction_sweep_step_m: float = 0.025  # m between those positions
+    correction_sweep_steps: int = 3  # Figure 7.6: positions along x and along y after a stage-1 position
+    correction_sweep_step_m: float = 0.02  # m between those positions
     correction_sweep_objects: int = 2  # training objects placed along each line
     curve_sizes: tuple[int, ...] = (10, 20)  # learning curve: stage-2 trials trained on (full = stage 2)
     curve_test_trials: int = 20  # novel-object test poses per curve point and condition
@@ -138,7 +140,7 @@ def large() -> ExperimentConfig:
     """About 5x the thesis' data, for the learning curve."""
     return ExperimentConfig(
         name="large", stage1_successes=5, stage2_positions=20, test_random=100,
-        curve_sizes=(10, 20, 40, 80, 120, 160), curve_test_trials=40, correction_sweep_steps=6,
+        curve_sizes=(10, 20, 40, 80, 120, 160), curve_test_trials=40, correction_sweep_steps=3,
         correction_sweep_objects=4,
     )
 
@@ -234,18 +236,22 @@ def test_poses(config: ExperimentConfig, style: str, novel: Sequence[ObjectInfo]
 
 
 def sweep_positions(config: ExperimentConfig) -> dict[str, list[tuple[float, float]]]:
-    """Figure 7.6: positions leaving the first stage-1 position along -x and along -y (Figures 7.4, 7.5).
+    """Figure 7.6: positions along x and along y leaving the stage-1 positions (Figures 7.4, 7.5).
 
-    Each line starts at the stage-1 position itself, where the stage-1 model was trained and the
-    correction should be smallest; the x line then passes between and past the second position (as the
-    thesis' did), the y line leaves both.
+    As in the thesis, each line starts at a stage-1 position, where the stage-1 model was trained and the
+    correction should be smallest: the x line starts at the far position and walks toward the robot,
+    passing the near one and going beyond it; the y line starts at the near position and walks right,
+    away from both. (The thesis walked toward -x and -y of its own frame; icub-sim's top-grasp band,
+    x -0.35 .. -0.41 m and y 0.12 .. 0.2 m, leaves room only this way.)
     """
-    start_x, start_y = config.fixed_positions[0]
     step = config.correction_sweep_step_m
     n = config.correction_sweep_steps + 1
+    far_x, far_y = config.fixed_positions[-1]
+    near_x, near_y = config.fixed_positions[0]
+    direction = 1.0 if near_x > far_x else -1.0  # from the far position toward (and past) the near one
     return {
-        "x": [(start_x - i * step, start_y) for i in range(n)],
-        "y": [(start_x, start_y - i * step) for i in range(n)],
+        "x": [(far_x + direction * i * step, far_y) for i in range(n)],
+        "y": [(near_x, near_y + i * step) for i in range(n)],
     }
 
 

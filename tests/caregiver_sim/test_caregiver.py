@@ -1,0 +1,110 @@
+"""The simulated caregiver's logic on a toy arm: aims by the rule, pushes until close, reports the
+controller-measured displacement, and stops where a push is refused."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from graspling.services.caregiver_sim.caregiver import Caregiver, CaregiverSettings
+from graspling.services.caregiver_sim.rules import (
+    CALIBRATION_FILE,
+    GraspRule,
+    load_rules,
+    rotated_extents,
+    save_rules,
+    true_surface_centre,
+)
+from graspling.shared.errors import RpcError
+from graspling.shared.messages import ReachReply, WorldTruth
+
+
+class ToyArm:
+    """The controller believes the palm is where it commanded; the body lands off by a smooth error."""
+
+    def __init__(self, object_name: str | None = "can", refuse_beyond_y: float = 1.0) -> None:
+        self.commanded = np.array([-0.30, 0.25, 0.05])
+        self.object_name = object_name
+        self.refuse_beyond_y = refuse_beyond_y
+        self.reaches = 0
+
+    def true_palm(self) -> np.ndarray:
+        c = self.commanded
+        return c + np.array([0.02 * (c[0] + 0.3) + 0.004, 0.03 * c[1] - 0.003, 0.01 * c[0] + 0.002])
+
+    def truth(self) -> WorldTruth:
+        return WorldTruth(scene_seq=1, object=self.object_name, object_height_m=0.0, joint_offsets=np.zeros(7),
+                          object_position=np.array([-0.30, 0.16, 0.0]), object_orientation=np.array([0, 0, 0, 1.0]),
+                          object_size=np.array([0.06, 0.06, 0.10]), palm_position=self.true_palm())
+
+    def palm_estimate(self) -> np.ndarray:
+        return self.commanded.copy()
+
+    def reach(self, target, style, duration_s) -> ReachReply:
+        if target[1] > self.refuse_beyond_y:
+            raise RpcError("unreachable", "toy: too far right", "target")
+        self.reaches += 1
+        self.commanded = np.asarray(target, dtype=float).copy()
+        return ReachReply(reached=True, error_m=0.0, palm_position=self.commanded.copy(),
+                          palm_orientation=np.array([0, 0, 0, 1.0]))
+
+
+RULES = {"side": GraspRule(np.array([0.0, 0.015, -0.01])), "top": GraspRule(np.array([0.0, 0.0, 0.02]))}
+
+
+def test_noiseless_correction_puts_the_true_palm_on_the_rule_spot():
+    arm = ToyArm()
+    caregiver = Caregiver(RULES, CaregiverSettings(noise_m=0.0, max_pushes=4, tolerance_m=0.0005))
+    before = arm.commanded.copy()
+    reply = caregiver.correct(arm, "side")
+    spot = true_surface_centre(arm.truth(), "side") + RULES["side"].base
+    assert np.linalg.norm(arm.true_palm() - spot) < 0.0005
+    assert np.allclose(reply.correction, reply.palm_after - reply.palm_before)
+    assert np.allclose(reply.palm_before, before) and np.allclose(reply.palm_after, arm.commanded)
+    assert 1 <= caregiver.last.pushes <= 4
+
+
+def test_noise_is_seeded_and_about_three_millimetres():
+    aims = []
+    for seed in (0, 0, 1):
+        caregiver = Caregiver(RULES, CaregiverSettings(noise_m=0.003, seed=seed, max_pushes=0))
+        caregiver.correct(ToyArm(), "top")
+        aims.append(caregiver.last.aimed_at)
+    assert np.array_equal(aims[0], aims[1]) and not np.array_equal(aims[0], aims[2])
+    caregiver = Caregiver(RULES, CaregiverSettings(noise_m=0.003, max_pushes=0))
+    spot = RULES["top"].palm_target(ToyArm().truth(), "top")
+    spread = np.array([caregiver.correct(ToyArm(), "top") and caregiver.last.aimed_at - spot for _ in range(400)])
+    assert spread.std() == pytest.approx(0.003, rel=0.15)
+
+
+def test_a_refused_push_stops_the_person_where_the_hand_is():
+    arm = ToyArm(refuse_beyond_y=0.20)  # the spot (y ~ 0.205) is beyond what the arm accepts
+    caregiver = Caregiver(RULES, CaregiverSettings(noise_m=0.0))
+    reply = caregiver.correct(arm, "side")
+    assert caregiver.last.refused.startswith("unreachable") and arm.reaches == 0
+    assert np.allclose(reply.correction, 0.0)
+
+
+def test_no_object_is_not_ready():
+    with pytest.raises(RpcError) as error:
+        Caregiver(RULES).correct(ToyArm(object_name=None), "side")
+    assert error.value.code == "not_ready"
+    with pytest.raises(RpcError):
+        Caregiver(RULES).correct(ToyArm(), "sideways")
+
+
+def test_rules_round_trip_and_rotated_extents(tmp_path):
+    rule = GraspRule(np.array([0.001, 0.012, -0.02]), np.diag([0.0, 0.0, -0.25]), {"objects": ["can"]})
+    path = tmp_path / "rules.yaml"
+    save_rules({"side": rule}, path, {"made": "today"})
+    loaded = load_rules(path)["side"]
+    assert np.allclose(loaded.base, rule.base) and np.allclose(loaded.per_size, rule.per_size)
+    assert np.allclose(loaded.offset(np.array([0.06, 0.06, 0.1])), [0.001, 0.012, -0.045])
+    quarter = np.array([0, 0, np.sin(np.pi / 4), np.cos(np.pi / 4)])
+    assert np.allclose(rotated_extents(np.array([0.04, 0.08, 0.1]), quarter), [0.08, 0.04, 0.1])
+    assert np.allclose(rotated_extents(np.array([0.04, 0.08, 0.1]), quarter, round_footprint=True), [0.04, 0.08, 0.1])
+
+
+def test_the_shipped_calibration_has_both_styles():
+    rules = load_rules(CALIBRATION_FILE)
+    assert set(rules) == {"side", "top"}
