@@ -32,20 +32,13 @@ import math
 import struct
 import typing
 from dataclasses import dataclass
-from typing import Any, ClassVar, Protocol, TypeVar
+from typing import Any, TypeVar
 
 import msgspec
 import numpy as np
 
 ARRAY_EXT_CODE = 1
 ENCODING_PREFIX = "application/msgpack;"
-
-
-class Message(Protocol):
-    """What every graspling message class has: a schema name and version."""
-
-    SCHEMA: ClassVar[str]
-    VERSION: ClassVar[int]
 
 
 M = TypeVar("M")
