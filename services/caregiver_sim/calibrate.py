@@ -8,7 +8,7 @@ moving the hand (:class:`~.caregiver.Caregiver`, without noise) puts the true pa
 grid of offsets from the true bounding box's surface centre; the robot grasps and lifts; the ground truth
 says whether the object rose. The rule's base is the grid point with the most successes in its
 neighbourhood, over all objects (the centre of the region where grasps hold, not its edge); with
-``--per-size`` the best point of each object is regressed on the object's height as well. Finally the rule
+``--per-size`` each object's own best point is regressed on the object's extent along the fingers. Finally the rule
 is checked with the person's 3 mm of noise on every calibration object, and the check goes into the file.
 Only the bus is used (world/place, world/truth, icub/*): the caregiver never imports the simulator.
 """
@@ -34,7 +34,7 @@ from graspling.shared import messages as m
 from graspling.shared.bus import Bus, temporary_bus
 from graspling.shared.errors import RpcError
 
-STAGE1_POSITIONS = ((-0.35, 0.15), (-0.40, 0.13))  # m, the stage-1 positions (docs/icub-sim.md)
+STAGE1_POSITIONS = ((-0.37, 0.14), (-0.40, 0.12))  # m, the stage-1 positions (docs/icub-sim.md)
 DEFAULT_GRID = {  # m, per style: offsets tried along x, y, z from the true surface centre
     "side": (np.linspace(-0.02, 0.02, 5), np.linspace(-0.035, 0.005, 5), np.linspace(-0.02, 0.02, 5)),
     "top": (np.linspace(-0.03, 0.01, 5), np.linspace(-0.02, 0.02, 5), np.linspace(-0.015, 0.015, 5)),
@@ -121,6 +121,34 @@ def best_offset(outcomes: list[Outcome],
     return np.array([grid[axis][best[axis]] for axis in range(3)]), float(own[best])
 
 
+def per_size_rule(outcomes: list[Outcome], grid: tuple[np.ndarray, np.ndarray, np.ndarray],
+                  extents: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, dict[str, list[float]]]:
+    """Base and per-size terms from each object's own best grid point, regressed on its extent along x.
+
+    icub-sim's success regions move with the object's size along the fingers (robot x, docs/icub-sim.md):
+    a wider object must sit farther from the knuckles. So every axis of the offset gets a slope on the
+    object's x extent (the other extents are left out: with a handful of objects they would overfit).
+    Returns (base, per_size 3 x 3 with only column 0 set, each object's best offset).
+    """
+    best = {}
+    for name in sorted({o.object for o in outcomes}):
+        offset, own = best_offset([o for o in outcomes if o.object == name], grid)
+        if own > 0:  # an object nothing held on says nothing about where the palm should go
+            best[name] = offset
+    if len(best) < 2:
+        base, _ = best_offset(outcomes, grid)
+        return base, np.zeros((3, 3)), {name: [float(v) for v in off] for name, off in best.items()}
+    sizes = np.array([extents[name][0] for name in best])
+    offsets = np.array(list(best.values()))
+    design = np.column_stack([np.ones(len(sizes)), sizes - sizes.mean()])
+    coefficients, *_ = np.linalg.lstsq(design, offsets, rcond=None)  # (2, 3): intercept and slope per axis
+    slope = coefficients[1]
+    per_size = np.zeros((3, 3))
+    per_size[:, 0] = slope
+    base = coefficients[0] - slope * sizes.mean()
+    return base, per_size, {name: [float(v) for v in off] for name, off in best.items()}
+
+
 def check(bus: Bus, rules: dict[str, GraspRule], objects: list[str], positions: list[tuple[float, float]],
           noise_m: float, repeats: int) -> dict[str, dict[str, float]]:
     """The rules with the person's noise: success rate per style over objects x positions x repeats."""
@@ -144,10 +172,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--styles", default="side,top")
     parser.add_argument("--objects", default="", help="comma-separated (default: 3 training objects of the catalog)")
     parser.add_argument("--positions", type=int, default=1, help="how many stage-1 positions the sweep uses")
+    parser.add_argument("--per-size", action="store_true",
+                        help="fit each object's best point against its x extent (needs >= 2 objects that held)")
     parser.add_argument("--out", default=str(CALIBRATION_FILE))
     parser.add_argument("--check-repeats", type=int, default=2)
     parser.add_argument("--noise-m", type=float, default=0.003)
     parser.add_argument("--raw", help="also write every sweep outcome as JSON here")
+    parser.add_argument("--grid", action="append", default=[], metavar="STYLE=X0:X1:N,Y0:Y1:N,Z0:Z1:N",
+                        help="another grid for a style, in cm (e.g. to refine around a first sweep's best)")
     add_bus_arguments(parser)
     args = parser.parse_args(argv)
     with temporary_bus(bus_config_from(args)) as bus:
@@ -157,16 +189,29 @@ def main(argv: list[str] | None = None) -> int:
         positions = list(STAGE1_POSITIONS[: args.positions])
         rules: dict[str, GraspRule] = {}
         raw = []
+        grids = dict(DEFAULT_GRID)
+        for text in args.grid:
+            style, _, axes = text.partition("=")
+            parts = [axis.split(":") for axis in axes.split(",")]
+            axes_m = tuple(np.linspace(float(a) / 100, float(b) / 100, int(n)) for a, b, n in parts)
+            grids[style] = axes_m  # type: ignore[assignment]
         for style in [s for s in args.styles.split(",") if s]:
             started = time.monotonic()
-            grid = DEFAULT_GRID[style]
+            grid = grids[style]
             outcomes = sweep(bus, style, names, positions, grid)
             raw += [o.__dict__ for o in outcomes]
             base, own = best_offset(outcomes, grid)
+            per_size = np.zeros((3, 3))
+            per_object: dict[str, list[float]] = {}
+            if args.per_size:
+                extents_by_name = {o.name: np.asarray(o.size, dtype=float) for o in catalog}
+                base, per_size, per_object = per_size_rule(outcomes, grid, extents_by_name)
             held = float(np.mean([o.rose for o in outcomes]))
             agree = float(np.mean([o.rose == o.held for o in outcomes]))
-            rules[style] = GraspRule(base, np.zeros((3, 3)), {
-                "objects": names, "positions": [list(p) for p in positions], "grid_points": len(outcomes),
+            rules[style] = GraspRule(base, per_size, {
+                "per_object_best_m": {name: [round(v, 4) for v in off] for name, off in per_object.items()},
+                "objects": list(names), "positions": [list(p) for p in positions], "grid_points": len(outcomes),
+                "grid_cm": [[round(100 * float(a[0]), 2), round(100 * float(a[-1]), 2), len(a)] for a in grid],
                 "grid_success_rate": round(held, 3), "success_at_rule_point": round(own, 3),
                 "tactile_truth_agreement": round(agree, 3), "sweep_s": round(time.monotonic() - started, 1)})
             print(f"{style}: rule base {np.round(100 * base, 2).tolist()} cm; {own:.0%} of objects x positions held "

@@ -138,7 +138,16 @@ class BusRobot:
     def place(self, obj: str, x: float, y: float, yaw: float) -> m.PlaceReply:
         if self.world is not None:
             return self.world.place(obj, x, y, yaw)
-        return call(self.bus, keys.WORLD_PLACE, m.PlaceRequest(object=obj, x=x, y=y, yaw=yaw))
+        request = m.PlaceRequest(object=obj, x=x, y=y, yaw=yaw)
+        try:
+            return call(self.bus, keys.WORLD_PLACE, request)
+        except RpcError as error:
+            if error.code != "not_ready":
+                raise
+            # the world places only with the arm home and the hand open (an earlier run may have stopped
+            # with the hand up): send it home, then place
+            self.release()
+            return call(self.bus, keys.WORLD_PLACE, request)
 
     def features(self, min_scene_seq: int) -> m.ObjectFeatures:
         request = m.FeaturesRequest(min_scene_seq=min_scene_seq, timeout_s=self.features_timeout_s)

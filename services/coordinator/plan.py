@@ -22,9 +22,11 @@ Style = Literal["side", "top"]
 STYLES: tuple[Style, ...] = ("side", "top")
 AXES = ("x", "y", "z")
 
-# The two fixed stage-1 object positions (thesis Figure 7.1 a, b), (x, y) in the robot frame, m: the
-# same as icub-sim's (services/icub_sim/trial.py FIXED_POSITIONS, docs/icub-sim.md); near and far in x.
-FIXED_POSITIONS: tuple[tuple[float, float], ...] = ((-0.37, 0.14), (-0.40, 0.12))
+# The two fixed stage-1 object positions (thesis Figure 7.1 a, b), (x, y) in the robot frame, m: near and
+# far, differing mainly in x. Inside the band where icub-sim's arm reaches, grasps and lifts 10 cm with both
+# styles (measured over the bus, docs/experiment.md "Where the robot can work"); icub-sim's own
+# FIXED_POSITIONS far point (-0.40, 0.12) cannot lift a top grasp 10 cm.
+FIXED_POSITIONS: tuple[tuple[float, float], ...] = ((-0.355, 0.165), (-0.38, 0.145))
 
 
 @dataclass(frozen=True)
@@ -46,10 +48,10 @@ class Box3:
 class Workspace:
     """Where random object poses are drawn (robot frame): x, y in m, yaw in rad."""
 
-    # icub-sim's palm-down (top) posture reaches table heights only in x -0.35 .. -0.41 m at y 0.12 .. 0.2 m
-    # (docs/icub-sim.md, "The lab"); random poses stay inside that band so both styles can try each one
-    x: tuple[float, float] = (-0.41, -0.35)  # m, robot frame (x backward: -0.41 is the farthest)
-    y: tuple[float, float] = (0.12, 0.20)  # m, right of the body
+    # icub-sim's arm reaches, grasps and lifts with both styles only in a small band (docs/experiment.md,
+    # "Where the robot can work"); random poses stay inside it so every style can try every pose
+    x: tuple[float, float] = (-0.385, -0.345)  # m, robot frame (x backward: -0.385 is the farthest)
+    y: tuple[float, float] = (0.13, 0.19)  # m, right of the body
     yaw: tuple[float, float] = (-0.3, 0.3)  # rad: the objects stand roughly facing the robot
 
     def draw(self, rng: np.random.Generator) -> tuple[float, float, float]:
@@ -57,14 +59,18 @@ class Workspace:
 
 
 def default_offset_ranges() -> dict[str, Box3]:
-    """Stage-1 random offsets per style (m, robot frame, from the bounding-box surface centre).
+    """Stage-1 random offsets per style (m, robot frame, from the *perceived* bounding box's surface centre).
 
-    Wide enough that most draws fail, as a naive explorer's would, and centred so the region of stable
-    grasps icub-sim documents (docs/icub-sim.md, "success maps") lies inside: the explorer must find it.
+    The experimenter's prior, as the thesis' operator had one: a 3-4 cm box per axis around where a palm
+    plausibly goes — just outside the approached face and above the table — wide enough that most draws
+    fail and the explorer must find the region where grasps hold (docs/icub-sim.md, "Grasps depend on
+    offsets"), narrow enough that a random explorer finds it in a handful of tries. The perceived box is
+    not the true one (the camera calibration is off by a couple of centimetres near the stage-1
+    positions, docs/kinect-sim.md), which is why the boxes are not centred on zero.
     """
     return {
-        "side": Box3((-0.03, -0.01, -0.03), (0.03, 0.03, 0.03)),
-        "top": Box3((-0.03, -0.03, -0.01), (0.03, 0.03, 0.03)),
+        "side": Box3((-0.015, -0.005, 0.005), (0.02, 0.035, 0.04)),
+        "top": Box3((-0.025, 0.005, 0.0), (0.01, 0.05, 0.035)),
     }
 
 
@@ -77,10 +83,11 @@ class ExperimentConfig:
     styles: tuple[Style, ...] = STYLES
     training_objects: int = 10  # taken from the catalog's training set, in catalog order
     novel_objects: int = 5  # taken from the catalog's novel set
+    object_names: tuple[str, ...] = ()  # pick these (training and novel ones) instead of the first of each set
     # stage 1 (exploration at the fixed positions)
     fixed_positions: tuple[tuple[float, float], ...] = FIXED_POSITIONS
     stage1_successes: int = 1  # per object and fixed position: 10 objects x 2 positions -> 20 (thesis)
-    stage1_max_attempts: int = 40  # per object and position: an explorer that finds nothing stops here
+    stage1_max_attempts: int = 15  # per object and position: an explorer that finds nothing stops here
     offset_ranges: dict[str, Box3] = field(default_factory=default_offset_ranges)
     exploration: tuple[str, ...] = ("random", "guided")  # strategies run; the first trains stage 1
     guided_candidates: int = 256  # offsets the guided explorer scores per attempt
@@ -97,7 +104,7 @@ class ExperimentConfig:
     cv_repeats: int = 500  # thesis: 3-fold x 500 repeats
     sweep_thresholds: tuple[float, ...] = (0.0, 0.01, 0.02, 0.03, 0.04, 0.05, 0.06, 0.08, 0.10)
     correction_sweep_steps: int = 3  # Figure 7.6: positions along x and along y after a stage-1 position
-    correction_sweep_step_m: float = 0.02  # m between those positions
+    correction_sweep_step_m: float = 0.012  # m between those positions (the band is 4 x 6 cm)
     correction_sweep_objects: int = 2  # training objects placed along each line
     curve_sizes: tuple[int, ...] = (10, 20)  # learning curve: stage-2 trials trained on (full = stage 2)
     curve_test_trials: int = 20  # novel-object test poses per curve point and condition
@@ -129,7 +136,10 @@ def thesis() -> ExperimentConfig:
 def quick() -> ExperimentConfig:
     """Small enough for CI (a few minutes on 2 cores): every step runs, on fewer objects and trials."""
     return ExperimentConfig(
-        name="quick", training_objects=4, novel_objects=2, stage1_max_attempts=25, stage2_positions=2,
+        # objects every style of icub-sim can grasp (its side grasp cannot hold a sphere yet), so CI tests
+        # the flow and not the hand's limits
+        name="quick", training_objects=4, novel_objects=2, stage1_max_attempts=10, stage2_positions=2,
+        object_names=("soup_can", "juice_box", "water_bottle", "spray_can", "coffee_can", "cracker_box"),
         test_fixed_per_position=1, test_random=6, cv_repeats=20, correction_sweep_steps=2,
         correction_sweep_objects=1, curve_sizes=(4,), curve_test_trials=4,
         sweep_thresholds=(0.0, 0.02, 0.04, 0.08), guided_candidates=128,
@@ -203,6 +213,12 @@ class TrialSpec:
 def choose_objects(catalog: Sequence[ObjectInfo],
                    config: ExperimentConfig) -> tuple[list[ObjectInfo], list[ObjectInfo]]:
     """The training and novel objects of this config, in catalog order; ValueError if too few."""
+    if config.object_names:
+        known = {o.name for o in catalog}
+        missing = [name for name in config.object_names if name not in known]
+        if missing:
+            raise ValueError(f"config {config.name}: objects {missing} are not in the catalog")
+        catalog = [o for o in catalog if o.name in config.object_names]
     training = [o for o in catalog if o.set == "training"][: config.training_objects]
     novel = [o for o in catalog if o.set == "novel"][: config.novel_objects]
     if len(training) < config.training_objects or len(novel) < config.novel_objects:

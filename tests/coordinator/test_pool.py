@@ -11,7 +11,7 @@ from graspling.services.coordinator import plan
 from graspling.services.coordinator.journal import Journal
 from graspling.services.coordinator.manager import ExperimentManager
 from graspling.services.coordinator.pool import RobotPool
-from tests.coordinator.toylab import ToyLearner, ToyRobot
+from tests.coordinator.toylab import TOY_RANGES, ToyLearner, ToyRobot
 
 
 def test_jobs_spread_over_robots_and_come_back_in_order():
@@ -43,7 +43,8 @@ def test_an_error_in_a_job_is_raised_on_the_caller():
 
 def test_two_toy_robots_run_the_experiment_with_every_trial_once(tmp_path):
     config = plan.quick().with_overrides(
-        training_objects=4, novel_objects=2, stage2_positions=2, test_random=4, cv_repeats=1,
+        object_names=(), offset_ranges=TOY_RANGES, stage1_max_attempts=30, training_objects=4, novel_objects=2,
+        stage2_positions=2, test_random=4, cv_repeats=1,
         exploration=("random", "guided"), curve_sizes=(), correction_sweep_steps=0, sweep_thresholds=())
     robots = [ToyRobot(name="sim1"), ToyRobot(name="sim2")]
     journal = Journal(tmp_path / "coordinator.sqlite")

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from graspling.services.coordinator.lab import ServiceLost
+from graspling.services.coordinator.plan import Box3
 from graspling.services.learner.learner import Learner, LearnerSettings
 from graspling.services.learner.store import TrialStore
 from graspling.shared.errors import RpcError
@@ -39,6 +40,9 @@ from graspling.shared.messages import (
 )
 
 TABLE_Z = -0.05
+# stage-1 ranges around the toy's good offsets (good_offset below)
+TOY_RANGES = {"side": Box3((-0.03, -0.01, -0.03), (0.03, 0.03, 0.03)),
+              "top": Box3((-0.03, -0.03, -0.01), (0.03, 0.03, 0.03))}
 NAMES = [f"feature_{i:03d}" for i in range(127)]
 
 
