@@ -24,17 +24,26 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from graspling.busflags import add_bus_arguments, bus_config_from
 from graspling.services.caregiver_sim.caregiver import Caregiver, CaregiverSettings
-from graspling.services.caregiver_sim.rules import CALIBRATION_FILE, GraspRule, rotated_extents, save_rules
+from graspling.services.caregiver_sim.rules import (
+    CALIBRATION_FILE,
+    GraspRule,
+    load_rules,
+    rotated_extents,
+    save_rules,
+)
 from graspling.services.caregiver_sim.service import BusArm
 from graspling.shared import keys
 from graspling.shared import messages as m
 from graspling.shared.bus import Bus, temporary_bus
 from graspling.shared.errors import RpcError
 
-STAGE1_POSITIONS = ((-0.37, 0.14), (-0.40, 0.12))  # m, the stage-1 positions (docs/icub-sim.md)
+# m, the experiment's stage-1 positions (services/coordinator/plan.py FIXED_POSITIONS, docs/experiment.md
+# "Where the robot can work"); the caregiver does not import the coordinator, so they are repeated here
+STAGE1_POSITIONS = ((-0.355, 0.165), (-0.38, 0.145))
 DEFAULT_GRID = {  # m, per style: offsets tried along x, y, z from the true surface centre
     "side": (np.linspace(-0.02, 0.02, 5), np.linspace(-0.035, 0.005, 5), np.linspace(-0.02, 0.02, 5)),
     "top": (np.linspace(-0.03, 0.01, 5), np.linspace(-0.02, 0.02, 5), np.linspace(-0.015, 0.015, 5)),
@@ -172,6 +181,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--styles", default="side,top")
     parser.add_argument("--objects", default="", help="comma-separated (default: 3 training objects of the catalog)")
     parser.add_argument("--positions", type=int, default=1, help="how many stage-1 positions the sweep uses")
+    parser.add_argument("--check-only", action="store_true",
+                        help="no sweep: check the rules already in --out with the noise, and record the check")
     parser.add_argument("--per-size", action="store_true",
                         help="fit each object's best point against its x extent (needs >= 2 objects that held)")
     parser.add_argument("--out", default=str(CALIBRATION_FILE))
@@ -187,6 +198,18 @@ def main(argv: list[str] | None = None) -> int:
         training = [o for o in catalog if o.set == "training"]
         names = [n for n in args.objects.split(",") if n] or _spread(training, 3)
         positions = list(STAGE1_POSITIONS[: args.positions])
+        if args.check_only:
+            rules = load_rules(Path(args.out))
+            checked = check(bus, rules, names, list(STAGE1_POSITIONS), args.noise_m, args.check_repeats)
+            header = yaml.safe_load(Path(args.out).read_text()).get("about", {})
+            for style, result in checked.items():
+                rounded = {k: round(v, 3) for k, v in result.items()}
+                rules[style].notes["check_with_noise"] = {"noise_m": args.noise_m, "objects": list(names),
+                                                          "positions": [list(p) for p in STAGE1_POSITIONS], **rounded}
+                print(f"{style}: with {1000 * args.noise_m:.0f} mm noise: {result['held_rate']:.0%} held over "
+                      f"{result['trials']:.0f} trials", file=sys.stderr)
+            save_rules(rules, Path(args.out), header)
+            return 0
         rules: dict[str, GraspRule] = {}
         raw = []
         grids = dict(DEFAULT_GRID)

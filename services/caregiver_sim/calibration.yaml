@@ -25,7 +25,16 @@ rules:
       success_at_rule_point: 1.0
       tactile_truth_agreement: 0.792
       sweep_s: 117.4
-      check_with_noise: {noise_m: 0.003, trials: 12, held_rate: 0.917, tactile_rate: 0.667, mean_palm_error_mm: 2.697}
+      check_with_noise:
+        noise_m: 0.003
+        objects: [soup_can, juice_box, tea_box, spray_can, water_bottle, coffee_can]
+        positions:
+        - [-0.355, 0.165]
+        - [-0.38, 0.145]
+        trials: 12
+        held_rate: 0.833
+        tactile_rate: 0.75
+        mean_palm_error_mm: 0.603
   top:
     base_m: [0.0, 0.01, 0.0075]
     per_size:
@@ -45,4 +54,13 @@ rules:
       success_at_rule_point: 1.0
       tactile_truth_agreement: 0.806
       sweep_s: 121.3
-      check_with_noise: {noise_m: 0.003, trials: 12, held_rate: 0.583, tactile_rate: 0.5, mean_palm_error_mm: 1.225}
+      check_with_noise:
+        noise_m: 0.003
+        objects: [soup_can, juice_box, tea_box, spray_can, water_bottle, coffee_can]
+        positions:
+        - [-0.355, 0.165]
+        - [-0.38, 0.145]
+        trials: 12
+        held_rate: 0.917
+        tactile_rate: 0.75
+        mean_palm_error_mm: 2.156

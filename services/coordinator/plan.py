@@ -109,10 +109,10 @@ class ExperimentConfig:
     curve_sizes: tuple[int, ...] = (10, 20)  # learning curve: stage-2 trials trained on (full = stage 2)
     curve_test_trials: int = 20  # novel-object test poses per curve point and condition
     # the trial itself
-    reach_duration_s: float = 2.0  # s of simulated motion per reach
+    reach_duration_s: float = 1.2  # s of simulated motion per reach (physics time is what a trial costs)
     lift_height_m: float = 0.10  # thesis §6.6.1: the palm rises 10 cm
-    lift_duration_s: float = 1.5  # s of simulated motion for the lift
-    lift_hold_s: float = 1.0  # s the lifted object is held while the skin is watched (a slip shows here)
+    lift_duration_s: float = 1.0  # s of simulated motion for the lift
+    lift_hold_s: float = 0.5  # s the lifted object is held while the skin is watched (a slip shows here)
     rose_threshold_m: float = 0.03  # m: the object counts as lifted (ground truth) above the table by this
     reuse_perception: bool = True  # re-placing the same object at the same pose keeps its features
     max_trial_retries: int = 5  # redo a trial from place this often when a service dies during it
