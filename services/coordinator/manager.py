@@ -488,13 +488,14 @@ class ExperimentManager:
                 continue
             curve_run = self.curve_run_id(size)
             subset = records[:size]
-            if sum(r.tactile_success for r in subset) < 3:
-                self.progress.note(f"{style}: learning-curve point {size} skipped (too few successes)")
-                continue
             for record in subset:  # idempotent: copies carry their own keys
                 self._append(replace(record, run_id=curve_run, trial_key=f"{curve_run}/{record.trial_key}"))
-            stage2 = self.train(style, "stage2", curve_run, f"{style}/curve-{size}/train/stage2")
-            control = self.train(style, "control", curve_run, f"{style}/curve-{size}/train/control")
+            try:
+                stage2 = self.train(style, "stage2", curve_run, f"{style}/curve-{size}/train/stage2")
+                control = self.train(style, "control", curve_run, f"{style}/curve-{size}/train/control")
+            except RpcError as error:  # too few successes among the first n trials to train on
+                self.progress.note(f"{style}: learning-curve point {size} skipped: {error}")
+                continue
             ids = {"stage1": self.model_ids(style, "stage1")["stage1"], "stage2": stage2.model_id,
                    "control": control.model_id}
             self.tests(style, novel, run_id=curve_run, conditions=("two-stage", "control"),

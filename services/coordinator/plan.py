@@ -138,7 +138,7 @@ def quick() -> ExperimentConfig:
     return ExperimentConfig(
         # objects every style of icub-sim can grasp (its side grasp cannot hold a sphere yet), so CI tests
         # the flow and not the hand's limits
-        name="quick", training_objects=4, novel_objects=2, stage1_max_attempts=10, stage2_positions=2,
+        name="quick", training_objects=4, novel_objects=2, stage1_max_attempts=10, stage2_positions=3,
         object_names=("soup_can", "juice_box", "water_bottle", "spray_can", "coffee_can", "cracker_box"),
         test_fixed_per_position=1, test_random=6, cv_repeats=20, correction_sweep_steps=2,
         correction_sweep_objects=1, curve_sizes=(4,), curve_test_trials=4,
