@@ -107,12 +107,14 @@ class ExperimentConfig:
     correction_sweep_step_m: float = 0.012  # m between those positions (the band is 4 x 6 cm)
     correction_sweep_objects: int = 2  # training objects placed along each line
     curve_sizes: tuple[int, ...] = (10, 20)  # learning curve: stage-2 trials trained on (full = stage 2)
-    curve_test_trials: int = 20  # novel-object test poses per curve point and condition
+    # novel-object test poses per curve point and condition: the thesis config keeps the curve cheap (its
+    # end point is the main test of test_random poses); `large` is the config for a curve worth reading
+    curve_test_trials: int = 10
     # the trial itself
     reach_duration_s: float = 1.2  # s of simulated motion per reach (physics time is what a trial costs)
     lift_height_m: float = 0.10  # thesis §6.6.1: the palm rises 10 cm
     lift_duration_s: float = 1.0  # s of simulated motion for the lift
-    lift_hold_s: float = 0.5  # s the lifted object is held while the skin is watched (a slip shows here)
+    lift_hold_s: float = 1.0  # s the lifted object is held while the skin is watched (icub-sim's verdict: a 1 s hold)
     rose_threshold_m: float = 0.03  # m: the object counts as lifted (ground truth) above the table by this
     reuse_perception: bool = True  # re-placing the same object at the same pose keeps its features
     max_trial_retries: int = 5  # redo a trial from place this often when a service dies during it
