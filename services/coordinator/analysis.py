@@ -350,9 +350,19 @@ def _counts(records: Sequence[TrialRecord], run_id: str) -> dict[str, int]:
     return dict(sorted(counts.items()))
 
 
-def verdicts(metrics: dict[str, Any]) -> list[str]:
-    """The done-criteria of the issue, checked plainly, one sentence each."""
+THESIS_WALL_TARGET_S = 600.0  # the thesis config, both styles, on a 2-core machine
+
+
+def verdicts(metrics: dict[str, Any], run: dict[str, Any] | None = None) -> list[str]:
+    """The done-criteria, checked plainly, one sentence each: per style from ``metrics`` (metrics.json's
+    ``styles``); the run's wall time too when ``run`` (the whole metrics.json) is of the thesis config
+    with both styles."""
     lines = []
+    if run is not None and run.get("config", {}).get("name") == "thesis" and set(metrics) == {"side", "top"}:
+        wall = float(run.get("wall_s", 0.0))
+        lines.append(f"the thesis config, both styles, took {wall / 60:.1f} min on {len(run.get('robots', []))} "
+                     f"simulated robot(s) — {'within' if wall <= THESIS_WALL_TARGET_S else 'NOT within'} the "
+                     f"target of {THESIS_WALL_TARGET_S / 60:.0f} min.")
     for style, data in metrics.items():
         novel = data["novel_success"]
         if novel["n"]:

@@ -288,7 +288,7 @@ def write_report(folder: Path, metrics: dict[str, Any]) -> Path:
     lines += [f"Wall time {_cm(wall, 0)} s on {len(metrics.get('robots', []))} simulated robot(s); styles "
               f"{', '.join(styles) or '—'}; {metrics.get('retried_trials', 0)} attempts redone after a service "
               "was lost.", ""]
-    checks = verdicts(styles)
+    checks = verdicts(styles, metrics)
     if checks:
         lines += ["## The figures, plainly", ""] + [f"- {line}" for line in checks] + [""]
     for style, data in styles.items():

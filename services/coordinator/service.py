@@ -245,7 +245,7 @@ def main(argv: list[str] | None = None) -> int:
             "mode_seconds": dict(progress.mode_seconds)})
         (folder / "metrics.json").write_text(json.dumps(metrics, indent=1))
         report = write_report(folder, metrics)
-        for line in analysis.verdicts(metrics["styles"]):
+        for line in analysis.verdicts(metrics["styles"], metrics):
             print(line)
         print(f"wall time {metrics['wall_s']:.0f} s; report: {report}")
         if args.json:

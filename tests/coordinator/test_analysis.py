@@ -91,3 +91,16 @@ def test_correction_sweep_and_verdicts():
                                            "two_stage_cv_cm": {"x": 0.5, "y": 0.5, "z": 0.5},
                                            "control_cv_cm": {"x": 1.0, "y": 0.4, "z": 1.0}}})
     assert "meets" in verdicts[0] and "NOT on every axis" in verdicts[1] and "x, z" in verdicts[1]
+
+
+def test_the_thesis_run_states_whether_it_kept_to_ten_minutes():
+    styles = {style: {"novel_success": {"rate": 1.0, "n": 50}, "two_stage_cv_cm": None, "control_cv_cm": None}
+              for style in ("side", "top")}
+    slow = analysis.verdicts(styles, {"config": {"name": "thesis"}, "wall_s": 660.0, "robots": ["a", "b"]})
+    assert "11.0 min on 2 simulated robot(s) — NOT within the target of 10 min" in slow[0]
+    fast = analysis.verdicts(styles, {"config": {"name": "thesis"}, "wall_s": 540.0, "robots": ["a"]})
+    assert "— within the target" in fast[0]
+    # other configs, or one style, have no time target
+    assert not any("min on" in line for line in analysis.verdicts(styles, {"config": {"name": "quick"}, "wall_s": 9e3}))
+    assert not any("min on" in line for line in analysis.verdicts({"side": styles["side"]},
+                                                                   {"config": {"name": "thesis"}, "wall_s": 9e3}))
