@@ -10,6 +10,7 @@ the palm's displacement read from ``icub/right_arm/state``.
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from collections.abc import Callable
@@ -26,6 +27,9 @@ from graspling.shared import messages as m
 from graspling.shared.bus import Bus, Latest
 from graspling.shared.errors import CallFailed, RpcError
 from graspling.shared.keys import Key
+
+log = logging.getLogger("graspling.coordinator")
+PLACE_TRIES = 3  # world/place refused as "not home": send the arm home and try again, this often in all
 
 
 def call(bus: Bus, key: Key, request: Any, timeout: float | None = None) -> Any:
@@ -139,15 +143,17 @@ class BusRobot:
         if self.world is not None:
             return self.world.place(obj, x, y, yaw)
         request = m.PlaceRequest(object=obj, x=x, y=y, yaw=yaw)
-        try:
-            return call(self.bus, keys.WORLD_PLACE, request)
-        except RpcError as error:
-            if error.code != "not_ready":
-                raise
-            # the world places only with the arm home and the hand open (an earlier run may have stopped
-            # with the hand up): send it home, then place
-            self.release()
-            return call(self.bus, keys.WORLD_PLACE, request)
+        for tries_left in reversed(range(PLACE_TRIES)):
+            try:
+                return call(self.bus, keys.WORLD_PLACE, request)
+            except RpcError as error:
+                if error.code != "not_ready" or not tries_left:
+                    raise
+                # the world places only with the arm home and the hand open (an earlier run may have stopped
+                # with the hand up, or a home motion was blocked by the object): send it home, then place
+                log.info("%s: world/place refused (%s); sending the arm home first", self.name, error.message)
+                self.release()
+        raise AssertionError("unreachable")
 
     def features(self, min_scene_seq: int) -> m.ObjectFeatures:
         request = m.FeaturesRequest(min_scene_seq=min_scene_seq, timeout_s=self.features_timeout_s)
