@@ -67,7 +67,7 @@ class ControllerConfig:
     close_time_s: float = 1.0  # s to close a free finger from open to its safe limit
     safe_limit: float = 0.95  # fraction of the joint range a closing finger may reach
     squeeze: float = 0.4  # after contact, the target moves this far (fraction of range) past contact
-    finger_torque_nm: float = 0.8  # torque cap of each finger joint motor: caps the grip force
+    finger_torque_nm: float = 0.3  # torque cap of each finger joint motor: caps the grip force
     taxel_threshold: float = 150.0  # fingertip taxel sum that stops a closing finger
     contact_threshold: float = 10.0  # fingertip taxel sum that counts as "touching" for the verdict
     contact_dropout_s: float = 0.25  # s, a loss of touch shorter than this does not break the verdict
@@ -144,6 +144,7 @@ class Controller:
         self.home_arm = self._solve_home()
         self.hand = HandState()
         self.open_hand = self.hand_targets(dict.fromkeys(FINGERS, 0.0))
+        self._open_hand_points = np.concatenate([model.palm_corners(), model.finger_points(self.open_hand)])
         world.reset_robot(self.home_arm, self.open_hand)
         world.command_hand(self.open_hand, self._hand_forces())
         world.step(24)
@@ -292,8 +293,9 @@ class Controller:
 
     # ----------------------------------------------------------------------------------------- reach
 
-    def plan_reach(self, target: np.ndarray, style: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Check a reach before any motion: (goal joints, approach point, goal rotation), or Refused."""
+    def plan_reach(self, target: np.ndarray, style: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Check a reach before any motion: (goal joints, approach point, goal rotation, approach joints),
+        or Refused. The approach joints lie on the goal's IK branch."""
         cfg = self.config
         if style not in STYLE_ROTATIONS:
             raise Refused("bad_request", f"unknown grasp style {style!r}; use side or top", "style")
@@ -315,11 +317,20 @@ class Controller:
         palm = self.kinematics.palm(goal)
         self._check_table(palm, target)
         # the approach point backs off along the palm normal; nearer ones are tried when it is out of reach
+        # the approach posture is found by walking back from the goal along the palm normal in 1 cm steps,
+        # so it lies on the goal's IK branch and the straight-in path can be tracked all the way
+        normal = rotation[:, 2]
         for distance in (cfg.approach_distance_m, 0.66 * cfg.approach_distance_m, 0.33 * cfg.approach_distance_m):
-            approach_point = target - distance * rotation[:, 2]
-            approach, approach_error, _ = self.solve(approach_point, rotation, seed=goal)
-            if approach_error <= 3 * cfg.ik_position_tolerance_m:
-                return goal, approach_point, rotation
+            approach_point = target - distance * normal
+            approach = goal
+            steps = max(1, math.ceil(distance / 0.01))
+            for step in range(1, steps + 1):
+                approach, errors, _ = self.kinematics.solve_many(
+                    target - distance * step / steps * normal, rotation, approach[None], iterations=8,
+                    orientation_weight=cfg.orientation_weight, twist_weight=cfg.twist_weight)
+                approach = approach[0]
+            if float(errors[0]) <= 3 * cfg.ik_position_tolerance_m:
+                return goal, approach_point, rotation, approach
         raise Refused("unreachable", "the approach to the target is out of reach", "target")
 
     def _check_table(self, palm: np.ndarray, target: np.ndarray) -> None:
@@ -336,24 +347,78 @@ class Controller:
         cfg = self.config
         if not math.isfinite(duration_s) or not 0.2 <= duration_s <= 20.0:
             raise Refused("bad_request", "duration_s must lie in 0.2 .. 20 s", "duration_s")
-        goal, approach_point, rotation = self.plan_reach(target, style)
+        goal, approach_point, rotation, approach_q = self.plan_reach(target, style)
         target = np.asarray(target, dtype=float)
         deadline = self._deadline()
         self.moving = True
         try:
             start_q = self.world.arm_encoders()
-            start = self.kinematics.palm(start_q)
             first = duration_s * cfg.approach_fraction
-            q = start_q
-            q = self._cartesian_path(start[:3, 3], approach_point, start[:3, :3], rotation, first, q, deadline)
+            # to the approach point in joint space, onto the goal's IK branch (a Cartesian line from home
+            # can end on another branch, from which the straight-in part cannot reach the target); then
+            # straight in along the palm normal, minimum-jerk in Cartesian space
+            waypoints = self._transport(start_q, approach_q, target, rotation[:, 2])
+            for index, (a, b) in enumerate(zip([start_q, *waypoints[:-1]], waypoints, strict=True)):
+                self._joint_path(a, b, first / len(waypoints), deadline)
+            q = approach_q
             q = self._cartesian_path(approach_point, target, rotation, rotation, duration_s - first, q, deadline)
-            self.world.command_arm(goal)
+            # finish on the tracked branch: jumping to the planned ``goal`` (another IK branch for the same
+            # pose) would swing the hand through postures that dip into the object
+            q, _, _ = self.kinematics.solve_many(target, rotation, q[None], iterations=20,
+                                                 orientation_weight=cfg.orientation_weight,
+                                                 twist_weight=cfg.twist_weight)
+            self.world.command_arm(q[0])
             self._settle(deadline)
         finally:
             self.moving = False
         palm = self.palm_estimate()
         error = float(np.linalg.norm(palm[:3, 3] - target))
         return ReachResult(error <= cfg.position_tolerance_m, error, palm)
+
+    def _transport(self, start_q: np.ndarray, approach_q: np.ndarray, target: np.ndarray,
+                   normal: np.ndarray) -> list[np.ndarray]:
+        """Joint postures to pass on the way to the approach posture (the last one): directly when the
+        joint-space path keeps the hand out of the region in front of the palm's goal (where the object
+        stands), else through a posture higher up."""
+        # the hand may come no deeper toward the object than it stands at the approach posture
+        palm = self.kinematics.palm(approach_q)
+        limit = float(((self._open_hand_points @ palm[:3, :3].T + palm[:3, 3] - target) @ normal).max()) + 0.005
+        middle = (start_q + approach_q) / 2
+        approach_palm = self.kinematics.palm(approach_q)[:3, 3]
+        start_palm = self.kinematics.palm(start_q)[:3, 3]
+        candidates: list[list[np.ndarray]] = [[approach_q]]
+        for height in (0.06, 0.10, 0.14):
+            via, error, _ = self.kinematics.solve(approach_palm + np.array([0.0, 0.0, height]), None, middle,
+                                                  iterations=60)
+            if error < 0.02:
+                candidates.append([via, approach_q])
+                # from a low start (home beside the table), rise first
+                up, up_error, _ = self.kinematics.solve(
+                    np.array([*start_palm[:2], max(start_palm[2], approach_palm[2] + height)]), None, start_q,
+                    iterations=60)
+                if up_error < 0.02:
+                    candidates.append([up, via, approach_q])
+        for waypoints in candidates:
+            if all(self._path_clear(a, b, target, normal, limit)
+                   for a, b in zip([start_q, *waypoints[:-1]], waypoints, strict=True)):
+                return waypoints
+        return [approach_q]
+
+    def _path_clear(self, a: np.ndarray, b: np.ndarray, target: np.ndarray, normal: np.ndarray,
+                    limit: float) -> bool:
+        """Whether a joint-space min-jerk path keeps the open hand (model) above the table and, within
+        10 cm of the goal, no deeper along the palm normal than ``limit`` (m from the goal), in 12 steps."""
+        points = self._open_hand_points
+        table = self.world.config.table_top_z
+        for s in np.linspace(0.0, 1.0, 13)[1:-1]:
+            palm = self.kinematics.palm(a + _min_jerk(float(s)) * (b - a))
+            world_points = points @ palm[:3, :3].T + palm[:3, 3]
+            relative = world_points - target
+            depth = relative @ normal
+            lateral = np.linalg.norm(relative - depth[:, None] * normal, axis=1)
+            if np.any((depth > limit) & (lateral < 0.10)) or world_points[:, 2].min() < table:
+                return False
+        return True
 
     def _cartesian_path(self, start: np.ndarray, end: np.ndarray, start_rotation: np.ndarray,
                         end_rotation: np.ndarray, duration: float, q: np.ndarray, deadline: float) -> np.ndarray:

@@ -548,9 +548,12 @@ def _finger_links(finger: FingerChain, palm_in_hand: np.ndarray) -> list[LinkSpe
     parent = "r_hand"
     names = iter(finger.joint_names)
     moving = [i for i in range(len(finger.links)) if i not in finger.fixed]
+    # fixed links before the first joint (the held abduction of index, ring and little) are part of the
+    # first joint's origin: without them that joint's axis would lie in the palm plane
+    for fixed_index in range(moving[0]):
+        pending = pending @ finger.links[fixed_index].transform(finger.fixed[fixed_index])
     for position, index in enumerate(moving):
         link = finger.links[index]
-        # fold the fixed links that precede this joint into its origin
         origin = pending
         # the segment this link carries reaches to the next moving joint (through fixed links)
         reach = link.constant()

@@ -45,6 +45,9 @@ class WorldConfig:
     joint_offsets_deg: tuple[float, ...] | None = None  # deg, exact offsets (overrides the draw)
     solver_iterations: int = 15  # PyBullet constraint-solver iterations per step
     finger_friction: float = 2.0  # Coulomb friction of the finger pads and palm (rubber skin)
+    finger_spinning_friction: float = 0.01  # N m per N, torsional friction of the hand's contacts
+    object_spinning_friction: float = 0.01  # the objects' torsional friction
+    friction_anchor: bool = True  # PyBullet's friction anchors on hand and object (less creep)
     table_friction: float = 0.5
     arm_position_gain: float = 0.25  # PyBullet position-control gain of the arm motors
     hand_position_gain: float = 0.2
@@ -98,6 +101,8 @@ class World:
         self.palm_in_hand = model.ARM_LINKS[-1].constant()
         for index in [-1, *self.link_index.values()]:
             client.changeDynamics(self.robot, index, lateralFriction=cfg.finger_friction,
+                                  spinningFriction=cfg.finger_spinning_friction,
+                                  frictionAnchor=int(cfg.friction_anchor),
                                   linearDamping=0.0, angularDamping=0.0, jointDamping=0.02)
         # The position motors replace PyBullet's default velocity motors (which would brake every joint).
         self._arm_target = np.zeros(7)
@@ -320,7 +325,8 @@ class World:
                                       baseOrientation=orientation, baseInertialFramePosition=frame_offset)
         rolling = 0.002 if spec.shape in ("sphere", "capsule", "cylinder") else 0.0
         client.changeDynamics(body, -1, lateralFriction=spec.friction, rollingFriction=rolling,
-                              spinningFriction=0.001)
+                              spinningFriction=self.config.object_spinning_friction,
+                              frictionAnchor=int(self.config.friction_anchor))
         return body
 
     def object_pose(self) -> tuple[np.ndarray, np.ndarray]:
