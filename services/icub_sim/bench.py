@@ -3,8 +3,8 @@
     python -m graspling.services.icub_sim.bench --seconds 10      # graspling bench sim --json
 
 ``steps_per_s``: world steps (robot + table + one object, the arm's and hand's motors on, the hand
-holding the object) per wall second; ``trials_per_s``: full trials (place + settle, reach 2 s, grasp,
-lift 0.10 m, 1 s hold, open, home) per wall second; ``skin_ms_per_step``: wall ms to compute one
+holding the object) per wall second; ``trials_per_s``: full trials (place + settle, reach 1.5 s, grasp,
+lift 0.10 m in 1 s, 1 s hold, open, home) per wall second; ``skin_ms_per_step``: wall ms to compute one
 192-value skin frame from the contacts of a grasp. Medians over repeats, since the machine is shared.
 """
 
@@ -19,11 +19,12 @@ import numpy as np
 
 from graspling.services.icub_sim.catalog import load_catalog
 from graspling.services.icub_sim.controller import Controller
+from graspling.services.icub_sim.reliability import good_offset
 from graspling.services.icub_sim.trial import FIXED_POSITIONS, run_trial, surface_centre
 from graspling.services.icub_sim.world import World, WorldConfig
 
 BENCH_OBJECT = "soup_can"
-BENCH_OFFSETS = {"side": (0.01, 0.0, 0.0), "top": (0.01, 0.0, 0.0)}  # good ones for the can (docs)
+BENCH_OFFSETS = {style: good_offset(BENCH_OBJECT, style) for style in ("side", "top")}  # good ones (docs)
 
 
 def _steps_per_s(world: World, seconds: float) -> tuple[list[float], list[float]]:

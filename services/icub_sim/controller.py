@@ -52,6 +52,7 @@ class ControllerConfig:
     ik_orientation_tolerance_rad: float = 0.25  # the palm normal may tilt this far from the style's ideal
     orientation_weight: float = 0.05  # m/rad in the IK: position first, as iCub's Cartesian solver
     twist_weight: float = 0.01  # m/rad, for turning about the palm normal (the hand's yaw is freer)
+    lift_orientation_weight: float = 0.003  # m/rad while lifting: height first, the palm may tilt
     ik_iterations: int = 40  # DLS iterations from each seed (stops early once one seed converged)
     ik_twist_tolerance_rad: float = math.radians(40)  # fingers may turn this far about the palm normal
     approach_distance_m: float = 0.07  # the reach passes through target - this * palm normal
@@ -59,6 +60,7 @@ class ControllerConfig:
     table_clearance_m: float = 0.0  # hand points planned below table top + this are refused
     thumb_open_rad: float = math.radians(30)  # thumb opposition while reaching: back, out of the way
     thumb_oppose_rad: float = math.radians(52)  # thumb opposition when closing: facing the fingers
+    thumb_waits: bool = False  # True: the thumb holds in opposition until a finger touches the far side
     thumb_swing_share: float = 0.35  # share of the thumb's closure spent swinging into opposition
     thumb_flex_start: float = 0.35  # share of the thumb's closure before it starts to flex
     preshape_rad: float = 0.0  # pre-grasp flexion of the fingers
@@ -71,10 +73,10 @@ class ControllerConfig:
     taxel_threshold: float = 150.0  # fingertip taxel sum that stops a closing finger
     contact_threshold: float = 10.0  # fingertip taxel sum that counts as "touching" for the verdict
     contact_dropout_s: float = 0.25  # s, a loss of touch shorter than this does not break the verdict
-    settle_s: float = 0.3  # s to let the arm settle after a Cartesian path
+    settle_s: float = 0.15  # s to let the arm settle after a Cartesian path
     lift_rise_fraction: float = 0.5  # truth: the object rose at least this share of the lift height
-    home_duration_s: float = 0.8  # s of simulated motion back home
-    open_duration_s: float = 0.4
+    home_duration_s: float = 0.6  # s of simulated motion back home
+    open_duration_s: float = 0.25  # s to open the hand
     wall_timeout_s: float = 30.0  # s of wall time after which a motion stops and holds
     # deg, the home posture: forearm raised, hand beside the table at about (-0.18, 0.28, 0.08) m, out of
     # the way of the objects and of the camera's view of them
@@ -358,7 +360,7 @@ class Controller:
             # can end on another branch, from which the straight-in part cannot reach the target); then
             # straight in along the palm normal, minimum-jerk in Cartesian space
             waypoints = self._transport(start_q, approach_q, target, rotation[:, 2])
-            for index, (a, b) in enumerate(zip([start_q, *waypoints[:-1]], waypoints, strict=True)):
+            for a, b in zip([start_q, *waypoints[:-1]], waypoints, strict=True):
                 self._joint_path(a, b, first / len(waypoints), deadline)
             q = approach_q
             q = self._cartesian_path(approach_point, target, rotation, rotation, duration_s - first, q, deadline)
@@ -468,7 +470,7 @@ class Controller:
                 for finger in FINGERS:
                     if finger in stopped:
                         continue
-                    thumb_waits = finger == "thumb" and not fingers_set
+                    thumb_waits = finger == "thumb" and not fingers_set and cfg.thumb_waits
                     if sums[finger] >= threshold and not thumb_waits:
                         stopped[finger] = "threshold"
                     elif closure[finger] >= 1.0:
@@ -507,21 +509,31 @@ class Controller:
                 raise Refused("bad_request", f"{name} must lie in {low} .. {high}", name)
         start_q = self.world.arm_encoders()
         start = self.kinematics.palm(start_q)
-        end = start[:3, 3] + np.array([0.0, 0.0, height_m])
-        goal, error, _ = self.solve(end, start[:3, :3], seed=start_q)
-        if error > 3 * cfg.ik_position_tolerance_m:
+        # the path is planned before moving: walking up from the current posture in 1 cm steps keeps one
+        # IK branch; the palm may tilt a little on the way (the orientation weighs less than in a reach),
+        # since near the edge of the workspace iCub's wrist cannot keep a palm-down hand level for 10 cm
+        steps = max(1, math.ceil(height_m / 0.01))
+        path = [start_q]
+        for step in range(1, steps + 1):
+            point = start[:3, 3] + np.array([0.0, 0.0, height_m * step / steps])
+            q, errors, _ = self.kinematics.solve_many(point, start[:3, :3], path[-1][None], iterations=8,
+                                                      orientation_weight=cfg.lift_orientation_weight,
+                                                      twist_weight=cfg.twist_weight)
+            path.append(q[0])
+        if float(errors[0]) > 3 * cfg.ik_position_tolerance_m:
             raise Refused("unreachable", "the arm cannot lift that high from here", "height_m")
+        waypoints = np.array(path)
         deadline = self._deadline()
         tracker = _GripTracker(round(cfg.contact_dropout_s / (5 * CONTROL_STEPS * TIME_STEP)))
         self.moving = True
         try:
             ticks = max(1, round(duration_s / (CONTROL_STEPS * TIME_STEP)))
-            q = start_q
             for tick in range(1, ticks + 1):
-                if tick % TRACK_EVERY == 0 or tick == ticks:
-                    position = start[:3, 3] + _min_jerk(tick / ticks) * (end - start[:3, 3])
-                    q = self._track(position, start[:3, :3], q)
-                    self.world.command_arm(q)
+                # min-jerk timing along the planned postures, linear between them
+                where = _min_jerk(tick / ticks) * steps
+                index = min(int(where), steps - 1)
+                fraction = where - index
+                self.world.command_arm(waypoints[index] + fraction * (waypoints[index + 1] - waypoints[index]))
                 self._tick(deadline)
                 if tick % 5 == 0:
                     tracker.sample(*self.tactile_grip(self.skin_frame()))
@@ -572,7 +584,7 @@ class Controller:
                 up = palm[:3, 3] + np.array([0.0, 0.0, 0.06])
                 q, error, _ = self.solve(up, palm[:3, :3], seed=start)
                 if error < 0.01:
-                    self._joint_path(start, q, 0.3, deadline)
+                    self._joint_path(start, q, 0.25, deadline)
                     start = q
             self._joint_path(start, self.home_arm, self.config.home_duration_s, deadline)
             for _ in range(round(0.1 / (CONTROL_STEPS * TIME_STEP))):

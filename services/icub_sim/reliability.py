@@ -39,7 +39,7 @@ STYLES = ("side", "top")
 # face), per object and style, measured with this module. Stage 1 of the experiment has to find them;
 # they are here so the reliability table and the bench can start from them.
 GOOD_OFFSETS: dict[str, dict[str, tuple[float, float, float]]] = {}
-DEFAULT_OFFSET = {"side": (0.01, 0.0, 0.0), "top": (0.01, 0.0, 0.0)}
+DEFAULT_OFFSET = {"side": (0.01, 0.0, 0.0), "top": (0.0, 0.0, 0.0)}
 
 # "Bad" directions: 3 cm away from the good offset along each of the style's axes (robot frame).
 BAD_STEPS = {

@@ -17,8 +17,9 @@ from graspling.services.icub_sim.controller import Controller, Refused
 from graspling.services.icub_sim.world import World
 
 # The two fixed stage-1 object positions (thesis Figure 7.1 a, b): (x, y) in the robot frame, m.
-# They differ mainly in x (near and far), both where both grasp styles reach with +-3 cm offsets.
-FIXED_POSITIONS: tuple[tuple[float, float], ...] = ((-0.37, 0.14), (-0.40, 0.12))
+# They differ mainly in x (near and far), as the coordinator's (services/coordinator/plan.py): both
+# styles reach, grasp and lift there.
+FIXED_POSITIONS: tuple[tuple[float, float], ...] = ((-0.355, 0.165), (-0.38, 0.145))
 
 
 @dataclass
@@ -63,9 +64,10 @@ def surface_centre(spec: ObjectSpec, position: np.ndarray, yaw: float, style: st
 
 def run_trial(world: World, controller: Controller, spec: ObjectSpec, xy: tuple[float, float],
               style: str, offset: tuple[float, float, float], *, yaw: float = 0.0,
-              reach_s: float = 2.0, fast: bool = False) -> TrialResult:
+              reach_s: float = 1.5, lift_s: float = 1.0, fast: bool = False) -> TrialResult:
     """place -> reach(surface centre + offset) -> grasp -> lift -> open -> home.
 
+    ``reach_s`` and ``lift_s`` are the motions' durations (s of simulated time; the lift holds 1 s).
     ``fast``: instead of opening and going home through the physics, teleport the robot home and clear
     the table after the lift (for maps of many trials; every trial then starts from the same state).
     """
@@ -83,7 +85,7 @@ def run_trial(world: World, controller: Controller, spec: ObjectSpec, xy: tuple[
     contact = any(f.contact for f in fingers if f.finger == "thumb") and \
         any(f.contact for f in fingers if f.finger != "thumb")
     try:
-        lift = controller.lift()
+        lift = controller.lift(duration_s=lift_s)
     except Refused as refusal:  # the arm cannot rise from where the reach left it: a failed grasp
         if fast:
             controller.reset()

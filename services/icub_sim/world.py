@@ -109,6 +109,7 @@ class World:
         self._arm_force = np.array([link.effort for link in self.links if link.joint in model.ARM_JOINT_NAMES])
         self._hand_target = np.zeros(len(self.hand_joints))
         self._hand_force = np.full(len(self.hand_joints), 0.5)
+        self._motors_dirty = True
         self.table = self._make_table()
         self.apply_motors()
 
@@ -159,14 +160,18 @@ class World:
     def command_arm(self, encoder_targets: np.ndarray) -> None:
         """Set the arm motors' targets in encoder angles (the body goes to encoder + offset)."""
         self._arm_target = np.clip(np.asarray(encoder_targets, dtype=float), model.ARM_LOWER, model.ARM_UPPER)
+        self._motors_dirty = True
 
     def command_hand(self, targets: np.ndarray, forces: np.ndarray | None = None) -> None:
         """Set the hand joints' targets (rad, model order) and torque caps (N m)."""
         self._hand_target = np.asarray(targets, dtype=float).copy()
         if forces is not None:
             self._hand_force = np.asarray(forces, dtype=float).copy()
+        self._motors_dirty = True
 
     def apply_motors(self) -> None:
+        """Hand the current commands to PyBullet's motors (they persist until changed)."""
+        self._motors_dirty = False
         cfg = self.config
         client = self._client
         client.setJointMotorControlArray(
@@ -184,7 +189,8 @@ class World:
 
     def step(self, count: int = 1) -> None:
         """Advance the physics ``count`` steps of TIME_STEP with the current motor commands."""
-        self.apply_motors()
+        if self._motors_dirty:
+            self.apply_motors()
         for _ in range(count):
             self._client.stepSimulation()
         self.steps += count
