@@ -126,7 +126,7 @@ class Publisher(Generic[T]):
         if type(message) is not self.key.message:
             raise TypeError(f"{self.key.path} carries {self.key.message.__name__}, not {type(message).__name__}")
         codec.validate(message)
-        self._publisher.put(codec.encode(message))
+        self._publisher.put(codec.encode_payload(message))
         self.published += 1
 
     def has_subscribers(self) -> bool:
@@ -227,7 +227,7 @@ class Latest(Generic[T]):
 
 def _error_payload(error: RpcError) -> bytes | bytearray:
     reply: ErrorReply = error.to_reply()
-    return codec.encode(reply)  # type: ignore[no-any-return]  # mypy cannot follow the package mapping
+    return codec.encode_payload(reply)  # type: ignore[no-any-return]  # mypy cannot follow the package mapping
 
 
 class Server:
@@ -281,7 +281,7 @@ class Server:
                 raise TypeError(f"handler returned {type(reply).__name__}, key declares "
                                 f"{self.key.reply.__name__}")
             codec.validate(reply)
-            query.reply(self.key_expr, codec.encode(reply), encoding=self._reply_encoding)
+            query.reply(self.key_expr, codec.encode_payload(reply), encoding=self._reply_encoding)
             self.handled += 1
         except RpcError as error:
             self._reply_error(query, error)
@@ -321,11 +321,11 @@ def call(session: zenoh.Session, key: Key, namespace: str, request: Any, timeout
     if type(request) is not key.request:
         raise TypeError(f"{key.path} takes {key.request.__name__}, not {type(request).__name__}")
     codec.validate(request)
-    reply = request_raw(session, key, namespace, codec.encode(request), timeout)
+    reply = request_raw(session, key, namespace, codec.encode_payload(request), timeout)
     return codec.decode(reply, key.reply)
 
 
-def request_raw(session: zenoh.Session, key: Key, namespace: str, payload: bytes,
+def request_raw(session: zenoh.Session, key: Key, namespace: str, payload: bytes | bytearray,
                 timeout: float | None = None) -> bytes:
     """Send an already-encoded request to an rpc key; return the reply's payload bytes.
 

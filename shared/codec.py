@@ -28,6 +28,7 @@ Arrays are decoded without a copy: msgspec hands the ext data to us as a memoryv
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import struct
 import typing
@@ -54,14 +55,23 @@ class ArraySpec:
 
     def check(self, array: np.ndarray, field: str) -> None:
         """Raise :class:`DecodeError` unless ``array`` has this dtype, shape and finiteness."""
-        if array.dtype != np.dtype(self.dtype):
-            raise DecodeError(f"expected dtype {np.dtype(self.dtype).name}, got {array.dtype.name}", field)
-        if len(array.shape) != len(self.shape) or any(
-            want not in (-1, got) for want, got in zip(self.shape, array.shape, strict=True)
+        want = _DTYPES.get(self.dtype)
+        if want is None:
+            want = _DTYPES[self.dtype] = np.dtype(self.dtype)
+        if array.dtype != want:
+            raise DecodeError(f"expected dtype {want.name}, got {array.dtype.name}", field)
+        shape = array.shape
+        if len(shape) != len(self.shape) or any(
+            want_n != -1 and want_n != got for want_n, got in zip(self.shape, shape, strict=True)
         ):
-            raise DecodeError(f"expected shape {_shape_text(self.shape)}, got {array.shape}", field)
-        if not self.allow_nan and array.dtype.kind == "f" and not np.isfinite(array).all():
+            raise DecodeError(f"expected shape {_shape_text(self.shape)}, got {shape}", field)
+        # NaN is looked for only where the schema forbids it (measured: np.isfinite(a).all() beats an
+        # isfinite(a.sum()) shortcut, 0.26 ms against 0.31-0.77 ms for a 921,600-float cloud).
+        if not self.allow_nan and want.kind == "f" and not np.isfinite(array).all():
             raise DecodeError("array holds NaN or infinity", field)
+
+
+_DTYPES: dict[str, np.dtype[Any]] = {}
 
 
 def _shape_text(shape: tuple[int, ...]) -> str:
@@ -112,16 +122,29 @@ def _ext_to_array(code: int, data: memoryview) -> np.ndarray:
         raise DecodeError(f"unknown msgpack extension type {code}")
     try:
         dtype_len = data[0]
-        dtype = np.dtype(bytes(data[1 : 1 + dtype_len]).decode())
+        dtype_text = bytes(data[1 : 1 + dtype_len])
+        dtype = _EXT_DTYPES.get(dtype_text)
+        if dtype is None:
+            dtype = np.dtype(dtype_text.decode())
+            if len(_EXT_DTYPES) < 64:  # a cache of the few dtypes in use, not of whatever a sender makes up
+                _EXT_DTYPES[dtype_text] = dtype
         ndim = data[1 + dtype_len]
         shape_at = 2 + dtype_len
-        shape = struct.unpack_from(f"<{ndim}I", data, shape_at)
+        shape = _shape_struct(ndim).unpack_from(data, shape_at)
         raw = data[shape_at + 4 * ndim :]
         if dtype.hasobject or len(raw) != dtype.itemsize * math.prod(shape):
             raise ValueError("array bytes do not match dtype and shape")
         return np.frombuffer(raw, dtype=dtype).reshape(shape)
     except (IndexError, ValueError, TypeError, struct.error, UnicodeDecodeError) as error:
         raise DecodeError(f"malformed array extension: {error}") from None
+
+
+_EXT_DTYPES: dict[bytes, np.dtype[Any]] = {}
+
+
+@functools.cache
+def _shape_struct(ndim: int) -> struct.Struct:
+    return struct.Struct(f"<{ndim}I")
 
 
 def _enc_hook(value: Any) -> Any:
@@ -164,20 +187,70 @@ LARGE_ARRAY_BYTES = 1 << 16  # top-level arrays from this size on are written by
 
 def encode(message: Any) -> bytes:
     """Encode a message (a frozen dataclass with SCHEMA and VERSION) into its msgpack payload."""
+    payload = encode_payload(message)
+    return payload if isinstance(payload, bytes) else bytes(payload)
+
+
+def encode_payload(message: Any) -> bytes | bytearray:
+    """Like :func:`encode`, for handing straight to zenoh: small messages come back as a bytearray.
+
+    zenoh copies a bytes and a bytearray alike into its own buffer, so the bus skips the final
+    ``bytes()`` copy; for a 64-byte rpc request that is a third of the encoding time.
+    """
     message_type = type(message)
-    if message_type in _HAS_ARRAYS_CACHE and not _HAS_ARRAYS_CACHE[message_type]:
+    plan = _SMALL_PLANS.get(message_type)
+    if plan is not None:
+        # msgspec writes a dataclass as a map of all its fields; raise the map's count by two in place
+        # and append the two header entries.
+        buffer = bytearray()
+        _encoder.encode_into(message, buffer)
+        if buffer[0] == plan[0]:
+            buffer[0] = plan[1]
+            buffer += plan[2]
+            return buffer
+        return _with_header(bytes(buffer), message_type)
+    large_plan = _LARGE_PLANS.get(message_type)
+    if large_plan is not None:
+        return _encode_large(message, large_plan)
+    if message_type in _HAS_ARRAYS_CACHE:  # small, but too many fields for the in-place patch
         return _with_header(_encoder.encode(message), message_type)
-    body = to_builtins(message)
-    if any(isinstance(value, np.ndarray) and value.nbytes >= LARGE_ARRAY_BYTES for value in body.values()):
-        body["_schema"] = message_type.SCHEMA
-        body["_v"] = message_type.VERSION
-        return _encode_large(body)
-    _HAS_ARRAYS_CACHE.setdefault(message_type, _may_hold_large_arrays(message_type))
+    _HAS_ARRAYS_CACHE[message_type] = large = _may_hold_large_arrays(message_type)
+    count = len(_field_names(message_type))
+    suffix = _header_suffix(message_type)
+    if large:
+        _LARGE_PLANS[message_type] = _LargePlan(
+            _map_header(count + 2),
+            tuple((name, _encoder.encode(name), name in _array_field_names(message_type))
+                  for name in _field_names(message_type)),
+            suffix)
+        return encode_payload(message)
+    if count + 2 < 16:  # the map stays a fixmap: one byte, patched in place
+        _SMALL_PLANS[message_type] = (0x80 | count, 0x80 | (count + 2), suffix)
     return _with_header(_encoder.encode(message), message_type)
 
 
-_HAS_ARRAYS_CACHE: dict[type, bool] = {}
+_HAS_ARRAYS_CACHE: dict[type, bool] = {}  # message type -> True when it may hold large arrays
 _HEADER_SUFFIX: dict[type, bytes] = {}
+# message types that never hold large arrays and have < 14 fields -> (msgspec's fixmap byte, the byte
+# with two more entries, the header entries)
+_SMALL_PLANS: dict[type, tuple[int, int, bytes]] = {}
+
+
+@dataclass(frozen=True, slots=True)
+class _LargePlan:
+    """How to write a message type that may hold large arrays: its map header, its fields (name, the
+    name's msgpack, whether it is an array field) in declaration order, and the header entries."""
+
+    map_header: bytes
+    fields: tuple[tuple[str, bytes, bool], ...]
+    suffix: bytes
+
+
+_LARGE_PLANS: dict[type, _LargePlan] = {}
+
+
+def _array_field_names(message_type: type) -> set[str]:
+    return {name for name, spec, _kind in _field_checks(message_type) if spec is not None}
 
 
 def _may_hold_large_arrays(message_type: type) -> bool:
@@ -189,16 +262,22 @@ def _may_hold_large_arrays(message_type: type) -> bool:
     return False
 
 
+def _header_suffix(message_type: type) -> bytes:
+    """The msgpack of the two header entries, ``"_schema": SCHEMA, "_v": VERSION``."""
+    suffix = _HEADER_SUFFIX.get(message_type)
+    if suffix is None:
+        suffix = _HEADER_SUFFIX[message_type] = (_encoder.encode("_schema") + _encoder.encode(message_type.SCHEMA)  # type: ignore[attr-defined]
+                                                 + _encoder.encode("_v") + _encoder.encode(message_type.VERSION))  # type: ignore[attr-defined]
+    return suffix
+
+
 def _with_header(encoded: bytes, message_type: type) -> bytes:
     """Add the ``_schema`` and ``_v`` entries to msgspec's encoding of a dataclass (a msgpack map).
 
     msgspec encodes a dataclass in C, five times faster than building a dict first; the two header
     entries go at the end of the map, and the map's entry count in front is raised by two.
     """
-    suffix = _HEADER_SUFFIX.get(message_type)
-    if suffix is None:
-        suffix = _HEADER_SUFFIX[message_type] = (_encoder.encode("_schema") + _encoder.encode(message_type.SCHEMA)  # type: ignore[attr-defined]
-                                                 + _encoder.encode("_v") + _encoder.encode(message_type.VERSION))  # type: ignore[attr-defined]
+    suffix = _header_suffix(message_type)
     first = encoded[0]
     if 0x80 <= first <= 0x8F:
         count, rest = first & 0x0F, encoded[1:]
@@ -209,26 +288,27 @@ def _with_header(encoded: bytes, message_type: type) -> bytes:
     return _map_header(count + 2) + rest + suffix
 
 
-def _encode_large(body: dict[str, Any]) -> bytes:
-    """The same msgpack bytes as ``_encoder.encode(body)``, with one copy of each large array.
+def _encode_large(message: Any, plan: _LargePlan) -> bytes:
+    """The same msgpack bytes as msgspec's encoding plus the header, with one copy of each large array.
 
     Written by hand because msgspec copies extension data through its own growing buffer, which costs
     two extra passes over a 3.7 MB point cloud at 30 Hz. Here every part is encoded on its own and
-    the arrays are copied straight into one buffer of the final size.
+    ``bytes.join`` copies the arrays straight into one buffer of the final size. (zenoh copies that
+    buffer once more into its own, as it does any bytes or bytearray a caller hands it.)
     """
-    parts: list[bytes | np.ndarray] = [_map_header(len(body))]
-    for name, value in body.items():
-        parts.append(_encoder.encode(name))
-        if isinstance(value, np.ndarray) and value.nbytes >= LARGE_ARRAY_BYTES:
+    parts: list[bytes | memoryview] = [plan.map_header]
+    for name, encoded_name, is_array in plan.fields:
+        value = getattr(message, name)
+        parts.append(encoded_name)
+        if is_array and type(value) is np.ndarray and value.nbytes >= LARGE_ARRAY_BYTES:
             array = np.ascontiguousarray(value)
             header = _array_header(array)
             parts.append(b"\xc9" + struct.pack(">Ib", len(header) + array.nbytes, ARRAY_EXT_CODE) + header)
-            parts.append(array)
+            parts.append(array.reshape(-1).view(np.uint8).data)
         else:
             parts.append(_encoder.encode(value))
-    # bytes.join copies each part once into a new immutable bytes object: one pass over each array, and
-    # zenoh can send bytes without copying them again (a bytearray it would have to copy).
-    return b"".join(part.reshape(-1).view(np.uint8).data if isinstance(part, np.ndarray) else part for part in parts)
+    parts.append(plan.suffix)
+    return b"".join(parts)
 
 
 def _map_header(count: int) -> bytes:
@@ -281,21 +361,21 @@ def decode(payload: bytes | bytearray | memoryview, message_type: type[M]) -> M:
         header = _header_decoder.decode(payload)
     except (msgspec.DecodeError, msgspec.ValidationError) as error:
         raise DecodeError(f"not a graspling message: {error}") from None
-    expected = (message_type.SCHEMA, message_type.VERSION)  # type: ignore[attr-defined]
-    if (header._schema, header._v) != expected:
-        raise DecodeError(
-            f"expected schema {expected[0]}@{expected[1]}, got {header._schema or '?'}@{header._v}",
-            "_schema",
-        )
+    if header._schema != message_type.SCHEMA or header._v != message_type.VERSION:  # type: ignore[attr-defined]
+        raise DecodeError(f"expected schema {message_type.SCHEMA}@{message_type.VERSION}, "  # type: ignore[attr-defined]
+                          f"got {header._schema or '?'}@{header._v}", "_schema")
+    decoder = _DECODERS.get(message_type) or _decoder_for(message_type)
     try:
-        message: M = _decoder_for(message_type).decode(payload)
+        message: M = decoder.decode(payload)
     except msgspec.ValidationError as error:
         text = str(error)
         field = text.rsplit("at `", 1)[1].rstrip("`") if "at `" in text else None
         raise DecodeError(text.split(" - at ")[0], field) from None
     except msgspec.DecodeError as error:
         raise DecodeError(f"malformed msgpack: {error}") from None
-    validate(message)
+    checks = _CHECKS.get(message_type)
+    if checks is None or checks:  # most small messages have nothing msgspec did not check already
+        validate(message)
     return message
 
 
@@ -303,29 +383,28 @@ def validate(message: Any, path: str = "$") -> None:
     """Check array specs and finiteness of a (decoded or freshly built) message; raise DecodeError."""
     for name, spec, kind in _field_checks(type(message)):
         value = getattr(message, name)
-        where = f"{path}.{name}"
         if value is None:
             continue
         if spec is not None:
-            if not isinstance(value, np.ndarray):
-                raise DecodeError(f"expected an array, got {type(value).__name__}", where)
-            spec.check(value, where)
+            if type(value) is not np.ndarray and not isinstance(value, np.ndarray):
+                raise DecodeError(f"expected an array, got {type(value).__name__}", f"{path}.{name}")
+            spec.check(value, f"{path}.{name}")
         elif kind == "float":
             if not math.isfinite(value):
-                raise DecodeError("NaN or infinity where a number is required", where)
+                raise DecodeError("NaN or infinity where a number is required", f"{path}.{name}")
         elif kind == "floats":
             for index, item in enumerate(value):
                 if not math.isfinite(item):
-                    raise DecodeError("NaN or infinity where a number is required", f"{where}[{index}]")
+                    raise DecodeError("NaN or infinity where a number is required", f"{path}.{name}[{index}]")
         elif kind == "float_map":
             for key, item in value.items():
                 if not math.isfinite(item):
-                    raise DecodeError("NaN or infinity where a number is required", f"{where}.{key}")
+                    raise DecodeError("NaN or infinity where a number is required", f"{path}.{name}.{key}")
         elif kind == "message":
-            validate(value, where)
+            validate(value, f"{path}.{name}")
         elif kind == "messages":
             for index, item in enumerate(value):
-                validate(item, f"{where}[{index}]")
+                validate(item, f"{path}.{name}[{index}]")
 
 
 _CHECKS: dict[type, tuple[tuple[str, ArraySpec | None, str], ...]] = {}

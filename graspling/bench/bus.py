@@ -108,27 +108,31 @@ class Topology:
         return ["--mode", "client" if self.name == "router" else "peer", "--connect", self.endpoint]
 
 
-def measure_frames(topology: Topology, impl: str, frames: int) -> dict[str, Any]:
-    receiver = _spawn(_worker("frames-sub", impl, str(frames), *topology.receiver_args()))
+def measure_frames(topology: Topology, frames: int, first: str) -> dict[str, dict[str, Any]]:
+    """One run of the frames workload: both implementations through the same two processes."""
+    receiver = _spawn(_worker("frames-sub", str(frames), "--first", first, *topology.receiver_args()))
     try:
         _wait_ready(receiver)
-        sender = _spawn(_worker("frames-pub", impl, str(frames), *topology.sender_args()))
-        sent = _read_json(sender, 120)
+        sender = _spawn(_worker("frames-pub", str(frames), "--first", first, *topology.sender_args()))
+        sent = _read_json(sender, 180)
         received = _read_json(receiver, 60)
     finally:
         if receiver.poll() is None:
             receiver.kill()
-    received["sent"] = sent["sent"]
-    received["lost"] = sent["sent"] - received["received"]
+    for impl in ("graspling", "bare"):
+        received[impl]["sent"] = sent["sent"][impl]
+        received[impl]["lost"] = sent["sent"][impl] - received[impl]["received"]
+        received[impl]["put_p50_ms"] = sent["put_p50_ms"][impl]
     return received
 
 
-def measure_rpc(topology: Topology, impl: str, calls: int) -> dict[str, Any]:
-    server = _spawn(_worker("rpc-server", impl, "0", *topology.receiver_args()))
+def measure_rpc(topology: Topology, calls: int, first: str) -> dict[str, dict[str, Any]]:
+    """One run of the rpc workload: both implementations through the same two processes."""
+    server = _spawn(_worker("rpc-server", "0", *topology.receiver_args()))
     try:
         _wait_ready(server)
-        client = _spawn(_worker("rpc-client", impl, str(calls), *topology.sender_args()))
-        result = _read_json(client, 120)
+        client = _spawn(_worker("rpc-client", str(calls), "--first", first, *topology.sender_args()))
+        result = _read_json(client, 180)
     finally:
         server.terminate()
         try:
@@ -141,13 +145,21 @@ def measure_rpc(topology: Topology, impl: str, calls: int) -> dict[str, Any]:
 def run_bench(frames: int = 300, calls: int = 2000, rounds: int = 3) -> dict[str, Any]:
     """Measure both workloads in both topologies for both implementations; figures and raw rounds."""
     raw: dict[str, list[dict[str, Any]]] = {}
+    ratios: dict[str, list[float]] = {}
     for topology_name in ("p2p", "router"):
-        for _ in range(rounds):
+        for round_index in range(rounds):
+            first = ("graspling", "bare")[round_index % 2]
+            with Topology(topology_name) as topology:
+                frames_run = measure_frames(topology, frames, first)
+                rpc_run = measure_rpc(topology, calls, first)
             for impl in ("graspling", "bare"):
-                with Topology(topology_name) as topology:
-                    raw.setdefault(f"frames/{topology_name}/{impl}", []).append(
-                        measure_frames(topology, impl, frames))
-                    raw.setdefault(f"rpc/{topology_name}/{impl}", []).append(measure_rpc(topology, impl, calls))
+                raw.setdefault(f"frames/{topology_name}/{impl}", []).append(frames_run[impl])
+                raw.setdefault(f"rpc/{topology_name}/{impl}", []).append(rpc_run[impl])
+            bare_rate = frames_run["bare"]["msgs_per_s"]
+            ratios.setdefault(f"frames/{topology_name}", []).append(
+                frames_run["graspling"]["msgs_per_s"] / bare_rate if bare_rate else 0.0)
+            ratios.setdefault(f"rpc/{topology_name}", []).append(
+                rpc_run["graspling"]["p50_us"] / rpc_run["bare"]["p50_us"])
 
     def median(name: str, field: str) -> float:
         return float(statistics.median(run[field] for run in raw[name]))
@@ -157,22 +169,25 @@ def run_bench(frames: int = 300, calls: int = 2000, rounds: int = 3) -> dict[str
         if name.startswith("frames/"):
             table[name] = {"msgs_per_s": median(name, "msgs_per_s"), "mb_per_s": median(name, "mb_per_s"),
                            "p50_ms": median(name, "p50_ms"), "p99_ms": median(name, "p99_ms"),
+                           "put_p50_ms": median(name, "put_p50_ms"),
                            "lost": max(run["lost"] for run in raw[name])}
         else:
             table[name] = {"p50_us": median(name, "p50_us"), "p99_us": median(name, "p99_us")}
 
+    # Each ratio is the median over rounds of the ratio within a round (both implementations measured
+    # side by side in the same processes), which a load burst in one round cannot skew.
     figures = {
-        "frame_ratio_p2p": table["frames/p2p/graspling"]["msgs_per_s"] / table["frames/p2p/bare"]["msgs_per_s"],
-        "frame_ratio_router": table["frames/router/graspling"]["msgs_per_s"]
-        / table["frames/router/bare"]["msgs_per_s"],
+        "frame_ratio_p2p": statistics.median(ratios["frames/p2p"]),
+        "frame_ratio_router": statistics.median(ratios["frames/router"]),
         "frame_hz_router": table["frames/router/graspling"]["msgs_per_s"],
         "frame_loss_router": int(table["frames/router/graspling"]["lost"]),
         "frame_loss_p2p": int(table["frames/p2p/graspling"]["lost"]),
-        "rpc_p50_ratio": table["rpc/p2p/graspling"]["p50_us"] / table["rpc/p2p/bare"]["p50_us"],
-        "rpc_p50_ratio_router": table["rpc/router/graspling"]["p50_us"] / table["rpc/router/bare"]["p50_us"],
+        "rpc_p50_ratio": statistics.median(ratios["rpc/p2p"]),
+        "rpc_p50_ratio_router": statistics.median(ratios["rpc/router"]),
     }
     return {"figures": {k: round(v, 3) if isinstance(v, float) else v for k, v in figures.items()},
-            "table": table, "frames": frames, "calls": calls, "rounds": rounds}
+            "table": table, "ratios": {k: [round(v, 3) for v in values] for k, values in ratios.items()},
+            "frames": frames, "calls": calls, "rounds": rounds, "load_average": list(os.getloadavg())}
 
 
 def _text(result: dict[str, Any]) -> str:
