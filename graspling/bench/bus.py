@@ -142,7 +142,7 @@ def measure_rpc(topology: Topology, calls: int, first: str) -> dict[str, dict[st
     return result
 
 
-def run_bench(frames: int = 300, calls: int = 2000, rounds: int = 3) -> dict[str, Any]:
+def run_bench(frames: int = 400, calls: int = 2000, rounds: int = 3) -> dict[str, Any]:
     """Measure both workloads in both topologies for both implementations; figures and raw rounds."""
     raw: dict[str, list[dict[str, Any]]] = {}
     ratios: dict[str, list[float]] = {}
@@ -155,9 +155,11 @@ def run_bench(frames: int = 300, calls: int = 2000, rounds: int = 3) -> dict[str
             for impl in ("graspling", "bare"):
                 raw.setdefault(f"frames/{topology_name}/{impl}", []).append(frames_run[impl])
                 raw.setdefault(f"rpc/{topology_name}/{impl}", []).append(rpc_run[impl])
-            bare_rate = frames_run["bare"]["msgs_per_s"]
-            ratios.setdefault(f"frames/{topology_name}", []).append(
-                frames_run["graspling"]["msgs_per_s"] / bare_rate if bare_rate else 0.0)
+            # A graspling block and the bare block after it were sent within a fraction of a second
+            # of each other: their ratio is what the figure pools.
+            ratios.setdefault(f"frames/{topology_name}", []).extend(
+                g / b for g, b in zip(frames_run["graspling"].pop("block_rates"),
+                                      frames_run["bare"].pop("block_rates"), strict=False) if g > 0 and b > 0)
             ratios.setdefault(f"rpc/{topology_name}", []).append(
                 rpc_run["graspling"]["p50_us"] / rpc_run["bare"]["p50_us"])
 
@@ -174,8 +176,9 @@ def run_bench(frames: int = 300, calls: int = 2000, rounds: int = 3) -> dict[str
         else:
             table[name] = {"p50_us": median(name, "p50_us"), "p99_us": median(name, "p99_us")}
 
-    # Each ratio is the median over rounds of the ratio within a round (both implementations measured
-    # side by side in the same processes), which a load burst in one round cannot skew.
+    # Both implementations run side by side in the same processes. A frame ratio is the median over
+    # every pair of adjacent blocks (graspling's, then bare's or the other way round), an rpc ratio the
+    # median over rounds of the p50 ratio within the round: a load burst skews neither.
     figures = {
         "frame_ratio_p2p": statistics.median(ratios["frames/p2p"]),
         "frame_ratio_router": statistics.median(ratios["frames/router"]),
@@ -186,7 +189,9 @@ def run_bench(frames: int = 300, calls: int = 2000, rounds: int = 3) -> dict[str
         "rpc_p50_ratio_router": statistics.median(ratios["rpc/router"]),
     }
     return {"figures": {k: round(v, 3) if isinstance(v, float) else v for k, v in figures.items()},
-            "table": table, "ratios": {k: [round(v, 3) for v in values] for k, values in ratios.items()},
+            "table": table, "ratios": {k: [round(v, 3) for v in values] for k, values in ratios.items()
+                                       if k.startswith("rpc/")},
+            "frame_block_pairs": {k: len(values) for k, values in ratios.items() if k.startswith("frames/")},
             "frames": frames, "calls": calls, "rounds": rounds, "load_average": list(os.getloadavg())}
 
 
@@ -206,7 +211,7 @@ def _text(result: dict[str, Any]) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="graspling bench bus", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--frames", type=int, default=300, help="frames per measurement")
+    parser.add_argument("--frames", type=int, default=400, help="frames per implementation and round")
     parser.add_argument("--calls", type=int, default=2000, help="rpc calls per measurement")
     parser.add_argument("--rounds", type=int, default=3, help="alternating rounds; figures are medians")
     parser.add_argument("--json", action="store_true")

@@ -4,9 +4,10 @@
 
 ROLE: frames-pub, frames-sub, rpc-server, rpc-client. Each end holds both implementations, graspling
 (typed messages through :class:`Bus`) and bare zenoh-python, on two keys, and the sending end
-alternates between them: frames in blocks, rpc calls one by one. A load burst on the shared machine then
-hits both alike. A receiving end prints ``ready`` once declared; every end prints one JSON line with its
-result at the end.
+alternates between them: frames in blocks of BLOCK_FRAMES, rpc calls one by one. A load burst on a
+shared machine then hits both alike, and a frame ratio can be taken between blocks adjacent in time.
+A receiving end prints ``ready`` once declared; every end prints one JSON line with its result at the
+end.
 """
 
 from __future__ import annotations
@@ -104,24 +105,31 @@ def frames_sub(session: zenoh.Session, count: int, _first: str) -> dict[str, Any
     time.sleep(0.3)
     result: dict[str, Any] = {}
     for impl in IMPLS:
-        gaps, span = _block_gaps(arrivals[impl])
+        blocks = _block_gaps(arrivals[impl])
+        gaps, span = sum(g for g, _ in blocks.values()), sum(t for _, t in blocks.values())
         rate = gaps / span if span > 0 else 0.0
         result[impl] = {"received": len(arrivals[impl]), "msgs_per_s": rate,
                         "mb_per_s": rate * 480 * 640 * 3 * 4 / 1e6,
                         "p50_ms": percentile(latencies[impl], 50) * 1e3,
-                        "p99_ms": percentile(latencies[impl], 99) * 1e3}
+                        "p99_ms": percentile(latencies[impl], 99) * 1e3,
+                        # by block number; 0 where a block has nothing to measure
+                        "block_rates": [blocks[b][0] / blocks[b][1] if b in blocks and blocks[b][1] > 0 else 0.0
+                                        for b in range(-(-count // BLOCK_FRAMES))]}
     return result
 
 
-def _block_gaps(arrivals: list[tuple[int, float]]) -> tuple[int, float]:
-    """Gaps between consecutive arrivals inside each block, past its first WARM_FRAMES: count, seconds."""
-    gaps, span = 0, 0.0
+def _block_gaps(arrivals: list[tuple[int, float]]) -> dict[int, tuple[int, float]]:
+    """Per block but the first: the gaps between consecutive arrivals past its first WARM_FRAMES
+    (count, seconds)."""
+    blocks: dict[int, tuple[int, float]] = {}
     for (seq_a, at_a), (seq_b, at_b) in zip(arrivals, arrivals[1:], strict=False):
-        same_block = seq_b == seq_a + 1 and seq_b // BLOCK_FRAMES == seq_a // BLOCK_FRAMES
-        if same_block and seq_a % BLOCK_FRAMES >= WARM_FRAMES:
-            gaps += 1
-            span += at_b - at_a
-    return gaps, span
+        block = seq_a // BLOCK_FRAMES
+        if block == 0:  # zenoh grows its buffers during the first frames (~10,000 page faults)
+            continue
+        if seq_b == seq_a + 1 and seq_b // BLOCK_FRAMES == block and seq_a % BLOCK_FRAMES >= WARM_FRAMES:
+            gaps, span = blocks.get(block, (0, 0.0))
+            blocks[block] = (gaps + 1, span + at_b - at_a)
+    return blocks
 
 
 def rpc_server(session: zenoh.Session, _count: int, _first: str) -> dict[str, Any]:
