@@ -3,7 +3,10 @@
     graspling up                      # router on tcp/127.0.0.1:7447 + all always-on services
     graspling up --only icub-sim,learner --ns graspling/sim2
 
-Each child's output goes to ``<log-dir>/<service>.log``. A child that dies is restarted with a
+The router child is a minimal process that imports zenoh alone, so it listens within a fraction of a
+second, and the services are started once it does: they then join at their first try instead of
+competing for the CPU with a router still importing numpy. Each child's output goes to
+``<log-dir>/<service>.log``. A child that dies is restarted with a
 backoff (0.5 s doubling to 10 s, reset after 30 s of healthy running). Ctrl-C (or SIGTERM) stops every
 child — SIGTERM first, SIGKILL after a grace period — and the children are bound to this process's
 life (PR_SET_PDEATHSIG), so none outlives it even if it is killed outright.
@@ -22,10 +25,12 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO
+from typing import IO, TYPE_CHECKING
 
-from graspling.shared.bus import BusConfig
+if TYPE_CHECKING:  # the router child runs this module and must not pay for numpy and the codec
+    from graspling.shared.bus import BusConfig
 
+ROUTER_READY_S = 5.0  # how long start() waits for the router to listen before starting the services anyway
 GRACE_S = 3.0  # after SIGTERM, children get this long before SIGKILL
 HEALTHY_S = 30.0  # a child that ran this long resets its restart backoff
 MAX_BACKOFF_S = 10.0
@@ -81,10 +86,17 @@ class Launcher:
         self.children: list[Child] = []
         log_dir.mkdir(parents=True, exist_ok=True)
         base = graspling_command()
-        if router_listen:
-            self.children.append(Child("router", base + ["router"] + sum((["--listen", e] for e in router_listen), []),
-                                       log_dir / "router.log"))
         from graspling.busflags import service_flags
+        from graspling.shared import keys
+
+        self.router_listen = list(router_listen or [])
+        if router_listen:
+            # The router's token lives in the default namespace, as `graspling router` declares it.
+            token = keys.alive_key(keys.DEFAULT_NAMESPACE, "router", graspling_version())
+            argv = [sys.executable, "-m", "graspling.launcher", "--router", token, *router_listen]
+            if bus.zenoh_config:
+                argv += ["--zenoh-config", bus.zenoh_config]
+            self.children.append(Child("router", argv, log_dir / "router.log"))
 
         for name in services:
             argv = base + ["run", name] + service_flags(bus) + (extra_args or {}).get(name, [])
@@ -105,7 +117,7 @@ class Launcher:
             child.start(env)
             self.event("started", child, log=str(child.log_path))
             if child.name == "router":
-                time.sleep(0.3)  # let it bind before clients try; they retry anyway
+                _wait_listening(self.router_listen, ROUTER_READY_S)  # the services retry anyway
 
     def stop(self) -> None:
         self._stop.set()
@@ -164,3 +176,64 @@ class Launcher:
             for sig, handler in previous.items():
                 signal.signal(sig, handler)
         return 0
+
+
+def graspling_version() -> str:
+    import graspling
+
+    return graspling.__version__
+
+
+def _wait_listening(endpoints: list[str], timeout_s: float) -> bool:
+    """Wait until a TCP connection to the first tcp endpoint succeeds; False after ``timeout_s``."""
+    import socket
+
+    tcp = [e for e in endpoints if e.startswith("tcp/")]
+    if not tcp:
+        return False
+    host, _, port = tcp[0][len("tcp/"):].rpartition(":")
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        try:
+            with socket.create_connection((host.strip("[]"), int(port)), timeout=0.5):
+                return True
+        except OSError:
+            time.sleep(0.02)
+    return False
+
+
+def run_router(argv: list[str]) -> int:
+    """The router child: ``--router TOKEN_KEY ENDPOINT... [--zenoh-config FILE]``; zenoh alone.
+
+    The same configuration as `graspling router` (router mode, these listen endpoints, no multicast
+    scouting) and the same liveliness token, without importing the rest of graspling.
+    """
+    import zenoh
+
+    config_file = None
+    if "--zenoh-config" in argv:
+        at = argv.index("--zenoh-config")
+        config_file, argv = argv[at + 1], argv[:at] + argv[at + 2:]
+    token_key, listen = argv[1], argv[2:]
+    config = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
+    config.insert_json5("mode", json.dumps("router"))
+    config.insert_json5("connect/endpoints", "[]")
+    config.insert_json5("listen/endpoints", json.dumps(listen))
+    config.insert_json5("scouting/multicast/enabled", "false")
+    stopping = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stopping.set())
+    session = zenoh.open(config)
+    token = session.liveliness().declare_token(token_key)
+    print(f"{time.strftime('%Y-%m-%d %H:%M:%S')} router INFO: router listening on {', '.join(listen)}", flush=True)
+    stopping.wait()
+    token.undeclare()
+    session.close()
+    print(f"{time.strftime('%Y-%m-%d %H:%M:%S')} router INFO: router stopped", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    if sys.argv[1:2] != ["--router"]:
+        sys.exit("usage: python -m graspling.launcher --router TOKEN_KEY ENDPOINT... (run by `graspling up`)")
+    sys.exit(run_router(sys.argv[1:]))

@@ -190,13 +190,17 @@ def run_service(service: str, config_type: type[C],
 
     ``serve(config, bus, stopping)`` declares what the service offers and returns once ``stopping``
     is set. The runner then closes every declaration and the session. Exit code 0 on a clean stop.
+
+    The liveliness token is declared when the service serves: the first time serve() (or a thread it
+    started) looks at ``stopping`` — its loop or its final wait, after its publishers and servers are
+    declared — not while it is still building its simulation.
     """
     config = load_config(config_type, argv, prog=f"graspling run {service}", description=description)
     setup_logging(service, config.log_level, config.log_format)
-    stopping = threading.Event()
+    stopping = _ServingEvent()
 
     def on_signal(signum: int, _frame: object) -> None:
-        if stopping.is_set():
+        if stopping.was_set():
             return
         log.info("received %s, stopping", signal.Signals(signum).name)
         stopping.set()
@@ -211,12 +215,16 @@ def run_service(service: str, config_type: type[C],
     bus_config = config.bus_config()
     session = _open_with_retry(bus_config, stopping)
     if session is None:
-        return 1 if not stopping.is_set() else 0
+        return 1 if not stopping.was_set() else 0
     bus = Bus(session, config.namespace)
-    try:
+
+    def announce() -> None:
         bus.declare_alive(service, graspling.__version__)
         log.info("%s %s up on %s (mode %s, connect %s, listen %s)", service, graspling.__version__,
                  config.namespace, config.mode, ",".join(config.connect), ",".join(config.listen))
+
+    try:
+        stopping.on_first_look(announce)
         serve(config, bus, stopping)
     except Exception:
         log.exception("%s failed", service)
@@ -227,11 +235,47 @@ def run_service(service: str, config_type: type[C],
     return 0
 
 
-def _open_with_retry(config: BusConfig, stopping: threading.Event, patience_s: float = 60.0) -> Any:
+class _ServingEvent(threading.Event):
+    """The ``stopping`` event a service gets: the first is_set() or wait() on it runs a callback once.
+
+    A service looks at ``stopping`` only once it has declared what it offers (its loop, or its final
+    wait), so that is when the runner declares the liveliness token. The runner's own checks use
+    :meth:`was_set`, which does not count as a look.
+    """
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._first_look: Callable[[], None] | None = None
+        self._look_lock = threading.Lock()
+
+    def on_first_look(self, callback: Callable[[], None]) -> None:
+        self._first_look = callback
+
+    def _looked(self) -> None:
+        if self._first_look is None:
+            return
+        with self._look_lock:
+            callback, self._first_look = self._first_look, None
+        if callback is not None:
+            callback()
+
+    def was_set(self) -> bool:
+        return super().is_set()
+
+    def is_set(self) -> bool:
+        self._looked()
+        return super().is_set()
+
+    def wait(self, timeout: float | None = None) -> bool:
+        self._looked()
+        return super().wait(timeout)
+
+
+def _open_with_retry(config: BusConfig, stopping: _ServingEvent, patience_s: float = 60.0) -> Any:
     """Open the session, retrying while the router is not up yet (compose starts everything at once)."""
     deadline = time.monotonic() + patience_s
     delay = 0.2
-    while not stopping.is_set():
+    while not stopping.was_set():
         try:
             return open_session(config)
         except Exception as error:

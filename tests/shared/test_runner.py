@@ -108,3 +108,40 @@ def test_a_service_waits_for_a_router_that_comes_up_late() -> None:
             if p is not None and p.poll() is None:
                 p.terminate()
                 p.wait(5)
+
+
+SLOW_TO_BUILD_SERVICE = textwrap.dedent('''
+    import sys, time
+    from dataclasses import dataclass
+    from graspling.shared import keys, messages as m
+    from graspling.shared.runner import ServiceConfig, run_service
+
+    @dataclass
+    class Config(ServiceConfig):
+        pass
+
+    def serve(config, bus, stopping):
+        time.sleep(1.5)  # a simulation being built: not serving yet
+        bus.serve(keys.WORLD_OBJECTS, lambda request: m.ObjectCatalog(objects=[]))
+        stopping.wait()
+
+    sys.exit(run_service("icub-sim", Config, serve, sys.argv[1:]))
+''')
+
+
+def test_a_service_is_alive_only_once_it_serves(router_endpoint: str) -> None:
+    from graspling.shared import keys
+    from graspling.shared import messages as m
+
+    process = subprocess.Popen([sys.executable, "-c", SLOW_TO_BUILD_SERVICE, "--connect", router_endpoint],
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        with Bus.open(BusConfig(mode="client", connect=[router_endpoint])) as observer:
+            alive = wait_until(lambda: [a for a in observer.alive(timeout_s=0.2) if a["service"] == "icub-sim"],
+                               15, interval_s=0.05)
+            assert alive, "the service never declared its liveliness token"
+            # The token says the service answers: the very first call after it appeared gets a reply.
+            assert observer.call(keys.WORLD_OBJECTS, m.Empty(), timeout=2.0) == m.ObjectCatalog(objects=[])
+    finally:
+        process.terminate()
+        process.wait(5)
