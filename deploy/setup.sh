@@ -34,3 +34,18 @@ if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
     .venv/bin/python -m pip install -q -e ".[dev]"
     touch "$stamp"
 fi
+
+# Warm-up, so the first `graspling up` of a fresh clone starts as fast as the later ones: byte-compile
+# graspling's own modules, and have numba compile kinect-sim's kernels once into its on-disk cache
+# (they are declared cache=True; a cold compile costs seconds of CPU). Quick when already warm.
+.venv/bin/python -m compileall -q shared services graspling >/dev/null || true
+.venv/bin/python - <<'PY' || echo "setup: kinect-sim's numba warm-up failed; its first frame will compile"
+from graspling.services.kinect_sim.bench import bench_scene
+from graspling.services.kinect_sim.calibration import CameraPlacement
+from graspling.services.kinect_sim.camera import DepthCamera
+from graspling.services.kinect_sim.replica import ReplicaScene
+
+geometry, state = bench_scene()
+camera = DepthCamera(CameraPlacement().camera_to_robot(), seed=0)
+camera.measure(camera.prepare(camera.render_clean(ReplicaScene(geometry), state)))
+PY
