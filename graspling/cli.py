@@ -24,6 +24,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+import zenoh
+
 from graspling.busflags import add_bus_arguments, bus_config_from
 from graspling.shared.bus import DEFAULT_ROUTER, temporary_bus
 from graspling.shared.services import SERVICES, service
@@ -207,7 +209,11 @@ def main(argv: list[str] | None = None) -> int:
     if rest:
         parser.error(f"unrecognized arguments: {' '.join(rest)}")
     handlers = {"router": cmd_router, "up": cmd_up, "bus": cmd_bus}
-    return handlers[args.verb](args)
+    try:
+        return handlers[args.verb](args)
+    except zenoh.ZError as error:  # no router at --connect, a malformed endpoint: say so in one line
+        print(f"graspling {args.verb}: cannot open the bus: {error}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

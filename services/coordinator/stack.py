@@ -71,6 +71,7 @@ class Stack:
     namespaces: list[str]  # the robots' namespaces
     run_dir: Path  # the learner's store and the children's logs go here when this stack starts them
     extra_args: dict[str, list[str]] = field(default_factory=dict)  # per service, for started children
+    coming_up_grace_s: float = 30.0  # s to wait for the rest of a partly alive stack before starting it here
     launchers: list[QuietLauncher] = field(default_factory=list)
     _threads: list[threading.Thread] = field(default_factory=list)
 
@@ -110,6 +111,8 @@ class Stack:
         Returns what was started, per namespace. Raises RuntimeError naming what never came up.
         """
         missing = self.missing(bus)
+        if missing and start and self._some_alive(missing):
+            missing = self._wait_for_the_rest(bus, missing)
         if missing and start:
             for namespace, services in missing.items():
                 log.info("starting %s under %s", ", ".join(services), namespace)
@@ -124,6 +127,21 @@ class Stack:
                 raise RuntimeError("not running: " + "; ".join(f"{ns}: {', '.join(s)}" for ns, s in still.items()))
             time.sleep(0.5)
             still = self.missing(bus)
+        return missing
+
+    def _some_alive(self, missing: dict[str, list[str]]) -> bool:
+        wanted = len(self.namespaces) * len(ROBOT_SERVICES) + len(BASE_SERVICES)
+        return sum(len(services) for services in missing.values()) < wanted
+
+    def _wait_for_the_rest(self, bus: Bus, missing: dict[str, list[str]]) -> dict[str, list[str]]:
+        """Part of the stack is alive: it may be coming up (a `graspling up` or compose just started), and a
+        second learner or kinect beside it would answer the same keys. Give the rest ``coming_up_grace_s``."""
+        log.info("part of the stack is alive; waiting up to %.0f s for %s before starting them",
+                 self.coming_up_grace_s, "; ".join(f"{ns}: {', '.join(s)}" for ns, s in missing.items()))
+        deadline = time.monotonic() + self.coming_up_grace_s
+        while missing and time.monotonic() < deadline:
+            time.sleep(0.5)
+            missing = self.missing(bus)
         return missing
 
     def _launch(self, services: list[str], namespace: str, router_listen: list[str] | None = None) -> None:

@@ -20,19 +20,22 @@ from pathlib import Path
 import psutil
 import pytest
 
+from graspling.services.coordinator import plan
+from graspling.services.coordinator.stack import BASE_SERVICES, ROBOT_SERVICES
 from tests.conftest import free_port, graspling_cmd, stop_process, wait_until
 from tests.system.test_experiment_quick import graspling_processes, journal_keys, store_keys
+from tests.system.test_up import bus_ls
 
-# The whole experiment end to end needs icub-sim's grasps to succeed often enough to train on (issue 3:
-# not yet, see docs/icub-sim.md "Known limits"), and it takes minutes. Until then it runs on request:
-# GRASPLING_EXPERIMENT_TESTS=1 make test
-pytestmark = [pytest.mark.system, pytest.mark.skipif(os.environ.get("GRASPLING_EXPERIMENT_TESTS") != "1",
-                                     reason="end-to-end experiment tests run with GRASPLING_EXPERIMENT_TESTS=1")]
+pytestmark = pytest.mark.system
 
 # A small experiment: one style, the thesis' exploration only, no learning curve: ~40 trials.
 SMALL = ["--config", "quick", "--style", "side", "--set", "exploration=[random]", "--set", "curve_sizes=[]",
          "--set", "correction_sweep_steps=0", "--set", "test_random=4", "--set", "cv_repeats=5",
          "--set", "sweep_thresholds=[0.02,0.04]"]
+
+
+def all_alive(endpoint: str) -> bool:
+    return set(ROBOT_SERVICES) | set(BASE_SERVICES) <= set(bus_ls(endpoint))
 
 
 def acked(folder: Path) -> int:
@@ -60,7 +63,8 @@ def check_complete(folder: Path, store: Path) -> dict:
     # every planned test pose was tried once per condition; every stage-2 pose at least once
     assert counts["test/two-stage"] == counts["test/control"] == counts["test/hand-coded"] == 4
     assert counts["test/stage1-only"] == 4
-    assert metrics["styles"]["side"]["stage2"]["poses"] == 8
+    quick = plan.quick()
+    assert metrics["styles"]["side"]["stage2"]["poses"] == quick.training_objects * quick.stage2_positions
     return metrics
 
 
@@ -72,6 +76,8 @@ def test_services_killed_mid_run_are_restarted_and_no_trial_is_lost_or_doubled(t
     out = tmp_path / "run"
     experiment = None
     try:
+        # as a person would: the experiment starts once `graspling up` shows its services alive
+        assert wait_until(lambda: all_alive(endpoint), 120, interval_s=0.5), "graspling up did not come up"
         experiment = subprocess.Popen(
             graspling_cmd("experiment", "--out", str(out), "--connect", endpoint, "--no-progress", *SMALL),
             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path,

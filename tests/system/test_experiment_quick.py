@@ -18,11 +18,7 @@ import pytest
 
 from tests.conftest import free_port, graspling_cmd
 
-# The whole experiment end to end needs icub-sim's grasps to succeed often enough to train on (issue 3:
-# not yet, see docs/icub-sim.md "Known limits"), and it takes minutes. Until then it runs on request:
-# GRASPLING_EXPERIMENT_TESTS=1 make test
-pytestmark = [pytest.mark.system, pytest.mark.skipif(os.environ.get("GRASPLING_EXPERIMENT_TESTS") != "1",
-                                     reason="end-to-end experiment tests run with GRASPLING_EXPERIMENT_TESTS=1")]
+pytestmark = pytest.mark.system
 
 REPO = Path(__file__).resolve().parents[2]
 

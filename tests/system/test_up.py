@@ -88,3 +88,11 @@ def test_up_restarts_a_killed_service(tmp_path: Path) -> None:
 
 if __name__ == "__main__":
     sys.exit(pytest.main([__file__, "-v"]))
+
+
+def test_bus_tools_without_a_router_say_so_in_one_line() -> None:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"  # nothing listens here
+    out = subprocess.run(graspling_cmd("bus", "ls", "--json", "--connect", endpoint), capture_output=True,
+                         text=True, timeout=60)
+    assert out.returncode == 2
+    assert "cannot open the bus" in out.stderr and "Traceback" not in out.stderr
