@@ -38,8 +38,21 @@ STYLES = ("side", "top")
 # Good offsets (m, robot frame) from the bounding box's surface centre (side: the +y face, top: the top
 # face), per object and style, measured with this module. Stage 1 of the experiment has to find them;
 # they are here so the reliability table and the bench can start from them.
-GOOD_OFFSETS: dict[str, dict[str, tuple[float, float, float]]] = {}
-DEFAULT_OFFSET = {"side": (0.01, 0.0, 0.0), "top": (0.0, 0.0, 0.0)}
+GOOD_OFFSETS: dict[str, dict[str, tuple[float, float, float]]] = {
+    "soup_can": {"side": (0.005, -0.005, 0.0), "top": (0.0, 0.0, 0.0)},
+    "juice_box": {"top": (0.0, 0.0, 0.0)},
+    "tennis_ball": {"side": (0.015, 0.01, 0.02), "top": (0.0, 0.0, 0.0)},
+    "spray_can": {"top": (0.0, 0.0, 0.0)},
+    "toy_block": {"top": (0.0, 0.0, 0.0)},
+    "pill_bottle": {"side": (0.01, 0.01, 0.0), "top": (0.0, 0.0, 0.0)},
+    "yogurt_pot": {"top": (0.0, 0.0, 0.0)},
+    "cracker_box": {"side": (0.01, -0.005, 0.0), "top": (0.0, 0.0, 0.005)},
+    "shampoo": {"top": (-0.01, 0.0, 0.0)},
+    "small_cup": {"top": (0.0, 0.0, 0.0)},
+}
+# elsewhere: side 1 cm nearer the robot than the face centre (2 cm higher for objects under 9 cm); top
+# 1 cm forward and 1 cm into the top face (the palm rests on it)
+DEFAULT_OFFSET = {"side": (0.01, 0.0, 0.0), "top": (-0.01, 0.0, -0.01)}
 
 # "Bad" directions: 3 cm away from the good offset along each of the style's axes (robot frame).
 BAD_STEPS = {

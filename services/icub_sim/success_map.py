@@ -7,7 +7,7 @@ Writes PNGs for docs/ and prints the tactile/truth agreement.
 
     python -m graspling.services.icub_sim.success_map --out docs/img --seeds 3
 
-Runs trials in worker processes (``--workers``), each with its own physics world.
+Runs trials in this process and at most one worker process (``--workers``), each with its own worlds.
 """
 
 from __future__ import annotations
@@ -62,15 +62,23 @@ def _run(job: Job) -> TrialResult:
         _worlds[job.seed] = (world, Controller(world, ControllerConfig(**CONTROLLER_OVERRIDES)))
     world, controller = _worlds[job.seed]
     return run_trial(world, controller, _catalog[job.object], job.position, job.style, job.offset,
-                     reach_s=2.0, fast=True)
+                     fast=True)
 
 
-def run_jobs(jobs: list[Job], workers: int = 2) -> list[TrialResult]:
-    """Run trials in ``workers`` processes (each keeps one world per seed), results in job order."""
-    if workers <= 1:
-        return [_run(job) for job in jobs]
-    with multiprocessing.get_context("fork").Pool(workers) as pool:
-        return pool.map(_run, jobs, chunksize=max(1, len(jobs) // (8 * workers)))
+def _run_many(jobs: list[Job]) -> list[TrialResult]:
+    return [_run(job) for job in jobs]
+
+
+def run_jobs(jobs: list[Job], workers: int = 1) -> list[TrialResult]:
+    """Run trials here and in ``workers`` (0 or 1) extra processes (each keeps one world per seed),
+    results in job order."""
+    if workers <= 0 or len(jobs) < 2:
+        return _run_many(jobs)
+    with multiprocessing.get_context("fork").Pool(1) as pool:
+        pending = pool.apply_async(_run_many, (jobs[1::2],))
+        mine = _run_many(jobs[0::2])
+        theirs = pending.get(timeout=3600)
+    return [mine[i // 2] if i % 2 == 0 else theirs[i // 2] for i in range(len(jobs))]
 
 
 def grid_jobs(name: str, style: str, position: tuple[float, float], along: np.ndarray, normal: np.ndarray,
@@ -111,10 +119,10 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", type=Path, default=Path("docs/img"))
     parser.add_argument("--seeds", type=int, default=2)
-    parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--objects", default="toy_block,coffee_can")
+    parser.add_argument("--workers", type=int, default=1, choices=(0, 1), help="extra worker processes")
+    parser.add_argument("--objects", default="spray_can,soup_can")
     parser.add_argument("--step", type=float, default=0.01, help="grid step (m)")
-    parser.add_argument("--span", type=float, default=0.04, help="grid half-width (m)")
+    parser.add_argument("--span", type=float, default=0.03, help="grid half-width (m)")
     arguments = parser.parse_args(argv)
     arguments.out.mkdir(parents=True, exist_ok=True)
     grid = np.round(np.arange(-arguments.span, arguments.span + 1e-9, arguments.step), 4)

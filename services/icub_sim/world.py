@@ -45,7 +45,7 @@ class WorldConfig:
     joint_offsets_deg: tuple[float, ...] | None = None  # deg, exact offsets (overrides the draw)
     solver_iterations: int = 15  # PyBullet constraint-solver iterations per step
     finger_friction: float = 2.0  # Coulomb friction of the finger pads and palm (rubber skin)
-    finger_spinning_friction: float = 0.01  # N m per N, torsional friction of the hand's contacts
+    finger_spinning_friction: float = 0.01  # torsional friction of the hand's contacts: a held object does not spin out
     object_spinning_friction: float = 0.01  # the objects' torsional friction
     friction_anchor: bool = True  # PyBullet's friction anchors on hand and object (less creep)
     table_friction: float = 0.5

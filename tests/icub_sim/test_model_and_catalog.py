@@ -35,6 +35,25 @@ def test_dh_model_matches_the_physics(perfect_world) -> None:
         np.testing.assert_allclose(perfect_world.true_palm(), kinematics.palm(q), atol=1e-5)
 
 
+def test_finger_model_matches_the_physics(perfect_world) -> None:
+    # every finger flexes in the model's plane: each distal joint sits where the model puts it
+    rng = np.random.default_rng(5)
+    lows = np.array([link.low for link in perfect_world.links if link.joint in model.HAND_JOINT_NAMES])
+    highs = np.array([link.high for link in perfect_world.links if link.joint in model.HAND_JOINT_NAMES])
+    for _ in range(3):
+        hand = rng.uniform(lows, highs)
+        perfect_world.reset_robot(np.radians([-30.0, 40.0, 20.0, 70.0, 0.0, -10.0, 0.0]), hand)
+        palm_inverse = np.linalg.inv(perfect_world.true_palm())
+        points = model.finger_points(hand)
+        first = 0
+        for finger in model.FINGERS:
+            link = perfect_world.link_index[model.fingertip_links()[finger.name]]
+            distal_joint = (palm_inverse @ perfect_world.link_pose(link))[:3, 3]
+            np.testing.assert_allclose(distal_joint, points[first + len(finger.links) - 2], atol=1e-5,
+                                       err_msg=finger.name)
+            first += len(finger.links)
+
+
 def test_joint_offsets_move_the_true_palm_but_not_the_encoders() -> None:
     world = World(WorldConfig(seed=7, joint_offsets_deg=(1.5, -1.0, 1.0, 2.0, -1.5, 1.0, -1.0)))
     try:
