@@ -213,6 +213,7 @@ def main(argv: list[str] | None = None) -> int:
     stopping = threading.Event()
     session = None
     code = 0
+    ended = "interrupted"  # how this session ended, as its entry in the journal's sessions says
     try:
         progress.note(f"run {run_id} ({config.name}, {', '.join(styles)}) in {folder}"
                       + (" — resuming" if resumed else ""))
@@ -235,8 +236,10 @@ def main(argv: list[str] | None = None) -> int:
         outcome = manager.run(styles)  # type: ignore[arg-type]
         progress.close()
         sessions = [*journal.meta("sessions", []), {"wall_s": time.monotonic() - began, "startup_s": startup_s,
-                                                    "experiment_s": outcome.wall_s, "resumed": resumed}]
+                                                    "experiment_s": outcome.wall_s, "resumed": resumed,
+                                                    "ended": "completed"}]
         journal.set_meta("sessions", sessions)
+        ended = "completed"
         metrics = build_metrics(journal, config, run_id, styles, {
             "wall_s": sum(s["wall_s"] for s in sessions), "startup_s": startup_s, "experiment_s": outcome.wall_s,
             "sessions": sessions, "robots": outcome.robots, "retried_trials": manager.retries,
@@ -262,8 +265,12 @@ def main(argv: list[str] | None = None) -> int:
               f"{journal.count('acked')} trials are safe; continue with  graspling experiment --resume {folder}",
               file=sys.stderr)
         code = 1
+        ended = "failed"
     finally:
         stopping.set()
+        if ended != "completed":  # an interrupted or failed session's time counts in the run's wall time too
+            journal.set_meta("sessions", [*journal.meta("sessions", []), {
+                "wall_s": time.monotonic() - began, "resumed": resumed, "ended": ended}])
         signal.signal(signal.SIGTERM, previous)
         if session is not None:
             try:
