@@ -120,14 +120,17 @@ class Publisher(Generic[T]):
             **_qos_kwargs(key.qos),
         )
         self.published = 0
+        self._buffer = bytearray()  # payloads with large arrays are written here, frame after frame
+        self._lock = threading.Lock()
 
     def put(self, message: T) -> None:
         """Validate, encode and publish one message of this key's type."""
         if type(message) is not self.key.message:
             raise TypeError(f"{self.key.path} carries {self.key.message.__name__}, not {type(message).__name__}")
         codec.validate(message)
-        self._publisher.put(codec.encode_payload(message))
-        self.published += 1
+        with self._lock:  # the buffer of large payloads is reused: one put at a time
+            self._publisher.put(codec.encode_reusing(message, self._buffer))
+            self.published += 1
 
     def has_subscribers(self) -> bool:
         """Whether any subscriber matches this key now (zenoh's matching status)."""

@@ -43,8 +43,15 @@ def _worker(*args: str) -> list[str]:
     return [sys.executable, "-m", "graspling.bench.bus_worker", *args]
 
 
+# glibc gives a freed 3.7 MB block back to the kernel when the heap's top grows past its trim threshold,
+# and the next frame's allocation then faults ~900 fresh pages (2-4 ms, five times the copy). Which of
+# two interleaved allocation patterns that hits changes from run to run (seen on both sides), so the
+# workers keep freed memory: neither implementation's figure depends on the other's allocations.
+ALLOCATOR_ENV = {"MALLOC_MMAP_THRESHOLD_": str(32 << 20), "MALLOC_TRIM_THRESHOLD_": str(256 << 20)}
+
+
 def _spawn(args: list[str]) -> subprocess.Popen[str]:
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    env = dict(os.environ, PYTHONUNBUFFERED="1", **ALLOCATOR_ENV)
     return subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
 
 

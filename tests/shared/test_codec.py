@@ -135,3 +135,18 @@ def test_malformed_array_extension_is_an_error_not_a_crash() -> None:
 def test_validate_refuses_nan_before_it_reaches_the_bus() -> None:
     with pytest.raises(codec.DecodeError, match="NaN"):
         codec.validate(m.PlaceRequest(object="cup", x=float("nan"), y=0.1))
+
+
+def test_a_reused_buffer_holds_the_same_bytes_as_a_fresh_encoding() -> None:
+    rng = np.random.default_rng(1)
+    buffer = bytearray()
+    frames = [m.PointCloudFrame(stamp=1.0, seq=1, scene_seq=2, points=rng.random((480, 640, 3), dtype=np.float32)),
+              m.PointCloudFrame(stamp=2.0, seq=2, scene_seq=2, points=rng.random((100, 640, 3), dtype=np.float32)),
+              m.PointCloudFrame(stamp=3.0, seq=3, scene_seq=2, points=rng.random((2, 2, 3), dtype=np.float32)),
+              m.PointCloudFrame(stamp=4.0, seq=4, scene_seq=2, points=rng.random((480, 640, 3), dtype=np.float32))]
+    for frame in frames * 2:  # growing, shrinking, small (not written into the buffer), large again
+        payload = codec.encode_reusing(frame, buffer)
+        assert bytes(payload) == codec.encode(frame)
+        decoded = codec.decode(bytes(payload), m.PointCloudFrame)
+        np.testing.assert_array_equal(decoded.points, frame.points)
+    assert codec.encode_reusing(frames[0], buffer) is buffer
