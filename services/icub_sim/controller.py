@@ -389,17 +389,24 @@ class Controller:
         approach_palm = self.kinematics.palm(approach_q)[:3, 3]
         start_palm = self.kinematics.palm(start_q)[:3, 3]
         candidates: list[list[np.ndarray]] = [[approach_q]]
+        rotation = self.kinematics.palm(approach_q)[:3, :3]
+        start_rotation = self.kinematics.palm(start_q)[:3, :3]
         for height in (0.06, 0.10, 0.14):
-            via, error, _ = self.kinematics.solve(approach_palm + np.array([0.0, 0.0, height]), None, middle,
-                                                  iterations=60)
-            if error < 0.02:
+            # the via postures keep the hand turned as at the approach (or as at the start), so the open
+            # fingers do not swing down into the object on the way
+            vias, errors, _ = self.kinematics.solve_many(
+                approach_palm + np.array([0.0, 0.0, height]), rotation, np.vstack([approach_q, middle, start_q]),
+                iterations=60, orientation_weight=0.02, twist_weight=0.02)
+            best = int(np.argmin(errors))
+            if errors[best] < 0.02:
+                via = vias[best]
                 candidates.append([via, approach_q])
                 # from a low start (home beside the table), rise first
-                up, up_error, _ = self.kinematics.solve(
-                    np.array([*start_palm[:2], max(start_palm[2], approach_palm[2] + height)]), None, start_q,
-                    iterations=60)
-                if up_error < 0.02:
-                    candidates.append([up, via, approach_q])
+                ups, up_errors, _ = self.kinematics.solve_many(
+                    np.array([*start_palm[:2], max(start_palm[2], approach_palm[2] + height)]), start_rotation,
+                    np.vstack([start_q, via]), iterations=60, orientation_weight=0.02, twist_weight=0.02)
+                if up_errors.min() < 0.02:
+                    candidates.append([ups[int(np.argmin(up_errors))], via, approach_q])
         for waypoints in candidates:
             if all(self._path_clear(a, b, target, normal, limit)
                    for a, b in zip([start_q, *waypoints[:-1]], waypoints, strict=True)):
@@ -409,7 +416,8 @@ class Controller:
     def _path_clear(self, a: np.ndarray, b: np.ndarray, target: np.ndarray, normal: np.ndarray,
                     limit: float) -> bool:
         """Whether a joint-space min-jerk path keeps the open hand (model) above the table and, within
-        10 cm of the goal, no deeper along the palm normal than ``limit`` (m from the goal), in 12 steps."""
+        10 cm of the goal, no deeper along the palm normal than ``limit`` (m from the goal) and within
+        6 cm not past the goal's palm plane, in 12 steps."""
         points = self._open_hand_points
         table = self.world.config.table_top_z
         for s in np.linspace(0.0, 1.0, 13)[1:-1]:
@@ -418,7 +426,10 @@ class Controller:
             relative = world_points - target
             depth = relative @ normal
             lateral = np.linalg.norm(relative - depth[:, None] * normal, axis=1)
-            if np.any((depth > limit) & (lateral < 0.10)) or world_points[:, 2].min() < table:
+            # never deeper than at the approach near the goal, and never past the goal's palm plane over
+            # the object itself (within 6 cm of the goal: the catalog's objects are at most 8 cm across)
+            if np.any(((depth > limit) & (lateral < 0.10)) | ((depth > -0.005) & (lateral < 0.06))) or \
+                    world_points[:, 2].min() < table:
                 return False
         return True
 
