@@ -61,16 +61,19 @@ class Workspace:
 def default_offset_ranges() -> dict[str, Box3]:
     """Stage-1 random offsets per style (m, robot frame, from the *perceived* bounding box's surface centre).
 
-    The experimenter's prior, as the thesis' operator had one: a 3-4 cm box per axis around where a palm
-    plausibly goes — just outside the approached face and above the table — wide enough that most draws
-    fail and the explorer must find the region where grasps hold (docs/icub-sim.md, "Grasps depend on
-    offsets"), narrow enough that a random explorer finds it in a handful of tries. The perceived box is
-    not the true one (the camera calibration is off by a couple of centimetres near the stage-1
-    positions, docs/kinect-sim.md), which is why the boxes are not centred on zero.
+    The experimenter's prior, as the thesis' operator had one: a 3.5-4.5 cm box per axis around where a
+    palm plausibly goes. The perceived box is not the true one: near the stage-1 positions the camera's
+    calibration error puts the perceived face (0.4, 1.7, 2.0) cm short of the true one (x, y, z, the same
+    over the workspace, docs/kinect-sim.md), so the boxes are centred there and not on zero. Measured over
+    the bus (100 random offsets per style in a 7 cm cube, 8 training objects at both stage-1 positions):
+    the side grasp holds wherever z is 1-5 cm (x and y matter little: the fingers wrap the object from
+    anywhere in front of its face), the top grasp needs y >= 1.5 cm (fingers beyond the object's right
+    edge), x <= 2 cm and z <= 3 cm. Of the draws that fell inside these boxes, 14 of 17 (side) and 8 of 14
+    (top) held.
     """
     return {
-        "side": Box3((-0.015, -0.005, 0.005), (0.02, 0.035, 0.04)),
-        "top": Box3((-0.025, 0.005, 0.0), (0.01, 0.05, 0.035)),
+        "side": Box3((-0.015, -0.005, 0.005), (0.02, 0.035, 0.05)),
+        "top": Box3((-0.015, 0.01, -0.005), (0.02, 0.05, 0.03)),
     }
 
 
