@@ -12,8 +12,11 @@ measured with graspling (typed messages, validation, codec, Bus helpers) and wit
   with blocking congestion control; msgs/s and MB/s at the subscriber, latency p50/p99, frames lost;
 - rpc: a 64-byte request answered by an echo; latency p50/p99.
 
-Every end runs in its own process. Rounds alternate graspling and bare so a noisy machine hurts both
-alike; the figures are medians over rounds. Ratios: graspling msgs/s ÷ bare, graspling p50 ÷ bare.
+Every end runs in its own process, and each process holds both implementations on two keys: the sender
+alternates, frames in blocks of 25 and rpc calls one by one, so a load burst hits both alike. Frame
+figure: the median over adjacent block pairs of graspling's rate ÷ bare's; rpc figure: the median over
+rounds of graspling's p50 ÷ bare's. Rounds alternate which implementation goes first. Workers keep freed
+memory (glibc trim threshold) so neither side pays page faults caused by the other's allocations.
 """
 
 from __future__ import annotations
