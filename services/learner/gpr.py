@@ -26,11 +26,10 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
-from sklearn.exceptions import ConvergenceWarning
-from sklearn.gaussian_process import GaussianProcessRegressor
-from sklearn.gaussian_process.kernels import RBF, WhiteKernel
-from sklearn.gaussian_process.kernels import ConstantKernel as Constant
 from threadpoolctl import threadpool_limits
+
+# scikit-learn is imported where a fit needs it (``import_sklearn``), not here: its import is most of
+# the learner's start-up time (1.7 of 2.1 CPU seconds), and the service answers before it is loaded.
 
 KernelKind = Literal["isotropic", "ard"]
 
@@ -59,6 +58,7 @@ class KernelParams:
         scales: float | np.ndarray = (
             self.length_scales[0] if len(self.length_scales) == 1 else np.array(self.length_scales)
         )
+        Constant, RBF, WhiteKernel = _kernels()
         if fixed:
             return (Constant(self.constant, "fixed") * RBF(scales, "fixed")
                     + WhiteKernel(self.noise, "fixed"))
@@ -80,6 +80,19 @@ class KernelParams:
     def from_dict(cls, data: dict[str, Any]) -> KernelParams:
         return cls(float(data["constant"]), tuple(float(v) for v in data["length_scales"]),
                    float(data["noise"]))
+
+
+def import_sklearn() -> None:
+    """Load scikit-learn's Gaussian-process modules now (the service does so once it answers)."""
+    _kernels()
+    import sklearn.gaussian_process  # noqa: F401
+
+
+def _kernels() -> tuple[Any, Any, Any]:
+    from sklearn.gaussian_process.kernels import RBF, WhiteKernel
+    from sklearn.gaussian_process.kernels import ConstantKernel as Constant
+
+    return Constant, RBF, WhiteKernel
 
 
 def one_blas_thread() -> threadpool_limits:
@@ -123,6 +136,9 @@ def fit_params(
         kind = "isotropic"
     mean, scale = standardize(x)
     start = initial_params(x.shape[1], kind)
+    from sklearn.exceptions import ConvergenceWarning
+    from sklearn.gaussian_process import GaussianProcessRegressor
+
     model = GaussianProcessRegressor(
         start.sklearn_kernel(fixed=False), alpha=JITTER, normalize_y=True,
         n_restarts_optimizer=restarts, random_state=seed,

@@ -16,7 +16,7 @@ import threading
 from dataclasses import dataclass
 from pathlib import Path
 
-from graspling.services.learner.gpr import one_blas_thread
+from graspling.services.learner.gpr import import_sklearn, one_blas_thread
 from graspling.services.learner.learner import Learner, LearnerSettings
 from graspling.services.learner.store import TrialStore
 from graspling.shared import keys
@@ -68,6 +68,8 @@ def serve(config: Config, bus: Bus, stopping: threading.Event) -> None:
         bus.serve(keys.LEARNER_TRAIN, learner.train)
         bus.serve(keys.LEARNER_PREDICT, learner.predict)
         bus.serve(keys.LEARNER_EVALUATE, learner.evaluate)
+        # answering (and alive) first; the first train need not wait for scikit-learn's import then
+        threading.Thread(target=import_sklearn, name="import-sklearn", daemon=True).start()
         try:
             stopping.wait()
         finally:
