@@ -47,6 +47,10 @@ class WorldConfig:
     finger_friction: float = 2.0  # Coulomb friction of the finger pads and palm (rubber skin)
     finger_spinning_friction: float = 0.01  # torsional friction of the hand's contacts: a held object does not spin out
     object_spinning_friction: float = 0.01  # the objects' torsional friction
+    # m, Bullet's contact breaking threshold; None = its default (0.02). 0.002 steps 1.7x faster with an
+    # object in the hand (fewer contact points) but lifts far less reliably (80 % instead of 95 %)
+    contact_breaking_threshold_m: float | None = None
+    cone_friction: bool | None = None  # False: Bullet's cheaper friction pyramid; None = PyBullet's default
     friction_anchor: bool = True  # PyBullet's friction anchors on hand and object (less creep)
     table_friction: float = 0.5
     arm_position_gain: float = 0.25  # PyBullet position-control gain of the arm motors
@@ -84,6 +88,10 @@ class World:
         client.setTimeStep(TIME_STEP)
         client.setGravity(0.0, 0.0, -9.81)
         client.setPhysicsEngineParameter(numSolverIterations=cfg.solver_iterations, deterministicOverlappingPairs=1)
+        if cfg.contact_breaking_threshold_m is not None:
+            client.setPhysicsEngineParameter(contactBreakingThreshold=cfg.contact_breaking_threshold_m)
+        if cfg.cone_friction is not None:
+            client.setPhysicsEngineParameter(enableConeFriction=int(cfg.cone_friction))
         self._tmp = tempfile.TemporaryDirectory(prefix="icub_sim_")
         urdf_path = Path(self._tmp.name) / "icub_right_arm.urdf"
         urdf_path.write_text(model.urdf(self.links))
