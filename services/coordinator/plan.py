@@ -114,7 +114,7 @@ class ExperimentConfig:
     # end point is the main test of test_random poses); `large` is the config for a curve worth reading
     curve_test_trials: int = 10
     # the trial itself
-    reach_duration_s: float = 1.2  # s of simulated motion per reach (physics time is what a trial costs)
+    reach_duration_s: float = 1.5  # s of simulated motion per reach (icub-sim's reliability table was measured so)
     lift_height_m: float = 0.10  # thesis §6.6.1: the palm rises 10 cm
     lift_duration_s: float = 1.0  # s of simulated motion for the lift
     lift_hold_s: float = 1.0  # s the lifted object is held while the skin is watched (icub-sim's verdict: a 1 s hold)
