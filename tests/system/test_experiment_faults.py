@@ -26,7 +26,8 @@ from tests.conftest import free_port, graspling_cmd, stop_process, wait_until
 from tests.system.test_experiment_quick import graspling_processes, journal_keys, store_keys
 from tests.system.test_up import bus_ls
 
-pytestmark = pytest.mark.system
+# minutes of physics each (3-4 on a quiet 2-core machine for quick); the suite-wide 300 s is for unit tests
+pytestmark = [pytest.mark.system, pytest.mark.timeout(1200)]
 
 # A small experiment: one style, the thesis' exploration only, no learning curve: ~40 trials.
 SMALL = ["--config", "quick", "--style", "side", "--set", "exploration=[random]", "--set", "curve_sizes=[]",

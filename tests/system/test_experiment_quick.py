@@ -18,7 +18,8 @@ import pytest
 
 from tests.conftest import free_port, graspling_cmd
 
-pytestmark = pytest.mark.system
+# minutes of physics each (3-4 on a quiet 2-core machine for quick); the suite-wide 300 s is for unit tests
+pytestmark = [pytest.mark.system, pytest.mark.timeout(1200)]
 
 REPO = Path(__file__).resolve().parents[2]
 
