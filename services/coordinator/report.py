@@ -99,6 +99,12 @@ def figure_correction(path: Path, style: str, sweep: dict[str, list[dict[str, An
     return True
 
 
+def _bar(fraction: float) -> float:
+    """An error bar's length in percent: a Wilson bound at 100 % can sit a rounding error past the rate,
+    and matplotlib refuses a negative length."""
+    return max(0.0, 100 * fraction)
+
+
 def figure_learning_curve(path: Path, style: str, curve: list[dict[str, Any]]) -> bool:
     """Novel-object success versus stage-2 training trials, two-stage against control, Wilson bars."""
     if not curve:
@@ -112,8 +118,8 @@ def figure_learning_curve(path: Path, style: str, curve: list[dict[str, Any]]) -
                 continue
             xs.append(point["stage2_trials"])
             ys.append(100 * data["rate"])
-            lows.append(100 * (data["rate"] - data["ci95"][0]))
-            highs.append(100 * (data["ci95"][1] - data["rate"]))
+            lows.append(_bar(data["rate"] - data["ci95"][0]))
+            highs.append(_bar(data["ci95"][1] - data["rate"]))
         if xs:
             panel.errorbar(xs, ys, yerr=[lows, highs], fmt="o-", capsize=3, color=colour,
                            label=name.replace("_", "-"))
@@ -135,7 +141,7 @@ def figure_success(path: Path, style: str, data: dict[str, Any]) -> bool:
         return False
     fig, panel = plt.subplots(figsize=(5.5, 3.4))
     rates = [100 * d["rate"] for _, d in bars]
-    errors = [[100 * (d["rate"] - d["ci95"][0]) for _, d in bars], [100 * (d["ci95"][1] - d["rate"]) for _, d in bars]]
+    errors = [[_bar(d["rate"] - d["ci95"][0]) for _, d in bars], [_bar(d["ci95"][1] - d["rate"]) for _, d in bars]]
     colours = ["tab:grey", "tab:blue", "tab:orange", "tab:red"][: len(bars)]
     panel.bar(range(len(bars)), rates, yerr=errors, capsize=4, color=colours)
     panel.set_xticks(range(len(bars)), [label for label, _ in bars], fontsize=8)

@@ -104,3 +104,13 @@ def test_the_thesis_run_states_whether_it_kept_to_ten_minutes():
     assert not any("min on" in line for line in analysis.verdicts(styles, {"config": {"name": "quick"}, "wall_s": 9e3}))
     assert not any("min on" in line for line in analysis.verdicts({"side": styles["side"]},
                                                                    {"config": {"name": "thesis"}, "wall_s": 9e3}))
+
+
+def test_figures_draw_a_perfect_rate_whose_interval_ends_a_rounding_error_past_it(tmp_path):
+    from graspling.services.coordinator.report import figure_learning_curve, figure_success
+
+    perfect = {"rate": 1.0, "n": 20, "successes": 20, "ci95": [0.839, 1.0000000000000002]}
+    assert figure_learning_curve(tmp_path / "curve.png", "top", [{"stage2_trials": 10, "two_stage": perfect,
+                                                                     "control": perfect}])
+    assert figure_success(tmp_path / "success.png", "top", {"novel_success": perfect})
+    assert (tmp_path / "curve.png").stat().st_size > 1000 and (tmp_path / "success.png").stat().st_size > 1000
