@@ -296,33 +296,11 @@ def _encode_large(message: Any, plan: _LargePlan) -> bytes:
     ``bytes.join`` copies the arrays straight into one buffer of the final size. (zenoh copies that
     buffer once more into its own, as it does any bytes or bytearray a caller hands it.)
     """
-    parts: list[bytes | memoryview] = [plan.map_header]
-    for name, encoded_name, is_array in plan.fields:
-        value = getattr(message, name)
-        parts.append(encoded_name)
-        if is_array and type(value) is np.ndarray and value.nbytes >= LARGE_ARRAY_BYTES:
-            array = np.ascontiguousarray(value)
-            header = _array_header(array)
-            parts.append(b"\xc9" + struct.pack(">Ib", len(header) + array.nbytes, ARRAY_EXT_CODE) + header)
-            parts.append(array.reshape(-1).view(np.uint8).data)
-        else:
-            parts.append(_encoder.encode(value))
-    parts.append(plan.suffix)
-    return b"".join(parts)
+    return b"".join(_large_parts(message, plan)[0])
 
 
-def encode_reusing(message: Any, buffer: bytearray) -> bytes | bytearray:
-    """Like :func:`encode_payload`, but a message with a large array is written into ``buffer``.
-
-    For a publisher that sends big frames one after another: the buffer is resized to the payload's
-    length only when that changes, so no 3.7 MB allocation is made per frame. A fresh allocation of
-    that size costs ~900 page faults whenever glibc has handed the previous one back to the kernel,
-    which measured 2 ms per frame, five times the copy itself. The caller must not reuse the buffer
-    before the payload has been handed over (zenoh copies it when put() is called).
-    """
-    plan = _LARGE_PLANS.get(type(message))
-    if plan is None:
-        return encode_payload(message)
+def _large_parts(message: Any, plan: _LargePlan) -> tuple[list[bytes | memoryview], bool]:
+    """The payload's pieces in order (large arrays as views of their memory), and whether any was large."""
     parts: list[bytes | memoryview] = [plan.map_header]
     large = False
     for name, encoded_name, is_array in plan.fields:
@@ -337,6 +315,22 @@ def encode_reusing(message: Any, buffer: bytearray) -> bytes | bytearray:
         else:
             parts.append(_encoder.encode(value))
     parts.append(plan.suffix)
+    return parts, large
+
+
+def encode_reusing(message: Any, buffer: bytearray) -> bytes | bytearray:
+    """Like :func:`encode_payload`, but a message with a large array is written into ``buffer``.
+
+    For a publisher that sends big frames one after another: the buffer is resized to the payload's
+    length only when that changes, so no 3.7 MB allocation is made per frame. A fresh allocation of
+    that size costs ~900 page faults whenever glibc has handed the previous one back to the kernel,
+    which measured 2 ms per frame, five times the copy itself. The caller must not reuse the buffer
+    before the payload has been handed over (zenoh copies it when put() is called).
+    """
+    plan = _LARGE_PLANS.get(type(message))
+    if plan is None:
+        return encode_payload(message)
+    parts, large = _large_parts(message, plan)
     if not large:
         return b"".join(parts)
     total = sum(len(part) for part in parts)
