@@ -24,8 +24,8 @@ AXES = ("x", "y", "z")
 
 # The two fixed stage-1 object positions (thesis Figure 7.1 a, b), (x, y) in the robot frame, m: near and
 # far, differing mainly in x. Inside the band where icub-sim's arm reaches, grasps and lifts 10 cm with both
-# styles (measured over the bus, docs/experiment.md "Where the robot can work"); icub-sim's own
-# FIXED_POSITIONS far point (-0.40, 0.12) cannot lift a top grasp 10 cm.
+# styles (measured over the bus, docs/experiment.md "Where the robot can work"); icub-sim's
+# trial.FIXED_POSITIONS holds the same pair (services cannot import each other).
 FIXED_POSITIONS: tuple[tuple[float, float], ...] = ((-0.355, 0.165), (-0.38, 0.145))
 
 

@@ -93,12 +93,16 @@ class Stack:
             time.sleep(0.1)
         return True
 
-    def missing(self, bus: Bus) -> dict[str, list[str]]:
-        """Per namespace, the services with no liveliness token."""
+    def wanted(self) -> dict[str, list[str]]:
+        """Per namespace, the services the experiment needs."""
         wanted = {ns: list(ROBOT_SERVICES) for ns in self.namespaces}
         wanted.setdefault(self.bus_config.namespace, []).extend(BASE_SERVICES)
+        return wanted
+
+    def missing(self, bus: Bus) -> dict[str, list[str]]:
+        """Per namespace, the services with no liveliness token."""
         out = {}
-        for namespace, services in wanted.items():
+        for namespace, services in self.wanted().items():
             alive = {entry["service"] for entry in alive_in(bus, namespace)}
             absent = [s for s in services if s not in alive]
             if absent:
@@ -111,7 +115,7 @@ class Stack:
         Returns what was started, per namespace. Raises RuntimeError naming what never came up.
         """
         missing = self.missing(bus)
-        if missing and start and self._some_alive(missing):
+        if missing and start and missing != self.wanted():  # part of the stack is alive
             missing = self._wait_for_the_rest(bus, missing)
         if missing and start:
             for namespace, services in missing.items():
@@ -128,10 +132,6 @@ class Stack:
             time.sleep(0.5)
             still = self.missing(bus)
         return missing
-
-    def _some_alive(self, missing: dict[str, list[str]]) -> bool:
-        wanted = len(self.namespaces) * len(ROBOT_SERVICES) + len(BASE_SERVICES)
-        return sum(len(services) for services in missing.values()) < wanted
 
     def _wait_for_the_rest(self, bus: Bus, missing: dict[str, list[str]]) -> dict[str, list[str]]:
         """Part of the stack is alive: it may be coming up (a `graspling up` or compose just started), and a
