@@ -94,7 +94,7 @@ def sweep(bus: Bus, style: str, objects: list[str], positions: list[tuple[float,
     for obj, position in itertools.product(objects, positions):
         for offset in points:
             rule = GraspRule(np.array(offset))
-            caregiver = Caregiver({style: rule}, CaregiverSettings(noise_m=0.0))
+            caregiver = Caregiver({style: rule}, CaregiverSettings(noise_m=0.0, accept_m=0.0))
             caregiver.round_objects = shapes
             held, rose, error = run_one(bus, arm, caregiver, style, obj, position)
             outcomes.append(Outcome(style, obj, position, tuple(float(v) for v in offset), held, rose, error))  # type: ignore[arg-type]
@@ -165,7 +165,7 @@ def check(bus: Bus, rules: dict[str, GraspRule], objects: list[str], positions: 
     shapes = arm.shapes()
     out = {}
     for style in rules:
-        caregiver = Caregiver(rules, CaregiverSettings(noise_m=noise_m, seed=1))
+        caregiver = Caregiver(rules, CaregiverSettings(noise_m=noise_m, seed=1, accept_m=0.0))
         caregiver.round_objects = shapes
         results = [run_one(bus, arm, caregiver, style, obj, position)
                    for obj, position, _ in itertools.product(objects, positions, range(repeats))]

@@ -9,6 +9,13 @@ What the person does: look at the hand, push it toward where it should be, look 
 — the same motion a push on a compliant arm would cause. The person is not exact: the spot they aim at
 carries Gaussian noise (σ = 3 mm by default), drawn anew for every correction.
 
+A person does not move a hand that is already good, and moves one that is nearly good only as far as
+it needs: on the first correction of a pose the person aims at the point of the *acceptable box*
+(``accept_m`` either side of the rule's spot, per axis) nearest the hand, and leaves a hand inside that
+box where it is (correction zero). After a failed grasp (``attempt`` ≥ 1) the person aims at the rule's
+spot itself. So what stage 2 learns depends on where stage 1 put the hand, as it did in the thesis'
+lab (§7.2.3: the stage-1 prediction is the most relevant input of the stage-2 models).
+
 The correction is the palm's displacement as the robot measures it (the controller's palm estimate
 after minus before), so the learner can add it to the offsets the robot reached with: reaching with
 offset + correction puts the palm where the person put it.
@@ -51,6 +58,8 @@ class CaregiverSettings:
     tolerance_m: float = 0.0015  # m, close enough: the person stops pushing
     push_duration_s: float = 1.0  # s of simulated motion per push
     seed: int = 0  # seeds the person's imprecision
+    accept_m: float = 0.004  # m per axis either side of the rule's spot: a first correction moves the hand
+    # only into this box (0 = always to the spot itself, as after a failed grasp)
 
 
 @dataclass
@@ -74,13 +83,25 @@ class Caregiver:
         self.round_objects: dict[str, bool] = {}  # object -> its footprint is round (yaw changes nothing)
         self.last: CorrectionLog | None = None
 
-    def aim(self, style: str, truth: WorldTruth, rng: np.random.Generator) -> np.ndarray:
-        """Where the person wants the true palm: the rule's spot for this object, plus their imprecision."""
+    def aim(self, style: str, truth: WorldTruth, rng: np.random.Generator,
+            hand: np.ndarray | None = None) -> np.ndarray | None:
+        """Where the person wants the true palm, plus their imprecision; None: leave it where it is.
+
+        Without ``hand`` (the true palm), the rule's spot for this object. With it, the point of the
+        acceptable box around the spot nearest the hand, or None if the hand is inside the box already.
+        """
         if style not in self.rules:
             raise RpcError("bad_request", f"no grasp rule for style {style!r}; known: {', '.join(self.rules)}",
                            "style")
         spot = self.rules[style].palm_target(truth, style, self.round_objects.get(truth.object or '', False))
-        return spot + rng.normal(0.0, self.settings.noise_m, 3)
+        noise = rng.normal(0.0, self.settings.noise_m, 3)
+        if hand is not None and self.settings.accept_m > 0:
+            accept = self.settings.accept_m
+            nearest = np.clip(hand, spot - accept, spot + accept)
+            if np.array_equal(nearest, hand):
+                return None
+            return nearest + noise
+        return spot + noise
 
     def correct(self, arm: Arm, style: str, attempt: int = 0) -> CorrectReply:
         """Move the held hand to where a grasp of the object holds; the palm's displacement."""
@@ -89,13 +110,13 @@ class Caregiver:
             raise RpcError(NOT_READY, "there is no object on the table to grasp")
         rng = np.random.default_rng(np.random.SeedSequence([self.settings.seed, self.corrections, attempt]))
         self.corrections += 1
-        aimed = self.aim(style, truth, rng)
+        true_palm = np.asarray(truth.palm_position, dtype=float)
+        aimed = self.aim(style, truth, rng, true_palm if attempt == 0 else None)
         before = np.asarray(arm.palm_estimate(), dtype=float)
         believed = before.copy()  # where the controller thinks the palm is, after each push
-        true_palm = np.asarray(truth.palm_position, dtype=float)
         pushes = 0
         refused = None
-        for _ in range(self.settings.max_pushes):
+        for _ in range(self.settings.max_pushes if aimed is not None else 0):
             error = aimed - true_palm
             if float(np.linalg.norm(error)) <= self.settings.tolerance_m:
                 break
@@ -107,6 +128,8 @@ class Caregiver:
             pushes += 1
             believed = np.asarray(reply.palm_position, dtype=float)
             true_palm = np.asarray(arm.truth().palm_position, dtype=float)
+        if aimed is None:
+            aimed = true_palm
         self.last = CorrectionLog(aimed, pushes, float(np.linalg.norm(aimed - true_palm)), refused, true_palm)
         return CorrectReply(correction=believed - before, palm_before=before, palm_after=believed)
 

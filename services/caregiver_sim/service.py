@@ -40,6 +40,7 @@ class Config(ServiceConfig):
     tolerance_m: float = 0.0015  # m: this close to the aimed-at spot, the person stops pushing
     push_duration_s: float = 1.0  # s of simulated motion per push
     seed: int = 0  # seeds the person's imprecision
+    accept_m: float = 0.004  # m per axis around the rule's spot: a first correction only moves the hand into this box
     calibration: str = ""  # grasp-rule YAML; empty = the calibration.yaml shipped with the service
 
 
@@ -84,7 +85,7 @@ def serve(config: Config, bus: Bus, stopping: threading.Event) -> None:
     rules = load_rules(path)
     settings = CaregiverSettings(noise_m=config.noise_m, max_pushes=config.max_pushes,
                                  tolerance_m=config.tolerance_m, push_duration_s=config.push_duration_s,
-                                 seed=config.seed)
+                                 seed=config.seed, accept_m=config.accept_m)
     caregiver = Caregiver(rules, settings)
     arm = BusArm(bus)
     log.info("grasp rules from %s for %s; noise %.1f mm", path, ", ".join(rules), 1000 * config.noise_m)

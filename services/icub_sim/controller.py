@@ -385,10 +385,18 @@ class Controller:
         # the hand may come no deeper toward the object than it stands at the approach posture
         palm = self.kinematics.palm(approach_q)
         limit = float(((self._open_hand_points @ palm[:3, :3].T + palm[:3, 3] - target) @ normal).max()) + 0.005
+
+        def clear(waypoints: list[np.ndarray]) -> bool:
+            return all(self._path_clear(a, b, target, normal, limit)
+                       for a, b in zip([start_q, *waypoints[:-1]], waypoints, strict=True))
+
+        if clear([approach_q]):
+            return [approach_q]
+        # the detours, tried in order and solved only when the ones before are blocked (each costs a few
+        # vectorised IK solves)
         middle = (start_q + approach_q) / 2
         approach_palm = self.kinematics.palm(approach_q)[:3, 3]
         start_palm = self.kinematics.palm(start_q)[:3, 3]
-        candidates: list[list[np.ndarray]] = [[approach_q]]
         rotation = self.kinematics.palm(approach_q)[:3, :3]
         start_rotation = self.kinematics.palm(start_q)[:3, :3]
         for height in (0.06, 0.10, 0.14):
@@ -398,19 +406,18 @@ class Controller:
                 approach_palm + np.array([0.0, 0.0, height]), rotation, np.vstack([approach_q, middle, start_q]),
                 iterations=60, orientation_weight=0.02, twist_weight=0.02)
             best = int(np.argmin(errors))
-            if errors[best] < 0.02:
-                via = vias[best]
-                candidates.append([via, approach_q])
-                # from a low start (home beside the table), rise first
-                ups, up_errors, _ = self.kinematics.solve_many(
-                    np.array([*start_palm[:2], max(start_palm[2], approach_palm[2] + height)]), start_rotation,
-                    np.vstack([start_q, via]), iterations=60, orientation_weight=0.02, twist_weight=0.02)
-                if up_errors.min() < 0.02:
-                    candidates.append([ups[int(np.argmin(up_errors))], via, approach_q])
-        for waypoints in candidates:
-            if all(self._path_clear(a, b, target, normal, limit)
-                   for a, b in zip([start_q, *waypoints[:-1]], waypoints, strict=True)):
-                return waypoints
+            if errors[best] >= 0.02:
+                continue
+            via = vias[best]
+            if clear([via, approach_q]):
+                return [via, approach_q]
+            # from a low start (home beside the table), rise first
+            ups, up_errors, _ = self.kinematics.solve_many(
+                np.array([*start_palm[:2], max(start_palm[2], approach_palm[2] + height)]), start_rotation,
+                np.vstack([start_q, via]), iterations=60, orientation_weight=0.02, twist_weight=0.02)
+            rise = [ups[int(np.argmin(up_errors))], via, approach_q]
+            if up_errors.min() < 0.02 and clear(rise):
+                return rise
         return [approach_q]
 
     def _path_clear(self, a: np.ndarray, b: np.ndarray, target: np.ndarray, normal: np.ndarray,

@@ -248,7 +248,11 @@ def _parse_override(text: str) -> tuple[str, str, object]:
     known = {f.name for f in fields(ControllerConfig if target == "controller" else WorldConfig)}
     if key not in known:
         raise argparse.ArgumentTypeError(f"{target} config has no field {key!r}")
-    parsed: object = json.loads(value) if value[0] in "[{0123456789-tf" else value
+    python_spelling = {"True": "true", "False": "false", "None": "null"}
+    try:
+        parsed: object = json.loads(python_spelling.get(value, value))
+    except json.JSONDecodeError:
+        parsed = value  # a plain string
     return target, key, tuple(parsed) if isinstance(parsed, list) else parsed
 
 

@@ -1,4 +1,8 @@
-"""The newest frame, and waiting for one that shows a given scene (``kinect/snapshot``)."""
+"""The newest frame, and waiting for one that shows a given scene (``kinect/snapshot``).
+
+The store also says whether anyone is waiting (:meth:`FrameStore.waiting`): the camera measures frames
+only while someone subscribes to its streams or waits here, so an idle camera costs no CPU.
+"""
 
 from __future__ import annotations
 
@@ -12,6 +16,9 @@ MAX_SNAPSHOT_WAIT_S = 10.0
 
 
 class HasSceneSeq(Protocol):
+    @property
+    def seq(self) -> int: ...
+
     @property
     def scene_seq(self) -> int: ...
 
@@ -30,6 +37,7 @@ class FrameStore(Generic[F]):
         self._condition = threading.Condition()
         self._newest: F | None = None
         self._closed = False
+        self._waiters = 0
 
     def put(self, frame: F) -> None:
         """Replace the newest frame and wake everyone waiting."""
@@ -42,14 +50,26 @@ class FrameStore(Generic[F]):
         with self._condition:
             return self._newest
 
-    def wait_for(self, min_scene_seq: int, timeout_s: float) -> F | None:
-        """The newest frame with ``scene_seq >= min_scene_seq``, waiting up to ``timeout_s`` for one;
-        None on timeout. Raises :class:`StoreClosed` if the store closes meanwhile."""
+    def waiting(self) -> bool:
+        """Whether a caller is waiting for a frame now."""
         with self._condition:
-            satisfied = self._condition.wait_for(
-                lambda: self._closed or (self._newest is not None
-                                         and self._newest.scene_seq >= min_scene_seq),
-                timeout=max(timeout_s, 0.0))
+            return self._waiters > 0
+
+    def wait_for(self, min_scene_seq: int, timeout_s: float, after_seq: int | None = None) -> F | None:
+        """The newest frame with ``scene_seq >= min_scene_seq`` (and ``seq > after_seq``, when given: a
+        frame measured after that one), waiting up to ``timeout_s`` for one; None on timeout. Raises
+        :class:`StoreClosed` if the store closes meanwhile."""
+        def ready() -> bool:
+            frame = self._newest
+            return self._closed or (frame is not None and frame.scene_seq >= min_scene_seq
+                                    and (after_seq is None or frame.seq > after_seq))
+
+        with self._condition:
+            self._waiters += 1
+            try:
+                satisfied = self._condition.wait_for(ready, timeout=max(timeout_s, 0.0))
+            finally:
+                self._waiters -= 1
             if self._closed:
                 raise StoreClosed("the camera is stopping")
             return self._newest if satisfied else None

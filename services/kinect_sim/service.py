@@ -3,7 +3,9 @@
     graspling run kinect-sim                      # with the router of `graspling up` on localhost
     python -m graspling.services.kinect_sim.service --connect tcp/127.0.0.1:7447 --seed 3
 
-Publishes ``kinect/points`` and ``kinect/depth`` at 30 Hz (wall clock); answers ``kinect/snapshot``,
+Publishes ``kinect/points`` and ``kinect/depth`` at 30 Hz (wall clock) while anyone subscribes to either;
+answers ``kinect/snapshot`` (with the next frame, measured on the frame clock's next tick, when nobody
+streams),
 ``tf/kinect/robot`` and the sim-only ``tf/kinect/robot/truth``. Reads ``world/state`` and fetches
 ``world/geometry`` whenever the world names bodies the replica lacks. The logic lives in
 :mod:`.sensor`; this module only wires it to the bus.
@@ -92,6 +94,15 @@ def serve(config: Config, bus: Bus, stopping: threading.Event) -> None:
     period = frame_period(config.rate_hz) / (1.0 + FRAME_CLOCK_MARGIN)
     points_out = bus.publisher(keys.KINECT_POINTS)
     depth_out = bus.publisher(keys.KINECT_DEPTH)
+    streaming = threading.Event()  # set while someone subscribes to the frames (each tick measures one)
+
+    def wanted() -> bool:
+        """Whether this tick's frame has a taker: a subscriber to either stream, or a snapshot waiting."""
+        if points_out.has_subscribers() or depth_out.has_subscribers():
+            streaming.set()
+            return True
+        streaming.clear()
+        return sim.frames.waiting()
 
     def on_world_state(state: m.WorldState) -> None:
         try:
@@ -105,8 +116,11 @@ def serve(config: Config, bus: Bus, stopping: threading.Event) -> None:
         problem = snapshot_request_problem(request.min_scene_seq, request.timeout_s)
         if problem is not None:
             raise RpcError(BAD_REQUEST, *problem)
+        # while nobody streams, the newest frame may be old (the arm has moved since): wait for a new one
+        newest = sim.frames.newest()
+        after = newest.seq if newest is not None and not streaming.is_set() else None
         try:
-            frame = sim.frames.wait_for(request.min_scene_seq, request.timeout_s)
+            frame = sim.frames.wait_for(request.min_scene_seq, request.timeout_s, after)
         except StoreClosed:
             raise RpcError(NOT_READY, "kinect-sim is stopping") from None
         if frame is None:
@@ -128,18 +142,20 @@ def serve(config: Config, bus: Bus, stopping: threading.Event) -> None:
              config.camera_eye, config.camera_target, calibration.rotation_error_deg,
              calibration.translation_error_m, config.seed)
     try:
-        _frame_loop(sim, points_out.put, depth_out.put, period, stopping)
+        _frame_loop(sim, points_out.put, depth_out.put, wanted, period, stopping)
     finally:
         sim.frames.close()
         fetcher.join(timeout=1.0)
 
 
-def _frame_loop(sim: KinectSim, put_points, put_depth, period: float, stopping: threading.Event) -> None:
+def _frame_loop(sim: KinectSim, put_points, put_depth, wanted, period: float,  # type: ignore[no-untyped-def]
+                stopping: threading.Event) -> None:
     """One frame per tick of a 30 Hz frame clock, stamped with its tick's wall-clock time (a sensor
     stamps the capture, not the moment the host got round to it). A frame that comes late (the machine
     was busy) is made up by the next ones following at once, so the rate holds on average; after a stall
     longer than ``MAX_CATCH_UP_S`` the clock restarts instead (those ticks are skipped, never numbered,
-    so no frame goes missing from the ``seq`` count)."""
+    so no frame goes missing from the ``seq`` count). A tick nobody ``wanted`` measures nothing and is
+    not numbered either: rendering and measuring 30 frames a second for nobody cost a third of a core."""
     wall_minus_monotonic = time.time() - time.monotonic()
     next_due = time.monotonic()
     next_report = next_due + STATS_EVERY_S
@@ -149,7 +165,7 @@ def _frame_loop(sim: KinectSim, put_points, put_depth, period: float, stopping: 
         if now < next_due:
             stopping.wait(next_due - now)
             continue
-        frame = sim.next_frame(next_due + wall_minus_monotonic)
+        frame = sim.next_frame(next_due + wall_minus_monotonic) if wanted() else None
         if frame is not None:
             put_points(frame[0])
             put_depth(frame[1])

@@ -54,7 +54,7 @@ RULES = {"side": GraspRule(np.array([0.0, 0.015, -0.01])), "top": GraspRule(np.a
 
 def test_noiseless_correction_puts_the_true_palm_on_the_rule_spot():
     arm = ToyArm()
-    caregiver = Caregiver(RULES, CaregiverSettings(noise_m=0.0, max_pushes=4, tolerance_m=0.0005))
+    caregiver = Caregiver(RULES, CaregiverSettings(noise_m=0.0, max_pushes=4, tolerance_m=0.0005, accept_m=0.0))
     before = arm.commanded.copy()
     reply = caregiver.correct(arm, "side")
     spot = true_surface_centre(arm.truth(), "side") + RULES["side"].base
@@ -67,14 +67,37 @@ def test_noiseless_correction_puts_the_true_palm_on_the_rule_spot():
 def test_noise_is_seeded_and_about_three_millimetres():
     aims = []
     for seed in (0, 0, 1):
-        caregiver = Caregiver(RULES, CaregiverSettings(noise_m=0.003, seed=seed, max_pushes=0))
+        caregiver = Caregiver(RULES, CaregiverSettings(noise_m=0.003, seed=seed, max_pushes=0, accept_m=0.0))
         caregiver.correct(ToyArm(), "top")
         aims.append(caregiver.last.aimed_at)
     assert np.array_equal(aims[0], aims[1]) and not np.array_equal(aims[0], aims[2])
-    caregiver = Caregiver(RULES, CaregiverSettings(noise_m=0.003, max_pushes=0))
+    caregiver = Caregiver(RULES, CaregiverSettings(noise_m=0.003, max_pushes=0, accept_m=0.0))
     spot = RULES["top"].palm_target(ToyArm().truth(), "top")
     spread = np.array([caregiver.correct(ToyArm(), "top") and caregiver.last.aimed_at - spot for _ in range(400)])
     assert spread.std() == pytest.approx(0.003, rel=0.15)
+
+
+def test_a_first_correction_moves_the_hand_only_into_the_acceptable_box():
+    accept = 0.004
+    spot = RULES["side"].palm_target(ToyArm().truth(), "side")
+    # far off: the person aims at the box's nearest point, not at the spot
+    arm = ToyArm()
+    caregiver = Caregiver(RULES, CaregiverSettings(noise_m=0.0, accept_m=accept, tolerance_m=0.0003, max_pushes=4))
+    start = arm.true_palm()
+    caregiver.correct(arm, "side")
+    assert np.allclose(caregiver.last.aimed_at, np.clip(start, spot - accept, spot + accept))
+    assert np.abs(arm.true_palm() - spot).max() <= accept + 0.0005
+    assert np.linalg.norm(arm.true_palm() - spot) > 0.002  # it stopped at the box, short of the spot
+    # a hand inside the box is left alone: no push, zero correction, whatever the noise
+    inside = Caregiver(RULES, CaregiverSettings(noise_m=0.003, accept_m=accept))
+    near = ToyArm()
+    near.commanded = near.commanded + (spot - near.true_palm()) + 0.002
+    reply = inside.correct(near, "side")
+    assert near.reaches == 0 and np.allclose(reply.correction, 0.0)
+    # after a failed grasp the person goes for the spot itself
+    retry = Caregiver(RULES, CaregiverSettings(noise_m=0.0, accept_m=accept, tolerance_m=0.0003, max_pushes=4))
+    retry.correct(near, "side", attempt=1)
+    assert np.linalg.norm(near.true_palm() - spot) < 0.0005
 
 
 def test_a_refused_push_stops_the_person_where_the_hand_is():

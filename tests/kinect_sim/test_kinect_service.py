@@ -128,6 +128,17 @@ def test_points_and_depth_stream_at_30_hz_without_gaps(running):
     assert points.stats.dropped == 0 and depth.stats.dropped == 0 and len(depth_seqs) >= len(seqs) - 2
 
 
+def test_an_idle_camera_measures_only_the_frames_snapshots_ask_for(running):
+    bus, _ = running
+    request = m.SnapshotRequest(min_scene_seq=1, timeout_s=5.0)
+    first = bus.call(keys.KINECT_SNAPSHOT, request)
+    time.sleep(1.0)  # 30 ticks of the frame clock with nobody streaming
+    second = bus.call(keys.KINECT_SNAPSHOT, request)
+    # the second snapshot is a new frame (measured after it was asked for), and none was made in between
+    assert second.seq == first.seq + 1
+    assert second.stamp > first.stamp + 0.9
+
+
 def test_published_calibration_is_off_by_the_configured_error(running):
     bus, _ = running
     published = bus.call(keys.KINECT_TF, m.Empty())
