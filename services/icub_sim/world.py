@@ -45,12 +45,23 @@ class WorldConfig:
     joint_offsets_deg: tuple[float, ...] | None = None  # deg, exact offsets (overrides the draw)
     solver_iterations: int = 15  # PyBullet constraint-solver iterations per step
     finger_friction: float = 2.0  # Coulomb friction of the finger pads and palm (rubber skin)
-    finger_spinning_friction: float = 0.01  # torsional friction of the hand's contacts: a held object does not spin out
-    object_spinning_friction: float = 0.01  # the objects' torsional friction
+    # Bullet combines a contact's torsional frictions as spin_a * friction_b + spin_b * friction_a, and
+    # every contact with one costs the solver one (spinning) or two (rolling) more rows over the whole
+    # arm chain. So the table carries them (objects neither spin nor roll away on it) and the hand's
+    # contacts carry none: measured, that changes no grasp outcome and steps a held object ~15 % faster.
+    finger_spinning_friction: float = 0.0  # torsional friction of the hand's own surfaces
+    object_spinning_friction: float = 0.0  # the objects' own torsional friction
+    # m, a ball's own rolling friction (felt and peel give under the fingers): without it a ball rolls out
+    # between the finger pads (tennis ball, side: 55 % of lifts instead of 85 %). Only balls carry it.
+    sphere_rolling_friction: float = 0.004
+    table_spinning_friction: float = 0.007  # the table's: x an object's friction ~ 0.005 on the table
+    table_rolling_friction: float = 0.0015  # m, the table's: a round object does not roll on forever
     # m, Bullet's contact breaking threshold; None = its default (0.02). 0.002 steps 1.7x faster with an
     # object in the hand (fewer contact points) but lifts far less reliably (80 % instead of 95 %)
     contact_breaking_threshold_m: float | None = None
-    cone_friction: bool | None = None  # False: Bullet's cheaper friction pyramid; None = PyBullet's default
+    # False: Bullet's friction pyramid, ~10 % cheaper per step than its cone (PyBullet's default, None)
+    # with the same grasp outcomes in the reliability table
+    cone_friction: bool | None = False
     friction_anchor: bool = True  # PyBullet's friction anchors on hand and object (less creep)
     table_friction: float = 0.5
     arm_position_gain: float = 0.25  # PyBullet position-control gain of the arm motors
@@ -158,7 +169,9 @@ class World:
         visual = client.createVisualShape(pybullet.GEOM_BOX, halfExtents=(extents / 2).tolist(),
                                           rgbaColor=[0.55, 0.4, 0.25, 1])
         table = client.createMultiBody(0.0, collision, visual, basePosition=centre)
-        client.changeDynamics(table, -1, lateralFriction=cfg.table_friction)
+        client.changeDynamics(table, -1, lateralFriction=cfg.table_friction,
+                              spinningFriction=cfg.table_spinning_friction,
+                              rollingFriction=cfg.table_rolling_friction)
         self.table_extents = extents
         self.table_centre = np.array(centre)
         return table
@@ -337,7 +350,7 @@ class World:
         orientation = pybullet.getQuaternionFromEuler([0.0, 0.0, yaw])
         body = client.createMultiBody(spec.mass, collision, visual, basePosition=position,
                                       baseOrientation=orientation, baseInertialFramePosition=frame_offset)
-        rolling = 0.002 if spec.shape in ("sphere", "capsule", "cylinder") else 0.0
+        rolling = self.config.sphere_rolling_friction if spec.shape == "sphere" else 0.0
         client.changeDynamics(body, -1, lateralFriction=spec.friction, rollingFriction=rolling,
                               spinningFriction=self.config.object_spinning_friction,
                               frictionAnchor=int(self.config.friction_anchor))
