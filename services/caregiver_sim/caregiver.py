@@ -11,8 +11,8 @@ carries Gaussian noise (σ = 3 mm by default), drawn anew for every correction.
 
 A person does not move a hand that is already good, and moves one that is nearly good only as far as
 it needs: on the first correction of a pose the person aims at the point of the *acceptable box*
-(``accept_m`` either side of the rule's spot, per axis) nearest the hand, and leaves a hand inside that
-box where it is (correction zero). After a failed grasp (``attempt`` ≥ 1) the person aims at the rule's
+(``accept_m`` either side of the rule's spot, per axis) nearest the hand, pushing only along the axes
+on which the hand is outside the box, and leaves a hand inside that box where it is (correction zero). After a failed grasp (``attempt`` ≥ 1) the person aims at the rule's
 spot itself. So what stage 2 learns depends on where stage 1 put the hand, as it did in the thesis'
 lab (§7.2.3: the stage-1 prediction is the most relevant input of the stage-2 models).
 
@@ -56,7 +56,7 @@ class CaregiverSettings:
     noise_m: float = 0.003  # m, std per axis of where the person aims (human imprecision)
     max_pushes: int = 3  # pushes per correction: push, look, push again
     tolerance_m: float = 0.0015  # m, close enough: the person stops pushing
-    push_duration_s: float = 1.0  # s of simulated motion per push
+    push_duration_s: float = 0.5  # s of simulated motion per push (a nudge of a few mm)
     seed: int = 0  # seeds the person's imprecision
     accept_m: float = 0.004  # m per axis either side of the rule's spot: a first correction moves the hand
     # only into this box (0 = always to the spot itself, as after a failed grasp)
@@ -88,7 +88,9 @@ class Caregiver:
         """Where the person wants the true palm, plus their imprecision; None: leave it where it is.
 
         Without ``hand`` (the true palm), the rule's spot for this object. With it, the point of the
-        acceptable box around the spot nearest the hand, or None if the hand is inside the box already.
+        acceptable box around the spot nearest the hand, or None if the hand is inside the box already;
+        the person pushes only along the axes on which the hand is outside the box, and their
+        imprecision lies along those.
         """
         if style not in self.rules:
             raise RpcError("bad_request", f"no grasp rule for style {style!r}; known: {', '.join(self.rules)}",
@@ -98,9 +100,10 @@ class Caregiver:
         if hand is not None and self.settings.accept_m > 0:
             accept = self.settings.accept_m
             nearest = np.clip(hand, spot - accept, spot + accept)
-            if np.array_equal(nearest, hand):
+            moved = nearest != hand  # the axes the person pushes along; the others they leave alone
+            if not moved.any():
                 return None
-            return nearest + noise
+            return np.where(moved, nearest + noise, hand)
         return spot + noise
 
     def correct(self, arm: Arm, style: str, attempt: int = 0) -> CorrectReply:

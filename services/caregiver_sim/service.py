@@ -38,7 +38,7 @@ class Config(ServiceConfig):
     noise_m: float = 0.003  # m, std per axis of where the person aims (human imprecision; the default)
     max_pushes: int = 3  # pushes per correction (push, look, push again)
     tolerance_m: float = 0.0015  # m: this close to the aimed-at spot, the person stops pushing
-    push_duration_s: float = 1.0  # s of simulated motion per push
+    push_duration_s: float = 0.5  # s of simulated motion per push (a nudge of a few mm)
     seed: int = 0  # seeds the person's imprecision
     accept_m: float = 0.004  # m per axis around the rule's spot: a first correction only moves the hand into this box
     calibration: str = ""  # grasp-rule YAML; empty = the calibration.yaml shipped with the service

@@ -57,6 +57,10 @@ class ControllerConfig:
     ik_twist_tolerance_rad: float = math.radians(40)  # fingers may turn this far about the palm normal
     approach_distance_m: float = 0.07  # the reach passes through target - this * palm normal
     approach_fraction: float = 0.65  # share of the reach duration spent getting to the approach point
+    # m: a target this close to the palm, with the palm already turned for the style, is reached along a
+    # straight line instead of backing off to the approach point first: a nudge (the caregiver's pushes)
+    direct_reach_m: float = 0.03
+    direct_reach_tilt_rad: float = 0.15  # rad: "already turned" means within this of the style's rotation
     table_clearance_m: float = 0.0  # hand points planned below table top + this are refused
     thumb_open_rad: float = math.radians(30)  # thumb opposition while reaching: back, out of the way
     thumb_oppose_rad: float = math.radians(52)  # thumb opposition when closing: facing the fingers
@@ -345,7 +349,8 @@ class Controller:
                           "into the table", "target")
 
     def reach(self, target: np.ndarray, style: str, duration_s: float = 2.0) -> ReachResult:
-        """Minimum-jerk Cartesian path to ``target`` through an approach point, palm oriented by style."""
+        """Minimum-jerk Cartesian path to ``target`` through an approach point, palm oriented by style
+        (straight there when the palm is already within ``direct_reach_m`` of it, turned for the style)."""
         cfg = self.config
         if not math.isfinite(duration_s) or not 0.2 <= duration_s <= 20.0:
             raise Refused("bad_request", "duration_s must lie in 0.2 .. 20 s", "duration_s")
@@ -355,15 +360,23 @@ class Controller:
         self.moving = True
         try:
             start_q = self.world.arm_encoders()
-            first = duration_s * cfg.approach_fraction
-            # to the approach point in joint space, onto the goal's IK branch (a Cartesian line from home
-            # can end on another branch, from which the straight-in part cannot reach the target); then
-            # straight in along the palm normal, minimum-jerk in Cartesian space
-            waypoints = self._transport(start_q, approach_q, target, rotation[:, 2])
-            for a, b in zip([start_q, *waypoints[:-1]], waypoints, strict=True):
-                self._joint_path(a, b, first / len(waypoints), deadline)
-            q = approach_q
-            q = self._cartesian_path(approach_point, target, rotation, rotation, duration_s - first, q, deadline)
+            start = self.kinematics.palm(start_q)
+            nudge = (float(np.linalg.norm(start[:3, 3] - target)) <= cfg.direct_reach_m
+                     and float(np.linalg.norm(model.rotation_error(start[:3, :3], rotation)))
+                     <= cfg.direct_reach_tilt_rad)
+            if nudge:
+                q = self._cartesian_path(start[:3, 3], target, start[:3, :3], rotation, duration_s, start_q,
+                                         deadline)
+            else:
+                first = duration_s * cfg.approach_fraction
+                # to the approach point in joint space, onto the goal's IK branch (a Cartesian line from
+                # home can end on another branch, from which the straight-in part cannot reach the
+                # target); then straight in along the palm normal, minimum-jerk in Cartesian space
+                waypoints = self._transport(start_q, approach_q, target, rotation[:, 2])
+                for a, b in zip([start_q, *waypoints[:-1]], waypoints, strict=True):
+                    self._joint_path(a, b, first / len(waypoints), deadline)
+                q = self._cartesian_path(approach_point, target, rotation, rotation, duration_s - first,
+                                         approach_q, deadline)
             # finish on the tracked branch: jumping to the planned ``goal`` (another IK branch for the same
             # pose) would swing the hand through postures that dip into the object
             q, _, _ = self.kinematics.solve_many(target, rotation, q[None], iterations=20,

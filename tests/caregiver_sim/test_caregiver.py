@@ -88,6 +88,13 @@ def test_a_first_correction_moves_the_hand_only_into_the_acceptable_box():
     assert np.allclose(caregiver.last.aimed_at, np.clip(start, spot - accept, spot + accept))
     assert np.abs(arm.true_palm() - spot).max() <= accept + 0.0005
     assert np.linalg.norm(arm.true_palm() - spot) > 0.002  # it stopped at the box, short of the spot
+    # only the axes outside the box are pushed, and only they carry the person's imprecision
+    one_axis = ToyArm()
+    one_axis.commanded = one_axis.commanded + (spot - one_axis.true_palm()) + np.array([0.0, 0.0, 0.01])
+    hand = one_axis.true_palm()
+    noisy = Caregiver(RULES, CaregiverSettings(noise_m=0.003, accept_m=accept, max_pushes=0))
+    noisy.correct(one_axis, "side")
+    assert np.allclose(noisy.last.aimed_at[:2], hand[:2]) and not np.isclose(noisy.last.aimed_at[2], spot[2] + accept)
     # a hand inside the box is left alone: no push, zero correction, whatever the noise
     inside = Caregiver(RULES, CaregiverSettings(noise_m=0.003, accept_m=accept))
     near = ToyArm()

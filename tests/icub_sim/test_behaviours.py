@@ -130,6 +130,36 @@ def test_a_side_grasp_really_lifts_a_can_and_the_skin_feels_it() -> None:
         simulation.close()
 
 
+def test_a_nudge_goes_straight_and_leaves_the_object_standing() -> None:
+    """A reach to a target near the palm (a caregiver's push) moves along a line, not back out to the
+    approach point: the palm never leaves the segment's neighbourhood and the object does not move."""
+    simulation = IcubSim(WorldConfig(seed=0))
+    try:
+        spec = simulation.catalog["soup_can"]
+        position, _ = simulation.world.place(spec, *FIXED_POSITIONS[0], 0.0)
+        first = np.array([position[0] + 0.01, position[1] + 0.043, position[2]])
+        simulation.reach(m.ReachRequest(target=first, style="side", duration_s=1.5))
+        controller = simulation.controller
+        start = controller.palm_estimate()[:3, 3]
+        object_before = simulation.world.object_pose()[0]
+        nudge = start + np.array([0.004, -0.008, 0.005])
+        farthest: list[float] = []
+        publish = controller.on_tick
+
+        def watch() -> None:
+            publish()
+            offset = controller.palm_estimate()[:3, 3] - start
+            farthest.append(float(np.linalg.norm(np.cross(offset, nudge - start)) / np.linalg.norm(nudge - start)))
+
+        controller.on_tick = watch
+        reply = simulation.reach(m.ReachRequest(target=nudge, style="side", duration_s=0.5))
+        assert reply.error_m < 0.005
+        assert max(farthest) < 0.01  # within 1 cm of the straight line (the approach point is 7 cm back)
+        assert np.linalg.norm(simulation.world.object_pose()[0] - object_before) < 0.005
+    finally:
+        simulation.close()
+
+
 def test_a_motion_that_overruns_its_time_stops_holds_and_says_timeout() -> None:
     from graspling.services.icub_sim.controller import ControllerConfig
 
