@@ -14,7 +14,8 @@ it needs: on the first correction of a pose the person aims at the point of the 
 (``accept_m`` either side of the rule's spot, per axis) nearest the hand, pushing only along the axes
 on which the hand is outside the box, and leaves a hand inside that box where it is (correction
 zero). After a failed grasp (``attempt`` ≥ 1) the person aims at the rule's spot itself. So what
-stage 2 learns depends on where stage 1 put the hand, as it did in the thesis' lab (§7.2.3: the stage-1 prediction is the most relevant input of the stage-2 models).
+stage 2 learns depends on where stage 1 put the hand, as it did in the thesis' lab (§7.2.3: the
+stage-1 prediction is the most relevant input of the stage-2 models).
 
 The correction is the palm's displacement as the robot measures it (the controller's palm estimate
 after minus before), so the learner can add it to the offsets the robot reached with: reaching with
