@@ -11,6 +11,7 @@ be low: a bounded region, as in the thesis' Figure 1.1.
     python -m graspling.services.icub_sim.reliability --tries 20            # every object, both styles
     python -m graspling.services.icub_sim.reliability --objects soup_can --styles side --bad
     python -m graspling.services.icub_sim.reliability --set controller.squeeze=0.5 --set world.solver_iterations=20
+    python -m graspling.services.icub_sim.reliability --set trial.reach_s=1.2     # another reach duration
 
 Runs in this process and at most one worker process (``--workers 1``; 0 = this process only).
 """
@@ -41,10 +42,11 @@ STYLES = ("side", "top")
 GOOD_OFFSETS: dict[str, dict[str, tuple[float, float, float]]] = {
     "soup_can": {"side": (0.005, -0.005, 0.0), "top": (0.0, 0.0, 0.0)},
     "juice_box": {"top": (0.0, 0.0, 0.0)},
+    "water_bottle": {"top": (-0.01, 0.0, 0.0)},
     "tennis_ball": {"side": (0.015, 0.01, 0.02), "top": (0.0, 0.0, 0.0)},
     "spray_can": {"top": (0.0, 0.0, 0.0)},
     "toy_block": {"top": (0.0, 0.0, 0.0)},
-    "pill_bottle": {"side": (0.01, 0.01, 0.0), "top": (0.0, 0.0, 0.0)},
+    "pill_bottle": {"side": (0.01, 0.01, 0.0), "top": (-0.01, 0.0, 0.0)},
     "yogurt_pot": {"top": (0.0, 0.0, 0.0)},
     "cracker_box": {"side": (0.01, -0.005, 0.0), "top": (0.0, 0.0, 0.005)},
     "shampoo": {"top": (-0.01, 0.0, 0.0)},
@@ -101,7 +103,8 @@ class Outcome:
 
 
 _worlds: dict[int, tuple[World, Controller]] = {}
-_overrides: dict[str, dict[str, object]] = {"controller": {}, "world": {}}
+_overrides: dict[str, dict[str, object]] = {"controller": {}, "world": {}, "trial": {}}
+TRIAL_SETTINGS = ("reach_s", "lift_s")  # run_trial's durations, settable as trial.KEY=VALUE
 _catalog = load_catalog()
 
 
@@ -112,7 +115,7 @@ def _run(attempt: Try, rose_m: float) -> Outcome:
     world, controller = _worlds[attempt.seed]
     x, y, yaw = attempt.pose
     result: TrialResult = run_trial(world, controller, _catalog[attempt.object], (x, y), attempt.style,
-                                    attempt.offset, yaw=yaw, fast=True)
+                                    attempt.offset, yaw=yaw, fast=True, **_overrides["trial"])  # type: ignore[arg-type]
     lift = controller.truth.object_lift_m if result.refused is None else 0.0
     return Outcome(attempt, result.refused, result.held, lift, lift >= rose_m)
 
@@ -243,9 +246,11 @@ def print_table(outcomes: list[Outcome]) -> None:
 def _parse_override(text: str) -> tuple[str, str, object]:
     target, _, assignment = text.partition(".")
     key, _, value = assignment.partition("=")
-    if target not in ("controller", "world") or not key or not value:
-        raise argparse.ArgumentTypeError(f"--set wants controller.KEY=VALUE or world.KEY=VALUE, not {text!r}")
-    known = {f.name for f in fields(ControllerConfig if target == "controller" else WorldConfig)}
+    if target not in ("controller", "world", "trial") or not key or not value:
+        raise argparse.ArgumentTypeError(f"--set wants controller.KEY=VALUE, world.KEY=VALUE or trial.KEY=VALUE, "
+                                         f"not {text!r}")
+    known = set(TRIAL_SETTINGS) if target == "trial" else \
+        {f.name for f in fields(ControllerConfig if target == "controller" else WorldConfig)}
     if key not in known:
         raise argparse.ArgumentTypeError(f"{target} config has no field {key!r}")
     python_spelling = {"True": "true", "False": "false", "None": "null"}
@@ -270,7 +275,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0, help="draws the poses and jitters")
     parser.add_argument("--workers", type=int, default=1, choices=(0, 1), help="extra worker processes")
     parser.add_argument("--set", dest="overrides", action="append", default=[], type=_parse_override,
-                        help="controller.KEY=VALUE or world.KEY=VALUE (tuning runs)")
+                        help="controller.KEY=VALUE, world.KEY=VALUE or trial.reach_s|lift_s=VALUE (tuning runs)")
     parser.add_argument("--json", type=Path, help="write every outcome here")
     parser.add_argument("--scan", help="offset grid, e.g. 'x=-0.01,0,0.01;z=0,0.01' (m): tries per cell")
     arguments = parser.parse_args(argv)
