@@ -114,13 +114,17 @@ def test_same_seed_same_trial_same_result() -> None:
     assert outcomes[0] == outcomes[1]
 
 
+def _hand_beside_a_can(simulation: IcubSim, gap_m: float, duration_s: float) -> None:
+    """Place the soup can at the near fixed position and reach for its side, ``gap_m`` from its axis."""
+    position, _ = simulation.world.place(simulation.catalog["soup_can"], *FIXED_POSITIONS[0], 0.0)
+    target = np.array([position[0] + 0.01, position[1] + gap_m, position[2]])
+    simulation.reach(m.ReachRequest(target=target, style="side", duration_s=duration_s))
+
+
 def test_a_side_grasp_really_lifts_a_can_and_the_skin_feels_it() -> None:
     simulation = IcubSim(WorldConfig(seed=0))
     try:
-        spec = simulation.catalog["soup_can"]
-        position, _ = simulation.world.place(spec, *FIXED_POSITIONS[0], 0.0)
-        target = np.array([position[0] + 0.01, position[1] + 0.033, position[2]])
-        simulation.reach(m.ReachRequest(target=target, style="side", duration_s=2.0))
+        _hand_beside_a_can(simulation, 0.033, 2.0)
         grasp = simulation.grasp(m.GraspRequest())
         assert any(f.contact for f in grasp.fingers)
         simulation.lift(m.LiftRequest())
@@ -135,10 +139,7 @@ def test_a_nudge_goes_straight_and_leaves_the_object_standing() -> None:
     approach point: the palm never leaves the segment's neighbourhood and the object does not move."""
     simulation = IcubSim(WorldConfig(seed=0))
     try:
-        spec = simulation.catalog["soup_can"]
-        position, _ = simulation.world.place(spec, *FIXED_POSITIONS[0], 0.0)
-        first = np.array([position[0] + 0.01, position[1] + 0.043, position[2]])
-        simulation.reach(m.ReachRequest(target=first, style="side", duration_s=1.5))
+        _hand_beside_a_can(simulation, 0.043, 1.5)
         controller = simulation.controller
         start = controller.palm_estimate()[:3, 3]
         object_before = simulation.world.object_pose()[0]
