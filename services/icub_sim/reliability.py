@@ -115,7 +115,7 @@ def _run(attempt: Try, rose_m: float) -> Outcome:
     world, controller = _worlds[attempt.seed]
     x, y, yaw = attempt.pose
     result: TrialResult = run_trial(world, controller, _catalog[attempt.object], (x, y), attempt.style,
-                                    attempt.offset, yaw=yaw, fast=True, **_overrides["trial"])  # type: ignore[arg-type]
+                                    attempt.offset, yaw=yaw, fast=True, **_overrides["trial"])
     lift = controller.truth.object_lift_m if result.refused is None else 0.0
     return Outcome(attempt, result.refused, result.held, lift, lift >= rose_m)
 

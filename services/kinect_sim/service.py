@@ -102,7 +102,7 @@ def serve(config: Config, bus: Bus, stopping: threading.Event) -> None:
             streaming.set()
             return True
         streaming.clear()
-        return sim.frames.waiting()
+        return bool(sim.frames.waiting())
 
     def on_world_state(state: m.WorldState) -> None:
         try:
