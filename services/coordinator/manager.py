@@ -131,10 +131,11 @@ class ExperimentManager:
 
     def __init__(self, config: ExperimentConfig, run_id: str, robots: Sequence[Robot], learner: Learner,
                  journal: Journal, progress: ProgressSink | None = None,
-                 settings: TrialSettings | None = None) -> None:
+                 settings: TrialSettings | None = None, stopping: threading.Event | None = None) -> None:
+        """``stopping``: set it to stop after the trials in progress (the pool's own event when None)."""
         self.config = config
         self.run_id = run_id
-        self.pool: RobotPool[Robot] = RobotPool(robots)
+        self.pool: RobotPool[Robot] = RobotPool(robots, stopping)
         self.learner = learner
         self.journal = journal
         self.progress = progress or NullProgress()

@@ -20,11 +20,12 @@ T = TypeVar("T")
 class RobotPool(Generic[R]):
     """Robots that take jobs; ``stop()`` lets each finish its current job and take no more."""
 
-    def __init__(self, robots: Sequence[R]) -> None:
+    def __init__(self, robots: Sequence[R], stopping: threading.Event | None = None) -> None:
+        """``stopping``: an event someone else may set to stop the pool (a signal handler, say)."""
         if not robots:
             raise ValueError("a pool needs at least one robot")
         self.robots = list(robots)
-        self.stopping = threading.Event()
+        self.stopping = stopping or threading.Event()
 
     def stop(self) -> None:
         self.stopping.set()

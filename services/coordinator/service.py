@@ -206,10 +206,17 @@ def main(argv: list[str] | None = None) -> int:
         extra_args["icub-sim"] = ["--catalog", str(args.catalog)]
     stack = Stack(bus_config, namespaces, folder, extra_args)
 
-    def on_term(_signum: int, _frame: object) -> None:
+    # Ctrl-C and SIGTERM raise KeyboardInterrupt, and also set an event the robots look at before each
+    # trial: an interrupt that lands where Python cannot raise it (a finaliser, a callback) still stops
+    # the run at the next trial instead of being lost.
+    interrupt = threading.Event()
+
+    def on_signal(_signum: int, _frame: object) -> None:
+        interrupt.set()
         raise KeyboardInterrupt
 
-    previous = signal.signal(signal.SIGTERM, on_term)
+    previous = signal.signal(signal.SIGTERM, on_signal)
+    previous_int = signal.signal(signal.SIGINT, on_signal)
     stopping = threading.Event()
     session = None
     code = 0
@@ -232,7 +239,8 @@ def main(argv: list[str] | None = None) -> int:
         startup_s = time.monotonic() - began
         robots = _robots(session, namespaces, Path(args.catalog) if args.catalog else None, args.use_running)
         _status_publisher(base, progress, stopping)
-        manager = ExperimentManager(config, run_id, robots, BusLearner(base), journal, progress)
+        manager = ExperimentManager(config, run_id, robots, BusLearner(base), journal, progress,
+                                    stopping=interrupt)
         outcome = manager.run(styles)  # type: ignore[arg-type]
         progress.close()
         sessions = [*journal.meta("sessions", []), {"wall_s": time.monotonic() - began, "startup_s": startup_s,
@@ -272,6 +280,7 @@ def main(argv: list[str] | None = None) -> int:
             journal.set_meta("sessions", [*journal.meta("sessions", []), {
                 "wall_s": time.monotonic() - began, "resumed": resumed, "ended": ended}])
         signal.signal(signal.SIGTERM, previous)
+        signal.signal(signal.SIGINT, previous_int)
         if session is not None:
             try:
                 session.close()

@@ -10,7 +10,7 @@ import pytest
 from graspling.services.coordinator import plan
 from graspling.services.coordinator.journal import Journal
 from graspling.services.coordinator.manager import ExperimentManager
-from graspling.services.coordinator.pool import RobotPool
+from graspling.services.coordinator.pool import Interrupted, RobotPool
 from tests.coordinator.toylab import TOY_RANGES, ToyLearner, ToyRobot
 
 
@@ -39,6 +39,26 @@ def test_an_error_in_a_job_is_raised_on_the_caller():
 
     with pytest.raises(ValueError, match="boom"):
         pool.map([lambda r: 1, bad, lambda r: 2])
+
+
+@pytest.mark.parametrize("robots", [["a"], ["a", "b"]])
+def test_an_outside_stop_event_ends_the_map_before_the_next_job(robots):
+    """A signal handler sets the event (its KeyboardInterrupt may be lost): no job starts after it."""
+    stop = threading.Event()
+    pool = RobotPool(robots, stop)
+    ran: list[int] = []
+
+    def job(index):
+        def run(_robot):
+            ran.append(index)
+            if index == 1:
+                stop.set()
+            return index
+        return run
+
+    with pytest.raises(Interrupted):
+        pool.map([job(i) for i in range(6)])
+    assert len(ran) <= len(robots) + 1 and 0 in ran and 1 in ran
 
 
 def test_two_toy_robots_run_the_experiment_with_every_trial_once(tmp_path):
