@@ -120,7 +120,9 @@ class Caregiver:
         believed = before.copy()  # where the controller thinks the palm is, after each push
         pushes = 0
         refused = None
-        for _ in range(self.settings.max_pushes if aimed is not None else 0):
+        if aimed is None:  # the hand is good where it is: no push
+            aimed = true_palm
+        for _ in range(self.settings.max_pushes):
             error = aimed - true_palm
             if float(np.linalg.norm(error)) <= self.settings.tolerance_m:
                 break
@@ -132,8 +134,6 @@ class Caregiver:
             pushes += 1
             believed = np.asarray(reply.palm_position, dtype=float)
             true_palm = np.asarray(arm.truth().palm_position, dtype=float)
-        if aimed is None:
-            aimed = true_palm
         self.last = CorrectionLog(aimed, pushes, float(np.linalg.norm(aimed - true_palm)), refused, true_palm)
         return CorrectReply(correction=believed - before, palm_before=before, palm_after=believed)
 
