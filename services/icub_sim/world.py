@@ -48,7 +48,8 @@ class WorldConfig:
     # Bullet combines a contact's torsional frictions as spin_a * friction_b + spin_b * friction_a, and
     # every contact with one costs the solver one (spinning) or two (rolling) more rows over the whole
     # arm chain. So the table carries them (objects neither spin nor roll away on it) and the hand's
-    # contacts carry none: measured, that changes no grasp outcome and steps a held object ~15 % faster.
+    # contacts carry none except a ball's (below). Measured: moving the spinning friction changed no
+    # grasp outcome of a 180-try screen; with the friction pyramid a held object steps ~1.6x faster.
     finger_spinning_friction: float = 0.0  # torsional friction of the hand's own surfaces
     object_spinning_friction: float = 0.0  # the objects' own torsional friction
     # m, a ball's own rolling friction (felt and peel give under the fingers): without it a ball rolls out
