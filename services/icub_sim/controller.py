@@ -299,9 +299,11 @@ class Controller:
 
     # ----------------------------------------------------------------------------------------- reach
 
-    def plan_reach(self, target: np.ndarray, style: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def plan_reach(self, target: np.ndarray, style: str,
+                   approach: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Check a reach before any motion: (goal joints, approach point, goal rotation, approach joints),
-        or Refused. The approach joints lie on the goal's IK branch."""
+        or Refused. The approach joints lie on the goal's IK branch. ``approach=False`` (a nudge, which
+        goes straight): no approach is planned; the target and the goal joints stand in for it."""
         cfg = self.config
         if style not in STYLE_ROTATIONS:
             raise Refused("bad_request", f"unknown grasp style {style!r}; use side or top", "style")
@@ -322,6 +324,8 @@ class Controller:
         # a position or orientation error the arm cannot close
         palm = self.kinematics.palm(goal)
         self._check_table(palm, target)
+        if not approach:
+            return goal, target, rotation, goal
         # the approach point backs off along the palm normal; nearer ones are tried when it is out of reach
         # the approach posture is found by walking back from the goal along the palm normal in 1 cm steps,
         # so it lies on the goal's IK branch and the straight-in path can be tracked all the way
@@ -354,16 +358,14 @@ class Controller:
         cfg = self.config
         if not math.isfinite(duration_s) or not 0.2 <= duration_s <= 20.0:
             raise Refused("bad_request", "duration_s must lie in 0.2 .. 20 s", "duration_s")
-        goal, approach_point, rotation, approach_q = self.plan_reach(target, style)
+        start_q = self.world.arm_encoders()
+        start = self.kinematics.palm(start_q)
+        nudge = self._is_nudge(start, target, style)
+        goal, approach_point, rotation, approach_q = self.plan_reach(target, style, approach=not nudge)
         target = np.asarray(target, dtype=float)
         deadline = self._deadline()
         self.moving = True
         try:
-            start_q = self.world.arm_encoders()
-            start = self.kinematics.palm(start_q)
-            nudge = (float(np.linalg.norm(start[:3, 3] - target)) <= cfg.direct_reach_m
-                     and float(np.linalg.norm(model.rotation_error(start[:3, :3], rotation)))
-                     <= cfg.direct_reach_tilt_rad)
             if nudge:
                 q = self._cartesian_path(start[:3, 3], target, start[:3, :3], rotation, duration_s, start_q,
                                          deadline)
@@ -389,6 +391,16 @@ class Controller:
         palm = self.palm_estimate()
         error = float(np.linalg.norm(palm[:3, 3] - target))
         return ReachResult(error <= cfg.position_tolerance_m, error, palm)
+
+    def _is_nudge(self, palm: np.ndarray, target: np.ndarray, style: str) -> bool:
+        """Whether a reach from ``palm`` (4x4) is a nudge: the target near, the palm turned for the style.
+        False for any target or style plan_reach would refuse as malformed (it says why)."""
+        cfg = self.config
+        target = np.asarray(target, dtype=float)
+        if style not in STYLE_ROTATIONS or target.shape != (3,) or not np.isfinite(target).all():
+            return False
+        tilt = float(np.linalg.norm(model.rotation_error(palm[:3, :3], STYLE_ROTATIONS[style])))
+        return float(np.linalg.norm(palm[:3, 3] - target)) <= cfg.direct_reach_m and tilt <= cfg.direct_reach_tilt_rad
 
     def _transport(self, start_q: np.ndarray, approach_q: np.ndarray, target: np.ndarray,
                    normal: np.ndarray) -> list[np.ndarray]:
