@@ -17,6 +17,7 @@ Every verb takes the bus flags (--mode, --connect, --listen, --ns, --zenoh-confi
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import importlib
 import json
 import sys
@@ -27,7 +28,7 @@ from typing import Any
 import zenoh
 
 from graspling.busflags import add_bus_arguments, bus_config_from
-from graspling.shared.bus import DEFAULT_ROUTER, temporary_bus
+from graspling.shared.bus import DEFAULT_ROUTER, BusConfig, temporary_bus
 from graspling.shared.services import SERVICES, service
 
 BENCHES = {
@@ -78,6 +79,15 @@ def cmd_up(args: argparse.Namespace) -> int:
     return launcher.run()
 
 
+# s a bus verb waits for the router: a person at a terminal hears "no router" after this, not after a
+# service's patient 10 s (services wait for a router that `up` or compose may still be starting)
+BUS_TOOL_OPEN_TIMEOUT_S = 3.0
+
+
+def _tool_bus_config(args: argparse.Namespace) -> BusConfig:
+    return dataclasses.replace(bus_config_from(args), open_timeout_s=BUS_TOOL_OPEN_TIMEOUT_S)
+
+
 def cmd_bus(args: argparse.Namespace) -> int:
     from graspling import bustools, contract
 
@@ -92,11 +102,11 @@ def cmd_bus(args: argparse.Namespace) -> int:
     if args.bus_verb == "check":
         from graspling.checks import run_checks
 
-        with temporary_bus(bus_config_from(args)) as bus:
+        with temporary_bus(_tool_bus_config(args)) as bus:
             report = run_checks(bus, services=args.service or None, seconds=args.seconds)
         _print(args, report.as_json(), report.as_text())
         return 0 if report.passed else 1
-    with temporary_bus(bus_config_from(args)) as bus:
+    with temporary_bus(_tool_bus_config(args)) as bus:
         if args.bus_verb == "ls":
             time.sleep(args.settle)
             alive = bustools.list_alive(bus, args.timeout)
@@ -212,7 +222,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return handlers[args.verb](args)
     except zenoh.ZError as error:  # no router at --connect, a malformed endpoint: say so in one line
-        print(f"graspling {args.verb}: cannot open the bus: {error}", file=sys.stderr)
+        where = ", ".join(bus_config_from(args).connect) if hasattr(args, "connect") else DEFAULT_ROUTER
+        print(f"graspling {args.verb}: cannot open the bus (is a router at {where}? `graspling up` starts one): "
+              f"{str(error).split(' at /')[0]}", file=sys.stderr)  # zenoh's source location helps nobody here
         return 2
 
 

@@ -36,14 +36,12 @@ from graspling.services.caregiver_sim.rules import (
     save_rules,
 )
 from graspling.services.caregiver_sim.service import BusArm
-from graspling.shared import keys
+from graspling.shared import keys, workspace
 from graspling.shared import messages as m
 from graspling.shared.bus import Bus, temporary_bus
 from graspling.shared.errors import RpcError
 
-# m, the experiment's stage-1 positions (services/coordinator/plan.py FIXED_POSITIONS, docs/experiment.md
-# "Where the robot can work"); the caregiver does not import the coordinator, so they are repeated here
-STAGE1_POSITIONS = ((-0.355, 0.165), (-0.38, 0.145))
+STAGE1_POSITIONS = workspace.FIXED_POSITIONS  # m, where the coordinator's stage 1 places the objects
 DEFAULT_GRID = {  # m, per style: offsets tried along x, y, z from the true surface centre
     "side": (np.linspace(-0.02, 0.02, 5), np.linspace(-0.035, 0.005, 5), np.linspace(-0.02, 0.02, 5)),
     "top": (np.linspace(-0.03, 0.01, 5), np.linspace(-0.02, 0.02, 5), np.linspace(-0.015, 0.015, 5)),

@@ -18,15 +18,14 @@ from typing import Literal
 
 import numpy as np
 
+from graspling.shared import workspace
+
 Style = Literal["side", "top"]
 STYLES: tuple[Style, ...] = ("side", "top")
 AXES = ("x", "y", "z")
 
-# The two fixed stage-1 object positions (thesis Figure 7.1 a, b), (x, y) in the robot frame, m: near and
-# far, differing mainly in x. Inside the band where icub-sim's arm reaches, grasps and lifts 10 cm with both
-# styles (measured over the bus, docs/experiment.md "Where the robot can work"); icub-sim's
-# trial.FIXED_POSITIONS holds the same pair (services cannot import each other).
-FIXED_POSITIONS: tuple[tuple[float, float], ...] = ((-0.355, 0.165), (-0.38, 0.145))
+# The two fixed stage-1 object positions (thesis Figure 7.1 a, b), (x, y) in the robot frame, m
+FIXED_POSITIONS = workspace.FIXED_POSITIONS
 
 
 @dataclass(frozen=True)
@@ -50,9 +49,9 @@ class Workspace:
 
     # icub-sim's arm reaches, grasps and lifts with both styles only in a small band (docs/experiment.md,
     # "Where the robot can work"); random poses stay inside it so every style can try every pose
-    x: tuple[float, float] = (-0.385, -0.345)  # m, robot frame (x backward: -0.385 is the farthest)
-    y: tuple[float, float] = (0.13, 0.19)  # m, right of the body
-    yaw: tuple[float, float] = (-0.3, 0.3)  # rad: the objects stand roughly facing the robot
+    x: tuple[float, float] = workspace.RANDOM_X_M  # m, robot frame (x backward: -0.385 is the farthest)
+    y: tuple[float, float] = workspace.RANDOM_Y_M  # m, right of the body
+    yaw: tuple[float, float] = workspace.RANDOM_YAW_RAD  # rad: the objects stand roughly facing the robot
 
     def draw(self, rng: np.random.Generator) -> tuple[float, float, float]:
         return (float(rng.uniform(*self.x)), float(rng.uniform(*self.y)), float(rng.uniform(*self.yaw)))

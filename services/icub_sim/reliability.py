@@ -31,9 +31,10 @@ from graspling.services.icub_sim.catalog import load_catalog
 from graspling.services.icub_sim.controller import Controller, ControllerConfig
 from graspling.services.icub_sim.trial import TrialResult, run_trial
 from graspling.services.icub_sim.world import World, WorldConfig
+from graspling.shared import workspace
 
-# The experiment's workspace (services/coordinator/plan.py Workspace): x, y in m, yaw in rad.
-WORKSPACE = {"x": (-0.385, -0.345), "y": (0.13, 0.19), "yaw": (-0.3, 0.3)}
+# The experiment's band of random poses: x, y in m, yaw in rad.
+WORKSPACE = {"x": workspace.RANDOM_X_M, "y": workspace.RANDOM_Y_M, "yaw": workspace.RANDOM_YAW_RAD}
 STYLES = ("side", "top")
 
 # Good offsets (m, robot frame) from the bounding box's surface centre (side: the +y face, top: the top

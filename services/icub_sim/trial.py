@@ -15,11 +15,10 @@ import numpy as np
 from graspling.services.icub_sim.catalog import ObjectSpec
 from graspling.services.icub_sim.controller import Controller, Refused
 from graspling.services.icub_sim.world import World
+from graspling.shared import workspace
 
-# The two fixed stage-1 object positions (thesis Figure 7.1 a, b): (x, y) in the robot frame, m.
-# They differ mainly in x (near and far), as the coordinator's (services/coordinator/plan.py): both
-# styles reach, grasp and lift there.
-FIXED_POSITIONS: tuple[tuple[float, float], ...] = ((-0.355, 0.165), (-0.38, 0.145))
+# The two fixed stage-1 object positions (thesis Figure 7.1 a, b), as the coordinator plans them.
+FIXED_POSITIONS = workspace.FIXED_POSITIONS
 
 
 @dataclass

@@ -96,3 +96,4 @@ def test_bus_tools_without_a_router_say_so_in_one_line() -> None:
                          text=True, timeout=60)
     assert out.returncode == 2
     assert "cannot open the bus" in out.stderr and "Traceback" not in out.stderr
+    assert endpoint in out.stderr and "graspling up" in out.stderr  # where it looked, and what to do
