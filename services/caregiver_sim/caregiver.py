@@ -26,6 +26,7 @@ Nothing here knows of a bus: the person acts through an :class:`Arm` (truth, rea
 
 from __future__ import annotations
 
+import zlib
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -74,13 +75,18 @@ class CorrectionLog:
     true_palm_after: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
 
+def situation_key(truth: WorldTruth, style: str) -> int:
+    """A 32-bit digest of the object, where it stands (to 0.1 mm) and the style."""
+    where = np.round(np.asarray(truth.object_position, dtype=float) * 1e4).astype(np.int64)
+    return zlib.crc32(f"{truth.object}|{style}|{where.tolist()}".encode())
+
+
 class Caregiver:
     """Corrects the held hand by the grasp rule of each style."""
 
     def __init__(self, rules: dict[str, GraspRule], settings: CaregiverSettings | None = None) -> None:
         self.rules = rules
         self.settings = settings or CaregiverSettings()
-        self.corrections = 0  # how many corrections so far: each draws its own noise
         self.round_objects: dict[str, bool] = {}  # object -> its footprint is round (yaw changes nothing)
         self.last: CorrectionLog | None = None
 
@@ -112,8 +118,9 @@ class Caregiver:
         truth = arm.truth()
         if truth.object is None:
             raise RpcError(NOT_READY, "there is no object on the table to grasp")
-        rng = np.random.default_rng(np.random.SeedSequence([self.settings.seed, self.corrections, attempt]))
-        self.corrections += 1
+        # The person's imprecision for this object where it stands, at this try: the same trial corrected
+        # again (a retry, another run, another robot) is corrected the same way.
+        rng = np.random.default_rng(np.random.SeedSequence([self.settings.seed, situation_key(truth, style), attempt]))
         true_palm = np.asarray(truth.palm_position, dtype=float)
         aimed = self.aim(style, truth, rng, true_palm if attempt == 0 else None)
         before = np.asarray(arm.palm_estimate(), dtype=float)

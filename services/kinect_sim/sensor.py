@@ -14,6 +14,7 @@ import logging
 import math
 import threading
 import time
+import zlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -56,6 +57,15 @@ def check_world_state(state: m.WorldState) -> None:
         raise BadWorldState("scene_seq must be >= 0")
 
 
+def scene_key(state: m.WorldState) -> int:
+    """A 32-bit digest of what a world state shows: its bodies and their poses (to 1 µm / 1e-6)."""
+    digest = zlib.crc32("\n".join(state.names).encode())
+    for values in (state.positions, state.orientations):
+        rounded = np.round(np.asarray(values, dtype=np.float64), 6) + 0.0  # + 0.0: no -0.0 bytes
+        digest = zlib.crc32(rounded.tobytes(), digest)
+    return digest
+
+
 @dataclass
 class SensorStats:
     """Counters for the logs and the tests."""
@@ -77,8 +87,8 @@ class KinectSim:
         placement = placement or CameraPlacement()
         self.calibration: Calibration = calibrate(placement.camera_to_robot(), rotation_error_deg,
                                                   translation_error_m, seed)
-        self.camera = DepthCamera(self.calibration.true_camera_to_robot, intrinsics, noise,
-                                  seed=int(np.random.SeedSequence([seed, 0x4E01]).generate_state(1)[0]))
+        self._noise_seed = int(np.random.SeedSequence([seed, 0x4E01]).generate_state(1)[0])
+        self.camera = DepthCamera(self.calibration.true_camera_to_robot, intrinsics, noise, seed=self._noise_seed)
         self.frames: FrameStore[m.PointCloudFrame] = FrameStore()
         self.stats = SensorStats()
         self._lock = threading.Lock()
@@ -91,6 +101,8 @@ class KinectSim:
         self._rendered_state: m.WorldState | None = None
         self._rendered_replica: ReplicaScene | None = None
         self._prepared: PreparedDepth | None = None
+        self._rendered_key = 0  # what the render shows (scene_key), and the frames noised from it so far:
+        self._frames_of_render = 0  # together they seed a frame's noise (see next_frame)
         self._seq = 0
 
     # -- intake (any thread) --------------------------------------------------------------------------
@@ -166,10 +178,17 @@ class KinectSim:
         if drawable and state is not None and replica is not None and self._needs_render(state, replica):
             self._prepared = self.camera.prepare(self.camera.render_clean(replica, state))
             self._rendered_state, self._rendered_replica = state, replica
+            self._rendered_key, self._frames_of_render = scene_key(state), 0
             self.stats.renders += 1
         if self._prepared is None or self._rendered_state is None:
             return None
-        measurement = self.camera.measure(self._prepared)
+        # The noise is drawn from what the frame shows and how many frames of it came before, not from
+        # every frame ever measured: the first frame of a scene is the same whenever (and on whichever of
+        # several simulated robots) it is taken, so the same seed gives the same experiment.
+        rng = np.random.default_rng(np.random.SeedSequence([self._noise_seed, self._rendered_key,
+                                                            self._frames_of_render]))
+        self._frames_of_render += 1
+        measurement = self.camera.measure(self._prepared, rng)
         self._seq += 1
         scene_seq = self._rendered_state.scene_seq
         intrinsics = self.camera.intrinsics

@@ -22,9 +22,11 @@ from graspling.shared.messages import ReachReply, WorldTruth
 class ToyArm:
     """The controller believes the palm is where it commanded; the body lands off by a smooth error."""
 
-    def __init__(self, object_name: str | None = "can", refuse_beyond_y: float = 1.0) -> None:
+    def __init__(self, object_name: str | None = "can", refuse_beyond_y: float = 1.0,
+                 object_x: float = -0.30) -> None:
         self.commanded = np.array([-0.30, 0.25, 0.05])
         self.object_name = object_name
+        self.object_x = object_x
         self.refuse_beyond_y = refuse_beyond_y
         self.reaches = 0
 
@@ -34,7 +36,8 @@ class ToyArm:
 
     def truth(self) -> WorldTruth:
         return WorldTruth(scene_seq=1, object=self.object_name, object_height_m=0.0, joint_offsets=np.zeros(7),
-                          object_position=np.array([-0.30, 0.16, 0.0]), object_orientation=np.array([0, 0, 0, 1.0]),
+                          object_position=np.array([self.object_x, 0.16, 0.0]),
+                          object_orientation=np.array([0, 0, 0, 1.0]),
                           object_size=np.array([0.06, 0.06, 0.10]), palm_position=self.true_palm())
 
     def palm_estimate(self) -> np.ndarray:
@@ -72,9 +75,27 @@ def test_noise_is_seeded_and_about_three_millimetres():
         aims.append(caregiver.last.aimed_at)
     assert np.array_equal(aims[0], aims[1]) and not np.array_equal(aims[0], aims[2])
     caregiver = Caregiver(RULES, CaregiverSettings(noise_m=0.003, max_pushes=0, accept_m=0.0))
-    spot = RULES["top"].palm_target(ToyArm().truth(), "top")
-    spread = np.array([caregiver.correct(ToyArm(), "top") and caregiver.last.aimed_at - spot for _ in range(400)])
-    assert spread.std() == pytest.approx(0.003, rel=0.15)
+    spread = []
+    for i in range(400):  # the object a little elsewhere each time: each situation draws its own noise
+        arm = ToyArm(object_x=-0.32 + 0.0001 * i)
+        caregiver.correct(arm, "top")
+        spread.append(caregiver.last.aimed_at - RULES["top"].palm_target(arm.truth(), "top"))
+    assert np.std(spread) == pytest.approx(0.003, rel=0.15)
+
+
+def test_the_same_situation_is_corrected_the_same_whatever_came_before():
+    """Noise follows the object, its place, the style and the try, not how many corrections were made:
+    a retried trial, or one run by another robot's caregiver, gets the same push."""
+    settings = CaregiverSettings(noise_m=0.003, max_pushes=0, accept_m=0.0)
+    fresh = Caregiver(RULES, settings)
+    fresh.correct(ToyArm(), "side")
+    busy = Caregiver(RULES, settings)
+    for i in range(5):
+        busy.correct(ToyArm(object_x=-0.33 + 0.001 * i), "side")
+    busy.correct(ToyArm(), "side")
+    assert np.array_equal(fresh.last.aimed_at, busy.last.aimed_at)
+    busy.correct(ToyArm(), "side", attempt=1)  # after a failed grasp: another aim
+    assert not np.array_equal(fresh.last.aimed_at, busy.last.aimed_at)
 
 
 def test_a_first_correction_moves_the_hand_only_into_the_acceptable_box():

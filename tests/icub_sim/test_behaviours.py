@@ -114,6 +114,39 @@ def test_same_seed_same_trial_same_result() -> None:
     assert outcomes[0] == outcomes[1]
 
 
+def _rpc_trial(simulation: IcubSim, name: str, xy: tuple[float, float], style: str,
+               offset: tuple[float, float, float]) -> tuple[object, ...]:
+    """place, reach, grasp, lift, open, home through the rpc methods; what came of it, to the bit."""
+    placed = simulation.place(m.PlaceRequest(object=name, x=xy[0], y=xy[1], yaw=0.1))
+    target = np.asarray(placed.position) + np.array([0.0, 0.0, 0.02]) + np.asarray(offset)
+    try:
+        reach = simulation.reach(m.ReachRequest(target=target, style=style, duration_s=1.5))
+    except Refused as refused:
+        return (refused.code,)
+    simulation.grasp(m.GraspRequest())
+    lift = simulation.lift(m.LiftRequest())
+    height = simulation.truth().object_height_m
+    simulation.open()
+    simulation.home()
+    return reach.error_m, lift.held, lift.min_contact_fingers, height, simulation.world.object_pose()[0].tolist()
+
+
+def test_a_trial_does_not_depend_on_the_trials_before() -> None:
+    """world/place sets the arm exactly home, so a robot that ran other trials first gives the same
+    trial the same outcome, to the bit, as a fresh one: parallel robots and resumed runs stay
+    reproducible."""
+    fresh = IcubSim(WorldConfig(seed=2))
+    busy = IcubSim(WorldConfig(seed=2))
+    try:
+        for name, xy, style in (("tennis_ball", (-0.35, 0.17), "side"), ("cup", (-0.38, 0.14), "top")):
+            _rpc_trial(busy, name, xy, style, (0.0, 0.03, 0.0))
+        assert _rpc_trial(busy, "juice_box", (-0.36, 0.16), "side", (0.0, 0.035, 0.0)) == \
+            _rpc_trial(fresh, "juice_box", (-0.36, 0.16), "side", (0.0, 0.035, 0.0))
+    finally:
+        fresh.close()
+        busy.close()
+
+
 def _hand_beside_a_can(simulation: IcubSim, gap_m: float, duration_s: float) -> None:
     """Place the soup can at the near fixed position and reach for its side, ``gap_m`` from its axis."""
     position, _ = simulation.world.place(simulation.catalog["soup_can"], *FIXED_POSITIONS[0], 0.0)

@@ -45,6 +45,27 @@ def test_renders_only_when_the_scene_moves_but_renoises_every_frame():
     assert sim.next_frame(0.3)[0].scene_seq == 2 and sim.stats.renders == 2
 
 
+def test_the_first_frame_of_a_scene_is_the_same_whatever_was_measured_before():
+    """A frame's noise follows what it shows and how many frames of that showing came before: a scene
+    placed again (on another run, or another simulated robot) looks the same to the featurizer."""
+    geo, state = table_top_scene(scene_seq=1)
+    _, elsewhere = table_top_scene(object_xy=(-0.40, 0.20), scene_seq=1)
+    fresh = KinectSim(seed=1)
+    fresh.on_world_state(state)
+    fresh.on_geometry(geo)
+    expected = fresh.next_frame(0.0)[0]
+    busy = KinectSim(seed=1)
+    busy.on_world_state(elsewhere)
+    busy.on_geometry(geo)
+    for i in range(3):
+        busy.next_frame(0.1 * i)
+    _, again = table_top_scene(scene_seq=2)  # the first scene, placed anew
+    busy.on_world_state(again)
+    first = busy.next_frame(1.0)[0]
+    assert np.array_equal(first.points, expected.points, equal_nan=True)
+    assert not np.array_equal(busy.next_frame(1.1)[0].points, expected.points, equal_nan=True)  # then fresh noise
+
+
 def test_a_new_body_waits_for_geometry_and_frames_keep_the_old_scene():
     sim = KinectSim(seed=2)
     geo, state = table_top_scene(scene_seq=1)

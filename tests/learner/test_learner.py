@@ -140,3 +140,26 @@ def test_an_append_is_idempotent(learner, world_trials):
     _, stage1, _, _ = world_trials
     ack = learner.append(stage1[3])
     assert ack.duplicate and ack.trial_id == 4
+
+
+def test_the_order_trials_were_stored_in_changes_no_model_and_no_cross_validation(tmp_path, learner, world_trials):
+    """Parallel robots store trials in whatever order they finish: the models and the CV follow the
+    trials' keys, so the same trials give the same models and the same figures."""
+    _, stage1, stage2, _ = world_trials
+    store = TrialStore(tmp_path / "shuffled.db")
+    shuffled = Learner(store, learner.settings)
+    for i in np.random.default_rng(3).permutation(len(stage1) + len(stage2)):
+        shuffled.append((stage1 + stage2)[i])
+    try:
+        for stage in ("stage1", "stage2", "control"):
+            request = TrainRequest(run_id="run-a", style="side", stage=stage)
+            ours, theirs = shuffled.train(request), learner.train(request)
+            assert [(a.features, a.weights) for a in ours.axes] == [(a.features, a.weights) for a in theirs.axes]
+        ours, theirs = shuffled.predict(predict_request(world_trials)), learner.predict(predict_request(world_trials))
+        for name in ("stage1", "correction", "combined", "control", "stage1_std"):
+            assert np.array_equal(getattr(ours, name), getattr(theirs, name))
+        evaluate = EvaluateRequest(run_id="run-a", style="side", stage="two_stage", repeats=5)
+        ours_cv, theirs_cv = shuffled.evaluate(evaluate), learner.evaluate(evaluate)
+        assert [a.mean_cm for a in ours_cv.axes] == [a.mean_cm for a in theirs_cv.axes]
+    finally:
+        store.close()
