@@ -44,9 +44,12 @@ class Config(ServiceConfig):
 
 def build_sim(config: Config) -> IcubSim:
     """The plain-logic simulation the config describes."""
+    # scene_seq never goes back, not even across a restart: it starts from the wall clock in ms (a world
+    # changes its scene far less often than once a millisecond), so a camera or a caller holding the
+    # last run's counter takes the restarted world's scenes as newer, not as stale ones to ignore.
     world = WorldConfig(seed=config.seed, gui=config.gui, torso_pitch_deg=config.torso_pitch_deg,
                         table_top_z=config.table_top_z, joint_offset_std_deg=config.joint_offset_std_deg,
-                        joint_offset_max_deg=config.joint_offset_max_deg)
+                        joint_offset_max_deg=config.joint_offset_max_deg, first_scene_seq=int(time.time() * 1000))
     controller = ControllerConfig(wall_timeout_s=config.motion_timeout_s)
     return IcubSim(world, controller, config.catalog)
 

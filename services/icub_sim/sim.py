@@ -195,14 +195,14 @@ class IcubSim:
             if np.linalg.norm(self.controller.palm_estimate()[:3, 3] - home) > HOME_TOLERANCE_M or \
                     any(v > 0 for v in self.controller.hand.closure.values()):
                 raise Refused("not_ready", "the arm is not home with the hand open; call icub/right_arm/home first")
+            problem = self.world.placement_problem(spec, request.x, request.y)
+            if problem is not None:
+                raise Refused("bad_request", problem, "x")
             # The arm is home within HOME_TOLERANCE_M; teleport it there exactly (the world is sim-only, so
             # this is no robot's motion) so that a trial depends only on what is asked of it, not on the
             # trials before: the same seed gives the same run, whichever robot of several runs a trial.
             self.controller.reset()
-            try:
-                position, orientation = self.world.place(spec, request.x, request.y, request.yaw)
-            except ValueError as error:
-                raise Refused("bad_request", str(error), "x") from None
+            position, orientation = self.world.place(spec, request.x, request.y, request.yaw)
             self._refresh()
             return m.PlaceReply(scene_seq=self.world.scene_seq, position=position, orientation=orientation)
 

@@ -43,6 +43,7 @@ class WorldConfig:
     joint_offset_std_deg: float = 1.0  # deg, std of the seeded body-minus-model offsets per arm joint
     joint_offset_max_deg: float = 2.0  # deg, offsets are clipped to this magnitude
     joint_offsets_deg: tuple[float, ...] | None = None  # deg, exact offsets (overrides the draw)
+    first_scene_seq: int = 0  # the scene counter's start (the service starts it from the wall clock)
     solver_iterations: int = 15  # PyBullet constraint-solver iterations per step
     finger_friction: float = 2.0  # Coulomb friction of the finger pads and palm (rubber skin)
     # Bullet combines a contact's torsional frictions as spin_a * friction_b + spin_b * friction_a, and
@@ -91,7 +92,7 @@ class World:
         self.joint_offsets = self.kinematics_truth.offsets.copy()
         self.sim_time = 0.0
         self.steps = 0
-        self.scene_seq = 0
+        self.scene_seq = cfg.first_scene_seq
         self.object_spec: ObjectSpec | None = None
         self.object_id: int | None = None
         self.object_rest_z = 0.0
@@ -295,11 +296,9 @@ class World:
 
         Returns the settled (position, quaternion). Raises ValueError if the pose is off the table.
         """
-        cfg = self.config
-        half = max(spec.size[0], spec.size[1]) / 2
-        if not (cfg.table_far_x + half <= x <= cfg.table_near_x - half
-                and cfg.table_y[0] + half <= y <= cfg.table_y[1] - half):
-            raise ValueError(f"({x:.3f}, {y:.3f}) puts {spec.name} off the table")
+        problem = self.placement_problem(spec, x, y)
+        if problem is not None:
+            raise ValueError(problem)
         self.remove_object()
         self.object_id = self._make_body(spec, x, y, yaw)
         self.object_spec = spec
@@ -308,6 +307,15 @@ class World:
         self.object_rest_z = float(position[2])
         self.scene_seq += 1
         return position, orientation
+
+    def placement_problem(self, spec: ObjectSpec, x: float, y: float) -> str | None:
+        """Why ``spec`` cannot stand at (x, y) (off the table), or None if it can."""
+        cfg = self.config
+        half = max(spec.size[0], spec.size[1]) / 2
+        if not (cfg.table_far_x + half <= x <= cfg.table_near_x - half
+                and cfg.table_y[0] + half <= y <= cfg.table_y[1] - half):
+            return f"({x:.3f}, {y:.3f}) puts {spec.name} off the table"
+        return None
 
     def settle(self) -> None:
         """Step until the object is at rest (or settle_timeout_s of sim time passed)."""

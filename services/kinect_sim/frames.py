@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import threading
+from collections.abc import Callable
 from typing import Generic, Protocol, TypeVar
 
 # s; the rpc answers snapshot requests one at a time, so one long wait would hold up every other caller;
@@ -37,7 +38,7 @@ class FrameStore(Generic[F]):
         self._condition = threading.Condition()
         self._newest: F | None = None
         self._closed = False
-        self._waiters = 0
+        self._waiters: list[Callable[[], bool]] = []  # each waiting caller's "is the newest frame mine?"
 
     def put(self, frame: F) -> None:
         """Replace the newest frame and wake everyone waiting."""
@@ -51,9 +52,10 @@ class FrameStore(Generic[F]):
             return self._newest
 
     def waiting(self) -> bool:
-        """Whether a caller is waiting for a frame now."""
+        """Whether a caller is waiting for a frame the store does not hold yet. A caller whose frame has
+        just been put, but who has not woken up to take it, is not waiting: no frame is made for it."""
         with self._condition:
-            return self._waiters > 0
+            return any(not ready() for ready in self._waiters)
 
     def wait_for(self, min_scene_seq: int, timeout_s: float, after_seq: int | None = None) -> F | None:
         """The newest frame with ``scene_seq >= min_scene_seq`` (and ``seq > after_seq``, when given: a
@@ -65,11 +67,11 @@ class FrameStore(Generic[F]):
                                     and (after_seq is None or frame.seq > after_seq))
 
         with self._condition:
-            self._waiters += 1
+            self._waiters.append(ready)
             try:
                 satisfied = self._condition.wait_for(ready, timeout=max(timeout_s, 0.0))
             finally:
-                self._waiters -= 1
+                self._waiters.remove(ready)
             if self._closed:
                 raise StoreClosed("the camera is stopping")
             return self._newest if satisfied else None

@@ -69,7 +69,7 @@ class WorldState:
 
     stamp: float
     seq: int
-    scene_seq: int  # increments whenever the scene changes (place, a body moved)
+    scene_seq: int  # increments whenever the scene changes (place, a body moved); never goes back, not across a restart
     names: list[str]  # body names, the rows of positions and orientations
     positions: np.ndarray = array_field("<f8", (-1, 3))
     orientations: np.ndarray = array_field("<f8", (-1, 4))

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from graspling.services.icub_sim.controller import Refused
+from graspling.services.icub_sim.service import Config, build_sim
 from graspling.services.icub_sim.sim import IcubSim
 from graspling.services.icub_sim.trial import FIXED_POSITIONS, run_trial
 from graspling.services.icub_sim.world import WorldConfig
@@ -219,3 +220,21 @@ def test_state_snapshots_refresh_while_the_arm_moves() -> None:
         assert simulation.snapshots_taken - before > 50  # one per control tick at this period
     finally:
         simulation.close()
+
+
+def test_a_restarted_world_never_shows_an_older_scene_counter() -> None:
+    """A camera keeps the newest scene and ignores older ones; a restarted icub-sim must not look older
+    than the one that died, or the camera would go on showing the dead world's scene."""
+    first = build_sim(Config())
+    try:
+        first.home()
+        first.place(m.PlaceRequest(object="soup_can", x=-0.36, y=0.16))
+        before_the_crash = first.world.scene_seq
+    finally:
+        first.close()
+    restarted = build_sim(Config())
+    try:
+        assert restarted.world.scene_seq > before_the_crash
+        assert restarted.geometry().scene_seq == restarted.world.scene_seq
+    finally:
+        restarted.close()

@@ -128,10 +128,24 @@ def test_points_and_depth_stream_at_30_hz_without_gaps(running):
     assert points.stats.dropped == 0 and depth.stats.dropped == 0 and len(depth_seqs) >= len(seqs) - 2
 
 
+def _snapshot_once_idle(bus: Bus, request: m.SnapshotRequest, deadline_s: float = 10.0) -> m.PointCloudFrame:
+    """A snapshot taken once the camera has noticed that nobody streams any more (a subscriber that just
+    left can still count as matched for a moment): two snapshots 0.3 s apart one frame apart."""
+    deadline = time.monotonic() + deadline_s
+    last = bus.call(keys.KINECT_SNAPSHOT, request)
+    while time.monotonic() < deadline:
+        time.sleep(0.3)
+        frame = bus.call(keys.KINECT_SNAPSHOT, request)
+        if frame.seq == last.seq + 1:
+            return frame
+        last = frame
+    raise AssertionError("the camera went on measuring frames for nobody")
+
+
 def test_an_idle_camera_measures_only_the_frames_snapshots_ask_for(running):
     bus, _ = running
     request = m.SnapshotRequest(min_scene_seq=1, timeout_s=5.0)
-    first = bus.call(keys.KINECT_SNAPSHOT, request)
+    first = _snapshot_once_idle(bus, request)
     time.sleep(1.0)  # 30 ticks of the frame clock with nobody streaming
     second = bus.call(keys.KINECT_SNAPSHOT, request)
     # the second snapshot is a new frame (measured after it was asked for), and none was made in between
