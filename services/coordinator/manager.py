@@ -306,42 +306,49 @@ class ExperimentManager:
     # ------------------------------------------------------------------------------------- stage 1
 
     def stage1(self, style: Style, strategy: str, training: list[ObjectInfo], run_id: str) -> list[dict[str, Any]]:
-        """Explore at the fixed positions until enough grasps hold per object and position."""
-        explorer = make_explorer(strategy, self.config.offset_ranges, self.config.guided_candidates)
-        jobs = [self._stage1_job(style, strategy, explorer, obj, index, run_id)
-                for obj in training for index in range(len(self.config.fixed_positions))]
-        return self.pool.map(jobs)
+        """Explore at the fixed positions until enough grasps hold per object and position.
 
-    def _stage1_job(self, style: Style, strategy: str, explorer: Explorer, obj: ObjectInfo, position_index: int,
-                    run_id: str) -> Callable[[Robot], dict[str, Any]]:
+        In rounds: each object-position pair still short of successes makes one attempt per round, the
+        robots share a round's attempts, and the explorer learns a round's outcomes in plan order once
+        the round is over. So what an explorer that learns (the guided one) proposes depends on the
+        outcomes alone, not on which robot finished first: the same seed gives the same stage 1.
+        """
         config = self.config
-        x, y = config.fixed_positions[position_index]
-
-        def job(robot: Robot) -> dict[str, Any]:
-            successes = attempts = 0
-            for attempt_index in range(config.stage1_max_attempts):
-                spec = TrialSpec(run_id, style, "stage1", f"explore-{strategy}", obj.name, obj.set, (x, y, 0.0),
-                                 f"{obj.name}@{position_index}", attempt_index)
-
-                def choose(features: ObjectFeatures, spec: TrialSpec = spec) -> OffsetChoice:
-                    rng = rng_for(config.seed, "explore", strategy, style, obj.name, position_index, spec.attempt)
-                    return OffsetChoice(explorer.propose(_context(style, obj.name, position_index, features), rng))
-
-                result = self.attempt(robot, spec, choose)
-                if result is None:
+        explorer = make_explorer(strategy, config.offset_ranges, config.guided_candidates)
+        pairs = [(obj, index) for obj in training for index in range(len(config.fixed_positions))]
+        tallies = [{"object": obj.name, "position": index, "attempts": 0, "successes": 0} for obj, index in pairs]
+        tries = [0] * len(pairs)
+        for _round in range(config.stage1_max_attempts):
+            open_pairs = [i for i, tally in enumerate(tallies) if tally["successes"] < config.stage1_successes
+                          and tries[i] < config.stage1_max_attempts]
+            if not open_pairs:
+                break
+            jobs = [self._stage1_job(style, strategy, explorer, *pairs[i], tries[i], run_id) for i in open_pairs]
+            for i, result in zip(open_pairs, self.pool.map(jobs), strict=True):
+                tries[i] += 1
+                if result is None:  # not perceived: the try counts, nothing was learned
                     continue
-                attempts += 1
-                context = ExploreContext(style, obj.name, position_index,
-                                         tuple(result.extras["bbox_center"]),  # type: ignore[arg-type]
+                obj, index = pairs[i]
+                context = ExploreContext(style, obj.name, index, tuple(result.extras["bbox_center"]),  # type: ignore[arg-type]
                                          tuple(result.extras["bbox_size"]))  # type: ignore[arg-type]
                 explorer.observe(context, np.asarray(result.record.offset), result.success)
-                if result.success:
-                    successes += 1
-                    if successes >= config.stage1_successes:
-                        break
-            return {"object": obj.name, "position": position_index, "attempts": attempts, "successes": successes}
+                tallies[i]["attempts"] += 1
+                tallies[i]["successes"] += int(result.success)
+        return tallies
 
-        return job
+    def _stage1_job(self, style: Style, strategy: str, explorer: Explorer, obj: ObjectInfo, position_index: int,
+                    attempt_index: int, run_id: str) -> Callable[[Robot], Attempt | None]:
+        """One exploration attempt on ``obj`` at a fixed position, the explorer proposing the offsets."""
+        config = self.config
+        x, y = config.fixed_positions[position_index]
+        spec = TrialSpec(run_id, style, "stage1", f"explore-{strategy}", obj.name, obj.set, (x, y, 0.0),
+                         f"{obj.name}@{position_index}", attempt_index)
+
+        def choose(features: ObjectFeatures) -> OffsetChoice:
+            rng = rng_for(config.seed, "explore", strategy, style, obj.name, position_index, attempt_index)
+            return OffsetChoice(explorer.propose(_context(style, obj.name, position_index, features), rng))
+
+        return lambda robot: self.attempt(robot, spec, choose)
 
     # ------------------------------------------------------------------------------------ training
 

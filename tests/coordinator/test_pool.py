@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import random
 import threading
 import time
 
@@ -11,6 +12,7 @@ from graspling.services.coordinator import plan
 from graspling.services.coordinator.journal import Journal
 from graspling.services.coordinator.manager import ExperimentManager
 from graspling.services.coordinator.pool import Interrupted, RobotPool
+from graspling.shared.messages import PlaceReply
 from tests.coordinator.toylab import TOY_RANGES, ToyLearner, ToyRobot
 
 
@@ -75,3 +77,33 @@ def test_two_toy_robots_run_the_experiment_with_every_trial_once(tmp_path):
     assert all(robot.calls.get("place", 0) > 5 for robot in robots)  # both robots worked
     assert learner.store.trial_keys("run") == {k for k in keys if k.startswith("run/")}
     journal.close()
+
+
+class JitteryToyRobot(ToyRobot):
+    """A toy robot whose placings take a random few milliseconds, so trials finish in another order
+    every run, as real parallel robots' do."""
+
+    def __init__(self, name: str, jitter_seed: int) -> None:
+        super().__init__(name=name)
+        self.jitter = random.Random(jitter_seed)
+
+    def place(self, obj: str, x: float, y: float, yaw: float) -> PlaceReply:
+        time.sleep(self.jitter.uniform(0.0, 0.01))
+        return super().place(obj, x, y, yaw)
+
+
+def test_the_guided_explorer_proposes_the_same_whichever_robot_finishes_first(tmp_path):
+    """Stage 1 learns in rounds, in plan order: the order trials finish in changes none of its trials."""
+    config = plan.quick().with_overrides(
+        object_names=(), offset_ranges=TOY_RANGES, stage1_max_attempts=30, training_objects=4, novel_objects=2,
+        stage2_positions=2, test_random=1, cv_repeats=1, stage1_successes=2,
+        exploration=("guided",), curve_sizes=(), correction_sweep_steps=0, sweep_thresholds=())
+    runs = []
+    for jitter in (1, 2):
+        journal = Journal(tmp_path / f"coordinator-{jitter}.sqlite")
+        robots = [JitteryToyRobot("sim1", jitter), JitteryToyRobot("sim2", jitter + 10)]
+        ExperimentManager(config, "run", robots, ToyLearner(tmp_path / f"learner-{jitter}"), journal).run(("side",))
+        runs.append({r.trial_key: (r.offset.tolist(), r.tactile_success)
+                     for r, _e, _s in journal.trials() if r.stage == "stage1"})
+        journal.close()
+    assert runs[0] == runs[1] and len(runs[0]) >= 16
