@@ -167,7 +167,8 @@ def _steps(journal: Journal) -> dict[str, Any]:
 def build_metrics(journal: Journal, config: plan.ExperimentConfig, run_id: str, styles: tuple[str, ...],
                   extra: dict[str, Any]) -> dict[str, Any]:
     """metrics.json from the journal (every trial and step of the run) and the session's figures."""
-    records = [record for record, _extras, _state in journal.trials()]
+    # in trial-key order, not journal order (which parallel robots change): the same trials, the same figures
+    records = sorted((record for record, _extras, _state in journal.trials()), key=lambda r: r.trial_key)
     metrics: dict[str, Any] = {"run_id": run_id, **extra, "config": config.to_dict(),
                                "trials_total": len(records),
                                "styles": analysis.analyse(records, _steps(journal), config, run_id, styles)}
