@@ -264,11 +264,15 @@ def stage2_summary(records: Sequence[TrialRecord], style: str, run_id: str) -> d
     poses = {r.trial_key.rsplit("/", 1)[0] for r in rows}
     held = {r.trial_key.rsplit("/", 1)[0] for r in rows if r.tactile_success}
     corrections = np.array([r.correction for r in rows if r.correction is not None]).reshape(-1, 3) * 100
+    predictions = np.array([r.stage1_prediction for r in rows if r.stage1_prediction is not None]).reshape(-1, 3) * 100
     return {
         "poses": len(poses), "attempts": len(rows), "poses_held": len(held),
         "first_correction_success": rate_of(first, tactile=True).as_dict(),
         "mean_abs_correction_cm": ({axis: float(np.mean(np.abs(corrections[:, i]))) for i, axis in enumerate(AXES)}
                                    if len(corrections) else None),
+        # how much the stage-1 input of the stage-2 models varies: near 0, it tells them little
+        "stage1_prediction_sd_cm": ({axis: float(np.std(predictions[:, i])) for i, axis in enumerate(AXES)}
+                                    if len(predictions) else None),
     }
 
 
@@ -372,7 +376,12 @@ def verdicts(metrics: dict[str, Any], run: dict[str, Any] | None = None) -> list
         two, control = data["two_stage_cv_cm"], data["control_cv_cm"]
         if two and control:
             below = [axis for axis in AXES if two.get(axis, math.inf) < control.get(axis, -math.inf)]
+            spread = (data.get("stage2") or {}).get("stage1_prediction_sd_cm")
+            why = "" if len(below) == 3 or not spread else (
+                f" The stage-1 predictions over the stage-2 attempts vary by only "
+                f"{' / '.join(f'{spread[axis]:.2f}' for axis in AXES)} cm (sd, x / y / z); see docs/experiment.md, "
+                f"\"Two-stage against the control group\".")
             lines.append(f"{style}: two-stage CV error is below the control's on "
                          f"{', '.join(below) if below else 'no axis'}"
-                         f"{' (every axis)' if len(below) == 3 else ' — NOT on every axis'}.")
+                         f"{' (every axis)' if len(below) == 3 else ' — NOT on every axis'}.{why}")
     return lines

@@ -91,6 +91,16 @@ def test_correction_sweep_and_verdicts():
                                            "two_stage_cv_cm": {"x": 0.5, "y": 0.5, "z": 0.5},
                                            "control_cv_cm": {"x": 1.0, "y": 0.4, "z": 1.0}}})
     assert "meets" in verdicts[0] and "NOT on every axis" in verdicts[1] and "x, z" in verdicts[1]
+    # a miss says how much the stage-1 input varied, from the run's own stage-2 attempts
+    stage2 = {"stage1_prediction_sd_cm": {"x": 0.3, "y": 0.0, "z": 0.05}}
+
+    def verdict(two_stage_y: float) -> str:
+        return analysis.verdicts({"side": {"novel_success": {"rate": 0.96, "n": 50}, "stage2": stage2,
+                                           "two_stage_cv_cm": {"x": 0.5, "y": two_stage_y, "z": 0.5},
+                                           "control_cv_cm": {"x": 1.0, "y": 0.4, "z": 1.0}}})[1]
+
+    assert "0.30 / 0.00 / 0.05 cm" in verdict(0.5)
+    assert "every axis" in verdict(0.3) and "vary" not in verdict(0.3)
 
 
 def test_the_thesis_run_states_whether_it_kept_to_ten_minutes():
