@@ -121,7 +121,8 @@ def check_rpc(bus: Bus, key: Key) -> list[CheckResult]:
     return results
 
 
-def check_pub(bus: Bus, key: Key, seconds: float) -> list[CheckResult]:
+def check_pub(bus: Bus, key: Key, seconds: float,
+              rate_tolerance: float = RATE_TOLERANCE) -> list[CheckResult]:
     stamps: list[float] = []
     lock = threading.Lock()
 
@@ -136,13 +137,15 @@ def check_pub(bus: Bus, key: Key, seconds: float) -> list[CheckResult]:
                            f"{len(stamps)} valid, {subscription.stats.malformed} malformed")]
     if key.rate_hz:
         rate = (len(stamps) - 1) / (max(stamps) - min(stamps)) if len(stamps) > 2 else 0.0
-        results.append(CheckResult(key.owner, key.path, "rate", rate >= key.rate_hz * RATE_TOLERANCE,
+        results.append(CheckResult(key.owner, key.path, "rate", rate >= key.rate_hz * rate_tolerance,
                                    f"{rate:.1f} Hz (declared >= {key.rate_hz:g})"))
     return results
 
 
-def run_checks(bus: Bus, services: list[str] | None = None, seconds: float = 3.0) -> CheckReport:
-    """Check every key of the named (default: every alive) services; see the module docstring."""
+def run_checks(bus: Bus, services: list[str] | None = None, seconds: float = 3.0,
+               rate_tolerance: float = RATE_TOLERANCE) -> CheckReport:
+    """Check every key of the named (default: every alive) services; see the module docstring.
+    ``rate_tolerance``: the fraction of its declared rate a publication must reach."""
     report = CheckReport(bus.namespace)
     alive = {entry["service"]: entry for entry in bus.alive()}
     wanted = services or sorted(name for name in alive if name != "router")
@@ -157,6 +160,6 @@ def run_checks(bus: Bus, services: list[str] | None = None, seconds: float = 3.0
             if key.kind is Kind.RPC:
                 report.results.extend(check_rpc(bus, key))
             elif key.kind is Kind.PUB and key.rate_hz:
-                report.results.extend(check_pub(bus, key, seconds))
+                report.results.extend(check_pub(bus, key, seconds, rate_tolerance))
     return report
 

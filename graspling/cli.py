@@ -103,7 +103,8 @@ def cmd_bus(args: argparse.Namespace) -> int:
         from graspling.checks import run_checks
 
         with temporary_bus(_tool_bus_config(args)) as bus:
-            report = run_checks(bus, services=args.service or None, seconds=args.seconds)
+            report = run_checks(bus, services=args.service or None, seconds=args.seconds,
+                                rate_tolerance=args.rate_tolerance)
         _print(args, report.as_json(), report.as_text())
         return 0 if report.passed else 1
     with temporary_bus(_tool_bus_config(args)) as bus:
@@ -193,6 +194,8 @@ def build_parser() -> argparse.ArgumentParser:
     check = bus_verbs.add_parser("check", help="hold live services against the contract")
     check.add_argument("--service", action="append", help="only this service's keys (repeatable)")
     check.add_argument("--seconds", type=float, default=3.0, help="s to watch each publication")
+    check.add_argument("--rate-tolerance", type=float, default=0.98,
+                       help="fraction of its declared rate a publication must reach (the window's edges cost ~2 %%)")
     for sub in (ls, echo, hz, call, contract, check):
         add_bus_arguments(sub)
         sub.add_argument("--json", action="store_true")

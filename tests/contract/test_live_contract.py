@@ -50,8 +50,12 @@ def live_stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
 
 @pytest.mark.parametrize("service", SERVICES_UNDER_TEST)
 def test_service_meets_the_contract(live_stack: str, service: str) -> None:
+    # The rate must be the declared one's order (a 6 Hz fallback renderer, a 1 Hz loop fail), not its last
+    # percent: this machine runs the whole stack and the checker on two cores, and one stall of the camera
+    # costs a 3 s window a fifth of its frames. The rates themselves are measured by the benches.
     out = subprocess.run(graspling_cmd("bus", "check", "--service", service, "--json", "--seconds", "3",
-                                       "--connect", live_stack), capture_output=True, text=True, timeout=300)
+                                       "--rate-tolerance", "0.6", "--connect", live_stack),
+                         capture_output=True, text=True, timeout=300)
     report = json.loads(out.stdout)
     failures = [r for r in report["results"] if not r["passed"]]
     assert report["passed"] and not failures, json.dumps(failures, indent=2)
