@@ -317,15 +317,12 @@ class ExperimentManager:
         explorer = make_explorer(strategy, config.offset_ranges, config.guided_candidates)
         pairs = [(obj, index) for obj in training for index in range(len(config.fixed_positions))]
         tallies = [{"object": obj.name, "position": index, "attempts": 0, "successes": 0} for obj, index in pairs]
-        tries = [0] * len(pairs)
-        for _round in range(config.stage1_max_attempts):
-            open_pairs = [i for i, tally in enumerate(tallies) if tally["successes"] < config.stage1_successes
-                          and tries[i] < config.stage1_max_attempts]
+        for attempt_index in range(config.stage1_max_attempts):  # a round: one try of every open pair
+            open_pairs = [i for i, tally in enumerate(tallies) if tally["successes"] < config.stage1_successes]
             if not open_pairs:
                 break
-            jobs = [self._stage1_job(style, strategy, explorer, *pairs[i], tries[i], run_id) for i in open_pairs]
+            jobs = [self._stage1_job(style, strategy, explorer, *pairs[i], attempt_index, run_id) for i in open_pairs]
             for i, result in zip(open_pairs, self.pool.map(jobs), strict=True):
-                tries[i] += 1
                 if result is None:  # not perceived: the try counts, nothing was learned
                     continue
                 obj, index = pairs[i]
