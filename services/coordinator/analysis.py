@@ -265,6 +265,8 @@ def stage2_summary(records: Sequence[TrialRecord], style: str, run_id: str) -> d
     held = {r.trial_key.rsplit("/", 1)[0] for r in rows if r.tactile_success}
     corrections = np.array([r.correction for r in rows if r.correction is not None]).reshape(-1, 3) * 100
     predictions = np.array([r.stage1_prediction for r in rows if r.stage1_prediction is not None]).reshape(-1, 3) * 100
+    finals = np.array([np.add(r.offset, r.correction) for r in rows
+                       if r.tactile_success and r.correction is not None]).reshape(-1, 3) * 100
     return {
         "poses": len(poses), "attempts": len(rows), "poses_held": len(held),
         "first_correction_success": rate_of(first, tactile=True).as_dict(),
@@ -273,6 +275,10 @@ def stage2_summary(records: Sequence[TrialRecord], style: str, run_id: str) -> d
         # how much the stage-1 input of the stage-2 models varies: near 0, it tells them little
         "stage1_prediction_sd_cm": ({axis: float(np.std(predictions[:, i])) for i, axis in enumerate(AXES)}
                                     if len(predictions) else None),
+        # how much the final offsets (what two-stage and control predict in CV) vary: near 0, neither
+        # model has anything to learn on that axis and their errors differ by noise
+        "final_offset_sd_cm": ({axis: float(np.std(finals[:, i])) for i, axis in enumerate(AXES)}
+                               if len(finals) else None),
     }
 
 
@@ -376,11 +382,20 @@ def verdicts(metrics: dict[str, Any], run: dict[str, Any] | None = None) -> list
         two, control = data["two_stage_cv_cm"], data["control_cv_cm"]
         if two and control:
             below = [axis for axis in AXES if two.get(axis, math.inf) < control.get(axis, -math.inf)]
-            spread = (data.get("stage2") or {}).get("stage1_prediction_sd_cm")
-            why = "" if len(below) == 3 or not spread else (
-                f" The stage-1 predictions over the stage-2 attempts vary by only "
-                f"{' / '.join(f'{spread[axis]:.2f}' for axis in AXES)} cm (sd, x / y / z); see docs/experiment.md, "
-                f"\"Two-stage against the control group\".")
+            missed = [axis for axis in AXES if axis not in below]
+            stage2 = data.get("stage2") or {}
+            spread, finals = stage2.get("stage1_prediction_sd_cm"), stage2.get("final_offset_sd_cm")
+            why = ""
+            if missed:
+                why = " Two-stage on " + "; on ".join(f"{axis} is {two.get(axis, math.nan):.3f} cm against "
+                                      f"{control.get(axis, math.nan):.3f} cm" for axis in missed) + "."
+            if missed and finals:
+                why += (f" The final offsets both predict vary by "
+                        f"{' / '.join(f'{finals[axis]:.2f}' for axis in AXES)} cm (sd, x / y / z).")
+            if missed and spread:
+                why += (f" The stage-1 predictions over the stage-2 attempts vary by only "
+                        f"{' / '.join(f'{spread[axis]:.2f}' for axis in AXES)} cm (sd, x / y / z); see "
+                        f"docs/experiment.md, \"Two-stage against the control group\".")
             lines.append(f"{style}: two-stage CV error is below the control's on "
                          f"{', '.join(below) if below else 'no axis'}"
                          f"{' (every axis)' if len(below) == 3 else ' — NOT on every axis'}.{why}")

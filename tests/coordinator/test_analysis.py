@@ -92,7 +92,8 @@ def test_correction_sweep_and_verdicts():
                                            "control_cv_cm": {"x": 1.0, "y": 0.4, "z": 1.0}}})
     assert "meets" in verdicts[0] and "NOT on every axis" in verdicts[1] and "x, z" in verdicts[1]
     # a miss says how much the stage-1 input varied, from the run's own stage-2 attempts
-    stage2 = {"stage1_prediction_sd_cm": {"x": 0.3, "y": 0.0, "z": 0.05}}
+    stage2 = {"stage1_prediction_sd_cm": {"x": 0.3, "y": 0.0, "z": 0.05},
+              "final_offset_sd_cm": {"x": 0.8, "y": 0.04, "z": 0.7}}
 
     def verdict(two_stage_y: float) -> str:
         return analysis.verdicts({"side": {"novel_success": {"rate": 0.96, "n": 50}, "stage2": stage2,
@@ -100,6 +101,7 @@ def test_correction_sweep_and_verdicts():
                                            "control_cv_cm": {"x": 1.0, "y": 0.4, "z": 1.0}}})[1]
 
     assert "0.30 / 0.00 / 0.05 cm" in verdict(0.5)
+    assert "Two-stage on y is 0.500 cm against 0.400 cm" in verdict(0.5) and "0.80 / 0.04 / 0.70 cm" in verdict(0.5)
     assert "every axis" in verdict(0.3) and "vary" not in verdict(0.3)
 
 
@@ -124,3 +126,13 @@ def test_figures_draw_a_perfect_rate_whose_interval_ends_a_rounding_error_past_i
                                                                      "control": perfect}])
     assert figure_success(tmp_path / "success.png", "top", {"novel_success": perfect})
     assert (tmp_path / "curve.png").stat().st_size > 1000 and (tmp_path / "success.png").stat().st_size > 1000
+
+
+def test_stage2_summary_measures_the_spread_of_what_both_models_predict():
+    # final offset = offset + correction over the held attempts; a failed attempt's push is not a label
+    rows = [_record(f"run/side/stage2/caregiver/p{i}/0", "stage2", "caregiver", held, held, correction)
+            for i, (held, correction) in enumerate([(True, [0.01, 0.002, 0.0]), (True, [0.03, 0.002, 0.0]),
+                                                    (False, [0.5, 0.5, 0.5])])]
+    summary = analysis.stage2_summary(rows, "side", "run")
+    assert summary["final_offset_sd_cm"] == pytest.approx({"x": 1.0, "y": 0.0, "z": 0.0})
+    assert summary["poses"] == 3 and summary["poses_held"] == 2
