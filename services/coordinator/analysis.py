@@ -168,6 +168,38 @@ def cv_means(reply: EvaluateReply | None) -> dict[str, float] | None:
     return None if table is None else {axis: table[axis]["mean"] for axis in AXES if axis in table}
 
 
+def paired_cv_difference(first: EvaluateReply | None, second: EvaluateReply | None) -> dict[str, Any] | None:
+    """``first`` minus ``second`` per axis, with the corrected resampled t-test of repeated k-fold CV.
+
+    The two evaluations must be of the same trials with the same seed (same folds; the learner's
+    ``fold_mean_cm`` rows then pair up). Folds of repeated cross-validation share training rows, so the
+    plain t-test on their differences is far too confident; Nadeau & Bengio (2003) correct its variance
+    by the test/train size ratio, in the repeated k-fold form of Bouckaert & Frank (2004):
+    ``var = (1/J + 1/(k-1)) s^2`` over the J = k x repeats fold differences, with J - 1 degrees of freedom.
+    scikit-learn and scipy have no such test, hence these few lines. Returns ``{axis: {"mean", "ci95":
+    [lo, hi], "p"}}`` in cm, or None when either side lacks fold errors or their folds differ.
+    """
+    if first is None or second is None or first.fold_mean_cm is None or second.fold_mean_cm is None:
+        return None
+    if (first.n_trials, first.folds, first.repeats) != (second.n_trials, second.folds, second.repeats) \
+            or first.fold_mean_cm.shape != second.fold_mean_cm.shape or len(first.fold_mean_cm) < 2:
+        return None
+    from scipy import stats
+
+    differences = first.fold_mean_cm - second.fold_mean_cm  # (J, 3)
+    count = len(differences)
+    mean = differences.mean(axis=0)
+    spread = np.sqrt((1.0 / count + 1.0 / (first.folds - 1)) * differences.var(axis=0, ddof=1))
+    quantile = float(stats.t.ppf(0.975, count - 1))
+    out = {}
+    for index, axis in enumerate(AXES):
+        m, se = float(mean[index]), float(spread[index])
+        # identical fold errors: no difference at all (p 1), or a constant one (p 0)
+        p = float(2 * stats.t.sf(abs(m) / se, count - 1)) if se > 0 else float(m == 0)
+        out[axis] = {"mean": m, "ci95": [m - quantile * se, m + quantile * se], "p": p}
+    return out
+
+
 def feature_table(reply: TrainReply | None) -> list[tuple[str, list[float | None]]]:
     """Relevant features of a trained model, as Tables 7.1 / 7.4: one row per feature selected on any
     axis, its ReliefF weight on each axis where it was selected (None elsewhere); best first."""
@@ -326,6 +358,8 @@ def analyse(records: Sequence[TrialRecord], steps: dict[str, Any], config: Exper
             "stage1_cv_cm": cv_means(evaluations["stage1"]),
             "two_stage_cv_cm": cv_means(evaluations["two_stage"]),
             "control_cv_cm": cv_means(evaluations["control"]),
+            # two-stage minus control per axis (negative: two-stage lower), paired over the same folds
+            "cv_difference_cm": paired_cv_difference(evaluations["two_stage"], evaluations["control"]),
             "cv_tables_cm": {name: cv_table(evaluations[name]) for name in ("stage1", "two_stage", "control")},
             "cv_settings": {name: ({"folds": reply.folds, "repeats": reply.repeats, "n_trials": reply.n_trials,
                                     "seconds": reply.seconds} if reply is not None else None)
@@ -396,6 +430,13 @@ def verdicts(metrics: dict[str, Any], run: dict[str, Any] | None = None) -> list
                 why += (f" The stage-1 predictions over the stage-2 attempts vary by only "
                         f"{' / '.join(f'{spread[axis]:.2f}' for axis in AXES)} cm (sd, x / y / z); see "
                         f"docs/experiment.md, \"Two-stage against the control group\".")
+            difference = data.get("cv_difference_cm")
+            if difference:
+                clear = [axis for axis in AXES if difference[axis]["ci95"][1] < 0]
+                why += (" Two-stage minus control, with the 95 % interval of the corrected resampled t-test: "
+                        + "; ".join(f"{axis} {difference[axis]['mean']:+.3f} cm ({difference[axis]['ci95'][0]:+.3f}"
+                                    f" … {difference[axis]['ci95'][1]:+.3f})" for axis in AXES)
+                        + f" — clearly lower on {', '.join(clear) if clear else 'no axis'}.")
             lines.append(f"{style}: two-stage CV error is below the control's on "
                          f"{', '.join(below) if below else 'no axis'}"
                          f"{' (every axis)' if len(below) == 3 else ' — NOT on every axis'}.{why}")

@@ -174,6 +174,22 @@ def figure_exploration(path: Path, style: str, exploration: dict[str, Any]) -> b
 # ------------------------------------------------------------------------------------------- report
 
 
+def _difference_rows(style: str, data: dict[str, Any]) -> list[str]:
+    """Two-stage minus control per axis, beside the thesis' difference of means, with the paired test."""
+    difference = data.get("cv_difference_cm")
+    if not difference:
+        return []
+    thesis = THESIS_CV_CM[style]
+    rows = ["Two-stage minus control, paired over the same folds (negative: two-stage lower; 95 % interval and p "
+            "of the corrected resampled t-test, docs/learner.md):", "",
+            "| axis | thesis | this run | 95 % interval | p |", "|---|---|---|---|---|"]
+    for axis in AXES:
+        d = difference[axis]
+        rows.append(f"| {axis.upper()} | {thesis['two_stage'][axis][0] - thesis['control'][axis][0]:+.4f} | "
+                    f"{d['mean']:+.3f} | {d['ci95'][0]:+.3f} … {d['ci95'][1]:+.3f} | {d['p']:.3g} |")
+    return rows + [""]
+
+
 def _cv_rows(style: str, data: dict[str, Any], family: str) -> list[str]:
     table = (data.get("cv_tables_cm") or {}).get(family)
     thesis = THESIS_CV_CM[style][family]
@@ -237,6 +253,7 @@ def _style_section(style: str, data: dict[str, Any], figures: dict[str, str]) ->
             lines += ["The control group (one GPR per axis on the stage-2 data, without the stage-1 prediction):", "",
                       "| axis | thesis μ | thesis σ | this run μ | this run σ |", "|---|---|---|---|---|"]
             lines += _cv_rows(style, data, "control") + [""]
+            lines += _difference_rows(style, data)
     lines += [f"### Figure {SWEEP_FIGURE[style]}: relevancy threshold", ""]
     if "sweep" in figures:
         best = data.get("best_threshold")

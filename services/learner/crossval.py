@@ -56,6 +56,7 @@ class CVOutcome:
     feature_counts: tuple[int, int, int]  # features each axis selects on all the evaluated trials
     mean_fold_feature_counts: tuple[float, float, float]  # the same, averaged over the folds
     seconds: float
+    fold_of: np.ndarray  # (repeats, n) the fold that predicted each trial in each repeat
 
     @property
     def mean_cm(self) -> np.ndarray:
@@ -64,6 +65,19 @@ class CVOutcome:
     @property
     def std_cm(self) -> np.ndarray:
         return self.errors.reshape(-1, 3).std(axis=0) * 100.0
+
+    @property
+    def fold_means_cm(self) -> np.ndarray:
+        """(repeats * folds, 3) mean absolute error of every fold of every repeat, repeat-major, cm.
+
+        Two evaluations with the same seed of the same trials have the same folds, so their fold means
+        pair up: the paired test of two model families (Nadeau & Bengio's corrected resampled t-test)
+        works on the differences of these.
+        """
+        folds = int(self.fold_of.max()) + 1
+        one_hot = self.fold_of[:, :, None] == np.arange(folds)[None, None, :]  # (repeats, n, folds)
+        sums = np.einsum("rnf,rna->rfa", one_hot, self.errors)
+        return (sums / one_hot.sum(axis=1)[:, :, None]).reshape(-1, 3) * 100.0
 
 
 def fold_assignments(n_rows: int, folds: int, repeats: int, seed: int) -> np.ndarray:
@@ -178,7 +192,8 @@ def _sweep(
         counts = tuple(sum(1 for name in axis.inputs if not name.startswith("stage1-offset-"))
                        for axis in full.axes)
         fold_counts = tuple(float(c) for c in masks.sum(axis=2).mean(axis=0))
-        outcomes.append(CVOutcome(errors, counts, fold_counts, time.perf_counter() - started))  # type: ignore[arg-type]
+        outcomes.append(CVOutcome(errors, counts, fold_counts, time.perf_counter() - started,  # type: ignore[arg-type]
+                                  plan.assignment))
     return outcomes
 
 

@@ -220,7 +220,7 @@ class Learner:
                              axes=_axis_errors(main.mean_cm, main.std_cm), sweep=sweep,
                              seconds=time.perf_counter() - started,
                              feature_counts=[int(c) for c in main.feature_counts],
-                             refit_per_fold=request.refit_per_fold)
+                             refit_per_fold=request.refit_per_fold, fold_mean_cm=main.fold_means_cm)
 
     def _require_rows(self, rows: int, stage: ModelStage, run_id: str, style: str) -> None:
         if rows < self.settings.min_train_trials:

@@ -174,3 +174,7 @@ class EvaluateReply:
     seconds: float  # wall time the evaluation took
     feature_counts: list[int] = field(default_factory=list)  # per axis, selected on all the trials
     refit_per_fold: bool = False  # whether kernel hyper-parameters were re-fitted in every fold
+    # cm, the mean absolute error of every fold of every repeat (repeats x folds rows, repeat-major; x, y,
+    # z). Evaluations of the same trials with the same seed share their folds, so two families' rows pair
+    # up for a paired test (docs/learner.md, "Comparing two families").
+    fold_mean_cm: np.ndarray | None = optional_array_field("<f8", (-1, 3), doc="cm, per (repeat, fold)")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -136,3 +138,40 @@ def test_stage2_summary_measures_the_spread_of_what_both_models_predict():
     summary = analysis.stage2_summary(rows, "side", "run")
     assert summary["final_offset_sd_cm"] == pytest.approx({"x": 1.0, "y": 0.0, "z": 0.0})
     assert summary["poses"] == 3 and summary["poses_held"] == 2
+
+
+def _evaluation(fold_means, folds=3, repeats=2, n_trials=40):
+    fold_means = np.asarray(fold_means, dtype=float)
+    return EvaluateReply(n_trials=n_trials, folds=folds, repeats=repeats, axes=_axes(fold_means.mean(axis=0)),
+                         sweep=[], seconds=1.0, fold_mean_cm=fold_means)
+
+
+def test_the_paired_cv_difference_corrects_for_folds_that_share_their_training_rows():
+    from scipy import stats
+
+    rng = np.random.default_rng(5)
+    control = rng.uniform(0.4, 0.6, (6, 3))
+    shift = np.array([-0.2, 0.0, 0.01])  # x clearly lower; y identical; z a hair higher, within the noise
+    two_stage = control + shift + np.array([1, 1, 1]) * rng.normal(0, 0.02, (6, 1)) * [1, 0, 1]
+    difference = analysis.paired_cv_difference(_evaluation(two_stage), _evaluation(control))
+    d = two_stage - control
+    # Nadeau & Bengio's corrected variance for 3 folds x 2 repeats: (1/6 + 1/2) s^2, 5 degrees of freedom
+    se = np.sqrt((1 / 6 + 1 / 2) * d.var(axis=0, ddof=1))
+    for axis, column in (("x", 0), ("z", 2)):
+        assert difference[axis]["mean"] == pytest.approx(d[:, column].mean())
+        half = stats.t.ppf(0.975, 5) * se[column]
+        assert difference[axis]["ci95"] == pytest.approx([d[:, column].mean() - half, d[:, column].mean() + half])
+    assert difference["x"]["ci95"][1] < 0 and difference["x"]["p"] < 0.01
+    assert difference["y"] == {"mean": 0.0, "ci95": [0.0, 0.0], "p": 1.0}
+    assert difference["z"]["ci95"][0] < 0 < difference["z"]["ci95"][1]
+    # the uncorrected test would be more sure than the folds allow
+    assert difference["z"]["p"] > 2 * stats.t.sf(abs(d[:, 2].mean()) / (d[:, 2].std(ddof=1) / np.sqrt(6)), 5)
+    # other folds (another trial count), or an evaluation without fold errors, pair with nothing
+    assert analysis.paired_cv_difference(_evaluation(two_stage, n_trials=39), _evaluation(control)) is None
+    without = replace(_evaluation(two_stage), fold_mean_cm=None)
+    assert analysis.paired_cv_difference(without, _evaluation(control)) is None
+    # the verdict names the axes whose whole interval lies below zero
+    line = analysis.verdicts({"side": {"novel_success": {"rate": 1.0, "n": 50}, "cv_difference_cm": difference,
+                                       "two_stage_cv_cm": {"x": 0.3, "y": 0.5, "z": 0.51},
+                                       "control_cv_cm": {"x": 0.5, "y": 0.5, "z": 0.5}}})[1]
+    assert "NOT on every axis" in line and "clearly lower on x." in line and "y +0.000 cm (+0.000 … +0.000)" in line

@@ -45,6 +45,10 @@ def test_batched_folds_equal_a_plain_loop_over_the_folds(numbered, stage):
                 gp = AxisGP(held.axes[axis].gp.params, inputs[train], data.targets[train, axis])
                 expected[repeat, ~train, axis] = gp.predict(inputs[~train])[0]
     np.testing.assert_allclose(outcome.errors, np.abs(data.targets[None] - expected), rtol=1e-7, atol=1e-12)
+    # the fold means, repeat-major, are each fold's own mean error (the rows a paired test pairs up)
+    errors_cm = np.abs(data.targets[None] - expected) * 100
+    by_fold = [errors_cm[r, assignment[r] == f].mean(axis=0) for r in range(2) for f in range(3)]
+    np.testing.assert_allclose(outcome.fold_means_cm, np.array(by_fold), rtol=1e-7)
 
 
 def test_two_stage_is_the_stage2_error_when_the_robot_reached_with_the_stage1_prediction(numbered):

@@ -69,6 +69,11 @@ def test_train_predict_evaluate(learner, world_trials):
     assert all(0 < a.mean_cm < 5 for a in evaluation.axes)
     assert [p.threshold for p in evaluation.sweep] == [0.0, 0.05]
     assert sum(evaluation.sweep[0].feature_counts) > sum(evaluation.sweep[1].feature_counts)
+    # every fold of every repeat has its mean error, which average (weighted by fold size) to the axes'
+    assert evaluation.fold_mean_cm is not None and evaluation.fold_mean_cm.shape == (3 * 20, 3)
+    sizes = np.tile([14, 13, 13], 20)[:, None]
+    np.testing.assert_allclose((evaluation.fold_mean_cm * sizes).sum(axis=0) / sizes.sum(),
+                               [a.mean_cm for a in evaluation.axes], rtol=1e-9)
 
 
 def test_predict_with_only_stage1_and_with_a_chosen_model(learner, world_trials):
