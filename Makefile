@@ -4,7 +4,7 @@
 #   make experiment                       # the thesis experiment, both grasp styles, two simulated robots,
 #                                         # report in runs/
 #   make experiment ARGS="--config quick" # any `graspling experiment` flags
-#   make test                             # the whole test suite (what .ci/run runs)
+#   make test                             # lint, format check and the whole test suite (what .ci/run runs)
 
 ARGS ?= --config thesis --style both --sims 2
 
@@ -16,4 +16,6 @@ experiment: setup
 	.venv/bin/graspling experiment $(ARGS)
 
 test: setup
+	.venv/bin/ruff check .
+	.venv/bin/ruff format --check .
 	.venv/bin/python -m pytest -q

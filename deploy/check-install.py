@@ -42,8 +42,12 @@ def missing_data_files(source_root: Path) -> list[str]:
         top = source_root / folder
         for path in sorted(top.rglob("*")):
             relative = path.relative_to(top)
-            if (path.is_file() and path.suffix not in (".py", ".pyc")
-                    and "__pycache__" not in relative.parts and not (installed / relative).exists()):
+            if (
+                path.is_file()
+                and path.suffix not in (".py", ".pyc")
+                and "__pycache__" not in relative.parts
+                and not (installed / relative).exists()
+            ):
                 missing.append(f"{folder}/{relative}")
     return missing
 
@@ -63,8 +67,10 @@ def main(source_root: str) -> int:
             continue
         if "site-packages" not in (module.__file__ or ""):
             problems.append(f"{name} imports from {module.__file__}, not from the installed package")
-    problems += [f"{name}: data file not installed; add a pattern to pyproject.toml `package-data`"
-                 for name in missing_data_files(Path(source_root))]
+    problems += [
+        f"{name}: data file not installed; add a pattern to pyproject.toml `package-data`"
+        for name in missing_data_files(Path(source_root))
+    ]
     for name in NATIVE_MODULES:
         try:
             importlib.import_module(name)
@@ -72,8 +78,10 @@ def main(source_root: str) -> int:
             problems.append(f"{name}: {error!r}")
     for problem in problems:
         print(f"check-install: {problem}", file=sys.stderr)
-    print(f"check-install: {len(packages)} packages, {len(NATIVE_MODULES)} native modules: "
-          f"{'FAILED' if problems else 'ok'}")
+    print(
+        f"check-install: {len(packages)} packages, {len(NATIVE_MODULES)} native modules: "
+        f"{'FAILED' if problems else 'ok'}"
+    )
     return 1 if problems else 0
 
 

@@ -1,10 +1,10 @@
 """`graspling bus …`: look at a running bus — who is alive, what a key carries, how fast, call an rpc.
 
-    graspling bus ls --json
-    graspling bus echo icub/right_arm/state --count 3
-    graspling bus hz kinect/points --seconds 10
-    graspling bus call world/place '{"object": "soup_can", "x": -0.3, "y": 0.15}'
-    graspling bus contract --markdown
+graspling bus ls --json
+graspling bus echo icub/right_arm/state --count 3
+graspling bus hz kinect/points --seconds 10
+graspling bus call world/place '{"object": "soup_can", "x": -0.3, "y": 0.15}'
+graspling bus contract --markdown
 """
 
 from __future__ import annotations
@@ -86,9 +86,14 @@ def measure_rate(bus: Bus, path: str, seconds: float) -> RateReport:
     rate = (n - 1) / span if n > 1 and span > 0 else None
     declared = key.rate_hz
     return RateReport(
-        key=path, samples=n, seconds=round(elapsed, 3), rate_hz=round(rate, 2) if rate else None,
-        arrival_rate_hz=round(n / elapsed, 2), dropped=subscription.stats.dropped,
-        malformed=subscription.stats.malformed, declared_hz=declared,
+        key=path,
+        samples=n,
+        seconds=round(elapsed, 3),
+        rate_hz=round(rate, 2) if rate else None,
+        arrival_rate_hz=round(n / elapsed, 2),
+        dropped=subscription.stats.dropped,
+        malformed=subscription.stats.malformed,
+        declared_hz=declared,
         # 1 % slack: a window of exactly periodic stamps measures a hair under the true rate.
         meets_declared=None if declared is None else bool(rate and rate >= 0.99 * declared),
     )

@@ -43,10 +43,10 @@ PROBES: dict[str, list[Callable[[], Any]]] = {
     keys.FEATURES.path: [lambda: m.FeaturesRequest(min_scene_seq=0, timeout_s=2.0)],
     keys.WORLD_PLACE.path: [lambda: m.PlaceRequest(object="no-such-object", x=-0.3, y=0.1)],
     keys.ARM_REACH.path: [lambda: m.ReachRequest(target=np.array([5.0, 5.0, 5.0]), style="side")],
-    keys.LEARNER_PREDICT.path: [lambda: m.PredictRequest(run_id="contract-check", style="side",
-                                                         feature_names=["f"], features=np.zeros(1))],
-    keys.LEARNER_TRAIN.path: [lambda: m.TrainRequest(run_id="contract-check-empty", style="side",
-                                                     stage="stage1")],
+    keys.LEARNER_PREDICT.path: [
+        lambda: m.PredictRequest(run_id="contract-check", style="side", feature_names=["f"], features=np.zeros(1))
+    ],
+    keys.LEARNER_TRAIN.path: [lambda: m.TrainRequest(run_id="contract-check-empty", style="side", stage="stage1")],
 }
 
 
@@ -69,12 +69,13 @@ class CheckReport:
         return bool(self.results) and all(r.passed for r in self.results)
 
     def as_json(self) -> dict[str, Any]:
-        return {"namespace": self.namespace, "passed": self.passed,
-                "results": [r.__dict__ for r in self.results]}
+        return {"namespace": self.namespace, "passed": self.passed, "results": [r.__dict__ for r in self.results]}
 
     def as_text(self) -> str:
-        lines = [f"{'ok' if r.passed else 'FAIL':<4} {r.service:<13} {r.key:<24} {r.check:<22} {r.detail}"
-                 for r in self.results]
+        lines = [
+            f"{'ok' if r.passed else 'FAIL':<4} {r.service:<13} {r.key:<24} {r.check:<22} {r.detail}"
+            for r in self.results
+        ]
         lines.append(f"{sum(r.passed for r in self.results)}/{len(self.results)} checks passed")
         return "\n".join(lines)
 
@@ -103,8 +104,9 @@ def check_rpc(bus: Bus, key: Key) -> list[CheckResult]:
             results.append(CheckResult(key.owner, key.path, f"malformed: {label}", False, "answered a result"))
         except RpcError as error:
             ok = error.code == BAD_REQUEST
-            results.append(CheckResult(key.owner, key.path, f"malformed: {label}", ok,
-                                       f"{error.code}: {error.message[:60]}"))
+            results.append(
+                CheckResult(key.owner, key.path, f"malformed: {label}", ok, f"{error.code}: {error.message[:60]}")
+            )
         except CallFailed as error:
             results.append(CheckResult(key.owner, key.path, f"malformed: {label}", False, str(error)))
     for probe in PROBES.get(key.path, []):
@@ -114,15 +116,13 @@ def check_rpc(bus: Bus, key: Key) -> list[CheckResult]:
             ok = type(reply) is key.reply
             results.append(CheckResult(key.owner, key.path, "valid probe", ok, type(reply).__name__))
         except RpcError as error:
-            results.append(CheckResult(key.owner, key.path, "valid probe", True,
-                                       f"structured error {error.code}"))
+            results.append(CheckResult(key.owner, key.path, "valid probe", True, f"structured error {error.code}"))
         except (CallFailed, codec.DecodeError) as error:
             results.append(CheckResult(key.owner, key.path, "valid probe", False, str(error)))
     return results
 
 
-def check_pub(bus: Bus, key: Key, seconds: float,
-              rate_tolerance: float = RATE_TOLERANCE) -> list[CheckResult]:
+def check_pub(bus: Bus, key: Key, seconds: float, rate_tolerance: float = RATE_TOLERANCE) -> list[CheckResult]:
     stamps: list[float] = []
     lock = threading.Lock()
 
@@ -133,17 +133,32 @@ def check_pub(bus: Bus, key: Key, seconds: float,
     subscription = bus.subscribe(key, keep)
     time.sleep(seconds)
     subscription.close()
-    results = [CheckResult(key.owner, key.path, "valid samples", bool(stamps) and subscription.stats.malformed == 0,
-                           f"{len(stamps)} valid, {subscription.stats.malformed} malformed")]
+    results = [
+        CheckResult(
+            key.owner,
+            key.path,
+            "valid samples",
+            bool(stamps) and subscription.stats.malformed == 0,
+            f"{len(stamps)} valid, {subscription.stats.malformed} malformed",
+        )
+    ]
     if key.rate_hz:
         rate = (len(stamps) - 1) / (max(stamps) - min(stamps)) if len(stamps) > 2 else 0.0
-        results.append(CheckResult(key.owner, key.path, "rate", rate >= key.rate_hz * rate_tolerance,
-                                   f"{rate:.1f} Hz (declared >= {key.rate_hz:g})"))
+        results.append(
+            CheckResult(
+                key.owner,
+                key.path,
+                "rate",
+                rate >= key.rate_hz * rate_tolerance,
+                f"{rate:.1f} Hz (declared >= {key.rate_hz:g})",
+            )
+        )
     return results
 
 
-def run_checks(bus: Bus, services: list[str] | None = None, seconds: float = 3.0,
-               rate_tolerance: float = RATE_TOLERANCE) -> CheckReport:
+def run_checks(
+    bus: Bus, services: list[str] | None = None, seconds: float = 3.0, rate_tolerance: float = RATE_TOLERANCE
+) -> CheckReport:
     """Check every key of the named (default: every alive) services; see the module docstring.
     ``rate_tolerance``: the fraction of its declared rate a publication must reach."""
     report = CheckReport(bus.namespace)
@@ -151,9 +166,15 @@ def run_checks(bus: Bus, services: list[str] | None = None, seconds: float = 3.0
     wanted = services or sorted(name for name in alive if name != "router")
     for service in wanted:
         entry = alive.get(service)
-        report.results.append(CheckResult(service, keys.ALIVE.path, "liveliness token", entry is not None and
-                                          entry["contract"] == str(keys.CONTRACT_VERSION),
-                                          entry["key"] if entry else "no token"))
+        report.results.append(
+            CheckResult(
+                service,
+                keys.ALIVE.path,
+                "liveliness token",
+                entry is not None and entry["contract"] == str(keys.CONTRACT_VERSION),
+                entry["key"] if entry else "no token",
+            )
+        )
         if entry is None:
             continue
         for key in keys.owned_by(service):
@@ -162,4 +183,3 @@ def run_checks(bus: Bus, services: list[str] | None = None, seconds: float = 3.0
             elif key.kind is Kind.PUB and key.rate_hz:
                 report.results.extend(check_pub(bus, key, seconds, rate_tolerance))
     return report
-

@@ -103,8 +103,9 @@ def cmd_bus(args: argparse.Namespace) -> int:
         from graspling.checks import run_checks
 
         with temporary_bus(_tool_bus_config(args)) as bus:
-            report = run_checks(bus, services=args.service or None, seconds=args.seconds,
-                                rate_tolerance=args.rate_tolerance)
+            report = run_checks(
+                bus, services=args.service or None, seconds=args.seconds, rate_tolerance=args.rate_tolerance
+            )
         _print(args, report.as_json(), report.as_text())
         return 0 if report.passed else 1
     with temporary_bus(_tool_bus_config(args)) as bus:
@@ -122,10 +123,12 @@ def cmd_bus(args: argparse.Namespace) -> int:
         if args.bus_verb == "hz":
             report = bustools.measure_rate(bus, args.key, args.seconds)
             data = report.__dict__
-            text = (f"{report.key}: {report.rate_hz or 0:.1f} Hz from publisher stamps "
-                    f"({report.arrival_rate_hz:.1f} Hz arrivals), {report.samples} samples in "
-                    f"{report.seconds:.1f} s, {report.dropped} dropped, {report.malformed} malformed"
-                    + (f"; declared >= {report.declared_hz:g} Hz" if report.declared_hz else ""))
+            text = (
+                f"{report.key}: {report.rate_hz or 0:.1f} Hz from publisher stamps "
+                f"({report.arrival_rate_hz:.1f} Hz arrivals), {report.samples} samples in "
+                f"{report.seconds:.1f} s, {report.dropped} dropped, {report.malformed} malformed"
+                + (f"; declared >= {report.declared_hz:g} Hz" if report.declared_hz else "")
+            )
             _print(args, data, text)
             return 0 if report.samples else 1
         if args.bus_verb == "call":
@@ -154,12 +157,12 @@ def cmd_perceive(args: argparse.Namespace, rest: list[str]) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="graspling", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="graspling", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     verbs = parser.add_subparsers(dest="verb", required=True)
 
-    run = verbs.add_parser("run", help="run one service (its own flags follow; see run SERVICE --help)",
-                           add_help=False)
+    run = verbs.add_parser("run", help="run one service (its own flags follow; see run SERVICE --help)", add_help=False)
     run.add_argument("service", choices=[e.name for e in SERVICES])
 
     router = verbs.add_parser("router", help="run zenoh's router mode (the embedded router)")
@@ -194,14 +197,17 @@ def build_parser() -> argparse.ArgumentParser:
     check = bus_verbs.add_parser("check", help="hold live services against the contract")
     check.add_argument("--service", action="append", help="only this service's keys (repeatable)")
     check.add_argument("--seconds", type=float, default=3.0, help="s to watch each publication")
-    check.add_argument("--rate-tolerance", type=float, default=0.98,
-                       help="fraction of its declared rate a publication must reach (the window's edges cost ~2 %%)")
+    check.add_argument(
+        "--rate-tolerance",
+        type=float,
+        default=0.98,
+        help="fraction of its declared rate a publication must reach (the window's edges cost ~2 %%)",
+    )
     for sub in (ls, echo, hz, call, contract, check):
         add_bus_arguments(sub)
         sub.add_argument("--json", action="store_true")
 
-    bench = verbs.add_parser("bench", help="benchmarks; each prints {'figures': ...} with --json",
-                             add_help=False)
+    bench = verbs.add_parser("bench", help="benchmarks; each prints {'figures': ...} with --json", add_help=False)
     bench.add_argument("bench", choices=sorted(BENCHES))
     bench.add_argument("--json", action="store_true")
 
@@ -226,8 +232,11 @@ def main(argv: list[str] | None = None) -> int:
         return handlers[args.verb](args)
     except zenoh.ZError as error:  # no router at --connect, a malformed endpoint: say so in one line
         where = ", ".join(bus_config_from(args).connect) if hasattr(args, "connect") else DEFAULT_ROUTER
-        print(f"graspling {args.verb}: cannot open the bus (is a router at {where}? `graspling up` starts one): "
-              f"{str(error).split(' at /')[0]}", file=sys.stderr)  # zenoh's source location helps nobody here
+        print(
+            f"graspling {args.verb}: cannot open the bus (is a router at {where}? `graspling up` starts one): "
+            f"{str(error).split(' at /')[0]}",
+            file=sys.stderr,
+        )  # zenoh's source location helps nobody here
         return 2
 
 

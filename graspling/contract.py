@@ -1,6 +1,6 @@
 """The bus contract as documents: JSON and Markdown listings generated from the key table.
 
-    graspling bus contract --markdown > docs/contract.md
+graspling bus contract --markdown > docs/contract.md
 """
 
 from __future__ import annotations
@@ -35,8 +35,11 @@ def _field_row(f: dataclasses.Field[Any], message_type: type) -> dict[str, Any]:
     spec = f.metadata.get("array")
     row: dict[str, Any] = {"name": f.name, "type": _type_text(hint)}
     if spec is not None:
-        row["array"] = {"dtype": spec.dtype, "shape": ["N" if n == -1 else n for n in spec.shape],
-                        "nan_allowed": spec.allow_nan}
+        row["array"] = {
+            "dtype": spec.dtype,
+            "shape": ["N" if n == -1 else n for n in spec.shape],
+            "nan_allowed": spec.allow_nan,
+        }
     if f.metadata.get("doc"):
         row["doc"] = f.metadata["doc"]
     return row
@@ -45,8 +48,16 @@ def _field_row(f: dataclasses.Field[Any], message_type: type) -> dict[str, Any]:
 def _type_text(hint: Any) -> str:
     text = str(hint).replace("typing.", "").replace("numpy.ndarray", "array")
     text = text.replace("<class '", "").replace("'>", "")
-    for module in ("graspling.shared.messages.", "icub.", "world.", "kinect.", "learner.", "features.",
-                   "experiment.", "common."):
+    for module in (
+        "graspling.shared.messages.",
+        "icub.",
+        "world.",
+        "kinect.",
+        "learner.",
+        "features.",
+        "experiment.",
+        "common.",
+    ):
         text = text.replace(module, "")
     return text
 
@@ -77,12 +88,13 @@ def contract_markdown() -> str:
         qos_text = ("reliable" if qos["reliable"] else "best effort") + (", block" if qos["block"] else ", drop")
         qos_text += (", express" if qos["express"] else "") + f", {qos['priority']}"
         sim = "yes" if row["sim_only"] else ""
-        lines.append(f"| `{row['key']}` | {row['kind']} | {row['owner']} | {types} | {rate} | {qos_text} "
-                     f"| {sim} | {row['description']} |")
+        lines.append(
+            f"| `{row['key']}` | {row['kind']} | {row['owner']} | {types} | {rate} | {qos_text} "
+            f"| {sim} | {row['description']} |"
+        )
     lines += ["", "## Messages", ""]
     for schema, entry in sorted(doc["schemas"].items()):
-        lines += [f"### {schema} (v{entry['version']})", "", "| field | type | array | notes |",
-                  "|---|---|---|---|"]
+        lines += [f"### {schema} (v{entry['version']})", "", "| field | type | array | notes |", "|---|---|---|---|"]
         for f in entry["fields"]:
             array = ""
             if "array" in f:
@@ -101,8 +113,10 @@ def contract_text() -> str:
     for r in rows:
         types = r["message"] if r["kind"] == "pub" else f"{r['request']} -> {r['reply']}" if r["kind"] == "rpc" else ""
         rate = f"{r['rate_hz']:g} Hz" if r["rate_hz"] else ""
-        out.append(f"{r['key']:<{width}}  {r['kind']:<10} {r['owner']:<13} {types:<40} {rate:<7}"
-                   + ("  sim-only" if r["sim_only"] else ""))
+        out.append(
+            f"{r['key']:<{width}}  {r['kind']:<10} {r['owner']:<13} {types:<40} {rate:<7}"
+            + ("  sim-only" if r["sim_only"] else "")
+        )
     return "\n".join(out)
 
 

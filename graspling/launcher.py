@@ -63,8 +63,14 @@ class Child:
     def start(self, env: dict[str, str]) -> None:
         if self.log_file is None:
             self.log_file = self.log_path.open("ab")
-        self.process = subprocess.Popen(self.argv, stdout=self.log_file, stderr=subprocess.STDOUT,
-                                        stdin=subprocess.DEVNULL, env=env, preexec_fn=_die_with_parent)
+        self.process = subprocess.Popen(
+            self.argv,
+            stdout=self.log_file,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            env=env,
+            preexec_fn=_die_with_parent,
+        )
         self.started_at = time.monotonic()
         self.restart_at = None
 
@@ -77,8 +83,15 @@ def graspling_command() -> list[str]:
 class Launcher:
     """Starts, watches, restarts and stops the router and the services."""
 
-    def __init__(self, services: list[str], bus: BusConfig, router_listen: list[str] | None,
-                 log_dir: Path, emit_json: bool = False, extra_args: dict[str, list[str]] | None = None) -> None:
+    def __init__(
+        self,
+        services: list[str],
+        bus: BusConfig,
+        router_listen: list[str] | None,
+        log_dir: Path,
+        emit_json: bool = False,
+        extra_args: dict[str, list[str]] | None = None,
+    ) -> None:
         self.bus = bus
         self.log_dir = log_dir
         self.emit_json = emit_json
@@ -104,8 +117,12 @@ class Launcher:
 
     def event(self, kind: str, child: Child, **extra: object) -> None:
         if self.emit_json:
-            print(json.dumps({"event": kind, "service": child.name,
-                              "pid": child.process.pid if child.process else None, **extra}), flush=True)
+            print(
+                json.dumps(
+                    {"event": kind, "service": child.name, "pid": child.process.pid if child.process else None, **extra}
+                ),
+                flush=True,
+            )
         else:
             details = " ".join(f"{k}={v}" for k, v in extra.items())
             pid = child.process.pid if child.process else "-"
@@ -191,7 +208,7 @@ def _wait_listening(endpoints: list[str], timeout_s: float) -> bool:
     tcp = [e for e in endpoints if e.startswith("tcp/")]
     if not tcp:
         return False
-    host, _, port = tcp[0][len("tcp/"):].rpartition(":")
+    host, _, port = tcp[0][len("tcp/") :].rpartition(":")
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         try:
@@ -213,7 +230,7 @@ def run_router(argv: list[str]) -> int:
     config_file = None
     if "--zenoh-config" in argv:
         at = argv.index("--zenoh-config")
-        config_file, argv = argv[at + 1], argv[:at] + argv[at + 2:]
+        config_file, argv = argv[at + 1], argv[:at] + argv[at + 2 :]
     token_key, listen = argv[1], argv[2:]
     config = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
     config.insert_json5("mode", json.dumps("router"))

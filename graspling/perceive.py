@@ -22,8 +22,9 @@ from graspling.shared.errors import CallFailed, RpcError
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="graspling perceive", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="graspling perceive", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     add_bus_arguments(parser)
     parser.add_argument("--png", type=Path, required=True, help="folder for the pictures")
     parser.add_argument("--place", metavar="OBJECT", help="place this catalog object first (simulation)")
@@ -38,8 +39,9 @@ def main(argv: list[str] | None = None) -> int:
         try:
             scene = 0
             if args.place:
-                scene = bus.call(keys.WORLD_PLACE, m.PlaceRequest(object=args.place, x=args.x, y=args.y,
-                                                                  yaw=args.yaw)).scene_seq
+                scene = bus.call(
+                    keys.WORLD_PLACE, m.PlaceRequest(object=args.place, x=args.x, y=args.y, yaw=args.yaw)
+                ).scene_seq
             frame = bus.call(keys.KINECT_SNAPSHOT, m.SnapshotRequest(min_scene_seq=scene, timeout_s=5.0))
             transform = bus.call(keys.KINECT_TF, m.Empty())
         except (RpcError, CallFailed) as error:

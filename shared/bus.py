@@ -158,8 +158,14 @@ class Subscription(Generic[T]):
     condition). :class:`Latest` is the usual callback for consumers that only want the newest.
     """
 
-    def __init__(self, session: zenoh.Session, key: Key, namespace: str,
-                 callback: Callable[[T], None], key_expr: str | None = None) -> None:
+    def __init__(
+        self,
+        session: zenoh.Session,
+        key: Key,
+        namespace: str,
+        callback: Callable[[T], None],
+        key_expr: str | None = None,
+    ) -> None:
         assert key.kind is Kind.PUB and key.message is not None, f"{key.path} is not a pub key"
         self.key = key
         self.stats = SubscriptionStats()
@@ -242,8 +248,9 @@ class Server:
     logged and answered ``internal`` — the service stays up.
     """
 
-    def __init__(self, session: zenoh.Session, key: Key, namespace: str,
-                 handler: Callable[[Any], Any], queue_limit: int = 256) -> None:
+    def __init__(
+        self, session: zenoh.Session, key: Key, namespace: str, handler: Callable[[Any], Any], queue_limit: int = 256
+    ) -> None:
         assert key.kind is Kind.RPC and key.request is not None, f"{key.path} is not an rpc key"
         self.key = key
         self.key_expr = key.under(namespace)
@@ -255,8 +262,9 @@ class Server:
         self._closing = False
         # zenoh's own channel hands queries to the worker: its blocking recv releases the GIL and
         # wakes faster than a Python queue (measured: ~40 us less per call).
-        self._queryable = session.declare_queryable(self.key_expr, zenoh.handlers.FifoChannel(queue_limit),
-                                                    complete=True)
+        self._queryable = session.declare_queryable(
+            self.key_expr, zenoh.handlers.FifoChannel(queue_limit), complete=True
+        )
         self._session = session
         self._worker = threading.Thread(target=self._work, name=f"rpc:{key.path}", daemon=True)
         self._worker.start()
@@ -281,8 +289,7 @@ class Server:
                 raise RpcError(BAD_REQUEST, error.reason, error.field) from None
             reply = self._handler(request)
             if type(reply) is not self.key.reply:
-                raise TypeError(f"handler returned {type(reply).__name__}, key declares "
-                                f"{self.key.reply.__name__}")
+                raise TypeError(f"handler returned {type(reply).__name__}, key declares {self.key.reply.__name__}")
             codec.validate(reply)
             query.reply(self.key_expr, codec.encode_payload(reply), encoding=self._reply_encoding)
             self.handled += 1
@@ -328,8 +335,9 @@ def call(session: zenoh.Session, key: Key, namespace: str, request: Any, timeout
     return codec.decode(reply, key.reply)
 
 
-def request_raw(session: zenoh.Session, key: Key, namespace: str, payload: bytes | bytearray,
-                timeout: float | None = None) -> bytes:
+def request_raw(
+    session: zenoh.Session, key: Key, namespace: str, payload: bytes | bytearray, timeout: float | None = None
+) -> bytes:
     """Send an already-encoded request to an rpc key; return the reply's payload bytes.
 
     Raises like :func:`call`. The first reply is the answer; zenoh ends the stream with its own
@@ -366,8 +374,9 @@ def request_raw(session: zenoh.Session, key: Key, namespace: str, payload: bytes
 class Bus:
     """One zenoh session under one namespace; everything declared through it is closed with it."""
 
-    def __init__(self, session: zenoh.Session, namespace: str = keys.DEFAULT_NAMESPACE,
-                 owns_session: bool = True) -> None:
+    def __init__(
+        self, session: zenoh.Session, namespace: str = keys.DEFAULT_NAMESPACE, owns_session: bool = True
+    ) -> None:
         self.session = session
         self.namespace = namespace
         self._owns_session = owns_session
@@ -413,8 +422,7 @@ class Bus:
 
     def declare_alive(self, service: str, version: str) -> zenoh.LivelinessToken:
         """Declare this process's liveliness token ``@{ns}/alive/{service}/{version}/c{contract}``."""
-        return self._keep(self.session.liveliness().declare_token(keys.alive_key(self.namespace, service,
-                                                                                  version)))
+        return self._keep(self.session.liveliness().declare_token(keys.alive_key(self.namespace, service, version)))
 
     def alive(self, timeout_s: float = 1.0) -> list[dict[str, str]]:
         """The services whose liveliness tokens are visible now, parsed from their keys."""
@@ -444,7 +452,7 @@ class Bus:
 def parse_alive_key(key_expr: str, namespace: str) -> dict[str, str]:
     """Split ``@{ns}/alive/{service}/{version}/c{contract}`` into its parts."""
     prefix = f"@{namespace}/alive/"
-    rest = key_expr[len(prefix):] if key_expr.startswith(prefix) else key_expr
+    rest = key_expr[len(prefix) :] if key_expr.startswith(prefix) else key_expr
     parts = rest.split("/")
     service = parts[0] if parts else rest
     version = parts[1] if len(parts) > 1 else "?"

@@ -78,9 +78,7 @@ def _shape_text(shape: tuple[int, ...]) -> str:
     return "(" + ", ".join("N" if n == -1 else str(n) for n in shape) + ")"
 
 
-def array_field(
-    dtype: str, shape: tuple[int, ...], *, allow_nan: bool = False, doc: str = ""
-) -> Any:
+def array_field(dtype: str, shape: tuple[int, ...], *, allow_nan: bool = False, doc: str = "") -> Any:
     """A dataclass field holding a numpy array of the given dtype and shape (required, no default)."""
     return dataclasses.field(metadata={"array": ArraySpec(dtype, shape, allow_nan), "doc": doc})
 
@@ -220,9 +218,12 @@ def encode_payload(message: Any) -> bytes | bytearray:
     if large:
         _LARGE_PLANS[message_type] = _LargePlan(
             _map_header(count + 2),
-            tuple((name, _encoder.encode(name), name in _array_field_names(message_type))
-                  for name in _field_names(message_type)),
-            suffix)
+            tuple(
+                (name, _encoder.encode(name), name in _array_field_names(message_type))
+                for name in _field_names(message_type)
+            ),
+            suffix,
+        )
         return encode_payload(message)
     if count + 2 < 16:  # the map stays a fixmap: one byte, patched in place
         _SMALL_PLANS[message_type] = (0x80 | count, 0x80 | (count + 2), suffix)
@@ -256,8 +257,9 @@ def _array_field_names(message_type: type) -> set[str]:
 def _may_hold_large_arrays(message_type: type) -> bool:
     """Whether a top-level field is an array with no fixed small size (so it may need _encode_large)."""
     for _name, spec, _kind in _field_checks(message_type):
-        if spec is not None and (-1 in spec.shape or math.prod(spec.shape) * np.dtype(spec.dtype).itemsize
-                                 >= LARGE_ARRAY_BYTES):
+        if spec is not None and (
+            -1 in spec.shape or math.prod(spec.shape) * np.dtype(spec.dtype).itemsize >= LARGE_ARRAY_BYTES
+        ):
             return True
     return False
 
@@ -266,8 +268,12 @@ def _header_suffix(message_type: type) -> bytes:
     """The msgpack of the two header entries, ``"_schema": SCHEMA, "_v": VERSION``."""
     suffix = _HEADER_SUFFIX.get(message_type)
     if suffix is None:
-        suffix = _HEADER_SUFFIX[message_type] = (_encoder.encode("_schema") + _encoder.encode(message_type.SCHEMA)  # type: ignore[attr-defined]
-                                                 + _encoder.encode("_v") + _encoder.encode(message_type.VERSION))  # type: ignore[attr-defined]
+        suffix = _HEADER_SUFFIX[message_type] = (
+            _encoder.encode("_schema")
+            + _encoder.encode(message_type.SCHEMA)  # type: ignore[attr-defined]
+            + _encoder.encode("_v")
+            + _encoder.encode(message_type.VERSION)  # type: ignore[attr-defined]
+        )
     return suffix
 
 
@@ -387,8 +393,9 @@ _DECODERS: dict[type, msgspec.msgpack.Decoder[Any]] = {}
 def _decoder_for(message_type: type) -> msgspec.msgpack.Decoder[Any]:
     decoder = _DECODERS.get(message_type)
     if decoder is None:
-        decoder = _DECODERS[message_type] = msgspec.msgpack.Decoder(message_type, ext_hook=_ext_to_array,
-                                                                    dec_hook=_dec_hook)
+        decoder = _DECODERS[message_type] = msgspec.msgpack.Decoder(
+            message_type, ext_hook=_ext_to_array, dec_hook=_dec_hook
+        )
     return decoder
 
 
@@ -399,8 +406,11 @@ def decode(payload: bytes | bytearray | memoryview, message_type: type[M]) -> M:
     except (msgspec.DecodeError, msgspec.ValidationError) as error:
         raise DecodeError(f"not a graspling message: {error}") from None
     if header._schema != message_type.SCHEMA or header._v != message_type.VERSION:  # type: ignore[attr-defined]
-        raise DecodeError(f"expected schema {message_type.SCHEMA}@{message_type.VERSION}, "  # type: ignore[attr-defined]
-                          f"got {header._schema or '?'}@{header._v}", "_schema")
+        raise DecodeError(
+            f"expected schema {message_type.SCHEMA}@{message_type.VERSION}, "  # type: ignore[attr-defined]
+            f"got {header._schema or '?'}@{header._v}",
+            "_schema",
+        )
     decoder = _DECODERS.get(message_type) or _decoder_for(message_type)
     try:
         message: M = decoder.decode(payload)

@@ -77,100 +77,253 @@ class Key:
             "reply": self.reply.SCHEMA if self.reply else None,  # type: ignore[attr-defined]
             "rate_hz": self.rate_hz,
             "timeout_s": self.timeout_s if self.kind is Kind.RPC else None,
-            "qos": {"reliable": self.qos.reliable, "block": self.qos.block,
-                    "express": self.qos.express, "priority": self.qos.priority},
+            "qos": {
+                "reliable": self.qos.reliable,
+                "block": self.qos.block,
+                "express": self.qos.express,
+                "priority": self.qos.priority,
+            },
             "sim_only": self.sim_only,
             "description": self.description,
         }
 
 
-def _pub(path: str, owner: str, message: type, rate_hz: float | None, qos: QoS, description: str,
-         *, sim_only: bool = False) -> Key:
-    return Key(path, Kind.PUB, owner, message=message, rate_hz=rate_hz, qos=qos,
-               sim_only=sim_only, description=description)
+def _pub(
+    path: str, owner: str, message: type, rate_hz: float | None, qos: QoS, description: str, *, sim_only: bool = False
+) -> Key:
+    return Key(
+        path, Kind.PUB, owner, message=message, rate_hz=rate_hz, qos=qos, sim_only=sim_only, description=description
+    )
 
 
-def _rpc(path: str, owner: str, request: type, reply: type, timeout_s: float, description: str,
-         *, sim_only: bool = False) -> Key:
-    return Key(path, Kind.RPC, owner, request=request, reply=reply, timeout_s=timeout_s, qos=CONTROL,
-               sim_only=sim_only, description=description)
+def _rpc(
+    path: str, owner: str, request: type, reply: type, timeout_s: float, description: str, *, sim_only: bool = False
+) -> Key:
+    return Key(
+        path,
+        Kind.RPC,
+        owner,
+        request=request,
+        reply=reply,
+        timeout_s=timeout_s,
+        qos=CONTROL,
+        sim_only=sim_only,
+        description=description,
+    )
 
 
 # -- icub-sim: the robot ---------------------------------------------------------------------------------
-ARM_STATE = _pub("icub/right_arm/state", "icub-sim", m.ArmState, 50.0, CONTROL,
-                 "7 arm joint angles, hand joint angles, palm pose in the robot frame")
-SKIN = _pub("icub/skin/right_hand", "icub-sim", m.SkinFrame, 50.0, CONTROL,
-            "192 taxels in right_hand_comp layout: fingertips 12 each at 0-59 (index, middle, ring, "
-            "little, thumb), palm 48 at 96-143, other slots 0; 0 = no touch ... 255")
-ARM_REACH = _rpc("icub/right_arm/reach", "icub-sim", m.ReachRequest, m.ReachReply, 30.0,
-                 "minimum-jerk Cartesian reach of the palm to a robot-frame target, palm oriented by "
-                 "grasp style; refused before any motion when unreachable")
-HAND_GRASP = _rpc("icub/right_hand/grasp", "icub-sim", m.GraspRequest, m.GraspReply, 30.0,
-                  "close each finger until its fingertip taxels pass a threshold or a safe joint limit")
-ARM_LIFT = _rpc("icub/right_arm/lift", "icub-sim", m.LiftRequest, m.LiftReply, 30.0,
-                "raise the palm (default 0.10 m) and hold; the tactile verdict")
+ARM_STATE = _pub(
+    "icub/right_arm/state",
+    "icub-sim",
+    m.ArmState,
+    50.0,
+    CONTROL,
+    "7 arm joint angles, hand joint angles, palm pose in the robot frame",
+)
+SKIN = _pub(
+    "icub/skin/right_hand",
+    "icub-sim",
+    m.SkinFrame,
+    50.0,
+    CONTROL,
+    "192 taxels in right_hand_comp layout: fingertips 12 each at 0-59 (index, middle, ring, "
+    "little, thumb), palm 48 at 96-143, other slots 0; 0 = no touch ... 255",
+)
+ARM_REACH = _rpc(
+    "icub/right_arm/reach",
+    "icub-sim",
+    m.ReachRequest,
+    m.ReachReply,
+    30.0,
+    "minimum-jerk Cartesian reach of the palm to a robot-frame target, palm oriented by "
+    "grasp style; refused before any motion when unreachable",
+)
+HAND_GRASP = _rpc(
+    "icub/right_hand/grasp",
+    "icub-sim",
+    m.GraspRequest,
+    m.GraspReply,
+    30.0,
+    "close each finger until its fingertip taxels pass a threshold or a safe joint limit",
+)
+ARM_LIFT = _rpc(
+    "icub/right_arm/lift",
+    "icub-sim",
+    m.LiftRequest,
+    m.LiftReply,
+    30.0,
+    "raise the palm (default 0.10 m) and hold; the tactile verdict",
+)
 HAND_OPEN = _rpc("icub/right_hand/open", "icub-sim", m.Empty, m.MotionReply, 30.0, "open the hand")
-ARM_HOME = _rpc("icub/right_arm/home", "icub-sim", m.Empty, m.MotionReply, 30.0,
-                "return the arm and hand to the home posture")
+ARM_HOME = _rpc(
+    "icub/right_arm/home", "icub-sim", m.Empty, m.MotionReply, 30.0, "return the arm and hand to the home posture"
+)
 
 # -- icub-sim: the world (sim only) ---------------------------------------------------------------------
-WORLD_OBJECTS = _rpc("world/objects", "icub-sim", m.Empty, m.ObjectCatalog, 5.0,
-                     "the object catalog: names, shape, size, mass, set", sim_only=True)
-WORLD_PLACE = _rpc("world/place", "icub-sim", m.PlaceRequest, m.PlaceReply, 30.0,
-                   "put an object on the table at (x, y, yaw), wait until it settles -> scene_seq",
-                   sim_only=True)
-WORLD_STATE = _pub("world/state", "icub-sim", m.WorldState, 30.0, STREAM,
-                   "scene_seq and the pose of every body and robot link", sim_only=True)
-WORLD_GEOMETRY = _rpc("world/geometry", "icub-sim", m.Empty, m.SceneGeometry, 10.0,
-                      "the shapes of every body (table, objects, robot links), for a render replica",
-                      sim_only=True)
-WORLD_TRUTH = _rpc("world/truth", "icub-sim", m.Empty, m.WorldTruth, 5.0,
-                   "ground truth for evaluation and the simulated caregiver: true object pose and "
-                   "height, true palm, the arm's joint-model offsets", sim_only=True)
+WORLD_OBJECTS = _rpc(
+    "world/objects",
+    "icub-sim",
+    m.Empty,
+    m.ObjectCatalog,
+    5.0,
+    "the object catalog: names, shape, size, mass, set",
+    sim_only=True,
+)
+WORLD_PLACE = _rpc(
+    "world/place",
+    "icub-sim",
+    m.PlaceRequest,
+    m.PlaceReply,
+    30.0,
+    "put an object on the table at (x, y, yaw), wait until it settles -> scene_seq",
+    sim_only=True,
+)
+WORLD_STATE = _pub(
+    "world/state",
+    "icub-sim",
+    m.WorldState,
+    30.0,
+    STREAM,
+    "scene_seq and the pose of every body and robot link",
+    sim_only=True,
+)
+WORLD_GEOMETRY = _rpc(
+    "world/geometry",
+    "icub-sim",
+    m.Empty,
+    m.SceneGeometry,
+    10.0,
+    "the shapes of every body (table, objects, robot links), for a render replica",
+    sim_only=True,
+)
+WORLD_TRUTH = _rpc(
+    "world/truth",
+    "icub-sim",
+    m.Empty,
+    m.WorldTruth,
+    5.0,
+    "ground truth for evaluation and the simulated caregiver: true object pose and "
+    "height, true palm, the arm's joint-model offsets",
+    sim_only=True,
+)
 
 # -- kinect-sim -------------------------------------------------------------------------------------------
-KINECT_POINTS = _pub("kinect/points", "kinect-sim", m.PointCloudFrame, 30.0, FRAMES,
-                     "organized 480x640x3 float32 XYZ in the kinect frame, NaN where no return")
-KINECT_DEPTH = _pub("kinect/depth", "kinect-sim", m.DepthFrame, 30.0, FRAMES,
-                    "480x640 uint16 depth in mm and the intrinsics")
-KINECT_SNAPSHOT = _rpc("kinect/snapshot", "kinect-sim", m.SnapshotRequest, m.PointCloudFrame, 10.0,
-                       "the newest frame with scene_seq >= N, waiting up to a timeout")
-KINECT_TF = _rpc("tf/kinect/robot", "kinect-sim", m.Empty, m.Transform, 5.0,
-                 "4x4 camera-to-robot transform (the VZ4000 calibration), with its stated error")
-KINECT_TF_TRUTH = _rpc("tf/kinect/robot/truth", "kinect-sim", m.Empty, m.Transform, 5.0,
-                       "the true camera-to-robot transform, for evaluation only", sim_only=True)
+KINECT_POINTS = _pub(
+    "kinect/points",
+    "kinect-sim",
+    m.PointCloudFrame,
+    30.0,
+    FRAMES,
+    "organized 480x640x3 float32 XYZ in the kinect frame, NaN where no return",
+)
+KINECT_DEPTH = _pub(
+    "kinect/depth", "kinect-sim", m.DepthFrame, 30.0, FRAMES, "480x640 uint16 depth in mm and the intrinsics"
+)
+KINECT_SNAPSHOT = _rpc(
+    "kinect/snapshot",
+    "kinect-sim",
+    m.SnapshotRequest,
+    m.PointCloudFrame,
+    10.0,
+    "the newest frame with scene_seq >= N, waiting up to a timeout",
+)
+KINECT_TF = _rpc(
+    "tf/kinect/robot",
+    "kinect-sim",
+    m.Empty,
+    m.Transform,
+    5.0,
+    "4x4 camera-to-robot transform (the VZ4000 calibration), with its stated error",
+)
+KINECT_TF_TRUTH = _rpc(
+    "tf/kinect/robot/truth",
+    "kinect-sim",
+    m.Empty,
+    m.Transform,
+    5.0,
+    "the true camera-to-robot transform, for evaluation only",
+    sim_only=True,
+)
 
 # -- featurizer ---------------------------------------------------------------------------------------------
-FEATURES = _rpc("featurizer/features", "featurizer", m.FeaturesRequest, m.ObjectFeatures, 15.0,
-                "the 127 named features of the object of interest in a frame showing scene >= N")
-FEATURES_STREAM = _pub("featurizer/object", "featurizer", m.ObjectFeatures, None, STREAM,
-                       "the same features, for every frame the featurizer keeps up with")
+FEATURES = _rpc(
+    "featurizer/features",
+    "featurizer",
+    m.FeaturesRequest,
+    m.ObjectFeatures,
+    15.0,
+    "the 127 named features of the object of interest in a frame showing scene >= N",
+)
+FEATURES_STREAM = _pub(
+    "featurizer/object",
+    "featurizer",
+    m.ObjectFeatures,
+    None,
+    STREAM,
+    "the same features, for every frame the featurizer keeps up with",
+)
 
 # -- learner ------------------------------------------------------------------------------------------------
-LEARNER_TRIALS = _rpc("learner/trials", "learner", m.TrialRecord, m.TrialAck, 10.0,
-                      "append one trial record; acknowledged only once committed -> id")
-LEARNER_TRAIN = _rpc("learner/train", "learner", m.TrainRequest, m.TrainReply, 120.0,
-                     "fit stage1 / stage2 / control for a style -> model id, selected features, weights")
-LEARNER_PREDICT = _rpc("learner/predict", "learner", m.PredictRequest, m.PredictReply, 10.0,
-                       "offsets and standard deviations from every trained model for a style")
-LEARNER_EVALUATE = _rpc("learner/evaluate", "learner", m.EvaluateRequest, m.EvaluateReply, 600.0,
-                        "k-fold cross-validation with repeats -> per-axis error; threshold sweep")
+LEARNER_TRIALS = _rpc(
+    "learner/trials",
+    "learner",
+    m.TrialRecord,
+    m.TrialAck,
+    10.0,
+    "append one trial record; acknowledged only once committed -> id",
+)
+LEARNER_TRAIN = _rpc(
+    "learner/train",
+    "learner",
+    m.TrainRequest,
+    m.TrainReply,
+    120.0,
+    "fit stage1 / stage2 / control for a style -> model id, selected features, weights",
+)
+LEARNER_PREDICT = _rpc(
+    "learner/predict",
+    "learner",
+    m.PredictRequest,
+    m.PredictReply,
+    10.0,
+    "offsets and standard deviations from every trained model for a style",
+)
+LEARNER_EVALUATE = _rpc(
+    "learner/evaluate",
+    "learner",
+    m.EvaluateRequest,
+    m.EvaluateReply,
+    600.0,
+    "k-fold cross-validation with repeats -> per-axis error; threshold sweep",
+)
 
 # -- caregiver-sim and coordinator ----------------------------------------------------------------------
-CAREGIVER_CORRECT = _rpc("caregiver/correct", "caregiver-sim", m.CorrectRequest, m.CorrectReply, 60.0,
-                         "the hand is held before the grasp: move it to where a grasp holds")
-COORDINATOR_STATUS = _pub("coordinator/status", "coordinator", m.CoordinatorStatus, 1.0, STATUS,
-                          "mode, phase, object, trial counts, progress")
+CAREGIVER_CORRECT = _rpc(
+    "caregiver/correct",
+    "caregiver-sim",
+    m.CorrectRequest,
+    m.CorrectReply,
+    60.0,
+    "the hand is held before the grasp: move it to where a grasp holds",
+)
+COORDINATOR_STATUS = _pub(
+    "coordinator/status", "coordinator", m.CoordinatorStatus, 1.0, STATUS, "mode, phase, object, trial counts, progress"
+)
 
 # -- benchmarks and tests (no service owns these; `graspling bench bus` and the tests use them) -------------
-BENCH_FRAMES = _pub("bench/frames", "bench", m.PointCloudFrame, None, FRAMES,
-                    "full-size point-cloud frames for `graspling bench bus`")
+BENCH_FRAMES = _pub(
+    "bench/frames", "bench", m.PointCloudFrame, None, FRAMES, "full-size point-cloud frames for `graspling bench bus`"
+)
 BENCH_ECHO = _rpc("bench/echo", "bench", m.Echo, m.Echo, 5.0, "a 64-byte echo for `graspling bench bus`")
 
 # -- liveliness ---------------------------------------------------------------------------------------------
-ALIVE = Key("alive/{service}", Kind.LIVELINESS, "every service",
-            description="liveliness token of a running service, declared at "
-            "@{ns}/alive/{service}/{version}/{contract}")
+ALIVE = Key(
+    "alive/{service}",
+    Kind.LIVELINESS,
+    "every service",
+    description="liveliness token of a running service, declared at @{ns}/alive/{service}/{version}/{contract}",
+)
 
 ALL: tuple[Key, ...] = tuple(value for value in globals().values() if isinstance(value, Key))
 

@@ -55,8 +55,13 @@ class ServiceConfig:
 
     def bus_config(self) -> BusConfig:
         """The BusConfig these fields describe."""
-        return BusConfig(mode=self.mode, connect=list(self.connect), listen=list(self.listen),
-                         namespace=self.namespace, zenoh_config=self.zenoh_config)
+        return BusConfig(
+            mode=self.mode,
+            connect=list(self.connect),
+            listen=list(self.listen),
+            namespace=self.namespace,
+            zenoh_config=self.zenoh_config,
+        )
 
 
 # ------------------------------------------------------------------------------------------- config
@@ -92,8 +97,9 @@ def _coerce(value: Any, hint: Any, name: str) -> Any:
     if origin is list:
         if isinstance(value, str):
             value = [value]
-        value = [part for item in value for part in (item.split(",") if isinstance(item, str) else [item])
-                 if part != ""]
+        value = [
+            part for item in value for part in (item.split(",") if isinstance(item, str) else [item]) if part != ""
+        ]
         return [_coerce(item, args[0] if args else str, name) for item in value]
     if hint is bool:
         if isinstance(value, str):
@@ -123,8 +129,7 @@ def load_config(config_type: type[C], argv: list[str] | None, prog: str, descrip
         elif typing.get_origin(hints[f.name]) is list:
             parser.add_argument(flag, dest=f.name, action="append", help=help_text + " (repeatable)")
         elif hints[f.name] is bool:
-            parser.add_argument(flag, dest=f.name, action=argparse.BooleanOptionalAction, default=None,
-                                help=help_text)
+            parser.add_argument(flag, dest=f.name, action=argparse.BooleanOptionalAction, default=None, help=help_text)
         else:
             parser.add_argument(flag, dest=f.name, help=help_text)
     args = parser.parse_args(argv)
@@ -161,8 +166,13 @@ class _JsonFormatter(logging.Formatter):
         self.service = service
 
     def format(self, record: logging.LogRecord) -> str:
-        entry = {"t": round(record.created, 3), "service": self.service, "level": record.levelname.lower(),
-                 "logger": record.name, "msg": record.getMessage()}
+        entry = {
+            "t": round(record.created, 3),
+            "service": self.service,
+            "level": record.levelname.lower(),
+            "logger": record.name,
+            "msg": record.getMessage(),
+        }
         if record.exc_info:
             entry["exc"] = self.formatException(record.exc_info)
         return json.dumps(entry)
@@ -183,9 +193,13 @@ def setup_logging(service: str, level: str = "info", fmt: str = "text") -> None:
 # --------------------------------------------------------------------------------------------- run
 
 
-def run_service(service: str, config_type: type[C],
-                serve: Callable[[C, Bus, threading.Event], None],
-                argv: list[str] | None = None, description: str = "") -> int:
+def run_service(
+    service: str,
+    config_type: type[C],
+    serve: Callable[[C, Bus, threading.Event], None],
+    argv: list[str] | None = None,
+    description: str = "",
+) -> int:
     """Run one service until SIGINT/SIGTERM: config, logging, session, liveliness token, serve().
 
     ``serve(config, bus, stopping)`` declares what the service offers and returns once ``stopping``
@@ -220,8 +234,15 @@ def run_service(service: str, config_type: type[C],
 
     def announce() -> None:
         bus.declare_alive(service, graspling.__version__)
-        log.info("%s %s up on %s (mode %s, connect %s, listen %s)", service, graspling.__version__,
-                 config.namespace, config.mode, ",".join(config.connect), ",".join(config.listen))
+        log.info(
+            "%s %s up on %s (mode %s, connect %s, listen %s)",
+            service,
+            graspling.__version__,
+            config.namespace,
+            config.mode,
+            ",".join(config.connect),
+            ",".join(config.listen),
+        )
 
     try:
         stopping.on_first_look(announce)

@@ -14,18 +14,39 @@ class ServiceEntry:
 
 
 SERVICES: tuple[ServiceEntry, ...] = (
-    ServiceEntry("icub-sim", "graspling.services.icub_sim.service", True,
-                 "the iCub, its tactile hand, the table and the objects in PyBullet"),
-    ServiceEntry("kinect-sim", "graspling.services.kinect_sim.service", True,
-                 "a render-only replica of the world seen by a Kinect-like depth camera"),
-    ServiceEntry("featurizer", "graspling.services.featurizer.service", True,
-                 "table-top segmentation and the 127 object features"),
-    ServiceEntry("learner", "graspling.services.learner.service", True,
-                 "the trial store, RReliefF and the per-axis GPRs"),
-    ServiceEntry("caregiver-sim", "graspling.services.caregiver_sim.service", True,
-                 "a simulated person who corrects the hand before the grasp"),
-    ServiceEntry("coordinator", "graspling.services.coordinator.service", False,
-                 "the experiment manager: both stages, testing, analysis, the report"),
+    ServiceEntry(
+        "icub-sim",
+        "graspling.services.icub_sim.service",
+        True,
+        "the iCub, its tactile hand, the table and the objects in PyBullet",
+    ),
+    ServiceEntry(
+        "kinect-sim",
+        "graspling.services.kinect_sim.service",
+        True,
+        "a render-only replica of the world seen by a Kinect-like depth camera",
+    ),
+    ServiceEntry(
+        "featurizer",
+        "graspling.services.featurizer.service",
+        True,
+        "table-top segmentation and the 127 object features",
+    ),
+    ServiceEntry(
+        "learner", "graspling.services.learner.service", True, "the trial store, RReliefF and the per-axis GPRs"
+    ),
+    ServiceEntry(
+        "caregiver-sim",
+        "graspling.services.caregiver_sim.service",
+        True,
+        "a simulated person who corrects the hand before the grasp",
+    ),
+    ServiceEntry(
+        "coordinator",
+        "graspling.services.coordinator.service",
+        False,
+        "the experiment manager: both stages, testing, analysis, the report",
+    ),
 )
 
 

@@ -57,8 +57,12 @@ def stop_process(process: subprocess.Popen, timeout_s: float = 5.0) -> int | Non
 def router_endpoint() -> Iterator[str]:
     """A `graspling router` process on a free loopback port, stopped after the test."""
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    process = subprocess.Popen(graspling_cmd("router", "--listen", endpoint), stdout=subprocess.DEVNULL,
-                               stderr=subprocess.DEVNULL, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    process = subprocess.Popen(
+        graspling_cmd("router", "--listen", endpoint),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env=dict(os.environ, PYTHONUNBUFFERED="1"),
+    )
     time.sleep(0.5)
     try:
         yield endpoint

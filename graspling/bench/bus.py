@@ -168,10 +168,15 @@ def run_bench(frames: int = 400, calls: int = 2000, rounds: int = 3) -> dict[str
             # A graspling block and the bare block after it were sent within a fraction of a second
             # of each other: their ratio is what the figure pools.
             ratios.setdefault(f"frames/{topology_name}", []).extend(
-                g / b for g, b in zip(frames_run["graspling"].pop("block_rates"),
-                                      frames_run["bare"].pop("block_rates"), strict=False) if g > 0 and b > 0)
+                g / b
+                for g, b in zip(
+                    frames_run["graspling"].pop("block_rates"), frames_run["bare"].pop("block_rates"), strict=False
+                )
+                if g > 0 and b > 0
+            )
             ratios.setdefault(f"rpc/{topology_name}", []).append(
-                rpc_run["graspling"]["p50_us"] / rpc_run["bare"]["p50_us"])
+                rpc_run["graspling"]["p50_us"] / rpc_run["bare"]["p50_us"]
+            )
 
     def median(name: str, field: str) -> float:
         return float(statistics.median(run[field] for run in raw[name]))
@@ -179,10 +184,14 @@ def run_bench(frames: int = 400, calls: int = 2000, rounds: int = 3) -> dict[str
     table: dict[str, dict[str, float]] = {}
     for name in raw:
         if name.startswith("frames/"):
-            table[name] = {"msgs_per_s": median(name, "msgs_per_s"), "mb_per_s": median(name, "mb_per_s"),
-                           "p50_ms": median(name, "p50_ms"), "p99_ms": median(name, "p99_ms"),
-                           "put_p50_ms": median(name, "put_p50_ms"),
-                           "lost": max(run["lost"] for run in raw[name])}
+            table[name] = {
+                "msgs_per_s": median(name, "msgs_per_s"),
+                "mb_per_s": median(name, "mb_per_s"),
+                "p50_ms": median(name, "p50_ms"),
+                "p99_ms": median(name, "p99_ms"),
+                "put_p50_ms": median(name, "put_p50_ms"),
+                "lost": max(run["lost"] for run in raw[name]),
+            }
         else:
             table[name] = {"p50_us": median(name, "p50_us"), "p99_us": median(name, "p99_us")}
 
@@ -198,19 +207,26 @@ def run_bench(frames: int = 400, calls: int = 2000, rounds: int = 3) -> dict[str
         "rpc_p50_ratio": statistics.median(ratios["rpc/p2p"]),
         "rpc_p50_ratio_router": statistics.median(ratios["rpc/router"]),
     }
-    return {"figures": {k: round(v, 3) if isinstance(v, float) else v for k, v in figures.items()},
-            "table": table, "ratios": {k: [round(v, 3) for v in values] for k, values in ratios.items()
-                                       if k.startswith("rpc/")},
-            "frame_block_pairs": {k: len(values) for k, values in ratios.items() if k.startswith("frames/")},
-            "frames": frames, "calls": calls, "rounds": rounds, "load_average": list(os.getloadavg())}
+    return {
+        "figures": {k: round(v, 3) if isinstance(v, float) else v for k, v in figures.items()},
+        "table": table,
+        "ratios": {k: [round(v, 3) for v in values] for k, values in ratios.items() if k.startswith("rpc/")},
+        "frame_block_pairs": {k: len(values) for k, values in ratios.items() if k.startswith("frames/")},
+        "frames": frames,
+        "calls": calls,
+        "rounds": rounds,
+        "load_average": list(os.getloadavg()),
+    }
 
 
 def _text(result: dict[str, Any]) -> str:
     lines = [f"{'workload':<28} {'msgs/s':>9} {'MB/s':>8} {'p50':>10} {'p99':>10} {'lost':>5}"]
     for name, row in result["table"].items():
         if name.startswith("frames/"):
-            lines.append(f"{name:<28} {row['msgs_per_s']:>9.0f} {row['mb_per_s']:>8.0f} {row['p50_ms']:>8.2f}ms"
-                         f" {row['p99_ms']:>8.2f}ms {row['lost']:>5.0f}")
+            lines.append(
+                f"{name:<28} {row['msgs_per_s']:>9.0f} {row['mb_per_s']:>8.0f} {row['p50_ms']:>8.2f}ms"
+                f" {row['p99_ms']:>8.2f}ms {row['lost']:>5.0f}"
+            )
         else:
             lines.append(f"{name:<28} {'':>9} {'':>8} {row['p50_us']:>8.0f}us {row['p99_us']:>8.0f}us")
     lines.append("")
@@ -219,8 +235,9 @@ def _text(result: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="graspling bench bus", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="graspling bench bus", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--frames", type=int, default=400, help="frames per implementation and round")
     parser.add_argument("--calls", type=int, default=2000, help="rpc calls per measurement")
     parser.add_argument("--rounds", type=int, default=3, help="alternating rounds; figures are medians")

@@ -47,8 +47,12 @@ def frames_pub(session: zenoh.Session, count: int, first: str) -> dict[str, Any]
     """Send ``count`` frames with each implementation, alternating blocks of BLOCK_FRAMES."""
     frame = np.random.default_rng(0).random((480, 640, 3), dtype=np.float32)
     publisher = Bus(session, NAMESPACE, owns_session=False).publisher(keys.BENCH_FRAMES)
-    bare = session.declare_publisher(FRAME_KEY, congestion_control=zenoh.CongestionControl.BLOCK,
-                                     reliability=zenoh.Reliability.RELIABLE, priority=zenoh.Priority.DATA_HIGH)
+    bare = session.declare_publisher(
+        FRAME_KEY,
+        congestion_control=zenoh.CongestionControl.BLOCK,
+        reliability=zenoh.Reliability.RELIABLE,
+        priority=zenoh.Priority.DATA_HIGH,
+    )
     while not (publisher.has_subscribers() and bare.matching_status.matching):
         time.sleep(0.05)
     time.sleep(0.3)
@@ -91,7 +95,8 @@ def frames_sub(session: zenoh.Session, count: int, _first: str) -> dict[str, Any
             done.set()
 
     Bus(session, NAMESPACE, owns_session=False).subscribe(
-        keys.BENCH_FRAMES, lambda frame: record("graspling", frame.seq, frame.stamp))
+        keys.BENCH_FRAMES, lambda frame: record("graspling", frame.seq, frame.stamp)
+    )
 
     def on_sample(sample: zenoh.Sample) -> None:
         # What any consumer must do: take the payload's bytes and view them as the array.
@@ -108,13 +113,18 @@ def frames_sub(session: zenoh.Session, count: int, _first: str) -> dict[str, Any
         blocks = _block_gaps(arrivals[impl])
         gaps, span = sum(g for g, _ in blocks.values()), sum(t for _, t in blocks.values())
         rate = gaps / span if span > 0 else 0.0
-        result[impl] = {"received": len(arrivals[impl]), "msgs_per_s": rate,
-                        "mb_per_s": rate * 480 * 640 * 3 * 4 / 1e6,
-                        "p50_ms": percentile(latencies[impl], 50) * 1e3,
-                        "p99_ms": percentile(latencies[impl], 99) * 1e3,
-                        # by block number; 0 where a block has nothing to measure
-                        "block_rates": [blocks[b][0] / blocks[b][1] if b in blocks and blocks[b][1] > 0 else 0.0
-                                        for b in range(-(-count // BLOCK_FRAMES))]}
+        result[impl] = {
+            "received": len(arrivals[impl]),
+            "msgs_per_s": rate,
+            "mb_per_s": rate * 480 * 640 * 3 * 4 / 1e6,
+            "p50_ms": percentile(latencies[impl], 50) * 1e3,
+            "p99_ms": percentile(latencies[impl], 99) * 1e3,
+            # by block number; 0 where a block has nothing to measure
+            "block_rates": [
+                blocks[b][0] / blocks[b][1] if b in blocks and blocks[b][1] > 0 else 0.0
+                for b in range(-(-count // BLOCK_FRAMES))
+            ],
+        }
     return result
 
 
@@ -136,8 +146,11 @@ def rpc_server(session: zenoh.Session, _count: int, _first: str) -> dict[str, An
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     Bus(session, NAMESPACE, owns_session=False).serve(keys.BENCH_ECHO, lambda request: request)
-    session.declare_queryable(ECHO_KEY, lambda query: query.reply(ECHO_KEY, query.payload.to_bytes()),  # type: ignore[union-attr]
-                              complete=True)
+    session.declare_queryable(
+        ECHO_KEY,
+        lambda query: query.reply(ECHO_KEY, query.payload.to_bytes()),  # type: ignore[union-attr]
+        complete=True,
+    )
     print("ready", flush=True)
     stop.wait(300)
     return {}
@@ -172,12 +185,18 @@ def rpc_client(session: zenoh.Session, count: int, first: str) -> dict[str, Any]
             calls[impl]()
     latencies: dict[str, list[float]] = {impl: [] for impl in IMPLS}
     for index in range(count):
-        for impl in (order if index % 2 == 0 else order[::-1]):
+        for impl in order if index % 2 == 0 else order[::-1]:
             started = time.perf_counter()
             calls[impl]()
             latencies[impl].append(time.perf_counter() - started)
-    return {impl: {"calls": count, "p50_us": percentile(latencies[impl], 50) * 1e6,
-                   "p99_us": percentile(latencies[impl], 99) * 1e6} for impl in IMPLS}
+    return {
+        impl: {
+            "calls": count,
+            "p50_us": percentile(latencies[impl], 50) * 1e6,
+            "p99_us": percentile(latencies[impl], 99) * 1e6,
+        }
+        for impl in IMPLS
+    }
 
 
 ROLES = {"frames-pub": frames_pub, "frames-sub": frames_sub, "rpc-server": rpc_server, "rpc-client": rpc_client}

@@ -40,7 +40,11 @@ TABLE_Y = (-0.35, 0.45)  # m
 TABLE_THICKNESS = 0.03  # m
 # (x, y, yaw deg): the workspace's corners and centre, yaws that turn boxes well away from the axes.
 BENCH_POSES: tuple[tuple[float, float, float], ...] = (
-    (-0.35, 0.15, 0.0), (-0.28, 0.03, 30.0), (-0.44, 0.05, 60.0), (-0.28, 0.28, 75.0), (-0.43, 0.27, 15.0),
+    (-0.35, 0.15, 0.0),
+    (-0.28, 0.03, 30.0),
+    (-0.44, 0.05, 60.0),
+    (-0.28, 0.28, 75.0),
+    (-0.43, 0.27, 15.0),
 )
 
 
@@ -75,13 +79,22 @@ def _quaternion_z(yaw: float) -> np.ndarray:
 def scene_geometry(obj: BenchObject) -> m.SceneGeometry:
     """The table and one object as ``world/geometry`` describes them."""
     identity = np.array([0.0, 0.0, 0.0, 1.0])
-    table = m.Shape(kind="box", size=np.array([TABLE_X[1] - TABLE_X[0], TABLE_Y[1] - TABLE_Y[0], TABLE_THICKNESS]),
-                    local_position=np.zeros(3), local_orientation=identity)
+    table = m.Shape(
+        kind="box",
+        size=np.array([TABLE_X[1] - TABLE_X[0], TABLE_Y[1] - TABLE_Y[0], TABLE_THICKNESS]),
+        local_position=np.zeros(3),
+        local_orientation=identity,
+    )
     if obj.shape == "mesh":
         assert obj.vertices is not None and obj.triangles is not None
-        shape = m.Shape(kind="mesh", size=np.array(obj.size), local_position=np.zeros(3),
-                        local_orientation=identity, vertices=obj.vertices.astype(np.float32),
-                        triangles=obj.triangles.astype(np.int32))
+        shape = m.Shape(
+            kind="mesh",
+            size=np.array(obj.size),
+            local_position=np.zeros(3),
+            local_orientation=identity,
+            vertices=obj.vertices.astype(np.float32),
+            triangles=obj.triangles.astype(np.int32),
+        )
     else:
         size = np.array(obj.size)
         if obj.shape == "capsule":
@@ -124,8 +137,9 @@ def yaw_error_deg(estimated: float, true_yaw: float, size: tuple[float, float, f
     return float(abs(np.degrees(difference)))
 
 
-def render_object(obj: BenchObject, x: float, y: float, yaw_deg: float, seed: int = 7,
-                  camera_to_robot: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def render_object(
+    obj: BenchObject, x: float, y: float, yaw_deg: float, seed: int = 7, camera_to_robot: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """One Kinect frame of ``obj`` standing on the table at (x, y, yaw) from kinect-sim's default
     placement: (organized points in the kinect frame, the true 4x4 kinect->robot transform)."""
     from graspling.services.kinect_sim.calibration import CameraPlacement
@@ -142,9 +156,13 @@ def world_poses(obj: BenchObject, x: float, y: float, yaw: float) -> dict[str, n
     return {"table": table, obj.name: _pose(np.array([x, y, TABLE_TOP_Z + obj.size[2] / 2]), yaw)}
 
 
-def run_bench(poses: tuple[tuple[float, float, float], ...] = BENCH_POSES, repeats: int = 3,
-              seed: int = 7, catalog: Path | None = None,
-              calibration_error: tuple[float, float] = (0.0, 0.0)) -> dict:
+def run_bench(
+    poses: tuple[tuple[float, float, float], ...] = BENCH_POSES,
+    repeats: int = 3,
+    seed: int = 7,
+    catalog: Path | None = None,
+    calibration_error: tuple[float, float] = (0.0, 0.0),
+) -> dict:
     """Featurize every catalog object at every pose; the timing figures and the accuracy table.
 
     ``calibration_error`` (deg, m): featurize with a calibration off by that much, as kinect-sim
@@ -180,7 +198,8 @@ def run_bench(poses: tuple[tuple[float, float, float], ...] = BENCH_POSES, repea
                 size_error = result.box.size - size
                 centre_error = result.box.center - centre
                 row.update(
-                    points=int(len(result.points)), candidates=result.segmentation.candidates,
+                    points=int(len(result.points)),
+                    candidates=result.segmentation.candidates,
                     revolution=bool(result.box.revolution),
                     size_error_cm=[round(100 * float(v), 2) for v in size_error],
                     centre_error_cm=[round(100 * float(v), 2) for v in centre_error],
@@ -196,7 +215,8 @@ def run_bench(poses: tuple[tuple[float, float, float], ...] = BENCH_POSES, repea
     centre_errors = [row["max_centre_error_cm"] for row in scored]
     yaw_errors = [row["yaw_error_deg"] for row in scored if "yaw_error_deg" in row]
     summary = {
-        "frames": len(rows), "failed": len(rows) - len(scored),
+        "frames": len(rows),
+        "failed": len(rows) - len(scored),
         "max_size_error_cm": max(size_errors, default=None),
         "max_centre_error_cm": max(centre_errors, default=None),
         "mean_size_error_cm": round(float(np.mean(size_errors)), 2) if scored else None,
@@ -226,24 +246,32 @@ def _percentile(values: list[float], q: float) -> float | None:
 
 def markdown_table(bench: dict) -> str:
     """The accuracy rows as the Markdown table ``docs/featurizer.md`` shows."""
-    lines = ["| object | shape | x, y (m) | yaw (deg) | points | size error x, y, z (cm) "
-             "| centre error x, y, z (cm) | yaw error (deg) |", "|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| object | shape | x, y (m) | yaw (deg) | points | size error x, y, z (cm) "
+        "| centre error x, y, z (cm) | yaw error (deg) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for row in bench["accuracy"]["rows"]:
         if "error" in row:
-            lines.append(f"| {row['object']} | {row['shape']} | {row['x']:.2f}, {row['y']:.2f} | {row['yaw_deg']:.0f} "
-                         f"| - | {row['error']} | | |")
+            lines.append(
+                f"| {row['object']} | {row['shape']} | {row['x']:.2f}, {row['y']:.2f} | {row['yaw_deg']:.0f} "
+                f"| - | {row['error']} | | |"
+            )
             continue
         size = ", ".join(f"{v:+.2f}" for v in row["size_error_cm"])
         centre = ", ".join(f"{v:+.2f}" for v in row["centre_error_cm"])
         yaw = f"{row['yaw_error_deg']:.1f}" if "yaw_error_deg" in row else "-"
-        lines.append(f"| {row['object']} | {row['shape']} | {row['x']:.2f}, {row['y']:.2f} | {row['yaw_deg']:.0f} "
-                     f"| {row['points']} | {size} | {centre} | {yaw} |")
+        lines.append(
+            f"| {row['object']} | {row['shape']} | {row['x']:.2f}, {row['y']:.2f} | {row['yaw_deg']:.0f} "
+            f"| {row['points']} | {size} | {centre} | {yaw} |"
+        )
     return "\n".join(lines)
 
 
 # The objects and poses of the pictures in docs/featurizer.md: a prism and a solid of revolution.
 PICTURE_SCENES: tuple[tuple[str, float, float, float], ...] = (
-    ("juice_box", -0.35, 0.12, 30.0), ("water_bottle", -0.33, 0.18, 0.0),
+    ("juice_box", -0.35, 0.12, 30.0),
+    ("water_bottle", -0.33, 0.18, 0.0),
 )
 
 
@@ -267,8 +295,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--markdown", action="store_true", help="print the accuracy table as Markdown")
     parser.add_argument("--pictures", type=Path, help="write the docs' pictures into this folder instead")
     parser.add_argument("--repeats", type=int, default=3, help="featurize each frame this many times")
-    parser.add_argument("--calibration-error", type=float, nargs=2, default=(0.0, 0.0), metavar=("DEG", "M"),
-                        help="featurize with a calibration off by this rotation and translation")
+    parser.add_argument(
+        "--calibration-error",
+        type=float,
+        nargs=2,
+        default=(0.0, 0.0),
+        metavar=("DEG", "M"),
+        help="featurize with a calibration off by this rotation and translation",
+    )
     args = parser.parse_args(argv)
     if args.pictures:
         for path in write_doc_pictures(args.pictures):

@@ -20,13 +20,17 @@ def run_bench() -> dict[str, Any]:
 
     render = render_bench()
     featurize = featurizer_bench()
-    return {"figures": {**render["figures"], **featurize["figures"]},
-            "accuracy": featurize.get("accuracy"), "render": {k: v for k, v in render.items() if k != "figures"}}
+    return {
+        "figures": {**render["figures"], **featurize["figures"]},
+        "accuracy": featurize.get("accuracy"),
+        "render": {k: v for k, v in render.items() if k != "figures"},
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="graspling bench perception", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="graspling bench perception", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     result = run_bench()

@@ -59,8 +59,15 @@ class Outcome:
     palm_error_m: float  # true palm to the aimed-at spot after the caregiver's pushes
 
 
-def run_one(bus: Bus, arm: BusArm, caregiver: Caregiver, style: str, obj: str, position: tuple[float, float],
-            rose_threshold_m: float = 0.03) -> tuple[bool, bool, float]:
+def run_one(
+    bus: Bus,
+    arm: BusArm,
+    caregiver: Caregiver,
+    style: str,
+    obj: str,
+    position: tuple[float, float],
+    rose_threshold_m: float = 0.03,
+) -> tuple[bool, bool, float]:
     """Place, reach near the spot, let the (noiseless or noisy) caregiver put the palm there, grasp, lift."""
     bus.call(keys.WORLD_PLACE, m.PlaceRequest(object=obj, x=position[0], y=position[1], yaw=0.0))
     truth = arm.truth()
@@ -80,8 +87,14 @@ def run_one(bus: Bus, arm: BusArm, caregiver: Caregiver, style: str, obj: str, p
     return held, bool(rose), error
 
 
-def sweep(bus: Bus, style: str, objects: list[str], positions: list[tuple[float, float]],
-          grid: tuple[np.ndarray, np.ndarray, np.ndarray], progress: bool = True) -> list[Outcome]:
+def sweep(
+    bus: Bus,
+    style: str,
+    objects: list[str],
+    positions: list[tuple[float, float]],
+    grid: tuple[np.ndarray, np.ndarray, np.ndarray],
+    progress: bool = True,
+) -> list[Outcome]:
     """Every grid offset on every object and position, with a noiseless caregiver."""
     arm = BusArm(bus)
     shapes = arm.shapes()
@@ -98,13 +111,15 @@ def sweep(bus: Bus, style: str, objects: list[str], positions: list[tuple[float,
             outcomes.append(Outcome(style, obj, position, tuple(float(v) for v in offset), held, rose, error))  # type: ignore[arg-type]
             if progress and len(outcomes) % 25 == 0:
                 rate = len(outcomes) / (time.monotonic() - started)
-                print(f"  {style}: {len(outcomes)}/{total} ({rate:.2f} trials/s, "
-                      f"{sum(o.rose for o in outcomes)} held)", file=sys.stderr, flush=True)
+                print(
+                    f"  {style}: {len(outcomes)}/{total} ({rate:.2f} trials/s, {sum(o.rose for o in outcomes)} held)",
+                    file=sys.stderr,
+                    flush=True,
+                )
     return outcomes
 
 
-def best_offset(outcomes: list[Outcome],
-                grid: tuple[np.ndarray, np.ndarray, np.ndarray]) -> tuple[np.ndarray, float]:
+def best_offset(outcomes: list[Outcome], grid: tuple[np.ndarray, np.ndarray, np.ndarray]) -> tuple[np.ndarray, float]:
     """The grid point whose neighbourhood (itself and the 26 around it) held most often, and that rate."""
     shape = tuple(len(axis) for axis in grid)
     successes = np.zeros(shape)
@@ -117,10 +132,18 @@ def best_offset(outcomes: list[Outcome],
         counts[idx] += 1
     padded_s = np.pad(successes, 1)
     padded_c = np.pad(counts, 1)
-    smooth_s = sum(np.roll(np.roll(np.roll(padded_s, i, 0), j, 1), k, 2)
-                   for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1))[1:-1, 1:-1, 1:-1]
-    smooth_c = sum(np.roll(np.roll(np.roll(padded_c, i, 0), j, 1), k, 2)
-                   for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1))[1:-1, 1:-1, 1:-1]
+    smooth_s = sum(
+        np.roll(np.roll(np.roll(padded_s, i, 0), j, 1), k, 2)
+        for i in (-1, 0, 1)
+        for j in (-1, 0, 1)
+        for k in (-1, 0, 1)
+    )[1:-1, 1:-1, 1:-1]
+    smooth_c = sum(
+        np.roll(np.roll(np.roll(padded_c, i, 0), j, 1), k, 2)
+        for i in (-1, 0, 1)
+        for j in (-1, 0, 1)
+        for k in (-1, 0, 1)
+    )[1:-1, 1:-1, 1:-1]
     # the point itself must hold too: the neighbourhood only breaks ties toward the region's middle
     own = np.divide(successes, counts, out=np.zeros(shape), where=counts > 0)
     score = own + np.divide(smooth_s, smooth_c, out=np.zeros(shape), where=smooth_c > 0)
@@ -128,8 +151,9 @@ def best_offset(outcomes: list[Outcome],
     return np.array([grid[axis][best[axis]] for axis in range(3)]), float(own[best])
 
 
-def per_size_rule(outcomes: list[Outcome], grid: tuple[np.ndarray, np.ndarray, np.ndarray],
-                  extents: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, dict[str, list[float]]]:
+def per_size_rule(
+    outcomes: list[Outcome], grid: tuple[np.ndarray, np.ndarray, np.ndarray], extents: dict[str, np.ndarray]
+) -> tuple[np.ndarray, np.ndarray, dict[str, list[float]]]:
     """Base and per-size terms from each object's own best grid point, regressed on its extent along x.
 
     icub-sim's success regions move with the object's size along the fingers (robot x, docs/icub-sim.md):
@@ -156,8 +180,14 @@ def per_size_rule(outcomes: list[Outcome], grid: tuple[np.ndarray, np.ndarray, n
     return base, per_size, {name: [float(v) for v in off] for name, off in best.items()}
 
 
-def check(bus: Bus, rules: dict[str, GraspRule], objects: list[str], positions: list[tuple[float, float]],
-          noise_m: float, repeats: int) -> dict[str, dict[str, float]]:
+def check(
+    bus: Bus,
+    rules: dict[str, GraspRule],
+    objects: list[str],
+    positions: list[tuple[float, float]],
+    noise_m: float,
+    repeats: int,
+) -> dict[str, dict[str, float]]:
     """The rules with the person's noise: success rate per style over objects x positions x repeats."""
     arm = BusArm(bus)
     shapes = arm.shapes()
@@ -165,30 +195,49 @@ def check(bus: Bus, rules: dict[str, GraspRule], objects: list[str], positions: 
     for style in rules:
         caregiver = Caregiver(rules, CaregiverSettings(noise_m=noise_m, seed=1, accept_m=0.0))
         caregiver.round_objects = shapes
-        results = [run_one(bus, arm, caregiver, style, obj, position)
-                   for obj, position, _ in itertools.product(objects, positions, range(repeats))]
-        out[style] = {"trials": len(results), "held_rate": float(np.mean([r[1] for r in results])),
-                      "tactile_rate": float(np.mean([r[0] for r in results])),
-                      "mean_palm_error_mm": float(1000 * np.nanmean([r[2] for r in results]))}
+        results = [
+            run_one(bus, arm, caregiver, style, obj, position)
+            for obj, position, _ in itertools.product(objects, positions, range(repeats))
+        ]
+        out[style] = {
+            "trials": len(results),
+            "held_rate": float(np.mean([r[1] for r in results])),
+            "tactile_rate": float(np.mean([r[0] for r in results])),
+            "mean_palm_error_mm": float(1000 * np.nanmean([r[2] for r in results])),
+        }
     return out
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m graspling.services.caregiver_sim.calibrate", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="python -m graspling.services.caregiver_sim.calibrate",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     parser.add_argument("--styles", default="side,top")
     parser.add_argument("--objects", default="", help="comma-separated (default: 3 training objects of the catalog)")
     parser.add_argument("--positions", type=int, default=1, help="how many stage-1 positions the sweep uses")
-    parser.add_argument("--check-only", action="store_true",
-                        help="no sweep: check the rules already in --out with the noise, and record the check")
-    parser.add_argument("--per-size", action="store_true",
-                        help="fit each object's best point against its x extent (needs >= 2 objects that held)")
+    parser.add_argument(
+        "--check-only",
+        action="store_true",
+        help="no sweep: check the rules already in --out with the noise, and record the check",
+    )
+    parser.add_argument(
+        "--per-size",
+        action="store_true",
+        help="fit each object's best point against its x extent (needs >= 2 objects that held)",
+    )
     parser.add_argument("--out", default=str(CALIBRATION_FILE))
     parser.add_argument("--check-repeats", type=int, default=2)
     parser.add_argument("--noise-m", type=float, default=0.003)
     parser.add_argument("--raw", help="also write every sweep outcome as JSON here")
-    parser.add_argument("--grid", action="append", default=[], metavar="STYLE=X0:X1:N,Y0:Y1:N,Z0:Z1:N",
-                        help="another grid for a style, in cm (e.g. to refine around a first sweep's best)")
+    parser.add_argument(
+        "--grid",
+        action="append",
+        default=[],
+        metavar="STYLE=X0:X1:N,Y0:Y1:N,Z0:Z1:N",
+        help="another grid for a style, in cm (e.g. to refine around a first sweep's best)",
+    )
     add_bus_arguments(parser)
     args = parser.parse_args(argv)
     with temporary_bus(bus_config_from(args)) as bus:
@@ -202,10 +251,17 @@ def main(argv: list[str] | None = None) -> int:
             header = yaml.safe_load(Path(args.out).read_text()).get("about", {})
             for style, result in checked.items():
                 rounded = {k: round(v, 3) for k, v in result.items()}
-                rules[style].notes["check_with_noise"] = {"noise_m": args.noise_m, "objects": list(names),
-                                                          "positions": [list(p) for p in STAGE1_POSITIONS], **rounded}
-                print(f"{style}: with {1000 * args.noise_m:.0f} mm noise: {result['held_rate']:.0%} held over "
-                      f"{result['trials']:.0f} trials", file=sys.stderr)
+                rules[style].notes["check_with_noise"] = {
+                    "noise_m": args.noise_m,
+                    "objects": list(names),
+                    "positions": [list(p) for p in STAGE1_POSITIONS],
+                    **rounded,
+                }
+                print(
+                    f"{style}: with {1000 * args.noise_m:.0f} mm noise: {result['held_rate']:.0%} held over "
+                    f"{result['trials']:.0f} trials",
+                    file=sys.stderr,
+                )
             save_rules(rules, Path(args.out), header)
             return 0
         rules: dict[str, GraspRule] = {}
@@ -229,22 +285,40 @@ def main(argv: list[str] | None = None) -> int:
                 base, per_size, per_object = per_size_rule(outcomes, grid, extents_by_name)
             held = float(np.mean([o.rose for o in outcomes]))
             agree = float(np.mean([o.rose == o.held for o in outcomes]))
-            rules[style] = GraspRule(base, per_size, {
-                "per_object_best_m": {name: [round(v, 4) for v in off] for name, off in per_object.items()},
-                "objects": list(names), "positions": [list(p) for p in positions], "grid_points": len(outcomes),
-                "grid_cm": [[round(100 * float(a[0]), 2), round(100 * float(a[-1]), 2), len(a)] for a in grid],
-                "grid_success_rate": round(held, 3), "success_at_rule_point": round(own, 3),
-                "tactile_truth_agreement": round(agree, 3), "sweep_s": round(time.monotonic() - started, 1)})
-            print(f"{style}: rule base {np.round(100 * base, 2).tolist()} cm; {own:.0%} of objects x positions held "
-                  f"there; {held:.0%} of the grid held", file=sys.stderr)
+            rules[style] = GraspRule(
+                base,
+                per_size,
+                {
+                    "per_object_best_m": {name: [round(v, 4) for v in off] for name, off in per_object.items()},
+                    "objects": list(names),
+                    "positions": [list(p) for p in positions],
+                    "grid_points": len(outcomes),
+                    "grid_cm": [[round(100 * float(a[0]), 2), round(100 * float(a[-1]), 2), len(a)] for a in grid],
+                    "grid_success_rate": round(held, 3),
+                    "success_at_rule_point": round(own, 3),
+                    "tactile_truth_agreement": round(agree, 3),
+                    "sweep_s": round(time.monotonic() - started, 1),
+                },
+            )
+            print(
+                f"{style}: rule base {np.round(100 * base, 2).tolist()} cm; {own:.0%} of objects x positions held "
+                f"there; {held:.0%} of the grid held",
+                file=sys.stderr,
+            )
         checked = check(bus, rules, names, list(STAGE1_POSITIONS), args.noise_m, args.check_repeats)
         for style, result in checked.items():
             rounded = {k: round(v, 3) for k, v in result.items()}
             rules[style].notes["check_with_noise"] = {"noise_m": args.noise_m, **rounded}
-            print(f"{style}: with {1000 * args.noise_m:.0f} mm noise: {result['held_rate']:.0%} held over "
-                  f"{result['trials']:.0f} trials", file=sys.stderr)
-        extents = {o.name: [round(float(v), 4) for v in rotated_extents(o.size, np.array([0, 0, 0, 1.0]))]
-                   for o in catalog if o.name in names}
+            print(
+                f"{style}: with {1000 * args.noise_m:.0f} mm noise: {result['held_rate']:.0%} held over "
+                f"{result['trials']:.0f} trials",
+                file=sys.stderr,
+            )
+        extents = {
+            o.name: [round(float(v), 4) for v in rotated_extents(o.size, np.array([0, 0, 0, 1.0]))]
+            for o in catalog
+            if o.name in names
+        }
         save_rules(rules, Path(args.out), {"made": time.strftime("%Y-%m-%d"), "object_extents_m": extents})
         if args.raw:
             Path(args.raw).write_text(json.dumps(raw))

@@ -90,8 +90,9 @@ class Caregiver:
         self.round_objects: dict[str, bool] = {}  # object -> its footprint is round (yaw changes nothing)
         self.last: CorrectionLog | None = None
 
-    def aim(self, style: str, truth: WorldTruth, rng: np.random.Generator,
-            hand: np.ndarray | None = None) -> np.ndarray | None:
+    def aim(
+        self, style: str, truth: WorldTruth, rng: np.random.Generator, hand: np.ndarray | None = None
+    ) -> np.ndarray | None:
         """Where the person wants the true palm, plus their imprecision; None: leave it where it is.
 
         Without ``hand`` (the true palm), the rule's spot for this object. With it, the point of the
@@ -100,9 +101,8 @@ class Caregiver:
         imprecision lies along those.
         """
         if style not in self.rules:
-            raise RpcError("bad_request", f"no grasp rule for style {style!r}; known: {', '.join(self.rules)}",
-                           "style")
-        spot = self.rules[style].palm_target(truth, style, self.round_objects.get(truth.object or '', False))
+            raise RpcError("bad_request", f"no grasp rule for style {style!r}; known: {', '.join(self.rules)}", "style")
+        spot = self.rules[style].palm_target(truth, style, self.round_objects.get(truth.object or "", False))
         noise = rng.normal(0.0, self.settings.noise_m, 3)
         if hand is not None and self.settings.accept_m > 0:
             accept = self.settings.accept_m

@@ -30,11 +30,13 @@ def rotated_extents(size: np.ndarray, orientation: np.ndarray, round_footprint: 
     if round_footprint:
         return size.copy()
     x, y, z, w = (float(v) for v in orientation)
-    rotation = np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
+    rotation = np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
     return np.abs(rotation) @ size
 
 
@@ -68,9 +70,11 @@ class GraspRule:
         return true_surface_centre(truth, style, round_footprint) + self.offset(extents)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"base_m": [round(float(v), 5) for v in self.base],
-                "per_size": [[round(float(v), 4) for v in row] for row in np.asarray(self.per_size)],
-                "notes": self.notes}
+        return {
+            "base_m": [round(float(v), 5) for v in self.base],
+            "per_size": [[round(float(v), 4) for v in row] for row in np.asarray(self.per_size)],
+            "notes": self.notes,
+        }
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> GraspRule:
@@ -94,10 +98,11 @@ def load_rules(path: Path | None = None) -> dict[str, GraspRule]:
 def save_rules(rules: dict[str, GraspRule], path: Path, header: dict[str, Any] | None = None) -> None:
     """Write rules (and how they were made) to a calibration YAML."""
     data = {"about": header or {}, "rules": {style: rule.to_dict() for style, rule in rules.items()}}
-    text = ("# The simulated caregiver's grasp rules, written by "
-            "`python -m graspling.services.caregiver_sim.calibrate` (docs/caregiver.md).\n")
+    text = (
+        "# The simulated caregiver's grasp rules, written by "
+        "`python -m graspling.services.caregiver_sim.calibrate` (docs/caregiver.md).\n"
+    )
     path.write_text(text + yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=110))
 
 
-__all__ = ["CALIBRATION_FILE", "GraspRule", "load_rules", "rotated_extents", "save_rules",
-           "true_surface_centre"]
+__all__ = ["CALIBRATION_FILE", "GraspRule", "load_rules", "rotated_extents", "save_rules", "true_surface_centre"]

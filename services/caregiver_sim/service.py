@@ -62,15 +62,20 @@ class BusArm:
         return np.array(state.palm_position, dtype=float)
 
     def reach(self, target: np.ndarray, style: str, duration_s: float) -> m.ReachReply:
-        request = m.ReachRequest(target=np.asarray(target, dtype=float), style=style,  # type: ignore[arg-type]
-                                 duration_s=duration_s)
+        request = m.ReachRequest(
+            target=np.asarray(target, dtype=float),
+            style=style,  # type: ignore[arg-type]
+            duration_s=duration_s,
+        )
         return self._call(keys.ARM_REACH, request)
 
     def shapes(self) -> dict[str, bool]:
         """Which catalog objects have a round footprint (their extents do not turn with yaw)."""
         catalog = self._call(keys.WORLD_OBJECTS, m.Empty())
-        return {o.name: o.shape in ROUND_SHAPES or (o.shape == "mesh" and abs(o.size[0] - o.size[1]) < 1e-6)
-                for o in catalog.objects}
+        return {
+            o.name: o.shape in ROUND_SHAPES or (o.shape == "mesh" and abs(o.size[0] - o.size[1]) < 1e-6)
+            for o in catalog.objects
+        }
 
     def _call(self, key: keys.Key, request: object) -> object:
         try:
@@ -83,9 +88,14 @@ def serve(config: Config, bus: Bus, stopping: threading.Event) -> None:
     """Answer caregiver/correct until ``stopping`` is set."""
     path = Path(config.calibration) if config.calibration else CALIBRATION_FILE
     rules = load_rules(path)
-    settings = CaregiverSettings(noise_m=config.noise_m, max_pushes=config.max_pushes,
-                                 tolerance_m=config.tolerance_m, push_duration_s=config.push_duration_s,
-                                 seed=config.seed, accept_m=config.accept_m)
+    settings = CaregiverSettings(
+        noise_m=config.noise_m,
+        max_pushes=config.max_pushes,
+        tolerance_m=config.tolerance_m,
+        push_duration_s=config.push_duration_s,
+        seed=config.seed,
+        accept_m=config.accept_m,
+    )
     caregiver = Caregiver(rules, settings)
     arm = BusArm(bus)
     log.info("grasp rules from %s for %s; noise %.1f mm", path, ", ".join(rules), 1000 * config.noise_m)
@@ -96,9 +106,15 @@ def serve(config: Config, bus: Bus, stopping: threading.Event) -> None:
         reply = caregiver.correct(arm, request.style, request.attempt)
         done = caregiver.last
         if done is not None:
-            log.info("correction %s attempt %d: %s cm in %d pushes, %.1f mm from the aimed spot%s", request.style,
-                     request.attempt, np.round(100 * reply.correction, 2).tolist(), done.pushes,
-                     1000 * done.final_error_m, f" (refused: {done.refused})" if done.refused else "")
+            log.info(
+                "correction %s attempt %d: %s cm in %d pushes, %.1f mm from the aimed spot%s",
+                request.style,
+                request.attempt,
+                np.round(100 * reply.correction, 2).tolist(),
+                done.pushes,
+                1000 * done.final_error_m,
+                f" (refused: {done.refused})" if done.refused else "",
+            )
         return reply
 
     bus.serve(keys.CAREGIVER_CORRECT, correct)

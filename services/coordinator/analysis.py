@@ -115,8 +115,12 @@ class Rate:
 
     def as_dict(self) -> dict[str, Any]:
         interval = self.ci95
-        return {"rate": self.rate, "n": self.n, "successes": self.successes,
-                "ci95": None if interval is None else [interval[0], interval[1]]}
+        return {
+            "rate": self.rate,
+            "n": self.n,
+            "successes": self.successes,
+            "ci95": None if interval is None else [interval[0], interval[1]],
+        }
 
     def text(self) -> str:
         if not self.n:
@@ -182,8 +186,11 @@ def paired_cv_difference(first: EvaluateReply | None, second: EvaluateReply | No
     """
     if first is None or second is None or first.fold_mean_cm is None or second.fold_mean_cm is None:
         return None
-    if (first.n_trials, first.folds, first.repeats) != (second.n_trials, second.folds, second.repeats) \
-            or first.fold_mean_cm.shape != second.fold_mean_cm.shape or len(first.fold_mean_cm) < 2:
+    if (
+        (first.n_trials, first.folds, first.repeats) != (second.n_trials, second.folds, second.repeats)
+        or first.fold_mean_cm.shape != second.fold_mean_cm.shape
+        or len(first.fold_mean_cm) < 2
+    ):
         return None
     from scipy import stats
 
@@ -224,9 +231,13 @@ def sweep_table(reply: EvaluateReply | None) -> list[dict[str, Any]]:
         return []
     rows = []
     for point in reply.sweep:
-        rows.append({"threshold": float(point.threshold),
-                     "error_cm": {a.axis: float(a.mean_cm) for a in point.axes},
-                     "features": dict(zip(AXES, (int(c) for c in point.feature_counts), strict=False))})
+        rows.append(
+            {
+                "threshold": float(point.threshold),
+                "error_cm": {a.axis: float(a.mean_cm) for a in point.axes},
+                "features": dict(zip(AXES, (int(c) for c in point.feature_counts), strict=False)),
+            }
+        )
     return sorted(rows, key=lambda row: row["threshold"])
 
 
@@ -255,23 +266,29 @@ def stage1_exploration(records: Sequence[TrialRecord], style: str, strategies: S
         for record in sorted(rows, key=lambda r: r.trial_key):
             per_group[record.trial_key.rsplit("/", 1)[0]].append(bool(record.tactile_success))
         out[strategy] = {
-            "attempts": len(rows), "successes": successes,
+            "attempts": len(rows),
+            "successes": successes,
             "attempts_per_success": (len(rows) / successes) if successes else None,
             "pairs": len(per_group),
             "pairs_without_success": sum(1 for outcomes in per_group.values() if not any(outcomes)),
-            "attempts_to_first_success": [outcomes.index(True) + 1 if True in outcomes else None
-                                          for outcomes in per_group.values()],
+            "attempts_to_first_success": [
+                outcomes.index(True) + 1 if True in outcomes else None for outcomes in per_group.values()
+            ],
         }
     return out
 
 
-def correction_sweep(records: Sequence[TrialRecord], style: str,
-                     config: ExperimentConfig) -> dict[str, list[dict[str, Any]]]:
+def correction_sweep(
+    records: Sequence[TrialRecord], style: str, config: ExperimentConfig
+) -> dict[str, list[dict[str, Any]]]:
     """Figure 7.6: mean |correction| along an axis at each position of that axis' line (cm)."""
     out: dict[str, list[dict[str, Any]]] = {}
     for axis_index, axis in enumerate(("x", "y")):
-        rows = [r for r in records if r.style == style and r.condition == f"correction-sweep-{axis}"
-                and r.correction is not None]
+        rows = [
+            r
+            for r in records
+            if r.style == style and r.condition == f"correction-sweep-{axis}" and r.correction is not None
+        ]
         by_position: dict[float, list[TrialRecord]] = defaultdict(list)
         for record in rows:
             by_position[round(float(record.pose[axis_index]), 4)].append(record)
@@ -283,10 +300,16 @@ def correction_sweep(records: Sequence[TrialRecord], style: str,
             magnitudes = [abs(float(r.correction[axis_index])) * 100 for r in group]  # type: ignore[index]
             norms = [float(np.linalg.norm(r.correction)) * 100 for r in group]  # type: ignore[arg-type]
             x, y = float(group[0].pose[0]), float(group[0].pose[1])
-            points.append({"position_m": position, "distance_cm": 100 * distance_to_fixed(config, x, y),
-                           "mean_abs_correction_cm": float(np.mean(magnitudes)),
-                           "mean_correction_norm_cm": float(np.mean(norms)), "n": len(group),
-                           "success": rate_of(group).as_dict()})
+            points.append(
+                {
+                    "position_m": position,
+                    "distance_cm": 100 * distance_to_fixed(config, x, y),
+                    "mean_abs_correction_cm": float(np.mean(magnitudes)),
+                    "mean_correction_norm_cm": float(np.mean(norms)),
+                    "n": len(group),
+                    "success": rate_of(group).as_dict(),
+                }
+            )
         out[axis] = points
     return out
 
@@ -298,57 +321,83 @@ def stage2_summary(records: Sequence[TrialRecord], style: str, run_id: str) -> d
     held = {r.trial_key.rsplit("/", 1)[0] for r in rows if r.tactile_success}
     corrections = np.array([r.correction for r in rows if r.correction is not None]).reshape(-1, 3) * 100
     predictions = np.array([r.stage1_prediction for r in rows if r.stage1_prediction is not None]).reshape(-1, 3) * 100
-    finals = np.array([np.add(r.offset, r.correction) for r in rows
-                       if r.tactile_success and r.correction is not None]).reshape(-1, 3) * 100
+    finals = (
+        np.array(
+            [np.add(r.offset, r.correction) for r in rows if r.tactile_success and r.correction is not None]
+        ).reshape(-1, 3)
+        * 100
+    )
     return {
-        "poses": len(poses), "attempts": len(rows), "poses_held": len(held),
+        "poses": len(poses),
+        "attempts": len(rows),
+        "poses_held": len(held),
         "first_correction_success": rate_of(first, tactile=True).as_dict(),
-        "mean_abs_correction_cm": ({axis: float(np.mean(np.abs(corrections[:, i]))) for i, axis in enumerate(AXES)}
-                                   if len(corrections) else None),
+        "mean_abs_correction_cm": (
+            {axis: float(np.mean(np.abs(corrections[:, i]))) for i, axis in enumerate(AXES)}
+            if len(corrections)
+            else None
+        ),
         # how much the stage-1 input of the stage-2 models varies: near 0, it tells them little
-        "stage1_prediction_sd_cm": ({axis: float(np.std(predictions[:, i])) for i, axis in enumerate(AXES)}
-                                    if len(predictions) else None),
+        "stage1_prediction_sd_cm": (
+            {axis: float(np.std(predictions[:, i])) for i, axis in enumerate(AXES)} if len(predictions) else None
+        ),
         # how much the final offsets (what two-stage and control predict in CV) vary: near 0, neither
         # model has anything to learn on that axis and their errors differ by noise
-        "final_offset_sd_cm": ({axis: float(np.std(finals[:, i])) for i, axis in enumerate(AXES)}
-                               if len(finals) else None),
+        "final_offset_sd_cm": (
+            {axis: float(np.std(finals[:, i])) for i, axis in enumerate(AXES)} if len(finals) else None
+        ),
     }
 
 
 def verdict_agreement(records: Sequence[TrialRecord]) -> Rate:
     """How often the tactile verdict matched the ground truth, over attempts that lifted (sim only)."""
-    rows = [r for r in records if r.true_success is not None
-            and not any(name.startswith("refused") for name in r.tactile_summary)]
+    rows = [
+        r
+        for r in records
+        if r.true_success is not None and not any(name.startswith("refused") for name in r.tactile_summary)
+    ]
     return Rate(sum(bool(r.tactile_success) == bool(r.true_success) for r in rows), len(rows))
 
 
-def learning_curve(records: Sequence[TrialRecord], style: str, run_id: str, config: ExperimentConfig,
-                   n_stage2_full: int) -> list[dict[str, Any]]:
+def learning_curve(
+    records: Sequence[TrialRecord], style: str, run_id: str, config: ExperimentConfig, n_stage2_full: int
+) -> list[dict[str, Any]]:
     """Novel-object success versus the number of stage-2 training trials, two-stage and control."""
     points = []
     for size in config.curve_sizes:
         curve_run = f"{run_id}.curve-{size}"
         rows = [r for r in records if r.run_id == curve_run and r.style == style and r.stage == "test"]
         if rows:
-            points.append({"stage2_trials": size,
-                           "two_stage": rate_of(by(rows, condition="two-stage")).as_dict(),
-                           "control": rate_of(by(rows, condition="control")).as_dict()})
+            points.append(
+                {
+                    "stage2_trials": size,
+                    "two_stage": rate_of(by(rows, condition="two-stage")).as_dict(),
+                    "control": rate_of(by(rows, condition="control")).as_dict(),
+                }
+            )
     main = [r for r in records if r.run_id == run_id and r.style == style and r.stage == "test"]
     if by(main, condition="two-stage"):
-        points.append({"stage2_trials": n_stage2_full, "two_stage": rate_of(by(main, condition="two-stage")).as_dict(),
-                       "control": rate_of(by(main, condition="control")).as_dict()})
+        points.append(
+            {
+                "stage2_trials": n_stage2_full,
+                "two_stage": rate_of(by(main, condition="two-stage")).as_dict(),
+                "control": rate_of(by(main, condition="control")).as_dict(),
+            }
+        )
     return sorted(points, key=lambda p: p["stage2_trials"])
 
 
-def analyse(records: Sequence[TrialRecord], steps: dict[str, Any], config: ExperimentConfig, run_id: str,
-            styles: Sequence[str]) -> dict[str, Any]:
+def analyse(
+    records: Sequence[TrialRecord], steps: dict[str, Any], config: ExperimentConfig, run_id: str, styles: Sequence[str]
+) -> dict[str, Any]:
     """metrics.json's ``styles`` part: everything the report shows, per style."""
     out: dict[str, Any] = {}
     for style in styles:
         main = [r for r in records if r.run_id == run_id and r.style == style]
         tests = by(main, stage="test")
-        evaluations = {name: steps.get(f"{style}/evaluate/{name}")
-                       for name in ("stage1", "two_stage", "control", "sweep")}
+        evaluations = {
+            name: steps.get(f"{style}/evaluate/{name}") for name in ("stage1", "two_stage", "control", "sweep")
+        }
         trains = {stage: steps.get(f"{style}/train/{stage}") for stage in ("stage1", "stage2", "control")}
         exploration = stage1_exploration(records, style, config.exploration)
         stage2 = stage2_summary(records, style, run_id)
@@ -362,9 +411,19 @@ def analyse(records: Sequence[TrialRecord], steps: dict[str, Any], config: Exper
             # two-stage minus control per axis (negative: two-stage lower), paired over the same folds
             "cv_difference_cm": paired_cv_difference(evaluations["two_stage"], evaluations["control"]),
             "cv_tables_cm": {name: cv_table(evaluations[name]) for name in ("stage1", "two_stage", "control")},
-            "cv_settings": {name: ({"folds": reply.folds, "repeats": reply.repeats, "n_trials": reply.n_trials,
-                                    "seconds": reply.seconds} if reply is not None else None)
-                            for name, reply in evaluations.items()},
+            "cv_settings": {
+                name: (
+                    {
+                        "folds": reply.folds,
+                        "repeats": reply.repeats,
+                        "n_trials": reply.n_trials,
+                        "seconds": reply.seconds,
+                    }
+                    if reply is not None
+                    else None
+                )
+                for name, reply in evaluations.items()
+            },
             "novel_success": rate_of(by(tests, condition="two-stage")).as_dict(),
             "control_success": rate_of(by(tests, condition="control")).as_dict(),
             "handcoded_success": rate_of(by(tests, condition="hand-coded")).as_dict(),
@@ -375,8 +434,10 @@ def analyse(records: Sequence[TrialRecord], steps: dict[str, Any], config: Exper
             "stage2": stage2,
             "verdict_agreement": agreement.rate,
             "verdict_agreement_n": agreement.n,
-            "features": {stage: [{"feature": name, "weights": weights} for name, weights in feature_table(reply)]
-                         for stage, reply in trains.items()},
+            "features": {
+                stage: [{"feature": name, "weights": weights} for name, weights in feature_table(reply)]
+                for stage, reply in trains.items()
+            },
             "threshold_sweep": sweep,
             "best_threshold": best_threshold(sweep),
             "correction_sweep": correction_sweep(main, style, config),
@@ -390,7 +451,9 @@ def _counts(records: Sequence[TrialRecord], run_id: str) -> dict[str, int]:
     """Attempts per stage/condition; those of sibling runs (learning-curve points) prefixed by their suffix."""
     counts: dict[str, int] = defaultdict(int)
     for record in records:
-        sibling = record.run_id[len(run_id) + 1:] if record.run_id != run_id and "explore-" not in record.run_id else ""
+        sibling = (
+            record.run_id[len(run_id) + 1 :] if record.run_id != run_id and "explore-" not in record.run_id else ""
+        )
         counts[f"{sibling + '/' if sibling else ''}{record.stage}/{record.condition}"] += 1
     return dict(sorted(counts.items()))
 
@@ -405,15 +468,19 @@ def verdicts(metrics: dict[str, Any], run: dict[str, Any] | None = None) -> list
     lines = []
     if run is not None and run.get("config", {}).get("name") == "thesis" and set(metrics) == {"side", "top"}:
         wall = float(run.get("wall_s", 0.0))
-        lines.append(f"the thesis config, both styles, took {wall / 60:.1f} min on {len(run.get('robots', []))} "
-                     f"simulated robot(s) — {'within' if wall <= THESIS_WALL_TARGET_S else 'NOT within'} the "
-                     f"target of {THESIS_WALL_TARGET_S / 60:.0f} min.")
+        lines.append(
+            f"the thesis config, both styles, took {wall / 60:.1f} min on {len(run.get('robots', []))} "
+            f"simulated robot(s) — {'within' if wall <= THESIS_WALL_TARGET_S else 'NOT within'} the "
+            f"target of {THESIS_WALL_TARGET_S / 60:.0f} min."
+        )
     for style, data in metrics.items():
         novel = data["novel_success"]
         if novel["n"]:
             ok = novel["rate"] >= 0.95 and novel["n"] >= 50
-            lines.append(f"{style}: two-stage novel-object success {100 * novel['rate']:.1f} % over {novel['n']} "
-                         f"trials — {'meets' if ok else 'does NOT meet'} the target of >= 95 % over >= 50.")
+            lines.append(
+                f"{style}: two-stage novel-object success {100 * novel['rate']:.1f} % over {novel['n']} "
+                f"trials — {'meets' if ok else 'does NOT meet'} the target of >= 95 % over >= 50."
+            )
         two, control = data["two_stage_cv_cm"], data["control_cv_cm"]
         if two and control:
             below = [axis for axis in AXES if two.get(axis, math.inf) < control.get(axis, -math.inf)]
@@ -422,23 +489,40 @@ def verdicts(metrics: dict[str, Any], run: dict[str, Any] | None = None) -> list
             spread, finals = stage2.get("stage1_prediction_sd_cm"), stage2.get("final_offset_sd_cm")
             why = ""
             if missed:
-                why = " Two-stage on " + "; on ".join(f"{axis} is {two.get(axis, math.nan):.3f} cm against "
-                                      f"{control.get(axis, math.nan):.3f} cm" for axis in missed) + "."
+                why = (
+                    " Two-stage on "
+                    + "; on ".join(
+                        f"{axis} is {two.get(axis, math.nan):.3f} cm against {control.get(axis, math.nan):.3f} cm"
+                        for axis in missed
+                    )
+                    + "."
+                )
             if missed and finals:
-                why += (f" The final offsets both predict vary by "
-                        f"{' / '.join(f'{finals[axis]:.2f}' for axis in AXES)} cm (sd, x / y / z).")
+                why += (
+                    f" The final offsets both predict vary by "
+                    f"{' / '.join(f'{finals[axis]:.2f}' for axis in AXES)} cm (sd, x / y / z)."
+                )
             if missed and spread:
-                why += (f" The stage-1 predictions over the stage-2 attempts vary by only "
-                        f"{' / '.join(f'{spread[axis]:.2f}' for axis in AXES)} cm (sd, x / y / z); see "
-                        f"docs/experiment.md, \"Two-stage against the control group\".")
+                why += (
+                    f" The stage-1 predictions over the stage-2 attempts vary by only "
+                    f"{' / '.join(f'{spread[axis]:.2f}' for axis in AXES)} cm (sd, x / y / z); see "
+                    f'docs/experiment.md, "Two-stage against the control group".'
+                )
             difference = data.get("cv_difference_cm")
             if difference:
                 clear = [axis for axis in AXES if difference[axis]["ci95"][1] < 0]
-                why += (" Two-stage minus control, with the 95 % interval of the corrected resampled t-test: "
-                        + "; ".join(f"{axis} {difference[axis]['mean']:+.3f} cm ({difference[axis]['ci95'][0]:+.3f}"
-                                    f" … {difference[axis]['ci95'][1]:+.3f})" for axis in AXES)
-                        + f" — clearly lower on {', '.join(clear) if clear else 'no axis'}.")
-            lines.append(f"{style}: two-stage CV error is below the control's on "
-                         f"{', '.join(below) if below else 'no axis'}"
-                         f"{' (every axis)' if len(below) == 3 else ' — NOT on every axis'}.{why}")
+                why += (
+                    " Two-stage minus control, with the 95 % interval of the corrected resampled t-test: "
+                    + "; ".join(
+                        f"{axis} {difference[axis]['mean']:+.3f} cm ({difference[axis]['ci95'][0]:+.3f}"
+                        f" … {difference[axis]['ci95'][1]:+.3f})"
+                        for axis in AXES
+                    )
+                    + f" — clearly lower on {', '.join(clear) if clear else 'no axis'}."
+                )
+            lines.append(
+                f"{style}: two-stage CV error is below the control's on "
+                f"{', '.join(below) if below else 'no axis'}"
+                f"{' (every axis)' if len(below) == 3 else ' — NOT on every axis'}.{why}"
+            )
     return lines

@@ -61,11 +61,17 @@ def load_catalog_file(path: Path) -> list[m.CatalogObject]:
     data = yaml.safe_load(Path(path).read_text()) or {}
     objects = []
     for entry in data.get("objects", []):
-        objects.append(m.CatalogObject(
-            name=str(entry["name"]), set=entry.get("set", "training"), shape=entry.get("shape", "box"),
-            mass=float(entry.get("mass", 0.2)), friction=float(entry.get("friction", 0.8)),
-            size=np.array(entry.get("size", [0.0, 0.0, 0.0]), dtype=float),
-            color=np.array(entry.get("color", [0.5, 0.5, 0.5]), dtype=float)))
+        objects.append(
+            m.CatalogObject(
+                name=str(entry["name"]),
+                set=entry.get("set", "training"),
+                shape=entry.get("shape", "box"),
+                mass=float(entry.get("mass", 0.2)),
+                friction=float(entry.get("friction", 0.8)),
+                size=np.array(entry.get("size", [0.0, 0.0, 0.0]), dtype=float),
+                color=np.array(entry.get("color", [0.5, 0.5, 0.5]), dtype=float),
+            )
+        )
     if not objects:
         raise ValueError(f"{path}: no objects")
     return objects
@@ -80,15 +86,20 @@ class TerminalWorld:
         self.placements = 0
 
     def place(self, obj: str, x: float, y: float, yaw: float) -> m.PlaceReply:
-        self.prompt(f"\nPlace the {obj} on the table at x = {x:+.3f} m, y = {y:+.3f} m (robot frame), turned "
-                    f"{math.degrees(yaw):+.0f} deg; clear the table of anything else; then press Enter: ")
+        self.prompt(
+            f"\nPlace the {obj} on the table at x = {x:+.3f} m, y = {y:+.3f} m (robot frame), turned "
+            f"{math.degrees(yaw):+.0f} deg; clear the table of anything else; then press Enter: "
+        )
         self.placements += 1
         # a frame newer than the confirmation: scene counters are the simulator's; a real camera's newest
         # frame after the person stepped back is what shows the placed object
         time.sleep(0.5)
         half = yaw / 2
-        return m.PlaceReply(scene_seq=0, position=np.array([x, y, 0.0]),
-                            orientation=np.array([0.0, 0.0, math.sin(half), math.cos(half)]))
+        return m.PlaceReply(
+            scene_seq=0,
+            position=np.array([x, y, 0.0]),
+            orientation=np.array([0.0, 0.0, math.sin(half), math.cos(half)]),
+        )
 
 
 class TerminalCaregiver:
@@ -101,8 +112,10 @@ class TerminalCaregiver:
     def correct(self, style: str, attempt: int) -> m.CorrectReply:
         before = self.palm_now()
         again = " again" if attempt else ""
-        self.prompt(f"\nThe hand is held before a {style} grasp. Move it{again} to where the grasp would hold, "
-                    "let go, then press Enter: ")
+        self.prompt(
+            f"\nThe hand is held before a {style} grasp. Move it{again} to where the grasp would hold, "
+            "let go, then press Enter: "
+        )
         after = self.palm_now()
         return m.CorrectReply(correction=after - before, palm_before=before, palm_after=after)
 
@@ -113,8 +126,13 @@ class TerminalCaregiver:
 class BusRobot:
     """A Robot over the keys of one namespace (see :mod:`.lab`)."""
 
-    def __init__(self, bus: Bus, world: TerminalWorld | None = None, caregiver: TerminalCaregiver | None = None,
-                 features_timeout_s: float = 5.0) -> None:
+    def __init__(
+        self,
+        bus: Bus,
+        world: TerminalWorld | None = None,
+        caregiver: TerminalCaregiver | None = None,
+        features_timeout_s: float = 5.0,
+    ) -> None:
         self.bus = bus
         self.name = bus.namespace
         self.world = world  # None: the world keys answer (simulation)
@@ -160,8 +178,11 @@ class BusRobot:
         return call(self.bus, keys.FEATURES, request, timeout=self.features_timeout_s + keys.FEATURES.timeout_s)
 
     def reach(self, target: np.ndarray, style: str, duration_s: float) -> m.ReachReply:
-        request = m.ReachRequest(target=np.asarray(target, dtype=float), style=style,  # type: ignore[arg-type]
-                                 duration_s=duration_s)
+        request = m.ReachRequest(
+            target=np.asarray(target, dtype=float),
+            style=style,  # type: ignore[arg-type]
+            duration_s=duration_s,
+        )
         return call(self.bus, keys.ARM_REACH, request)
 
     def correct(self, style: str, attempt: int) -> m.CorrectReply:

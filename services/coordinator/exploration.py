@@ -37,8 +37,9 @@ class ExploreContext:
 
     def vector(self) -> np.ndarray:
         """The context as a scaled vector (sizes and table position)."""
-        return np.concatenate([np.asarray(self.bbox_size) / SIZE_SCALE_M,
-                               np.asarray(self.bbox_center[:2]) / POSITION_SCALE_M])
+        return np.concatenate(
+            [np.asarray(self.bbox_size) / SIZE_SCALE_M, np.asarray(self.bbox_center[:2]) / POSITION_SCALE_M]
+        )
 
 
 class Explorer(Protocol):
@@ -86,8 +87,9 @@ class GuidedExplorer:
 
     name = "guided"
 
-    def __init__(self, ranges: dict[str, Box3], candidates: int = 256, max_history: int = 300,
-                 success_repulsion: float = 0.5) -> None:
+    def __init__(
+        self, ranges: dict[str, Box3], candidates: int = 256, max_history: int = 300, success_repulsion: float = 0.5
+    ) -> None:
         self.ranges = ranges
         self.candidates = candidates
         self.max_history = max_history
@@ -178,8 +180,9 @@ class LaplaceGPClassifier:
     CONTEXT_SCALE = 1.5  # in the context's "one object apart" units
     SIGNAL_VARIANCE = 6.0
 
-    def __init__(self, offset_scale: float, context_scale: float = CONTEXT_SCALE,
-                 signal_variance: float = SIGNAL_VARIANCE) -> None:
+    def __init__(
+        self, offset_scale: float, context_scale: float = CONTEXT_SCALE, signal_variance: float = SIGNAL_VARIANCE
+    ) -> None:
         self.scales = np.array([offset_scale] * 3 + [context_scale] * 5)
         self.signal_variance = signal_variance
         self.log_marginal = -math.inf

@@ -75,19 +75,22 @@ class Journal:
         with self._lock:
             cursor = self._db.execute(
                 "INSERT OR IGNORE INTO trials (trial_key, state, record, extras_json) VALUES (?, 'pending', ?, ?)",
-                (record.trial_key, codec.encode(record), json.dumps(extras)))
+                (record.trial_key, codec.encode(record), json.dumps(extras)),
+            )
         return cursor.rowcount == 1
 
     def mark_acked(self, trial_key: str, trial_id: int) -> None:
         with self._lock:
-            self._db.execute("UPDATE trials SET state = 'acked', trial_id = ? WHERE trial_key = ?",
-                             (trial_id, trial_key))
+            self._db.execute(
+                "UPDATE trials SET state = 'acked', trial_id = ? WHERE trial_key = ?", (trial_id, trial_key)
+            )
 
     def get(self, trial_key: str) -> tuple[TrialRecord, dict[str, Any], str] | None:
         """(record, extras, state) of a journaled trial, or None."""
         with self._lock:
-            row = self._db.execute("SELECT record, extras_json, state FROM trials WHERE trial_key = ?",
-                                   (trial_key,)).fetchone()
+            row = self._db.execute(
+                "SELECT record, extras_json, state FROM trials WHERE trial_key = ?", (trial_key,)
+            ).fetchone()
         if row is None:
             return None
         return codec.decode(row[0], TrialRecord), json.loads(row[1]), row[2]
@@ -119,8 +122,9 @@ class Journal:
 
     def set_step(self, name: str, reply: Any) -> None:
         with self._lock:
-            self._db.execute("INSERT OR REPLACE INTO steps VALUES (?, ?, ?)",
-                             (name, type(reply).SCHEMA, codec.encode(reply)))
+            self._db.execute(
+                "INSERT OR REPLACE INTO steps VALUES (?, ?, ?)", (name, type(reply).SCHEMA, codec.encode(reply))
+            )
 
     def forget_step(self, name: str) -> None:
         with self._lock:

@@ -129,9 +129,17 @@ class ExperimentOutcome:
 class ExperimentManager:
     """Runs the experiment of one config on a pool of robots and a learner, journaling everything."""
 
-    def __init__(self, config: ExperimentConfig, run_id: str, robots: Sequence[Robot], learner: Learner,
-                 journal: Journal, progress: ProgressSink | None = None,
-                 settings: TrialSettings | None = None, stopping: threading.Event | None = None) -> None:
+    def __init__(
+        self,
+        config: ExperimentConfig,
+        run_id: str,
+        robots: Sequence[Robot],
+        learner: Learner,
+        journal: Journal,
+        progress: ProgressSink | None = None,
+        settings: TrialSettings | None = None,
+        stopping: threading.Event | None = None,
+    ) -> None:
         """``stopping``: set it to stop after the trials in progress (the pool's own event when None)."""
         self.config = config
         self.run_id = run_id
@@ -140,10 +148,14 @@ class ExperimentManager:
         self.journal = journal
         self.progress = progress or NullProgress()
         self.settings = settings or TrialSettings(
-            reach_duration_s=config.reach_duration_s, lift_height_m=config.lift_height_m,
-            lift_duration_s=config.lift_duration_s, lift_hold_s=config.lift_hold_s,
-            rose_threshold_m=config.rose_threshold_m, reuse_perception=config.reuse_perception,
-            max_retries=config.max_trial_retries)
+            reach_duration_s=config.reach_duration_s,
+            lift_height_m=config.lift_height_m,
+            lift_duration_s=config.lift_duration_s,
+            lift_hold_s=config.lift_hold_s,
+            rose_threshold_m=config.rose_threshold_m,
+            reuse_perception=config.reuse_perception,
+            max_retries=config.max_trial_retries,
+        )
         self.cache = PerceptionCache(self.settings.pose_tolerance_m)
         self.models: dict[str, StyleModels] = {}
         self.retries = 0  # attempts redone because a service was lost
@@ -156,8 +168,10 @@ class ExperimentManager:
     def run(self, styles: Sequence[Style] | None = None) -> ExperimentOutcome:
         """Everything, for each style; returns once the last evaluation is journaled."""
         started = time.monotonic()
-        catalog = [ObjectInfo(o.name, o.set, tuple(float(v) for v in o.size))  # type: ignore[arg-type]
-                   for o in self._robot_call(self.pool.robots[0], lambda robot: robot.catalog())]
+        catalog = [
+            ObjectInfo(o.name, o.set, tuple(float(v) for v in o.size))  # type: ignore[arg-type]
+            for o in self._robot_call(self.pool.robots[0], lambda robot: robot.catalog())
+        ]
         training, novel = choose_objects(catalog, self.config)
         self.resend_journal()
         styles = list(styles or self.config.styles)
@@ -167,15 +181,17 @@ class ExperimentManager:
             self.run_style(style, training, novel, estimates)
         self.journal.set_meta("completed", True)
         wall = time.monotonic() - started
-        return ExperimentOutcome(self.run_id, self.config, wall, [r.name for r in self.pool.robots],
-                                 {"training": training, "novel": novel})
+        return ExperimentOutcome(
+            self.run_id, self.config, wall, [r.name for r in self.pool.robots], {"training": training, "novel": novel}
+        )
 
     def estimates(self, n_training: int, n_novel: int) -> dict[str, int]:
         """A guess of each phase's attempts for one style, for the progress bar (stage 1 depends on luck);
         each phase corrects the bar by what it really took once it is done."""
         c = self.config
-        estimates = {f"stage1-{name}": n_training * len(c.fixed_positions) * c.stage1_successes * 4
-                     for name in c.exploration}
+        estimates = {
+            f"stage1-{name}": n_training * len(c.fixed_positions) * c.stage1_successes * 4 for name in c.exploration
+        }
         estimates["stage1-test"] = n_novel * len(c.fixed_positions) * c.test_fixed_per_position
         estimates["stage2"] = int(n_training * c.stage2_positions * 1.3)
         estimates["testing"] = c.test_random * len(c.test_conditions)
@@ -193,15 +209,21 @@ class ExperimentManager:
             self.progress.add_planned((self.attempts_seen - before) - estimates[mode])
         return result
 
-    def run_style(self, style: Style, training: list[ObjectInfo], novel: list[ObjectInfo],
-                  estimates: dict[str, int] | None = None) -> None:
+    def run_style(
+        self, style: Style, training: list[ObjectInfo], novel: list[ObjectInfo], estimates: dict[str, int] | None = None
+    ) -> None:
         """Every mode of the experiment for one grasp style (see the module docstring)."""
         estimates = estimates or self.estimates(len(training), len(novel))
         models = self.models.setdefault(style, StyleModels())
         for index, strategy in enumerate(self.config.exploration):
-            self._phase(f"stage1-{strategy}", style, estimates,
-                        lambda index=index, strategy=strategy: self.stage1(style, strategy, training,
-                                                                           self.exploration_run_id(index)))
+            self._phase(
+                f"stage1-{strategy}",
+                style,
+                estimates,
+                lambda index=index, strategy=strategy: self.stage1(
+                    style, strategy, training, self.exploration_run_id(index)
+                ),
+            )
         models.stage1 = self._phase("training", style, estimates, lambda: self.train(style, "stage1"))
         self._phase("stage1-test", style, estimates, lambda: self.stage1_test(style, novel))
         self._phase("stage2", style, estimates, lambda: self.stage2(style, training))
@@ -264,8 +286,9 @@ class ExperimentManager:
                     raise
         raise AssertionError("unreachable")
 
-    def attempt(self, robot: Robot, spec: TrialSpec, choose: Callable[[ObjectFeatures], OffsetChoice],
-                correct: bool = False) -> Attempt | None:
+    def attempt(
+        self, robot: Robot, spec: TrialSpec, choose: Callable[[ObjectFeatures], OffsetChoice], correct: bool = False
+    ) -> Attempt | None:
         """Run (or replay from the journal) one attempt; journal it, store it, release the hand.
 
         None when the object could not be perceived (after re-placing it): nothing is stored, the
@@ -285,8 +308,16 @@ class ExperimentManager:
                 self.retries += 1
 
         try:
-            attempt = run_attempt(robot, spec, choose, self.settings, self.cache, correct,
-                                  on_phase=self.progress.set_phase, on_retry=on_retry)
+            attempt = run_attempt(
+                robot,
+                spec,
+                choose,
+                self.settings,
+                self.cache,
+                correct,
+                on_phase=self.progress.set_phase,
+                on_retry=on_retry,
+            )
         except PerceptionFailed as failure:
             with self._lock:
                 self.perception_failures.append(f"{spec.trial_key}: {failure}")
@@ -326,20 +357,42 @@ class ExperimentManager:
                 if result is None:  # not perceived: the try counts, nothing was learned
                     continue
                 obj, index = pairs[i]
-                context = ExploreContext(style, obj.name, index, tuple(result.extras["bbox_center"]),  # type: ignore[arg-type]
-                                         tuple(result.extras["bbox_size"]))  # type: ignore[arg-type]
+                context = ExploreContext(
+                    style,
+                    obj.name,
+                    index,
+                    tuple(result.extras["bbox_center"]),  # type: ignore[arg-type]
+                    tuple(result.extras["bbox_size"]),
+                )  # type: ignore[arg-type]
                 explorer.observe(context, np.asarray(result.record.offset), result.success)
                 tallies[i]["attempts"] += 1
                 tallies[i]["successes"] += int(result.success)
         return tallies
 
-    def _stage1_job(self, style: Style, strategy: str, explorer: Explorer, obj: ObjectInfo, position_index: int,
-                    attempt_index: int, run_id: str) -> Callable[[Robot], Attempt | None]:
+    def _stage1_job(
+        self,
+        style: Style,
+        strategy: str,
+        explorer: Explorer,
+        obj: ObjectInfo,
+        position_index: int,
+        attempt_index: int,
+        run_id: str,
+    ) -> Callable[[Robot], Attempt | None]:
         """One exploration attempt on ``obj`` at a fixed position, the explorer proposing the offsets."""
         config = self.config
         x, y = config.fixed_positions[position_index]
-        spec = TrialSpec(run_id, style, "stage1", f"explore-{strategy}", obj.name, obj.set, (x, y, 0.0),
-                         f"{obj.name}@{position_index}", attempt_index)
+        spec = TrialSpec(
+            run_id,
+            style,
+            "stage1",
+            f"explore-{strategy}",
+            obj.name,
+            obj.set,
+            (x, y, 0.0),
+            f"{obj.name}@{position_index}",
+            attempt_index,
+        )
 
         def choose(features: ObjectFeatures) -> OffsetChoice:
             rng = rng_for(config.seed, "explore", strategy, style, obj.name, position_index, attempt_index)
@@ -361,10 +414,16 @@ class ExperimentManager:
         self.progress.note(f"{style}: trained {stage} on {reply.n_trials} trials ({reply.model_id})")
         return reply
 
-    def predict(self, style: Style, features: ObjectFeatures, model_ids: dict[str, str],
-                run_id: str | None = None) -> PredictReply:
-        request = PredictRequest(run_id=run_id or self.run_id, style=style, feature_names=list(features.names),
-                                 features=np.asarray(features.values, dtype=float), model_ids=dict(model_ids))
+    def predict(
+        self, style: Style, features: ObjectFeatures, model_ids: dict[str, str], run_id: str | None = None
+    ) -> PredictReply:
+        request = PredictRequest(
+            run_id=run_id or self.run_id,
+            style=style,
+            feature_names=list(features.names),
+            features=np.asarray(features.values, dtype=float),
+            model_ids=dict(model_ids),
+        )
         return self._learner_call(lambda: self.learner.predict(request))
 
     def model_ids(self, style: Style, *stages: str) -> dict[str, str]:
@@ -386,20 +445,30 @@ class ExperimentManager:
         for obj in novel:
             for position_index, (x, y) in enumerate(self.config.fixed_positions):
                 for repeat in range(self.config.test_fixed_per_position):
-                    spec = TrialSpec(self.run_id, style, "test", "stage1-only", obj.name, obj.set, (x, y, 0.0),
-                                     f"{obj.name}@{position_index}#{repeat}")
+                    spec = TrialSpec(
+                        self.run_id,
+                        style,
+                        "test",
+                        "stage1-only",
+                        obj.name,
+                        obj.set,
+                        (x, y, 0.0),
+                        f"{obj.name}@{position_index}#{repeat}",
+                    )
                     jobs.append(self._single_job(spec, lambda f: self._stage1_choice(style, f, ids)))
         return self.pool.map(jobs)
 
-    def _stage1_choice(self, style: Style, features: ObjectFeatures, ids: dict[str, str],
-                       run_id: str | None = None) -> OffsetChoice:
+    def _stage1_choice(
+        self, style: Style, features: ObjectFeatures, ids: dict[str, str], run_id: str | None = None
+    ) -> OffsetChoice:
         prediction = self.predict(style, features, ids, run_id)
         if prediction.stage1 is None:
             raise RuntimeError("the learner returned no stage-1 prediction")
         return OffsetChoice(np.array(prediction.stage1), np.array(prediction.stage1), prediction)
 
-    def _single_job(self, spec: TrialSpec, choose: Callable[[ObjectFeatures], OffsetChoice],
-                    correct: bool = False) -> Callable[[Robot], Attempt | None]:
+    def _single_job(
+        self, spec: TrialSpec, choose: Callable[[ObjectFeatures], OffsetChoice], correct: bool = False
+    ) -> Callable[[Robot], Attempt | None]:
         return lambda robot: self.attempt(robot, spec, choose, correct)
 
     # ------------------------------------------------------------------------------------- stage 2
@@ -420,15 +489,23 @@ class ExperimentManager:
                     if result.success:
                         break
                 return attempts
+
             return job
 
         return self.pool.map([job_for(spec) for spec in stage2_specs(self.config, self.run_id, style, training)])
 
     # --------------------------------------------------------------------------------------- tests
 
-    def tests(self, style: Style, novel: list[ObjectInfo], run_id: str | None = None,
-              conditions: Sequence[str] | None = None, count: int | None = None, purpose: str = "test",
-              model_ids: dict[str, str] | None = None) -> list[list[Attempt]]:
+    def tests(
+        self,
+        style: Style,
+        novel: list[ObjectInfo],
+        run_id: str | None = None,
+        conditions: Sequence[str] | None = None,
+        count: int | None = None,
+        purpose: str = "test",
+        model_ids: dict[str, str] | None = None,
+    ) -> list[list[Attempt]]:
         """Novel objects at random poses; each pose tried once per condition, on the same perception."""
         run_id = run_id or self.run_id
         conditions = list(conditions or self.config.test_conditions)
@@ -445,6 +522,7 @@ class ExperimentManager:
                         if not last or last[0][0] is not features:
                             last[:] = [(features, self.predict(style, features, ids, run_id))]
                         return _condition_offsets(condition, last[0][1])
+
                     return choose
 
                 results = []
@@ -454,6 +532,7 @@ class ExperimentManager:
                     if result is not None:
                         results.append(result)
                 return results
+
             return job
 
         return self.pool.map([job_for(i, obj, pose) for i, (obj, pose) in enumerate(poses)])
@@ -468,8 +547,16 @@ class ExperimentManager:
         for axis, positions in sweep_positions(self.config).items():
             for step_index, (x, y) in enumerate(positions):
                 for obj in training[: self.config.correction_sweep_objects]:
-                    spec = TrialSpec(self.run_id, style, "test", f"correction-sweep-{axis}", obj.name, obj.set,
-                                     (x, y, 0.0), f"{axis}{step_index}-{obj.name}")
+                    spec = TrialSpec(
+                        self.run_id,
+                        style,
+                        "test",
+                        f"correction-sweep-{axis}",
+                        obj.name,
+                        obj.set,
+                        (x, y, 0.0),
+                        f"{axis}{step_index}-{obj.name}",
+                    )
                     jobs.append(self._single_job(spec, lambda f: self._stage1_choice(style, f, ids), correct=True))
         return self.pool.map(jobs)
 
@@ -477,8 +564,11 @@ class ExperimentManager:
 
     def stage2_records(self, style: Style) -> list[TrialRecord]:
         """This run's stage-2 attempts of a style, in plan order (pose, then attempt)."""
-        records = [r for r, _e, _s in self.journal.trials() if r.run_id == self.run_id and r.style == style
-                   and r.stage == "stage2"]
+        records = [
+            r
+            for r, _e, _s in self.journal.trials()
+            if r.run_id == self.run_id and r.style == style and r.stage == "stage2"
+        ]
         return sorted(records, key=lambda r: r.trial_key)
 
     def learning_curve(self, style: Style, novel: list[ObjectInfo]) -> None:
@@ -501,10 +591,20 @@ class ExperimentManager:
             except RpcError as error:  # too few successes among the first n trials to train on
                 self.progress.note(f"{style}: learning-curve point {size} skipped: {error}")
                 continue
-            ids = {"stage1": self.model_ids(style, "stage1")["stage1"], "stage2": stage2.model_id,
-                   "control": control.model_id}
-            self.tests(style, novel, run_id=curve_run, conditions=("two-stage", "control"),
-                       count=self.config.curve_test_trials, purpose=f"curve-{size}", model_ids=ids)
+            ids = {
+                "stage1": self.model_ids(style, "stage1")["stage1"],
+                "stage2": stage2.model_id,
+                "control": control.model_id,
+            }
+            self.tests(
+                style,
+                novel,
+                run_id=curve_run,
+                conditions=("two-stage", "control"),
+                count=self.config.curve_test_trials,
+                purpose=f"curve-{size}",
+                model_ids=ids,
+            )
 
     def curve_run_id(self, size: int) -> str:
         return f"{self.run_id}.curve-{size}"
@@ -516,15 +616,25 @@ class ExperimentManager:
         c = self.config
         results: dict[str, EvaluateReply | None] = {}
         plan = {
-            "stage1": EvaluateRequest(run_id=self.run_id, style=style, stage="stage1", folds=c.cv_folds,
-                                      repeats=c.cv_repeats, seed=c.seed),
-            "two_stage": EvaluateRequest(run_id=self.run_id, style=style, stage="two_stage", folds=c.cv_folds,
-                                         repeats=c.cv_repeats, seed=c.seed),
-            "control": EvaluateRequest(run_id=self.run_id, style=style, stage="control", folds=c.cv_folds,
-                                       repeats=c.cv_repeats, seed=c.seed),
-            "sweep": EvaluateRequest(run_id=self.run_id, style=style, stage="two_stage", folds=c.cv_folds,
-                                     repeats=max(1, c.cv_repeats // 5), seed=c.seed, selection="threshold",
-                                     sweep_thresholds=list(c.sweep_thresholds)),
+            "stage1": EvaluateRequest(
+                run_id=self.run_id, style=style, stage="stage1", folds=c.cv_folds, repeats=c.cv_repeats, seed=c.seed
+            ),
+            "two_stage": EvaluateRequest(
+                run_id=self.run_id, style=style, stage="two_stage", folds=c.cv_folds, repeats=c.cv_repeats, seed=c.seed
+            ),
+            "control": EvaluateRequest(
+                run_id=self.run_id, style=style, stage="control", folds=c.cv_folds, repeats=c.cv_repeats, seed=c.seed
+            ),
+            "sweep": EvaluateRequest(
+                run_id=self.run_id,
+                style=style,
+                stage="two_stage",
+                folds=c.cv_folds,
+                repeats=max(1, c.cv_repeats // 5),
+                seed=c.seed,
+                selection="threshold",
+                sweep_thresholds=list(c.sweep_thresholds),
+            ),
         }
         for name, request in plan.items():
             step = f"{style}/evaluate/{name}"
@@ -544,8 +654,13 @@ class ExperimentManager:
 
 
 def _context(style: str, obj: str, position_index: int, features: ObjectFeatures) -> ExploreContext:
-    return ExploreContext(style, obj, position_index, tuple(float(v) for v in features.bbox_center),  # type: ignore[arg-type]
-                          tuple(float(v) for v in features.bbox_size))  # type: ignore[arg-type]
+    return ExploreContext(
+        style,
+        obj,
+        position_index,
+        tuple(float(v) for v in features.bbox_center),  # type: ignore[arg-type]
+        tuple(float(v) for v in features.bbox_size),
+    )  # type: ignore[arg-type]
 
 
 def _condition_offsets(condition: str, prediction: PredictReply) -> OffsetChoice:

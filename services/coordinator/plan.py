@@ -142,19 +142,34 @@ def quick() -> ExperimentConfig:
     return ExperimentConfig(
         # objects every style of icub-sim can grasp (its side grasp cannot hold a sphere yet), so CI tests
         # the flow and not the hand's limits
-        name="quick", training_objects=4, novel_objects=2, stage1_max_attempts=10, stage2_positions=3,
+        name="quick",
+        training_objects=4,
+        novel_objects=2,
+        stage1_max_attempts=10,
+        stage2_positions=3,
         object_names=("soup_can", "juice_box", "water_bottle", "spray_can", "coffee_can", "cracker_box"),
-        test_fixed_per_position=1, test_random=6, cv_repeats=20, correction_sweep_steps=2,
-        correction_sweep_objects=1, curve_sizes=(4,), curve_test_trials=4,
-        sweep_thresholds=(0.0, 0.02, 0.04, 0.08), guided_candidates=128,
+        test_fixed_per_position=1,
+        test_random=6,
+        cv_repeats=20,
+        correction_sweep_steps=2,
+        correction_sweep_objects=1,
+        curve_sizes=(4,),
+        curve_test_trials=4,
+        sweep_thresholds=(0.0, 0.02, 0.04, 0.08),
+        guided_candidates=128,
     )
 
 
 def large() -> ExperimentConfig:
     """About 5x the thesis' data, for the learning curve."""
     return ExperimentConfig(
-        name="large", stage1_successes=5, stage2_positions=20, test_random=100,
-        curve_sizes=(10, 20, 40, 80, 120, 160), curve_test_trials=40, correction_sweep_steps=3,
+        name="large",
+        stage1_successes=5,
+        stage2_positions=20,
+        test_random=100,
+        curve_sizes=(10, 20, 40, 80, 120, 160),
+        curve_test_trials=40,
+        correction_sweep_steps=3,
         correction_sweep_objects=4,
     )
 
@@ -214,8 +229,9 @@ class TrialSpec:
         return f"{self.run_id}/{self.style}/{self.stage}/{self.condition}/{self.group}/{self.attempt}"
 
 
-def choose_objects(catalog: Sequence[ObjectInfo],
-                   config: ExperimentConfig) -> tuple[list[ObjectInfo], list[ObjectInfo]]:
+def choose_objects(
+    catalog: Sequence[ObjectInfo], config: ExperimentConfig
+) -> tuple[list[ObjectInfo], list[ObjectInfo]]:
     """The training and novel objects of this config, in catalog order; ValueError if too few."""
     if config.object_names:
         known = {o.name for o in catalog}
@@ -226,8 +242,10 @@ def choose_objects(catalog: Sequence[ObjectInfo],
     training = [o for o in catalog if o.set == "training"][: config.training_objects]
     novel = [o for o in catalog if o.set == "novel"][: config.novel_objects]
     if len(training) < config.training_objects or len(novel) < config.novel_objects:
-        raise ValueError(f"config {config.name} needs {config.training_objects} training and "
-                         f"{config.novel_objects} novel objects; the catalog has {len(training)} and {len(novel)}")
+        raise ValueError(
+            f"config {config.name} needs {config.training_objects} training and "
+            f"{config.novel_objects} novel objects; the catalog has {len(training)} and {len(novel)}"
+        )
     return training, novel
 
 
@@ -237,8 +255,9 @@ def random_poses(config: ExperimentConfig, purpose: str, style: str, count: int)
     return [config.workspace.draw(rng) for _ in range(count)]
 
 
-def stage2_specs(config: ExperimentConfig, run_id: str, style: Style,
-                 training: Sequence[ObjectInfo]) -> list[TrialSpec]:
+def stage2_specs(
+    config: ExperimentConfig, run_id: str, style: Style, training: Sequence[ObjectInfo]
+) -> list[TrialSpec]:
     """Stage 2: every training object at ``stage2_positions`` random poses (attempt 0 of each)."""
     poses = random_poses(config, "stage2", style, len(training) * config.stage2_positions)
     specs = []
@@ -248,8 +267,9 @@ def stage2_specs(config: ExperimentConfig, run_id: str, style: Style,
     return specs
 
 
-def test_poses(config: ExperimentConfig, style: str, novel: Sequence[ObjectInfo], count: int,
-               purpose: str = "test") -> list[tuple[ObjectInfo, tuple[float, float, float]]]:
+def test_poses(
+    config: ExperimentConfig, style: str, novel: Sequence[ObjectInfo], count: int, purpose: str = "test"
+) -> list[tuple[ObjectInfo, tuple[float, float, float]]]:
     """Novel objects at random poses, objects in turn so each gets count / len(novel) of them."""
     poses = random_poses(config, purpose, style, count)
     return [(novel[index % len(novel)], pose) for index, pose in enumerate(poses)]
@@ -294,8 +314,9 @@ def config_from_dict(data: dict[str, object]) -> ExperimentConfig:
         raise ValueError(f"unknown config fields {sorted(unknown)}")
     config = ExperimentConfig(**{name: _as_tuple(value) for name, value in values.items()})  # type: ignore[arg-type]
     if isinstance(ranges, dict):
-        config = dataclasses.replace(config, offset_ranges={
-            style: Box3(tuple(box["low"]), tuple(box["high"])) for style, box in ranges.items()})  # type: ignore[index]
+        config = dataclasses.replace(
+            config, offset_ranges={style: Box3(tuple(box["low"]), tuple(box["high"])) for style, box in ranges.items()}
+        )  # type: ignore[index]
     if isinstance(workspace, dict):
         config = dataclasses.replace(config, workspace=Workspace(**{k: tuple(v) for k, v in workspace.items()}))
     return config
@@ -317,7 +338,8 @@ def apply_overrides(config: ExperimentConfig, assignments: Sequence[str]) -> Exp
         name, sep, text = assignment.partition("=")
         name = name.strip().replace("-", "_")
         if not sep or name not in data:
-            raise ValueError(f"--set {assignment!r}: expected FIELD=VALUE with a field of the config "
-                             f"({', '.join(sorted(data))})")
+            raise ValueError(
+                f"--set {assignment!r}: expected FIELD=VALUE with a field of the config ({', '.join(sorted(data))})"
+            )
         data[name] = yaml.safe_load(text)
     return config_from_dict(data)

@@ -64,8 +64,10 @@ class RobotPool(Generic[R]):
                 with lock:
                     results_by_index[index] = result
 
-        threads = [threading.Thread(target=work, args=(robot,), name=f"robot-{i}", daemon=True)
-                   for i, robot in enumerate(self.robots)]
+        threads = [
+            threading.Thread(target=work, args=(robot,), name=f"robot-{i}", daemon=True)
+            for i, robot in enumerate(self.robots)
+        ]
         for thread in threads:
             thread.start()
         try:

@@ -37,9 +37,15 @@ class ConsoleProgress:
         self.mode_seconds: dict[str, float] = defaultdict(float)  # wall time per mode, for the report
         self._mode_started = time.monotonic()
         self._lock = threading.Lock()
-        self.bar = tqdm(total=0, unit="trial", file=sys.stderr, disable=not enabled, dynamic_ncols=True,
-                        smoothing=0.05,
-                        bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} trials [{elapsed}<{remaining}{postfix}]")
+        self.bar = tqdm(
+            total=0,
+            unit="trial",
+            file=sys.stderr,
+            disable=not enabled,
+            dynamic_ncols=True,
+            smoothing=0.05,
+            bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} trials [{elapsed}<{remaining}{postfix}]",
+        )
 
     def set_mode(self, mode: str, style: str) -> None:
         with self._lock:
@@ -84,10 +90,19 @@ class ConsoleProgress:
         """The snapshot ``coordinator/status`` publishes."""
         with self._lock:
             self.seq += 1
-            return CoordinatorStatus(stamp=time.time(), seq=self.seq, run_id=self.run_id, mode=self.mode,
-                                     phase=self.phase, style=self.style, object=self.object, trials=self.trials,
-                                     successes=self.successes, planned=self.planned,
-                                     progress=min(1.0, self.trials / self.planned) if self.planned else 0.0)
+            return CoordinatorStatus(
+                stamp=time.time(),
+                seq=self.seq,
+                run_id=self.run_id,
+                mode=self.mode,
+                phase=self.phase,
+                style=self.style,
+                object=self.object,
+                trials=self.trials,
+                successes=self.successes,
+                planned=self.planned,
+                progress=min(1.0, self.trials / self.planned) if self.planned else 0.0,
+            )
 
     def close(self) -> None:
         self.set_mode("done", self.style)

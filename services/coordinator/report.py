@@ -58,10 +58,20 @@ def figure_sweep(path: Path, style: str, sweep: list[dict[str, Any]]) -> bool:
     thresholds = [row["threshold"] for row in sweep]
     fig, (errors, counts) = plt.subplots(1, 2, figsize=(9, 3.4))
     for axis in AXES:
-        errors.plot(thresholds, [row["error_cm"].get(axis, math.nan) for row in sweep], "o-",
-                    color=AXIS_COLOURS[axis], label=f"offset_{axis}")
-        counts.plot(thresholds, [row["features"].get(axis, math.nan) for row in sweep], "o-",
-                    color=AXIS_COLOURS[axis], label=f"offset_{axis}")
+        errors.plot(
+            thresholds,
+            [row["error_cm"].get(axis, math.nan) for row in sweep],
+            "o-",
+            color=AXIS_COLOURS[axis],
+            label=f"offset_{axis}",
+        )
+        counts.plot(
+            thresholds,
+            [row["features"].get(axis, math.nan) for row in sweep],
+            "o-",
+            color=AXIS_COLOURS[axis],
+            label=f"offset_{axis}",
+        )
     errors.axvline(THESIS_BEST_THRESHOLD, color="grey", ls=":", lw=1, label="thesis' best (0.04)")
     errors.set(xlabel="relevancy threshold", ylabel="CV error (cm)", title=f"{style}: error vs threshold")
     counts.set(xlabel="relevancy threshold", ylabel="relevant features", title=f"{style}: features vs threshold")
@@ -84,14 +94,24 @@ def figure_correction(path: Path, style: str, sweep: dict[str, list[dict[str, An
             panel.set_visible(False)
             continue
         steps = list(range(1, len(points) + 1))
-        panel.plot(steps, [p["mean_abs_correction_cm"] for p in points], "o-", color=AXIS_COLOURS[axis],
-                   label=f"|correction {axis}|")
-        panel.plot(steps, [p["mean_correction_norm_cm"] for p in points], "s--", color="grey", lw=1,
-                   label="|correction| (3-D)")
-        panel.set_xticks(steps, [f"{i}\n{p['position_m']:+.2f} m" for i, p in zip(steps, points, strict=True)],
-                         fontsize=7)
-        panel.set(xlabel=f"position along {axis} (1 = the stage-1 position)", ylabel="correction (cm)",
-                  title=f"{style}: correction in {axis}")
+        panel.plot(
+            steps,
+            [p["mean_abs_correction_cm"] for p in points],
+            "o-",
+            color=AXIS_COLOURS[axis],
+            label=f"|correction {axis}|",
+        )
+        panel.plot(
+            steps, [p["mean_correction_norm_cm"] for p in points], "s--", color="grey", lw=1, label="|correction| (3-D)"
+        )
+        panel.set_xticks(
+            steps, [f"{i}\n{p['position_m']:+.2f} m" for i, p in zip(steps, points, strict=True)], fontsize=7
+        )
+        panel.set(
+            xlabel=f"position along {axis} (1 = the stage-1 position)",
+            ylabel="correction (cm)",
+            title=f"{style}: correction in {axis}",
+        )
         panel.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -121,10 +141,13 @@ def figure_learning_curve(path: Path, style: str, curve: list[dict[str, Any]]) -
             lows.append(_bar(data["rate"] - data["ci95"][0]))
             highs.append(_bar(data["ci95"][1] - data["rate"]))
         if xs:
-            panel.errorbar(xs, ys, yerr=[lows, highs], fmt="o-", capsize=3, color=colour,
-                           label=name.replace("_", "-"))
-    panel.set(xlabel="stage-2 training trials", ylabel="novel-object success (%)", ylim=(0, 105),
-              title=f"{style}: learning curve")
+            panel.errorbar(xs, ys, yerr=[lows, highs], fmt="o-", capsize=3, color=colour, label=name.replace("_", "-"))
+    panel.set(
+        xlabel="stage-2 training trials",
+        ylabel="novel-object success (%)",
+        ylim=(0, 105),
+        title=f"{style}: learning curve",
+    )
     panel.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -134,8 +157,12 @@ def figure_learning_curve(path: Path, style: str, curve: list[dict[str, Any]]) -
 
 def figure_success(path: Path, style: str, data: dict[str, Any]) -> bool:
     """Success rates of every test condition with their Wilson 95 % intervals."""
-    bars = [("stage-1 only\n(fixed pos.)", data.get("stage1_fixed_success")), ("two-stage", data.get("novel_success")),
-            ("control", data.get("control_success")), ("hand-coded", data.get("handcoded_success"))]
+    bars = [
+        ("stage-1 only\n(fixed pos.)", data.get("stage1_fixed_success")),
+        ("two-stage", data.get("novel_success")),
+        ("control", data.get("control_success")),
+        ("hand-coded", data.get("handcoded_success")),
+    ]
     bars = [(label, d) for label, d in bars if d and d.get("n")]
     if not bars:
         return False
@@ -160,10 +187,18 @@ def figure_exploration(path: Path, style: str, exploration: dict[str, Any]) -> b
     for name, data in exploration.items():
         tries = sorted(t for t in data["attempts_to_first_success"] if t is not None)
         if tries:
-            panel.step(tries, [i / len(data["attempts_to_first_success"]) for i in range(1, len(tries) + 1)],
-                       where="post", label=f"{name} ({_cm(data['attempts_per_success'], 2)} attempts/success)")
-    panel.set(xlabel="attempts", ylabel="share of object-positions with a success",
-              title=f"{style}: stage-1 exploration", ylim=(0, 1.05))
+            panel.step(
+                tries,
+                [i / len(data["attempts_to_first_success"]) for i in range(1, len(tries) + 1)],
+                where="post",
+                label=f"{name} ({_cm(data['attempts_per_success'], 2)} attempts/success)",
+            )
+    panel.set(
+        xlabel="attempts",
+        ylabel="share of object-positions with a success",
+        title=f"{style}: stage-1 exploration",
+        ylim=(0, 1.05),
+    )
     panel.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -180,13 +215,19 @@ def _difference_rows(style: str, data: dict[str, Any]) -> list[str]:
     if not difference:
         return []
     thesis = THESIS_CV_CM[style]
-    rows = ["Two-stage minus control, paired over the same folds (negative: two-stage lower; 95 % interval and p "
-            "of the corrected resampled t-test, docs/learner.md):", "",
-            "| axis | thesis | this run | 95 % interval | p |", "|---|---|---|---|---|"]
+    rows = [
+        "Two-stage minus control, paired over the same folds (negative: two-stage lower; 95 % interval and p "
+        "of the corrected resampled t-test, docs/learner.md):",
+        "",
+        "| axis | thesis | this run | 95 % interval | p |",
+        "|---|---|---|---|---|",
+    ]
     for axis in AXES:
         d = difference[axis]
-        rows.append(f"| {axis.upper()} | {thesis['two_stage'][axis][0] - thesis['control'][axis][0]:+.4f} | "
-                    f"{d['mean']:+.3f} | {d['ci95'][0]:+.3f} … {d['ci95'][1]:+.3f} | {d['p']:.3g} |")
+        rows.append(
+            f"| {axis.upper()} | {thesis['two_stage'][axis][0] - thesis['control'][axis][0]:+.4f} | "
+            f"{d['mean']:+.3f} | {d['ci95'][0]:+.3f} … {d['ci95'][1]:+.3f} | {d['p']:.3g} |"
+        )
     return rows + [""]
 
 
@@ -196,14 +237,18 @@ def _cv_rows(style: str, data: dict[str, Any], family: str) -> list[str]:
     rows = []
     for axis in AXES:
         ours = (table or {}).get(axis, {})
-        rows.append(f"| {axis.upper()} | {thesis[axis][0]:.4f} | {thesis[axis][1]:.4f} | "
-                    f"{_cm(ours.get('mean'))} | {_cm(ours.get('std'))} |")
+        rows.append(
+            f"| {axis.upper()} | {thesis[axis][0]:.4f} | {thesis[axis][1]:.4f} | "
+            f"{_cm(ours.get('mean'))} | {_cm(ours.get('std'))} |"
+        )
     return rows
 
 
 def _features_section(style: str, data: dict[str, Any], stage: str) -> list[str]:
-    lines = ["| thesis feature | X | Y | Z | | this run's feature | X | Y | Z |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| thesis feature | X | Y | Z | | this run's feature | X | Y | Z |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     thesis = THESIS_FEATURES[style][stage]
     ours = data.get("features", {}).get(stage, [])
     for index in range(max(len(thesis), len(ours))):
@@ -222,43 +267,66 @@ def _features_section(style: str, data: dict[str, Any], stage: str) -> list[str]
 def _style_section(style: str, data: dict[str, Any], figures: dict[str, str]) -> list[str]:
     t_feat, t_s1, t_two = TABLE_NUMBERS[style]
     lines = [f"## {style.capitalize()} grasp", ""]
-    lines += ["### Success rates", "",
-              "| test | thesis | this run |", "|---|---|---|",
-              f"| stage-1 only, novel objects at the fixed positions (§7.2.2) | {_thesis_rate(style, 'stage1-only')} | "
-              f"{_rate(data.get('stage1_fixed_success'))} |",
-              f"| two-stage, novel objects at random positions | {_thesis_rate(style, 'two-stage')} | "
-              f"{_rate(data.get('novel_success'))} |",
-              f"| control group, same objects and poses | — | {_rate(data.get('control_success'))} |",
-              f"| hand-coded behaviour, zero offsets (§7.6), same objects and poses | — | "
-              f"{_rate(data.get('handcoded_success'))} |",
-              f"| two-stage, the robot's tactile verdict | — | {_rate(data.get('novel_success_tactile'))} |", ""]
+    lines += [
+        "### Success rates",
+        "",
+        "| test | thesis | this run |",
+        "|---|---|---|",
+        f"| stage-1 only, novel objects at the fixed positions (§7.2.2) | {_thesis_rate(style, 'stage1-only')} | "
+        f"{_rate(data.get('stage1_fixed_success'))} |",
+        f"| two-stage, novel objects at random positions | {_thesis_rate(style, 'two-stage')} | "
+        f"{_rate(data.get('novel_success'))} |",
+        f"| control group, same objects and poses | — | {_rate(data.get('control_success'))} |",
+        f"| hand-coded behaviour, zero offsets (§7.6), same objects and poses | — | "
+        f"{_rate(data.get('handcoded_success'))} |",
+        f"| two-stage, the robot's tactile verdict | — | {_rate(data.get('novel_success_tactile'))} |",
+        "",
+    ]
     agreement = data.get("verdict_agreement")
-    lines += [f"Success counts the ground truth (the object rose with the hand); the tactile verdict, all a real "
-              f"robot has, agreed with it in {_cm(100 * agreement, 1) if agreement is not None else '—'} % of the "
-              f"{data.get('verdict_agreement_n', 0)} attempts that lifted.", ""]
+    lines += [
+        f"Success counts the ground truth (the object rose with the hand); the tactile verdict, all a real "
+        f"robot has, agreed with it in {_cm(100 * agreement, 1) if agreement is not None else '—'} % of the "
+        f"{data.get('verdict_agreement_n', 0)} attempts that lifted.",
+        "",
+    ]
     if "success" in figures:
         lines += [f"![success rates]({figures['success']})", ""]
-    lines += [f"### Table {t_feat}: relevant features and their ReliefF weights", "",
-              "(a) stage 1", ""] + _features_section(style, data, "stage1") + ["", "(b) stage 2", ""]
+    lines += (
+        [f"### Table {t_feat}: relevant features and their ReliefF weights", "", "(a) stage 1", ""]
+        + _features_section(style, data, "stage1")
+        + ["", "(b) stage 2", ""]
+    )
     lines += _features_section(style, data, "stage2") + [""]
     settings = data.get("cv_settings", {})
     for number, family, title in ((t_s1, "stage1", "stage-1 only"), (t_two, "two_stage", "overall (two-stage)")):
         info = settings.get(family) or {}
-        lines += [f"### Table {number}: CV errors of predicting offsets, {title} (cm)", "",
-                  f"{info.get('folds', '?')}-fold, {info.get('repeats', '?')} repeats on {info.get('n_trials', '?')} "
-                  f"trials (the thesis: 3-fold, 500 repeats).", "",
-                  "| axis | thesis μ | thesis σ | this run μ | this run σ |", "|---|---|---|---|---|"]
+        lines += [
+            f"### Table {number}: CV errors of predicting offsets, {title} (cm)",
+            "",
+            f"{info.get('folds', '?')}-fold, {info.get('repeats', '?')} repeats on {info.get('n_trials', '?')} "
+            f"trials (the thesis: 3-fold, 500 repeats).",
+            "",
+            "| axis | thesis μ | thesis σ | this run μ | this run σ |",
+            "|---|---|---|---|---|",
+        ]
         lines += _cv_rows(style, data, family) + [""]
         if family == "two_stage":
-            lines += ["The control group (one GPR per axis on the stage-2 data, without the stage-1 prediction):", "",
-                      "| axis | thesis μ | thesis σ | this run μ | this run σ |", "|---|---|---|---|---|"]
+            lines += [
+                "The control group (one GPR per axis on the stage-2 data, without the stage-1 prediction):",
+                "",
+                "| axis | thesis μ | thesis σ | this run μ | this run σ |",
+                "|---|---|---|---|---|",
+            ]
             lines += _cv_rows(style, data, "control") + [""]
             lines += _difference_rows(style, data)
     lines += [f"### Figure {SWEEP_FIGURE[style]}: relevancy threshold", ""]
     if "sweep" in figures:
         best = data.get("best_threshold")
-        lines += [f"![threshold sweep]({figures['sweep']})", "",
-                  f"Lowest mean error at threshold {_cm(best, 2)} (the thesis: {THESIS_BEST_THRESHOLD})."]
+        lines += [
+            f"![threshold sweep]({figures['sweep']})",
+            "",
+            f"Lowest mean error at threshold {_cm(best, 2)} (the thesis: {THESIS_BEST_THRESHOLD}).",
+        ]
     else:
         lines += ["(the sweep did not run)"]
     lines += ["", "### Figure 7.6: the stage-2 correction versus distance from the stage-1 positions", ""]
@@ -273,30 +341,48 @@ def _style_section(style: str, data: dict[str, Any], figures: dict[str, str]) ->
     if "curve" in figures:
         lines += [f"![learning curve]({figures['curve']})", ""]
         for point in data.get("learning_curve", []):
-            lines.append(f"- {point['stage2_trials']} stage-2 trials: two-stage {_rate(point['two_stage'])}; "
-                         f"control {_rate(point['control'])}")
+            lines.append(
+                f"- {point['stage2_trials']} stage-2 trials: two-stage {_rate(point['two_stage'])}; "
+                f"control {_rate(point['control'])}"
+            )
     else:
         lines += ["(no learning-curve points)"]
     exploration = data.get("stage1_exploration", {})
-    lines += ["", "### Stage-1 exploration strategies", "",
-              "| strategy | attempts | successes | attempts per success | object-positions without a success |",
-              "|---|---|---|---|---|"]
+    lines += [
+        "",
+        "### Stage-1 exploration strategies",
+        "",
+        "| strategy | attempts | successes | attempts per success | object-positions without a success |",
+        "|---|---|---|---|---|",
+    ]
     for name, info in exploration.items():
-        lines.append(f"| {name} | {info['attempts']} | {info['successes']} | {_cm(info['attempts_per_success'], 2)} | "
-                     f"{info['pairs_without_success']} of {info['pairs']} |")
+        lines.append(
+            f"| {name} | {info['attempts']} | {info['successes']} | {_cm(info['attempts_per_success'], 2)} | "
+            f"{info['pairs_without_success']} of {info['pairs']} |"
+        )
     if "exploration" in figures:
         lines += ["", f"![exploration]({figures['exploration']})"]
     stage2 = data.get("stage2", {})
     if stage2:
         mean = stage2.get("mean_abs_correction_cm") or {}
-        lines += ["", "### Stage 2", "",
-                  f"{stage2.get('poses', 0)} poses, {stage2.get('attempts', 0)} attempts; the first correction held "
-                  f"in {_rate(stage2.get('first_correction_success'))}; mean |correction| "
-                  + ", ".join(f"{axis} {_cm(mean.get(axis), 2)} cm" for axis in AXES) + "."]
+        lines += [
+            "",
+            "### Stage 2",
+            "",
+            f"{stage2.get('poses', 0)} poses, {stage2.get('attempts', 0)} attempts; the first correction held "
+            f"in {_rate(stage2.get('first_correction_success'))}; mean |correction| "
+            + ", ".join(f"{axis} {_cm(mean.get(axis), 2)} cm" for axis in AXES)
+            + ".",
+        ]
     trials = data.get("trials", {})
     if trials:
-        lines += ["", "<details><summary>attempts by stage and condition</summary>", "",
-                  "| stage/condition | attempts |", "|---|---|"]
+        lines += [
+            "",
+            "<details><summary>attempts by stage and condition</summary>",
+            "",
+            "| stage/condition | attempts |",
+            "|---|---|",
+        ]
         lines += [f"| {name} | {count} |" for name, count in trials.items()] + ["", "</details>"]
     return lines + [""]
 
@@ -308,9 +394,12 @@ def write_report(folder: Path, metrics: dict[str, Any]) -> Path:
     config_name = metrics.get("config", {}).get("name", "?")
     lines = [f"# graspling experiment `{metrics.get('run_id', '?')}` — config `{config_name}`", ""]
     wall = metrics.get("wall_s")
-    lines += [f"Wall time {_cm(wall, 0)} s on {len(metrics.get('robots', []))} simulated robot(s); styles "
-              f"{', '.join(styles) or '—'}; {metrics.get('retried_trials', 0)} attempts redone after a service "
-              "was lost.", ""]
+    lines += [
+        f"Wall time {_cm(wall, 0)} s on {len(metrics.get('robots', []))} simulated robot(s); styles "
+        f"{', '.join(styles) or '—'}; {metrics.get('retried_trials', 0)} attempts redone after a service "
+        "was lost.",
+        "",
+    ]
     checks = verdicts(styles, metrics)
     if checks:
         lines += ["## The figures, plainly", ""] + [f"- {line}" for line in checks] + [""]

@@ -56,22 +56,37 @@ JOURNAL_NAME = "coordinator.sqlite"
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="graspling experiment", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--config", default="thesis", choices=sorted(plan.PRESETS),
-                        help="amounts: thesis (the thesis' amounts), quick (CI), large (5x, for the learning curve)")
+    parser = argparse.ArgumentParser(
+        prog="graspling experiment", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument(
+        "--config",
+        default="thesis",
+        choices=sorted(plan.PRESETS),
+        help="amounts: thesis (the thesis' amounts), quick (CI), large (5x, for the learning curve)",
+    )
     parser.add_argument("--style", default="both", choices=["side", "top", "both"], help="grasp style(s)")
     parser.add_argument("--out", help="the run folder (default runs/<config>-<date>-<time>)")
     parser.add_argument("--resume", metavar="DIR", help="continue the interrupted run in DIR")
     parser.add_argument("--sims", type=int, default=1, help="simulated robots running trials in parallel")
-    parser.add_argument("--catalog", help="object catalog YAML (icub-sim's format): the objects to use; "
-                                          "passed to an icub-sim this command starts")
+    parser.add_argument(
+        "--catalog",
+        help="object catalog YAML (icub-sim's format): the objects to use; passed to an icub-sim this command starts",
+    )
     parser.add_argument("--seed", type=int, help="seed of every draw of the run (default: the config's, 0)")
-    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
-                        help="override a config field (YAML value), e.g. --set test_random=20 (repeatable)")
-    parser.add_argument("--use-running", action="store_true",
-                        help="start nothing; use the services alive on the bus, asking a person where "
-                             "world/* or caregiver/correct is absent")
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override a config field (YAML value), e.g. --set test_random=20 (repeatable)",
+    )
+    parser.add_argument(
+        "--use-running",
+        action="store_true",
+        help="start nothing; use the services alive on the bus, asking a person where "
+        "world/* or caregiver/correct is absent",
+    )
     parser.add_argument("--startup-timeout", type=float, default=240.0, help="s to wait for the services")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar (logs instead)")
     parser.add_argument("--json", action="store_true", help="print metrics.json at the end")
@@ -160,18 +175,24 @@ def _robots(session: Any, namespaces: list[str], catalog: Path | None, use_runni
 
 
 def _steps(journal: Journal) -> dict[str, Any]:
-    return {name: journal.step(name, TrainReply if "/train/" in name else EvaluateReply)
-            for name in journal.step_names()}
+    return {
+        name: journal.step(name, TrainReply if "/train/" in name else EvaluateReply) for name in journal.step_names()
+    }
 
 
-def build_metrics(journal: Journal, config: plan.ExperimentConfig, run_id: str, styles: tuple[str, ...],
-                  extra: dict[str, Any]) -> dict[str, Any]:
+def build_metrics(
+    journal: Journal, config: plan.ExperimentConfig, run_id: str, styles: tuple[str, ...], extra: dict[str, Any]
+) -> dict[str, Any]:
     """metrics.json from the journal (every trial and step of the run) and the session's figures."""
     # in trial-key order, not journal order (which parallel robots change): the same trials, the same figures
     records = sorted((record for record, _extras, _state in journal.trials()), key=lambda r: r.trial_key)
-    metrics: dict[str, Any] = {"run_id": run_id, **extra, "config": config.to_dict(),
-                               "trials_total": len(records),
-                               "styles": analysis.analyse(records, _steps(journal), config, run_id, styles)}
+    metrics: dict[str, Any] = {
+        "run_id": run_id,
+        **extra,
+        "config": config.to_dict(),
+        "trials_total": len(records),
+        "styles": analysis.analyse(records, _steps(journal), config, run_id, styles),
+    }
     return json.loads(json.dumps(metrics, default=_jsonable))
 
 
@@ -223,8 +244,9 @@ def main(argv: list[str] | None = None) -> int:
     code = 0
     ended = "interrupted"  # how this session ended, as its entry in the journal's sessions says
     try:
-        progress.note(f"run {run_id} ({config.name}, {', '.join(styles)}) in {folder}"
-                      + (" — resuming" if resumed else ""))
+        progress.note(
+            f"run {run_id} ({config.name}, {', '.join(styles)}) in {folder}" + (" — resuming" if resumed else "")
+        )
         if not args.use_running:
             stack.start_router_if_needed()
         session = open_session(bus_config)
@@ -240,21 +262,39 @@ def main(argv: list[str] | None = None) -> int:
         startup_s = time.monotonic() - began
         robots = _robots(session, namespaces, Path(args.catalog) if args.catalog else None, args.use_running)
         _status_publisher(base, progress, stopping)
-        manager = ExperimentManager(config, run_id, robots, BusLearner(base), journal, progress,
-                                    stopping=interrupt)
+        manager = ExperimentManager(config, run_id, robots, BusLearner(base), journal, progress, stopping=interrupt)
         outcome = manager.run(styles)  # type: ignore[arg-type]
         progress.close()
-        sessions = [*journal.meta("sessions", []), {"wall_s": time.monotonic() - began, "startup_s": startup_s,
-                                                    "experiment_s": outcome.wall_s, "resumed": resumed,
-                                                    "ended": "completed"}]
+        sessions = [
+            *journal.meta("sessions", []),
+            {
+                "wall_s": time.monotonic() - began,
+                "startup_s": startup_s,
+                "experiment_s": outcome.wall_s,
+                "resumed": resumed,
+                "ended": "completed",
+            },
+        ]
         journal.set_meta("sessions", sessions)
         ended = "completed"
-        metrics = build_metrics(journal, config, run_id, styles, {
-            "wall_s": sum(s["wall_s"] for s in sessions), "startup_s": startup_s, "experiment_s": outcome.wall_s,
-            "sessions": sessions, "robots": outcome.robots, "retried_trials": manager.retries,
-            "perception_failures": manager.perception_failures,
-            "service_restarts": stack.restarts(), "started_services": stack.started,
-            "mode_seconds": dict(progress.mode_seconds)})
+        metrics = build_metrics(
+            journal,
+            config,
+            run_id,
+            styles,
+            {
+                "wall_s": sum(s["wall_s"] for s in sessions),
+                "startup_s": startup_s,
+                "experiment_s": outcome.wall_s,
+                "sessions": sessions,
+                "robots": outcome.robots,
+                "retried_trials": manager.retries,
+                "perception_failures": manager.perception_failures,
+                "service_restarts": stack.restarts(),
+                "started_services": stack.started,
+                "mode_seconds": dict(progress.mode_seconds),
+            },
+        )
         (folder / "metrics.json").write_text(json.dumps(metrics, indent=1))
         report = write_report(folder, metrics)
         for line in analysis.verdicts(metrics["styles"], metrics):
@@ -264,22 +304,32 @@ def main(argv: list[str] | None = None) -> int:
             print(json.dumps(metrics, indent=1))
     except (KeyboardInterrupt, Interrupted):
         progress.close()
-        print(f"\ninterrupted: {journal.count('acked')} trials are safe in {folder}; continue with\n"
-              f"  graspling experiment --resume {folder}", file=sys.stderr)
+        print(
+            f"\ninterrupted: {journal.count('acked')} trials are safe in {folder}; continue with\n"
+            f"  graspling experiment --resume {folder}",
+            file=sys.stderr,
+        )
         code = 130
     except Exception as error:  # the journal stays whole: say so, and how to go on
         progress.close()
         log.exception("the experiment failed")
-        print(f"experiment failed: {type(error).__name__}: {error} (traceback in {folder / 'coordinator.log'});\n"
-              f"{journal.count('acked')} trials are safe; continue with  graspling experiment --resume {folder}",
-              file=sys.stderr)
+        print(
+            f"experiment failed: {type(error).__name__}: {error} (traceback in {folder / 'coordinator.log'});\n"
+            f"{journal.count('acked')} trials are safe; continue with  graspling experiment --resume {folder}",
+            file=sys.stderr,
+        )
         code = 1
         ended = "failed"
     finally:
         stopping.set()
         if ended != "completed":  # an interrupted or failed session's time counts in the run's wall time too
-            journal.set_meta("sessions", [*journal.meta("sessions", []), {
-                "wall_s": time.monotonic() - began, "resumed": resumed, "ended": ended}])
+            journal.set_meta(
+                "sessions",
+                [
+                    *journal.meta("sessions", []),
+                    {"wall_s": time.monotonic() - began, "resumed": resumed, "ended": ended},
+                ],
+            )
         signal.signal(signal.SIGTERM, previous)
         signal.signal(signal.SIGINT, previous_int)
         if session is not None:

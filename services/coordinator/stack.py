@@ -136,8 +136,11 @@ class Stack:
     def _wait_for_the_rest(self, bus: Bus, missing: dict[str, list[str]]) -> dict[str, list[str]]:
         """Part of the stack is alive: it may be coming up (a `graspling up` or compose just started), and a
         second learner or kinect beside it would answer the same keys. Give the rest ``coming_up_grace_s``."""
-        log.info("part of the stack is alive; waiting up to %.0f s for %s before starting them",
-                 self.coming_up_grace_s, "; ".join(f"{ns}: {', '.join(s)}" for ns, s in missing.items()))
+        log.info(
+            "part of the stack is alive; waiting up to %.0f s for %s before starting them",
+            self.coming_up_grace_s,
+            "; ".join(f"{ns}: {', '.join(s)}" for ns, s in missing.items()),
+        )
         deadline = time.monotonic() + self.coming_up_grace_s
         while missing and time.monotonic() < deadline:
             time.sleep(0.5)
@@ -145,8 +148,13 @@ class Stack:
         return missing
 
     def _launch(self, services: list[str], namespace: str, router_listen: list[str] | None = None) -> None:
-        config = BusConfig(mode="client", connect=list(self.bus_config.connect), listen=[], namespace=namespace,
-                           zenoh_config=self.bus_config.zenoh_config)
+        config = BusConfig(
+            mode="client",
+            connect=list(self.bus_config.connect),
+            listen=[],
+            namespace=namespace,
+            zenoh_config=self.bus_config.zenoh_config,
+        )
         extra = {name: list(self.extra_args.get(name, [])) for name in services}
         launcher = QuietLauncher(services, config, router_listen, self.run_dir / "logs", extra_args=extra)
         if namespace != self.bus_config.namespace:  # one log file per service and robot

@@ -117,9 +117,15 @@ Chooser = Callable[[ObjectFeatures], OffsetChoice]
 PhaseHook = Callable[[str, TrialSpec], None]
 
 
-def run_once(robot: Robot, spec: TrialSpec, choose: Chooser, settings: TrialSettings,
-             cache: PerceptionCache | None = None, correct: bool = False,
-             on_phase: PhaseHook | None = None) -> Attempt:
+def run_once(
+    robot: Robot,
+    spec: TrialSpec,
+    choose: Chooser,
+    settings: TrialSettings,
+    cache: PerceptionCache | None = None,
+    correct: bool = False,
+    on_phase: PhaseHook | None = None,
+) -> Attempt:
     """One attempt from place to the ground truth; raises ServiceLost if a service vanished meanwhile."""
     phase = on_phase or (lambda _phase, _spec: None)
     started = time.time()
@@ -145,11 +151,14 @@ def run_once(robot: Robot, spec: TrialSpec, choose: Chooser, settings: TrialSett
     reference = surface_centre(features.bbox_center, features.bbox_size, spec.style)
     target = reference + np.asarray(choice.offset, dtype=float)
     extras: dict[str, object] = {
-        "robot": robot.name, "scene_seq": placed.scene_seq, "features_reused": reused,
+        "robot": robot.name,
+        "scene_seq": placed.scene_seq,
+        "features_reused": reused,
         "placed_position": [float(v) for v in placed.position],
         "bbox_center": [float(v) for v in features.bbox_center],
         "bbox_size": [float(v) for v in features.bbox_size],
-        "point_count": int(features.point_count), "target": [float(v) for v in target],
+        "point_count": int(features.point_count),
+        "target": [float(v) for v in target],
     }
     summary: dict[str, float] = {}
     correction: CorrectReply | None = None
@@ -205,15 +214,24 @@ def run_once(robot: Robot, spec: TrialSpec, choose: Chooser, settings: TrialSett
         if correct:
             extras["correction_skipped"] = "the reach was refused"
     record = TrialRecord(
-        run_id=spec.run_id, trial_key=spec.trial_key, stage=spec.stage, condition=spec.condition,
-        style=spec.style, object=spec.object, object_set=spec.object_set,
-        feature_names=list(features.names), tactile_success=tactile,
+        run_id=spec.run_id,
+        trial_key=spec.trial_key,
+        stage=spec.stage,
+        condition=spec.condition,
+        style=spec.style,
+        object=spec.object,
+        object_set=spec.object_set,
+        feature_names=list(features.names),
+        tactile_success=tactile,
         true_success=rose,
-        pose=np.array(spec.pose, dtype=float), features=np.array(features.values, dtype=float),
+        pose=np.array(spec.pose, dtype=float),
+        features=np.array(features.values, dtype=float),
         offset=np.array(choice.offset, dtype=float),
         stage1_prediction=None if choice.stage1_prediction is None else np.array(choice.stage1_prediction, dtype=float),
         correction=None if correction is None else np.array(correction.correction, dtype=float),
-        tactile_summary=summary, started_at=started, finished_at=time.time(),
+        tactile_summary=summary,
+        started_at=started,
+        finished_at=time.time(),
     )
     if spec.stage == "stage2" and record.correction is None:
         # a refused reach never reached the caregiver; the learner needs a correction on stage-2 rows
@@ -221,9 +239,16 @@ def run_once(robot: Robot, spec: TrialSpec, choose: Chooser, settings: TrialSett
     return Attempt(record, extras)
 
 
-def run_attempt(robot: Robot, spec: TrialSpec, choose: Chooser, settings: TrialSettings,
-                cache: PerceptionCache | None = None, correct: bool = False,
-                on_phase: PhaseHook | None = None, on_retry: Callable[[ServiceLost], None] | None = None) -> Attempt:
+def run_attempt(
+    robot: Robot,
+    spec: TrialSpec,
+    choose: Chooser,
+    settings: TrialSettings,
+    cache: PerceptionCache | None = None,
+    correct: bool = False,
+    on_phase: PhaseHook | None = None,
+    on_retry: Callable[[ServiceLost], None] | None = None,
+) -> Attempt:
     """``run_once``, redone from place while a service is lost (up to ``settings.max_retries`` times).
 
     The offsets are chosen once: a redo reaches with the same ones (the choice is remembered), so a

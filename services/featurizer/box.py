@@ -64,12 +64,12 @@ class ObjectBox:
     def corners(self) -> np.ndarray:
         """The eight corners of the axis-aligned box, (8, 3)."""
         low, high = self.center - self.size / 2, self.center + self.size / 2
-        return np.array([[x, y, z] for x in (low[0], high[0]) for y in (low[1], high[1])
-                         for z in (low[2], high[2])])
+        return np.array([[x, y, z] for x in (low[0], high[0]) for y in (low[1], high[1]) for z in (low[2], high[2])])
 
 
-def revolution_axis(points: np.ndarray, normals: np.ndarray, prior_xy: np.ndarray,
-                    config: BoxConfig) -> tuple[np.ndarray, float] | None:
+def revolution_axis(
+    points: np.ndarray, normals: np.ndarray, prior_xy: np.ndarray, config: BoxConfig
+) -> tuple[np.ndarray, float] | None:
     """Least-squares meeting point of the horizontal normal lines through the side points and its rms
     distance from them; None when too few points face sideways."""
     horizontal = normals[:, :2]
@@ -92,8 +92,9 @@ def revolution_axis(points: np.ndarray, normals: np.ndarray, prior_xy: np.ndarra
     return axis, residual
 
 
-def fit_box(points: np.ndarray, surface_points: np.ndarray, surface_normals: np.ndarray, table: Plane,
-            config: BoxConfig) -> ObjectBox:
+def fit_box(
+    points: np.ndarray, surface_points: np.ndarray, surface_normals: np.ndarray, table: Plane, config: BoxConfig
+) -> ObjectBox:
     """The object's completed box (see module doc).
 
     ``points`` (N, 3): every object point (depth-smoothed), robot frame; ``surface_points`` and
@@ -124,5 +125,12 @@ def fit_box(points: np.ndarray, surface_points: np.ndarray, surface_normals: np.
         footprint = Rectangle(center=centre_xy, length=2 * radius, width=2 * radius, yaw=0.0)
     else:
         footprint = min_area_rectangle(points[:, :2].astype(np.float64))
-    return ObjectBox(center=(low + high) / 2, size=high - low, yaw=footprint.yaw, footprint=footprint,
-                     revolution=revolution, axis_xy=axis_xy, axis_residual=residual)
+    return ObjectBox(
+        center=(low + high) / 2,
+        size=high - low,
+        yaw=footprint.yaw,
+        footprint=footprint,
+        revolution=revolution,
+        axis_xy=axis_xy,
+        axis_residual=residual,
+    )

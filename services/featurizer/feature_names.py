@@ -14,7 +14,13 @@ never reorder. ``docs/featurizer.md`` lists the same table (a test checks that i
 from __future__ import annotations
 
 BOX_FEATURES: tuple[str, ...] = (
-    "bbox_size_x", "bbox_size_y", "bbox_size_z", "bbox_center_x", "bbox_center_y", "bbox_center_z", "bbox_yaw",
+    "bbox_size_x",
+    "bbox_size_y",
+    "bbox_size_z",
+    "bbox_center_x",
+    "bbox_center_y",
+    "bbox_center_z",
+    "bbox_yaw",
 )
 HISTOGRAM_FAMILIES: tuple[str, ...] = ("azimuth", "zenith", "shape_index", "k1", "k2")
 HISTOGRAM_BINS = 20
@@ -23,12 +29,14 @@ STATISTICS: tuple[str, ...] = ("min", "max", "mean", "std")
 
 def family_names(family: str) -> tuple[str, ...]:
     """The 24 names of one histogram family: its 20 bins, then its four statistics."""
-    return (tuple(f"{family}_hist_{index:02d}" for index in range(HISTOGRAM_BINS))
-            + tuple(f"{family}_{statistic}" for statistic in STATISTICS))
+    return tuple(f"{family}_hist_{index:02d}" for index in range(HISTOGRAM_BINS)) + tuple(
+        f"{family}_{statistic}" for statistic in STATISTICS
+    )
 
 
 FEATURE_NAMES: tuple[str, ...] = BOX_FEATURES + tuple(
-    name for family in HISTOGRAM_FAMILIES for name in family_names(family))
+    name for family in HISTOGRAM_FAMILIES for name in family_names(family)
+)
 
 assert len(FEATURE_NAMES) == 127, len(FEATURE_NAMES)
 FEATURE_INDEX: dict[str, int] = {name: index for index, name in enumerate(FEATURE_NAMES)}

@@ -62,8 +62,13 @@ def normal_angles(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def family_values(surface: SurfaceEstimates) -> dict[str, np.ndarray]:
     """The per-sample values each histogram family is built from."""
     azimuth, zenith = normal_angles(surface.normals)
-    return {"azimuth": azimuth, "zenith": zenith, "shape_index": surface.shape_index, "k1": surface.k1,
-            "k2": surface.k2}
+    return {
+        "azimuth": azimuth,
+        "zenith": zenith,
+        "shape_index": surface.shape_index,
+        "k1": surface.k1,
+        "k2": surface.k2,
+    }
 
 
 def histogram(values: np.ndarray, spec: HistogramSpec) -> np.ndarray:
@@ -85,9 +90,12 @@ def feature_vector(box: ObjectBox, surface: SurfaceEstimates) -> np.ndarray:
 
 
 _BOX_MEANINGS = {
-    "bbox_size_x": "box extent along robot x (m)", "bbox_size_y": "box extent along robot y (m)",
-    "bbox_size_z": "box extent along robot z: table to top (m)", "bbox_center_x": "box centre, robot x (m)",
-    "bbox_center_y": "box centre, robot y (m)", "bbox_center_z": "box centre, robot z (m)",
+    "bbox_size_x": "box extent along robot x (m)",
+    "bbox_size_y": "box extent along robot y (m)",
+    "bbox_size_z": "box extent along robot z: table to top (m)",
+    "bbox_center_x": "box centre, robot x (m)",
+    "bbox_center_y": "box centre, robot y (m)",
+    "bbox_center_z": "box centre, robot z (m)",
     "bbox_yaw": "yaw of the footprint's longer edge from robot x, [-pi/2, pi/2) (rad); 0 for a solid of revolution",
 }
 _FAMILY_MEANINGS = {

@@ -67,20 +67,29 @@ class Featurizer:
         config = self.config
         transform = np.asarray(kinect_to_robot, dtype=np.float64)
         segmentation = segment(points_kinect, transform, config.segmentation, np.random.default_rng(config.seed))
-        smoothed = smooth_depth(points_kinect, segmentation.rows, segmentation.cols,
-                                config.smoothing_half_window)
+        smoothed = smooth_depth(points_kinect, segmentation.rows, segmentation.cols, config.smoothing_half_window)
         points = transform_points(smoothed, transform)
         camera_position = transform[:3, 3].copy()
         surface = estimate_surface(points, segmentation.rows, segmentation.cols, camera_position, config.surface)
         if len(surface.indices) < config.min_surface_samples:
             raise FeaturizerError(
-                "failed", f"the object shows too little surface: {len(surface.indices)} of its "
-                f"{len(points)} points have enough neighbours, {config.min_surface_samples} needed")
+                "failed",
+                f"the object shows too little surface: {len(surface.indices)} of its "
+                f"{len(points)} points have enough neighbours, {config.min_surface_samples} needed",
+            )
         box = fit_box(points, surface.denoised, surface.normals, segmentation.table, config.box)
         values = feature_vector(box, surface)
         if not np.isfinite(values).all():
             bad = [FEATURE_NAMES[i] for i in np.flatnonzero(~np.isfinite(values))]
-            raise FeaturizerError("failed", f"non-finite features {bad[:5]}: the object's surface is "
-                                  "degenerate", "points")
-        return FeatureResult(names=FEATURE_NAMES, values=values, box=box, segmentation=segmentation,
-                             points=points, surface=surface, camera_position=camera_position)
+            raise FeaturizerError(
+                "failed", f"non-finite features {bad[:5]}: the object's surface is degenerate", "points"
+            )
+        return FeatureResult(
+            names=FEATURE_NAMES,
+            values=values,
+            box=box,
+            segmentation=segmentation,
+            points=points,
+            surface=surface,
+            camera_position=camera_position,
+        )

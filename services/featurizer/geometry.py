@@ -38,8 +38,15 @@ class Plane:
         return float(np.degrees(np.arccos(np.clip(self.normal[2], -1.0, 1.0))))
 
 
-def fit_horizontal_plane(points: np.ndarray, rng: np.random.Generator, *, iterations: int,
-                         inlier_distance: float, max_tilt_deg: float, score_points: int = 2000) -> Plane | None:
+def fit_horizontal_plane(
+    points: np.ndarray,
+    rng: np.random.Generator,
+    *,
+    iterations: int,
+    inlier_distance: float,
+    max_tilt_deg: float,
+    score_points: int = 2000,
+) -> Plane | None:
     """RANSAC: the plane with the most points within ``inlier_distance`` (m) among planes tilted at most
     ``max_tilt_deg`` from horizontal, refined by least squares on its inliers; None if no such plane.
 

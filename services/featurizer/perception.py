@@ -23,28 +23,42 @@ MAX_REQUEST_TIMEOUT_S = 10.0  # s; as long as kinect/snapshot waits for a frame 
 def check_request(request: m.FeaturesRequest) -> None:
     """Refuse a request that cannot be answered sensibly (``bad_request`` naming the field)."""
     if request.min_scene_seq < 0:
-        raise FeaturizerError("bad_request", f"min_scene_seq must be >= 0, got {request.min_scene_seq}",
-                              "min_scene_seq")
+        raise FeaturizerError(
+            "bad_request", f"min_scene_seq must be >= 0, got {request.min_scene_seq}", "min_scene_seq"
+        )
     if not 0.0 < request.timeout_s <= MAX_REQUEST_TIMEOUT_S:
-        raise FeaturizerError("bad_request", f"timeout_s must lie in (0, {MAX_REQUEST_TIMEOUT_S:g}] s, got "
-                              f"{request.timeout_s:g}", "timeout_s")
+        raise FeaturizerError(
+            "bad_request",
+            f"timeout_s must lie in (0, {MAX_REQUEST_TIMEOUT_S:g}] s, got {request.timeout_s:g}",
+            "timeout_s",
+        )
 
 
 def check_transform(transform: m.Transform) -> np.ndarray:
     """The kinect->robot matrix of a calibration message; ``failed`` if it is not that calibration."""
     if transform.source_frame != "kinect" or transform.target_frame != "robot":
-        raise FeaturizerError("failed", f"the calibration maps {transform.source_frame!r} to "
-                              f"{transform.target_frame!r}, not 'kinect' to 'robot'", "source_frame")
+        raise FeaturizerError(
+            "failed",
+            f"the calibration maps {transform.source_frame!r} to {transform.target_frame!r}, not 'kinect' to 'robot'",
+            "source_frame",
+        )
     return np.asarray(transform.matrix, dtype=np.float64)
 
 
 def to_message(result: FeatureResult, frame: m.PointCloudFrame) -> m.ObjectFeatures:
     """The bus message for a featurized frame."""
     return m.ObjectFeatures(
-        stamp=frame.stamp, frame_seq=frame.seq, scene_seq=frame.scene_seq, names=list(result.names),
-        point_count=int(len(result.points)), candidates=int(result.segmentation.candidates),
-        bbox_yaw=float(result.box.yaw), values=result.values.astype(np.float64),
-        bbox_center=result.box.center.astype(np.float64), bbox_size=result.box.size.astype(np.float64))
+        stamp=frame.stamp,
+        frame_seq=frame.seq,
+        scene_seq=frame.scene_seq,
+        names=list(result.names),
+        point_count=int(len(result.points)),
+        candidates=int(result.segmentation.candidates),
+        bbox_yaw=float(result.box.yaw),
+        values=result.values.astype(np.float64),
+        bbox_center=result.box.center.astype(np.float64),
+        bbox_size=result.box.size.astype(np.float64),
+    )
 
 
 @dataclass
@@ -60,8 +74,9 @@ class PerceptionStats:
 class PerceptionManager:
     """Featurizes frames on request or as they stream; thread-safe (the featurizer keeps no state)."""
 
-    def __init__(self, featurizer: Featurizer, max_frame_age_s: float = 2.0,
-                 clock: Callable[[], float] = time.time) -> None:
+    def __init__(
+        self, featurizer: Featurizer, max_frame_age_s: float = 2.0, clock: Callable[[], float] = time.time
+    ) -> None:
         self.featurizer = featurizer
         self.max_frame_age_s = max_frame_age_s  # s; 0 accepts frames of any age
         self.stats = PerceptionStats()
@@ -71,15 +86,18 @@ class PerceptionManager:
     def check_fresh(self, frame: m.PointCloudFrame, min_scene_seq: int = 0) -> None:
         """``failed`` for a frame that shows an older scene than asked, or was taken too long ago."""
         if frame.scene_seq < min_scene_seq:
-            raise FeaturizerError("failed", f"stale frame: it shows scene {frame.scene_seq}, scene >= "
-                                  f"{min_scene_seq} was asked for", "scene_seq")
+            raise FeaturizerError(
+                "failed",
+                f"stale frame: it shows scene {frame.scene_seq}, scene >= {min_scene_seq} was asked for",
+                "scene_seq",
+            )
         age = self._clock() - frame.stamp
         if self.max_frame_age_s > 0 and age > self.max_frame_age_s:
-            raise FeaturizerError("failed", f"stale frame: taken {age:.2f} s ago, more than "
-                                  f"{self.max_frame_age_s:g} s", "stamp")
+            raise FeaturizerError(
+                "failed", f"stale frame: taken {age:.2f} s ago, more than {self.max_frame_age_s:g} s", "stamp"
+            )
 
-    def features_of(self, frame: m.PointCloudFrame, transform: m.Transform,
-                    min_scene_seq: int = 0) -> m.ObjectFeatures:
+    def features_of(self, frame: m.PointCloudFrame, transform: m.Transform, min_scene_seq: int = 0) -> m.ObjectFeatures:
         """The features of one frame (checked for freshness first)."""
         try:
             self.check_fresh(frame, min_scene_seq)
@@ -95,9 +113,12 @@ class PerceptionManager:
             self.stats.answered += 1
         return to_message(result, frame)
 
-    def answer(self, request: m.FeaturesRequest,
-               fetch_frame: Callable[[int, float], m.PointCloudFrame],
-               fetch_transform: Callable[[], m.Transform]) -> m.ObjectFeatures:
+    def answer(
+        self,
+        request: m.FeaturesRequest,
+        fetch_frame: Callable[[int, float], m.PointCloudFrame],
+        fetch_transform: Callable[[], m.Transform],
+    ) -> m.ObjectFeatures:
         """Answer ``featurizer/features``: a frame of scene >= N from ``fetch_frame(N, timeout_s)``,
         the calibration from ``fetch_transform()`` (both raise FeaturizerError when they cannot)."""
         check_request(request)

@@ -44,8 +44,10 @@ def _axes_3d(figure, position, result: FeatureResult, title: str, margin: float)
     axes.set_box_aspect((1, 1, 1))
     # Look from the camera's side of the object, as the Kinect does.
     towards_camera = result.camera_position - result.box.center
-    axes.view_init(elev=float(np.degrees(np.arctan2(towards_camera[2], np.hypot(*towards_camera[:2])))),
-                   azim=float(np.degrees(np.arctan2(towards_camera[1], towards_camera[0]))))
+    axes.view_init(
+        elev=float(np.degrees(np.arctan2(towards_camera[2], np.hypot(*towards_camera[:2])))),
+        azim=float(np.degrees(np.arctan2(towards_camera[1], towards_camera[0]))),
+    )
     axes.set_xlabel("x (m)")
     axes.set_ylabel("y (m)")
     axes.set_zlabel("z (m)")
@@ -84,9 +86,15 @@ def _object(result: FeatureResult, path: Path) -> Path:
     figure = Figure(figsize=(6.4, 5.6))
     box = result.box
     completion = "circle about its axis" if box.revolution else "prism: top face gives the footprint"
-    axes = _axes_3d(figure, 111, result, f"segmented object, {len(result.points)} points, "
-                    f"{result.segmentation.candidates} candidate(s)\nbox {np.round(box.size * 100, 1)} cm, "
-                    f"yaw {np.degrees(box.yaw):.0f} deg ({completion})", 0.02)
+    axes = _axes_3d(
+        figure,
+        111,
+        result,
+        f"segmented object, {len(result.points)} points, "
+        f"{result.segmentation.candidates} candidate(s)\nbox {np.round(box.size * 100, 1)} cm, "
+        f"yaw {np.degrees(box.yaw):.0f} deg ({completion})",
+        0.02,
+    )
     axes.scatter(*result.points.T, c="tab:blue", s=1.0, depthshade=False)
     if box.revolution and box.axis_xy is not None:
         bottom, top = box.center[2] - box.size[2] / 2, box.center[2] + box.size[2] / 2
@@ -112,13 +120,14 @@ def _normals(result: FeatureResult, path: Path) -> Path:
 def _curvature(result: FeatureResult, path: Path) -> Path:
     figure = Figure(figsize=(15.0, 5.2))
     sampled = _sampled(result)
-    panels = [("maximum curvature k2 (1/m)", result.surface.k2, "coolwarm", (-60.0, 60.0)),
-              ("minimum curvature k1 (1/m)", result.surface.k1, "coolwarm", (-60.0, 60.0)),
-              ("shape index", result.surface.shape_index, "jet", (-1.0, 1.0))]
+    panels = [
+        ("maximum curvature k2 (1/m)", result.surface.k2, "coolwarm", (-60.0, 60.0)),
+        ("minimum curvature k1 (1/m)", result.surface.k1, "coolwarm", (-60.0, 60.0)),
+        ("shape index", result.surface.shape_index, "jet", (-1.0, 1.0)),
+    ]
     for position, (title, values, cmap, limits) in zip((131, 132, 133), panels, strict=True):
         axes = _axes_3d(figure, position, result, title, 0.02)
-        drawn = axes.scatter(*sampled.T, c=values, cmap=cmap, vmin=limits[0], vmax=limits[1], s=2.0,
-                             depthshade=False)
+        drawn = axes.scatter(*sampled.T, c=values, cmap=cmap, vmin=limits[0], vmax=limits[1], s=2.0, depthshade=False)
         figure.colorbar(drawn, ax=axes, shrink=0.6, pad=0.1)
     figure.tight_layout()
     figure.savefig(path, dpi=DPI)
@@ -133,33 +142,61 @@ def _histograms(result: FeatureResult, path: Path) -> Path:
     for axes, family in zip(grid.ravel(), HISTOGRAM_SPECS, strict=False):
         spec = HISTOGRAM_SPECS[family]
         start = FEATURE_INDEX[f"{family}_hist_00"]
-        fractions = result.values[start:start + HISTOGRAM_BINS]
+        fractions = result.values[start : start + HISTOGRAM_BINS]
         edges = spec.edges()
-        low, high, mean, std = result.values[start + HISTOGRAM_BINS:start + HISTOGRAM_BINS + 4]
+        low, high, mean, std = result.values[start + HISTOGRAM_BINS : start + HISTOGRAM_BINS + 4]
         if units[family] == "deg":
             edges, low, high, mean, std = np.degrees(edges), *np.degrees([low, high, mean, std])
         axes.bar(edges[:-1], fractions, width=np.diff(edges), align="edge", color="tab:blue", edgecolor="white")
         axes.set_title(f"{family} ({len(values[family])} samples)", fontsize=10)
         axes.set_xlabel(units[family] or "index")
         axes.set_ylabel("fraction")
-        axes.text(0.02, 0.97, f"min {low:.3g}\nmax {high:.3g}\nmean {mean:.3g}\nstd {std:.3g}",
-                  transform=axes.transAxes, va="top", fontsize=8, family="monospace")
+        axes.text(
+            0.02,
+            0.97,
+            f"min {low:.3g}\nmax {high:.3g}\nmean {mean:.3g}\nstd {std:.3g}",
+            transform=axes.transAxes,
+            va="top",
+            fontsize=8,
+            family="monospace",
+        )
     box_axes = grid.ravel()[-1]
     box_axes.axis("off")
     named = result.as_dict()
-    lines = [f"{name:14s} {named[name]:+.4f}" for name in ("bbox_size_x", "bbox_size_y", "bbox_size_z",
-                                                           "bbox_center_x", "bbox_center_y", "bbox_center_z",
-                                                           "bbox_yaw")]
-    box_axes.text(0.0, 0.95, "box (m, rad)\n\n" + "\n".join(lines), va="top", fontsize=10, family="monospace",
-                  transform=box_axes.transAxes)
+    lines = [
+        f"{name:14s} {named[name]:+.4f}"
+        for name in (
+            "bbox_size_x",
+            "bbox_size_y",
+            "bbox_size_z",
+            "bbox_center_x",
+            "bbox_center_y",
+            "bbox_center_z",
+            "bbox_yaw",
+        )
+    ]
+    box_axes.text(
+        0.0,
+        0.95,
+        "box (m, rad)\n\n" + "\n".join(lines),
+        va="top",
+        fontsize=10,
+        family="monospace",
+        transform=box_axes.transAxes,
+    )
     figure.suptitle("the 127 features: five histograms of 20 bins (+ min, max, mean, std) and the box")
     figure.tight_layout()
     figure.savefig(path, dpi=DPI)
     return path
 
 
-def write_pictures(points_kinect: np.ndarray, kinect_to_robot: np.ndarray, out_dir: Path,
-                   prefix: str = "featurizer", featurizer: Featurizer | None = None) -> list[Path]:
+def write_pictures(
+    points_kinect: np.ndarray,
+    kinect_to_robot: np.ndarray,
+    out_dir: Path,
+    prefix: str = "featurizer",
+    featurizer: Featurizer | None = None,
+) -> list[Path]:
     """Featurize the frame and write the five pictures into ``out_dir`` (created if needed); returns
     their paths. Raises :class:`FeaturizerError` like :meth:`Featurizer.featurize` when the frame
     shows no table or no object."""

@@ -75,33 +75,39 @@ class Segmentation:
 
 # Half of a (2 * reach + 1)^2 pixel neighbourhood: every unordered neighbour pair is visited once.
 def _half_neighbourhood(reach: int) -> list[tuple[int, int]]:
-    return [(dr, dc) for dr in range(0, reach + 1) for dc in range(-reach, reach + 1)
-            if (dr, dc) > (0, 0)]
+    return [(dr, dc) for dr in range(0, reach + 1) for dc in range(-reach, reach + 1) if (dr, dc) > (0, 0)]
 
 
-def _in_box(xy: np.ndarray, x_range: tuple[float, float], y_range: tuple[float, float],
-            margin: float = 0.0) -> np.ndarray:
-    return ((xy[..., 0] >= x_range[0] - margin) & (xy[..., 0] <= x_range[1] + margin)
-            & (xy[..., 1] >= y_range[0] - margin) & (xy[..., 1] <= y_range[1] + margin))
+def _in_box(
+    xy: np.ndarray, x_range: tuple[float, float], y_range: tuple[float, float], margin: float = 0.0
+) -> np.ndarray:
+    return (
+        (xy[..., 0] >= x_range[0] - margin)
+        & (xy[..., 0] <= x_range[1] + margin)
+        & (xy[..., 1] >= y_range[0] - margin)
+        & (xy[..., 1] <= y_range[1] + margin)
+    )
 
 
 def check_frame(points: np.ndarray, kinect_to_robot: np.ndarray) -> None:
     """Refuse inputs that are not an organized cloud and a rigid transform, with the field at fault."""
     if points.ndim != 3 or points.shape[2] != 3 or points.shape[0] < 8 or points.shape[1] < 8:
-        raise FeaturizerError("bad_request", f"expected an organized HxWx3 cloud, got shape {points.shape}",
-                              "points")
+        raise FeaturizerError("bad_request", f"expected an organized HxWx3 cloud, got shape {points.shape}", "points")
     transform = np.asarray(kinect_to_robot, dtype=np.float64)
     if transform.shape != (4, 4) or not np.isfinite(transform).all():
-        raise FeaturizerError("bad_request", "the kinect->robot transform must be a finite 4x4 matrix",
-                              "matrix")
+        raise FeaturizerError("bad_request", "the kinect->robot transform must be a finite 4x4 matrix", "matrix")
     rotation = transform[:3, :3]
-    if (not np.allclose(rotation @ rotation.T, np.eye(3), atol=1e-3) or np.linalg.det(rotation) < 0
-            or not np.allclose(transform[3], (0, 0, 0, 1))):
+    if (
+        not np.allclose(rotation @ rotation.T, np.eye(3), atol=1e-3)
+        or np.linalg.det(rotation) < 0
+        or not np.allclose(transform[3], (0, 0, 0, 1))
+    ):
         raise FeaturizerError("bad_request", "the kinect->robot transform is not a rigid motion", "matrix")
 
 
-def segment(points_kinect: np.ndarray, kinect_to_robot: np.ndarray, config: SegmentationConfig,
-            rng: np.random.Generator) -> Segmentation:
+def segment(
+    points_kinect: np.ndarray, kinect_to_robot: np.ndarray, config: SegmentationConfig, rng: np.random.Generator
+) -> Segmentation:
     """Find the table and the object of interest in an organized kinect-frame cloud (see module doc).
 
     Raises :class:`FeaturizerError`: ``failed`` for an empty frame or no table, ``not_found`` when nothing
@@ -121,14 +127,21 @@ def segment(points_kinect: np.ndarray, kinect_to_robot: np.ndarray, config: Segm
     sample_robot = transform_points(sample[sample_valid], transform)
     over_workspace = _in_box(sample_robot, config.workspace_x, config.workspace_y, config.crop_margin)
     table_sample = sample_robot[over_workspace]
-    table = fit_horizontal_plane(table_sample, rng, iterations=config.ransac_iterations,
-                                 inlier_distance=config.ransac_inlier_distance,
-                                 max_tilt_deg=config.max_table_tilt_deg)
+    table = fit_horizontal_plane(
+        table_sample,
+        rng,
+        iterations=config.ransac_iterations,
+        inlier_distance=config.ransac_inlier_distance,
+        max_tilt_deg=config.max_table_tilt_deg,
+    )
     if table is None or table.inlier_count < config.min_table_points:
         found = 0 if table is None else table.inlier_count
         raise FeaturizerError(
-            "failed", f"no table: no horizontal plane under the workspace ({found} of {len(table_sample)} "
-            f"samples on the best one, {config.min_table_points} needed)", "points")
+            "failed",
+            f"no table: no horizontal plane under the workspace ({found} of {len(table_sample)} "
+            f"samples on the best one, {config.min_table_points} needed)",
+            "points",
+        )
 
     # 2. The crop: the pixel rectangle of the samples standing on the table over the workspace.
     sample_height = table.height_of(sample_robot)
@@ -147,8 +160,12 @@ def segment(points_kinect: np.ndarray, kinect_to_robot: np.ndarray, config: Segm
     crop_robot[crop_valid] = transform_points(crop[crop_valid], transform)
     with np.errstate(invalid="ignore"):
         crop_height = table.height_of(crop_robot)
-        above = (crop_valid & (crop_height > config.min_height) & (crop_height < config.max_height)
-                 & _in_box(crop_robot, config.workspace_x, config.workspace_y, config.crop_margin))
+        above = (
+            crop_valid
+            & (crop_height > config.min_height)
+            & (crop_height < config.max_height)
+            & _in_box(crop_robot, config.workspace_x, config.workspace_y, config.crop_margin)
+        )
 
     # 3. Region growing over the organized neighbourhood: pixel pairs up to grow_reach apart whose points
     # are closer than grow_distance are joined; shifted image slices compare all pairs of one offset at once.
@@ -180,19 +197,32 @@ def segment(points_kinect: np.ndarray, kinect_to_robot: np.ndarray, config: Segm
     centroid_xy = np.stack([np.bincount(labels, points[:, axis], cluster_count) for axis in (0, 1)], axis=1)
     centroid_xy /= np.maximum(sizes, 1)[:, None]
     inner = config.crop_margin - config.boundary_tolerance
-    at_boundary = (~_in_box(points, config.workspace_x, config.workspace_y, inner)
-                   | (heights > config.max_height - config.boundary_tolerance))
+    at_boundary = ~_in_box(points, config.workspace_x, config.workspace_y, inner) | (
+        heights > config.max_height - config.boundary_tolerance
+    )
     cut = np.bincount(labels, at_boundary, cluster_count) > 0
-    qualified = ((sizes >= config.min_cluster_points) & (lowest <= config.support_gap) & ~cut
-                 & _in_box(centroid_xy, config.workspace_x, config.workspace_y))
+    qualified = (
+        (sizes >= config.min_cluster_points)
+        & (lowest <= config.support_gap)
+        & ~cut
+        & _in_box(centroid_xy, config.workspace_x, config.workspace_y)
+    )
     candidates = int(qualified.sum())
     if candidates == 0:
         raise FeaturizerError(
-            "not_found", f"no object: {cluster_count} cluster(s) above the table, none with at least "
+            "not_found",
+            f"no object: {cluster_count} cluster(s) above the table, none with at least "
             f"{config.min_cluster_points} points resting on the table inside the workspace "
-            f"({int(cut.sum())} reach beyond it: the robot or clutter)")
+            f"({int(cut.sum())} reach beyond it: the robot or clutter)",
+        )
     chosen = int(np.argmax(np.where(qualified, sizes, -1)))
     members = labels == chosen
-    return Segmentation(table=table, points=points[members], rows=point_rows[members] + row0,
-                        cols=point_cols[members] + col0, candidates=candidates,
-                        clusters=int(cluster_count), crop=(row0, row1, col0, col1))
+    return Segmentation(
+        table=table,
+        points=points[members],
+        rows=point_rows[members] + row0,
+        cols=point_cols[members] + col0,
+        candidates=candidates,
+        clusters=int(cluster_count),
+        crop=(row0, row1, col0, col1),
+    )

@@ -60,8 +60,10 @@ def build_manager(config: Config) -> PerceptionManager:
         bounds = getattr(config, name)
         if len(bounds) != 2 or not bounds[0] < bounds[1]:
             raise ValueError(f"{name} needs two increasing numbers (min, max), got {bounds}")
-    segmentation = SegmentationConfig(workspace_x=tuple(config.workspace_x),  # type: ignore[arg-type]
-                                      workspace_y=tuple(config.workspace_y))  # type: ignore[arg-type]
+    segmentation = SegmentationConfig(
+        workspace_x=tuple(config.workspace_x),  # type: ignore[arg-type]
+        workspace_y=tuple(config.workspace_y),
+    )  # type: ignore[arg-type]
     featurizer = Featurizer(FeaturizerConfig(segmentation=segmentation, seed=config.seed))
     return PerceptionManager(featurizer, max_frame_age_s=config.max_frame_age_s)
 
@@ -96,13 +98,17 @@ class Calibration:
 def fetch_frame(bus: Bus, min_scene_seq: int, timeout_s: float) -> m.PointCloudFrame:
     """A frame of scene >= ``min_scene_seq`` from ``kinect/snapshot``, its failures as FeaturizerError."""
     try:
-        return bus.call(keys.KINECT_SNAPSHOT, m.SnapshotRequest(min_scene_seq=min_scene_seq, timeout_s=timeout_s),
-                        timeout=timeout_s + SNAPSHOT_MARGIN_S)
+        return bus.call(
+            keys.KINECT_SNAPSHOT,
+            m.SnapshotRequest(min_scene_seq=min_scene_seq, timeout_s=timeout_s),
+            timeout=timeout_s + SNAPSHOT_MARGIN_S,
+        )
     except RpcError as error:
         raise FeaturizerError(error.code, f"kinect/snapshot: {error.message}", error.field) from None
     except RpcTimeout:
-        raise FeaturizerError(TIMEOUT, f"kinect/snapshot gave no answer within {timeout_s + SNAPSHOT_MARGIN_S:g} s"
-                              ) from None
+        raise FeaturizerError(
+            TIMEOUT, f"kinect/snapshot gave no answer within {timeout_s + SNAPSHOT_MARGIN_S:g} s"
+        ) from None
     except RpcUnavailable:
         raise FeaturizerError(NOT_READY, "no camera answers kinect/snapshot") from None
 
@@ -141,16 +147,21 @@ def serve(config: Config, bus: Bus, stopping: threading.Event) -> None:
         return reply
 
     bus.serve(keys.FEATURES, features)
-    log.info("workspace x %s, y %s (robot frame, m); streaming %s", config.workspace_x, config.workspace_y,
-             "on demand" if config.stream else "off")
+    log.info(
+        "workspace x %s, y %s (robot frame, m); streaming %s",
+        config.workspace_x,
+        config.workspace_y,
+        "on demand" if config.stream else "off",
+    )
     if not config.stream:
         stopping.wait()
         return
     _stream(bus, manager, calibration, out, stopping)
 
 
-def _stream(bus: Bus, manager: PerceptionManager, calibration: Calibration, out: FeaturePublisher,
-            stopping: threading.Event) -> None:
+def _stream(
+    bus: Bus, manager: PerceptionManager, calibration: Calibration, out: FeaturePublisher, stopping: threading.Event
+) -> None:
     """Featurize the newest kinect/points frame whenever the last one is done, while anyone listens. The
     frames subscription exists only then: 30 frames of 3.7 MB a second are not free to receive."""
     subscription: Subscription[m.PointCloudFrame] | None = None
@@ -161,8 +172,13 @@ def _stream(bus: Bus, manager: PerceptionManager, calibration: Calibration, out:
         while not stopping.is_set():
             if time.monotonic() >= next_report:
                 stats = manager.stats
-                log.info("featurized %d frames, %d failed (%d stale); last error: %s", stats.answered,
-                         stats.failed, stats.stale, stats.last_error)
+                log.info(
+                    "featurized %d frames, %d failed (%d stale); last error: %s",
+                    stats.answered,
+                    stats.failed,
+                    stats.stale,
+                    stats.last_error,
+                )
                 next_report += STATS_EVERY_S
             if not out.publisher.has_subscribers():
                 if subscription is not None:
@@ -182,8 +198,7 @@ def _stream(bus: Bus, manager: PerceptionManager, calibration: Calibration, out:
             except FeaturizerError as error:
                 failed = manager.stats.failed
                 if failed in (1, 10, 100) or failed % 1000 == 0:
-                    log.warning("frame %d: %s: %s (%d failures so far)", frame.seq, error.code, error.message,
-                                failed)
+                    log.warning("frame %d: %s: %s (%d failures so far)", frame.seq, error.code, error.message, failed)
     finally:
         if subscription is not None:
             subscription.close()

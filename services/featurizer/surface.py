@@ -99,8 +99,7 @@ def _window_sums(images: np.ndarray, rows: np.ndarray, cols: np.ndarray, half_wi
     np.cumsum(np.cumsum(images, axis=1), axis=2, out=integral[:, 1:, 1:])
     top, bottom = np.clip(rows - half_window, 0, height), np.clip(rows + half_window + 1, 0, height)
     left, right = np.clip(cols - half_window, 0, width), np.clip(cols + half_window + 1, 0, width)
-    return (integral[:, bottom, right] - integral[:, top, right] - integral[:, bottom, left]
-            + integral[:, top, left])
+    return integral[:, bottom, right] - integral[:, top, right] - integral[:, bottom, left] + integral[:, top, left]
 
 
 def smooth_depth(points_kinect: np.ndarray, rows: np.ndarray, cols: np.ndarray, half_window: int) -> np.ndarray:
@@ -121,8 +120,7 @@ def smooth_depth(points_kinect: np.ndarray, rows: np.ndarray, cols: np.ndarray, 
     # centre follow from moments about the image origin, so one set of integral images serves all.
     u, v = local_cols.astype(np.float64), local_rows.astype(np.float64)
     images = np.zeros((9, rows.max() - row0 + 1, cols.max() - col0 + 1))
-    for channel, values in enumerate((np.ones_like(depth), u, v, u * u, u * v, v * v, depth, depth * u,
-                                      depth * v)):
+    for channel, values in enumerate((np.ones_like(depth), u, v, u * u, u * v, v * v, depth, depth * u, depth * v)):
         images[channel, local_rows, local_cols] = values
     n, su, sv, suu, suv, svv, sz, szu, szv = _window_sums(images, local_rows, local_cols, half_window)
     du, dv = su - u * n, sv - v * n
@@ -139,8 +137,9 @@ def smooth_depth(points_kinect: np.ndarray, rows: np.ndarray, cols: np.ndarray, 
     return (observed * (fitted / depth)[:, None]).astype(np.float32)
 
 
-def estimate_surface(points: np.ndarray, rows: np.ndarray, cols: np.ndarray, camera_position: np.ndarray,
-                     config: SurfaceConfig) -> SurfaceEstimates:
+def estimate_surface(
+    points: np.ndarray, rows: np.ndarray, cols: np.ndarray, camera_position: np.ndarray, config: SurfaceConfig
+) -> SurfaceEstimates:
     """Normals, signed principal curvatures and shape index of an object's points (see module doc).
 
     ``points`` (N, 3) robot frame; ``rows``/``cols`` their pixels in the organized frame;
@@ -156,12 +155,12 @@ def estimate_surface(points: np.ndarray, rows: np.ndarray, cols: np.ndarray, cam
     centres = np.flatnonzero((rows % stride == 0) & (cols % stride == 0))
     row0, col0 = rows.min(), cols.min()
     pad = config.half_window
-    index = np.full((rows.max() - row0 + 1 + 2 * pad, cols.max() - col0 + 1 + 2 * pad), count,
-                    dtype=np.int64)
+    index = np.full((rows.max() - row0 + 1 + 2 * pad, cols.max() - col0 + 1 + 2 * pad), count, dtype=np.int64)
     index[rows - row0 + pad, cols - col0 + pad] = np.arange(count)
     offsets = _window_offsets(config)
-    neighbours = index[(rows[centres] - row0 + pad)[:, None] + offsets[:, 0],
-                       (cols[centres] - col0 + pad)[:, None] + offsets[:, 1]]  # (M, K); count = none
+    neighbours = index[
+        (rows[centres] - row0 + pad)[:, None] + offsets[:, 0], (cols[centres] - col0 + pad)[:, None] + offsets[:, 1]
+    ]  # (M, K); count = none
     # One extra point far away stands for "no neighbour", so that gathers need no masking.
     # Offsets are float32 in units of the radius (|offset| <= 1 inside): float32 halves the memory
     # traffic that dominates the cost, and unit-scale numbers keep the normal equations well conditioned.
@@ -183,8 +182,7 @@ def estimate_surface(points: np.ndarray, rows: np.ndarray, cols: np.ndarray, cam
     gram = (augmented.transpose(0, 2, 1) @ augmented).astype(np.float64)
     mean = gram[:, 3, :3] / neighbour_count[:, None]
     cov = gram[:, :3, :3] / neighbour_count[:, None, None] - mean[:, :, None] * mean[:, None, :]
-    normals = _smallest_eigenvectors(cov[:, 0, 0], cov[:, 0, 1], cov[:, 0, 2], cov[:, 1, 1], cov[:, 1, 2],
-                                     cov[:, 2, 2])
+    normals = _smallest_eigenvectors(cov[:, 0, 0], cov[:, 0, 1], cov[:, 0, 2], cov[:, 1, 1], cov[:, 1, 2], cov[:, 2, 2])
     towards_camera = np.asarray(camera_position, np.float64)[None, :] - points[centres].astype(np.float64)
     normals *= np.where((normals * towards_camera).sum(axis=1) < 0, -1.0, 1.0)[:, None]
 
@@ -228,5 +226,4 @@ def estimate_surface(points: np.ndarray, rows: np.ndarray, cols: np.ndarray, cam
     curvedness = np.sqrt((k1 * k1 + k2 * k2) / 2.0)
     shape_index[curvedness < config.flat_curvedness] = 0.0
     denoised = points[centres].astype(np.float64) + f[:, None] * normals
-    return SurfaceEstimates(indices=centres, normals=normals, k1=k1, k2=k2, shape_index=shape_index,
-                            denoised=denoised)
+    return SurfaceEstimates(indices=centres, normals=normals, k1=k1, k2=k2, shape_index=shape_index, denoised=denoised)

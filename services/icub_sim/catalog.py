@@ -139,13 +139,17 @@ def load_mesh(path: Path) -> tuple[np.ndarray, np.ndarray]:
 def _load_stl(path: Path) -> tuple[np.ndarray, np.ndarray]:
     data = path.read_bytes()
     if data[:5] == b"solid" and b"facet" in data[:1000]:
-        points = [[float(v) for v in line.split()[1:4]] for line in data.decode().splitlines()
-                  if line.strip().startswith("vertex")]
+        points = [
+            [float(v) for v in line.split()[1:4]]
+            for line in data.decode().splitlines()
+            if line.strip().startswith("vertex")
+        ]
         corners = np.array(points, dtype=np.float64)
     else:
         count = int.from_bytes(data[80:84], "little")
-        records = np.frombuffer(data, dtype=np.dtype([("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")]),
-                                count=count, offset=84)
+        records = np.frombuffer(
+            data, dtype=np.dtype([("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")]), count=count, offset=84
+        )
         corners = records["v"].reshape(-1, 3).astype(np.float64)
     unique, inverse = np.unique(np.round(corners, 9), axis=0, return_inverse=True)
     return unique, inverse.reshape(-1, 3).astype(np.int32)

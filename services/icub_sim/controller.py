@@ -134,8 +134,9 @@ class MotionTimeout(Exception):
 class Controller:
     """Reach, grasp, lift, open and home on one world, with the controller's own kinematic model."""
 
-    def __init__(self, world: World, config: ControllerConfig | None = None,
-                 on_tick: Callable[[], None] | None = None) -> None:
+    def __init__(
+        self, world: World, config: ControllerConfig | None = None, on_tick: Callable[[], None] | None = None
+    ) -> None:
         self.world = world
         self.config = config or ControllerConfig()
         self.kinematics = model.ArmKinematics(world.torso)  # the model: no joint offsets
@@ -170,12 +171,14 @@ class Controller:
 
     def _ik_seeds(self) -> np.ndarray:
         """Arm postures the IK starts from: typical grasp postures and a seeded spread over the ranges."""
-        typical = np.array([
-            [-0.40, 0.80, 0.50, 1.40, 0.0, -0.2, 0.0],
-            [-0.40, 0.80, 0.40, 1.00, -0.7, 0.0, -0.4],
-            [-0.70, 0.40, 0.80, 1.20, 0.5, -0.3, 0.2],
-            [-0.20, 1.20, 0.20, 1.60, -0.3, -0.5, 0.0],
-        ])
+        typical = np.array(
+            [
+                [-0.40, 0.80, 0.50, 1.40, 0.0, -0.2, 0.0],
+                [-0.40, 0.80, 0.40, 1.00, -0.7, 0.0, -0.4],
+                [-0.70, 0.40, 0.80, 1.20, 0.5, -0.3, 0.2],
+                [-0.20, 1.20, 0.20, 1.60, -0.3, -0.5, 0.0],
+            ]
+        )
         rng = np.random.default_rng(12345)
         spread = rng.uniform(model.ARM_LOWER, model.ARM_UPPER, (12, 7))
         return np.vstack([typical, spread])
@@ -183,8 +186,9 @@ class Controller:
     def _solve_home(self) -> np.ndarray:
         return np.clip(np.radians(self.config.home_arm_deg), model.ARM_LOWER, model.ARM_UPPER)
 
-    def solve(self, position: np.ndarray, rotation: np.ndarray,
-              seed: np.ndarray | None = None) -> tuple[np.ndarray, float, float]:
+    def solve(
+        self, position: np.ndarray, rotation: np.ndarray, seed: np.ndarray | None = None
+    ) -> tuple[np.ndarray, float, float]:
         """IK to a palm pose: (joints, position error, orientation error), best over many seeds.
 
         The seeds (a fixed, seeded set spread over the joint ranges, plus ``seed``) run in one
@@ -194,36 +198,62 @@ class Controller:
         if seed is not None:
             # a nearby posture usually converges alone: try it before the whole batch
             near, position_errors, orientation_errors = self.kinematics.solve_many(
-                position, rotation, np.asarray(seed)[None], orientation_weight=cfg.orientation_weight,
-                twist_weight=cfg.twist_weight, iterations=cfg.ik_iterations)
-            if position_errors[0] < cfg.ik_position_tolerance_m / 3 and \
-                    orientation_errors[0] < cfg.ik_orientation_tolerance_rad:
+                position,
+                rotation,
+                np.asarray(seed)[None],
+                orientation_weight=cfg.orientation_weight,
+                twist_weight=cfg.twist_weight,
+                iterations=cfg.ik_iterations,
+            )
+            if (
+                position_errors[0] < cfg.ik_position_tolerance_m / 3
+                and orientation_errors[0] < cfg.ik_orientation_tolerance_rad
+            ):
                 return near[0], float(position_errors[0]), float(orientation_errors[0])
         seeds = self._seeds if seed is None else np.vstack([seed, self._seeds])
         q, position_errors, orientation_errors = self.kinematics.solve_many(
-            position, rotation, seeds, orientation_weight=cfg.orientation_weight,
-            twist_weight=cfg.twist_weight, iterations=cfg.ik_iterations)
+            position,
+            rotation,
+            seeds,
+            orientation_weight=cfg.orientation_weight,
+            twist_weight=cfg.twist_weight,
+            iterations=cfg.ik_iterations,
+        )
         # first preference: within tolerance, then the least position error; prefer the given seed's
         # branch when it is good, so a motion does not flip elbow or wrist
-        ok = (position_errors < cfg.ik_position_tolerance_m / 3) & \
-            (orientation_errors < cfg.ik_orientation_tolerance_rad)
+        ok = (position_errors < cfg.ik_position_tolerance_m / 3) & (
+            orientation_errors < cfg.ik_orientation_tolerance_rad
+        )
         if ok.any():
-            index = int(np.flatnonzero(ok)[0]) if seed is not None and ok[0] else \
-                int(np.argmin(np.where(ok, orientation_errors, np.inf)))
+            index = (
+                int(np.flatnonzero(ok)[0])
+                if seed is not None and ok[0]
+                else int(np.argmin(np.where(ok, orientation_errors, np.inf)))
+            )
         else:
             index = int(np.argmin(position_errors + 0.02 * orientation_errors))
         # polish the winner
         polished, position_error, orientation_error = self.kinematics.solve_many(
-            position, rotation, q[index:index + 1], orientation_weight=cfg.orientation_weight,
-            twist_weight=cfg.twist_weight, iterations=30)
+            position,
+            rotation,
+            q[index : index + 1],
+            orientation_weight=cfg.orientation_weight,
+            twist_weight=cfg.twist_weight,
+            iterations=30,
+        )
         return polished[0], float(position_error[0]), float(orientation_error[0])
 
     def _track(self, position: np.ndarray, rotation: np.ndarray, q: np.ndarray) -> np.ndarray:
         """A few IK iterations from the current command: follows a path point by point."""
         cfg = self.config
-        tracked, _, _ = self.kinematics.solve_many(position, rotation, q[None], iterations=5,
-                                                   orientation_weight=cfg.orientation_weight,
-                                                   twist_weight=cfg.twist_weight)
+        tracked, _, _ = self.kinematics.solve_many(
+            position,
+            rotation,
+            q[None],
+            iterations=5,
+            orientation_weight=cfg.orientation_weight,
+            twist_weight=cfg.twist_weight,
+        )
         return tracked[0]
 
     def palm_estimate(self) -> np.ndarray:
@@ -257,8 +287,7 @@ class Controller:
 
     def _hand_forces(self) -> np.ndarray:
         cfg = self.config
-        return np.array([1.0 if name == "r_thumb_oppose" else cfg.finger_torque_nm
-                         for name in model.HAND_JOINT_NAMES])
+        return np.array([1.0 if name == "r_thumb_oppose" else cfg.finger_torque_nm for name in model.HAND_JOINT_NAMES])
 
     # --------------------------------------------------------------------------------------- stepping
 
@@ -283,8 +312,7 @@ class Controller:
         contacts = self.world.contacts()
         if len(contacts.links) == 0:
             return self.skin.frame(np.zeros(len(self.skin.link_ids)))
-        poses = {link: self.world.link_pose(link) for link in self._skin_link_ids
-                 if np.any(contacts.links == link)}
+        poses = {link: self.world.link_pose(link) for link in self._skin_link_ids if np.any(contacts.links == link)}
         felt = self.skin.forces(poses, contacts.links, contacts.positions, contacts.normal_forces)
         return self.skin.frame(felt)
 
@@ -299,8 +327,9 @@ class Controller:
 
     # ----------------------------------------------------------------------------------------- reach
 
-    def plan_reach(self, target: np.ndarray, style: str,
-                   approach: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def plan_reach(
+        self, target: np.ndarray, style: str, approach: bool = True
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Check a reach before any motion: (goal joints, approach point, goal rotation, approach joints),
         or Refused. The approach joints lie on the goal's IK branch. ``approach=False`` (a nudge, which
         goes straight): no approach is planned; the target and the goal joints stand in for it."""
@@ -315,11 +344,18 @@ class Controller:
             raise Refused("unreachable", "target is beyond the arm's length from the shoulder", "target")
         goal, position_error, orientation_error = self.solve(target, rotation)
         twist = model.twist_angle(self.kinematics.palm(goal)[:3, :3], rotation)
-        if (position_error > cfg.ik_position_tolerance_m or orientation_error > cfg.ik_orientation_tolerance_rad
-                or twist > cfg.ik_twist_tolerance_rad):
-            raise Refused("unreachable", f"no arm posture puts the palm there with a {style} grasp "
-                          f"(best {position_error * 100:.1f} cm off, palm tilted {math.degrees(orientation_error):.0f}"
-                          f" deg, turned {math.degrees(twist):.0f} deg)", "target")
+        if (
+            position_error > cfg.ik_position_tolerance_m
+            or orientation_error > cfg.ik_orientation_tolerance_rad
+            or twist > cfg.ik_twist_tolerance_rad
+        ):
+            raise Refused(
+                "unreachable",
+                f"no arm posture puts the palm there with a {style} grasp "
+                f"(best {position_error * 100:.1f} cm off, palm tilted {math.degrees(orientation_error):.0f}"
+                f" deg, turned {math.degrees(twist):.0f} deg)",
+                "target",
+            )
         # the IK clamps every joint to its range, so a target past the joint limits shows up above as
         # a position or orientation error the arm cannot close
         palm = self.kinematics.palm(goal)
@@ -336,8 +372,13 @@ class Controller:
             steps = max(1, math.ceil(distance / 0.01))
             for step in range(1, steps + 1):
                 approach, errors, _ = self.kinematics.solve_many(
-                    target - distance * step / steps * normal, rotation, approach[None], iterations=8,
-                    orientation_weight=cfg.orientation_weight, twist_weight=cfg.twist_weight)
+                    target - distance * step / steps * normal,
+                    rotation,
+                    approach[None],
+                    iterations=8,
+                    orientation_weight=cfg.orientation_weight,
+                    twist_weight=cfg.twist_weight,
+                )
                 approach = approach[0]
             if float(errors[0]) <= 3 * cfg.ik_position_tolerance_m:
                 return goal, approach_point, rotation, approach
@@ -349,8 +390,11 @@ class Controller:
         world_points = points @ palm[:3, :3].T + palm[:3, 3]
         lowest = float(world_points[:, 2].min()) - model.FINGER_RADIUS
         if lowest < self.world.config.table_top_z + self.config.table_clearance_m:
-            raise Refused("unreachable", f"the hand would go {100 * (self.world.config.table_top_z - lowest):.1f} cm "
-                          "into the table", "target")
+            raise Refused(
+                "unreachable",
+                f"the hand would go {100 * (self.world.config.table_top_z - lowest):.1f} cm into the table",
+                "target",
+            )
 
     def reach(self, target: np.ndarray, style: str, duration_s: float = 2.0) -> ReachResult:
         """Minimum-jerk Cartesian path to ``target`` through an approach point, palm oriented by style
@@ -367,8 +411,7 @@ class Controller:
         self.moving = True
         try:
             if nudge:
-                q = self._cartesian_path(start[:3, 3], target, start[:3, :3], rotation, duration_s, start_q,
-                                         deadline)
+                q = self._cartesian_path(start[:3, 3], target, start[:3, :3], rotation, duration_s, start_q, deadline)
             else:
                 first = duration_s * cfg.approach_fraction
                 # to the approach point in joint space, onto the goal's IK branch (a Cartesian line from
@@ -377,13 +420,19 @@ class Controller:
                 waypoints = self._transport(start_q, approach_q, target, rotation[:, 2])
                 for a, b in zip([start_q, *waypoints[:-1]], waypoints, strict=True):
                     self._joint_path(a, b, first / len(waypoints), deadline)
-                q = self._cartesian_path(approach_point, target, rotation, rotation, duration_s - first,
-                                         approach_q, deadline)
+                q = self._cartesian_path(
+                    approach_point, target, rotation, rotation, duration_s - first, approach_q, deadline
+                )
             # finish on the tracked branch: jumping to the planned ``goal`` (another IK branch for the same
             # pose) would swing the hand through postures that dip into the object
-            q, _, _ = self.kinematics.solve_many(target, rotation, q[None], iterations=20,
-                                                 orientation_weight=cfg.orientation_weight,
-                                                 twist_weight=cfg.twist_weight)
+            q, _, _ = self.kinematics.solve_many(
+                target,
+                rotation,
+                q[None],
+                iterations=20,
+                orientation_weight=cfg.orientation_weight,
+                twist_weight=cfg.twist_weight,
+            )
             self.world.command_arm(q[0])
             self._settle(deadline)
         finally:
@@ -402,8 +451,9 @@ class Controller:
         tilt = float(np.linalg.norm(model.rotation_error(palm[:3, :3], STYLE_ROTATIONS[style])))
         return float(np.linalg.norm(palm[:3, 3] - target)) <= cfg.direct_reach_m and tilt <= cfg.direct_reach_tilt_rad
 
-    def _transport(self, start_q: np.ndarray, approach_q: np.ndarray, target: np.ndarray,
-                   normal: np.ndarray) -> list[np.ndarray]:
+    def _transport(
+        self, start_q: np.ndarray, approach_q: np.ndarray, target: np.ndarray, normal: np.ndarray
+    ) -> list[np.ndarray]:
         """Joint postures to pass on the way to the approach posture (the last one): directly when the
         joint-space path keeps the hand out of the region in front of the palm's goal (where the object
         stands), else through a posture higher up."""
@@ -412,8 +462,10 @@ class Controller:
         limit = float(((self._open_hand_points @ palm[:3, :3].T + palm[:3, 3] - target) @ normal).max()) + 0.005
 
         def clear(waypoints: list[np.ndarray]) -> bool:
-            return all(self._path_clear(a, b, target, normal, limit)
-                       for a, b in zip([start_q, *waypoints[:-1]], waypoints, strict=True))
+            return all(
+                self._path_clear(a, b, target, normal, limit)
+                for a, b in zip([start_q, *waypoints[:-1]], waypoints, strict=True)
+            )
 
         if clear([approach_q]):
             return [approach_q]
@@ -428,8 +480,13 @@ class Controller:
             # the via postures keep the hand turned as at the approach (or as at the start), so the open
             # fingers do not swing down into the object on the way
             vias, errors, _ = self.kinematics.solve_many(
-                approach_palm + np.array([0.0, 0.0, height]), rotation, np.vstack([approach_q, middle, start_q]),
-                iterations=60, orientation_weight=0.02, twist_weight=0.02)
+                approach_palm + np.array([0.0, 0.0, height]),
+                rotation,
+                np.vstack([approach_q, middle, start_q]),
+                iterations=60,
+                orientation_weight=0.02,
+                twist_weight=0.02,
+            )
             best = int(np.argmin(errors))
             if errors[best] >= 0.02:
                 continue
@@ -438,15 +495,19 @@ class Controller:
                 return [via, approach_q]
             # from a low start (home beside the table), rise first
             ups, up_errors, _ = self.kinematics.solve_many(
-                np.array([*start_palm[:2], max(start_palm[2], approach_palm[2] + height)]), start_rotation,
-                np.vstack([start_q, via]), iterations=60, orientation_weight=0.02, twist_weight=0.02)
+                np.array([*start_palm[:2], max(start_palm[2], approach_palm[2] + height)]),
+                start_rotation,
+                np.vstack([start_q, via]),
+                iterations=60,
+                orientation_weight=0.02,
+                twist_weight=0.02,
+            )
             rise = [ups[int(np.argmin(up_errors))], via, approach_q]
             if up_errors.min() < 0.02 and clear(rise):
                 return rise
         return [approach_q]
 
-    def _path_clear(self, a: np.ndarray, b: np.ndarray, target: np.ndarray, normal: np.ndarray,
-                    limit: float) -> bool:
+    def _path_clear(self, a: np.ndarray, b: np.ndarray, target: np.ndarray, normal: np.ndarray, limit: float) -> bool:
         """Whether a joint-space min-jerk path keeps the open hand (model) above the table and, within
         10 cm of the goal, no deeper along the palm normal than ``limit`` (m from the goal) and within
         6 cm not past the goal's palm plane, in 12 steps."""
@@ -460,13 +521,23 @@ class Controller:
             lateral = np.linalg.norm(relative - depth[:, None] * normal, axis=1)
             # never deeper than at the approach near the goal, and never past the goal's palm plane over
             # the object itself (within 6 cm of the goal: the catalog's objects are at most 8 cm across)
-            if np.any(((depth > limit) & (lateral < 0.10)) | ((depth > -0.005) & (lateral < 0.06))) or \
-                    world_points[:, 2].min() < table:
+            if (
+                np.any(((depth > limit) & (lateral < 0.10)) | ((depth > -0.005) & (lateral < 0.06)))
+                or world_points[:, 2].min() < table
+            ):
                 return False
         return True
 
-    def _cartesian_path(self, start: np.ndarray, end: np.ndarray, start_rotation: np.ndarray,
-                        end_rotation: np.ndarray, duration: float, q: np.ndarray, deadline: float) -> np.ndarray:
+    def _cartesian_path(
+        self,
+        start: np.ndarray,
+        end: np.ndarray,
+        start_rotation: np.ndarray,
+        end_rotation: np.ndarray,
+        duration: float,
+        q: np.ndarray,
+        deadline: float,
+    ) -> np.ndarray:
         ticks = max(1, round(duration / (CONTROL_STEPS * TIME_STEP)))
         relative = model.rotation_error(start_rotation, end_rotation)
         angle = float(np.linalg.norm(relative))
@@ -508,8 +579,9 @@ class Controller:
                 sums = self.skin.finger_sums(frame)
                 # the fingers close first, the thumb swings into opposition and waits until a finger
                 # holds the far side: a thumb that arrives first only pushes the object away
-                fingers_set = any(stopped.get(f) == "threshold" for f in FINGERS if f != "thumb") or \
-                    all(f in stopped for f in FINGERS if f != "thumb")
+                fingers_set = any(stopped.get(f) == "threshold" for f in FINGERS if f != "thumb") or all(
+                    f in stopped for f in FINGERS if f != "thumb"
+                )
                 for finger in FINGERS:
                     if finger in stopped:
                         continue
@@ -538,16 +610,21 @@ class Controller:
             self.hand.closure = closure
         frame = self.skin_frame()
         sums = self.skin.finger_sums(frame)
-        return [FingerResult(finger, sums[finger] >= cfg.contact_threshold, sums[finger],
-                             stopped.get(finger, "timeout")) for finger in FINGERS]
+        return [
+            FingerResult(finger, sums[finger] >= cfg.contact_threshold, sums[finger], stopped.get(finger, "timeout"))
+            for finger in FINGERS
+        ]
 
     # ------------------------------------------------------------------------------------------ lift
 
     def lift(self, height_m: float = 0.10, hold_s: float = 1.0, duration_s: float = 1.5) -> LiftResult:
         """Raise the palm straight up, hold, and judge the grasp by touch (and record the truth)."""
         cfg = self.config
-        for name, value, low, high in (("height_m", height_m, 0.0, 0.25), ("hold_s", hold_s, 0.0, 10.0),
-                                       ("duration_s", duration_s, 0.2, 20.0)):
+        for name, value, low, high in (
+            ("height_m", height_m, 0.0, 0.25),
+            ("hold_s", hold_s, 0.0, 10.0),
+            ("duration_s", duration_s, 0.2, 20.0),
+        ):
             if not math.isfinite(value) or not low <= value <= high:
                 raise Refused("bad_request", f"{name} must lie in {low} .. {high}", name)
         start_q = self.world.arm_encoders()
@@ -559,9 +636,14 @@ class Controller:
         path = [start_q]
         for step in range(1, steps + 1):
             point = start[:3, 3] + np.array([0.0, 0.0, height_m * step / steps])
-            q, errors, _ = self.kinematics.solve_many(point, start[:3, :3], path[-1][None], iterations=8,
-                                                      orientation_weight=cfg.lift_orientation_weight,
-                                                      twist_weight=cfg.twist_weight)
+            q, errors, _ = self.kinematics.solve_many(
+                point,
+                start[:3, :3],
+                path[-1][None],
+                iterations=8,
+                orientation_weight=cfg.lift_orientation_weight,
+                twist_weight=cfg.twist_weight,
+            )
             path.append(q[0])
         if float(errors[0]) > 3 * cfg.ik_position_tolerance_m:
             raise Refused("unreachable", "the arm cannot lift that high from here", "height_m")
@@ -589,8 +671,11 @@ class Controller:
             self.moving = False
         held, min_fingers = tracker.held, tracker.min_fingers
         lift = self.world.object_lift()
-        rose = self.world.object_id is not None and lift >= cfg.lift_rise_fraction * height_m \
+        rose = (
+            self.world.object_id is not None
+            and lift >= cfg.lift_rise_fraction * height_m
             and self.world.object_height() > 0.01
+        )
         self.truth = TrialTruth(object_rose=bool(rose), object_lift_m=lift, tactile_held=bool(held))
         return LiftResult(bool(held), int(min_fingers), self.palm_estimate(), bool(rose), lift)
 
@@ -673,6 +758,10 @@ def _axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
         return np.eye(3)
     x, y, z = axis
     c, s, t = math.cos(angle), math.sin(angle), 1 - math.cos(angle)
-    return np.array([[t * x * x + c, t * x * y - s * z, t * x * z + s * y],
-                     [t * x * y + s * z, t * y * y + c, t * y * z - s * x],
-                     [t * x * z - s * y, t * y * z + s * x, t * z * z + c]])
+    return np.array(
+        [
+            [t * x * x + c, t * x * y - s * z, t * x * z + s * y],
+            [t * x * y + s * z, t * y * y + c, t * y * z - s * x],
+            [t * x * z - s * y, t * y * z + s * x, t * z * z + c],
+        ]
+    )

@@ -59,10 +59,22 @@ DEFAULT_OFFSET = {"side": (0.01, 0.0, 0.0), "top": (-0.01, 0.0, -0.01)}
 
 # "Bad" directions: 3 cm away from the good offset along each of the style's axes (robot frame).
 BAD_STEPS = {
-    "side": {"deep": (0.0, -0.03, 0.0), "far": (0.0, 0.03, 0.0), "forward": (-0.03, 0.0, 0.0),
-             "back": (0.03, 0.0, 0.0), "high": (0.0, 0.0, 0.03), "low": (0.0, 0.0, -0.03)},
-    "top": {"deep": (0.0, 0.0, -0.03), "high": (0.0, 0.0, 0.03), "forward": (-0.03, 0.0, 0.0),
-            "back": (0.03, 0.0, 0.0), "left": (0.0, -0.03, 0.0), "right": (0.0, 0.03, 0.0)},
+    "side": {
+        "deep": (0.0, -0.03, 0.0),
+        "far": (0.0, 0.03, 0.0),
+        "forward": (-0.03, 0.0, 0.0),
+        "back": (0.03, 0.0, 0.0),
+        "high": (0.0, 0.0, 0.03),
+        "low": (0.0, 0.0, -0.03),
+    },
+    "top": {
+        "deep": (0.0, 0.0, -0.03),
+        "high": (0.0, 0.0, 0.03),
+        "forward": (-0.03, 0.0, 0.0),
+        "back": (0.03, 0.0, 0.0),
+        "left": (0.0, -0.03, 0.0),
+        "right": (0.0, 0.03, 0.0),
+    },
 }
 
 
@@ -115,8 +127,17 @@ def _run(attempt: Try, rose_m: float) -> Outcome:
         _worlds[attempt.seed] = (world, Controller(world, ControllerConfig(**_overrides["controller"])))  # type: ignore[arg-type]
     world, controller = _worlds[attempt.seed]
     x, y, yaw = attempt.pose
-    result: TrialResult = run_trial(world, controller, _catalog[attempt.object], (x, y), attempt.style,
-                                    attempt.offset, yaw=yaw, fast=True, **_overrides["trial"])
+    result: TrialResult = run_trial(
+        world,
+        controller,
+        _catalog[attempt.object],
+        (x, y),
+        attempt.style,
+        attempt.offset,
+        yaw=yaw,
+        fast=True,
+        **_overrides["trial"],
+    )
     lift = controller.truth.object_lift_m if result.refused is None else 0.0
     return Outcome(attempt, result.refused, result.held, lift, lift >= rose_m)
 
@@ -143,31 +164,47 @@ def run_tries(attempts: list[Try], rose_m: float = 0.03, workers: int = 1) -> li
     return merged
 
 
-def make_tries(names: list[str], styles: list[str], tries: int, jitter: float, seed: int = 0,
-               offsets: dict[str, dict[str, tuple[float, float, float]]] | None = None,
-               bad_tries: int = 0) -> list[Try]:
+def make_tries(
+    names: list[str],
+    styles: list[str],
+    tries: int,
+    jitter: float,
+    seed: int = 0,
+    offsets: dict[str, dict[str, tuple[float, float, float]]] | None = None,
+    bad_tries: int = 0,
+) -> list[Try]:
     """``tries`` random tries per object and style around its good offset (and ``bad_tries`` per bad step)."""
     table = offsets if offsets is not None else GOOD_OFFSETS
     attempts: list[Try] = []
     for name in names:
         for style in styles:
-            base = np.asarray(table[name][style] if style in table.get(name, {}) else
-                              good_offset(name, style, _catalog[name].size[2]), dtype=float)
+            base = np.asarray(
+                table[name][style]
+                if style in table.get(name, {})
+                else good_offset(name, style, _catalog[name].size[2]),
+                dtype=float,
+            )
             rng = np.random.default_rng(np.random.SeedSequence([seed, sum(map(ord, name)), STYLES.index(style)]))
             plan = [("good", np.zeros(3), tries)] + [
-                (label, np.asarray(step), bad_tries) for label, step in BAD_STEPS[style].items()]
+                (label, np.asarray(step), bad_tries) for label, step in BAD_STEPS[style].items()
+            ]
             for label, step, count in plan:
                 for index in range(count):
-                    pose = (float(rng.uniform(*WORKSPACE["x"])), float(rng.uniform(*WORKSPACE["y"])),
-                            float(rng.uniform(*WORKSPACE["yaw"])))
+                    pose = (
+                        float(rng.uniform(*WORKSPACE["x"])),
+                        float(rng.uniform(*WORKSPACE["y"])),
+                        float(rng.uniform(*WORKSPACE["yaw"])),
+                    )
                     offset = base + step + rng.uniform(-jitter, jitter, 3)
-                    attempts.append(Try(name, style, pose, tuple(float(v) for v in offset.round(5)),
-                                        seed=index, label=label))
+                    attempts.append(
+                        Try(name, style, pose, tuple(float(v) for v in offset.round(5)), seed=index, label=label)
+                    )
     return attempts
 
 
-def scan_tries(names: list[str], styles: list[str], grid: dict[str, list[float]], tries: int, jitter: float,
-               seed: int = 0) -> list[Try]:
+def scan_tries(
+    names: list[str], styles: list[str], grid: dict[str, list[float]], tries: int, jitter: float, seed: int = 0
+) -> list[Try]:
     """``tries`` random tries at every offset of a grid (axis -> values; a missing axis keeps the good
     offset's value), labelled ``scan:x,y,z`` (cm), for picking the good offsets."""
     attempts: list[Try] = []
@@ -180,11 +217,17 @@ def scan_tries(names: list[str], styles: list[str], grid: dict[str, list[float]]
                     for z in grid.get("z", [base[2]]):
                         label = f"scan:{100 * x:+.1f},{100 * y:+.1f},{100 * z:+.1f}"
                         for index in range(tries):
-                            pose = (float(rng.uniform(*WORKSPACE["x"])), float(rng.uniform(*WORKSPACE["y"])),
-                                    float(rng.uniform(*WORKSPACE["yaw"])))
+                            pose = (
+                                float(rng.uniform(*WORKSPACE["x"])),
+                                float(rng.uniform(*WORKSPACE["y"])),
+                                float(rng.uniform(*WORKSPACE["yaw"])),
+                            )
                             offset = np.array([x, y, z]) + rng.uniform(-jitter, jitter, 3)
-                            attempts.append(Try(name, style, pose, tuple(float(v) for v in offset.round(5)),
-                                                seed=index, label=label))
+                            attempts.append(
+                                Try(
+                                    name, style, pose, tuple(float(v) for v in offset.round(5)), seed=index, label=label
+                                )
+                            )
     return attempts
 
 
@@ -232,26 +275,34 @@ def print_table(outcomes: list[Outcome]) -> None:
     for name, styles in table.items():
         for style, cell in styles.items():
             n = int(cell.get("n", 0))
-            line = (f"{name:13s} {style:5s} {n:3d} {cell.get('success', 0) / max(n, 1):8.0%} "
-                    f"{int(cell.get('held', 0)):5d} {int(cell.get('rose', 0)):5d} {int(cell.get('refused', 0)):7d}")
+            line = (
+                f"{name:13s} {style:5s} {n:3d} {cell.get('success', 0) / max(n, 1):8.0%} "
+                f"{int(cell.get('held', 0)):5d} {int(cell.get('rose', 0)):5d} {int(cell.get('refused', 0)):7d}"
+            )
             for label in bad_labels:
                 count = int(cell.get(f"{label}_n", 0))
                 line += f" {cell.get(label, 0) / count:8.0%}" if count else f" {'':>8s}"
             print(line)
     rate, executed = agreement(outcomes)
     good = [o for o in outcomes if o.attempt.label == "good"]
-    print(f"overall success at good offsets {np.mean([o.success for o in good]):.1%} of {len(good)}; "
-          f"tactile verdict agrees with the truth in {rate:.1%} of {executed} executed tries")
+    print(
+        f"overall success at good offsets {np.mean([o.success for o in good]):.1%} of {len(good)}; "
+        f"tactile verdict agrees with the truth in {rate:.1%} of {executed} executed tries"
+    )
 
 
 def _parse_override(text: str) -> tuple[str, str, object]:
     target, _, assignment = text.partition(".")
     key, _, value = assignment.partition("=")
     if target not in ("controller", "world", "trial") or not key or not value:
-        raise argparse.ArgumentTypeError(f"--set wants controller.KEY=VALUE, world.KEY=VALUE or trial.KEY=VALUE, "
-                                         f"not {text!r}")
-    known = set(TRIAL_SETTINGS) if target == "trial" else \
-        {f.name for f in fields(ControllerConfig if target == "controller" else WorldConfig)}
+        raise argparse.ArgumentTypeError(
+            f"--set wants controller.KEY=VALUE, world.KEY=VALUE or trial.KEY=VALUE, not {text!r}"
+        )
+    known = (
+        set(TRIAL_SETTINGS)
+        if target == "trial"
+        else {f.name for f in fields(ControllerConfig if target == "controller" else WorldConfig)}
+    )
     if key not in known:
         raise argparse.ArgumentTypeError(f"{target} config has no field {key!r}")
     python_spelling = {"True": "true", "False": "false", "None": "null"}
@@ -263,9 +314,11 @@ def _parse_override(text: str) -> tuple[str, str, object]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                     formatter_class=argparse.RawDescriptionHelpFormatter,
-                                     epilog=__doc__.split("\n\n", 1)[1])
+    parser = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=__doc__.split("\n\n", 1)[1],
+    )
     parser.add_argument("--objects", default="all", help="comma-separated catalog names, or all")
     parser.add_argument("--styles", default="side,top")
     parser.add_argument("--tries", type=int, default=20, help="tries per object and style at the good offset")
@@ -275,8 +328,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--offsets", type=Path, help="JSON {object: {style: [x, y, z]}} instead of GOOD_OFFSETS")
     parser.add_argument("--seed", type=int, default=0, help="draws the poses and jitters")
     parser.add_argument("--workers", type=int, default=1, choices=(0, 1), help="extra worker processes")
-    parser.add_argument("--set", dest="overrides", action="append", default=[], type=_parse_override,
-                        help="controller.KEY=VALUE, world.KEY=VALUE or trial.reach_s|lift_s=VALUE (tuning runs)")
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        type=_parse_override,
+        help="controller.KEY=VALUE, world.KEY=VALUE or trial.reach_s|lift_s=VALUE (tuning runs)",
+    )
     parser.add_argument("--json", type=Path, help="write every outcome here")
     parser.add_argument("--scan", help="offset grid, e.g. 'x=-0.01,0,0.01;z=0,0.01' (m): tries per cell")
     arguments = parser.parse_args(argv)
@@ -285,16 +344,28 @@ def main(argv: list[str] | None = None) -> int:
     names = list(_catalog) if arguments.objects == "all" else arguments.objects.split(",")
     offsets = None
     if arguments.offsets:
-        offsets = {name: {style: tuple(v) for style, v in styles.items()}
-                   for name, styles in json.loads(arguments.offsets.read_text()).items()}
+        offsets = {
+            name: {style: tuple(v) for style, v in styles.items()}
+            for name, styles in json.loads(arguments.offsets.read_text()).items()
+        }
     if arguments.scan:
-        grid = {axis: [float(v) for v in values.split(",")]
-                for axis, _, values in (part.partition("=") for part in arguments.scan.split(";"))}
-        attempts = scan_tries(names, arguments.styles.split(","), grid, arguments.tries, arguments.jitter,
-                              arguments.seed)
+        grid = {
+            axis: [float(v) for v in values.split(",")]
+            for axis, _, values in (part.partition("=") for part in arguments.scan.split(";"))
+        }
+        attempts = scan_tries(
+            names, arguments.styles.split(","), grid, arguments.tries, arguments.jitter, arguments.seed
+        )
     else:
-        attempts = make_tries(names, arguments.styles.split(","), arguments.tries, arguments.jitter,
-                              arguments.seed, offsets, arguments.bad)
+        attempts = make_tries(
+            names,
+            arguments.styles.split(","),
+            arguments.tries,
+            arguments.jitter,
+            arguments.seed,
+            offsets,
+            arguments.bad,
+        )
     started = time.monotonic()
     outcomes = run_tries(attempts, arguments.rose, arguments.workers)
     if arguments.scan:
@@ -303,8 +374,15 @@ def main(argv: list[str] | None = None) -> int:
         print_table(outcomes)
     print(f"{len(outcomes)} tries in {time.monotonic() - started:.0f} s wall")
     if arguments.json:
-        arguments.json.write_text(json.dumps([{**asdict(o.attempt), "refused": o.refused, "held": o.held,
-                                               "lift_m": o.lift_m, "rose": o.rose} for o in outcomes], indent=0))
+        arguments.json.write_text(
+            json.dumps(
+                [
+                    {**asdict(o.attempt), "refused": o.refused, "held": o.held, "lift_m": o.lift_m, "rose": o.rose}
+                    for o in outcomes
+                ],
+                indent=0,
+            )
+        )
     return 0
 
 

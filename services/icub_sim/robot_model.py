@@ -82,11 +82,22 @@ ARM_LINKS = (
     DHLink(0.0625, 0.016, 0.0, math.pi, -25 * DEG, 25 * DEG),  # wrist yaw -> palm frame
 )
 ARM_JOINT_NAMES = (
-    "r_shoulder_pitch", "r_shoulder_roll", "r_shoulder_yaw", "r_elbow",
-    "r_wrist_prosup", "r_wrist_pitch", "r_wrist_yaw",
+    "r_shoulder_pitch",
+    "r_shoulder_roll",
+    "r_shoulder_yaw",
+    "r_elbow",
+    "r_wrist_prosup",
+    "r_wrist_pitch",
+    "r_wrist_yaw",
 )
 ARM_LINK_NAMES = (
-    "r_shoulder_1", "r_shoulder_2", "r_upper_arm", "r_elbow_1", "r_forearm", "r_wrist_1", "r_hand",
+    "r_shoulder_1",
+    "r_shoulder_2",
+    "r_upper_arm",
+    "r_elbow_1",
+    "r_forearm",
+    "r_wrist_1",
+    "r_hand",
 )
 # Link radii (m) of the capsules that stand in for the arm's covers; iCub's upper arm is ~6 cm thick.
 ARM_LINK_RADII = (0.035, 0.03, 0.03, 0.028, 0.025, 0.02, 0.0)
@@ -128,8 +139,9 @@ FINGERS_TOGETHER = 20 * DEG
 # objects of the experiment are 4.5-8 cm across, so the simulated thumb is hung 2.5 cm further toward
 # the wrist, on the palm's midline, pointing back along the palm (-x) with its flexion axis parallel
 # to the fingers' (+y): opposing it turns it out of the palm and toward the fingers.
-THUMB_BASE = np.array([[-1.0, 0.0, 0.0, -0.045], [0.0, 0.0, 1.0, -0.006], [0.0, 1.0, 0.0, -0.011],
-                       [0.0, 0.0, 0.0, 1.0]])
+THUMB_BASE = np.array(
+    [[-1.0, 0.0, 0.0, -0.045], [0.0, 0.0, 1.0, -0.006], [0.0, 1.0, 0.0, -0.011], [0.0, 0.0, 0.0, 1.0]]
+)
 # The four fingers keep iCub's base frames relative to each other, moved 3 cm toward the fingertips so
 # the palm frame sits at the middle of the grasp (between the thumb's base and the knuckles).
 KNUCKLE_SHIFT = 0.030
@@ -137,42 +149,59 @@ KNUCKLE_SHIFT = 0.030
 FINGERS: tuple[FingerChain, ...] = (
     FingerChain(
         "index",
-        _matrix([[0.898138, 0.439714, 0.0], [-0.43804, 0.89472, 0.087156], [0.038324, -0.078278, 0.996195]],
-                (0.00245549, -0.025320433, -0.010973325), KNUCKLE_SHIFT),
-        (DHLink(0.0148, 0.0, math.pi / 2, 0.0, 0.0, 20 * DEG),
-         DHLink(0.0259, 0.0, 0.0, 0.0, 0.0, 90 * DEG),
-         DHLink(0.0220, 0.0, 0.0, 0.0, 0.0, 90 * DEG),
-         DHLink(0.0168, 0.0, -math.pi / 2, 0.0, 0.0, 90 * DEG)),
+        _matrix(
+            [[0.898138, 0.439714, 0.0], [-0.43804, 0.89472, 0.087156], [0.038324, -0.078278, 0.996195]],
+            (0.00245549, -0.025320433, -0.010973325),
+            KNUCKLE_SHIFT,
+        ),
+        (
+            DHLink(0.0148, 0.0, math.pi / 2, 0.0, 0.0, 20 * DEG),
+            DHLink(0.0259, 0.0, 0.0, 0.0, 0.0, 90 * DEG),
+            DHLink(0.0220, 0.0, 0.0, 0.0, 0.0, 90 * DEG),
+            DHLink(0.0168, 0.0, -math.pi / 2, 0.0, 0.0, 90 * DEG),
+        ),
         ("r_index_proximal", "r_index_middle", "r_index_distal"),
         {0: FINGERS_TOGETHER},
     ),
     FingerChain(
         "middle",
         _matrix([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]], (0.0178, -0.00830233, -0.0118), KNUCKLE_SHIFT),
-        (DHLink(0.0285, 0.0, 0.0, 0.0, 0.0, 90 * DEG),
-         DHLink(0.0240, 0.0, 0.0, 0.0, 0.0, 90 * DEG),
-         DHLink(0.0168, 0.0, -math.pi / 2, 0.0, 0.0, 90 * DEG)),
+        (
+            DHLink(0.0285, 0.0, 0.0, 0.0, 0.0, 90 * DEG),
+            DHLink(0.0240, 0.0, 0.0, 0.0, 0.0, 90 * DEG),
+            DHLink(0.0168, 0.0, -math.pi / 2, 0.0, 0.0, 90 * DEG),
+        ),
         ("r_middle_proximal", "r_middle_middle", "r_middle_distal"),
     ),
     FingerChain(
         "ring",
-        _matrix([[0.9998, 0.0192, 0.0], [0.0191, -0.9960, 0.0872], [0.0017, -0.0871, -0.9962]],
-                (0.001569230, 0.007158757, -0.011458935), KNUCKLE_SHIFT),
-        (DHLink(0.0148, 0.0, -math.pi / 2, -20 * DEG, 0.0, 20 * DEG),
-         DHLink(0.0259, 0.0, 0.0, 0.0, 0.0, 90 * DEG),
-         DHLink(0.0220, 0.0, 0.0, 0.0, 0.0, 90 * DEG),
-         DHLink(0.0168, 0.0, -math.pi / 2, 0.0, 0.0, 90 * DEG)),
+        _matrix(
+            [[0.9998, 0.0192, 0.0], [0.0191, -0.9960, 0.0872], [0.0017, -0.0871, -0.9962]],
+            (0.001569230, 0.007158757, -0.011458935),
+            KNUCKLE_SHIFT,
+        ),
+        (
+            DHLink(0.0148, 0.0, -math.pi / 2, -20 * DEG, 0.0, 20 * DEG),
+            DHLink(0.0259, 0.0, 0.0, 0.0, 0.0, 90 * DEG),
+            DHLink(0.0220, 0.0, 0.0, 0.0, 0.0, 90 * DEG),
+            DHLink(0.0168, 0.0, -math.pi / 2, 0.0, 0.0, 90 * DEG),
+        ),
         ("r_ring_proximal", "r_ring_middle", "r_ring_distal"),
         {0: FINGERS_TOGETHER},
     ),
     FingerChain(
         "little",
-        _matrix([[0.9998, 0.0192, 0.0], [0.0191, -0.9960, 0.0872], [0.0017, -0.0871, -0.9962]],
-                (-0.00042147, 0.0232755, -0.00956329), KNUCKLE_SHIFT),
-        (DHLink(0.0148, 0.0, -math.pi / 2, -20 * DEG, 0.0, 20 * DEG),
-         DHLink(0.0219, 0.0, 0.0, 0.0, 0.0, 90 * DEG),
-         DHLink(0.0190, 0.0, 0.0, 0.0, 0.0, 90 * DEG),
-         DHLink(0.0168, 0.0, -math.pi / 2, 0.0, 0.0, 90 * DEG)),
+        _matrix(
+            [[0.9998, 0.0192, 0.0], [0.0191, -0.9960, 0.0872], [0.0017, -0.0871, -0.9962]],
+            (-0.00042147, 0.0232755, -0.00956329),
+            KNUCKLE_SHIFT,
+        ),
+        (
+            DHLink(0.0148, 0.0, -math.pi / 2, -20 * DEG, 0.0, 20 * DEG),
+            DHLink(0.0219, 0.0, 0.0, 0.0, 0.0, 90 * DEG),
+            DHLink(0.0190, 0.0, 0.0, 0.0, 0.0, 90 * DEG),
+            DHLink(0.0168, 0.0, -math.pi / 2, 0.0, 0.0, 90 * DEG),
+        ),
         ("r_little_proximal", "r_little_middle", "r_little_distal"),
         {0: FINGERS_TOGETHER},
     ),
@@ -182,10 +211,12 @@ FINGERS: tuple[FingerChain, ...] = (
         # four fingers across the palm, like a jaw: see THUMB_BASE below for why
         "thumb",
         THUMB_BASE,
-        (DHLink(0.0210, 0.0, 0.0, 0.0, 0 * DEG, 100 * DEG),
-         DHLink(0.0260, 0.0, 0.0, 0.0, 0.0, 90 * DEG),
-         DHLink(0.0220, 0.0, 0.0, 0.0, 0.0, 90 * DEG),
-         DHLink(0.0168, 0.0, -math.pi / 2, 0.0, 0.0, 90 * DEG)),
+        (
+            DHLink(0.0210, 0.0, 0.0, 0.0, 0 * DEG, 100 * DEG),
+            DHLink(0.0260, 0.0, 0.0, 0.0, 0.0, 90 * DEG),
+            DHLink(0.0220, 0.0, 0.0, 0.0, 0.0, 90 * DEG),
+            DHLink(0.0168, 0.0, -math.pi / 2, 0.0, 0.0, 90 * DEG),
+        ),
         ("r_thumb_oppose", "r_thumb_proximal", "r_thumb_middle", "r_thumb_distal"),
     ),
 )
@@ -299,7 +330,6 @@ class ArmKinematics:
         )
         return q, position_error, orientation_error
 
-
     def solve_many(
         self,
         position: np.ndarray,
@@ -337,8 +367,9 @@ class ArmKinematics:
             error = np.empty((count, 6))
             error[:, :3] = position - end
             error[:, 3:] = _rotation_errors(frames[:, -1, :3, :3], rotation) @ to_target.T
-            if iteration % 5 == 4 and np.any((np.abs(error[:, :3]).max(axis=1) < 2e-4)
-                                             & (np.abs(error[:, 3:5]).max(axis=1) < 2e-3)):
+            if iteration % 5 == 4 and np.any(
+                (np.abs(error[:, :3]).max(axis=1) < 2e-4) & (np.abs(error[:, 3:5]).max(axis=1) < 2e-3)
+            ):
                 break  # one seed has converged: the caller takes the best
             weighted_jac = weights[None, :, None] * jac
             weighted_error = weights * error
@@ -388,8 +419,17 @@ def _rotation_errors(current: np.ndarray, target: np.ndarray) -> np.ndarray:
     Uses the skew part (sin-scaled axis, rescaled to the angle), exact away from 180 degrees.
     """
     relative = target[None] @ np.swapaxes(current, 1, 2)
-    axis = np.stack([relative[:, 2, 1] - relative[:, 1, 2], relative[:, 0, 2] - relative[:, 2, 0],
-                     relative[:, 1, 0] - relative[:, 0, 1]], axis=1) / 2.0
+    axis = (
+        np.stack(
+            [
+                relative[:, 2, 1] - relative[:, 1, 2],
+                relative[:, 0, 2] - relative[:, 2, 0],
+                relative[:, 1, 0] - relative[:, 0, 1],
+            ],
+            axis=1,
+        )
+        / 2.0
+    )
     sin_angle = np.linalg.norm(axis, axis=1)
     cos_angle = np.clip((np.trace(relative, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
     angle = np.arctan2(sin_angle, cos_angle)
@@ -402,8 +442,7 @@ def rotation_error(current: np.ndarray, target: np.ndarray) -> np.ndarray:
     relative = target @ current.T
     cos_angle = max(-1.0, min(1.0, (np.trace(relative) - 1.0) / 2.0))
     angle = math.acos(cos_angle)
-    axis = np.array([relative[2, 1] - relative[1, 2], relative[0, 2] - relative[2, 0],
-                     relative[1, 0] - relative[0, 1]])
+    axis = np.array([relative[2, 1] - relative[1, 2], relative[0, 2] - relative[2, 0], relative[1, 0] - relative[0, 1]])
     norm = np.linalg.norm(axis)
     if norm < 1e-9:
         if angle < 1e-6:
@@ -437,11 +476,13 @@ def quaternion_from_matrix(rotation: np.ndarray) -> np.ndarray:
 def matrix_from_quaternion(quaternion: np.ndarray) -> np.ndarray:
     """3x3 rotation matrix of a unit quaternion (x, y, z, w)."""
     x, y, z, w = quaternion
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 # ------------------------------------------------------------------------------------- the body (URDF)
@@ -532,8 +573,20 @@ def robot_links(torso: TorsoPosture) -> tuple[LinkSpec, ...]:
         else:
             palm_centre = (PALM_BOX_MIN + PALM_BOX_MAX) / 2.0
             shapes.append(ShapeSpec("box", tuple(PALM_BOX_MAX - PALM_BOX_MIN), constant @ trans(*palm_centre)))
-        links.append(LinkSpec(name, parent, joint, origin, link.low, link.high, ARM_LINK_MASSES[index],
-                              tuple(shapes), effort=efforts[index], velocity=2.0))
+        links.append(
+            LinkSpec(
+                name,
+                parent,
+                joint,
+                origin,
+                link.low,
+                link.high,
+                ARM_LINK_MASSES[index],
+                tuple(shapes),
+                effort=efforts[index],
+                velocity=2.0,
+            )
+        )
         parent = name
         origin = constant
     palm_in_hand = ARM_LINKS[-1].constant()  # the palm frame in the r_hand link frame
@@ -568,8 +621,11 @@ def _finger_links(finger: FingerChain, palm_in_hand: np.ndarray) -> list[LinkSpe
         if capsule is not None:
             shapes.append(capsule)
         mass = 0.02 if finger.name == "thumb" and index == 0 else 0.008 if not is_tip else 0.006
-        links.append(LinkSpec(link_name, parent, joint, origin, link.low, link.high, mass, tuple(shapes),
-                              effort=1.0, velocity=3.0))
+        links.append(
+            LinkSpec(
+                link_name, parent, joint, origin, link.low, link.high, mass, tuple(shapes), effort=1.0, velocity=3.0
+            )
+        )
         parent = link_name
         pending = reach
     return links
@@ -636,9 +692,11 @@ def _inertia_xml(link: LinkSpec) -> str:
     # phalanx the solver lets a position-controlled finger chain oscillate by tens of degrees
     inertia = max(0.1 * link.mass * extent**2, 1e-5)
     x, y, z = centre
-    return (f'<inertial><origin xyz="{x:.6g} {y:.6g} {z:.6g}"/><mass value="{link.mass:.6g}"/>'
-            f'<inertia ixx="{inertia:.6g}" iyy="{inertia:.6g}" izz="{inertia:.6g}" ixy="0" ixz="0" iyz="0"/>'
-            "</inertial>")
+    return (
+        f'<inertial><origin xyz="{x:.6g} {y:.6g} {z:.6g}"/><mass value="{link.mass:.6g}"/>'
+        f'<inertia ixx="{inertia:.6g}" iyy="{inertia:.6g}" izz="{inertia:.6g}" ixy="0" ixz="0" iyz="0"/>'
+        "</inertial>"
+    )
 
 
 def urdf(links: tuple[LinkSpec, ...], name: str = "icub_right_arm") -> str:
@@ -685,5 +743,11 @@ def finger_points(hand_angles: np.ndarray) -> np.ndarray:
 
 def palm_corners() -> np.ndarray:
     """The 8 corners of the palm box, in the palm frame."""
-    return np.array([[x, y, z] for x in (PALM_BOX_MIN[0], PALM_BOX_MAX[0])
-                     for y in (PALM_BOX_MIN[1], PALM_BOX_MAX[1]) for z in (PALM_BOX_MIN[2], PALM_BOX_MAX[2])])
+    return np.array(
+        [
+            [x, y, z]
+            for x in (PALM_BOX_MIN[0], PALM_BOX_MAX[0])
+            for y in (PALM_BOX_MIN[1], PALM_BOX_MAX[1])
+            for z in (PALM_BOX_MIN[2], PALM_BOX_MAX[2])
+        ]
+    )

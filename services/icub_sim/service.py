@@ -47,9 +47,15 @@ def build_sim(config: Config) -> IcubSim:
     # scene_seq never goes back, not even across a restart: it starts from the wall clock in ms (a world
     # changes its scene far less often than once a millisecond), so a camera or a caller holding the
     # last run's counter takes the restarted world's scenes as newer, not as stale ones to ignore.
-    world = WorldConfig(seed=config.seed, gui=config.gui, torso_pitch_deg=config.torso_pitch_deg,
-                        table_top_z=config.table_top_z, joint_offset_std_deg=config.joint_offset_std_deg,
-                        joint_offset_max_deg=config.joint_offset_max_deg, first_scene_seq=int(time.time() * 1000))
+    world = WorldConfig(
+        seed=config.seed,
+        gui=config.gui,
+        torso_pitch_deg=config.torso_pitch_deg,
+        table_top_z=config.table_top_z,
+        joint_offset_std_deg=config.joint_offset_std_deg,
+        joint_offset_max_deg=config.joint_offset_max_deg,
+        first_scene_seq=int(time.time() * 1000),
+    )
     controller = ControllerConfig(wall_timeout_s=config.motion_timeout_s)
     return IcubSim(world, controller, config.catalog)
 
@@ -84,15 +90,24 @@ def serve(config: Config, bus: Bus, stopping: threading.Event) -> None:
         bus.serve(keys.WORLD_PLACE, _guard(sim.place))
         bus.serve(keys.WORLD_GEOMETRY, _guard(lambda _request: sim.geometry()))
         bus.serve(keys.WORLD_TRUTH, _guard(lambda _request: sim.truth()))
-        log.info("icub-sim up: %d objects, joint offsets (deg) %s", len(sim.catalog),
-                 [round(float(v), 2) for v in sim.world.joint_offsets * 57.29578])
+        log.info(
+            "icub-sim up: %d objects, joint offsets (deg) %s",
+            len(sim.catalog),
+            [round(float(v), 2) for v in sim.world.joint_offsets * 57.29578],
+        )
         _publish(sim, config, arm_publisher, skin_publisher, world_publisher, stopping)
     finally:
         sim.close()
 
 
-def _publish(sim: IcubSim, config: Config, arm_publisher, skin_publisher, world_publisher,  # type: ignore[no-untyped-def]
-             stopping: threading.Event) -> None:
+def _publish(  # type: ignore[no-untyped-def]
+    sim: IcubSim,
+    config: Config,
+    arm_publisher,
+    skin_publisher,
+    world_publisher,
+    stopping: threading.Event,
+) -> None:
     """Pace the publishers by the wall clock; world/state also goes out at once on a scene change."""
     state_period = 1.0 / config.state_rate_hz
     world_period = 1.0 / config.world_rate_hz
@@ -121,4 +136,3 @@ def main(argv: list[str] | None = None) -> int:
 
 if __name__ == "__main__":
     raise SystemExit(main())
-

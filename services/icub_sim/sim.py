@@ -46,8 +46,13 @@ class Snapshot:
 class IcubSim:
     """The simulated robot, its table and objects; thread-safe (one motion at a time)."""
 
-    def __init__(self, world_config: WorldConfig | None = None, controller_config: ControllerConfig | None = None,
-                 catalog_path: Path | str | None = None, snapshot_period_s: float = 0.01) -> None:
+    def __init__(
+        self,
+        world_config: WorldConfig | None = None,
+        controller_config: ControllerConfig | None = None,
+        catalog_path: Path | str | None = None,
+        snapshot_period_s: float = 0.01,
+    ) -> None:
         self.catalog = load_catalog(catalog_path)
         self.world = World(world_config)
         self.lock = threading.RLock()
@@ -82,9 +87,18 @@ class IcubSim:
             positions.append(position)
             orientations.append(orientation)
         self.snapshots_taken += 1
-        return Snapshot(encoders, world.hand_angles(), palm[:3, 3].copy(), model.quaternion_from_matrix(palm[:3, :3]),
-                        controller.moving, controller.skin_frame(), world.scene_seq, names,
-                        np.array(positions, dtype=float), np.array(orientations, dtype=float))
+        return Snapshot(
+            encoders,
+            world.hand_angles(),
+            palm[:3, 3].copy(),
+            model.quaternion_from_matrix(palm[:3, :3]),
+            controller.moving,
+            controller.skin_frame(),
+            world.scene_seq,
+            names,
+            np.array(positions, dtype=float),
+            np.array(orientations, dtype=float),
+        )
 
     def snapshot(self, max_age_s: float = 0.02) -> Snapshot:
         """The newest snapshot; refreshed here when it is older than ``max_age_s`` and no motion runs."""
@@ -100,16 +114,28 @@ class IcubSim:
         return snapshot
 
     def arm_state(self, snapshot: Snapshot, seq: int) -> m.ArmState:
-        return m.ArmState(stamp=time.time(), seq=seq, arm_joints=snapshot.arm_joints,
-                          hand_joints=snapshot.hand_joints, palm_position=snapshot.palm_position,
-                          palm_orientation=snapshot.palm_orientation, moving=snapshot.moving)
+        return m.ArmState(
+            stamp=time.time(),
+            seq=seq,
+            arm_joints=snapshot.arm_joints,
+            hand_joints=snapshot.hand_joints,
+            palm_position=snapshot.palm_position,
+            palm_orientation=snapshot.palm_orientation,
+            moving=snapshot.moving,
+        )
 
     def skin_frame(self, snapshot: Snapshot, seq: int) -> m.SkinFrame:
         return m.SkinFrame(stamp=time.time(), seq=seq, taxels=snapshot.taxels)
 
     def world_state(self, snapshot: Snapshot, seq: int) -> m.WorldState:
-        return m.WorldState(stamp=time.time(), seq=seq, scene_seq=snapshot.scene_seq, names=list(snapshot.names),
-                            positions=snapshot.positions, orientations=snapshot.orientations)
+        return m.WorldState(
+            stamp=time.time(),
+            seq=seq,
+            scene_seq=snapshot.scene_seq,
+            names=list(snapshot.names),
+            positions=snapshot.positions,
+            orientations=snapshot.orientations,
+        )
 
     def _refresh(self) -> None:
         snapshot = self._take_snapshot()
@@ -140,10 +166,15 @@ class IcubSim:
 
     def reach(self, request: m.ReachRequest) -> m.ReachReply:
         """``icub/right_arm/reach``."""
-        result = self._motion(lambda: self.controller.reach(np.asarray(request.target), request.style,
-                                                            request.duration_s))
-        return m.ReachReply(reached=result.reached, error_m=result.error_m, palm_position=result.palm[:3, 3].copy(),
-                            palm_orientation=model.quaternion_from_matrix(result.palm[:3, :3]))
+        result = self._motion(
+            lambda: self.controller.reach(np.asarray(request.target), request.style, request.duration_s)
+        )
+        return m.ReachReply(
+            reached=result.reached,
+            error_m=result.error_m,
+            palm_position=result.palm[:3, 3].copy(),
+            palm_orientation=model.quaternion_from_matrix(result.palm[:3, :3]),
+        )
 
     def grasp(self, request: m.GraspRequest) -> m.GraspReply:
         """``icub/right_hand/grasp``."""
@@ -155,9 +186,12 @@ class IcubSim:
     def lift(self, request: m.LiftRequest) -> m.LiftReply:
         """``icub/right_arm/lift``."""
         result = self._motion(lambda: self.controller.lift(request.height_m, request.hold_s, request.duration_s))
-        return m.LiftReply(held=result.held, min_contact_fingers=result.min_contact_fingers,
-                           palm_position=result.palm[:3, 3].copy(),
-                           palm_orientation=model.quaternion_from_matrix(result.palm[:3, :3]))
+        return m.LiftReply(
+            held=result.held,
+            min_contact_fingers=result.min_contact_fingers,
+            palm_position=result.palm[:3, 3].copy(),
+            palm_orientation=model.quaternion_from_matrix(result.palm[:3, :3]),
+        )
 
     def open(self) -> m.MotionReply:
         """``icub/right_hand/open``."""
@@ -175,25 +209,36 @@ class IcubSim:
 
     def objects(self) -> m.ObjectCatalog:
         """``world/objects``."""
-        return m.ObjectCatalog(objects=[
-            m.CatalogObject(name=spec.name, set=spec.set, shape=spec.shape, mass=spec.mass,  # type: ignore[arg-type]
-                            friction=spec.friction, size=np.array(spec.size), color=np.array(spec.color))
-            for spec in self.catalog.values()
-        ])
+        return m.ObjectCatalog(
+            objects=[
+                m.CatalogObject(
+                    name=spec.name,
+                    set=spec.set,
+                    shape=spec.shape,
+                    mass=spec.mass,  # type: ignore[arg-type]
+                    friction=spec.friction,
+                    size=np.array(spec.size),
+                    color=np.array(spec.color),
+                )
+                for spec in self.catalog.values()
+            ]
+        )
 
     def place(self, request: m.PlaceRequest) -> m.PlaceReply:
         """``world/place``: the arm must be home (the hand out of the way)."""
         spec = self.catalog.get(request.object)
         if spec is None:
-            raise Refused("not_found", f"no object {request.object!r} in the catalog; world/objects lists them",
-                          "object")
+            raise Refused(
+                "not_found", f"no object {request.object!r} in the catalog; world/objects lists them", "object"
+            )
         for name in ("x", "y", "yaw"):
             if not math.isfinite(getattr(request, name)):
                 raise Refused("bad_request", f"{name} must be a finite number", name)
         with self.lock:
             home = self.controller.kinematics.palm(self.controller.home_arm)[:3, 3]
-            if np.linalg.norm(self.controller.palm_estimate()[:3, 3] - home) > HOME_TOLERANCE_M or \
-                    any(v > 0 for v in self.controller.hand.closure.values()):
+            if np.linalg.norm(self.controller.palm_estimate()[:3, 3] - home) > HOME_TOLERANCE_M or any(
+                v > 0 for v in self.controller.hand.closure.values()
+            ):
                 raise Refused("not_ready", "the arm is not home with the hand open; call icub/right_arm/home first")
             problem = self.world.placement_problem(spec, request.x, request.y)
             if problem is not None:
@@ -209,14 +254,29 @@ class IcubSim:
     def geometry(self) -> m.SceneGeometry:
         """``world/geometry``: every body's shapes, named as in ``world/state``."""
         with self.lock:
-            bodies = [m.BodyGeometry("table", [m.Shape("box", self.world.table_extents.astype(float), np.zeros(3),
-                                                        np.array([0.0, 0.0, 0.0, 1.0]))])]
+            bodies = [
+                m.BodyGeometry(
+                    "table",
+                    [
+                        m.Shape(
+                            "box", self.world.table_extents.astype(float), np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0])
+                        )
+                    ],
+                )
+            ]
             if self.world.object_spec is not None:
                 spec = self.world.object_spec
                 bodies.append(m.BodyGeometry(f"object/{spec.name}", [object_shape(spec)]))
             for link in self.world.links:
-                shapes = [m.Shape(shape.kind, np.array(shape.size, dtype=float), shape.local[:3, 3].copy(),  # type: ignore[arg-type]
-                                  model.quaternion_from_matrix(shape.local[:3, :3])) for shape in link.shapes]
+                shapes = [
+                    m.Shape(
+                        shape.kind,
+                        np.array(shape.size, dtype=float),
+                        shape.local[:3, 3].copy(),  # type: ignore[arg-type]
+                        model.quaternion_from_matrix(shape.local[:3, :3]),
+                    )
+                    for shape in link.shapes
+                ]
                 bodies.append(m.BodyGeometry(f"robot/{link.name}", shapes))
             return m.SceneGeometry(scene_seq=self.world.scene_seq, bodies=bodies)
 
@@ -226,9 +286,12 @@ class IcubSim:
             spec = self.world.object_spec
             position, orientation = self.world.object_pose()
             return m.WorldTruth(
-                scene_seq=self.world.scene_seq, object=spec.name if spec else None,
-                object_height_m=self.world.object_height(), joint_offsets=self.world.joint_offsets.copy(),
-                object_position=position, object_orientation=orientation,
+                scene_seq=self.world.scene_seq,
+                object=spec.name if spec else None,
+                object_height_m=self.world.object_height(),
+                joint_offsets=self.world.joint_offsets.copy(),
+                object_position=position,
+                object_orientation=orientation,
                 object_size=np.array(spec.size if spec else (0.0, 0.0, 0.0)),
                 palm_position=self.world.true_palm()[:3, 3].copy(),
             )
@@ -240,7 +303,12 @@ def object_shape(spec: ObjectSpec) -> m.Shape:
     size = np.array(spec.size, dtype=float)
     if spec.shape == "mesh":
         vertices, triangles = scaled_mesh(spec)
-        return m.Shape("mesh", size, np.zeros(3), identity, vertices=vertices.astype(np.float32),
-                       triangles=triangles.astype(np.int32))
+        return m.Shape(
+            "mesh",
+            size,
+            np.zeros(3),
+            identity,
+            vertices=vertices.astype(np.float32),
+            triangles=triangles.astype(np.int32),
+        )
     return m.Shape(spec.shape, size, np.zeros(3), identity)  # type: ignore[arg-type]
-

@@ -86,8 +86,14 @@ class Skin:
     touching the object is not a fingertip touch).
     """
 
-    def __init__(self, link_index: dict[str, int], layout: SkinLayout | None = None,
-                 gain: float = 120.0, spread: float = 0.004, reach: float = 0.012) -> None:
+    def __init__(
+        self,
+        link_index: dict[str, int],
+        layout: SkinLayout | None = None,
+        gain: float = 120.0,
+        spread: float = 0.004,
+        reach: float = 0.012,
+    ) -> None:
         self.layout = layout or default_layout()
         self.gain = gain
         self.spread = spread
@@ -95,12 +101,18 @@ class Skin:
         self.link_ids = np.array([link_index[name] for name in self.layout.link_names])
         self.skin_links = sorted(set(self.link_ids.tolist()))
         self._taxels_of = {link: np.flatnonzero(self.link_ids == link) for link in self.skin_links}
-        self.finger_slots = {finger: np.arange(i * FINGERTIP_TAXELS, (i + 1) * FINGERTIP_TAXELS)
-                             for i, finger in enumerate(FINGERS)}
+        self.finger_slots = {
+            finger: np.arange(i * FINGERTIP_TAXELS, (i + 1) * FINGERTIP_TAXELS) for i, finger in enumerate(FINGERS)
+        }
         self.palm_slots = np.arange(PALM_FIRST_SLOT, PALM_FIRST_SLOT + PALM_TAXELS)
 
-    def forces(self, link_poses: dict[int, np.ndarray], contact_links: np.ndarray,
-               contact_positions: np.ndarray, normal_forces: np.ndarray) -> np.ndarray:
+    def forces(
+        self,
+        link_poses: dict[int, np.ndarray],
+        contact_links: np.ndarray,
+        contact_positions: np.ndarray,
+        normal_forces: np.ndarray,
+    ) -> np.ndarray:
         """Force (N) felt by each of the 108 taxels, from contacts given in the world frame."""
         felt = np.zeros(len(self.link_ids))
         if len(contact_links) == 0:

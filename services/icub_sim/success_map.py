@@ -61,8 +61,7 @@ def _run(job: Job) -> TrialResult:
         world = World(WorldConfig(seed=job.seed, **WORLD_OVERRIDES))
         _worlds[job.seed] = (world, Controller(world, ControllerConfig(**CONTROLLER_OVERRIDES)))
     world, controller = _worlds[job.seed]
-    return run_trial(world, controller, _catalog[job.object], job.position, job.style, job.offset,
-                     fast=True)
+    return run_trial(world, controller, _catalog[job.object], job.position, job.style, job.offset, fast=True)
 
 
 def _run_many(jobs: list[Job]) -> list[TrialResult]:
@@ -81,14 +80,26 @@ def run_jobs(jobs: list[Job], workers: int = 1) -> list[TrialResult]:
     return [mine[i // 2] if i % 2 == 0 else theirs[i // 2] for i in range(len(jobs))]
 
 
-def grid_jobs(name: str, style: str, position: tuple[float, float], along: np.ndarray, normal: np.ndarray,
-              across: float, seeds: list[int]) -> list[Job]:
-    return [Job(name, style, position, offset_vector(style, float(a), float(n), across), seed)
-            for a in along for n in normal for seed in seeds]
+def grid_jobs(
+    name: str,
+    style: str,
+    position: tuple[float, float],
+    along: np.ndarray,
+    normal: np.ndarray,
+    across: float,
+    seeds: list[int],
+) -> list[Job]:
+    return [
+        Job(name, style, position, offset_vector(style, float(a), float(n), across), seed)
+        for a in along
+        for n in normal
+        for seed in seeds
+    ]
 
 
-def plot_map(results: list[TrialResult], along: np.ndarray, normal: np.ndarray, seeds: int, title: str,
-             path: Path, style: str) -> None:
+def plot_map(
+    results: list[TrialResult], along: np.ndarray, normal: np.ndarray, seeds: int, title: str, path: Path, style: str
+) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -98,16 +109,25 @@ def plot_map(results: list[TrialResult], along: np.ndarray, normal: np.ndarray, 
     refused = np.array([r.refused is not None for r in results]).reshape(len(along), len(normal), seeds).all(axis=2)
     names = AXES[style]
     figure, axis = plt.subplots(figsize=(4.6, 4.0), dpi=110)
-    image = axis.imshow(rate.T, origin="lower", cmap="viridis", vmin=0, vmax=1, aspect="auto",
-                        extent=[along[0] * 100 - 0.25, along[-1] * 100 + 0.25,
-                                normal[0] * 100 - 0.25, normal[-1] * 100 + 0.25])
+    image = axis.imshow(
+        rate.T,
+        origin="lower",
+        cmap="viridis",
+        vmin=0,
+        vmax=1,
+        aspect="auto",
+        extent=[along[0] * 100 - 0.25, along[-1] * 100 + 0.25, normal[0] * 100 - 0.25, normal[-1] * 100 + 0.25],
+    )
     for i, a in enumerate(along):
         for j, n in enumerate(normal):
             if refused[i, j]:
                 axis.text(a * 100, n * 100, "×", ha="center", va="center", color="white", fontsize=7)
     axis.set_xlabel(f"offset {names[0]} (cm, along the fingers)")
-    axis.set_ylabel(f"offset {names[1]} (cm, palm normal; + = farther)" if style == "side"
-                    else f"offset {names[1]} (cm, palm normal; + = higher)")
+    axis.set_ylabel(
+        f"offset {names[1]} (cm, palm normal; + = farther)"
+        if style == "side"
+        else f"offset {names[1]} (cm, palm normal; + = higher)"
+    )
     axis.set_title(title, fontsize=9)
     figure.colorbar(image, ax=axis, label="tactile success rate")
     figure.tight_layout()
@@ -136,11 +156,17 @@ def main(argv: list[str] | None = None) -> int:
             results = run_jobs(jobs, arguments.workers)
             all_results += results
             path = arguments.out / f"success_map_{style}_{name}.png"
-            plot_map(results, grid, grid, len(seeds), f"{name}, {style} grasp at {FIXED_POSITIONS[0]}",
-                     path, style)
+            plot_map(results, grid, grid, len(seeds), f"{name}, {style} grasp at {FIXED_POSITIONS[0]}", path, style)
             rate = float(np.mean([r.held for r in results]))
-            summary["maps"].append({"object": name, "style": style, "png": path.name, "success_rate": rate,  # type: ignore[union-attr]
-                                    "results": [asdict(r) for r in results]})
+            summary["maps"].append(
+                {
+                    "object": name,
+                    "style": style,
+                    "png": path.name,
+                    "success_rate": rate,  # type: ignore[union-attr]
+                    "results": [asdict(r) for r in results],
+                }
+            )
             print(f"{name:12s} {style:4s} success {rate:.2f} -> {path}", flush=True)
     tried = [r for r in all_results if r.refused is None]
     agreement = float(np.mean([r.agree for r in tried])) if tried else float("nan")

@@ -61,9 +61,19 @@ def surface_centre(spec: ObjectSpec, position: np.ndarray, yaw: float, style: st
     return np.array([position[0], position[1], bottom + sz])
 
 
-def run_trial(world: World, controller: Controller, spec: ObjectSpec, xy: tuple[float, float],
-              style: str, offset: tuple[float, float, float], *, yaw: float = 0.0,
-              reach_s: float = 1.5, lift_s: float = 1.0, fast: bool = False) -> TrialResult:
+def run_trial(
+    world: World,
+    controller: Controller,
+    spec: ObjectSpec,
+    xy: tuple[float, float],
+    style: str,
+    offset: tuple[float, float, float],
+    *,
+    yaw: float = 0.0,
+    reach_s: float = 1.5,
+    lift_s: float = 1.0,
+    fast: bool = False,
+) -> TrialResult:
     """place -> reach(surface centre + offset) -> grasp -> lift -> open -> home.
 
     ``reach_s`` and ``lift_s`` are the motions' durations (s of simulated time; the lift holds 1 s).
@@ -81,8 +91,9 @@ def run_trial(world: World, controller: Controller, spec: ObjectSpec, xy: tuple[
             controller.reset()
         return TrialResult(spec.name, style, offset, refusal.code, math.nan, False, False, False, 0)
     fingers = controller.grasp()
-    contact = any(f.contact for f in fingers if f.finger == "thumb") and \
-        any(f.contact for f in fingers if f.finger != "thumb")
+    contact = any(f.contact for f in fingers if f.finger == "thumb") and any(
+        f.contact for f in fingers if f.finger != "thumb"
+    )
     try:
         lift = controller.lift(duration_s=lift_s)
     except Refused as refusal:  # the arm cannot rise from where the reach left it: a failed grasp
@@ -97,5 +108,6 @@ def run_trial(world: World, controller: Controller, spec: ObjectSpec, xy: tuple[
     else:
         controller.open()
         controller.home()
-    return TrialResult(spec.name, style, offset, None, reach.error_m, contact, lift.held, lift.object_rose,
-                       lift.min_contact_fingers)
+    return TrialResult(
+        spec.name, style, offset, None, reach.error_m, contact, lift.held, lift.object_rose, lift.min_contact_fingers
+    )

@@ -108,8 +108,7 @@ class World:
         self._tmp = tempfile.TemporaryDirectory(prefix="icub_sim_")
         urdf_path = Path(self._tmp.name) / "icub_right_arm.urdf"
         urdf_path.write_text(model.urdf(self.links))
-        self.robot = client.loadURDF(str(urdf_path), useFixedBase=True,
-                                     flags=pybullet.URDF_USE_INERTIA_FROM_FILE)
+        self.robot = client.loadURDF(str(urdf_path), useFixedBase=True, flags=pybullet.URDF_USE_INERTIA_FROM_FILE)
         self.joint_index: dict[str, int] = {}
         self.link_index: dict[str, int] = {"root": -1}
         for index in range(client.getNumJoints(self.robot)):
@@ -121,10 +120,16 @@ class World:
         self.hand_joints = [self.joint_index[name] for name in model.HAND_JOINT_NAMES]
         self.palm_in_hand = model.ARM_LINKS[-1].constant()
         for index in [-1, *self.link_index.values()]:
-            client.changeDynamics(self.robot, index, lateralFriction=cfg.finger_friction,
-                                  spinningFriction=cfg.finger_spinning_friction,
-                                  frictionAnchor=int(cfg.friction_anchor),
-                                  linearDamping=0.0, angularDamping=0.0, jointDamping=0.02)
+            client.changeDynamics(
+                self.robot,
+                index,
+                lateralFriction=cfg.finger_friction,
+                spinningFriction=cfg.finger_spinning_friction,
+                frictionAnchor=int(cfg.friction_anchor),
+                linearDamping=0.0,
+                angularDamping=0.0,
+                jointDamping=0.02,
+            )
         # The position motors replace PyBullet's default velocity motors (which would brake every joint).
         self._arm_target = np.zeros(7)
         self._arm_force = np.array([link.effort for link in self.links if link.joint in model.ARM_JOINT_NAMES])
@@ -168,12 +173,17 @@ class World:
         extents = np.array([cfg.table_near_x - cfg.table_far_x, cfg.table_y[1] - cfg.table_y[0], thickness])
         centre = [(cfg.table_near_x + cfg.table_far_x) / 2, sum(cfg.table_y) / 2, cfg.table_top_z - thickness / 2]
         collision = client.createCollisionShape(pybullet.GEOM_BOX, halfExtents=(extents / 2).tolist())
-        visual = client.createVisualShape(pybullet.GEOM_BOX, halfExtents=(extents / 2).tolist(),
-                                          rgbaColor=[0.55, 0.4, 0.25, 1])
+        visual = client.createVisualShape(
+            pybullet.GEOM_BOX, halfExtents=(extents / 2).tolist(), rgbaColor=[0.55, 0.4, 0.25, 1]
+        )
         table = client.createMultiBody(0.0, collision, visual, basePosition=centre)
-        client.changeDynamics(table, -1, lateralFriction=cfg.table_friction,
-                              spinningFriction=cfg.table_spinning_friction,
-                              rollingFriction=cfg.table_rolling_friction)
+        client.changeDynamics(
+            table,
+            -1,
+            lateralFriction=cfg.table_friction,
+            spinningFriction=cfg.table_spinning_friction,
+            rollingFriction=cfg.table_rolling_friction,
+        )
         self.table_extents = extents
         self.table_centre = np.array(centre)
         return table
@@ -198,14 +208,20 @@ class World:
         cfg = self.config
         client = self._client
         client.setJointMotorControlArray(
-            self.robot, self.arm_joints, pybullet.POSITION_CONTROL,
+            self.robot,
+            self.arm_joints,
+            pybullet.POSITION_CONTROL,
             targetPositions=(self._arm_target + self.joint_offsets).tolist(),
-            forces=self._arm_force.tolist(), positionGains=[cfg.arm_position_gain] * 7,
+            forces=self._arm_force.tolist(),
+            positionGains=[cfg.arm_position_gain] * 7,
             velocityGains=[1.0] * 7,
         )
         client.setJointMotorControlArray(
-            self.robot, self.hand_joints, pybullet.POSITION_CONTROL,
-            targetPositions=self._hand_target.tolist(), forces=self._hand_force.tolist(),
+            self.robot,
+            self.hand_joints,
+            pybullet.POSITION_CONTROL,
+            targetPositions=self._hand_target.tolist(),
+            forces=self._hand_force.tolist(),
             positionGains=[cfg.hand_position_gain] * len(self.hand_joints),
             velocityGains=[1.0] * len(self.hand_joints),
         )
@@ -312,8 +328,10 @@ class World:
         """Why ``spec`` cannot stand at (x, y) (off the table), or None if it can."""
         cfg = self.config
         half = max(spec.size[0], spec.size[1]) / 2
-        if not (cfg.table_far_x + half <= x <= cfg.table_near_x - half
-                and cfg.table_y[0] + half <= y <= cfg.table_y[1] - half):
+        if not (
+            cfg.table_far_x + half <= x <= cfg.table_near_x - half
+            and cfg.table_y[0] + half <= y <= cfg.table_y[1] - half
+        ):
             return f"({x:.3f}, {y:.3f}) puts {spec.name} off the table"
         return None
 
@@ -353,16 +371,28 @@ class World:
         else:
             vertices, triangles = scaled_mesh(spec)
             collision = client.createCollisionShape(pybullet.GEOM_MESH, vertices=vertices.tolist())
-            visual = client.createVisualShape(pybullet.GEOM_MESH, vertices=vertices.tolist(),
-                                              indices=triangles.reshape(-1).tolist(), rgbaColor=color)
+            visual = client.createVisualShape(
+                pybullet.GEOM_MESH, vertices=vertices.tolist(), indices=triangles.reshape(-1).tolist(), rgbaColor=color
+            )
         position = [x, y, self.config.table_top_z + sz / 2 + 1e-3]
         orientation = pybullet.getQuaternionFromEuler([0.0, 0.0, yaw])
-        body = client.createMultiBody(spec.mass, collision, visual, basePosition=position,
-                                      baseOrientation=orientation, baseInertialFramePosition=frame_offset)
+        body = client.createMultiBody(
+            spec.mass,
+            collision,
+            visual,
+            basePosition=position,
+            baseOrientation=orientation,
+            baseInertialFramePosition=frame_offset,
+        )
         rolling = self.config.sphere_rolling_friction if spec.shape == "sphere" else 0.0
-        client.changeDynamics(body, -1, lateralFriction=spec.friction, rollingFriction=rolling,
-                              spinningFriction=self.config.object_spinning_friction,
-                              frictionAnchor=int(self.config.friction_anchor))
+        client.changeDynamics(
+            body,
+            -1,
+            lateralFriction=spec.friction,
+            rollingFriction=rolling,
+            spinningFriction=self.config.object_spinning_friction,
+            frictionAnchor=int(self.config.friction_anchor),
+        )
         return body
 
     def object_pose(self) -> tuple[np.ndarray, np.ndarray]:

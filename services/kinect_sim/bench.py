@@ -26,8 +26,12 @@ import time
 
 import numpy as np
 
-SINGLE_THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
-                     "NUMBA_NUM_THREADS": "1"}
+SINGLE_THREAD_ENV = {
+    "OMP_NUM_THREADS": "1",
+    "OPENBLAS_NUM_THREADS": "1",
+    "MKL_NUM_THREADS": "1",
+    "NUMBA_NUM_THREADS": "1",
+}
 FRAMES = 60  # timed frames per figure
 WARMUP_FRAMES = 5  # untimed frames first (numba compiles or loads its cache on the first)
 
@@ -36,8 +40,14 @@ def run_bench() -> dict:
     """The figures, measured in a single-threaded child pinned to one CPU: {"figures": {...},
     "scene": {...}}."""
     env = {**os.environ, **SINGLE_THREAD_ENV}
-    result = subprocess.run([sys.executable, "-m", "graspling.services.kinect_sim.bench", "--child"],
-                            env=env, capture_output=True, text=True, timeout=600, check=False)
+    result = subprocess.run(
+        [sys.executable, "-m", "graspling.services.kinect_sim.bench", "--child"],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=False,
+    )
     if result.returncode != 0:
         raise RuntimeError(f"the kinect-sim bench failed: {result.stderr.strip()[-2000:]}")
     return json.loads(result.stdout.strip().splitlines()[-1])
@@ -49,8 +59,12 @@ def bench_scene(arm_phase: float = 0.0):
     from graspling.shared import messages as m
 
     def shape(kind: str, size, position=(0.0, 0.0, 0.0)) -> m.Shape:
-        return m.Shape(kind=kind, size=np.asarray(size, float), local_position=np.asarray(position, float),
-                       local_orientation=np.array([0.0, 0.0, 0.0, 1.0]))
+        return m.Shape(
+            kind=kind,
+            size=np.asarray(size, float),
+            local_position=np.asarray(position, float),
+            local_orientation=np.array([0.0, 0.0, 0.0, 1.0]),
+        )
 
     bodies: dict[str, tuple[list[m.Shape], tuple[float, float, float]]] = {
         "table": ([shape("box", (0.6, 1.0, 0.05))], (-0.55, 0.15, -0.125)),
@@ -62,31 +76,45 @@ def bench_scene(arm_phase: float = 0.0):
     }
     # The right arm reaches forward and down towards the object; the phase sweeps it a few centimetres.
     sweep = 0.03 * np.sin(arm_phase)
-    chain = [("right_upper_arm", "capsule", (0.06, 0.06, 0.15), (-0.05, 0.18, 0.12)),
-             ("right_forearm", "capsule", (0.05, 0.05, 0.14), (-0.18, 0.17 + sweep, 0.02)),
-             ("right_palm", "box", (0.08, 0.06, 0.02), (-0.27, 0.15 + sweep, -0.02))]
+    chain = [
+        ("right_upper_arm", "capsule", (0.06, 0.06, 0.15), (-0.05, 0.18, 0.12)),
+        ("right_forearm", "capsule", (0.05, 0.05, 0.14), (-0.18, 0.17 + sweep, 0.02)),
+        ("right_palm", "box", (0.08, 0.06, 0.02), (-0.27, 0.15 + sweep, -0.02)),
+    ]
     for name, kind, size, position in chain:
         bodies[name] = ([shape(kind, size)], position)
     for finger in range(5):
         for segment in range(3):
             bodies[f"right_finger_{finger}_{segment}"] = (
                 [shape("capsule", (0.014, 0.014, 0.02))],
-                (-0.31 - 0.022 * segment, 0.13 + 0.012 * finger + sweep, -0.02))
+                (-0.31 - 0.022 * segment, 0.13 + 0.012 * finger + sweep, -0.02),
+            )
     tilt = axis_angle_matrix(np.array([0.0, 1.0, 0.0]), np.pi / 2)  # capsules along the reach (x)
     tilt_quaternion = _quaternion(tilt)
     names = list(bodies)
-    orientations = np.array([tilt_quaternion if ("arm" in n or "finger" in n) else [0.0, 0.0, 0.0, 1.0]
-                             for n in names])
+    orientations = np.array([tilt_quaternion if ("arm" in n or "finger" in n) else [0.0, 0.0, 0.0, 1.0] for n in names])
     geometry = m.SceneGeometry(scene_seq=1, bodies=[m.BodyGeometry(name=n, shapes=bodies[n][0]) for n in names])
-    state = m.WorldState(stamp=0.0, seq=1, scene_seq=1, names=names,
-                         positions=np.array([bodies[n][1] for n in names], float), orientations=orientations)
+    state = m.WorldState(
+        stamp=0.0,
+        seq=1,
+        scene_seq=1,
+        names=names,
+        positions=np.array([bodies[n][1] for n in names], float),
+        orientations=orientations,
+    )
     return geometry, state
 
 
 def _quaternion(rotation: np.ndarray) -> np.ndarray:
     w = np.sqrt(max(1.0 + np.trace(rotation), 1e-12)) / 2.0
-    return np.array([(rotation[2, 1] - rotation[1, 2]) / (4 * w), (rotation[0, 2] - rotation[2, 0]) / (4 * w),
-                     (rotation[1, 0] - rotation[0, 1]) / (4 * w), w])
+    return np.array(
+        [
+            (rotation[2, 1] - rotation[1, 2]) / (4 * w),
+            (rotation[0, 2] - rotation[2, 0]) / (4 * w),
+            (rotation[1, 0] - rotation[0, 1]) / (4 * w),
+            w,
+        ]
+    )
 
 
 def _measure() -> dict:
@@ -119,15 +147,18 @@ def _measure() -> dict:
     def median_ms(samples: list[float]) -> float:
         return round(float(np.median(samples)) * 1e3, 2)
 
-    return {"figures": {
-        "render_ms_median": median_ms(full_wall),
-        "render_cpu_ms_median": median_ms(full_cpu),
-        "render_ms_p90": round(float(np.quantile(full_wall, 0.9)) * 1e3, 2),
-        "render_ms_min": round(float(np.min(full_wall)) * 1e3, 2),  # the core's own speed, when shared
-        "raster_ms_median": median_ms(raster_wall),
-        "renoise_ms_median": median_ms(renoise_wall),
-        "renoise_cpu_ms_median": median_ms(renoise_cpu),
-    }, "scene": {"triangles": int(len(replica.triangles)), "bodies": len(replica.body_names), "frames": FRAMES}}
+    return {
+        "figures": {
+            "render_ms_median": median_ms(full_wall),
+            "render_cpu_ms_median": median_ms(full_cpu),
+            "render_ms_p90": round(float(np.quantile(full_wall, 0.9)) * 1e3, 2),
+            "render_ms_min": round(float(np.min(full_wall)) * 1e3, 2),  # the core's own speed, when shared
+            "raster_ms_median": median_ms(raster_wall),
+            "renoise_ms_median": median_ms(renoise_wall),
+            "renoise_cpu_ms_median": median_ms(renoise_cpu),
+        },
+        "scene": {"triangles": int(len(replica.triangles)), "bodies": len(replica.body_names), "frames": FRAMES},
+    }
 
 
 def _child() -> None:

@@ -46,8 +46,9 @@ class Calibration:
     translation_error_m: float  # the size of the translation error, m
 
 
-def calibrate(true_camera_to_robot: np.ndarray, rotation_error_deg: float, translation_error_m: float,
-              seed: int) -> Calibration:
+def calibrate(
+    true_camera_to_robot: np.ndarray, rotation_error_deg: float, translation_error_m: float, seed: int
+) -> Calibration:
     """Draw the calibration error from ``seed``: the published pose is ``true @ error`` where ``error``
     rotates by ``rotation_error_deg`` about a random axis and shifts by ``translation_error_m`` in a
     random direction (both in the kinect frame)."""
@@ -61,9 +62,12 @@ def calibrate(true_camera_to_robot: np.ndarray, rotation_error_deg: float, trans
     error = np.eye(4)
     error[:3, :3] = axis_angle_matrix(axis, np.radians(rotation_error_deg))
     error[:3, 3] = translation_error_m * direction
-    return Calibration(true_camera_to_robot=true_camera_to_robot.copy(),
-                       published_camera_to_robot=true_camera_to_robot @ error,
-                       rotation_error_deg=rotation_error_deg, translation_error_m=translation_error_m)
+    return Calibration(
+        true_camera_to_robot=true_camera_to_robot.copy(),
+        published_camera_to_robot=true_camera_to_robot @ error,
+        rotation_error_deg=rotation_error_deg,
+        translation_error_m=translation_error_m,
+    )
 
 
 def _random_unit(rng: np.random.Generator) -> np.ndarray:

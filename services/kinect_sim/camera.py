@@ -41,8 +41,10 @@ class Intrinsics:
 
     def field_of_view_deg(self) -> tuple[float, float]:
         """Horizontal and vertical field of view in degrees."""
-        return (float(np.degrees(2.0 * np.arctan(self.width / 2.0 / self.fx))),
-                float(np.degrees(2.0 * np.arctan(self.height / 2.0 / self.fy))))
+        return (
+            float(np.degrees(2.0 * np.arctan(self.width / 2.0 / self.fx))),
+            float(np.degrees(2.0 * np.arctan(self.height / 2.0 / self.fy))),
+        )
 
     def ray_grid(self) -> tuple[np.ndarray, np.ndarray]:
         """(W,) and (H,) float32 normalised image coordinates (u - cx) / fx and (v - cy) / fy."""
@@ -84,8 +86,9 @@ class DepthCamera:
     same frames. The camera never moves; its world is whatever frame the body poses are given in.
     """
 
-    def __init__(self, pose: np.ndarray, intrinsics: Intrinsics | None = None,
-                 noise: NoiseConfig | None = None, seed: int = 0) -> None:
+    def __init__(
+        self, pose: np.ndarray, intrinsics: Intrinsics | None = None, noise: NoiseConfig | None = None, seed: int = 0
+    ) -> None:
         intrinsics = intrinsics or Intrinsics()
         noise = noise or NoiseConfig()
         pose = np.asarray(pose, dtype=np.float64)
@@ -107,20 +110,46 @@ class DepthCamera:
         self._cached_scene: ReplicaScene | None = None
 
     # -- the one-call API ---------------------------------------------------------------------------
-    def render(self, scene_geometry: m.SceneGeometry | ReplicaScene,
-               world_poses: WorldPoses) -> tuple[np.ndarray, np.ndarray]:
+    def render(
+        self, scene_geometry: m.SceneGeometry | ReplicaScene, world_poses: WorldPoses
+    ) -> tuple[np.ndarray, np.ndarray]:
         """One noisy frame of the scene: (points (H, W, 3) float32 m, depth_mm (H, W) uint16)."""
         measurement = self.measure(self.prepare(self.render_clean(scene_geometry, world_poses)))
         return measurement.points, measurement.depth_mm
 
+    def warm_up(self) -> int:
+        """Compile the rasterizer's and the noise model's numba kernels now (or load their cache);
+        returns how many pixels saw the warm-up box.
+
+        Renders and measures a 10 cm box a metre in front of the lens with a throwaway generator, so
+        nothing the camera measures afterwards changes (tested). Without it the first frames after a
+        start come seconds late: the kernels compile on the first call, and with no cache (a fresh
+        checkout, an edited source file) a stream measured in its first seconds ran at 0-5 Hz.
+        """
+        box = m.Shape("box", np.full(3, 0.1), np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]))
+        geometry = m.SceneGeometry(scene_seq=0, bodies=[m.BodyGeometry("warm-up", [box])])
+        ahead = self.pose[:3, 3] + self.pose[:3, 2]  # the camera looks along its z axis
+        poses = m.WorldState(
+            stamp=0.0,
+            seq=0,
+            scene_seq=0,
+            names=["warm-up"],
+            positions=ahead[None, :],
+            orientations=np.array([[0.0, 0.0, 0.0, 1.0]]),
+        )
+        clean = self.render_clean(geometry, poses)
+        self.measure(self.prepare(clean), np.random.default_rng(0))
+        self._cached_geometry = self._cached_scene = None
+        return int(np.isfinite(clean.depth).sum())
+
     # -- the steps, for callers that re-noise one render many times ---------------------------------
-    def render_clean(self, scene_geometry: m.SceneGeometry | ReplicaScene,
-                     world_poses: WorldPoses) -> CleanImage:
+    def render_clean(self, scene_geometry: m.SceneGeometry | ReplicaScene, world_poses: WorldPoses) -> CleanImage:
         """The exact depth, incidence and triangle of every pixel for bodies posed in the world."""
         scene = self._scene(scene_geometry)
         if isinstance(world_poses, m.WorldState):
-            body_to_world, present = scene.body_poses(world_poses.names, world_poses.positions,
-                                                      world_poses.orientations)
+            body_to_world, present = scene.body_poses(
+                world_poses.names, world_poses.positions, world_poses.orientations
+            )
         else:
             body_to_world, present = scene.body_poses_from(world_poses)
         body_to_camera = np.ascontiguousarray((self._world_to_camera @ body_to_world)[:, :3, :])
@@ -131,9 +160,20 @@ class DepthCamera:
         cosine.fill(0.0)
         triangles.fill(raster.NO_TRIANGLE)
         intrinsics = self.intrinsics
-        raster.rasterize(vertices, scene.triangles, scene.cullable, present[scene.triangle_body],
-                         intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy, intrinsics.near,
-                         depth, cosine, triangles)
+        raster.rasterize(
+            vertices,
+            scene.triangles,
+            scene.cullable,
+            present[scene.triangle_body],
+            intrinsics.fx,
+            intrinsics.fy,
+            intrinsics.cx,
+            intrinsics.cy,
+            intrinsics.near,
+            depth,
+            cosine,
+            triangles,
+        )
         return CleanImage(depth, cosine, triangles, scene)
 
     def prepare(self, clean: CleanImage) -> PreparedDepth:
@@ -143,8 +183,9 @@ class DepthCamera:
     def measure(self, prepared: PreparedDepth, rng: np.random.Generator | None = None) -> Measurement:
         """One noisy frame of a prepared clean image; fresh noise from the camera's generator (or
         ``rng``) at every call."""
-        depth, points, depth_mm = self._noise.apply(prepared, self._rng if rng is None else rng,
-                                                    self._ray_x, self._ray_y)
+        depth, points, depth_mm = self._noise.apply(
+            prepared, self._rng if rng is None else rng, self._ray_x, self._ray_y
+        )
         return Measurement(depth, points, depth_mm)
 
     def points_from_depth(self, depth: np.ndarray) -> np.ndarray:

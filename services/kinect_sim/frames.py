@@ -61,10 +61,12 @@ class FrameStore(Generic[F]):
         """The newest frame with ``scene_seq >= min_scene_seq`` (and ``seq > after_seq``, when given: a
         frame measured after that one), waiting up to ``timeout_s`` for one; None on timeout. Raises
         :class:`StoreClosed` if the store closes meanwhile."""
+
         def ready() -> bool:
             frame = self._newest
-            return self._closed or (frame is not None and frame.scene_seq >= min_scene_seq
-                                    and (after_seq is None or frame.seq > after_seq))
+            return self._closed or (
+                frame is not None and frame.scene_seq >= min_scene_seq and (after_seq is None or frame.seq > after_seq)
+            )
 
         with self._condition:
             self._waiters.append(ready)

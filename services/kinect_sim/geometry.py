@@ -124,14 +124,23 @@ def box_mesh(extents: np.ndarray) -> TriangleMesh:
     corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
     vertices = corners * half
     # corner index = 4*ix + 2*iy + iz; each face as two counter-clockwise triangles seen from outside
-    triangles = np.array([
-        [0, 1, 3], [0, 3, 2],  # -x
-        [4, 6, 7], [4, 7, 5],  # +x
-        [0, 4, 5], [0, 5, 1],  # -y
-        [2, 3, 7], [2, 7, 6],  # +y
-        [0, 2, 6], [0, 6, 4],  # -z
-        [1, 5, 7], [1, 7, 3],  # +z
-    ], dtype=np.int32)
+    triangles = np.array(
+        [
+            [0, 1, 3],
+            [0, 3, 2],  # -x
+            [4, 6, 7],
+            [4, 7, 5],  # +x
+            [0, 4, 5],
+            [0, 5, 1],  # -y
+            [2, 3, 7],
+            [2, 7, 6],  # +y
+            [0, 2, 6],
+            [0, 6, 4],  # -z
+            [1, 5, 7],
+            [1, 7, 3],  # +z
+        ],
+        dtype=np.int32,
+    )
     return TriangleMesh(vertices, triangles, closed_outward=True)
 
 
@@ -141,10 +150,15 @@ def _revolved_mesh(profile_radius: np.ndarray, profile_z: np.ndarray, segments: 
     angles = np.linspace(0.0, 2.0 * np.pi, segments, endpoint=False)
     ring_count = len(profile_radius) - 2  # the rings between the two poles
     rings = profile_radius[1:-1, None]
-    ring_vertices = np.stack([rings * np.cos(angles), rings * np.sin(angles),
-                              np.broadcast_to(profile_z[1:-1, None], rings.shape[:1] + angles.shape)], -1)
-    vertices = np.concatenate([[[0.0, 0.0, profile_z[0]]], ring_vertices.reshape(-1, 3),
-                               [[0.0, 0.0, profile_z[-1]]]])
+    ring_vertices = np.stack(
+        [
+            rings * np.cos(angles),
+            rings * np.sin(angles),
+            np.broadcast_to(profile_z[1:-1, None], rings.shape[:1] + angles.shape),
+        ],
+        -1,
+    )
+    vertices = np.concatenate([[[0.0, 0.0, profile_z[0]]], ring_vertices.reshape(-1, 3), [[0.0, 0.0, profile_z[-1]]]])
     bottom, top = 0, len(vertices) - 1
     step = np.arange(segments)
     following = (step + 1) % segments
@@ -184,8 +198,9 @@ def capsule_mesh(radius: float, length: float, segments: int | None = None) -> T
     polar_bottom = np.linspace(np.pi, np.pi / 2.0, half_rings + 1)
     polar_top = np.linspace(np.pi / 2.0, 0.0, half_rings + 1)
     profile_radius = np.concatenate([radius * np.sin(polar_bottom), radius * np.sin(polar_top)])
-    profile_z = np.concatenate([radius * np.cos(polar_bottom) - length / 2.0,
-                                radius * np.cos(polar_top) + length / 2.0])
+    profile_z = np.concatenate(
+        [radius * np.cos(polar_bottom) - length / 2.0, radius * np.cos(polar_top) + length / 2.0]
+    )
     return _revolved_mesh(profile_radius, profile_z, segments)
 
 
@@ -227,7 +242,6 @@ def merge_meshes(meshes: list[TriangleMesh]) -> tuple[np.ndarray, np.ndarray, np
         return np.zeros((0, 3)), np.zeros((0, 3), np.int32), np.zeros(0, bool)
     offsets = np.cumsum([0] + [len(mesh.vertices) for mesh in meshes[:-1]])
     vertices = np.concatenate([mesh.vertices for mesh in meshes])
-    triangles = np.concatenate([mesh.triangles + offset
-                                for mesh, offset in zip(meshes, offsets, strict=True)])
+    triangles = np.concatenate([mesh.triangles + offset for mesh, offset in zip(meshes, offsets, strict=True)])
     cullable = np.concatenate([np.full(len(mesh.triangles), mesh.closed_outward) for mesh in meshes])
     return vertices, triangles.astype(np.int32), cullable

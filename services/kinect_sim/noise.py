@@ -60,9 +60,19 @@ class NoiseConfig:
     @classmethod
     def exact(cls) -> NoiseConfig:
         """No noise, no quantisation, no missing returns: the clean depth of every surface hit."""
-        return cls(axial_sigma_at_1m=0.0, grazing_sigma=0.0, disparity_subpixel=0, quantise_mm=False,
-                   min_range=0.0, max_range=1e6, projector_shadow=False, grazing_start_deg=90.0,
-                   grazing_max_deg=90.0, edge_dropout=0.0, speckle_dropout=0.0)
+        return cls(
+            axial_sigma_at_1m=0.0,
+            grazing_sigma=0.0,
+            disparity_subpixel=0,
+            quantise_mm=False,
+            min_range=0.0,
+            max_range=1e6,
+            projector_shadow=False,
+            grazing_start_deg=90.0,
+            grazing_max_deg=90.0,
+            edge_dropout=0.0,
+            speckle_dropout=0.0,
+        )
 
     def check(self) -> None:
         """Raise ValueError naming the first parameter out of its sensible range."""
@@ -138,15 +148,33 @@ class KinectNoise:
         shape = depth.shape
         usable, loss, sigma, level, level_sigma = (self._take(shape, np.float32) for _ in range(5))
         disparity = self._take(shape, np.float32)
-        _prepare_kernel(np.ascontiguousarray(depth, np.float32), np.ascontiguousarray(cosine, np.float32),
-                        self._focal_baseline, c.min_range, c.max_range, c.projector_shadow,
-                        math.radians(c.grazing_start_deg), math.radians(c.grazing_max_deg),
-                        c.edge_jump_px, c.edge_dropout, c.speckle_dropout, c.axial_sigma_at_1m,
-                        c.grazing_sigma, self._level_step, disparity, usable, loss, sigma, level, level_sigma)
+        _prepare_kernel(
+            np.ascontiguousarray(depth, np.float32),
+            np.ascontiguousarray(cosine, np.float32),
+            self._focal_baseline,
+            c.min_range,
+            c.max_range,
+            c.projector_shadow,
+            math.radians(c.grazing_start_deg),
+            math.radians(c.grazing_max_deg),
+            c.edge_jump_px,
+            c.edge_dropout,
+            c.speckle_dropout,
+            c.axial_sigma_at_1m,
+            c.grazing_sigma,
+            self._level_step,
+            disparity,
+            usable,
+            loss,
+            sigma,
+            level,
+            level_sigma,
+        )
         return PreparedDepth(usable, loss, sigma, level, level_sigma)
 
-    def apply(self, prepared: PreparedDepth, rng: np.random.Generator,
-              ray_x: np.ndarray, ray_y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def apply(
+        self, prepared: PreparedDepth, rng: np.random.Generator, ray_x: np.ndarray, ray_y: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """One noisy frame: (depth (H, W) float32 m with NaN = no return, the organized cloud
         (H, W, 3) float32 back-projected from it through the normalised ray grid ``ray_x`` (W,) and
         ``ray_y`` (H,), and the uint16 millimetre image with 0 = no return)."""
@@ -156,17 +184,51 @@ class KinectNoise:
         depth = self._take(shape, np.float32)
         points = self._take(shape + (3,), np.float32)
         depth_mm = self._take(shape, np.uint16)
-        _apply_kernel(prepared.depth, prepared.loss, prepared.sigma, prepared.level, prepared.level_sigma,
-                      uniforms, _INVERSE_NORMAL, self._level_depth, c.disparity_subpixel > 0,
-                      c.quantise_mm, c.min_range, c.max_range, ray_x, ray_y, depth, points, depth_mm)
+        _apply_kernel(
+            prepared.depth,
+            prepared.loss,
+            prepared.sigma,
+            prepared.level,
+            prepared.level_sigma,
+            uniforms,
+            _INVERSE_NORMAL,
+            self._level_depth,
+            c.disparity_subpixel > 0,
+            c.quantise_mm,
+            c.min_range,
+            c.max_range,
+            ray_x,
+            ray_y,
+            depth,
+            points,
+            depth_mm,
+        )
         return depth, points, depth_mm
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _prepare_kernel(depth, cosine, focal_baseline, min_range, max_range, projector_shadow,
-                    grazing_start, grazing_max, edge_jump_px, edge_dropout, speckle_dropout,
-                    axial_sigma_at_1m, grazing_sigma, level_step, disparity, usable, loss, sigma, level,
-                    level_sigma):  # pragma: no cover
+def _prepare_kernel(
+    depth,
+    cosine,
+    focal_baseline,
+    min_range,
+    max_range,
+    projector_shadow,
+    grazing_start,
+    grazing_max,
+    edge_jump_px,
+    edge_dropout,
+    speckle_dropout,
+    axial_sigma_at_1m,
+    grazing_sigma,
+    level_step,
+    disparity,
+    usable,
+    loss,
+    sigma,
+    level,
+    level_sigma,
+):  # pragma: no cover
     height, width = depth.shape
     for v in range(height):
         for u in range(width):
@@ -221,8 +283,9 @@ def _prepare_kernel(depth, cosine, focal_baseline, min_range, max_range, project
             theta = min(angle, math.radians(89.0))
             usable[v, u] = z
             loss[v, u] = 1.0 - keep
-            axial = (axial_sigma_at_1m * z * z
-                     + grazing_sigma / math.sqrt(z) * theta * theta / (math.pi / 2 - theta) ** 2)
+            axial = (
+                axial_sigma_at_1m * z * z + grazing_sigma / math.sqrt(z) * theta * theta / (math.pi / 2 - theta) ** 2
+            )
             sigma[v, u] = axial
             # The same noise as disparity: d = step / z, so a depth error e is a disparity error step e / z^2.
             level[v, u] = level_step / z
@@ -230,9 +293,25 @@ def _prepare_kernel(depth, cosine, focal_baseline, min_range, max_range, project
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _apply_kernel(usable, loss, sigma, level, level_sigma, uniforms, inverse_normal, level_depth,
-                  quantise_disparity, quantise_mm, min_range, max_range, ray_x, ray_y, depth, points,
-                  depth_mm):  # pragma: no cover
+def _apply_kernel(
+    usable,
+    loss,
+    sigma,
+    level,
+    level_sigma,
+    uniforms,
+    inverse_normal,
+    level_depth,
+    quantise_disparity,
+    quantise_mm,
+    min_range,
+    max_range,
+    ray_x,
+    ray_y,
+    depth,
+    points,
+    depth_mm,
+):  # pragma: no cover
     height, width = usable.shape
     table_size = inverse_normal.shape[0] - 1
     level_count = level_depth.shape[0]

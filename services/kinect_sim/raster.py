@@ -19,8 +19,9 @@ NO_TRIANGLE = -1
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def transform_vertices(vertices: np.ndarray, vertex_body: np.ndarray, body_to_camera: np.ndarray,
-                       out: np.ndarray) -> None:
+def transform_vertices(
+    vertices: np.ndarray, vertex_body: np.ndarray, body_to_camera: np.ndarray, out: np.ndarray
+) -> None:
     """Move body-frame vertices (V, 3) into the camera frame with per-body 3x4 matrices (B, 3, 4)."""
     for index in range(vertices.shape[0]):
         matrix = body_to_camera[vertex_body[index]]
@@ -30,9 +31,28 @@ def transform_vertices(vertices: np.ndarray, vertex_body: np.ndarray, body_to_ca
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _draw(x0: float, y0: float, z0: float, x1: float, y1: float, z1: float, x2: float, y2: float,
-          z2: float, nx: float, ny: float, nz: float, triangle: int, fx: float, fy: float, cx: float,
-          cy: float, depth: np.ndarray, cosine: np.ndarray, ids: np.ndarray) -> None:
+def _draw(
+    x0: float,
+    y0: float,
+    z0: float,
+    x1: float,
+    y1: float,
+    z1: float,
+    x2: float,
+    y2: float,
+    z2: float,
+    nx: float,
+    ny: float,
+    nz: float,
+    triangle: int,
+    fx: float,
+    fy: float,
+    cx: float,
+    cy: float,
+    depth: np.ndarray,
+    cosine: np.ndarray,
+    ids: np.ndarray,
+) -> None:
     """Scan-convert one triangle whose vertices all lie in front of the near plane."""
     height, width = depth.shape
     u0, v0 = fx * x0 / z0 + cx, fy * y0 / z0 + cy
@@ -88,9 +108,20 @@ def _draw(x0: float, y0: float, z0: float, x1: float, y1: float, z1: float, x2: 
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def rasterize(vertices: np.ndarray, triangles: np.ndarray, cullable: np.ndarray,
-              triangle_visible: np.ndarray, fx: float, fy: float, cx: float, cy: float, near: float,
-              depth: np.ndarray, cosine: np.ndarray, ids: np.ndarray) -> None:
+def rasterize(
+    vertices: np.ndarray,
+    triangles: np.ndarray,
+    cullable: np.ndarray,
+    triangle_visible: np.ndarray,
+    fx: float,
+    fy: float,
+    cx: float,
+    cy: float,
+    near: float,
+    depth: np.ndarray,
+    cosine: np.ndarray,
+    ids: np.ndarray,
+) -> None:
     """Draw camera-frame triangles into ``depth`` (z, m; fill with inf first), ``cosine`` (|cos| of the
     angle between the pixel's ray and the surface normal) and ``ids`` (triangle index, fill with -1).
 
@@ -114,8 +145,7 @@ def rasterize(vertices: np.ndarray, triangles: np.ndarray, cullable: np.ndarray,
         if front == 0:
             continue
         if front == 3:
-            _draw(x0, y0, z0, x1, y1, z1, x2, y2, z2, nx, ny, nz, triangle, fx, fy, cx, cy,
-                  depth, cosine, ids)
+            _draw(x0, y0, z0, x1, y1, z1, x2, y2, z2, nx, ny, nz, triangle, fx, fy, cx, cy, depth, cosine, ids)
             continue
         # Sutherland-Hodgman against z = near: the part in front is a triangle or a quadrilateral.
         count = 0
@@ -133,6 +163,25 @@ def rasterize(vertices: np.ndarray, triangles: np.ndarray, cullable: np.ndarray,
                 clipped[count, 2] = near
                 count += 1
         for k in range(1, count - 1):
-            _draw(clipped[0, 0], clipped[0, 1], clipped[0, 2], clipped[k, 0], clipped[k, 1],
-                  clipped[k, 2], clipped[k + 1, 0], clipped[k + 1, 1], clipped[k + 1, 2], nx, ny, nz,
-                  triangle, fx, fy, cx, cy, depth, cosine, ids)
+            _draw(
+                clipped[0, 0],
+                clipped[0, 1],
+                clipped[0, 2],
+                clipped[k, 0],
+                clipped[k, 1],
+                clipped[k, 2],
+                clipped[k + 1, 0],
+                clipped[k + 1, 1],
+                clipped[k + 1, 2],
+                nx,
+                ny,
+                nz,
+                triangle,
+                fx,
+                fy,
+                cx,
+                cy,
+                depth,
+                cosine,
+                ids,
+            )

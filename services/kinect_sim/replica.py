@@ -60,8 +60,9 @@ class ReplicaScene:
         are not missing: asking again would not mend them)."""
         return [name for name in names if name not in self._index and name not in self.problems]
 
-    def body_poses(self, names: Sequence[str], positions: np.ndarray,
-                   orientations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def body_poses(
+        self, names: Sequence[str], positions: np.ndarray, orientations: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Per replica body: its 4x4 body-to-world pose and whether the world state mentions it.
 
         Bodies of the replica absent from the state are hidden: the world removed them.

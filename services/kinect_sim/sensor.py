@@ -45,8 +45,9 @@ def check_world_state(state: m.WorldState) -> None:
     """
     count = len(state.names)
     if state.positions.shape[0] != count or state.orientations.shape[0] != count:
-        raise BadWorldState(f"{count} names but {state.positions.shape[0]} positions and "
-                            f"{state.orientations.shape[0]} orientations")
+        raise BadWorldState(
+            f"{count} names but {state.positions.shape[0]} positions and {state.orientations.shape[0]} orientations"
+        )
     if len(set(state.names)) != count:
         raise BadWorldState("body names repeat")
     if count and np.abs(state.positions).max() > WORKSPACE_LIMIT:
@@ -81,12 +82,19 @@ class SensorStats:
 class KinectSim:
     """The simulated Kinect: thread-safe intake of world states and geometry, one frame per call."""
 
-    def __init__(self, placement: CameraPlacement | None = None, intrinsics: Intrinsics | None = None,
-                 noise: NoiseConfig | None = None, rotation_error_deg: float = 1.5,
-                 translation_error_m: float = 0.01, seed: int = 0) -> None:
+    def __init__(
+        self,
+        placement: CameraPlacement | None = None,
+        intrinsics: Intrinsics | None = None,
+        noise: NoiseConfig | None = None,
+        rotation_error_deg: float = 1.5,
+        translation_error_m: float = 0.01,
+        seed: int = 0,
+    ) -> None:
         placement = placement or CameraPlacement()
-        self.calibration: Calibration = calibrate(placement.camera_to_robot(), rotation_error_deg,
-                                                  translation_error_m, seed)
+        self.calibration: Calibration = calibrate(
+            placement.camera_to_robot(), rotation_error_deg, translation_error_m, seed
+        )
         self._noise_seed = int(np.random.SeedSequence([seed, 0x4E01]).generate_state(1)[0])
         self.camera = DepthCamera(self.calibration.true_camera_to_robot, intrinsics, noise, seed=self._noise_seed)
         self.frames: FrameStore[m.PointCloudFrame] = FrameStore()
@@ -131,8 +139,9 @@ class KinectSim:
         with self._lock:
             if self._state is None or self._fetch_started is not None:
                 return False
-            if self._replica is not None and not self._unresolved(self._state, self._replica,
-                                                                  self._replica_requested_at):
+            if self._replica is not None and not self._unresolved(
+                self._state, self._replica, self._replica_requested_at
+            ):
                 return False
             self._fetch_started = time.monotonic()
             return True
@@ -164,8 +173,9 @@ class KinectSim:
     def _unresolved(self, state: m.WorldState, replica: ReplicaScene, requested_at: float) -> list[str]:
         """Bodies of ``state`` missing from ``replica`` that the world named only after the replica's
         geometry was asked for: the replica cannot know them."""
-        return [name for name in replica.missing(state.names)
-                if self._first_seen.get(name, requested_at) > requested_at]
+        return [
+            name for name in replica.missing(state.names) if self._first_seen.get(name, requested_at) > requested_at
+        ]
 
     # -- output (the frame loop's thread) -----------------------------------------------------------
     def next_frame(self, stamp: float) -> tuple[m.PointCloudFrame, m.DepthFrame] | None:
@@ -173,8 +183,11 @@ class KinectSim:
         (no world state, no geometry). Renders only if the scene moved since the last render."""
         with self._lock:
             state, replica = self._state, self._replica
-            drawable = (state is not None and replica is not None
-                        and not self._unresolved(state, replica, self._replica_requested_at))
+            drawable = (
+                state is not None
+                and replica is not None
+                and not self._unresolved(state, replica, self._replica_requested_at)
+            )
         if drawable and state is not None and replica is not None and self._needs_render(state, replica):
             self._prepared = self.camera.prepare(self.camera.render_clean(replica, state))
             self._rendered_state, self._rendered_replica = state, replica
@@ -185,18 +198,25 @@ class KinectSim:
         # The noise is drawn from what the frame shows and how many frames of it came before, not from
         # every frame ever measured: the first frame of a scene is the same whenever (and on whichever of
         # several simulated robots) it is taken, so the same seed gives the same experiment.
-        rng = np.random.default_rng(np.random.SeedSequence([self._noise_seed, self._rendered_key,
-                                                            self._frames_of_render]))
+        rng = np.random.default_rng(
+            np.random.SeedSequence([self._noise_seed, self._rendered_key, self._frames_of_render])
+        )
         self._frames_of_render += 1
         measurement = self.camera.measure(self._prepared, rng)
         self._seq += 1
         scene_seq = self._rendered_state.scene_seq
         intrinsics = self.camera.intrinsics
-        points = m.PointCloudFrame(stamp=stamp, seq=self._seq, scene_seq=scene_seq,
-                                   points=measurement.points)
-        depth = m.DepthFrame(stamp=stamp, seq=self._seq, scene_seq=scene_seq, fx=intrinsics.fx,
-                             fy=intrinsics.fy, cx=intrinsics.cx, cy=intrinsics.cy,
-                             depth_mm=measurement.depth_mm)
+        points = m.PointCloudFrame(stamp=stamp, seq=self._seq, scene_seq=scene_seq, points=measurement.points)
+        depth = m.DepthFrame(
+            stamp=stamp,
+            seq=self._seq,
+            scene_seq=scene_seq,
+            fx=intrinsics.fx,
+            fy=intrinsics.fy,
+            cx=intrinsics.cx,
+            cy=intrinsics.cy,
+            depth_mm=measurement.depth_mm,
+        )
         self.frames.put(points)
         self.stats.frames += 1
         return points, depth
@@ -209,9 +229,10 @@ class KinectSim:
             return False
         if state.scene_seq != last.scene_seq or list(state.names) != list(last.names):
             return True
-        return bool(np.abs(state.positions - last.positions).max(initial=0.0) > POSITION_TOLERANCE
-                    or np.abs(state.orientations - last.orientations).max(initial=0.0)
-                    > ORIENTATION_TOLERANCE)
+        return bool(
+            np.abs(state.positions - last.positions).max(initial=0.0) > POSITION_TOLERANCE
+            or np.abs(state.orientations - last.orientations).max(initial=0.0) > ORIENTATION_TOLERANCE
+        )
 
     # -- calibration --------------------------------------------------------------------------------
     def published_transform(self) -> m.Transform:
@@ -223,10 +244,13 @@ class KinectSim:
         return self._transform(self.calibration.true_camera_to_robot)
 
     def _transform(self, matrix: np.ndarray) -> m.Transform:
-        return m.Transform(source_frame="kinect", target_frame="robot",
-                           stated_error_m=self.calibration.translation_error_m,
-                           stated_error_deg=self.calibration.rotation_error_deg,
-                           matrix=np.ascontiguousarray(matrix, dtype=np.float64))
+        return m.Transform(
+            source_frame="kinect",
+            target_frame="robot",
+            stated_error_m=self.calibration.translation_error_m,
+            stated_error_deg=self.calibration.rotation_error_deg,
+            matrix=np.ascontiguousarray(matrix, dtype=np.float64),
+        )
 
 
 def frame_period(rate_hz: float) -> float:

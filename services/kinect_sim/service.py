@@ -75,22 +75,27 @@ def build_sensor(config: Config) -> KinectSim:
     for name in ("camera_eye", "camera_target", "camera_up"):
         if len(getattr(config, name)) != 3:
             raise ValueError(f"{name} needs three numbers (x, y, z), got {getattr(config, name)}")
-    placement = CameraPlacement(eye=tuple(config.camera_eye), target=tuple(config.camera_target),
-                                up=tuple(config.camera_up))
+    placement = CameraPlacement(
+        eye=tuple(config.camera_eye), target=tuple(config.camera_target), up=tuple(config.camera_up)
+    )
     intrinsics = Intrinsics(fx=config.fx, fy=config.fy, cx=config.cx, cy=config.cy)
     if config.noise:
-        noise = NoiseConfig(axial_sigma_at_1m=config.axial_sigma_at_1m, min_range=config.min_range,
-                            max_range=config.max_range, edge_dropout=config.edge_dropout,
-                            speckle_dropout=config.speckle_dropout)
+        noise = NoiseConfig(
+            axial_sigma_at_1m=config.axial_sigma_at_1m,
+            min_range=config.min_range,
+            max_range=config.max_range,
+            edge_dropout=config.edge_dropout,
+            speckle_dropout=config.speckle_dropout,
+        )
     else:
         noise = NoiseConfig.exact()
-    return KinectSim(placement, intrinsics, noise, config.rotation_error_deg, config.translation_error_m,
-                     config.seed)
+    return KinectSim(placement, intrinsics, noise, config.rotation_error_deg, config.translation_error_m, config.seed)
 
 
 def serve(config: Config, bus: Bus, stopping: threading.Event) -> None:
     """Run the camera until ``stopping`` is set."""
     sim = build_sensor(config)
+    sim.camera.warm_up()  # before anything is declared: the liveliness token then means "at rate"
     period = frame_period(config.rate_hz) / (1.0 + FRAME_CLOCK_MARGIN)
     points_out = bus.publisher(keys.KINECT_POINTS)
     depth_out = bus.publisher(keys.KINECT_DEPTH)
@@ -126,21 +131,30 @@ def serve(config: Config, bus: Bus, stopping: threading.Event) -> None:
         if frame is None:
             newest = sim.frames.newest()
             shown = "no frame yet" if newest is None else f"the newest frame shows scene {newest.scene_seq}"
-            raise RpcError(TIMEOUT, f"no frame of scene >= {request.min_scene_seq} within "
-                                    f"{request.timeout_s:g} s ({shown})", "min_scene_seq")
+            raise RpcError(
+                TIMEOUT,
+                f"no frame of scene >= {request.min_scene_seq} within {request.timeout_s:g} s ({shown})",
+                "min_scene_seq",
+            )
         return frame
 
     bus.subscribe(keys.WORLD_STATE, on_world_state)
     bus.serve(keys.KINECT_SNAPSHOT, snapshot)
     bus.serve(keys.KINECT_TF, lambda _request: sim.published_transform())
     bus.serve(keys.KINECT_TF_TRUTH, lambda _request: sim.true_transform())
-    fetcher = threading.Thread(target=_fetch_geometry, args=(sim, bus, stopping, config.geometry_retry_s),
-                               name="kinect-geometry", daemon=True)
+    fetcher = threading.Thread(
+        target=_fetch_geometry, args=(sim, bus, stopping, config.geometry_retry_s), name="kinect-geometry", daemon=True
+    )
     fetcher.start()
     calibration = sim.calibration
-    log.info("camera at %s looking at %s; calibration off by %.2f deg and %.3f m (seed %d)",
-             config.camera_eye, config.camera_target, calibration.rotation_error_deg,
-             calibration.translation_error_m, config.seed)
+    log.info(
+        "camera at %s looking at %s; calibration off by %.2f deg and %.3f m (seed %d)",
+        config.camera_eye,
+        config.camera_target,
+        calibration.rotation_error_deg,
+        calibration.translation_error_m,
+        config.seed,
+    )
     try:
         _frame_loop(sim, points_out.put, depth_out.put, wanted, period, stopping)
     finally:
@@ -148,8 +162,14 @@ def serve(config: Config, bus: Bus, stopping: threading.Event) -> None:
         fetcher.join(timeout=1.0)
 
 
-def _frame_loop(sim: KinectSim, put_points, put_depth, wanted, period: float,  # type: ignore[no-untyped-def]
-                stopping: threading.Event) -> None:
+def _frame_loop(  # type: ignore[no-untyped-def]
+    sim: KinectSim,
+    put_points,
+    put_depth,
+    wanted,
+    period: float,
+    stopping: threading.Event,
+) -> None:
     """One frame per tick of a 30 Hz frame clock, stamped with its tick's wall-clock time (a sensor
     stamps the capture, not the moment the host got round to it). A frame that comes late (the machine
     was busy) is made up by the next ones following at once, so the rate holds on average; after a stall
@@ -175,8 +195,15 @@ def _frame_loop(sim: KinectSim, put_points, put_depth, wanted, period: float,  #
             next_due = time.monotonic()
         if now > next_report:
             stats = sim.stats
-            log.info("%d frames, %d renders, %d stalls, %d world states (%d refused), %d geometries",
-                     stats.frames, stats.renders, stalls, stats.states, stats.rejected_states, stats.geometries)
+            log.info(
+                "%d frames, %d renders, %d stalls, %d world states (%d refused), %d geometries",
+                stats.frames,
+                stats.renders,
+                stalls,
+                stats.states,
+                stats.rejected_states,
+                stats.geometries,
+            )
             next_report = now + STATS_EVERY_S
 
 
@@ -189,8 +216,9 @@ def _fetch_geometry(sim: KinectSim, bus: Bus, stopping: threading.Event, retry_s
         try:
             geometry = bus.call(keys.WORLD_GEOMETRY, m.Empty())
             sim.on_geometry(geometry)
-            log.info("replica rebuilt from world/geometry of scene %d: %d bodies", geometry.scene_seq,
-                     len(geometry.bodies))
+            log.info(
+                "replica rebuilt from world/geometry of scene %d: %d bodies", geometry.scene_seq, len(geometry.bodies)
+            )
         except (RpcError, CallFailed, ShapeError) as error:
             log.warning("world/geometry failed (%s); retrying in %.1f s", error, retry_s)
             sim.geometry_failed()

@@ -99,8 +99,7 @@ def _bus_predict_ms(learner: Learner, request: PredictRequest, calls: int) -> fl
 def run_bench(rounds: int = 3, predict_calls: int = 500, seed: int = 0) -> dict[str, Any]:
     """Build the synthetic store, time the protocol and predictions; {"figures": {...}, ...}."""
     world = SyntheticWorld(seed=seed, n_objects=10)
-    with tempfile.TemporaryDirectory() as folder, TrialStore(Path(folder) / "trials.db") as store, \
-            one_blas_thread():
+    with tempfile.TemporaryDirectory() as folder, TrialStore(Path(folder) / "trials.db") as store, one_blas_thread():
         learner = Learner(store, LearnerSettings(seed=seed))
         for record in world.stage1_trials(40, run_id=RUN):
             learner.append(record)
@@ -111,8 +110,7 @@ def run_bench(rounds: int = 3, predict_calls: int = 500, seed: int = 0) -> dict[
         train_s = time.perf_counter() - started
 
         def stage1_offsets(features: np.ndarray) -> np.ndarray:
-            reply = learner.predict(PredictRequest(run_id=RUN, style="side", feature_names=names,
-                                                   features=features))
+            reply = learner.predict(PredictRequest(run_id=RUN, style="side", feature_names=names, features=features))
             assert reply.stage1 is not None
             return reply.stage1
 
@@ -125,8 +123,9 @@ def run_bench(rounds: int = 3, predict_calls: int = 500, seed: int = 0) -> dict[
             learner.train(TrainRequest(run_id=RUN, style="side", stage=stage))  # type: ignore[arg-type]
 
         obj = world.objects[0]
-        request = PredictRequest(run_id=RUN, style="side", feature_names=names,
-                                 features=world.features(obj, world.random_position()))
+        request = PredictRequest(
+            run_id=RUN, style="side", feature_names=names, features=world.features(obj, world.random_position())
+        )
         for _ in range(20):  # warm the model cache and numpy's code paths
             learner.predict(request)
         samples = []
@@ -135,8 +134,11 @@ def run_bench(rounds: int = 3, predict_calls: int = 500, seed: int = 0) -> dict[
             learner.predict(request)
             samples.append(time.perf_counter() - started)
         bus_ms = _bus_predict_ms(learner, request, min(predict_calls, 300))
-        sweep = learner.evaluate(EvaluateRequest(run_id=RUN, style="side", stage="two_stage", repeats=100,
-                                                 sweep_thresholds=[0.0, 0.02, 0.04, 0.06, 0.08]))
+        sweep = learner.evaluate(
+            EvaluateRequest(
+                run_id=RUN, style="side", stage="two_stage", repeats=100, sweep_thresholds=[0.0, 0.02, 0.04, 0.06, 0.08]
+            )
+        )
     figures: dict[str, Any] = {
         "cv_3fold_500_s": round(cv_s, 3),
         "cv_3fold_500_cpu_s": round(cv_cpu_s, 3),
@@ -161,8 +163,12 @@ def run_bench(rounds: int = 3, predict_calls: int = 500, seed: int = 0) -> dict[
             "thesis_table_7_2_stage1": THESIS_TABLE_7_2_CM,
         },
         "sweep_two_stage_100_repeats": [
-            {"threshold": p.threshold, "mean_cm": round(float(np.mean([a.mean_cm for a in p.axes])), 4),
-             "feature_counts": p.feature_counts} for p in sweep.sweep
+            {
+                "threshold": p.threshold,
+                "mean_cm": round(float(np.mean([a.mean_cm for a in p.axes])), 4),
+                "feature_counts": p.feature_counts,
+            }
+            for p in sweep.sweep
         ],
     }
 
@@ -185,8 +191,15 @@ def kernel_comparison(repeats: int = 5, seed: int = 0) -> dict[str, Any]:
             data = training_data(family, trials)  # type: ignore[arg-type]
             row = {}
             for kernel in ("isotropic", "ard"):
-                outcome = cross_validate(data, evaluation, selection, repeats=repeats, seed=seed,  # type: ignore[arg-type]
-                                         kernel=kernel, refit_per_fold=True)  # type: ignore[arg-type]
+                outcome = cross_validate(
+                    data,
+                    evaluation,
+                    selection,
+                    repeats=repeats,
+                    seed=seed,  # type: ignore[arg-type]
+                    kernel=kernel,
+                    refit_per_fold=True,
+                )  # type: ignore[arg-type]
                 row[kernel] = [round(float(v), 4) for v in outcome.mean_cm]
             result[evaluation] = row
     return result
@@ -194,14 +207,16 @@ def kernel_comparison(repeats: int = 5, seed: int = 0) -> dict[str, Any]:
 
 def main(argv: list[str] | None = None) -> int:
     """Print the benchmark (JSON with --json)."""
-    parser = argparse.ArgumentParser(prog="graspling bench learner", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="graspling bench learner", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--rounds", type=int, default=3, help="timed 3-fold x 500 evaluations (median)")
     parser.add_argument("--predict-calls", type=int, default=500, help="timed predictions")
     parser.add_argument("--seed", type=int, default=0, help="seeds the synthetic world")
-    parser.add_argument("--kernels", action="store_true",
-                        help="instead: compare isotropic and ARD kernels by CV with per-fold refits")
+    parser.add_argument(
+        "--kernels", action="store_true", help="instead: compare isotropic and ARD kernels by CV with per-fold refits"
+    )
     args = parser.parse_args(argv)
     if args.kernels:
         print(json.dumps(kernel_comparison(seed=args.seed)))

@@ -128,8 +128,9 @@ def cross_validate(
     stored stage-1 prediction + the predicted correction vs the final offsets (the proposed system of
     Tables 7.3 / 7.6). ``data`` must be the matching family's (stage2 data for ``two_stage``).
     """
-    return threshold_sweep(data, evaluation, [selection], folds, repeats, seed, kernel, restarts,
-                           refit_per_fold, n_neighbors)[0]
+    return threshold_sweep(
+        data, evaluation, [selection], folds, repeats, seed, kernel, restarts, refit_per_fold, n_neighbors
+    )[0]
 
 
 def threshold_sweep(
@@ -149,8 +150,7 @@ def threshold_sweep(
     The folds and each fold's RReliefF weights are computed once and shared by every rule.
     """
     with one_blas_thread():
-        return _sweep(data, evaluation, selections, folds, repeats, seed, kernel, restarts, refit_per_fold,
-                      n_neighbors)
+        return _sweep(data, evaluation, selections, folds, repeats, seed, kernel, restarts, refit_per_fold, n_neighbors)
 
 
 def _sweep(
@@ -176,8 +176,9 @@ def _sweep(
         started = time.perf_counter()
         full = train_model(data, "", "", selection, kernel, restarts, seed, n_neighbors)
         n_features = len(data.feature_names)
-        masks = selection_masks(plan.fold_weights[:, :, :n_features], selection.rule, selection.k,
-                                selection.threshold)  # (s, 3, d)
+        masks = selection_masks(
+            plan.fold_weights[:, :, :n_features], selection.rule, selection.k, selection.threshold
+        )  # (s, 3, d)
         predictions = np.empty((repeats, len(data), 3))
         for a in range(len(AXES)):
             if refit_per_fold:
@@ -189,11 +190,17 @@ def _sweep(
             errors = np.abs(data.final_offsets[None] - (data.stage1_offsets[None] + predictions))
         else:
             errors = np.abs(data.targets[None] - predictions)
-        counts = tuple(sum(1 for name in axis.inputs if not name.startswith("stage1-offset-"))
-                       for axis in full.axes)
+        counts = tuple(sum(1 for name in axis.inputs if not name.startswith("stage1-offset-")) for axis in full.axes)
         fold_counts = tuple(float(c) for c in masks.sum(axis=2).mean(axis=0))
-        outcomes.append(CVOutcome(errors, counts, fold_counts, time.perf_counter() - started,  # type: ignore[arg-type]
-                                  plan.assignment))
+        outcomes.append(
+            CVOutcome(
+                errors,
+                counts,  # type: ignore[arg-type]
+                fold_counts,  # type: ignore[arg-type]
+                time.perf_counter() - started,
+                plan.assignment,
+            )
+        )
     return outcomes
 
 
@@ -228,8 +235,14 @@ def _padded_rows(masks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.where(valid, order, 0), valid
 
 
-def _predict_held(data: TrainingData, plan: _FoldPlan, feature_masks: np.ndarray, axis: int,
-                  full: OffsetModel, predictions: np.ndarray) -> None:
+def _predict_held(
+    data: TrainingData,
+    plan: _FoldPlan,
+    feature_masks: np.ndarray,
+    axis: int,
+    full: OffsetModel,
+    predictions: np.ndarray,
+) -> None:
     """Every fold's predictions of one axis with the full-data hyper-parameters, in numpy batches.
 
     Each fold's GP sees only its selected columns, gathered (and padded to the widest selection, the
@@ -250,17 +263,28 @@ def _predict_held(data: TrainingData, plan: _FoldPlan, feature_masks: np.ndarray
         test_rows, test_valid = _padded_rows(~plan.train_masks[batch])
         fold_columns = columns[batch]
         size = len(train_rows)
-        factor = factorize(design[train_rows[:, :, None], fold_columns[:, None, :]], targets[train_rows],
-                           scales[fold_columns], np.full(size, params.constant),
-                           np.full(size, params.noise), train_valid, column_valid[batch])
+        factor = factorize(
+            design[train_rows[:, :, None], fold_columns[:, None, :]],
+            targets[train_rows],
+            scales[fold_columns],
+            np.full(size, params.constant),
+            np.full(size, params.noise),
+            train_valid,
+            column_valid[batch],
+        )
         mean, _ = posterior(factor, design[test_rows[:, :, None], fold_columns[:, None, :]], with_std=False)
         fold_index, slot = np.nonzero(test_valid)
-        predictions[plan.repeat_of[batch][fold_index], test_rows[fold_index, slot], axis] = mean[
-            fold_index, slot]
+        predictions[plan.repeat_of[batch][fold_index], test_rows[fold_index, slot], axis] = mean[fold_index, slot]
 
 
-def _predict_refit(data: TrainingData, plan: _FoldPlan, feature_masks: np.ndarray, axis: int,
-                   full: OffsetModel, predictions: np.ndarray) -> None:
+def _predict_refit(
+    data: TrainingData,
+    plan: _FoldPlan,
+    feature_masks: np.ndarray,
+    axis: int,
+    full: OffsetModel,
+    predictions: np.ndarray,
+) -> None:
     """Every fold's predictions of one axis with hyper-parameters re-fitted on the fold (slow, exact)."""
     kind = full.axes[axis].gp.params.kind
     targets = data.targets[:, axis]

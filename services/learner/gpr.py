@@ -60,10 +60,10 @@ class KernelParams:
         )
         Constant, RBF, WhiteKernel = _kernels()
         if fixed:
-            return (Constant(self.constant, "fixed") * RBF(scales, "fixed")
-                    + WhiteKernel(self.noise, "fixed"))
-        return (Constant(self.constant, CONSTANT_BOUNDS) * RBF(scales, LENGTH_SCALE_BOUNDS)
-                + WhiteKernel(self.noise, NOISE_BOUNDS))
+            return Constant(self.constant, "fixed") * RBF(scales, "fixed") + WhiteKernel(self.noise, "fixed")
+        return Constant(self.constant, CONSTANT_BOUNDS) * RBF(scales, LENGTH_SCALE_BOUNDS) + WhiteKernel(
+            self.noise, NOISE_BOUNDS
+        )
 
     def scales_for(self, n_inputs: int) -> np.ndarray:
         """The length scale of every one of ``n_inputs`` inputs (an isotropic value repeated)."""
@@ -78,8 +78,7 @@ class KernelParams:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> KernelParams:
-        return cls(float(data["constant"]), tuple(float(v) for v in data["length_scales"]),
-                   float(data["noise"]))
+        return cls(float(data["constant"]), tuple(float(v) for v in data["length_scales"]), float(data["noise"]))
 
 
 def import_sklearn() -> None:
@@ -140,8 +139,11 @@ def fit_params(
     from sklearn.gaussian_process import GaussianProcessRegressor
 
     model = GaussianProcessRegressor(
-        start.sklearn_kernel(fixed=False), alpha=JITTER, normalize_y=True,
-        n_restarts_optimizer=restarts, random_state=seed,
+        start.sklearn_kernel(fixed=False),
+        alpha=JITTER,
+        normalize_y=True,
+        n_restarts_optimizer=restarts,
+        random_state=seed,
     )
     with warnings.catch_warnings(), one_blas_thread():
         # A hyper-parameter at its bound (e.g. an irrelevant ARD input's length scale at 1e3) is an
@@ -154,8 +156,7 @@ def fit_params(
     noise = float(kernel.k2.noise_level)
     if no_inputs:
         scales = scales[:1]
-    return KernelParams(constant, tuple(float(s) for s in scales), noise), float(
-        model.log_marginal_likelihood_value_)
+    return KernelParams(constant, tuple(float(s) for s in scales), noise), float(model.log_marginal_likelihood_value_)
 
 
 # ---------------------------------------------------------------------------------- batched posterior
@@ -226,13 +227,12 @@ def factorize(
     # ~1e-12 relative, which the tests hold against scikit-learn's cho_solve.
     inverse_cholesky = np.linalg.inv(cholesky)
     weights = np.einsum("bnk,bn->bk", inverse_cholesky, np.einsum("bkn,bn->bk", inverse_cholesky, normalised))
-    return Factorization(input_mean, input_scale, target_mean, target_scale, scaled, rows, constant,
-                         noise, inverse_cholesky, weights)
+    return Factorization(
+        input_mean, input_scale, target_mean, target_scale, scaled, rows, constant, noise, inverse_cholesky, weights
+    )
 
 
-def posterior(
-    factor: Factorization, inputs: np.ndarray, with_std: bool = True
-) -> tuple[np.ndarray, np.ndarray | None]:
+def posterior(factor: Factorization, inputs: np.ndarray, with_std: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
     """Predictive mean and standard deviation of a batch of GPs at ``inputs`` (b, m, d) raw values.
 
     ``with_std=False`` skips the variance (cross-validation needs only the mean) and returns None for it.
@@ -286,8 +286,11 @@ class AxisGP:
         if self._factor is None:
             n_inputs = self.inputs.shape[1]
             self._factor = factorize(
-                self.inputs[None], self.targets[None], self.params.scales_for(n_inputs)[None],
-                np.array([self.params.constant]), np.array([self.params.noise]),
+                self.inputs[None],
+                self.targets[None],
+                self.params.scales_for(n_inputs)[None],
+                np.array([self.params.constant]),
+                np.array([self.params.noise]),
             )
         return self._factor
 
@@ -299,7 +302,11 @@ class AxisGP:
 
     @classmethod
     def fit(
-        cls, inputs: np.ndarray, targets: np.ndarray, kind: KernelKind = "isotropic", restarts: int = 4,
+        cls,
+        inputs: np.ndarray,
+        targets: np.ndarray,
+        kind: KernelKind = "isotropic",
+        restarts: int = 4,
         seed: int = 0,
     ) -> AxisGP:
         """Fit hyper-parameters by maximum marginal likelihood, then keep the rows."""
@@ -315,7 +322,8 @@ class AxisGP:
             "inputs": self.inputs.tolist(),
             "targets": self.targets.tolist(),
             "log_marginal_likelihood": (
-                None if math.isnan(self.log_marginal_likelihood) else self.log_marginal_likelihood),
+                None if math.isnan(self.log_marginal_likelihood) else self.log_marginal_likelihood
+            ),
         }
 
     @classmethod
@@ -324,8 +332,12 @@ class AxisGP:
         targets = np.array(data["targets"], dtype=np.float64)
         if inputs.ndim == 1:  # no inputs at all: json keeps [[], [], ...] as (n, 0) only when n > 0
             inputs = inputs.reshape(len(targets), -1)
-        return cls(KernelParams.from_dict(data["params"]), inputs, targets,
-                   float(data.get("log_marginal_likelihood") or math.nan))
+        return cls(
+            KernelParams.from_dict(data["params"]),
+            inputs,
+            targets,
+            float(data.get("log_marginal_likelihood") or math.nan),
+        )
 
 
 def choose_kernel(

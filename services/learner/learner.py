@@ -89,8 +89,11 @@ class Learner:
         known = self.store.feature_names(record.run_id, record.style)
         if known is not None and known != list(record.feature_names):
             raise LearnerError(
-                BAD_REQUEST, f"run {record.run_id!r} stores {record.style} trials with {len(known)} other "
-                f"feature names ({_name_difference(known, record.feature_names)})", "feature_names")
+                BAD_REQUEST,
+                f"run {record.run_id!r} stores {record.style} trials with {len(known)} other "
+                f"feature names ({_name_difference(known, record.feature_names)})",
+                "feature_names",
+            )
         trial_id, duplicate = self.store.append(record)
         return TrialAck(trial_id=trial_id, duplicate=duplicate)
 
@@ -103,17 +106,30 @@ class Learner:
         selection = _selection(request.selection, request.k, request.threshold)
         data = training_data(stage, self.store.trials(request.run_id, request.style))
         self._require_rows(len(data), stage, request.run_id, request.style)
-        model = train_model(data, request.run_id, request.style, selection, self.settings.kernel,
-                            self.settings.restarts, self.settings.seed, self.settings.n_neighbors)
+        model = train_model(
+            data,
+            request.run_id,
+            request.style,
+            selection,
+            self.settings.kernel,
+            self.settings.restarts,
+            self.settings.seed,
+            self.settings.n_neighbors,
+        )
         model_id = model.model_id
         self.store.save_model(model_id, request.run_id, request.style, stage, model.n_trials, model.to_json())
         with self._lock:
             self._models[model_id] = model
         log.info("trained %s on %d trials", model_id, model.n_trials)
         return TrainReply(
-            model_id=model_id, style=request.style, stage=stage, n_trials=model.n_trials,
-            axes=[AxisSelection(axis=a.axis, features=list(a.inputs), weights=[float(w) for w in a.relevance])  # type: ignore[arg-type]
-                  for a in model.axes],
+            model_id=model_id,
+            style=request.style,
+            stage=stage,
+            n_trials=model.n_trials,
+            axes=[
+                AxisSelection(axis=a.axis, features=list(a.inputs), weights=[float(w) for w in a.relevance])  # type: ignore[arg-type]
+                for a in model.axes
+            ],
         )
 
     # -------------------------------------------------------------------------------- predict
@@ -124,13 +140,18 @@ class Learner:
         _check_names(request.feature_names, len(request.features))
         unknown = set(request.model_ids) - set(MODEL_STAGES)
         if unknown:
-            raise LearnerError(BAD_REQUEST, f"model_ids has unknown stages {sorted(unknown)}; use "
-                               f"{', '.join(MODEL_STAGES)}", "model_ids")
+            raise LearnerError(
+                BAD_REQUEST,
+                f"model_ids has unknown stages {sorted(unknown)}; use {', '.join(MODEL_STAGES)}",
+                "model_ids",
+            )
         models = {stage: self._model_for(request, stage) for stage in MODEL_STAGES}
         available = {stage: model for stage, model in models.items() if model is not None}
         if not available:
-            raise LearnerError(NOT_READY, f"no model is trained for run {request.run_id!r}, style "
-                               f"{request.style}; call learner/train first")
+            raise LearnerError(
+                NOT_READY,
+                f"no model is trained for run {request.run_id!r}, style {request.style}; call learner/train first",
+            )
         values = {stage: _reorder(request, model) for stage, model in available.items()}
         fields: dict[str, np.ndarray | None] = {}
         if "stage1" in available:
@@ -141,8 +162,7 @@ class Learner:
                 fields["combined"] = fields["stage1"] + correction
         if "control" in available:
             fields["control"], fields["control_std"] = available["control"].predict(values["control"])
-        return PredictReply(model_ids={stage: model.model_id for stage, model in available.items()},
-                            **fields)  # type: ignore[arg-type]
+        return PredictReply(model_ids={stage: model.model_id for stage, model in available.items()}, **fields)  # type: ignore[arg-type]
 
     def _model_for(self, request: PredictRequest, stage: ModelStage) -> OffsetModel | None:
         wanted = request.model_ids.get(stage)
@@ -155,8 +175,11 @@ class Learner:
         if model is None:
             raise LearnerError(NOT_FOUND, f"no model {wanted!r} is stored", field)
         if model.stage != stage or model.style != request.style:
-            raise LearnerError(BAD_REQUEST, f"model {wanted!r} is a {model.style} {model.stage} model, "
-                               f"not {request.style} {stage}", field)
+            raise LearnerError(
+                BAD_REQUEST,
+                f"model {wanted!r} is a {model.style} {model.stage} model, not {request.style} {stage}",
+                field,
+            )
         return model
 
     def model(self, model_id: str) -> OffsetModel | None:
@@ -187,46 +210,78 @@ class Learner:
         if request.folds < 2:
             raise LearnerError(BAD_REQUEST, f"folds must be at least 2, got {request.folds}", "folds")
         if request.repeats < 1 or request.repeats > self.settings.max_repeats:
-            raise LearnerError(BAD_REQUEST, f"repeats must be in 1..{self.settings.max_repeats}, got "
-                               f"{request.repeats}", "repeats")
+            raise LearnerError(
+                BAD_REQUEST, f"repeats must be in 1..{self.settings.max_repeats}, got {request.repeats}", "repeats"
+            )
         self._require_rows(len(data), family, request.run_id, request.style)
         if request.folds > len(data):
-            raise LearnerError(BAD_REQUEST, f"folds ({request.folds}) is larger than the {len(data)} "
-                               f"usable {family} trials", "folds")
+            raise LearnerError(
+                BAD_REQUEST, f"folds ({request.folds}) is larger than the {len(data)} usable {family} trials", "folds"
+            )
         # Every training part must be large enough to train on, as a model would be.
         smallest_train = len(data) - math.ceil(len(data) / request.folds)
         if smallest_train < self.settings.min_train_trials:
-            raise LearnerError(BAD_REQUEST, f"with {request.folds} folds a training part holds "
-                               f"{smallest_train} of {len(data)} trials; at least "
-                               f"{self.settings.min_train_trials} are needed", "folds")
+            raise LearnerError(
+                BAD_REQUEST,
+                f"with {request.folds} folds a training part holds "
+                f"{smallest_train} of {len(data)} trials; at least "
+                f"{self.settings.min_train_trials} are needed",
+                "folds",
+            )
         for i, value in enumerate(request.sweep_thresholds):
             if not math.isfinite(value):
                 raise LearnerError(BAD_REQUEST, "threshold is not finite", f"sweep_thresholds[{i}]")
-        selections = [selection] + [SelectionRuleSpec("threshold", request.k, t) for t in
-                                    request.sweep_thresholds]
+        selections = [selection] + [SelectionRuleSpec("threshold", request.k, t) for t in request.sweep_thresholds]
         if request.refit_per_fold:
             fits = request.folds * request.repeats * len(selections)
             if fits > self.settings.max_refit_fits:
-                raise LearnerError(BAD_REQUEST, f"refit_per_fold with {fits} fold fits per axis exceeds "
-                                   f"{self.settings.max_refit_fits}; lower repeats", "repeats")
-        outcomes = threshold_sweep(data, request.stage, selections, request.folds, request.repeats,
-                                   request.seed, self.settings.kernel, self.settings.restarts,
-                                   request.refit_per_fold, self.settings.n_neighbors)
+                raise LearnerError(
+                    BAD_REQUEST,
+                    f"refit_per_fold with {fits} fold fits per axis exceeds "
+                    f"{self.settings.max_refit_fits}; lower repeats",
+                    "repeats",
+                )
+        outcomes = threshold_sweep(
+            data,
+            request.stage,
+            selections,
+            request.folds,
+            request.repeats,
+            request.seed,
+            self.settings.kernel,
+            self.settings.restarts,
+            request.refit_per_fold,
+            self.settings.n_neighbors,
+        )
         main = outcomes[0]
-        sweep = [SweepPoint(threshold=float(t), axes=_axis_errors(o.mean_cm, o.std_cm),
-                            feature_counts=[int(c) for c in o.feature_counts])
-                 for t, o in zip(request.sweep_thresholds, outcomes[1:], strict=True)]
-        return EvaluateReply(n_trials=len(data), folds=request.folds, repeats=request.repeats,
-                             axes=_axis_errors(main.mean_cm, main.std_cm), sweep=sweep,
-                             seconds=time.perf_counter() - started,
-                             feature_counts=[int(c) for c in main.feature_counts],
-                             refit_per_fold=request.refit_per_fold, fold_mean_cm=main.fold_means_cm)
+        sweep = [
+            SweepPoint(
+                threshold=float(t),
+                axes=_axis_errors(o.mean_cm, o.std_cm),
+                feature_counts=[int(c) for c in o.feature_counts],
+            )
+            for t, o in zip(request.sweep_thresholds, outcomes[1:], strict=True)
+        ]
+        return EvaluateReply(
+            n_trials=len(data),
+            folds=request.folds,
+            repeats=request.repeats,
+            axes=_axis_errors(main.mean_cm, main.std_cm),
+            sweep=sweep,
+            seconds=time.perf_counter() - started,
+            feature_counts=[int(c) for c in main.feature_counts],
+            refit_per_fold=request.refit_per_fold,
+            fold_mean_cm=main.fold_means_cm,
+        )
 
     def _require_rows(self, rows: int, stage: ModelStage, run_id: str, style: str) -> None:
         if rows < self.settings.min_train_trials:
             source = "stage-1" if stage == "stage1" else "stage-2"
-            raise LearnerError(NOT_READY, f"{stage} needs at least {self.settings.min_train_trials} "
-                               f"successful {source} {style} trials of run {run_id!r}; it has {rows}")
+            raise LearnerError(
+                NOT_READY,
+                f"{stage} needs at least {self.settings.min_train_trials} "
+                f"successful {source} {style} trials of run {run_id!r}; it has {rows}",
+            )
 
 
 # ------------------------------------------------------------------------------------- helpers
@@ -246,8 +301,7 @@ def _strip_root(field: str | None) -> str | None:
 
 def _check_names(names: Sequence[str], n_values: int) -> None:
     if len(names) != n_values:
-        raise LearnerError(BAD_REQUEST, f"{len(names)} feature names for {n_values} feature values",
-                           "features")
+        raise LearnerError(BAD_REQUEST, f"{len(names)} feature names for {n_values} feature values", "features")
     if len(set(names)) != len(names):
         repeated = sorted({n for n in names if list(names).count(n) > 1})
         raise LearnerError(BAD_REQUEST, f"feature names repeat: {repeated[:5]}", "feature_names")
@@ -265,11 +319,13 @@ def _reorder(request: PredictRequest, model: OffsetModel) -> np.ndarray:
     """The request's values in the order of the model's feature names; bad_request if the names differ."""
     if list(request.feature_names) == list(model.feature_names):
         return np.asarray(request.features, dtype=np.float64)
-    if len(request.feature_names) != len(model.feature_names) or set(request.feature_names) != set(
-            model.feature_names):
-        raise LearnerError(BAD_REQUEST, f"model {model.model_id} takes {len(model.feature_names)} "
-                           f"features; {_name_difference(model.feature_names, request.feature_names)}",
-                           "feature_names")
+    if len(request.feature_names) != len(model.feature_names) or set(request.feature_names) != set(model.feature_names):
+        raise LearnerError(
+            BAD_REQUEST,
+            f"model {model.model_id} takes {len(model.feature_names)} "
+            f"features; {_name_difference(model.feature_names, request.feature_names)}",
+            "feature_names",
+        )
     position = {name: i for i, name in enumerate(request.feature_names)}
     return np.asarray(request.features, dtype=np.float64)[[position[n] for n in model.feature_names]]
 
@@ -282,13 +338,14 @@ def _model_stage(stage: str, field: str) -> ModelStage:
 
 def _selection(rule: str, k: int, threshold: float) -> SelectionRuleSpec:
     if rule not in SELECTIONS:
-        raise LearnerError(BAD_REQUEST, f"unknown selection {rule!r}; use {', '.join(SELECTIONS)}",
-                           "selection")
+        raise LearnerError(BAD_REQUEST, f"unknown selection {rule!r}; use {', '.join(SELECTIONS)}", "selection")
     if rule in ("top_k", "thesis") and k < 1:
         raise LearnerError(BAD_REQUEST, f"k must be at least 1, got {k}", "k")
     return SelectionRuleSpec(rule, k, threshold)  # type: ignore[arg-type]
 
 
 def _axis_errors(mean_cm: np.ndarray, std_cm: np.ndarray) -> list[AxisError]:
-    return [AxisError(axis=axis, mean_cm=float(m), std_cm=float(s))  # type: ignore[arg-type]
-            for axis, m, s in zip(AXES, mean_cm, std_cm, strict=True)]
+    return [
+        AxisError(axis=axis, mean_cm=float(m), std_cm=float(s))  # type: ignore[arg-type]
+        for axis, m, s in zip(AXES, mean_cm, std_cm, strict=True)
+    ]

@@ -78,13 +78,16 @@ def training_data(stage: ModelStage, trials: Sequence[tuple[int, TrialRecord]]) 
     Raises LearnerError(bad_request) when the rows do not share one list of feature names.
     """
     source_stage = "stage1" if stage == "stage1" else "stage2"
-    rows = sorted(((tid, r) for tid, r in trials if r.stage == source_stage and r.tactile_success),
-                  key=lambda row: row[1].trial_key)
+    rows = sorted(
+        ((tid, r) for tid, r in trials if r.stage == source_stage and r.tactile_success),
+        key=lambda row: row[1].trial_key,
+    )
     names: tuple[str, ...] = tuple(rows[0][1].feature_names) if rows else ()
     for tid, record in rows:
         if tuple(record.feature_names) != names:
-            raise LearnerError("bad_request", f"trial {tid} has other feature names than trial {rows[0][0]}",
-                               "feature_names")
+            raise LearnerError(
+                "bad_request", f"trial {tid} has other feature names than trial {rows[0][0]}", "feature_names"
+            )
     n_features = len(names)
     features = np.array([r.features for _, r in rows], dtype=np.float64).reshape(len(rows), n_features)
     offsets = np.array([r.offset for _, r in rows], dtype=np.float64).reshape(len(rows), 3)
@@ -97,8 +100,15 @@ def training_data(stage: ModelStage, trials: Sequence[tuple[int, TrialRecord]]) 
         targets = corrections if stage == "stage2" else final
     else:
         targets = offsets
-    return TrainingData(stage, names, features, targets, stage1_offsets if stage == "stage2" else None,
-                        final, tuple(tid for tid, _ in rows))
+    return TrainingData(
+        stage,
+        names,
+        features,
+        targets,
+        stage1_offsets if stage == "stage2" else None,
+        final,
+        tuple(tid for tid, _ in rows),
+    )
 
 
 @dataclass(frozen=True)
@@ -128,13 +138,23 @@ class AxisModel:
     kernel_choice: dict[str, float] = field(default_factory=dict)  # CV error (m) per kind when "auto"
 
     def to_dict(self) -> dict[str, Any]:
-        return {"axis": self.axis, "inputs": list(self.inputs), "relevance": list(self.relevance),
-                "gp": self.gp.to_dict(), "kernel_choice": dict(self.kernel_choice)}
+        return {
+            "axis": self.axis,
+            "inputs": list(self.inputs),
+            "relevance": list(self.relevance),
+            "gp": self.gp.to_dict(),
+            "kernel_choice": dict(self.kernel_choice),
+        }
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> AxisModel:
-        return cls(data["axis"], tuple(data["inputs"]), tuple(float(v) for v in data["relevance"]),
-                   AxisGP.from_dict(data["gp"]), {k: float(v) for k, v in data["kernel_choice"].items()})
+        return cls(
+            data["axis"],
+            tuple(data["inputs"]),
+            tuple(float(v) for v in data["relevance"]),
+            AxisGP.from_dict(data["gp"]),
+            {k: float(v) for k, v in data["kernel_choice"].items()},
+        )
 
 
 @dataclass
@@ -173,9 +193,7 @@ class OffsetModel:
             self._index = {name: i for i, name in enumerate(self.feature_names)}
         return self._index
 
-    def predict(
-        self, features: np.ndarray, stage1_offset: np.ndarray | None = None
-    ) -> tuple[np.ndarray, np.ndarray]:
+    def predict(self, features: np.ndarray, stage1_offset: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Offsets (or corrections, for stage2) and their standard deviations, m, for one feature vector.
 
         ``features`` follows :attr:`feature_names`; stage-2 models also need the stage-1 prediction.
@@ -220,10 +238,17 @@ class OffsetModel:
         if data.get("format") != MODEL_FORMAT:
             raise ValueError(f"model format {data.get('format')} is not {MODEL_FORMAT}")
         return cls(
-            data["run_id"], data["style"], data["stage"], tuple(data["feature_names"]),
-            SelectionRuleSpec.from_dict(data["selection"]), [AxisModel.from_dict(a) for a in data["axes"]],
-            tuple(data["relief_names"]), np.array(data["relief_weights"], dtype=np.float64),
-            tuple(int(t) for t in data["trial_ids"]), data["kernel"], int(data["restarts"]),
+            data["run_id"],
+            data["style"],
+            data["stage"],
+            tuple(data["feature_names"]),
+            SelectionRuleSpec.from_dict(data["selection"]),
+            [AxisModel.from_dict(a) for a in data["axes"]],
+            tuple(data["relief_names"]),
+            np.array(data["relief_weights"], dtype=np.float64),
+            tuple(int(t) for t in data["trial_ids"]),
+            data["kernel"],
+            int(data["restarts"]),
             int(data["seed"]),
         )
 
@@ -243,9 +268,7 @@ def design_matrix(data: TrainingData, selected: np.ndarray, axis: int) -> tuple[
     return columns, names
 
 
-def select_per_axis(
-    weights: np.ndarray, n_features: int, selection: SelectionRuleSpec
-) -> list[np.ndarray]:
+def select_per_axis(weights: np.ndarray, n_features: int, selection: SelectionRuleSpec) -> list[np.ndarray]:
     """Indices of the features each axis keeps (best ReliefF weight first), from (3, >= d) weights.
 
     Only the first ``n_features`` columns compete: the stage-1 offsets of stage 2 are always an input.
@@ -285,5 +308,17 @@ def train_model(
             kind = kernel
         gp = AxisGP.fit(inputs, data.targets[:, a], kind, restarts, seed + a)
         axes.append(AxisModel(axis, names, relevance, gp, scores))
-    return OffsetModel(run_id, style, data.stage, data.feature_names, selection, axes, relief_names, weights,
-                       data.trial_ids, kernel, restarts, seed)
+    return OffsetModel(
+        run_id,
+        style,
+        data.stage,
+        data.feature_names,
+        selection,
+        axes,
+        relief_names,
+        weights,
+        data.trial_ids,
+        kernel,
+        restarts,
+        seed,
+    )

@@ -50,9 +50,14 @@ class Config(ServiceConfig):
             raise ValueError(f"kernel must be isotropic, ard or auto, got {self.kernel!r}")
         if self.restarts < 0 or self.neighbours < 1 or self.min_train_trials < 2:
             raise ValueError("restarts >= 0, neighbours >= 1 and min_train_trials >= 2 are required")
-        return LearnerSettings(kernel=self.kernel, restarts=self.restarts, seed=self.seed,  # type: ignore[arg-type]
-                               n_neighbors=self.neighbours, min_train_trials=self.min_train_trials,
-                               max_repeats=self.max_repeats)
+        return LearnerSettings(
+            kernel=self.kernel,
+            restarts=self.restarts,
+            seed=self.seed,  # type: ignore[arg-type]
+            n_neighbors=self.neighbours,
+            min_train_trials=self.min_train_trials,
+            max_repeats=self.max_repeats,
+        )
 
 
 def serve(config: Config, bus: Bus, stopping: threading.Event) -> None:

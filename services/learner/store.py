@@ -99,8 +99,7 @@ class TrialStore:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         # One connection, serialised by a lock: the learner's rpcs run on separate threads, and SQLite
         # allows one writer anyway. isolation_level=None: transactions are opened explicitly below.
-        self._connection = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None,
-                                           timeout=10.0)
+        self._connection = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None, timeout=10.0)
         self._lock = threading.Lock()
         try:
             self._connection.execute("PRAGMA journal_mode=WAL")
@@ -133,9 +132,7 @@ class TrialStore:
         tables = self._connection.execute("SELECT count(*) FROM sqlite_master WHERE type='table'").fetchone()
         if version == 0 and tables[0] == 0:
             with self._transaction():
-                self._connection.executescript(
-                    "BEGIN IMMEDIATE;" + _SCHEMA + f"PRAGMA user_version={SCHEMA_VERSION};"
-                )
+                self._connection.executescript("BEGIN IMMEDIATE;" + _SCHEMA + f"PRAGMA user_version={SCHEMA_VERSION};")
             return
         raise StoreError(f"{self.path} is not a graspling trial store (user_version {version})")
 
@@ -164,13 +161,15 @@ class TrialStore:
         values = [float(v) for v in np.asarray(record.features, dtype=np.float64)]
         with self._lock, self._transaction() as db:
             db.execute("BEGIN IMMEDIATE")
-            existing = db.execute("SELECT trial_id FROM trials WHERE run_id = ? AND trial_key = ?",
-                                  (record.run_id, record.trial_key)).fetchone()
+            existing = db.execute(
+                "SELECT trial_id FROM trials WHERE run_id = ? AND trial_key = ?", (record.run_id, record.trial_key)
+            ).fetchone()
             if existing is not None:
                 return int(existing[0]), True
             db.execute("INSERT OR IGNORE INTO feature_sets (names_json) VALUES (?)", (names_json,))
-            feature_set = db.execute("SELECT feature_set_id FROM feature_sets WHERE names_json = ?",
-                                     (names_json,)).fetchone()[0]
+            feature_set = db.execute(
+                "SELECT feature_set_id FROM feature_sets WHERE names_json = ?", (names_json,)
+            ).fetchone()[0]
             cursor = db.execute(
                 "INSERT INTO trials (run_id, trial_key, stage, condition, style, object, object_set,"
                 " pose_x, pose_y, pose_yaw, feature_set_id, features_json, offset_x, offset_y, offset_z,"
@@ -178,26 +177,33 @@ class TrialStore:
                 " tactile_success, true_success, tactile_json, started_at, finished_at, stored_at)"
                 " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                 (
-                    record.run_id, record.trial_key, record.stage, record.condition, record.style,
-                    record.object, record.object_set, *_floats(record.pose), feature_set,
-                    json.dumps(values), *_floats(record.offset), *_optional_floats(record.stage1_prediction),
-                    *_optional_floats(record.correction), int(record.tactile_success),
+                    record.run_id,
+                    record.trial_key,
+                    record.stage,
+                    record.condition,
+                    record.style,
+                    record.object,
+                    record.object_set,
+                    *_floats(record.pose),
+                    feature_set,
+                    json.dumps(values),
+                    *_floats(record.offset),
+                    *_optional_floats(record.stage1_prediction),
+                    *_optional_floats(record.correction),
+                    int(record.tactile_success),
                     None if record.true_success is None else int(record.true_success),
                     json.dumps({k: float(v) for k, v in record.tactile_summary.items()}),
-                    float(record.started_at), float(record.finished_at), time.time(),
+                    float(record.started_at),
+                    float(record.finished_at),
+                    time.time(),
                 ),
             )
             trial_id = int(cursor.lastrowid or 0)
         return trial_id, False
 
-    def trials(
-        self, run_id: str, style: str | None = None, stage: str | None = None
-    ) -> list[tuple[int, TrialRecord]]:
+    def trials(self, run_id: str, style: str | None = None, stage: str | None = None) -> list[tuple[int, TrialRecord]]:
         """The stored trials of a run (optionally one style / stage), oldest first, as (id, record)."""
-        query = (
-            "SELECT t.*, f.names_json FROM trials t JOIN feature_sets f USING (feature_set_id)"
-            " WHERE t.run_id = ?"
-        )
+        query = "SELECT t.*, f.names_json FROM trials t JOIN feature_sets f USING (feature_set_id) WHERE t.run_id = ?"
         parameters: list[object] = [run_id]
         if style is not None:
             query += " AND t.style = ?"
@@ -217,8 +223,9 @@ class TrialStore:
         with self._lock:
             if run_id is None:
                 return int(self._connection.execute("SELECT count(*) FROM trials").fetchone()[0])
-            return int(self._connection.execute("SELECT count(*) FROM trials WHERE run_id = ?",
-                                                (run_id,)).fetchone()[0])
+            return int(
+                self._connection.execute("SELECT count(*) FROM trials WHERE run_id = ?", (run_id,)).fetchone()[0]
+            )
 
     def trial_keys(self, run_id: str) -> set[str]:
         """Every stored trial_key of a run."""
@@ -231,14 +238,16 @@ class TrialStore:
         with self._lock:
             row = self._connection.execute(
                 "SELECT f.names_json FROM trials t JOIN feature_sets f USING (feature_set_id)"
-                " WHERE t.run_id = ? AND t.style = ? ORDER BY t.trial_id LIMIT 1", (run_id, style),
+                " WHERE t.run_id = ? AND t.style = ? ORDER BY t.trial_id LIMIT 1",
+                (run_id, style),
             ).fetchone()
         return None if row is None else list(json.loads(row[0]))
 
     # ------------------------------------------------------------------------------------ models
 
-    def save_model(self, model_id: str, run_id: str, style: str, stage: str, n_trials: int,
-                   spec_json: str) -> StoredModel:
+    def save_model(
+        self, model_id: str, run_id: str, style: str, stage: str, n_trials: int, spec_json: str
+    ) -> StoredModel:
         """Store a model (or mark an identical, already stored one as the newest) and commit."""
         with self._lock, self._transaction() as db:
             db.execute("BEGIN IMMEDIATE")
@@ -257,7 +266,8 @@ class TrialStore:
         with self._lock:
             row = self._connection.execute(
                 "SELECT model_id, run_id, style, stage, generation, trained_at, n_trials, spec_json"
-                " FROM models WHERE model_id = ?", (model_id,),
+                " FROM models WHERE model_id = ?",
+                (model_id,),
             ).fetchone()
         return None if row is None else StoredModel(*row)
 
@@ -266,7 +276,8 @@ class TrialStore:
         with self._lock:
             row = self._connection.execute(
                 "SELECT model_id FROM models WHERE run_id = ? AND style = ? AND stage = ?"
-                " ORDER BY generation DESC LIMIT 1", (run_id, style, stage),
+                " ORDER BY generation DESC LIMIT 1",
+                (run_id, style, stage),
             ).fetchone()
         return None if row is None else str(row[0])
 
@@ -292,15 +303,22 @@ def _record(row: dict[str, object]) -> TrialRecord:
     offset = _vector(row, "offset")
     assert offset is not None
     return TrialRecord(
-        run_id=str(row["run_id"]), trial_key=str(row["trial_key"]), stage=row["stage"],  # type: ignore[arg-type]
-        condition=str(row["condition"]), style=row["style"], object=str(row["object"]),  # type: ignore[arg-type]
-        object_set=row["object_set"], feature_names=list(json.loads(str(row["names_json"]))),  # type: ignore[arg-type]
+        run_id=str(row["run_id"]),
+        trial_key=str(row["trial_key"]),
+        stage=row["stage"],  # type: ignore[arg-type]
+        condition=str(row["condition"]),
+        style=row["style"],  # type: ignore[arg-type]
+        object=str(row["object"]),
+        object_set=row["object_set"],  # type: ignore[arg-type]
+        feature_names=list(json.loads(str(row["names_json"]))),
         tactile_success=bool(row["tactile_success"]),
         true_success=None if true_success is None else bool(true_success),
         pose=np.array([row["pose_x"], row["pose_y"], row["pose_yaw"]], dtype=np.float64),
         features=np.array(json.loads(str(row["features_json"])), dtype=np.float64),
-        offset=offset, stage1_prediction=_vector(row, "stage1"), correction=_vector(row, "correction"),
+        offset=offset,
+        stage1_prediction=_vector(row, "stage1"),
+        correction=_vector(row, "correction"),
         tactile_summary={k: float(v) for k, v in json.loads(str(row["tactile_json"])).items()},
-        started_at=float(row["started_at"]), finished_at=float(row["finished_at"]),  # type: ignore[arg-type]
+        started_at=float(row["started_at"]),  # type: ignore[arg-type]
+        finished_at=float(row["finished_at"]),  # type: ignore[arg-type]
     )
-

@@ -81,11 +81,13 @@ class SyntheticWorld:
         """The part of the offset the object's shape decides (m): its sizes and one latent shape trait."""
         sx, sy, sz = obj.size
         trait = 0.006 * np.tanh(obj.latent[0])
-        return np.array([
-            0.30 * sx - 0.12 * sz - 0.01 + trait,
-            -0.25 * sy + 0.10 * sx - trait,
-            0.30 * sz - 0.10 * sy - 0.015 + trait,
-        ])
+        return np.array(
+            [
+                0.30 * sx - 0.12 * sz - 0.01 + trait,
+                -0.25 * sy + 0.10 * sx - trait,
+                0.30 * sz - 0.10 * sy - 0.015 + trait,
+            ]
+        )
 
     def placement_error(self, position: tuple[float, float]) -> np.ndarray:
         """What a slightly wrong calibration and arm model add at ``position`` (m).
@@ -119,13 +121,16 @@ class SyntheticWorld:
             obj = self.objects[i % len(self.objects)]
             position = STAGE1_POSITIONS[(i // len(self.objects)) % 2]
             offset = self.true_offset(obj, position) + self.rng.normal(scale=self.label_noise, size=3)
-            trials.append(self._record(run_id, f"s1-{i}", "stage1", style, obj, position, names,
-                                       offset=offset))
+            trials.append(self._record(run_id, f"s1-{i}", "stage1", style, obj, position, names, offset=offset))
         return trials
 
     def stage2_trials(
-        self, count: int, stage1: Callable[[np.ndarray], np.ndarray], run_id: str = "synthetic",
-        style: str = "side", start: int = 0,
+        self,
+        count: int,
+        stage1: Callable[[np.ndarray], np.ndarray],
+        run_id: str = "synthetic",
+        style: str = "side",
+        start: int = 0,
     ) -> list[TrialRecord]:
         """``count`` successful stage-2 trials at random positions, corrected by a caregiver.
 
@@ -140,20 +145,55 @@ class SyntheticWorld:
             predicted = np.asarray(stage1(features), dtype=np.float64)
             truth = self.true_offset(obj, position)
             correction = truth - predicted + self.rng.normal(scale=self.label_noise, size=3)
-            trials.append(self._record(run_id, f"s2-{start + i}", "stage2", style, obj, position, names,
-                                       offset=predicted, stage1_prediction=predicted,
-                                       correction=correction, features=features))
+            trials.append(
+                self._record(
+                    run_id,
+                    f"s2-{start + i}",
+                    "stage2",
+                    style,
+                    obj,
+                    position,
+                    names,
+                    offset=predicted,
+                    stage1_prediction=predicted,
+                    correction=correction,
+                    features=features,
+                )
+            )
         return trials
 
-    def _record(self, run_id: str, key: str, stage: str, style: str, obj: SyntheticObject,
-                position: tuple[float, float], names: list[str], offset: np.ndarray,
-                stage1_prediction: np.ndarray | None = None, correction: np.ndarray | None = None,
-                features: np.ndarray | None = None) -> TrialRecord:
+    def _record(
+        self,
+        run_id: str,
+        key: str,
+        stage: str,
+        style: str,
+        obj: SyntheticObject,
+        position: tuple[float, float],
+        names: list[str],
+        offset: np.ndarray,
+        stage1_prediction: np.ndarray | None = None,
+        correction: np.ndarray | None = None,
+        features: np.ndarray | None = None,
+    ) -> TrialRecord:
         values = self.features(obj, position) if features is None else features
         return TrialRecord(
-            run_id=run_id, trial_key=key, stage=stage, condition="synthetic", style=style,  # type: ignore[arg-type]
-            object=obj.name, object_set="training", feature_names=names, tactile_success=True,
-            true_success=True, pose=np.array([position[0], position[1], 0.0]), features=values,
-            offset=np.asarray(offset, dtype=np.float64), stage1_prediction=stage1_prediction,
-            correction=correction, tactile_summary={"thumb": 1.0}, started_at=0.0, finished_at=0.0,
+            run_id=run_id,
+            trial_key=key,
+            stage=stage,
+            condition="synthetic",
+            style=style,  # type: ignore[arg-type]
+            object=obj.name,
+            object_set="training",
+            feature_names=names,
+            tactile_success=True,
+            true_success=True,
+            pose=np.array([position[0], position[1], 0.0]),
+            features=values,
+            offset=np.asarray(offset, dtype=np.float64),
+            stage1_prediction=stage1_prediction,
+            correction=correction,
+            tactile_summary={"thumb": 1.0},
+            started_at=0.0,
+            finished_at=0.0,
         )

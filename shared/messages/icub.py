@@ -23,8 +23,9 @@ class ArmState:
 
     stamp: float  # s, publisher's wall clock (time.time())
     seq: int  # increments by one per published sample, so consumers count drops
-    arm_joints: np.ndarray = array_field("<f8", (7,), doc="rad: shoulder pitch, roll, yaw, elbow, "
-                                         "wrist prosup, pitch, yaw")
+    arm_joints: np.ndarray = array_field(
+        "<f8", (7,), doc="rad: shoulder pitch, roll, yaw, elbow, wrist prosup, pitch, yaw"
+    )
     hand_joints: np.ndarray = array_field("<f8", (-1,), doc="rad, the hand's joints in model order")
     palm_position: np.ndarray = array_field("<f8", (3,), doc="m, robot frame")
     palm_orientation: np.ndarray = array_field("<f8", (4,), doc="unit quaternion x, y, z, w")

@@ -22,8 +22,9 @@ class PointCloudFrame:
     stamp: float  # s since the epoch: the frame's capture tick on the camera's frame clock
     seq: int  # frames counted from 1 without gaps; kinect/depth carries the same seq for the same reading
     scene_seq: int  # the world scene this frame shows
-    points: np.ndarray = array_field("<f4", (HEIGHT, WIDTH, 3), allow_nan=True,
-                                     doc="m, kinect frame (x right, y down, z forward); NaN = no return")
+    points: np.ndarray = array_field(
+        "<f4", (HEIGHT, WIDTH, 3), allow_nan=True, doc="m, kinect frame (x right, y down, z forward); NaN = no return"
+    )
 
 
 @dataclass(frozen=True)

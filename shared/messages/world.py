@@ -83,8 +83,9 @@ class Shape:
     VERSION: ClassVar[int] = 1
 
     kind: ShapeKind
-    size: np.ndarray = array_field("<f8", (3,), doc="box extents; cylinder/capsule diameter, diameter, "
-                                   "length; sphere diameter x3")
+    size: np.ndarray = array_field(
+        "<f8", (3,), doc="box extents; cylinder/capsule diameter, diameter, length; sphere diameter x3"
+    )
     local_position: np.ndarray = array_field("<f8", (3,))
     local_orientation: np.ndarray = array_field("<f8", (4,))
     vertices: np.ndarray | None = optional_array_field("<f4", (-1, 3), doc="mesh only, m")

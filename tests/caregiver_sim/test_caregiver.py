@@ -22,8 +22,7 @@ from graspling.shared.messages import ReachReply, WorldTruth
 class ToyArm:
     """The controller believes the palm is where it commanded; the body lands off by a smooth error."""
 
-    def __init__(self, object_name: str | None = "can", refuse_beyond_y: float = 1.0,
-                 object_x: float = -0.30) -> None:
+    def __init__(self, object_name: str | None = "can", refuse_beyond_y: float = 1.0, object_x: float = -0.30) -> None:
         self.commanded = np.array([-0.30, 0.25, 0.05])
         self.object_name = object_name
         self.object_x = object_x
@@ -35,10 +34,16 @@ class ToyArm:
         return c + np.array([0.02 * (c[0] + 0.3) + 0.004, 0.03 * c[1] - 0.003, 0.01 * c[0] + 0.002])
 
     def truth(self) -> WorldTruth:
-        return WorldTruth(scene_seq=1, object=self.object_name, object_height_m=0.0, joint_offsets=np.zeros(7),
-                          object_position=np.array([self.object_x, 0.16, 0.0]),
-                          object_orientation=np.array([0, 0, 0, 1.0]),
-                          object_size=np.array([0.06, 0.06, 0.10]), palm_position=self.true_palm())
+        return WorldTruth(
+            scene_seq=1,
+            object=self.object_name,
+            object_height_m=0.0,
+            joint_offsets=np.zeros(7),
+            object_position=np.array([self.object_x, 0.16, 0.0]),
+            object_orientation=np.array([0, 0, 0, 1.0]),
+            object_size=np.array([0.06, 0.06, 0.10]),
+            palm_position=self.true_palm(),
+        )
 
     def palm_estimate(self) -> np.ndarray:
         return self.commanded.copy()
@@ -48,8 +53,9 @@ class ToyArm:
             raise RpcError("unreachable", "toy: too far right", "target")
         self.reaches += 1
         self.commanded = np.asarray(target, dtype=float).copy()
-        return ReachReply(reached=True, error_m=0.0, palm_position=self.commanded.copy(),
-                          palm_orientation=np.array([0, 0, 0, 1.0]))
+        return ReachReply(
+            reached=True, error_m=0.0, palm_position=self.commanded.copy(), palm_orientation=np.array([0, 0, 0, 1.0])
+        )
 
 
 RULES = {"side": GraspRule(np.array([0.0, 0.015, -0.01])), "top": GraspRule(np.array([0.0, 0.0, 0.02]))}

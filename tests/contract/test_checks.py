@@ -22,8 +22,16 @@ def _publish(bus: Bus, rate_hz: float, stop: threading.Event) -> None:
     seq = 0
     while not stop.wait(1.0 / rate_hz):
         seq += 1
-        publisher.put(m.WorldState(stamp=time.time(), seq=seq, scene_seq=1, names=["table"],
-                                   positions=np.zeros((1, 3)), orientations=np.array([[0.0, 0.0, 0.0, 1.0]])))
+        publisher.put(
+            m.WorldState(
+                stamp=time.time(),
+                seq=seq,
+                scene_seq=1,
+                names=["table"],
+                positions=np.zeros((1, 3)),
+                orientations=np.array([[0.0, 0.0, 0.0, 1.0]]),
+            )
+        )
 
 
 @pytest.mark.parametrize(("rate_hz", "passes"), [(8.0, False), (45.0, True)])

@@ -26,12 +26,16 @@ SERVICES_UNDER_TEST = [e.name for e in SERVICES if e.always_on]
 def live_stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     logs = tmp_path_factory.mktemp("logs")
-    up = subprocess.Popen(graspling_cmd("up", "--connect", endpoint, "--log-dir", str(logs)),
-                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    up = subprocess.Popen(
+        graspling_cmd("up", "--connect", endpoint, "--log-dir", str(logs)),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
 
     def alive() -> set[str]:
-        out = subprocess.run(graspling_cmd("bus", "ls", "--json", "--connect", endpoint), capture_output=True,
-                             text=True, timeout=30)
+        out = subprocess.run(
+            graspling_cmd("bus", "ls", "--json", "--connect", endpoint), capture_output=True, text=True, timeout=30
+        )
         return {e["service"] for e in json.loads(out.stdout)["services"]} if out.returncode == 0 else set()
 
     try:
@@ -53,9 +57,24 @@ def test_service_meets_the_contract(live_stack: str, service: str) -> None:
     # The rate must be the declared one's order (a 6 Hz fallback renderer, a 1 Hz loop fail), not its last
     # percent: this machine runs the whole stack and the checker on two cores, and one stall of the camera
     # costs a 3 s window a fifth of its frames. The rates themselves are measured by the benches.
-    out = subprocess.run(graspling_cmd("bus", "check", "--service", service, "--json", "--seconds", "3",
-                                       "--rate-tolerance", "0.6", "--connect", live_stack),
-                         capture_output=True, text=True, timeout=300)
+    out = subprocess.run(
+        graspling_cmd(
+            "bus",
+            "check",
+            "--service",
+            service,
+            "--json",
+            "--seconds",
+            "3",
+            "--rate-tolerance",
+            "0.6",
+            "--connect",
+            live_stack,
+        ),
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     report = json.loads(out.stdout)
     failures = [r for r in report["results"] if not r["passed"]]
     assert report["passed"] and not failures, json.dumps(failures, indent=2)

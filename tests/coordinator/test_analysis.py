@@ -30,17 +30,41 @@ def test_rate_text_and_dict():
     assert rate.text().startswith("87.5 % (35/40; 95 % CI 73.9")
 
 
-def _record(key: str, stage: str, condition: str, tactile: bool, true: bool | None, correction=None, pose=(0, 0, 0),
-            run_id: str = "run", style: str = "side") -> TrialRecord:
-    return TrialRecord(run_id=run_id, trial_key=key, stage=stage, condition=condition, style=style, object="o",
-                       object_set="novel", feature_names=["a"], tactile_success=tactile, true_success=true,
-                       pose=np.array(pose, dtype=float), features=np.zeros(1), offset=np.zeros(3),
-                       correction=None if correction is None else np.array(correction, dtype=float))
+def _record(
+    key: str,
+    stage: str,
+    condition: str,
+    tactile: bool,
+    true: bool | None,
+    correction=None,
+    pose=(0, 0, 0),
+    run_id: str = "run",
+    style: str = "side",
+) -> TrialRecord:
+    return TrialRecord(
+        run_id=run_id,
+        trial_key=key,
+        stage=stage,
+        condition=condition,
+        style=style,
+        object="o",
+        object_set="novel",
+        feature_names=["a"],
+        tactile_success=tactile,
+        true_success=true,
+        pose=np.array(pose, dtype=float),
+        features=np.zeros(1),
+        offset=np.zeros(3),
+        correction=None if correction is None else np.array(correction, dtype=float),
+    )
 
 
 def test_success_counts_the_ground_truth_and_agreement_counts_lifted_attempts():
-    records = [_record("a", "test", "two-stage", True, True), _record("b", "test", "two-stage", True, False),
-               _record("c", "test", "two-stage", False, False)]
+    records = [
+        _record("a", "test", "two-stage", True, True),
+        _record("b", "test", "two-stage", True, False),
+        _record("c", "test", "two-stage", False, False),
+    ]
     assert analysis.rate_of(records).successes == 1
     assert analysis.rate_of(records, tactile=True).successes == 2
     agreement = analysis.verdict_agreement(records)
@@ -54,10 +78,18 @@ def _axes(values):
 
 
 def test_cv_and_sweep_tables_and_best_threshold():
-    reply = EvaluateReply(n_trials=40, folds=3, repeats=10, axes=_axes([0.5, 0.6, 0.7]), seconds=1.0, sweep=[
-        SweepPoint(threshold=0.02, axes=_axes([0.9, 0.9, 0.9]), feature_counts=[30, 20, 10]),
-        SweepPoint(threshold=0.04, axes=_axes([0.4, 0.5, 0.6]), feature_counts=[8, 6, 4]),
-        SweepPoint(threshold=0.06, axes=_axes([0.3, 0.9, 0.9]), feature_counts=[3, 2, 1])])
+    reply = EvaluateReply(
+        n_trials=40,
+        folds=3,
+        repeats=10,
+        axes=_axes([0.5, 0.6, 0.7]),
+        seconds=1.0,
+        sweep=[
+            SweepPoint(threshold=0.02, axes=_axes([0.9, 0.9, 0.9]), feature_counts=[30, 20, 10]),
+            SweepPoint(threshold=0.04, axes=_axes([0.4, 0.5, 0.6]), feature_counts=[8, 6, 4]),
+            SweepPoint(threshold=0.06, axes=_axes([0.3, 0.9, 0.9]), feature_counts=[3, 2, 1]),
+        ],
+    )
     assert analysis.cv_means(reply) == {"x": 0.5, "y": 0.6, "z": 0.7}
     rows = analysis.sweep_table(reply)
     assert [r["threshold"] for r in rows] == [0.02, 0.04, 0.06] and rows[0]["features"] == {"x": 30, "y": 20, "z": 10}
@@ -66,10 +98,17 @@ def test_cv_and_sweep_tables_and_best_threshold():
 
 
 def test_feature_table_merges_axes_and_lists_stage1_inputs_last():
-    reply = TrainReply(model_id="m", style="side", stage="stage2", n_trials=40, axes=[
-        AxisSelection(axis="x", features=["size_x", "stage1-offset-x"], weights=[0.2, 0.1]),
-        AxisSelection(axis="y", features=["size_x", "pos_y", "stage1-offset-y"], weights=[0.05, 0.3, 0.01]),
-        AxisSelection(axis="z", features=["stage1-offset-z"], weights=[0.02])])
+    reply = TrainReply(
+        model_id="m",
+        style="side",
+        stage="stage2",
+        n_trials=40,
+        axes=[
+            AxisSelection(axis="x", features=["size_x", "stage1-offset-x"], weights=[0.2, 0.1]),
+            AxisSelection(axis="y", features=["size_x", "pos_y", "stage1-offset-y"], weights=[0.05, 0.3, 0.01]),
+            AxisSelection(axis="z", features=["stage1-offset-z"], weights=[0.02]),
+        ],
+    )
     table = dict(analysis.feature_table(reply))
     names = [name for name, _ in analysis.feature_table(reply)]
     assert names[:2] == ["pos_y", "size_x"] and names[2:] == ["stage1-offset-x", "stage1-offset-y", "stage1-offset-z"]
@@ -84,23 +123,39 @@ def test_correction_sweep_and_verdicts():
         for step, (x, y) in enumerate(lines[axis]):
             correction = [0.0, 0.0, 0.0]
             correction[axis_index] = 0.01 * step
-            records.append(_record(f"{axis}{step}", "test", f"correction-sweep-{axis}", True, True, correction,
-                                   (x, y, 0.0)))
+            records.append(
+                _record(f"{axis}{step}", "test", f"correction-sweep-{axis}", True, True, correction, (x, y, 0.0))
+            )
     sweep = analysis.correction_sweep(records, "side", config)
     assert [p["mean_abs_correction_cm"] for p in sweep["x"]] == pytest.approx([0.0, 1.0, 2.0])
     assert sweep["y"][0]["distance_cm"] == pytest.approx(0.0)
-    verdicts = analysis.verdicts({"side": {"novel_success": {"rate": 0.96, "n": 50},
-                                           "two_stage_cv_cm": {"x": 0.5, "y": 0.5, "z": 0.5},
-                                           "control_cv_cm": {"x": 1.0, "y": 0.4, "z": 1.0}}})
+    verdicts = analysis.verdicts(
+        {
+            "side": {
+                "novel_success": {"rate": 0.96, "n": 50},
+                "two_stage_cv_cm": {"x": 0.5, "y": 0.5, "z": 0.5},
+                "control_cv_cm": {"x": 1.0, "y": 0.4, "z": 1.0},
+            }
+        }
+    )
     assert "meets" in verdicts[0] and "NOT on every axis" in verdicts[1] and "x, z" in verdicts[1]
     # a miss says how much the stage-1 input varied, from the run's own stage-2 attempts
-    stage2 = {"stage1_prediction_sd_cm": {"x": 0.3, "y": 0.0, "z": 0.05},
-              "final_offset_sd_cm": {"x": 0.8, "y": 0.04, "z": 0.7}}
+    stage2 = {
+        "stage1_prediction_sd_cm": {"x": 0.3, "y": 0.0, "z": 0.05},
+        "final_offset_sd_cm": {"x": 0.8, "y": 0.04, "z": 0.7},
+    }
 
     def verdict(two_stage_y: float) -> str:
-        return analysis.verdicts({"side": {"novel_success": {"rate": 0.96, "n": 50}, "stage2": stage2,
-                                           "two_stage_cv_cm": {"x": 0.5, "y": two_stage_y, "z": 0.5},
-                                           "control_cv_cm": {"x": 1.0, "y": 0.4, "z": 1.0}}})[1]
+        return analysis.verdicts(
+            {
+                "side": {
+                    "novel_success": {"rate": 0.96, "n": 50},
+                    "stage2": stage2,
+                    "two_stage_cv_cm": {"x": 0.5, "y": two_stage_y, "z": 0.5},
+                    "control_cv_cm": {"x": 1.0, "y": 0.4, "z": 1.0},
+                }
+            }
+        )[1]
 
     assert "0.30 / 0.00 / 0.05 cm" in verdict(0.5)
     assert "Two-stage on y is 0.500 cm against 0.400 cm" in verdict(0.5) and "0.80 / 0.04 / 0.70 cm" in verdict(0.5)
@@ -108,33 +163,41 @@ def test_correction_sweep_and_verdicts():
 
 
 def test_the_thesis_run_states_whether_it_kept_to_ten_minutes():
-    styles = {style: {"novel_success": {"rate": 1.0, "n": 50}, "two_stage_cv_cm": None, "control_cv_cm": None}
-              for style in ("side", "top")}
+    styles = {
+        style: {"novel_success": {"rate": 1.0, "n": 50}, "two_stage_cv_cm": None, "control_cv_cm": None}
+        for style in ("side", "top")
+    }
     slow = analysis.verdicts(styles, {"config": {"name": "thesis"}, "wall_s": 660.0, "robots": ["a", "b"]})
     assert "11.0 min on 2 simulated robot(s) — NOT within the target of 10 min" in slow[0]
     fast = analysis.verdicts(styles, {"config": {"name": "thesis"}, "wall_s": 540.0, "robots": ["a"]})
     assert "— within the target" in fast[0]
     # other configs, or one style, have no time target
     assert not any("min on" in line for line in analysis.verdicts(styles, {"config": {"name": "quick"}, "wall_s": 9e3}))
-    assert not any("min on" in line for line in analysis.verdicts({"side": styles["side"]},
-                                                                   {"config": {"name": "thesis"}, "wall_s": 9e3}))
+    assert not any(
+        "min on" in line
+        for line in analysis.verdicts({"side": styles["side"]}, {"config": {"name": "thesis"}, "wall_s": 9e3})
+    )
 
 
 def test_figures_draw_a_perfect_rate_whose_interval_ends_a_rounding_error_past_it(tmp_path):
     from graspling.services.coordinator.report import figure_learning_curve, figure_success
 
     perfect = {"rate": 1.0, "n": 20, "successes": 20, "ci95": [0.839, 1.0000000000000002]}
-    assert figure_learning_curve(tmp_path / "curve.png", "top", [{"stage2_trials": 10, "two_stage": perfect,
-                                                                     "control": perfect}])
+    assert figure_learning_curve(
+        tmp_path / "curve.png", "top", [{"stage2_trials": 10, "two_stage": perfect, "control": perfect}]
+    )
     assert figure_success(tmp_path / "success.png", "top", {"novel_success": perfect})
     assert (tmp_path / "curve.png").stat().st_size > 1000 and (tmp_path / "success.png").stat().st_size > 1000
 
 
 def test_stage2_summary_measures_the_spread_of_what_both_models_predict():
     # final offset = offset + correction over the held attempts; a failed attempt's push is not a label
-    rows = [_record(f"run/side/stage2/caregiver/p{i}/0", "stage2", "caregiver", held, held, correction)
-            for i, (held, correction) in enumerate([(True, [0.01, 0.002, 0.0]), (True, [0.03, 0.002, 0.0]),
-                                                    (False, [0.5, 0.5, 0.5])])]
+    rows = [
+        _record(f"run/side/stage2/caregiver/p{i}/0", "stage2", "caregiver", held, held, correction)
+        for i, (held, correction) in enumerate(
+            [(True, [0.01, 0.002, 0.0]), (True, [0.03, 0.002, 0.0]), (False, [0.5, 0.5, 0.5])]
+        )
+    ]
     summary = analysis.stage2_summary(rows, "side", "run")
     assert summary["final_offset_sd_cm"] == pytest.approx({"x": 1.0, "y": 0.0, "z": 0.0})
     assert summary["poses"] == 3 and summary["poses_held"] == 2
@@ -142,8 +205,15 @@ def test_stage2_summary_measures_the_spread_of_what_both_models_predict():
 
 def _evaluation(fold_means, folds=3, repeats=2, n_trials=40):
     fold_means = np.asarray(fold_means, dtype=float)
-    return EvaluateReply(n_trials=n_trials, folds=folds, repeats=repeats, axes=_axes(fold_means.mean(axis=0)),
-                         sweep=[], seconds=1.0, fold_mean_cm=fold_means)
+    return EvaluateReply(
+        n_trials=n_trials,
+        folds=folds,
+        repeats=repeats,
+        axes=_axes(fold_means.mean(axis=0)),
+        sweep=[],
+        seconds=1.0,
+        fold_mean_cm=fold_means,
+    )
 
 
 def test_the_paired_cv_difference_corrects_for_folds_that_share_their_training_rows():
@@ -171,7 +241,14 @@ def test_the_paired_cv_difference_corrects_for_folds_that_share_their_training_r
     without = replace(_evaluation(two_stage), fold_mean_cm=None)
     assert analysis.paired_cv_difference(without, _evaluation(control)) is None
     # the verdict names the axes whose whole interval lies below zero
-    line = analysis.verdicts({"side": {"novel_success": {"rate": 1.0, "n": 50}, "cv_difference_cm": difference,
-                                       "two_stage_cv_cm": {"x": 0.3, "y": 0.5, "z": 0.51},
-                                       "control_cv_cm": {"x": 0.5, "y": 0.5, "z": 0.5}}})[1]
+    line = analysis.verdicts(
+        {
+            "side": {
+                "novel_success": {"rate": 1.0, "n": 50},
+                "cv_difference_cm": difference,
+                "two_stage_cv_cm": {"x": 0.3, "y": 0.5, "z": 0.51},
+                "control_cv_cm": {"x": 0.5, "y": 0.5, "z": 0.5},
+            }
+        }
+    )[1]
     assert "NOT on every axis" in line and "clearly lower on x." in line and "y +0.000 cm (+0.000 … +0.000)" in line

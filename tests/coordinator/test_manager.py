@@ -14,12 +14,24 @@ from graspling.services.coordinator.report import write_report
 from graspling.services.coordinator.service import build_metrics
 from tests.coordinator.toylab import TOY_RANGES, ToyLearner, ToyRobot
 
-SMALL = plan.quick().with_overrides(object_names=(), offset_ranges=TOY_RANGES,
-    training_objects=4, novel_objects=2, stage2_positions=2, test_random=4, cv_repeats=3, correction_sweep_steps=1,
-    curve_sizes=(6,), curve_test_trials=2, stage1_max_attempts=30, sweep_thresholds=(0.0, 0.04))
+SMALL = plan.quick().with_overrides(
+    object_names=(),
+    offset_ranges=TOY_RANGES,
+    training_objects=4,
+    novel_objects=2,
+    stage2_positions=2,
+    test_random=4,
+    cv_repeats=3,
+    correction_sweep_steps=1,
+    curve_sizes=(6,),
+    curve_test_trials=2,
+    stage1_max_attempts=30,
+    sweep_thresholds=(0.0, 0.04),
+)
 # resume and faults: the trial flow matters, not the analysis
-LEAN = SMALL.with_overrides(exploration=("random",), curve_sizes=(), correction_sweep_steps=0, cv_repeats=1,
-                            sweep_thresholds=())
+LEAN = SMALL.with_overrides(
+    exploration=("random",), curve_sizes=(), correction_sweep_steps=0, cv_repeats=1, sweep_thresholds=()
+)
 
 
 class StopAfter(Exception):

@@ -27,6 +27,7 @@ def test_jobs_spread_over_robots_and_come_back_in_order():
             with lock:
                 used.append(robot)
             return index * 10
+
         return run
 
     assert pool.map([job(i) for i in range(12)]) == [i * 10 for i in range(12)]
@@ -56,6 +57,7 @@ def test_an_outside_stop_event_ends_the_map_before_the_next_job(robots):
             if index == 1:
                 stop.set()
             return index
+
         return run
 
     with pytest.raises(Interrupted):
@@ -65,9 +67,19 @@ def test_an_outside_stop_event_ends_the_map_before_the_next_job(robots):
 
 def test_two_toy_robots_run_the_experiment_with_every_trial_once(tmp_path):
     config = plan.quick().with_overrides(
-        object_names=(), offset_ranges=TOY_RANGES, stage1_max_attempts=30, training_objects=4, novel_objects=2,
-        stage2_positions=2, test_random=4, cv_repeats=1,
-        exploration=("random", "guided"), curve_sizes=(), correction_sweep_steps=0, sweep_thresholds=())
+        object_names=(),
+        offset_ranges=TOY_RANGES,
+        stage1_max_attempts=30,
+        training_objects=4,
+        novel_objects=2,
+        stage2_positions=2,
+        test_random=4,
+        cv_repeats=1,
+        exploration=("random", "guided"),
+        curve_sizes=(),
+        correction_sweep_steps=0,
+        sweep_thresholds=(),
+    )
     robots = [ToyRobot(name="sim1"), ToyRobot(name="sim2")]
     journal = Journal(tmp_path / "coordinator.sqlite")
     learner = ToyLearner(tmp_path)
@@ -95,15 +107,31 @@ class JitteryToyRobot(ToyRobot):
 def test_the_guided_explorer_proposes_the_same_whichever_robot_finishes_first(tmp_path):
     """Stage 1 learns in rounds, in plan order: the order trials finish in changes none of its trials."""
     config = plan.quick().with_overrides(
-        object_names=(), offset_ranges=TOY_RANGES, stage1_max_attempts=30, training_objects=4, novel_objects=2,
-        stage2_positions=2, test_random=1, cv_repeats=1, stage1_successes=2,
-        exploration=("guided",), curve_sizes=(), correction_sweep_steps=0, sweep_thresholds=())
+        object_names=(),
+        offset_ranges=TOY_RANGES,
+        stage1_max_attempts=30,
+        training_objects=4,
+        novel_objects=2,
+        stage2_positions=2,
+        test_random=1,
+        cv_repeats=1,
+        stage1_successes=2,
+        exploration=("guided",),
+        curve_sizes=(),
+        correction_sweep_steps=0,
+        sweep_thresholds=(),
+    )
     runs = []
     for jitter in (1, 2):
         journal = Journal(tmp_path / f"coordinator-{jitter}.sqlite")
         robots = [JitteryToyRobot("sim1", jitter), JitteryToyRobot("sim2", jitter + 10)]
         ExperimentManager(config, "run", robots, ToyLearner(tmp_path / f"learner-{jitter}"), journal).run(("side",))
-        runs.append({r.trial_key: (r.offset.tolist(), r.tactile_success)
-                     for r, _e, _s in journal.trials() if r.stage == "stage1"})
+        runs.append(
+            {
+                r.trial_key: (r.offset.tolist(), r.tactile_success)
+                for r, _e, _s in journal.trials()
+                if r.stage == "stage1"
+            }
+        )
         journal.close()
     assert runs[0] == runs[1] and len(runs[0]) >= 16

@@ -9,8 +9,10 @@ from graspling.services.coordinator.buslab import TerminalCaregiver, TerminalWor
 
 def test_terminal_world_asks_for_the_pose_and_reads_the_catalog_file(tmp_path):
     catalog = tmp_path / "objects.yaml"
-    catalog.write_text("objects:\n  - {name: mug, set: training, shape: cylinder, size: [0.08, 0.08, 0.1]}\n"
-                       "  - {name: box, set: novel, size: [0.05, 0.07, 0.12]}\n")
+    catalog.write_text(
+        "objects:\n  - {name: mug, set: training, shape: cylinder, size: [0.08, 0.08, 0.1]}\n"
+        "  - {name: box, set: novel, size: [0.05, 0.07, 0.12]}\n"
+    )
     prompts: list[str] = []
     world = TerminalWorld(load_catalog_file(catalog), prompt=lambda text: prompts.append(text) or "")
     assert [o.name for o in world.objects] == ["mug", "box"] and world.objects[1].set == "novel"

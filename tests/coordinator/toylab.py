@@ -41,17 +41,38 @@ from graspling.shared.messages import (
 
 TABLE_Z = -0.05
 # stage-1 ranges around the toy's good offsets (good_offset below)
-TOY_RANGES = {"side": Box3((-0.03, -0.01, -0.03), (0.03, 0.03, 0.03)),
-              "top": Box3((-0.03, -0.03, -0.01), (0.03, 0.03, 0.03))}
+TOY_RANGES = {
+    "side": Box3((-0.03, -0.01, -0.03), (0.03, 0.03, 0.03)),
+    "top": Box3((-0.03, -0.03, -0.01), (0.03, 0.03, 0.03)),
+}
 NAMES = [f"feature_{i:03d}" for i in range(127)]
 
 
 def toy_catalog() -> list[CatalogObject]:
-    sizes = [(0.066, 0.066, 0.10), (0.045, 0.065, 0.105), (0.06, 0.06, 0.06), (0.062, 0.062, 0.15),
-             (0.07, 0.07, 0.09), (0.07, 0.07, 0.07), (0.05, 0.05, 0.14), (0.076, 0.076, 0.12), (0.055, 0.08, 0.125)]
+    sizes = [
+        (0.066, 0.066, 0.10),
+        (0.045, 0.065, 0.105),
+        (0.06, 0.06, 0.06),
+        (0.062, 0.062, 0.15),
+        (0.07, 0.07, 0.09),
+        (0.07, 0.07, 0.07),
+        (0.05, 0.05, 0.14),
+        (0.076, 0.076, 0.12),
+        (0.055, 0.08, 0.125),
+    ]
     sets = ["training"] * 6 + ["novel"] * 3
-    return [CatalogObject(name=f"obj{i}", set=s, shape="box", mass=0.2, friction=0.8, size=np.array(size),  # type: ignore[arg-type]
-                          color=np.array([0.5, 0.5, 0.5])) for i, (size, s) in enumerate(zip(sizes, sets, strict=True))]
+    return [
+        CatalogObject(
+            name=f"obj{i}",
+            set=s,
+            shape="box",
+            mass=0.2,
+            friction=0.8,
+            size=np.array(size),  # type: ignore[arg-type]
+            color=np.array([0.5, 0.5, 0.5]),
+        )
+        for i, (size, s) in enumerate(zip(sizes, sets, strict=True))
+    ]
 
 
 def good_offset(style: str, size: np.ndarray) -> np.ndarray:
@@ -116,9 +137,18 @@ class ToyRobot:
         index = int(self.object.name[3:])
         shape = np.random.default_rng(100 + index).uniform(0, 1, 120) + self.rng.normal(0, 0.01, 120)
         values = np.concatenate([size + self.rng.normal(0, 0.001, 3), centre, [0.0], shape])
-        return ObjectFeatures(stamp=0.0, frame_seq=self.scene_seq, scene_seq=self.scene_seq, names=list(NAMES),
-                              point_count=500, candidates=1, bbox_yaw=0.0, values=values,
-                              bbox_center=centre, bbox_size=size)
+        return ObjectFeatures(
+            stamp=0.0,
+            frame_seq=self.scene_seq,
+            scene_seq=self.scene_seq,
+            names=list(NAMES),
+            point_count=500,
+            candidates=1,
+            bbox_yaw=0.0,
+            values=values,
+            bbox_center=centre,
+            bbox_size=size,
+        )
 
     def _true_surface(self) -> np.ndarray:
         assert self.object is not None
@@ -137,15 +167,19 @@ class ToyRobot:
         self.style = style
         self.commanded = np.asarray(target, dtype=float).copy()
         self.true_palm = self.commanded + 0.5 * world_error(self.commanded)
-        return ReachReply(reached=True, error_m=0.0, palm_position=self.commanded.copy(),
-                          palm_orientation=np.array([0, 0, 0, 1.0]))
+        return ReachReply(
+            reached=True, error_m=0.0, palm_position=self.commanded.copy(), palm_orientation=np.array([0, 0, 0, 1.0])
+        )
 
     def correct(self, style: str, attempt: int) -> CorrectReply:
         self._count("correct")
         assert self.object is not None
         before = self.commanded.copy()
-        wanted_true = self._true_surface() + good_offset(style, np.asarray(self.object.size)) + self.rng.normal(
-            0, self.caregiver_noise_m, 3)
+        wanted_true = (
+            self._true_surface()
+            + good_offset(style, np.asarray(self.object.size))
+            + self.rng.normal(0, self.caregiver_noise_m, 3)
+        )
         for _ in range(3):  # the person pushes, looks, pushes again
             self.commanded = self.commanded + (wanted_true - self.true_palm)
             self.true_palm = self.commanded + 0.5 * world_error(self.commanded)
@@ -154,8 +188,10 @@ class ToyRobot:
     def grasp(self) -> GraspReply:
         self._count("grasp")
         ok = self._holds()
-        fingers = [FingerContact(finger=f, contact=ok, taxel_sum=200.0 if ok else 0.0, stopped_by="threshold")
-                   for f in ("index", "middle", "ring", "little", "thumb")]
+        fingers = [
+            FingerContact(finger=f, contact=ok, taxel_sum=200.0 if ok else 0.0, stopped_by="threshold")
+            for f in ("index", "middle", "ring", "little", "thumb")
+        ]
         return GraspReply(fingers=fingers, contact=ok)
 
     def _holds(self) -> bool:
@@ -166,15 +202,25 @@ class ToyRobot:
     def lift(self, height_m: float, duration_s: float = 1.5, hold_s: float = 1.0) -> LiftReply:
         self._count("lift")
         self.lifted = self._holds()
-        return LiftReply(held=self.lifted, min_contact_fingers=5 if self.lifted else 0,
-                         palm_position=self.commanded + [0, 0, height_m], palm_orientation=np.array([0, 0, 0, 1.0]))
+        return LiftReply(
+            held=self.lifted,
+            min_contact_fingers=5 if self.lifted else 0,
+            palm_position=self.commanded + [0, 0, height_m],
+            palm_orientation=np.array([0, 0, 0, 1.0]),
+        )
 
     def truth(self) -> WorldTruth | None:
         assert self.object is not None
-        return WorldTruth(scene_seq=self.scene_seq, object=self.object.name,
-                          object_height_m=0.09 if self.lifted else 0.0, joint_offsets=np.zeros(7),
-                          object_position=self.position.copy(), object_orientation=np.array([0, 0, 0, 1.0]),
-                          object_size=np.asarray(self.object.size, dtype=float), palm_position=self.true_palm.copy())
+        return WorldTruth(
+            scene_seq=self.scene_seq,
+            object=self.object.name,
+            object_height_m=0.09 if self.lifted else 0.0,
+            joint_offsets=np.zeros(7),
+            object_position=self.position.copy(),
+            object_orientation=np.array([0, 0, 0, 1.0]),
+            object_size=np.asarray(self.object.size, dtype=float),
+            palm_position=self.true_palm.copy(),
+        )
 
     def release(self) -> None:
         self.lifted = False

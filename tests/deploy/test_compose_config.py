@@ -41,7 +41,8 @@ def compose_command() -> list[str] | None:
 COMPOSE = compose_command()
 pytestmark = pytest.mark.skipif(
     COMPOSE is None,
-    reason="neither `docker compose` nor `docker-compose` is installed (Debian: apt-get install docker-compose)")
+    reason="neither `docker compose` nor `docker-compose` is installed (Debian: apt-get install docker-compose)",
+)
 
 
 def resolved(**env: str) -> dict[str, Any]:
@@ -50,9 +51,13 @@ def resolved(**env: str) -> dict[str, Any]:
     environment = {k: v for k, v in os.environ.items() if not k.startswith(("GRASPLING_", "COMPOSE_"))}
     environment.update(env)
     result = subprocess.run(
-        [*COMPOSE, "--project-directory", str(REPO), "-f", str(COMPOSE_FILE), "--profile", "experiment",
-         "config"],
-        capture_output=True, text=True, timeout=60, env=environment, cwd=REPO)
+        [*COMPOSE, "--project-directory", str(REPO), "-f", str(COMPOSE_FILE), "--profile", "experiment", "config"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=environment,
+        cwd=REPO,
+    )
     assert result.returncode == 0, f"compose rejected compose.yaml:\n{result.stderr}"
     return yaml.safe_load(result.stdout)
 
@@ -98,17 +103,20 @@ def test_every_container_runs_the_one_image_on_the_bus_network(config: dict[str,
         assert "network_mode" not in service, f"{name} must not share the host's network"
 
 
-def test_router_listens_on_every_container_interface_and_publishes_on_loopback_only(
-        config: dict[str, Any]) -> None:
+def test_router_listens_on_every_container_interface_and_publishes_on_loopback_only(config: dict[str, Any]) -> None:
     router = config["services"]["router"]
-    assert router["command"] == ["router", "--listen", "tcp/0.0.0.0:7447",
-                                 "--zenoh-config", f"{ZENOH_DIR_IN_IMAGE}/router.json5"]
+    assert router["command"] == [
+        "router",
+        "--listen",
+        "tcp/0.0.0.0:7447",
+        "--zenoh-config",
+        f"{ZENOH_DIR_IN_IMAGE}/router.json5",
+    ]
     assert published_ports(router) == [("127.0.0.1", "7447", 7447)]
     assert "profiles" not in router
 
 
-def test_each_always_on_service_is_a_client_of_the_router_by_explicit_endpoint(
-        config: dict[str, Any]) -> None:
+def test_each_always_on_service_is_a_client_of_the_router_by_explicit_endpoint(config: dict[str, Any]) -> None:
     for entry in ALWAYS_ON:
         service = config["services"][entry.name]
         command = service["command"]
@@ -147,8 +155,12 @@ def test_experiment_is_a_one_shot_profile_writing_to_the_runs_volume(config: dic
 
 
 def test_variables_choose_port_image_namespace_and_run_id() -> None:
-    config = resolved(GRASPLING_ROUTER_PORT="17447", GRASPLING_IMAGE="graspling:test",
-                      GRASPLING_NAMESPACE="graspling/sim2", GRASPLING_RUN_ID="r42")
+    config = resolved(
+        GRASPLING_ROUTER_PORT="17447",
+        GRASPLING_IMAGE="graspling:test",
+        GRASPLING_NAMESPACE="graspling/sim2",
+        GRASPLING_RUN_ID="r42",
+    )
     services = config["services"]
     assert published_ports(services["router"]) == [("127.0.0.1", "17447", 7447)]
     assert {service["image"] for service in services.values()} == {"graspling:test"}

@@ -35,10 +35,15 @@ else:
 
 def run(tmp_path: Path, alive: list[str], wait_for: str, timeout: str = "20") -> subprocess.CompletedProcess[str]:
     (tmp_path / "alive.json").write_text(json.dumps({"services": [{"service": s} for s in alive]}))
-    env = {**os.environ, "PATH": f"{tmp_path / 'bin'}:{os.environ['PATH']}",
-           "GRASPLING_WAIT_FOR": wait_for, "GRASPLING_WAIT_TIMEOUT": timeout}
-    return subprocess.run(["sh", str(SCRIPT), "experiment", "--config", "quick"], capture_output=True,
-                          text=True, env=env, timeout=60)
+    env = {
+        **os.environ,
+        "PATH": f"{tmp_path / 'bin'}:{os.environ['PATH']}",
+        "GRASPLING_WAIT_FOR": wait_for,
+        "GRASPLING_WAIT_TIMEOUT": timeout,
+    }
+    return subprocess.run(
+        ["sh", str(SCRIPT), "experiment", "--config", "quick"], capture_output=True, text=True, env=env, timeout=60
+    )
 
 
 def test_runs_the_command_once_every_service_is_alive(fake_graspling: Path) -> None:

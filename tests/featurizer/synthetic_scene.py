@@ -41,8 +41,7 @@ class Primitive:
             mesh = o3d.geometry.TriangleMesh.create_box(sx, sy, sz)
             mesh.translate((-sx / 2, -sy / 2, -sz / 2))
         elif self.shape == "cylinder":
-            mesh = o3d.geometry.TriangleMesh.create_cylinder(radius=sx / 2, height=sz, resolution=96,
-                                                             split=4)
+            mesh = o3d.geometry.TriangleMesh.create_cylinder(radius=sx / 2, height=sz, resolution=96, split=4)
         elif self.shape == "sphere":
             mesh = o3d.geometry.TriangleMesh.create_sphere(radius=sx / 2, resolution=60)
         else:
@@ -115,8 +114,9 @@ class Scene:
         return meshes
 
 
-def height_field_mesh(height, half_size: float, centre: tuple[float, float, float],
-                      resolution: int = 120) -> o3d.geometry.TriangleMesh:
+def height_field_mesh(
+    height, half_size: float, centre: tuple[float, float, float], resolution: int = 120
+) -> o3d.geometry.TriangleMesh:
     """A square surface z = centre_z + height(x, y) over |x|, |y| <= half_size around ``centre``."""
     steps = np.linspace(-half_size, half_size, resolution)
     x, y = np.meshgrid(steps, steps, indexing="ij")
@@ -128,8 +128,9 @@ def height_field_mesh(height, half_size: float, centre: tuple[float, float, floa
     return o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(vertices), o3d.utility.Vector3iVector(triangles))
 
 
-def render(scene: Scene, camera: Camera | None = None, *, noise_at_1m: float = 0.0015,
-           dropout: float = 0.0, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+def render(
+    scene: Scene, camera: Camera | None = None, *, noise_at_1m: float = 0.0015, dropout: float = 0.0, seed: int = 0
+) -> tuple[np.ndarray, np.ndarray]:
     """Ray-cast ``scene`` -> (organized 480x640x3 float32 points in the kinect frame, 4x4 kinect->robot).
 
     ``noise_at_1m``: depth noise sigma in metres at 1 m depth (scaled by depth squared); ``dropout``: the
@@ -142,8 +143,10 @@ def render(scene: Scene, camera: Camera | None = None, *, noise_at_1m: float = 0
         raycaster.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(mesh))
     cols, rows = np.meshgrid(np.arange(WIDTH), np.arange(HEIGHT))
     # Ray directions in the optical frame with unit z, so that the hit distance along them is the depth.
-    directions = np.stack([(cols - (WIDTH - 1) / 2) / FOCAL_PX, (rows - (HEIGHT - 1) / 2) / FOCAL_PX,
-                           np.ones_like(cols, dtype=float)], axis=-1)
+    directions = np.stack(
+        [(cols - (WIDTH - 1) / 2) / FOCAL_PX, (rows - (HEIGHT - 1) / 2) / FOCAL_PX, np.ones_like(cols, dtype=float)],
+        axis=-1,
+    )
     world_directions = directions @ kinect_to_robot[:3, :3].T
     origins = np.broadcast_to(kinect_to_robot[:3, 3], world_directions.shape)
     rays = o3d.core.Tensor(np.concatenate([origins, world_directions], axis=-1).astype(np.float32))

@@ -31,8 +31,9 @@ def test_every_catalog_object_is_featurized_within_1cm_at_the_workspace_centre()
 def test_pictures_are_written(tmp_path) -> None:
     points, transform = render(Scene([Primitive("box", (0.05, 0.07, 0.10), yaw=0.5)]), seed=3)
     paths = write_pictures(points, transform, tmp_path / "out", prefix="block")
-    assert [path.name for path in paths] == [f"block_{part}.png" for part in
-                                             ("scene", "object", "normals", "curvature", "histograms")]
+    assert [path.name for path in paths] == [
+        f"block_{part}.png" for part in ("scene", "object", "normals", "curvature", "histograms")
+    ]
     for path in paths:
         assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 10_000
 

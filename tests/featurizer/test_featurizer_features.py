@@ -26,13 +26,20 @@ OBJECTS = [
 
 def _values(result, family: str) -> np.ndarray:
     start = FEATURE_INDEX[f"{family}_hist_00"]
-    return result.values[start:start + 24]
+    return result.values[start : start + 24]
 
 
 def test_names_are_127_unique_in_the_documented_order() -> None:
     assert len(FEATURE_NAMES) == 127 == len(set(FEATURE_NAMES))
-    assert FEATURE_NAMES[:7] == ("bbox_size_x", "bbox_size_y", "bbox_size_z", "bbox_center_x", "bbox_center_y",
-                                 "bbox_center_z", "bbox_yaw")
+    assert FEATURE_NAMES[:7] == (
+        "bbox_size_x",
+        "bbox_size_y",
+        "bbox_size_z",
+        "bbox_center_x",
+        "bbox_center_y",
+        "bbox_center_z",
+        "bbox_yaw",
+    )
     assert FEATURE_NAMES[7] == "azimuth_hist_00" and FEATURE_NAMES[26] == "azimuth_hist_19"
     assert FEATURE_NAMES[27:31] == ("azimuth_min", "azimuth_max", "azimuth_mean", "azimuth_std")
     assert FEATURE_NAMES[-1] == "k2_std"

@@ -21,8 +21,9 @@ NOW = 1_000.0
 def scene() -> tuple[m.PointCloudFrame, m.Transform]:
     points, transform = render(Scene([Primitive("cylinder", (0.066, 0.066, 0.102))]), seed=8)
     frame = m.PointCloudFrame(stamp=NOW - 0.1, seq=41, scene_seq=3, points=points)
-    calibration = m.Transform(source_frame="kinect", target_frame="robot", stated_error_m=0.0,
-                              stated_error_deg=0.0, matrix=transform)
+    calibration = m.Transform(
+        source_frame="kinect", target_frame="robot", stated_error_m=0.0, stated_error_deg=0.0, matrix=transform
+    )
     return frame, calibration
 
 
@@ -38,8 +39,9 @@ def _error(call) -> FeaturizerError:
 
 def test_an_answer_is_a_valid_message_that_survives_the_wire(scene) -> None:
     frame, calibration = scene
-    reply = _manager().answer(m.FeaturesRequest(min_scene_seq=3, timeout_s=1.0),
-                              lambda seq, wait: frame, lambda: calibration)
+    reply = _manager().answer(
+        m.FeaturesRequest(min_scene_seq=3, timeout_s=1.0), lambda seq, wait: frame, lambda: calibration
+    )
     assert (reply.frame_seq, reply.scene_seq, reply.stamp) == (41, 3, frame.stamp)
     assert len(reply.names) == 127 and reply.candidates == 1 and reply.point_count > 500
     decoded = codec.decode(codec.encode(reply), m.ObjectFeatures)
@@ -51,9 +53,11 @@ def test_an_answer_is_a_valid_message_that_survives_the_wire(scene) -> None:
 def test_bad_requests_name_their_field(scene) -> None:
     frame, calibration = scene
     manager = _manager()
-    for request, field in [(m.FeaturesRequest(min_scene_seq=-1), "min_scene_seq"),
-                           (m.FeaturesRequest(timeout_s=0.0), "timeout_s"),
-                           (m.FeaturesRequest(timeout_s=10.5), "timeout_s")]:
+    for request, field in [
+        (m.FeaturesRequest(min_scene_seq=-1), "min_scene_seq"),
+        (m.FeaturesRequest(timeout_s=0.0), "timeout_s"),
+        (m.FeaturesRequest(timeout_s=10.5), "timeout_s"),
+    ]:
         error = _error(lambda request=request: manager.answer(request, lambda s, w: frame, lambda: calibration))
         assert (error.code, error.field) == ("bad_request", field)
 
@@ -74,8 +78,9 @@ def test_stale_frames_are_refused(scene) -> None:
 
 def test_a_calibration_of_other_frames_is_refused(scene) -> None:
     frame, calibration = scene
-    wrong = m.Transform(source_frame="robot", target_frame="kinect", stated_error_m=0.0, stated_error_deg=0.0,
-                        matrix=calibration.matrix)
+    wrong = m.Transform(
+        source_frame="robot", target_frame="kinect", stated_error_m=0.0, stated_error_deg=0.0, matrix=calibration.matrix
+    )
     error = _error(lambda: _manager().features_of(frame, wrong))
     assert (error.code, error.field) == ("failed", "source_frame")
 
@@ -88,15 +93,21 @@ def test_bad_frames_are_structured_errors_never_crashes(scene) -> None:
     zeros = m.PointCloudFrame(stamp=NOW, seq=3, scene_seq=3, points=np.zeros_like(frame.points))
     assert _error(lambda: manager.features_of(zeros, calibration)).code in ("failed", "not_found")
     rng = np.random.default_rng(1)
-    noise = m.PointCloudFrame(stamp=NOW, seq=4, scene_seq=3,
-                              points=rng.normal(0, 1, frame.points.shape).astype(np.float32))
+    noise = m.PointCloudFrame(
+        stamp=NOW, seq=4, scene_seq=3, points=rng.normal(0, 1, frame.points.shape).astype(np.float32)
+    )
     assert _error(lambda: manager.features_of(noise, calibration)).code in ("failed", "not_found")
     assert manager.stats.failed == 3
 
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(seed=st.integers(0, 2**31 - 1), nan_fraction=st.floats(0.0, 1.0), height=st.integers(8, 60),
-       width=st.integers(8, 80), scale=st.floats(1e-3, 1e3))
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    nan_fraction=st.floats(0.0, 1.0),
+    height=st.integers(8, 60),
+    width=st.integers(8, 80),
+    scale=st.floats(1e-3, 1e3),
+)
 def test_garbage_frames_give_structured_errors_or_finite_features(seed, nan_fraction, height, width, scale) -> None:
     rng = np.random.default_rng(seed)
     points = (rng.normal(0.0, 1.0, (height, width, 3)) * scale).astype(np.float32)

@@ -40,8 +40,9 @@ class FakeKinect:
         can, transform = render(Scene([CAN]), seed=31)
         empty, _ = render(Scene([]), seed=32)
         self.points = {1: can, 2: empty, 3: np.full_like(can, np.nan), STALE_SCENE: can}
-        self.transform = m.Transform(source_frame="kinect", target_frame="robot", stated_error_m=0.0,
-                                     stated_error_deg=0.0, matrix=transform)
+        self.transform = m.Transform(
+            source_frame="kinect", target_frame="robot", stated_error_m=0.0, stated_error_deg=0.0, matrix=transform
+        )
         self.seq = 0
         self._lock = threading.Lock()
         bus.serve(keys.KINECT_SNAPSHOT, self._snapshot)
@@ -78,8 +79,19 @@ def running() -> Iterator[tuple[Bus, subprocess.Popen]]:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     test_bus = Bus.open(BusConfig(mode="peer", connect=[], listen=[endpoint]))
     kinect = FakeKinect(test_bus)
-    featurizer = subprocess.Popen([sys.executable, "-m", "graspling.services.featurizer.service", "--mode", "peer",
-                                   "--connect", endpoint, "--log-level", "warning"])
+    featurizer = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "graspling.services.featurizer.service",
+            "--mode",
+            "peer",
+            "--connect",
+            endpoint,
+            "--log-level",
+            "warning",
+        ]
+    )
     try:
         deadline = time.monotonic() + 60.0
         while True:

@@ -60,14 +60,30 @@ def running() -> Iterator[tuple[Bus, object]]:
         seq = 0
         while not stop.wait(1 / 30):
             seq += 1
-            publisher.put(m.WorldState(stamp=time.time(), seq=seq, scene_seq=1, names=names, positions=positions,
-                                       orientations=orientations))
+            publisher.put(
+                m.WorldState(
+                    stamp=time.time(), seq=seq, scene_seq=1, names=names, positions=positions, orientations=orientations
+                )
+            )
 
     world = threading.Thread(target=publish, daemon=True)
     world.start()
-    processes = [subprocess.Popen([sys.executable, "-m", f"graspling.services.{module}.service", "--mode", "client",
-                                   "--connect", endpoint, "--log-level", "warning"])
-                 for module in ("kinect_sim", "featurizer")]
+    processes = [
+        subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                f"graspling.services.{module}.service",
+                "--mode",
+                "client",
+                "--connect",
+                endpoint,
+                "--log-level",
+                "warning",
+            ]
+        )
+        for module in ("kinect_sim", "featurizer")
+    ]
     try:
         yield bus, juice_box
         assert all(process.poll() is None for process in processes), "a service died during the test"

@@ -52,8 +52,10 @@ def test_bad_reaches_are_refused_before_any_motion(sim, target, style, code) -> 
 @pytest.mark.parametrize(
     ("call", "field"),
     [
-        (lambda s: s.reach(m.ReachRequest(target=np.array([-0.37, 0.17, 0.0]), style="side", duration_s=-1.0)),
-         "duration_s"),
+        (
+            lambda s: s.reach(m.ReachRequest(target=np.array([-0.37, 0.17, 0.0]), style="side", duration_s=-1.0)),
+            "duration_s",
+        ),
         (lambda s: s.grasp(m.GraspRequest(taxel_threshold=-5.0)), "taxel_threshold"),
         (lambda s: s.lift(m.LiftRequest(height_m=3.0)), "height_m"),
         (lambda s: s.place(m.PlaceRequest(object="soup_can", x=math.inf, y=0.1)), "x"),
@@ -106,17 +108,24 @@ def test_same_seed_same_trial_same_result() -> None:
         simulation = IcubSim(WorldConfig(seed=5))
         try:
             spec = simulation.catalog["juice_box"]
-            result = run_trial(simulation.world, simulation.controller, spec, FIXED_POSITIONS[0], "side",
-                               (0.01, 0.0, 0.0), reach_s=1.5)
-            outcomes.append((result, simulation.world.object_pose()[0].round(9).tolist(),
-                             simulation.world.arm_encoders().round(9).tolist()))
+            result = run_trial(
+                simulation.world, simulation.controller, spec, FIXED_POSITIONS[0], "side", (0.01, 0.0, 0.0), reach_s=1.5
+            )
+            outcomes.append(
+                (
+                    result,
+                    simulation.world.object_pose()[0].round(9).tolist(),
+                    simulation.world.arm_encoders().round(9).tolist(),
+                )
+            )
         finally:
             simulation.close()
     assert outcomes[0] == outcomes[1]
 
 
-def _rpc_trial(simulation: IcubSim, name: str, xy: tuple[float, float], style: str,
-               offset: tuple[float, float, float]) -> tuple[object, ...]:
+def _rpc_trial(
+    simulation: IcubSim, name: str, xy: tuple[float, float], style: str, offset: tuple[float, float, float]
+) -> tuple[object, ...]:
     """place, reach, grasp, lift, open, home through the rpc methods; what came of it, to the bit."""
     placed = simulation.place(m.PlaceRequest(object=name, x=xy[0], y=xy[1], yaw=0.1))
     target = np.asarray(placed.position) + np.array([0.0, 0.0, 0.02]) + np.asarray(offset)
@@ -141,8 +150,9 @@ def test_a_trial_does_not_depend_on_the_trials_before() -> None:
     try:
         for name, xy, style in (("tennis_ball", (-0.35, 0.17), "side"), ("cup", (-0.38, 0.14), "top")):
             _rpc_trial(busy, name, xy, style, (0.0, 0.03, 0.0))
-        assert _rpc_trial(busy, "juice_box", (-0.36, 0.16), "side", (0.0, 0.035, 0.0)) == \
-            _rpc_trial(fresh, "juice_box", (-0.36, 0.16), "side", (0.0, 0.035, 0.0))
+        assert _rpc_trial(busy, "juice_box", (-0.36, 0.16), "side", (0.0, 0.035, 0.0)) == _rpc_trial(
+            fresh, "juice_box", (-0.36, 0.16), "side", (0.0, 0.035, 0.0)
+        )
     finally:
         fresh.close()
         busy.close()

@@ -30,8 +30,21 @@ pytestmark = pytest.mark.timeout(300)
 def running() -> Iterator[tuple[Bus, subprocess.Popen]]:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     test_bus = Bus.open(BusConfig(mode="peer", connect=[], listen=[endpoint]))
-    service = subprocess.Popen([sys.executable, "-m", "graspling.services.icub_sim.service", "--mode", "peer",
-                                "--connect", endpoint, "--log-level", "warning", "--seed", "0"])
+    service = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "graspling.services.icub_sim.service",
+            "--mode",
+            "peer",
+            "--connect",
+            endpoint,
+            "--log-level",
+            "warning",
+            "--seed",
+            "0",
+        ]
+    )
     try:
         deadline = time.monotonic() + 90.0
         while True:
@@ -114,8 +127,20 @@ def test_place_reach_grasp_lift_over_the_bus_with_skin_during_the_hold(running) 
     assert {body.name for body in geometry.bodies} >= {"table", "object/soup_can", "robot/r_hand"}
 
 
-@pytest.mark.parametrize("key", [keys.ARM_REACH, keys.HAND_GRASP, keys.ARM_LIFT, keys.WORLD_PLACE, keys.HAND_OPEN,
-                                 keys.ARM_HOME, keys.WORLD_OBJECTS, keys.WORLD_GEOMETRY, keys.WORLD_TRUTH])
+@pytest.mark.parametrize(
+    "key",
+    [
+        keys.ARM_REACH,
+        keys.HAND_GRASP,
+        keys.ARM_LIFT,
+        keys.WORLD_PLACE,
+        keys.HAND_OPEN,
+        keys.ARM_HOME,
+        keys.WORLD_OBJECTS,
+        keys.WORLD_GEOMETRY,
+        keys.WORLD_TRUTH,
+    ],
+)
 def test_malformed_bodies_are_bad_requests(running, key) -> None:
     bus, _ = running
     for payload in (b"\x00garbage", codec.encode(m.SnapshotRequest(min_scene_seq=1, timeout_s=1.0))):

@@ -49,8 +49,9 @@ def test_finger_model_matches_the_physics(perfect_world) -> None:
         for finger in model.FINGERS:
             link = perfect_world.link_index[model.fingertip_links()[finger.name]]
             distal_joint = (palm_inverse @ perfect_world.link_pose(link))[:3, 3]
-            np.testing.assert_allclose(distal_joint, points[first + len(finger.links) - 2], atol=1e-5,
-                                       err_msg=finger.name)
+            np.testing.assert_allclose(
+                distal_joint, points[first + len(finger.links) - 2], atol=1e-5, err_msg=finger.name
+            )
             first += len(finger.links)
 
 
@@ -99,8 +100,10 @@ def test_shipped_catalog_has_ten_training_and_five_novel_objects() -> None:
 
 def test_catalog_errors_name_the_object_and_field(tmp_path: Path) -> None:
     cases = {
-        "objects: [{name: a, shape: box, size: [0.05, 0.05, 0.05]}, {name: a, shape: box, size: [0.05, 0.05, 0.05]}]":
-            "twice",
+        (
+            "objects: [{name: a, shape: box, size: [0.05, 0.05, 0.05]},"
+            " {name: a, shape: box, size: [0.05, 0.05, 0.05]}]"
+        ): "twice",
         "objects: [{name: a, shape: cone, size: [0.05, 0.05, 0.05]}]": "shape",
         "objects: [{name: a, shape: mesh, size: [0.05, 0.05, 0.05], mesh: missing.obj}]": "mesh",
         "objects: [{name: a, shape: box, size: [0.05, .nan, 0.05]}]": "size",
@@ -116,7 +119,8 @@ def test_catalog_errors_name_the_object_and_field(tmp_path: Path) -> None:
 def test_user_catalog_with_its_own_mesh(tmp_path: Path) -> None:
     (tmp_path / "tri.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n")
     (tmp_path / "mine.yaml").write_text(
-        "objects:\n  - {name: wedge, set: novel, shape: mesh, size: [0.05, 0.05, 0.06], mesh: tri.obj}\n")
+        "objects:\n  - {name: wedge, set: novel, shape: mesh, size: [0.05, 0.05, 0.06], mesh: tri.obj}\n"
+    )
     catalog = load_catalog(tmp_path / "mine.yaml")
     vertices, _ = scaled_mesh(catalog["wedge"])
     np.testing.assert_allclose(vertices.max(axis=0) - vertices.min(axis=0), (0.05, 0.05, 0.06))

@@ -7,8 +7,7 @@ import numpy as np
 from graspling.services.icub_sim import robot_model as model
 from graspling.services.icub_sim.skin import PALM_FIRST_SLOT, TAXELS, Skin, default_layout
 
-LINKS = {name: index for index, name in enumerate(
-    ["r_hand", *model.fingertip_links().values()])}
+LINKS = {name: index for index, name in enumerate(["r_hand", *model.fingertip_links().values()])}
 
 
 def _press(skin: Skin, link: str, local_point: np.ndarray, force: float) -> np.ndarray:

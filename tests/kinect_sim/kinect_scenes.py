@@ -11,22 +11,30 @@ IDENTITY_QUATERNION = np.array([0.0, 0.0, 0.0, 1.0])
 
 
 def shape(kind: str, size, position=(0.0, 0.0, 0.0), orientation=IDENTITY_QUATERNION, **mesh) -> m.Shape:
-    return m.Shape(kind=kind, size=np.asarray(size, float), local_position=np.asarray(position, float),
-                   local_orientation=np.asarray(orientation, float), **mesh)
+    return m.Shape(
+        kind=kind,
+        size=np.asarray(size, float),
+        local_position=np.asarray(position, float),
+        local_orientation=np.asarray(orientation, float),
+        **mesh,
+    )
 
 
 def geometry(bodies: dict[str, list[m.Shape]], scene_seq: int = 1) -> m.SceneGeometry:
-    return m.SceneGeometry(scene_seq=scene_seq, bodies=[m.BodyGeometry(name=name, shapes=shapes)
-                                                        for name, shapes in bodies.items()])
+    return m.SceneGeometry(
+        scene_seq=scene_seq, bodies=[m.BodyGeometry(name=name, shapes=shapes) for name, shapes in bodies.items()]
+    )
 
 
 def world_state(poses: dict[str, tuple], scene_seq: int = 1, seq: int = 1) -> m.WorldState:
     names = list(poses)
     positions = np.array([poses[n][0] for n in names], float).reshape(-1, 3)
-    orientations = np.array([poses[n][1] if len(poses[n]) > 1 else IDENTITY_QUATERNION for n in names],
-                            float).reshape(-1, 4)
-    return m.WorldState(stamp=0.0, seq=seq, scene_seq=scene_seq, names=names, positions=positions,
-                        orientations=orientations)
+    orientations = np.array([poses[n][1] if len(poses[n]) > 1 else IDENTITY_QUATERNION for n in names], float).reshape(
+        -1, 4
+    )
+    return m.WorldState(
+        stamp=0.0, seq=seq, scene_seq=scene_seq, names=names, positions=positions, orientations=orientations
+    )
 
 
 def matrix(position, orientation=IDENTITY_QUATERNION) -> np.ndarray:
@@ -46,9 +54,10 @@ TABLE_POSITION = (-0.38, 0.05, TABLE_TOP - TABLE_SIZE[2] / 2)
 def table_top_scene(object_xy=(-0.35, 0.15), object_size=(0.06, 0.06, 0.15), kind="box", scene_seq=1):
     """(geometry, world state) of the table with one object standing on it."""
     geo = geometry({"table": [shape("box", TABLE_SIZE)], "object": [shape(kind, object_size)]}, scene_seq)
-    state = world_state({"table": (TABLE_POSITION,),
-                         "object": ((object_xy[0], object_xy[1], TABLE_TOP + object_size[2] / 2),)},
-                        scene_seq)
+    state = world_state(
+        {"table": (TABLE_POSITION,), "object": ((object_xy[0], object_xy[1], TABLE_TOP + object_size[2] / 2),)},
+        scene_seq,
+    )
     return geo, state
 
 

@@ -19,9 +19,16 @@ from tests.kinect_sim.kinect_scenes import (
 )
 
 EXACT = NoiseConfig.exact()
-PURE_AXIAL = NoiseConfig(disparity_subpixel=0, quantise_mm=False, projector_shadow=False,
-                         grazing_start_deg=90.0, grazing_max_deg=90.0, edge_dropout=0.0, speckle_dropout=0.0,
-                         grazing_sigma=0.0)
+PURE_AXIAL = NoiseConfig(
+    disparity_subpixel=0,
+    quantise_mm=False,
+    projector_shadow=False,
+    grazing_start_deg=90.0,
+    grazing_max_deg=90.0,
+    edge_dropout=0.0,
+    speckle_dropout=0.0,
+    grazing_sigma=0.0,
+)
 
 
 def _rotated_box_pose() -> np.ndarray:
@@ -73,8 +80,7 @@ def test_axial_noise_grows_with_depth_squared(config, low, high):
     spread = {}
     for depth in (1.0, 2.0):
         prepared = camera.prepare(camera.render_clean(wall, {"wall": matrix((0.0, 0.0, depth + 0.05))}))
-        errors = np.concatenate([camera.measure(prepared).depth[200:280, 280:360].ravel() - depth
-                                 for _ in range(4)])
+        errors = np.concatenate([camera.measure(prepared).depth[200:280, 280:360].ravel() - depth for _ in range(4)])
         spread[depth] = np.nanstd(errors)
     if config is PURE_AXIAL:
         assert spread[1.0] == pytest.approx(config.axial_sigma_at_1m, rel=0.05)
@@ -91,6 +97,23 @@ def test_noise_differs_per_frame_and_repeats_with_the_seed():
     again = twin.measure(twin.prepare(twin.render_clean(geo, state)))
     assert np.array_equal(first.depth_mm, again.depth_mm)
     np.testing.assert_array_equal(first.points, again.points)
+
+
+def test_a_warmed_up_camera_measures_what_a_cold_one_does():
+    # the service warms its camera up before it serves; that must change no frame, and it must really
+    # render (it sees its box), or the first real frame would still pay for the compilation
+    geo, state = table_top_scene()
+    cold = DepthCamera(CameraPlacement().camera_to_robot(), seed=11)
+    warm = DepthCamera(CameraPlacement().camera_to_robot(), seed=11)
+    warm.warm_up()
+    cold_frames = [cold.measure(cold.prepare(cold.render_clean(geo, state))) for _ in range(2)]
+    warm_frames = [warm.measure(warm.prepare(warm.render_clean(geo, state))) for _ in range(2)]
+    for a, b in zip(cold_frames, warm_frames, strict=True):
+        assert np.array_equal(a.depth_mm, b.depth_mm)
+        np.testing.assert_array_equal(a.points, b.points)
+    # a 10 cm box 1 m away spans ~52 px at a 525 px focal length: ~2,700 pixels a face, and the default
+    # placement looks down at it slant, so one or two more faces show
+    assert 2000 < warm.warm_up() < 8000
 
 
 def test_no_surface_out_of_range_and_grazing_surfaces_give_nan():

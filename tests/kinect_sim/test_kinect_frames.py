@@ -71,9 +71,15 @@ def test_close_wakes_waiters():
     assert not thread.is_alive() and len(errors) == 1
 
 
-@pytest.mark.parametrize("scene, timeout, field", [
-    (-1, 1.0, "min_scene_seq"), (0, -0.1, "timeout_s"), (0, 1e9, "timeout_s"), (0, float("inf"), "timeout_s"),
-])
+@pytest.mark.parametrize(
+    "scene, timeout, field",
+    [
+        (-1, 1.0, "min_scene_seq"),
+        (0, -0.1, "timeout_s"),
+        (0, 1e9, "timeout_s"),
+        (0, float("inf"), "timeout_s"),
+    ],
+)
 def test_absurd_requests_are_refused(scene, timeout, field):
     problem = snapshot_request_problem(scene, timeout)
     assert problem is not None and problem[1] == field

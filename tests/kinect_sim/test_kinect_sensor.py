@@ -73,16 +73,18 @@ def test_a_new_body_waits_for_geometry_and_frames_keep_the_old_scene():
     sim.geometry_wanted()
     sim.on_geometry(geo)
     assert sim.next_frame(0.0)[0].scene_seq == 1
-    names_with_cup = {"table": (TABLE_POSITION,), "object": ((-0.35, 0.15, -0.025),),
-                      "cup": ((-0.40, 0.25, -0.05),)}
+    names_with_cup = {"table": (TABLE_POSITION,), "object": ((-0.35, 0.15, -0.025),), "cup": ((-0.40, 0.25, -0.05),)}
     sim.on_world_state(world_state(names_with_cup, scene_seq=2))
     assert sim.geometry_wanted()
     assert not sim.geometry_wanted()  # one fetch at a time
     assert sim.next_frame(0.1)[0].scene_seq == 1  # cannot draw the cup yet: still scene 1
     sim.geometry_failed()
     assert sim.geometry_wanted()  # a failed fetch is retried
-    bodies = {"table": [shape("box", (0.6, 1.0, 0.05))], "object": [shape("box", (0.06, 0.06, 0.15))],
-              "cup": [shape("cylinder", (0.08, 0.08, 0.1))]}
+    bodies = {
+        "table": [shape("box", (0.6, 1.0, 0.05))],
+        "object": [shape("box", (0.06, 0.06, 0.15))],
+        "cup": [shape("cylinder", (0.08, 0.08, 0.1))],
+    }
     sim.on_geometry(geometry(bodies, scene_seq=2))
     assert sim.next_frame(0.2)[0].scene_seq == 2
     assert not sim.geometry_wanted()
@@ -110,14 +112,28 @@ def test_bad_world_states_are_refused_and_the_old_one_kept():
     sim.on_world_state(state)
     sim.on_geometry(geo)
     bad = [
-        m.WorldState(stamp=0, seq=2, scene_seq=1, names=["a", "b"], positions=np.zeros((1, 3)),
-                     orientations=np.zeros((1, 4))),
-        m.WorldState(stamp=0, seq=2, scene_seq=1, names=["a"], positions=np.zeros((1, 3)),
-                     orientations=np.zeros((1, 4))),
-        m.WorldState(stamp=0, seq=2, scene_seq=1, names=["a", "a"], positions=np.zeros((2, 3)),
-                     orientations=np.tile([0, 0, 0, 1.0], (2, 1))),
-        m.WorldState(stamp=0, seq=2, scene_seq=1, names=["a"], positions=np.full((1, 3), 1e6),
-                     orientations=np.array([[0, 0, 0, 1.0]])),
+        m.WorldState(
+            stamp=0, seq=2, scene_seq=1, names=["a", "b"], positions=np.zeros((1, 3)), orientations=np.zeros((1, 4))
+        ),
+        m.WorldState(
+            stamp=0, seq=2, scene_seq=1, names=["a"], positions=np.zeros((1, 3)), orientations=np.zeros((1, 4))
+        ),
+        m.WorldState(
+            stamp=0,
+            seq=2,
+            scene_seq=1,
+            names=["a", "a"],
+            positions=np.zeros((2, 3)),
+            orientations=np.tile([0, 0, 0, 1.0], (2, 1)),
+        ),
+        m.WorldState(
+            stamp=0,
+            seq=2,
+            scene_seq=1,
+            names=["a"],
+            positions=np.full((1, 3), 1e6),
+            orientations=np.array([[0, 0, 0, 1.0]]),
+        ),
     ]
     for state_ in bad:
         with pytest.raises(BadWorldState):

@@ -52,9 +52,16 @@ class FakeWorld:
         while not self._stop.wait(1 / 30):
             seq += 1
             state = self.state
-            self._publisher.put(m.WorldState(stamp=time.time(), seq=seq, scene_seq=state.scene_seq,
-                                             names=state.names, positions=state.positions,
-                                             orientations=state.orientations))
+            self._publisher.put(
+                m.WorldState(
+                    stamp=time.time(),
+                    seq=seq,
+                    scene_seq=state.scene_seq,
+                    names=state.names,
+                    positions=state.positions,
+                    orientations=state.orientations,
+                )
+            )
 
     def stop(self) -> None:
         self._stop.set()
@@ -66,8 +73,21 @@ def running() -> Iterator[tuple[Bus, FakeWorld]]:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     test_bus = Bus.open(BusConfig(mode="peer", connect=[], listen=[endpoint]))
     world = FakeWorld(test_bus)
-    camera = subprocess.Popen([sys.executable, "-m", "graspling.services.kinect_sim.service", "--seed", "5",
-                               "--mode", "peer", "--connect", endpoint, "--log-level", "warning"])
+    camera = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "graspling.services.kinect_sim.service",
+            "--seed",
+            "5",
+            "--mode",
+            "peer",
+            "--connect",
+            endpoint,
+            "--log-level",
+            "warning",
+        ]
+    )
     try:
         # Ready when the calibration answers (numba may compile the kernels on a first run: seconds).
         deadline = time.monotonic() + 60.0
@@ -97,8 +117,11 @@ def test_snapshot_waits_for_the_scene_and_shows_the_object(running):
     points = points[np.isfinite(points[:, 2])]
     in_robot = points @ truth[:3, :3].T + truth[:3, 3]
     # The object: a 6 x 6 x 15 cm box standing on the table top at (-0.35, 0.15).
-    near_object = in_robot[(np.abs(in_robot[:, 0] + 0.35) < 0.05) & (np.abs(in_robot[:, 1] - 0.15) < 0.05)
-                           & (in_robot[:, 2] > TABLE_TOP + 0.01)]
+    near_object = in_robot[
+        (np.abs(in_robot[:, 0] + 0.35) < 0.05)
+        & (np.abs(in_robot[:, 1] - 0.15) < 0.05)
+        & (in_robot[:, 2] > TABLE_TOP + 0.01)
+    ]
     assert len(near_object) > 300
     assert np.max(near_object[:, 2]) == pytest.approx(TABLE_TOP + 0.15, abs=0.01)
     # A new scene: the snapshot waits for it (the world publishes it a moment later).
@@ -112,8 +135,7 @@ def test_points_and_depth_stream_at_30_hz_without_gaps(running):
     bus, _ = running
     arrivals: list[tuple[float, int, int]] = []
     depth_seqs: list[int] = []
-    points = bus.subscribe(keys.KINECT_POINTS,
-                           lambda f: arrivals.append((time.monotonic(), f.seq, f.scene_seq)))
+    points = bus.subscribe(keys.KINECT_POINTS, lambda f: arrivals.append((time.monotonic(), f.seq, f.scene_seq)))
     depth = bus.subscribe(keys.KINECT_DEPTH, lambda f: depth_seqs.append(f.seq))
     time.sleep(3.0)
     points.close()
@@ -176,13 +198,18 @@ def test_bad_requests_and_bad_world_states_get_errors_and_the_camera_lives_on(ru
         bus.call(keys.KINECT_SNAPSHOT, m.SnapshotRequest(min_scene_seq=10**6, timeout_s=0.3))
     assert error.value.code == "timeout"
     # Garbage on the snapshot key and on world/state: answered / ignored, never fatal.
-    replies = list(bus.session.get(keys.KINECT_SNAPSHOT.under(bus.namespace), payload=b"\xc1garbage",
-                                   timeout=5.0))
+    replies = list(bus.session.get(keys.KINECT_SNAPSHOT.under(bus.namespace), payload=b"\xc1garbage", timeout=5.0))
     assert replies and replies[0].err is not None
     bus.session.put(keys.WORLD_STATE.under(bus.namespace), b"not msgpack at all")
     bus.session.put(keys.WORLD_STATE.under(bus.namespace), b"\x80")
-    bad_rows = m.WorldState(stamp=0.0, seq=1, scene_seq=99, names=["a", "b"], positions=np.zeros((1, 3)),
-                            orientations=np.array([[0.0, 0.0, 0.0, 1.0]]))
+    bad_rows = m.WorldState(
+        stamp=0.0,
+        seq=1,
+        scene_seq=99,
+        names=["a", "b"],
+        positions=np.zeros((1, 3)),
+        orientations=np.array([[0.0, 0.0, 0.0, 1.0]]),
+    )
     bus.publisher(keys.WORLD_STATE).put(bad_rows)
     time.sleep(0.3)
     frame = bus.call(keys.KINECT_SNAPSHOT, m.SnapshotRequest(min_scene_seq=0, timeout_s=2.0))

@@ -14,8 +14,9 @@ def world_trials():
     """(world, stage-1 trials, stage-2 trials, the stage-1 model used in stage 2) of a seeded world."""
     world = SyntheticWorld(seed=1, n_objects=10)
     stage1 = world.stage1_trials(40, run_id="run-a")
-    model = train_model(training_data("stage1", list(enumerate(stage1))), "run-a", "side",
-                        SelectionRuleSpec("thesis"), restarts=1)
+    model = train_model(
+        training_data("stage1", list(enumerate(stage1))), "run-a", "side", SelectionRuleSpec("thesis"), restarts=1
+    )
     stage2 = world.stage2_trials(40, lambda features: model.predict(features)[0], run_id="run-a")
     return world, stage1, stage2, model
 

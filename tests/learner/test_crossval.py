@@ -67,8 +67,9 @@ def test_two_stage_is_the_stage2_error_when_the_robot_reached_with_the_stage1_pr
 def test_threshold_sweep_counts_features_and_survives_selecting_none(numbered):
     data = training_data("control", numbered)
     thresholds = [0.0, 0.05, 0.1, 5.0]
-    outcomes = threshold_sweep(data, "control", [SelectionRuleSpec("threshold", 7, t) for t in thresholds],
-                               repeats=3, restarts=0)
+    outcomes = threshold_sweep(
+        data, "control", [SelectionRuleSpec("threshold", 7, t) for t in thresholds], repeats=3, restarts=0
+    )
     counts = [sum(o.feature_counts) for o in outcomes]
     assert counts == sorted(counts, reverse=True) and counts[0] > counts[-1] == 0
     assert all(np.isfinite(o.errors).all() for o in outcomes)

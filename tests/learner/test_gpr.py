@@ -21,8 +21,9 @@ from graspling.services.learner.gpr import (
 
 def sklearn_prediction(params: KernelParams, inputs, targets, test_inputs):
     mean, scale = standardize(inputs)
-    model = GaussianProcessRegressor(params.sklearn_kernel(), alpha=JITTER, normalize_y=True,
-                                     optimizer=None).fit((inputs - mean) / scale, targets)
+    model = GaussianProcessRegressor(params.sklearn_kernel(), alpha=JITTER, normalize_y=True, optimizer=None).fit(
+        (inputs - mean) / scale, targets
+    )
     return model.predict((test_inputs - mean) / scale, return_std=True)
 
 
@@ -34,10 +35,13 @@ def rows():
     return inputs, targets, rng.normal(size=(13, 5)) * 2
 
 
-@pytest.mark.parametrize("params", [
-    KernelParams(0.8, (1.7,), 0.05),
-    KernelParams(2.5, (0.6, 3.0, 40.0, 1.2, 900.0), 1e-5),
-])
+@pytest.mark.parametrize(
+    "params",
+    [
+        KernelParams(0.8, (1.7,), 0.05),
+        KernelParams(2.5, (0.6, 3.0, 40.0, 1.2, 900.0), 1e-5),
+    ],
+)
 def test_posterior_matches_sklearn_without_optimizer(rows, params):
     inputs, targets, test_inputs = rows
     gp = AxisGP(params, inputs, targets)
@@ -65,14 +69,16 @@ def test_padding_and_unused_inputs_do_not_change_a_gp(rows):
     params = KernelParams(1.3, (1.1,), 0.02)
     # Reference: rows 0..19 only, inputs 0, 2, 3 only.
     used_rows, used_inputs = np.arange(20), [0, 2, 3]
-    expected_mean, expected_std = sklearn_prediction(params, inputs[np.ix_(used_rows, used_inputs)],
-                                                     targets[used_rows], test_inputs[:, used_inputs])
+    expected_mean, expected_std = sklearn_prediction(
+        params, inputs[np.ix_(used_rows, used_inputs)], targets[used_rows], test_inputs[:, used_inputs]
+    )
     row_mask = np.zeros((1, 27), bool)
     row_mask[0, used_rows] = True
     input_mask = np.zeros((1, 5), bool)
     input_mask[0, used_inputs] = True
-    factor = factorize(inputs[None], targets[None], np.full((1, 5), 1.1), np.array([1.3]),
-                       np.array([0.02]), row_mask, input_mask)
+    factor = factorize(
+        inputs[None], targets[None], np.full((1, 5), 1.1), np.array([1.3]), np.array([0.02]), row_mask, input_mask
+    )
     mean, std = posterior(factor, test_inputs[None])
     np.testing.assert_allclose(mean[0], expected_mean, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(std[0], expected_std, rtol=1e-9, atol=1e-12)

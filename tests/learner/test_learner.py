@@ -27,8 +27,9 @@ def learner(tmp_path, world_trials):
 def predict_request(world_trials, **changes):
     _, _, stage2, _ = world_trials
     record = stage2[0]
-    request = PredictRequest(run_id="run-a", style="side", feature_names=list(record.feature_names),
-                             features=record.features)
+    request = PredictRequest(
+        run_id="run-a", style="side", feature_names=list(record.feature_names), features=record.features
+    )
     return replace(request, **changes)
 
 
@@ -39,8 +40,10 @@ def error_of(call, *args) -> LearnerError:
 
 
 def test_train_predict_evaluate(learner, world_trials):
-    replies = {stage: learner.train(TrainRequest(run_id="run-a", style="side", stage=stage))
-               for stage in ("stage1", "stage2", "control")}
+    replies = {
+        stage: learner.train(TrainRequest(run_id="run-a", style="side", stage=stage))
+        for stage in ("stage1", "stage2", "control")
+    }
     assert replies["stage1"].n_trials == 40
     assert [a.axis for a in replies["stage2"].axes] == ["x", "y", "z"]
     assert replies["stage2"].axes[0].features[-1] == "stage1-offset-x"
@@ -59,12 +62,14 @@ def test_train_predict_evaluate(learner, world_trials):
     # Names in another order are matched by name.
     request = predict_request(world_trials)
     order = np.random.default_rng(0).permutation(len(request.feature_names))
-    shuffled = replace(request, feature_names=[request.feature_names[i] for i in order],
-                       features=request.features[order])
+    shuffled = replace(
+        request, feature_names=[request.feature_names[i] for i in order], features=request.features[order]
+    )
     assert np.array_equal(learner.predict(shuffled).combined, reply.combined)
 
-    evaluation = learner.evaluate(EvaluateRequest(run_id="run-a", style="side", stage="two_stage",
-                                                  repeats=20, sweep_thresholds=[0.0, 0.05]))
+    evaluation = learner.evaluate(
+        EvaluateRequest(run_id="run-a", style="side", stage="two_stage", repeats=20, sweep_thresholds=[0.0, 0.05])
+    )
     assert evaluation.n_trials == 40 and len(evaluation.axes) == 3 and evaluation.feature_counts == [7] * 3
     assert all(0 < a.mean_cm < 5 for a in evaluation.axes)
     assert [p.threshold for p in evaluation.sweep] == [0.0, 0.05]
@@ -72,8 +77,9 @@ def test_train_predict_evaluate(learner, world_trials):
     # every fold of every repeat has its mean error, which average (weighted by fold size) to the axes'
     assert evaluation.fold_mean_cm is not None and evaluation.fold_mean_cm.shape == (3 * 20, 3)
     sizes = np.tile([14, 13, 13], 20)[:, None]
-    np.testing.assert_allclose((evaluation.fold_mean_cm * sizes).sum(axis=0) / sizes.sum(),
-                               [a.mean_cm for a in evaluation.axes], rtol=1e-9)
+    np.testing.assert_allclose(
+        (evaluation.fold_mean_cm * sizes).sum(axis=0) / sizes.sum(), [a.mean_cm for a in evaluation.axes], rtol=1e-9
+    )
 
 
 def test_predict_with_only_stage1_and_with_a_chosen_model(learner, world_trials):
@@ -113,10 +119,11 @@ def test_structured_errors(learner, world_trials):
     # training on too few trials, an unknown rule, a wrong stage
     error = error_of(learner.train, TrainRequest(run_id="run-empty", style="side", stage="stage1"))
     assert error.code == "not_ready" and "0" in error.message
-    assert error_of(learner.train, TrainRequest(run_id="run-a", style="side", stage="stage1",
-                                                selection="best")).field == "selection"
-    assert error_of(learner.train, TrainRequest(run_id="run-a", style="side",
-                                                stage="two_stage")).field == "stage"
+    assert (
+        error_of(learner.train, TrainRequest(run_id="run-a", style="side", stage="stage1", selection="best")).field
+        == "selection"
+    )
+    assert error_of(learner.train, TrainRequest(run_id="run-a", style="side", stage="two_stage")).field == "stage"
 
     # evaluate: k larger than the data, too few folds, too many repeats, training parts too small
     evaluate = EvaluateRequest(run_id="run-a", style="side", stage="stage1", repeats=2)

@@ -34,15 +34,15 @@ def test_each_family_trains_on_its_rows_and_labels(numbered):
 def test_failed_trials_and_ground_truth_do_not_train(numbered):
     from dataclasses import replace
 
-    changed = [(tid, replace(r, tactile_success=False) if tid % 2 else replace(r, true_success=False))
-               for tid, r in numbered]
+    changed = [
+        (tid, replace(r, tactile_success=False) if tid % 2 else replace(r, true_success=False)) for tid, r in numbered
+    ]
     data = training_data("stage1", changed)
     assert all(tid % 2 == 0 for tid in data.trial_ids) and len(data) == 20
 
 
 def test_stage2_axes_take_their_stage1_offset_and_report_its_weight(numbered):
-    model = train_model(training_data("stage2", numbered), "run-a", "side", SelectionRuleSpec("thesis"),
-                        restarts=0)
+    model = train_model(training_data("stage2", numbered), "run-a", "side", SelectionRuleSpec("thesis"), restarts=0)
     for axis_model in model.axes:
         assert len(axis_model.inputs) == 8 and axis_model.inputs[-1] == stage1_input(axis_model.axis)
         assert len(axis_model.relevance) == 8
@@ -55,14 +55,14 @@ def test_stage2_axes_take_their_stage1_offset_and_report_its_weight(numbered):
 def test_a_model_reloaded_from_json_predicts_bitwise_the_same(world_trials, numbered):
     world, *_ = world_trials
     for stage in ("stage1", "stage2", "control"):
-        model = train_model(training_data(stage, numbered), "run-a", "side", SelectionRuleSpec("top_k", 5),
-                            kernel="ard", restarts=0)
+        model = train_model(
+            training_data(stage, numbered), "run-a", "side", SelectionRuleSpec("top_k", 5), kernel="ard", restarts=0
+        )
         again = OffsetModel.from_json(json.dumps(json.loads(model.to_json())))
         assert again.model_id == model.model_id
         for features, _ in held_out(world, 5):
             stage1 = np.array([0.01, -0.02, 0.03]) if stage == "stage2" else None
-            for left, right in zip(model.predict(features, stage1), again.predict(features, stage1),
-                                   strict=True):
+            for left, right in zip(model.predict(features, stage1), again.predict(features, stage1), strict=True):
                 assert np.array_equal(left, right)
 
 

@@ -21,8 +21,7 @@ def reference_rrelieff(features: np.ndarray, target: np.ndarray, k: int) -> np.n
     target_spread = target.max() - target.min()
     n_dc, n_da, n_dcda = 0.0, np.zeros(d), np.zeros(d)
     for i in range(n):
-        distances = [np.inf if j == i else float(np.sum(np.abs(features[i] - features[j]) * scale))
-                     for j in range(n)]
+        distances = [np.inf if j == i else float(np.sum(np.abs(features[i] - features[j]) * scale)) for j in range(n)]
         neighbours = sorted(range(n), key=lambda j: (distances[j], j))[:k]
         for j in neighbours:
             d_target = abs(target[i] - target[j]) / target_spread
@@ -47,11 +46,14 @@ def test_matches_the_published_algorithm_written_as_loops():
 def test_ranks_the_two_features_offset_x_depends_on_first():
     rng = np.random.default_rng(0)
     features = rng.uniform(size=(60, 127))
-    offsets = np.stack([
-        0.02 * features[:, 5] + 0.02 * features[:, 17] + 0.0005 * rng.normal(size=60),  # x: A and B only
-        0.03 * features[:, 40] - 0.01 * features[:, 3],
-        0.02 * features[:, 100],
-    ], axis=1)
+    offsets = np.stack(
+        [
+            0.02 * features[:, 5] + 0.02 * features[:, 17] + 0.0005 * rng.normal(size=60),  # x: A and B only
+            0.03 * features[:, 40] - 0.01 * features[:, 3],
+            0.02 * features[:, 100],
+        ],
+        axis=1,
+    )
     weights = rrelieff_weights(features, offsets)
     assert weights.shape == (3, 127)
     assert set(np.argsort(-weights[0])[:2]) == {5, 17}
@@ -67,8 +69,7 @@ def test_subsets_are_fitted_as_if_alone():
     batched = rrelieff_weights(features, targets, 10, subsets=subsets)
     assert batched.shape == (5, 2, 8)
     for subset, weights in zip(subsets, batched, strict=True):
-        np.testing.assert_allclose(weights, rrelieff_weights(features[subset], targets[subset], 10),
-                                   atol=1e-12)
+        np.testing.assert_allclose(weights, rrelieff_weights(features[subset], targets[subset], 10), atol=1e-12)
 
 
 def test_a_constant_target_gives_zero_weights_and_bad_input_is_refused():
@@ -83,11 +84,13 @@ def test_a_constant_target_gives_zero_weights_and_bad_input_is_refused():
 
 
 def test_selection_rules():
-    weights = np.array([
-        [0.9, 0.1, 0.5, 0.3, 0.0],
-        [0.2, 0.8, 0.6, 0.1, 0.0],
-        [0.5, 0.4, 0.7, 0.2, 0.1],
-    ])
+    weights = np.array(
+        [
+            [0.9, 0.1, 0.5, 0.3, 0.0],
+            [0.2, 0.8, 0.6, 0.1, 0.0],
+            [0.5, 0.4, 0.7, 0.2, 0.1],
+        ]
+    )
     top2 = selection_masks(weights, "top_k", k=2)
     assert [set(np.flatnonzero(row)) for row in top2] == [{0, 2}, {1, 2}, {2, 0}]
     above = selection_masks(weights, "threshold", threshold=0.5)

@@ -36,9 +36,25 @@ def free_port() -> int:
 
 
 def start_learner(endpoint: str, store: Path) -> subprocess.Popen[bytes]:
-    return subprocess.Popen([sys.executable, "-m", "graspling", "run", "learner", "--store", str(store),
-                             "--mode", "peer", "--connect", endpoint, "--restarts", "0",
-                             "--log-level", "warning"])
+    return subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "graspling",
+            "run",
+            "learner",
+            "--store",
+            str(store),
+            "--mode",
+            "peer",
+            "--connect",
+            endpoint,
+            "--restarts",
+            "0",
+            "--log-level",
+            "warning",
+        ]
+    )
 
 
 def wait_ready(bus: Bus, process: subprocess.Popen[bytes], timeout_s: float = 60.0) -> None:
@@ -46,8 +62,7 @@ def wait_ready(bus: Bus, process: subprocess.Popen[bytes], timeout_s: float = 60
     deadline = time.monotonic() + timeout_s
     while True:
         try:
-            bus.call(keys.LEARNER_TRAIN, m.TrainRequest(run_id="nobody", style="side", stage="stage1"),
-                     timeout=2.0)
+            bus.call(keys.LEARNER_TRAIN, m.TrainRequest(run_id="nobody", style="side", stage="stage1"), timeout=2.0)
         except RpcError as error:
             assert error.code == "not_ready"
             return
@@ -92,8 +107,9 @@ def learner(bus, tmp_path) -> Iterator[tuple[Bus, subprocess.Popen[bytes]]]:
 
 def raw_call(bus: Bus, key: keys.Key, payload: bytes) -> m.ErrorReply:
     """Send bytes the typed call would refuse to send, and return the error reply."""
-    for reply in bus.session.get(key.under(bus.namespace), payload=payload, timeout=10.0,
-                                 target=zenoh.QueryTarget.BEST_MATCHING):
+    for reply in bus.session.get(
+        key.under(bus.namespace), payload=payload, timeout=10.0, target=zenoh.QueryTarget.BEST_MATCHING
+    ):
         assert reply.err is not None, "expected an error reply"
         return codec.decode(reply.err.payload.to_bytes(), m.ErrorReply)
     raise AssertionError("no reply")
@@ -106,17 +122,21 @@ def test_the_four_rpcs_and_their_errors_over_the_bus(learner, world_trials):
     assert [a.trial_id for a in acks] == list(range(1, 81)) and not any(a.duplicate for a in acks)
     assert bus.call(keys.LEARNER_TRIALS, stage1[0]) == m.TrialAck(trial_id=1, duplicate=True)
 
-    trained = {stage: bus.call(keys.LEARNER_TRAIN, m.TrainRequest(run_id="run-a", style="side", stage=stage))
-               for stage in ("stage1", "stage2", "control")}
+    trained = {
+        stage: bus.call(keys.LEARNER_TRAIN, m.TrainRequest(run_id="run-a", style="side", stage=stage))
+        for stage in ("stage1", "stage2", "control")
+    }
     assert trained["stage2"].axes[2].features[-1] == "stage1-offset-z"
-    request = m.PredictRequest(run_id="run-a", style="side", feature_names=list(stage2[0].feature_names),
-                               features=stage2[0].features)
+    request = m.PredictRequest(
+        run_id="run-a", style="side", feature_names=list(stage2[0].feature_names), features=stage2[0].features
+    )
     predicted = bus.call(keys.LEARNER_PREDICT, request)
     assert predicted.model_ids == {stage: reply.model_id for stage, reply in trained.items()}
     np.testing.assert_allclose(predicted.combined, predicted.stage1 + predicted.correction)
-    evaluated = bus.call(keys.LEARNER_EVALUATE, m.EvaluateRequest(run_id="run-a", style="side",
-                                                                  stage="stage1", repeats=10,
-                                                                  sweep_thresholds=[0.02]))
+    evaluated = bus.call(
+        keys.LEARNER_EVALUATE,
+        m.EvaluateRequest(run_id="run-a", style="side", stage="stage1", repeats=10, sweep_thresholds=[0.02]),
+    )
     assert evaluated.n_trials == 40 and len(evaluated.sweep) == 1 and evaluated.seconds > 0
 
     def error(key, message) -> RpcError:
@@ -132,8 +152,9 @@ def test_the_four_rpcs_and_their_errors_over_the_bus(learner, world_trials):
     assert (unknown.code, unknown.field) == ("not_found", "model_ids.stage1")
     too_few = error(keys.LEARNER_TRAIN, m.TrainRequest(run_id="run-b", style="side", stage="stage2"))
     assert too_few.code == "not_ready"
-    too_many_folds = error(keys.LEARNER_EVALUATE, m.EvaluateRequest(run_id="run-a", style="side",
-                                                                    stage="control", folds=50, repeats=2))
+    too_many_folds = error(
+        keys.LEARNER_EVALUATE, m.EvaluateRequest(run_id="run-a", style="side", stage="control", folds=50, repeats=2)
+    )
     assert (too_many_folds.code, too_many_folds.field) == ("bad_request", "folds")
     # NaN never passes the typed call, so send the bytes by hand: the learner answers, it does not crash
     nan_features = request.features.copy()
@@ -197,8 +218,7 @@ def test_sigkill_during_a_burst_of_appends_loses_no_acknowledged_trial(bus, tmp_
         # The coordinator retries what it did not see acknowledged: every retry stores once.
         by_key = {r.trial_key: r for r in records}
         for key, trial_id in acknowledged.items():
-            assert test_bus.call(keys.LEARNER_TRIALS, by_key[key]) == m.TrialAck(trial_id=trial_id,
-                                                                                   duplicate=True)
+            assert test_bus.call(keys.LEARNER_TRIALS, by_key[key]) == m.TrialAck(trial_id=trial_id, duplicate=True)
     finally:
         if process.poll() is None:
             assert stop(process) == 0

@@ -25,8 +25,9 @@ def same_record(left, right) -> bool:
 
 def test_round_trip_of_every_field(tmp_path, world_trials):
     _, stage1, stage2, _ = world_trials
-    record = replace(stage2[0], true_success=None, tactile_summary={"thumb": 3.5, "index": 0.0},
-                     started_at=1.25, finished_at=9.5)
+    record = replace(
+        stage2[0], true_success=None, tactile_summary={"thumb": 3.5, "index": 0.0}, started_at=1.25, finished_at=9.5
+    )
     with TrialStore(tmp_path / "trials.db") as store:
         first, duplicate = store.append(stage1[0])
         second, _ = store.append(record)

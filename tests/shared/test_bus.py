@@ -18,8 +18,9 @@ from graspling.shared.errors import RpcError, RpcTimeout, RpcUnavailable
 def place_handler(request: m.PlaceRequest) -> m.PlaceReply:
     if request.object == "unknown":
         raise RpcError("not_found", f"no object {request.object!r}", "object")
-    return m.PlaceReply(scene_seq=7, position=np.array([request.x, request.y, 0.0]),
-                        orientation=np.array([0.0, 0.0, 0.0, 1.0]))
+    return m.PlaceReply(
+        scene_seq=7, position=np.array([request.x, request.y, 0.0]), orientation=np.array([0.0, 0.0, 0.0, 1.0])
+    )
 
 
 def test_rpc_answers_results_and_structured_errors(peer_pair: tuple[Bus, Bus]) -> None:
@@ -87,8 +88,9 @@ def test_no_responder_and_a_slow_responder_are_told_apart(peer_pair: tuple[Bus, 
 
     def slow(request: m.Empty) -> m.Transform:
         release.wait(5)
-        return m.Transform(source_frame="kinect", target_frame="robot", stated_error_m=0.0, stated_error_deg=0.0,
-                           matrix=np.eye(4))
+        return m.Transform(
+            source_frame="kinect", target_frame="robot", stated_error_m=0.0, stated_error_deg=0.0, matrix=np.eye(4)
+        )
 
     server.serve(keys.KINECT_TF, slow)
     time.sleep(0.2)
@@ -128,7 +130,8 @@ def test_liveliness_tokens_name_service_version_and_contract(peer_pair: tuple[Bu
     time.sleep(0.3)
     alive = observer.alive()
     assert [(a["service"], a["version"], a["contract"]) for a in alive] == [
-        ("icub-sim", "9.9.9", str(keys.CONTRACT_VERSION))]
+        ("icub-sim", "9.9.9", str(keys.CONTRACT_VERSION))
+    ]
 
 
 def test_namespaces_keep_two_robots_apart(peer_pair: tuple[Bus, Bus]) -> None:

@@ -22,11 +22,25 @@ def vec(n: int):  # type: ignore[no-untyped-def]
 
 
 @settings(max_examples=60, deadline=None)
-@given(stamp=finite, seq=st.integers(0, 2**62), joints=vec(7), hand=hnp.arrays(np.float64, st.integers(0, 20),
-       elements=st.floats(-10, 10)), palm=vec(3), quat=vec(4), moving=st.booleans())
+@given(
+    stamp=finite,
+    seq=st.integers(0, 2**62),
+    joints=vec(7),
+    hand=hnp.arrays(np.float64, st.integers(0, 20), elements=st.floats(-10, 10)),
+    palm=vec(3),
+    quat=vec(4),
+    moving=st.booleans(),
+)
 def test_arm_state_round_trips(stamp, seq, joints, hand, palm, quat, moving):  # type: ignore[no-untyped-def]
-    message = m.ArmState(stamp=stamp, seq=seq, arm_joints=joints, hand_joints=hand, palm_position=palm,
-                         palm_orientation=quat, moving=moving)
+    message = m.ArmState(
+        stamp=stamp,
+        seq=seq,
+        arm_joints=joints,
+        hand_joints=hand,
+        palm_position=palm,
+        palm_orientation=quat,
+        moving=moving,
+    )
     decoded = codec.decode(codec.encode(message), m.ArmState)
     assert decoded.stamp == stamp and decoded.seq == seq and decoded.moving == moving
     for name in ("arm_joints", "hand_joints", "palm_position", "palm_orientation"):
@@ -35,9 +49,19 @@ def test_arm_state_round_trips(stamp, seq, joints, hand, palm, quat, moving):  #
 
 
 @settings(max_examples=40, deadline=None)
-@given(fingers=st.lists(st.builds(m.FingerContact, finger=st.sampled_from(["index", "thumb"]), contact=st.booleans(),
-                                  taxel_sum=st.floats(0, 1e4), stopped_by=st.sampled_from(["threshold", "limit"])),
-                        max_size=5), contact=st.booleans())
+@given(
+    fingers=st.lists(
+        st.builds(
+            m.FingerContact,
+            finger=st.sampled_from(["index", "thumb"]),
+            contact=st.booleans(),
+            taxel_sum=st.floats(0, 1e4),
+            stopped_by=st.sampled_from(["threshold", "limit"]),
+        ),
+        max_size=5,
+    ),
+    contact=st.booleans(),
+)
 def test_nested_messages_round_trip(fingers, contact):  # type: ignore[no-untyped-def]
     message = m.GraspReply(fingers=fingers, contact=contact)
     assert codec.decode(codec.encode(message), m.GraspReply) == message
@@ -76,15 +100,26 @@ def _plain_array(code: int, data: bytes) -> np.ndarray:
     return np.frombuffer(data, dtype=dtype, offset=2 + dtype_len + 4 * ndim).reshape(shape)
 
 
-@pytest.mark.parametrize("message", [
-    m.ArmState(stamp=1.0, seq=1, arm_joints=np.arange(7.0), hand_joints=np.zeros(9), palm_position=np.ones(3),
-               palm_orientation=np.array([0, 0, 0, 1.0])),
-    m.SkinFrame(stamp=2.0, seq=5, taxels=np.arange(192, dtype=np.uint8)),
-    m.PointCloudFrame(stamp=3.0, seq=1, scene_seq=4, points=np.full((480, 640, 3), np.nan, np.float32)),
-    m.GraspReply(fingers=[m.FingerContact(finger="thumb", contact=True, taxel_sum=12.5, stopped_by="threshold")],
-                 contact=True),
-    m.ErrorReply(code="bad_request", message="no", field="$.target"),
-])
+@pytest.mark.parametrize(
+    "message",
+    [
+        m.ArmState(
+            stamp=1.0,
+            seq=1,
+            arm_joints=np.arange(7.0),
+            hand_joints=np.zeros(9),
+            palm_position=np.ones(3),
+            palm_orientation=np.array([0, 0, 0, 1.0]),
+        ),
+        m.SkinFrame(stamp=2.0, seq=5, taxels=np.arange(192, dtype=np.uint8)),
+        m.PointCloudFrame(stamp=3.0, seq=1, scene_seq=4, points=np.full((480, 640, 3), np.nan, np.float32)),
+        m.GraspReply(
+            fingers=[m.FingerContact(finger="thumb", contact=True, taxel_sum=12.5, stopped_by="threshold")],
+            contact=True,
+        ),
+        m.ErrorReply(code="bad_request", message="no", field="$.target"),
+    ],
+)
 def test_plain_msgpack_client_decodes_every_field(message) -> None:  # type: ignore[no-untyped-def]
     plain = msgpack.unpackb(bytes(codec.encode(message)), ext_hook=lambda code, data: _plain_array(code, data))
     assert plain["_schema"] == type(message).SCHEMA and plain["_v"] == type(message).VERSION
@@ -98,20 +133,25 @@ def test_plain_msgpack_client_decodes_every_field(message) -> None:  # type: ign
             assert plain[name] == value
 
 
-@pytest.mark.parametrize(("payload", "field"), [
-    (b"", None),
-    (b"\xc1garbage", None),
-    (codec.encode(m.SkinFrame(stamp=1.0, seq=1, taxels=np.zeros(192, np.uint8))), "_schema"),
-    (codec.pack({"_schema": "ReachRequest", "_v": 2, "target": np.zeros(3)}), "_schema"),
-    (codec.pack({"_schema": "ReachRequest", "_v": 1, "target": np.zeros(4)}), "$.target"),
-    (codec.pack({"_schema": "ReachRequest", "_v": 1, "target": np.zeros(3, np.float32)}), "$.target"),
-    (codec.pack({"_schema": "ReachRequest", "_v": 1, "target": np.array([0.0, np.nan, 0.0])}), "$.target"),
-    (codec.pack({"_schema": "ReachRequest", "_v": 1, "target": np.zeros(3), "style": "sideways"}), "$.style"),
-    (codec.pack({"_schema": "ReachRequest", "_v": 1, "target": [0.0, 0.0, 0.0]}), "$.target"),
-    (codec.pack({"_schema": "ReachRequest", "_v": 1}), None),
-    (codec.pack({"_schema": "ReachRequest", "_v": 1, "target": np.zeros(3), "duration_s": float("inf")}),
-     "$.duration_s"),
-])
+@pytest.mark.parametrize(
+    ("payload", "field"),
+    [
+        (b"", None),
+        (b"\xc1garbage", None),
+        (codec.encode(m.SkinFrame(stamp=1.0, seq=1, taxels=np.zeros(192, np.uint8))), "_schema"),
+        (codec.pack({"_schema": "ReachRequest", "_v": 2, "target": np.zeros(3)}), "_schema"),
+        (codec.pack({"_schema": "ReachRequest", "_v": 1, "target": np.zeros(4)}), "$.target"),
+        (codec.pack({"_schema": "ReachRequest", "_v": 1, "target": np.zeros(3, np.float32)}), "$.target"),
+        (codec.pack({"_schema": "ReachRequest", "_v": 1, "target": np.array([0.0, np.nan, 0.0])}), "$.target"),
+        (codec.pack({"_schema": "ReachRequest", "_v": 1, "target": np.zeros(3), "style": "sideways"}), "$.style"),
+        (codec.pack({"_schema": "ReachRequest", "_v": 1, "target": [0.0, 0.0, 0.0]}), "$.target"),
+        (codec.pack({"_schema": "ReachRequest", "_v": 1}), None),
+        (
+            codec.pack({"_schema": "ReachRequest", "_v": 1, "target": np.zeros(3), "duration_s": float("inf")}),
+            "$.duration_s",
+        ),
+    ],
+)
 def test_invalid_payloads_raise_structured_errors(payload: bytes, field: str | None) -> None:
     with pytest.raises(codec.DecodeError) as raised:
         codec.decode(payload, m.ReachRequest)
@@ -128,8 +168,10 @@ def test_malformed_array_extension_is_an_error_not_a_crash() -> None:
     with pytest.raises(codec.DecodeError, match="malformed array"):
         codec.decode(payload, m.ReachRequest)
     with pytest.raises(codec.DecodeError):
-        codec.decode(msgspec.msgpack.encode({"_schema": "ReachRequest", "_v": 1,
-                                             "target": msgspec.msgpack.Ext(7, b"")}), m.ReachRequest)
+        codec.decode(
+            msgspec.msgpack.encode({"_schema": "ReachRequest", "_v": 1, "target": msgspec.msgpack.Ext(7, b"")}),
+            m.ReachRequest,
+        )
 
 
 def test_validate_refuses_nan_before_it_reaches_the_bus() -> None:
@@ -140,10 +182,12 @@ def test_validate_refuses_nan_before_it_reaches_the_bus() -> None:
 def test_a_reused_buffer_holds_the_same_bytes_as_a_fresh_encoding() -> None:
     rng = np.random.default_rng(1)
     buffer = bytearray()
-    frames = [m.PointCloudFrame(stamp=1.0, seq=1, scene_seq=2, points=rng.random((480, 640, 3), dtype=np.float32)),
-              m.PointCloudFrame(stamp=2.0, seq=2, scene_seq=2, points=rng.random((100, 640, 3), dtype=np.float32)),
-              m.PointCloudFrame(stamp=3.0, seq=3, scene_seq=2, points=rng.random((2, 2, 3), dtype=np.float32)),
-              m.PointCloudFrame(stamp=4.0, seq=4, scene_seq=2, points=rng.random((480, 640, 3), dtype=np.float32))]
+    frames = [
+        m.PointCloudFrame(stamp=1.0, seq=1, scene_seq=2, points=rng.random((480, 640, 3), dtype=np.float32)),
+        m.PointCloudFrame(stamp=2.0, seq=2, scene_seq=2, points=rng.random((100, 640, 3), dtype=np.float32)),
+        m.PointCloudFrame(stamp=3.0, seq=3, scene_seq=2, points=rng.random((2, 2, 3), dtype=np.float32)),
+        m.PointCloudFrame(stamp=4.0, seq=4, scene_seq=2, points=rng.random((480, 640, 3), dtype=np.float32)),
+    ]
     for frame in frames * 2:  # growing, shrinking, small (not written into the buffer), large again
         payload = codec.encode_reusing(frame, buffer)
         assert bytes(payload) == codec.encode(frame)  # (only full frames would pass decode's shape check)

@@ -15,19 +15,41 @@ REPO = Path(__file__).resolve().parents[2]
 
 # Every key of the design's table (ARCHITECTURE.md), which the contract must carry.
 ARCHITECTURE_KEYS = {
-    "icub/right_arm/state": "pub", "icub/skin/right_hand": "pub", "icub/right_arm/reach": "rpc",
-    "icub/right_hand/grasp": "rpc", "icub/right_arm/lift": "rpc", "icub/right_hand/open": "rpc",
-    "icub/right_arm/home": "rpc", "world/objects": "rpc", "world/place": "rpc", "world/state": "pub",
-    "kinect/points": "pub", "kinect/depth": "pub", "kinect/snapshot": "rpc", "tf/kinect/robot": "rpc",
-    "featurizer/features": "rpc", "featurizer/object": "pub", "learner/trials": "rpc", "learner/train": "rpc",
-    "learner/predict": "rpc", "learner/evaluate": "rpc", "caregiver/correct": "rpc", "coordinator/status": "pub",
+    "icub/right_arm/state": "pub",
+    "icub/skin/right_hand": "pub",
+    "icub/right_arm/reach": "rpc",
+    "icub/right_hand/grasp": "rpc",
+    "icub/right_arm/lift": "rpc",
+    "icub/right_hand/open": "rpc",
+    "icub/right_arm/home": "rpc",
+    "world/objects": "rpc",
+    "world/place": "rpc",
+    "world/state": "pub",
+    "kinect/points": "pub",
+    "kinect/depth": "pub",
+    "kinect/snapshot": "rpc",
+    "tf/kinect/robot": "rpc",
+    "featurizer/features": "rpc",
+    "featurizer/object": "pub",
+    "learner/trials": "rpc",
+    "learner/train": "rpc",
+    "learner/predict": "rpc",
+    "learner/evaluate": "rpc",
+    "caregiver/correct": "rpc",
+    "coordinator/status": "pub",
     "alive/{service}": "liveliness",
 }
 
 
 def test_contract_json_lists_every_architecture_key_with_kind_and_types() -> None:
-    out = subprocess.run([sys.executable, "-m", "graspling", "bus", "contract", "--json"], capture_output=True,
-                         text=True, check=True, cwd=REPO, timeout=60)
+    out = subprocess.run(
+        [sys.executable, "-m", "graspling", "bus", "contract", "--json"],
+        capture_output=True,
+        text=True,
+        check=True,
+        cwd=REPO,
+        timeout=60,
+    )
     rows = {row["key"]: row for row in json.loads(out.stdout)["keys"]}
     for path, kind in ARCHITECTURE_KEYS.items():
         assert rows[path]["kind"] == kind, path
@@ -59,4 +81,5 @@ def test_namespaces_prefix_keys_and_liveliness() -> None:
 def test_contract_doc_is_generated_from_the_table() -> None:
     committed = (REPO / "docs" / "contract.md").read_text()
     assert committed.strip() == contract_markdown().strip(), (
-        "docs/contract.md is stale: regenerate it with `graspling bus contract --markdown > docs/contract.md`")
+        "docs/contract.md is stale: regenerate it with `graspling bus contract --markdown > docs/contract.md`"
+    )

@@ -26,8 +26,9 @@ class DemoConfig(ServiceConfig):
     objects: list[str] = field(default_factory=list)  # names
 
 
-def test_config_layers_defaults_then_yaml_then_environment_then_flags(tmp_path: Path,
-                                                                      monkeypatch: pytest.MonkeyPatch) -> None:
+def test_config_layers_defaults_then_yaml_then_environment_then_flags(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     config_file = tmp_path / "demo.yaml"
     config_file.write_text("seed: 3\nrate_hz: 10\nobjects: [cup, can]\n")
     monkeypatch.setenv("GRASPLING_RATE_HZ", "20")
@@ -52,7 +53,7 @@ def test_bad_config_values_are_refused_with_a_message(tmp_path: Path, capsys: py
     assert "unknown fields" in capsys.readouterr().err
 
 
-DEMO_SERVICE = textwrap.dedent('''
+DEMO_SERVICE = textwrap.dedent("""
     import sys, threading
     from dataclasses import dataclass
     from graspling.shared import keys, messages as m
@@ -67,14 +68,18 @@ DEMO_SERVICE = textwrap.dedent('''
         stopping.wait()
 
     sys.exit(run_service("icub-sim", Config, serve, sys.argv[1:]))
-''')
+""")
 
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
 def test_a_service_announces_itself_and_stops_within_two_seconds(router_endpoint: str, signum: int) -> None:
-    process = subprocess.Popen([sys.executable, "-c", DEMO_SERVICE, "--connect", router_endpoint],
-                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                               env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    process = subprocess.Popen(
+        [sys.executable, "-c", DEMO_SERVICE, "--connect", router_endpoint],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env=dict(os.environ, PYTHONUNBUFFERED="1"),
+    )
     try:
         with Bus.open(BusConfig(mode="client", connect=[router_endpoint])) as observer:
             alive = wait_until(lambda: [a for a in observer.alive() if a["service"] == "icub-sim"], 10)
@@ -94,13 +99,19 @@ def test_a_service_announces_itself_and_stops_within_two_seconds(router_endpoint
 
 def test_a_service_waits_for_a_router_that_comes_up_late() -> None:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    process = subprocess.Popen([sys.executable, "-c", DEMO_SERVICE, "--connect", endpoint],
-                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    process = subprocess.Popen(
+        [sys.executable, "-c", DEMO_SERVICE, "--connect", endpoint],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     router = None
     try:
         time.sleep(1.5)
-        router = subprocess.Popen([sys.executable, "-m", "graspling", "router", "--listen", endpoint],
-                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        router = subprocess.Popen(
+            [sys.executable, "-m", "graspling", "router", "--listen", endpoint],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
         with Bus.open(BusConfig(mode="client", connect=[endpoint])) as observer:
             assert wait_until(lambda: [a for a in observer.alive() if a["service"] == "icub-sim"], 15)
     finally:
@@ -110,7 +121,7 @@ def test_a_service_waits_for_a_router_that_comes_up_late() -> None:
                 p.wait(5)
 
 
-SLOW_TO_BUILD_SERVICE = textwrap.dedent('''
+SLOW_TO_BUILD_SERVICE = textwrap.dedent("""
     import sys, time
     from dataclasses import dataclass
     from graspling.shared import keys, messages as m
@@ -126,19 +137,23 @@ SLOW_TO_BUILD_SERVICE = textwrap.dedent('''
         stopping.wait()
 
     sys.exit(run_service("icub-sim", Config, serve, sys.argv[1:]))
-''')
+""")
 
 
 def test_a_service_is_alive_only_once_it_serves(router_endpoint: str) -> None:
     from graspling.shared import keys
     from graspling.shared import messages as m
 
-    process = subprocess.Popen([sys.executable, "-c", SLOW_TO_BUILD_SERVICE, "--connect", router_endpoint],
-                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    process = subprocess.Popen(
+        [sys.executable, "-c", SLOW_TO_BUILD_SERVICE, "--connect", router_endpoint],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     try:
         with Bus.open(BusConfig(mode="client", connect=[router_endpoint])) as observer:
-            alive = wait_until(lambda: [a for a in observer.alive(timeout_s=0.2) if a["service"] == "icub-sim"],
-                               15, interval_s=0.05)
+            alive = wait_until(
+                lambda: [a for a in observer.alive(timeout_s=0.2) if a["service"] == "icub-sim"], 15, interval_s=0.05
+            )
             assert alive, "the service never declared its liveliness token"
             # The token says the service answers: the very first call after it appeared gets a reply.
             assert observer.call(keys.WORLD_OBJECTS, m.Empty(), timeout=2.0) == m.ObjectCatalog(objects=[])

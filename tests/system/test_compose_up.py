@@ -47,8 +47,10 @@ def _engine_answers() -> bool:
 
 
 def _compose_command() -> list[str] | None:
-    if shutil.which("docker") and subprocess.run(["docker", "compose", "version"], capture_output=True,
-                                                 timeout=30).returncode == 0:
+    if (
+        shutil.which("docker")
+        and subprocess.run(["docker", "compose", "version"], capture_output=True, timeout=30).returncode == 0
+    ):
         return ["docker", "compose"]
     return ["docker-compose"] if shutil.which("docker-compose") else None
 
@@ -65,8 +67,7 @@ def _skip_reason() -> str | None:
 
 def expected_services() -> list[str]:
     """The always-on services whose module exists: the list grows as services are written."""
-    return [entry.name for entry in SERVICES
-            if entry.always_on and importlib.util.find_spec(entry.module) is not None]
+    return [entry.name for entry in SERVICES if entry.always_on and importlib.util.find_spec(entry.module) is not None]
 
 
 def _free_port() -> int:
@@ -75,19 +76,30 @@ def _free_port() -> int:
         return int(sock.getsockname()[1])
 
 
-def _run(command: list[str], timeout: float, env: dict[str, str] | None = None,
-         check: bool = True) -> subprocess.CompletedProcess[str]:
+def _run(
+    command: list[str], timeout: float, env: dict[str, str] | None = None, check: bool = True
+) -> subprocess.CompletedProcess[str]:
     result = subprocess.run(command, capture_output=True, text=True, timeout=timeout, env=env, cwd=REPO)
     if check and result.returncode != 0:
-        raise AssertionError(f"{' '.join(command)} exited {result.returncode}\n"
-                             f"--- stdout\n{result.stdout[-4000:]}\n--- stderr\n{result.stderr[-4000:]}")
+        raise AssertionError(
+            f"{' '.join(command)} exited {result.returncode}\n"
+            f"--- stdout\n{result.stdout[-4000:]}\n--- stderr\n{result.stderr[-4000:]}"
+        )
     return result
 
 
 def alive(connect: str, via: list[str] | None = None) -> tuple[set[tuple[str, str, int]], str]:
     """(service, version, contract) of every token `graspling bus ls --json` sees, and its raw output."""
-    command = [*(via or [sys.executable, "-m", "graspling"]), "bus", "ls", "--json",
-               "--connect", connect, "--timeout", "1.5"]
+    command = [
+        *(via or [sys.executable, "-m", "graspling"]),
+        "bus",
+        "ls",
+        "--json",
+        "--connect",
+        connect,
+        "--timeout",
+        "1.5",
+    ]
     try:
         result = subprocess.run(command, capture_output=True, text=True, timeout=60)
     except subprocess.TimeoutExpired:
@@ -103,9 +115,17 @@ def restart_counts(base: list[str], env: dict[str, str]) -> dict[str, int]:
     ids = _run([*base, "ps", "-q"], timeout=60, env=env, check=False).stdout.split()
     if not ids:
         return {}
-    result = _run(["docker", "inspect", "--format",
-                   '{{index .Config.Labels "com.docker.compose.service"}} {{.RestartCount}}', *ids],
-                  timeout=60, check=False)
+    result = _run(
+        [
+            "docker",
+            "inspect",
+            "--format",
+            '{{index .Config.Labels "com.docker.compose.service"}} {{.RestartCount}}',
+            *ids,
+        ],
+        timeout=60,
+        check=False,
+    )
     counts = {}
     for line in result.stdout.splitlines():
         name, _, count = line.rpartition(" ")
@@ -141,8 +161,15 @@ def compose_project() -> Iterator[dict[str, object]]:
         start = time.monotonic()
         _run([*base, "up", "-d", "router", *services], timeout=300, env=env)
         timings["compose_up_returned_s"] = round(time.monotonic() - start, 1)
-        yield {"services": services, "port": port, "project": project, "base": base, "env": env,
-               "timings": timings, "up_started": start}
+        yield {
+            "services": services,
+            "port": port,
+            "project": project,
+            "base": base,
+            "env": env,
+            "timings": timings,
+            "up_started": start,
+        }
     finally:
         logs = _run([*base, "logs", "--no-color", "--tail", "40"], timeout=120, env=env, check=False)
         print(f"--- compose logs (last lines of each container)\n{logs.stdout[-12000:]}")
@@ -171,10 +198,15 @@ def test_compose_up_brings_every_service_token_to_the_bus(compose_project: dict[
             break
         base, env = compose_project["base"], compose_project["env"]
         assert isinstance(base, list) and isinstance(env, dict)
-        crashing = {name: count for name, count in restart_counts(base, env).items()
-                    if count >= CRASH_RESTARTS and name not in first_seen}
-        assert not crashing, (f"crashing before declaring a token (restarts): {crashing}; "
-                              f"tokens so far: {sorted(seen)} (the logs follow below)")
+        crashing = {
+            name: count
+            for name, count in restart_counts(base, env).items()
+            if count >= CRASH_RESTARTS and name not in first_seen
+        }
+        assert not crashing, (
+            f"crashing before declaring a token (restarts): {crashing}; "
+            f"tokens so far: {sorted(seen)} (the logs follow below)"
+        )
         time.sleep(POLL_INTERVAL_S)
     timings["up_to_all_tokens_s"] = round(time.monotonic() - up_started, 1)
     print(f"tokens seen from the host: {sorted(seen)}; first seen after (s): {first_seen}")

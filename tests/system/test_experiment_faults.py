@@ -30,9 +30,24 @@ from tests.system.test_up import bus_ls
 pytestmark = [pytest.mark.system, pytest.mark.timeout(1200)]
 
 # A small experiment: one style, the thesis' exploration only, no learning curve: ~40 trials.
-SMALL = ["--config", "quick", "--style", "side", "--set", "exploration=[random]", "--set", "curve_sizes=[]",
-         "--set", "correction_sweep_steps=0", "--set", "test_random=4", "--set", "cv_repeats=5",
-         "--set", "sweep_thresholds=[0.02,0.04]"]
+SMALL = [
+    "--config",
+    "quick",
+    "--style",
+    "side",
+    "--set",
+    "exploration=[random]",
+    "--set",
+    "curve_sizes=[]",
+    "--set",
+    "correction_sweep_steps=0",
+    "--set",
+    "test_random=4",
+    "--set",
+    "cv_repeats=5",
+    "--set",
+    "sweep_thresholds=[0.02,0.04]",
+]
 
 
 def all_alive(endpoint: str) -> bool:
@@ -71,9 +86,14 @@ def check_complete(folder: Path, store: Path) -> dict:
 
 def test_services_killed_mid_run_are_restarted_and_no_trial_is_lost_or_doubled(tmp_path: Path) -> None:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    up = subprocess.Popen(graspling_cmd("up", "--connect", endpoint, "--json", "--log-dir", str(tmp_path / "logs")),
-                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path,
-                          env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    up = subprocess.Popen(
+        graspling_cmd("up", "--connect", endpoint, "--json", "--log-dir", str(tmp_path / "logs")),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        cwd=tmp_path,
+        env=dict(os.environ, PYTHONUNBUFFERED="1"),
+    )
     out = tmp_path / "run"
     experiment = None
     try:
@@ -81,15 +101,19 @@ def test_services_killed_mid_run_are_restarted_and_no_trial_is_lost_or_doubled(t
         assert wait_until(lambda: all_alive(endpoint), 120, interval_s=0.5), "graspling up did not come up"
         experiment = subprocess.Popen(
             graspling_cmd("experiment", "--out", str(out), "--connect", endpoint, "--no-progress", *SMALL),
-            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path,
-            env=dict(os.environ, PYTHONUNBUFFERED="1"))
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            cwd=tmp_path,
+            env=dict(os.environ, PYTHONUNBUFFERED="1"),
+        )
         killed = []
         for victim, after in (("icub-sim", 5), ("featurizer", 14), ("learner", 24)):
-            assert wait_until(lambda after=after: acked(out) >= after or experiment.poll() is not None, 600,
-                              interval_s=0.2), f"no progress to {after} trials"
+            assert wait_until(
+                lambda after=after: acked(out) >= after or experiment.poll() is not None, 600, interval_s=0.2
+            ), f"no progress to {after} trials"
             assert experiment.poll() is None, experiment.stdout.read()[-3000:] if experiment.stdout else ""
-            child = next(c for c in psutil.Process(up.pid).children()
-                         if "run" in c.cmdline() and victim in c.cmdline())
+            child = next(c for c in psutil.Process(up.pid).children() if "run" in c.cmdline() and victim in c.cmdline())
             child.send_signal(signal.SIGKILL)
             killed.append((victim, acked(out)))
         code = experiment.wait(900)
@@ -107,8 +131,14 @@ def test_an_interrupted_experiment_resumes_without_losing_or_repeating_a_trial(t
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     out = tmp_path / "run"
     command = graspling_cmd("experiment", "--out", str(out), "--connect", endpoint, "--no-progress", *SMALL)
-    first = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path,
-                             env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    first = subprocess.Popen(
+        command,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        cwd=tmp_path,
+        env=dict(os.environ, PYTHONUNBUFFERED="1"),
+    )
     try:
         assert wait_until(lambda: acked(out) >= 18 or first.poll() is not None, 600, interval_s=0.2)
         assert first.poll() is None
@@ -123,8 +153,13 @@ def test_an_interrupted_experiment_resumes_without_losing_or_repeating_a_trial(t
     before = records(out)
     assert not (out / "metrics.json").exists() and len(before) >= 18
 
-    resumed = subprocess.run(graspling_cmd("experiment", "--resume", str(out), "--connect", endpoint, "--no-progress"),
-                             capture_output=True, text=True, timeout=900, cwd=tmp_path)
+    resumed = subprocess.run(
+        graspling_cmd("experiment", "--resume", str(out), "--connect", endpoint, "--no-progress"),
+        capture_output=True,
+        text=True,
+        timeout=900,
+        cwd=tmp_path,
+    )
     assert resumed.returncode == 0, resumed.stdout[-3000:] + resumed.stderr[-3000:]
     after = records(out)
     assert all(after[key] == record for key, record in before.items()), "a journaled trial changed on resume"

@@ -26,8 +26,14 @@ REPO = Path(__file__).resolve().parents[2]
 
 def run_experiment(out: Path, endpoint: str, *extra: str, timeout_s: float = 900) -> subprocess.CompletedProcess[str]:
     command = graspling_cmd("experiment", "--out", str(out), "--connect", endpoint, "--no-progress", *extra)
-    return subprocess.run(command, capture_output=True, text=True, timeout=timeout_s, cwd=out.parent,
-                          env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    return subprocess.run(
+        command,
+        capture_output=True,
+        text=True,
+        timeout=timeout_s,
+        cwd=out.parent,
+        env=dict(os.environ, PYTHONUNBUFFERED="1"),
+    )
 
 
 def journal_keys(folder: Path, run_id: str | None = None) -> tuple[list[str], int]:

@@ -25,8 +25,9 @@ def existing_services() -> list[str]:
 
 
 def bus_ls(endpoint: str) -> list[str]:
-    out = subprocess.run(graspling_cmd("bus", "ls", "--json", "--connect", endpoint), capture_output=True,
-                         text=True, timeout=30)
+    out = subprocess.run(
+        graspling_cmd("bus", "ls", "--json", "--connect", endpoint), capture_output=True, text=True, timeout=30
+    )
     if out.returncode != 0:
         return []
     return sorted(entry["service"] for entry in json.loads(out.stdout)["services"])
@@ -35,9 +36,13 @@ def bus_ls(endpoint: str) -> list[str]:
 def test_up_brings_every_service_alive_and_ctrl_c_stops_them_all(tmp_path: Path) -> None:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     expected = sorted(existing_services() + ["router"])
-    up = subprocess.Popen(graspling_cmd("up", "--connect", endpoint, "--log-dir", str(tmp_path / "logs")),
-                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                          env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    up = subprocess.Popen(
+        graspling_cmd("up", "--connect", endpoint, "--log-dir", str(tmp_path / "logs")),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env=dict(os.environ, PYTHONUNBUFFERED="1"),
+    )
     try:
         started = time.monotonic()
         seen = wait_until(lambda: (names := bus_ls(endpoint)) == expected and names, 60, interval_s=0.5)
@@ -52,8 +57,9 @@ def test_up_brings_every_service_alive_and_ctrl_c_stops_them_all(tmp_path: Path)
         up.wait(10)
         assert time.monotonic() - stopped_at < 5.0
         assert up.returncode == 0
-        assert wait_until(lambda: not any(c.is_running() and c.status() != psutil.STATUS_ZOMBIE
-                                          for c in children), 2), "children outlived `graspling up`"
+        assert wait_until(
+            lambda: not any(c.is_running() and c.status() != psutil.STATUS_ZOMBIE for c in children), 2
+        ), "children outlived `graspling up`"
     finally:
         if up.poll() is None:
             up.kill()
@@ -66,9 +72,12 @@ def test_up_restarts_a_killed_service(tmp_path: Path) -> None:
         pytest.skip("no service implemented yet")
     victim = names[0]
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    up = subprocess.Popen(graspling_cmd("up", "--only", victim, "--connect", endpoint, "--json",
-                                        "--log-dir", str(tmp_path / "logs")),
-                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    up = subprocess.Popen(
+        graspling_cmd("up", "--only", victim, "--connect", endpoint, "--json", "--log-dir", str(tmp_path / "logs")),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     try:
         assert wait_until(lambda: victim in bus_ls(endpoint), 60, interval_s=0.5)
         child = next(c for c in psutil.Process(up.pid).children() if "run" in c.cmdline() and victim in c.cmdline())
@@ -81,8 +90,7 @@ def test_up_restarts_a_killed_service(tmp_path: Path) -> None:
             up.wait(10)
         except subprocess.TimeoutExpired:
             up.kill()
-    events = [json.loads(line) for line in (up.stdout.read() if up.stdout else "").splitlines()
-              if line.startswith("{")]
+    events = [json.loads(line) for line in (up.stdout.read() if up.stdout else "").splitlines() if line.startswith("{")]
     assert any(e["event"] == "restarted" and e["service"] == victim for e in events)
 
 
@@ -92,8 +100,9 @@ if __name__ == "__main__":
 
 def test_bus_tools_without_a_router_say_so_in_one_line() -> None:
     endpoint = f"tcp/127.0.0.1:{free_port()}"  # nothing listens here
-    out = subprocess.run(graspling_cmd("bus", "ls", "--json", "--connect", endpoint), capture_output=True,
-                         text=True, timeout=60)
+    out = subprocess.run(
+        graspling_cmd("bus", "ls", "--json", "--connect", endpoint), capture_output=True, text=True, timeout=60
+    )
     assert out.returncode == 2
     assert "cannot open the bus" in out.stderr and "Traceback" not in out.stderr
     assert endpoint in out.stderr and "graspling up" in out.stderr  # where it looked, and what to do
