@@ -121,16 +121,16 @@ def cmd_bus(args: argparse.Namespace) -> int:
                 print(json.dumps(sample, indent=None if args.json else 2))
             return 0 if samples else 1
         if args.bus_verb == "hz":
-            report = bustools.measure_rate(bus, args.key, args.seconds)
-            data = report.__dict__
+            rate = bustools.measure_rate(bus, args.key, args.seconds)
+            data = rate.__dict__
             text = (
-                f"{report.key}: {report.rate_hz or 0:.1f} Hz from publisher stamps "
-                f"({report.arrival_rate_hz:.1f} Hz arrivals), {report.samples} samples in "
-                f"{report.seconds:.1f} s, {report.dropped} dropped, {report.malformed} malformed"
-                + (f"; declared >= {report.declared_hz:g} Hz" if report.declared_hz else "")
+                f"{rate.key}: {rate.rate_hz or 0:.1f} Hz from publisher stamps "
+                f"({rate.arrival_rate_hz:.1f} Hz arrivals), {rate.samples} samples in "
+                f"{rate.seconds:.1f} s, {rate.dropped} dropped, {rate.malformed} malformed"
+                + (f"; declared >= {rate.declared_hz:g} Hz" if rate.declared_hz else "")
             )
             _print(args, data, text)
-            return 0 if report.samples else 1
+            return 0 if rate.samples else 1
         if args.bus_verb == "call":
             outcome = bustools.call_json(bus, args.key, args.body, args.timeout)
             print(json.dumps(outcome.body, indent=2))

@@ -246,12 +246,12 @@ def main(argv: list[str] | None = None) -> int:
         names = [n for n in args.objects.split(",") if n] or _spread(training, 3)
         positions = list(STAGE1_POSITIONS[: args.positions])
         if args.check_only:
-            rules = load_rules(Path(args.out))
-            checked = check(bus, rules, names, list(STAGE1_POSITIONS), args.noise_m, args.check_repeats)
+            loaded_rules = load_rules(Path(args.out))
+            checked = check(bus, loaded_rules, names, list(STAGE1_POSITIONS), args.noise_m, args.check_repeats)
             header = yaml.safe_load(Path(args.out).read_text()).get("about", {})
             for style, result in checked.items():
                 rounded = {k: round(v, 3) for k, v in result.items()}
-                rules[style].notes["check_with_noise"] = {
+                loaded_rules[style].notes["check_with_noise"] = {
                     "noise_m": args.noise_m,
                     "objects": list(names),
                     "positions": [list(p) for p in STAGE1_POSITIONS],
@@ -262,7 +262,7 @@ def main(argv: list[str] | None = None) -> int:
                     f"{result['trials']:.0f} trials",
                     file=sys.stderr,
                 )
-            save_rules(rules, Path(args.out), header)
+            save_rules(loaded_rules, Path(args.out), header)
             return 0
         rules: dict[str, GraspRule] = {}
         raw = []

@@ -368,20 +368,20 @@ class Controller:
         normal = rotation[:, 2]
         for distance in (cfg.approach_distance_m, 0.66 * cfg.approach_distance_m, 0.33 * cfg.approach_distance_m):
             approach_point = target - distance * normal
-            approach = goal
+            approach_joints = goal
             steps = max(1, math.ceil(distance / 0.01))
             for step in range(1, steps + 1):
-                approach, errors, _ = self.kinematics.solve_many(
+                approach_joints, errors, _ = self.kinematics.solve_many(
                     target - distance * step / steps * normal,
                     rotation,
-                    approach[None],
+                    approach_joints[None],
                     iterations=8,
                     orientation_weight=cfg.orientation_weight,
                     twist_weight=cfg.twist_weight,
                 )
-                approach = approach[0]
+                approach_joints = approach_joints[0]
             if float(errors[0]) <= 3 * cfg.ik_position_tolerance_m:
-                return goal, approach_point, rotation, approach
+                return goal, approach_point, rotation, approach_joints
         raise Refused("unreachable", "the approach to the target is out of reach", "target")
 
     def _check_table(self, palm: np.ndarray, target: np.ndarray) -> None:
