@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from graspling.services.featurizer.feature_names import FEATURE_INDEX, HISTOGRAM_BINS
+from graspling.services.featurizer.feature_names import BOX_FEATURES, FEATURE_INDEX, HISTOGRAM_BINS
 from graspling.services.featurizer.features import HISTOGRAM_SPECS, family_values
 from graspling.services.featurizer.featurizer import FeatureResult, Featurizer
 from graspling.services.featurizer.geometry import transform_points
@@ -163,18 +163,7 @@ def _histograms(result: FeatureResult, path: Path) -> Path:
     box_axes = grid.ravel()[-1]
     box_axes.axis("off")
     named = result.as_dict()
-    lines = [
-        f"{name:14s} {named[name]:+.4f}"
-        for name in (
-            "bbox_size_x",
-            "bbox_size_y",
-            "bbox_size_z",
-            "bbox_center_x",
-            "bbox_center_y",
-            "bbox_center_z",
-            "bbox_yaw",
-        )
-    ]
+    lines = [f"{name:14s} {named[name]:+.4f}" for name in BOX_FEATURES]
     box_axes.text(
         0.0,
         0.95,
