@@ -7,25 +7,19 @@ from collections import Counter
 
 import pytest
 
-from graspling.services.coordinator import analysis, plan
+from graspling.services.coordinator import analysis
 from graspling.services.coordinator.journal import Journal
 from graspling.services.coordinator.manager import ExperimentManager
 from graspling.services.coordinator.report import write_report
 from graspling.services.coordinator.service import build_metrics
-from tests.coordinator.toylab import TOY_RANGES, ToyLearner, ToyRobot
+from tests.coordinator.toylab import TOY_CONFIG, ToyLearner, ToyRobot
 
-SMALL = plan.quick().with_overrides(
-    object_names=(),
-    offset_ranges=TOY_RANGES,
-    training_objects=4,
-    novel_objects=2,
-    stage2_positions=2,
+SMALL = TOY_CONFIG.with_overrides(
     test_random=4,
     cv_repeats=3,
     correction_sweep_steps=1,
     curve_sizes=(6,),
     curve_test_trials=2,
-    stage1_max_attempts=30,
     sweep_thresholds=(0.0, 0.04),
 )
 # resume and faults: the trial flow matters, not the analysis

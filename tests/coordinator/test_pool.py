@@ -8,12 +8,11 @@ import time
 
 import pytest
 
-from graspling.services.coordinator import plan
 from graspling.services.coordinator.journal import Journal
 from graspling.services.coordinator.manager import ExperimentManager
 from graspling.services.coordinator.pool import Interrupted, RobotPool
 from graspling.shared.messages import PlaceReply
-from tests.coordinator.toylab import TOY_RANGES, ToyLearner, ToyRobot
+from tests.coordinator.toylab import TOY_FLOW, ToyLearner, ToyRobot
 
 
 def test_jobs_spread_over_robots_and_come_back_in_order():
@@ -66,20 +65,7 @@ def test_an_outside_stop_event_ends_the_map_before_the_next_job(robots):
 
 
 def test_two_toy_robots_run_the_experiment_with_every_trial_once(tmp_path):
-    config = plan.quick().with_overrides(
-        object_names=(),
-        offset_ranges=TOY_RANGES,
-        stage1_max_attempts=30,
-        training_objects=4,
-        novel_objects=2,
-        stage2_positions=2,
-        test_random=4,
-        cv_repeats=1,
-        exploration=("random", "guided"),
-        curve_sizes=(),
-        correction_sweep_steps=0,
-        sweep_thresholds=(),
-    )
+    config = TOY_FLOW.with_overrides(test_random=4, exploration=("random", "guided"))
     robots = [ToyRobot(name="sim1"), ToyRobot(name="sim2")]
     journal = Journal(tmp_path / "coordinator.sqlite")
     learner = ToyLearner(tmp_path)
@@ -106,21 +92,7 @@ class JitteryToyRobot(ToyRobot):
 
 def test_the_guided_explorer_proposes_the_same_whichever_robot_finishes_first(tmp_path):
     """Stage 1 learns in rounds, in plan order: the order trials finish in changes none of its trials."""
-    config = plan.quick().with_overrides(
-        object_names=(),
-        offset_ranges=TOY_RANGES,
-        stage1_max_attempts=30,
-        training_objects=4,
-        novel_objects=2,
-        stage2_positions=2,
-        test_random=1,
-        cv_repeats=1,
-        stage1_successes=2,
-        exploration=("guided",),
-        curve_sizes=(),
-        correction_sweep_steps=0,
-        sweep_thresholds=(),
-    )
+    config = TOY_FLOW.with_overrides(test_random=1, stage1_successes=2, exploration=("guided",))
     runs = []
     for jitter in (1, 2):
         journal = Journal(tmp_path / f"coordinator-{jitter}.sqlite")

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from graspling.services.coordinator import plan
 from graspling.services.coordinator.lab import ServiceLost
 from graspling.services.coordinator.plan import Box3
 from graspling.services.learner.learner import Learner, LearnerSettings
@@ -45,6 +46,18 @@ TOY_RANGES = {
     "side": Box3((-0.03, -0.01, -0.03), (0.03, 0.03, 0.03)),
     "top": Box3((-0.03, -0.03, -0.01), (0.03, 0.03, 0.03)),
 }
+
+# The toy world at its smallest useful size; each test overrides what it is about.
+TOY_CONFIG = plan.quick().with_overrides(
+    object_names=(),
+    offset_ranges=TOY_RANGES,
+    training_objects=4,
+    novel_objects=2,
+    stage2_positions=2,
+    stage1_max_attempts=30,
+)
+# a run of the trial flow only: no sweeps, no curve, one CV repeat
+TOY_FLOW = TOY_CONFIG.with_overrides(cv_repeats=1, curve_sizes=(), correction_sweep_steps=0, sweep_thresholds=())
 NAMES = [f"feature_{i:03d}" for i in range(127)]
 
 
