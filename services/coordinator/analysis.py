@@ -9,6 +9,7 @@ report of a finished run can be rebuilt from its folder alone.
 from __future__ import annotations
 
 import math
+import warnings
 from collections import defaultdict
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -20,6 +21,7 @@ from graspling.services.coordinator.plan import AXES, ExperimentConfig, distance
 from graspling.shared.messages import EvaluateReply, TrainReply, TrialRecord
 
 Z95 = 1.959963984540054  # standard normal quantile of 0.975
+OBJECT_EFFECT_ALPHA = 0.05  # an ANOVA p below this: the labels depend on the object
 
 # ------------------------------------------------------------------------------------ the thesis
 
@@ -349,6 +351,48 @@ def stage2_summary(records: Sequence[TrialRecord], style: str, run_id: str) -> d
     }
 
 
+def object_effect(records: Sequence[TrialRecord], style: str, run_id: str) -> dict[str, Any]:
+    """Whether the labels depend on the object at all, per axis: a one-way ANOVA over the objects.
+
+    Two sets of labels: the stage-1 offsets that grasped (what stage 1 learns) and the stage-2 final
+    offsets, offset + correction over the held attempts (what two-stage and control predict in CV).
+    Where the final offsets do not depend on the object, neither model has anything object-specific to
+    learn, and a stage-1 prediction has nothing to pass on: their CV errors then differ by noise. Per
+    axis ``{"p": F-test p-value, "eta2": the between-object share of the variance}``, both None when
+    the labels do not vary at all; the whole set None with fewer than two objects or no repeat.
+    """
+    rows = [r for r in records if r.style == style and r.run_id == run_id and r.tactile_success]
+    stage1 = [(r.object, np.asarray(r.offset, dtype=float)) for r in rows if r.stage == "stage1"]
+    finals = [
+        (r.object, np.add(r.offset, r.correction)) for r in rows if r.stage == "stage2" and r.correction is not None
+    ]
+    return {"stage1": _anova_by_object(stage1), "stage2_final": _anova_by_object(finals)}
+
+
+def _anova_by_object(labels: Sequence[tuple[str | None, np.ndarray]]) -> dict[str, Any] | None:
+    groups: dict[str | None, list[np.ndarray]] = defaultdict(list)
+    for name, label in labels:
+        groups[name].append(label)
+    if len(groups) < 2 or len(labels) <= len(groups):
+        return None
+    from scipy import stats
+
+    arrays = [np.array(group) * 100 for group in groups.values()]  # cm, (n_i, 3) each
+    pooled = np.vstack(arrays)
+    out: dict[str, Any] = {"objects": len(arrays), "n": len(pooled)}
+    for index, axis in enumerate(AXES):
+        total = float(np.sum((pooled[:, index] - pooled[:, index].mean()) ** 2))
+        if total <= 1e-18:  # nothing varies: no effect to test
+            out[axis] = {"p": None, "eta2": None}
+            continue
+        between = sum(len(a) * (a[:, index].mean() - pooled[:, index].mean()) ** 2 for a in arrays)
+        with np.errstate(divide="ignore", invalid="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # within-object spread 0: F is infinite, p 0 — an answer
+            p = float(stats.f_oneway(*[a[:, index] for a in arrays]).pvalue)
+        out[axis] = {"p": p if math.isfinite(p) else 0.0, "eta2": float(between / total)}
+    return out
+
+
 def verdict_agreement(records: Sequence[TrialRecord]) -> Rate:
     """How often the tactile verdict matched the ground truth, over attempts that lifted (sim only)."""
     rows = [
@@ -432,6 +476,7 @@ def analyse(
             "stage1_attempts_per_success": {name: data["attempts_per_success"] for name, data in exploration.items()},
             "stage1_exploration": exploration,
             "stage2": stage2,
+            "object_effect": object_effect(records, style, run_id),
             "verdict_agreement": agreement.rate,
             "verdict_agreement_n": agreement.n,
             "features": {
@@ -502,6 +547,9 @@ def verdicts(metrics: dict[str, Any], run: dict[str, Any] | None = None) -> list
                     f" The final offsets both predict vary by "
                     f"{' / '.join(f'{finals[axis]:.2f}' for axis in AXES)} cm (sd, x / y / z)."
                 )
+            effect = (data.get("object_effect") or {}).get("stage2_final")
+            if missed and effect:
+                why += " " + _object_effect_sentence(effect, (data.get("object_effect") or {}).get("stage1"), missed)
             if missed and spread:
                 why += (
                     f" The stage-1 predictions over the stage-2 attempts vary by only "
@@ -526,3 +574,23 @@ def verdicts(metrics: dict[str, Any], run: dict[str, Any] | None = None) -> list
                 f"{' (every axis)' if len(below) == 3 else ' — NOT on every axis'}.{why}"
             )
     return lines
+
+
+def _object_effect_sentence(finals: dict[str, Any], stage1: dict[str, Any] | None, axes: Sequence[str]) -> str:
+    """What the one-way ANOVA says of the missed ``axes``: do the labels depend on the object at all?"""
+
+    def p_text(effect: dict[str, Any] | None, axis: str) -> str:
+        p = (effect or {}).get(axis, {}).get("p")
+        return "—" if p is None else f"{p:.2g}"
+
+    flat = [a for a in axes if (finals[a]["p"] is None or finals[a]["p"] >= OBJECT_EFFECT_ALPHA)]
+    parts = [f"{a}: final offsets p = {p_text(finals, a)}, stage-1 labels p = {p_text(stage1, a)}" for a in axes]
+    text = f"Do the labels depend on the object (one-way ANOVA over {finals['objects']} objects)? " + "; ".join(parts)
+    if flat:
+        text += (
+            f". On {', '.join(flat)} the final offsets do not depend on the object: neither model has "
+            "anything object-specific to learn there, so the two errors differ by noise."
+        )
+    else:
+        text += "."
+    return text

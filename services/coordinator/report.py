@@ -19,6 +19,7 @@ matplotlib.use("Agg")  # files only; never a window
 import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
 
 from graspling.services.coordinator.analysis import (  # noqa: E402
+    OBJECT_EFFECT_ALPHA,
     THESIS_BEST_THRESHOLD,
     THESIS_CV_CM,
     THESIS_FEATURES,
@@ -231,6 +232,33 @@ def _difference_rows(style: str, data: dict[str, Any]) -> list[str]:
     return rows + [""]
 
 
+def _object_effect_rows(data: dict[str, Any]) -> list[str]:
+    """Whether the labels depend on the object per axis (one-way ANOVA): where the final offsets do not,
+    the two families have nothing object-specific to learn and their difference above is noise."""
+    effect = data.get("object_effect") or {}
+    finals, stage1 = effect.get("stage2_final"), effect.get("stage1")
+    if not finals:
+        return []
+
+    def cell(part: dict[str, Any] | None, axis: str) -> str:
+        values = (part or {}).get(axis) or {}
+        if values.get("p") is None:
+            return "— (constant)" if part else "—"
+        return f"{values['p']:.2g} ({values['eta2']:.2f})"
+
+    rows = [
+        f"Do the labels depend on the object? One-way ANOVA over the {finals['objects']} training objects: p, "
+        "and in brackets the share of the labels' variance between objects (η²). Where the final offsets "
+        f"do not (p ≥ {OBJECT_EFFECT_ALPHA}), stage 1 has nothing object-specific to pass on, and two-stage "
+        "and control differ by noise.",
+        "",
+        "| axis | stage-1 labels | stage-2 final offsets |",
+        "|---|---|---|",
+    ]
+    rows += [f"| {axis.upper()} | {cell(stage1, axis)} | {cell(finals, axis)} |" for axis in AXES]
+    return rows + [""]
+
+
 def _cv_rows(style: str, data: dict[str, Any], family: str) -> list[str]:
     table = (data.get("cv_tables_cm") or {}).get(family)
     thesis = THESIS_CV_CM[style][family]
@@ -319,6 +347,7 @@ def _style_section(style: str, data: dict[str, Any], figures: dict[str, str]) ->
             ]
             lines += _cv_rows(style, data, "control") + [""]
             lines += _difference_rows(style, data)
+            lines += _object_effect_rows(data)
     lines += [f"### Figure {SWEEP_FIGURE[style]}: relevancy threshold", ""]
     if "sweep" in figures:
         best = data.get("best_threshold")

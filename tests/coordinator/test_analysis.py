@@ -252,3 +252,52 @@ def test_the_paired_cv_difference_corrects_for_folds_that_share_their_training_r
         }
     )[1]
     assert "NOT on every axis" in line and "clearly lower on x." in line and "y +0.000 cm (+0.000 … +0.000)" in line
+
+
+def test_the_object_effect_tells_axes_that_depend_on_the_object_from_those_that_do_not():
+    from scipy import stats
+
+    rng = np.random.default_rng(3)
+    rows, x_by_object = [], {}
+    for i, name in enumerate(("can", "ball", "box", "bottle")):
+        x_by_object[name] = []
+        for pose in range(4):
+            # x: 1 cm per object, far above the 1 mm noise; y: noise alone; z: the same everywhere
+            final = np.array([0.01 * i + rng.normal(0, 0.001), rng.normal(0, 0.002), 0.02])
+            stage1_offset = np.array([0.0, 0.01, 0.02])
+            correction = final - stage1_offset
+            rows.append(
+                replace(
+                    _record(f"run/side/stage2/caregiver/{name}{pose}/0", "stage2", "caregiver", True, True, correction),
+                    object=name,
+                    offset=stage1_offset,
+                )
+            )
+            x_by_object[name].append(100 * final[0])
+    # a failed push is not a label; another style's or run's trials are not this run's
+    rows.append(
+        replace(rows[0], trial_key="run/side/stage2/caregiver/can0/1", tactile_success=False, offset=np.ones(3))
+    )
+    rows.append(replace(rows[1], run_id="run.curve-10", offset=np.ones(3)))
+    effect = analysis.object_effect(rows, "side", "run")
+    finals = effect["stage2_final"]
+    assert finals["objects"] == 4 and finals["n"] == 16
+    assert finals["x"]["p"] == pytest.approx(stats.f_oneway(*x_by_object.values()).pvalue)
+    assert finals["x"]["p"] < 1e-6 and finals["x"]["eta2"] > 0.95
+    assert finals["y"]["p"] > 0.05
+    assert finals["z"] == {"p": None, "eta2": None}
+    assert effect["stage1"] is None  # no stage-1 trials in this run
+    assert analysis.object_effect(rows, "top", "run") == {"stage1": None, "stage2_final": None}
+    # a missed axis whose final offsets do not depend on the object is said to be noise
+    line = analysis.verdicts(
+        {
+            "side": {
+                "novel_success": {"rate": 1.0, "n": 50},
+                "object_effect": effect,
+                "two_stage_cv_cm": {"x": 0.3, "y": 0.51, "z": 0.51},
+                "control_cv_cm": {"x": 0.5, "y": 0.5, "z": 0.5},
+            }
+        }
+    )[1]
+    assert "over 4 objects" in line and "y: final offsets p = " in line and "z: final offsets p = —" in line
+    assert "On y, z the final offsets do not depend on the object" in line

@@ -95,6 +95,13 @@ def test_every_mode_runs_and_the_report_is_written(tmp_path):
     assert stored == {r.trial_key for r, _e, _s in journal.trials() if r.run_id == "run"}
     report = write_report(tmp_path, metrics).read_text()
     assert "Table 7.1" in report and "Table 7.3" in report and "![threshold sweep](sweep_side.png)" in report
+    # the toy world's final offsets depend on its objects: the report tests and says so
+    finals = side["object_effect"]["stage2_final"]
+    assert finals["objects"] >= 2 and finals["n"] == sum(
+        1 for r, _e, _s in journal.trials() if r.run_id == "run" and r.stage == "stage2" and r.tactile_success
+    )
+    assert min(finals[a]["p"] for a in "xyz") < 0.05
+    assert "Do the labels depend on the object? One-way ANOVA" in report
     assert (tmp_path / "sweep_side.png").exists() and (tmp_path / "correction_side.png").exists()
     json.dumps(metrics)
     journal.close()
