@@ -585,7 +585,7 @@ def _object_effect_sentence(finals: dict[str, Any], stage1: dict[str, Any] | Non
 
     flat = [a for a in axes if (finals[a]["p"] is None or finals[a]["p"] >= OBJECT_EFFECT_ALPHA)]
     parts = [f"{a}: final offsets p = {p_text(finals, a)}, stage-1 labels p = {p_text(stage1, a)}" for a in axes]
-    text = f"Do the labels depend on the object (one-way ANOVA over {finals['objects']} objects)? " + "; ".join(parts)
+    text = "Do the labels depend on the object (one-way ANOVA over the training objects)? " + "; ".join(parts)
     if flat:
         text += (
             f". On {', '.join(flat)} the final offsets do not depend on the object: neither model has "

@@ -247,7 +247,8 @@ def _object_effect_rows(data: dict[str, Any]) -> list[str]:
         return f"{values['p']:.2g} ({values['eta2']:.2f})"
 
     rows = [
-        f"Do the labels depend on the object? One-way ANOVA over the {finals['objects']} training objects: p, "
+        f"Do the labels depend on the object? One-way ANOVA over the training objects "
+        f"({(stage1 or {}).get('objects', 0)} in stage 1, {finals['objects']} with a held stage-2 attempt): p, "
         "and in brackets the share of the labels' variance between objects (η²). Where the final offsets "
         f"do not (p ≥ {OBJECT_EFFECT_ALPHA}), stage 1 has nothing object-specific to pass on, and two-stage "
         "and control differ by noise.",

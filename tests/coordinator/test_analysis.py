@@ -299,5 +299,9 @@ def test_the_object_effect_tells_axes_that_depend_on_the_object_from_those_that_
             }
         }
     )[1]
-    assert "over 4 objects" in line and "y: final offsets p = " in line and "z: final offsets p = —" in line
+    assert (
+        "ANOVA over the training objects" in line
+        and "y: final offsets p = " in line
+        and "z: final offsets p = —" in line
+    )
     assert "On y, z the final offsets do not depend on the object" in line
