@@ -4,11 +4,12 @@
 #   make experiment                       # the thesis experiment, both grasp styles, two simulated robots,
 #                                         # report in runs/
 #   make experiment ARGS="--config quick" # any `graspling experiment` flags
-#   make test                             # lint, format check and the whole test suite (what .ci/run runs)
+#   make test                             # lint, format check, strict type check of shared/ and the whole
+#                                         # test suite (what .ci/run runs)
 
 ARGS ?= --config thesis --style both --sims 2
 
-.PHONY: setup experiment test
+.PHONY: setup experiment test typecheck
 setup:
 	deploy/setup.sh
 
@@ -18,4 +19,13 @@ experiment: setup
 test: setup
 	.venv/bin/ruff check .
 	.venv/bin/ruff format --check .
+	$(MAKE) --no-print-directory typecheck
 	.venv/bin/python -m pytest -q
+
+# Strict mypy on shared/ (STYLE.md). mypy cannot follow pyproject's package-dir mapping (the package
+# graspling.shared is the folder shared/), so it reads a tree of symlinks that carries the import
+# names, rebuilt on every run so that new modules are in it.
+typecheck: setup
+	rm -rf .typecheck && mkdir -p .typecheck/graspling
+	for entry in graspling/* shared services; do ln -s ../../$$entry .typecheck/graspling/; done
+	cd .typecheck && ../.venv/bin/mypy --config-file ../pyproject.toml -p graspling.shared

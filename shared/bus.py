@@ -112,6 +112,7 @@ class Publisher(Generic[T]):
         assert key.kind is Kind.PUB and key.message is not None, f"{key.path} is not a pub key"
         self.key = key
         self.key_expr = key.under(namespace)
+        self._message_type: type = key.message
         self._encoding = _encoding(key.message)
         self._publisher = session.declare_publisher(
             self.key_expr,
@@ -125,8 +126,8 @@ class Publisher(Generic[T]):
 
     def put(self, message: T) -> None:
         """Validate, encode and publish one message of this key's type."""
-        if type(message) is not self.key.message:
-            raise TypeError(f"{self.key.path} carries {self.key.message.__name__}, not {type(message).__name__}")
+        if type(message) is not self._message_type:
+            raise TypeError(f"{self.key.path} carries {self._message_type.__name__}, not {type(message).__name__}")
         codec.validate(message)
         with self._lock:  # the buffer of large payloads is reused: one put at a time
             self._publisher.put(codec.encode_reusing(message, self._buffer))
@@ -170,12 +171,12 @@ class Subscription(Generic[T]):
         self.key = key
         self.stats = SubscriptionStats()
         self._callback = callback
-        self._type = key.message
+        self._type: type = key.message
         self._subscriber = session.declare_subscriber(key_expr or key.under(namespace), self._on_sample)
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         try:
-            message = codec.decode(sample.payload.to_bytes(), self._type)
+            message: Any = codec.decode(sample.payload.to_bytes(), self._type)
         except codec.DecodeError as error:
             self.stats.malformed += 1
             self.stats.last_error = str(error)
@@ -236,7 +237,7 @@ class Latest(Generic[T]):
 
 def _error_payload(error: RpcError) -> bytes | bytearray:
     reply: ErrorReply = error.to_reply()
-    return codec.encode_payload(reply)  # type: ignore[no-any-return]  # mypy cannot follow the package mapping
+    return codec.encode_payload(reply)
 
 
 class Server:
@@ -251,9 +252,13 @@ class Server:
     def __init__(
         self, session: zenoh.Session, key: Key, namespace: str, handler: Callable[[Any], Any], queue_limit: int = 256
     ) -> None:
-        assert key.kind is Kind.RPC and key.request is not None, f"{key.path} is not an rpc key"
+        assert key.kind is Kind.RPC and key.request is not None and key.reply is not None, (
+            f"{key.path} is not an rpc key"
+        )
         self.key = key
         self.key_expr = key.under(namespace)
+        self._request_type: type = key.request
+        self._reply_type: type = key.reply
         self.handled = 0
         self.errors = 0
         self._handler = handler
@@ -284,12 +289,12 @@ class Server:
         try:
             payload = query.payload.to_bytes() if query.payload is not None else b""
             try:
-                request = codec.decode(payload, self.key.request)
+                request: Any = codec.decode(payload, self._request_type)
             except codec.DecodeError as error:
                 raise RpcError(BAD_REQUEST, error.reason, error.field) from None
             reply = self._handler(request)
-            if type(reply) is not self.key.reply:
-                raise TypeError(f"handler returned {type(reply).__name__}, key declares {self.key.reply.__name__}")
+            if type(reply) is not self._reply_type:
+                raise TypeError(f"handler returned {type(reply).__name__}, key declares {self._reply_type.__name__}")
             codec.validate(reply)
             query.reply(self.key_expr, codec.encode_payload(reply), encoding=self._reply_encoding)
             self.handled += 1
@@ -327,7 +332,7 @@ def call(session: zenoh.Session, key: Key, namespace: str, request: Any, timeout
     Raises :class:`RpcError` for a structured error answer, :class:`RpcTimeout` when a responder
     exists but did not answer in time, :class:`RpcUnavailable` when nothing answers the key.
     """
-    assert key.kind is Kind.RPC and key.request is not None, f"{key.path} is not an rpc key"
+    assert key.kind is Kind.RPC and key.request is not None and key.reply is not None, f"{key.path} is not an rpc key"
     if type(request) is not key.request:
         raise TypeError(f"{key.path} takes {key.request.__name__}, not {type(request).__name__}")
     codec.validate(request)
