@@ -347,7 +347,9 @@ class ExperimentManager:
         config = self.config
         explorer = make_explorer(strategy, config.offset_ranges, config.guided_candidates)
         pairs = [(obj, index) for obj in training for index in range(len(config.fixed_positions))]
-        tallies = [{"object": obj.name, "position": index, "attempts": 0, "successes": 0} for obj, index in pairs]
+        tallies: list[dict[str, Any]] = [
+            {"object": obj.name, "position": index, "attempts": 0, "successes": 0} for obj, index in pairs
+        ]
         for attempt_index in range(config.stage1_max_attempts):  # a round: one try of every open pair
             open_pairs = [i for i, tally in enumerate(tallies) if tally["successes"] < config.stage1_successes]
             if not open_pairs:
@@ -358,12 +360,8 @@ class ExperimentManager:
                     continue
                 obj, index = pairs[i]
                 context = ExploreContext(
-                    style,
-                    obj.name,
-                    index,
-                    tuple(result.extras["bbox_center"]),  # type: ignore[arg-type]
-                    tuple(result.extras["bbox_size"]),
-                )  # type: ignore[arg-type]
+                    style, obj.name, index, _xyz(result.extras["bbox_center"]), _xyz(result.extras["bbox_size"])
+                )
                 explorer.observe(context, np.asarray(result.record.offset), result.success)
                 tallies[i]["attempts"] += 1
                 tallies[i]["successes"] += int(result.success)
@@ -654,13 +652,13 @@ class ExperimentManager:
 
 
 def _context(style: str, obj: str, position_index: int, features: ObjectFeatures) -> ExploreContext:
-    return ExploreContext(
-        style,
-        obj,
-        position_index,
-        tuple(float(v) for v in features.bbox_center),  # type: ignore[arg-type]
-        tuple(float(v) for v in features.bbox_size),
-    )  # type: ignore[arg-type]
+    return ExploreContext(style, obj, position_index, _xyz(features.bbox_center), _xyz(features.bbox_size))
+
+
+def _xyz(values: Sequence[float] | np.ndarray) -> tuple[float, float, float]:
+    """Three numbers (a perceived box's centre or size) as the plain floats an explorer's context holds."""
+    x, y, z = (float(v) for v in values)
+    return x, y, z
 
 
 def _condition_offsets(condition: str, prediction: PredictReply) -> OffsetChoice:

@@ -17,6 +17,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 
@@ -75,7 +76,7 @@ class Attempt:
     """An attempt's record plus what only the coordinator keeps (for the analysis and the report)."""
 
     record: TrialRecord
-    extras: dict[str, object] = field(default_factory=dict)
+    extras: dict[str, Any] = field(default_factory=dict)  # JSON-like: what only the coordinator keeps
 
     @property
     def success(self) -> bool:
@@ -150,7 +151,7 @@ def run_once(
     choice = choose(features)
     reference = surface_centre(features.bbox_center, features.bbox_size, spec.style)
     target = reference + np.asarray(choice.offset, dtype=float)
-    extras: dict[str, object] = {
+    extras: dict[str, Any] = {
         "robot": robot.name,
         "scene_seq": placed.scene_seq,
         "features_reused": reused,
