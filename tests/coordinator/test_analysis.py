@@ -216,6 +216,17 @@ def _evaluation(fold_means, folds=3, repeats=2, n_trials=40):
     )
 
 
+def _side_verdict(two_stage_cv_cm: tuple[float, float, float], **style_metrics) -> str:
+    """The CV criterion's verdict line of a side run: two-stage at ``two_stage_cv_cm``, control at 0.5 cm."""
+    data = {
+        "novel_success": {"rate": 1.0, "n": 50},
+        "two_stage_cv_cm": dict(zip("xyz", two_stage_cv_cm, strict=True)),
+        "control_cv_cm": {"x": 0.5, "y": 0.5, "z": 0.5},
+        **style_metrics,
+    }
+    return analysis.verdicts({"side": data})[1]
+
+
 def test_the_paired_cv_difference_corrects_for_folds_that_share_their_training_rows():
     from scipy import stats
 
@@ -241,16 +252,7 @@ def test_the_paired_cv_difference_corrects_for_folds_that_share_their_training_r
     without = replace(_evaluation(two_stage), fold_mean_cm=None)
     assert analysis.paired_cv_difference(without, _evaluation(control)) is None
     # the verdict names the axes whose whole interval lies below zero
-    line = analysis.verdicts(
-        {
-            "side": {
-                "novel_success": {"rate": 1.0, "n": 50},
-                "cv_difference_cm": difference,
-                "two_stage_cv_cm": {"x": 0.3, "y": 0.5, "z": 0.51},
-                "control_cv_cm": {"x": 0.5, "y": 0.5, "z": 0.5},
-            }
-        }
-    )[1]
+    line = _side_verdict((0.3, 0.5, 0.51), cv_difference_cm=difference)
     assert "NOT on every axis" in line and "clearly lower on x." in line and "y +0.000 cm (+0.000 … +0.000)" in line
 
 
@@ -289,16 +291,7 @@ def test_the_object_effect_tells_axes_that_depend_on_the_object_from_those_that_
     assert effect["stage1"] is None  # no stage-1 trials in this run
     assert analysis.object_effect(rows, "top", "run") == {"stage1": None, "stage2_final": None}
     # a missed axis whose final offsets do not depend on the object is said to be noise
-    line = analysis.verdicts(
-        {
-            "side": {
-                "novel_success": {"rate": 1.0, "n": 50},
-                "object_effect": effect,
-                "two_stage_cv_cm": {"x": 0.3, "y": 0.51, "z": 0.51},
-                "control_cv_cm": {"x": 0.5, "y": 0.5, "z": 0.5},
-            }
-        }
-    )[1]
+    line = _side_verdict((0.3, 0.51, 0.51), object_effect=effect)
     assert (
         "ANOVA over the training objects" in line
         and "y: final offsets p = " in line
