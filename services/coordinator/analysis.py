@@ -354,7 +354,8 @@ def stage2_summary(records: Sequence[TrialRecord], style: str, run_id: str) -> d
 def object_effect(records: Sequence[TrialRecord], style: str, run_id: str) -> dict[str, Any]:
     """Whether the labels depend on the object at all, per axis: a one-way ANOVA over the objects.
 
-    Two sets of labels: the stage-1 offsets that grasped (what stage 1 learns) and the stage-2 final
+    Two sets of labels: the stage-1 offsets that grasped (what stage 1 learns; with an operator's push
+    added where a person moved the hand) and the stage-2 final
     offsets, offset + correction over the held attempts (what two-stage and control predict in CV).
     Where the final offsets do not depend on the object, neither model has anything object-specific to
     learn, and a stage-1 prediction has nothing to pass on: their CV errors then differ by noise. Per
@@ -362,7 +363,9 @@ def object_effect(records: Sequence[TrialRecord], style: str, run_id: str) -> di
     the labels do not vary at all; the whole set None with fewer than two objects or no repeat.
     """
     rows = [r for r in records if r.style == style and r.run_id == run_id and r.tactile_success]
-    stage1 = [(r.object, np.asarray(r.offset, dtype=float)) for r in rows if r.stage == "stage1"]
+    stage1 = [  # an operator's push is part of the stage-1 label (the learner's too)
+        (r.object, np.add(r.offset, 0.0 if r.correction is None else r.correction)) for r in rows if r.stage == "stage1"
+    ]
     finals = [
         (r.object, np.add(r.offset, r.correction)) for r in rows if r.stage == "stage2" and r.correction is not None
     ]

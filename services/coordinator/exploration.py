@@ -6,7 +6,11 @@ Gaussian-process classifier over (offset, object context) estimates the probabil
 and each attempt takes the candidate offset with the highest expected success. Because the context
 (the perceived bounding box and position) is part of its input, what it learned on one object carries
 over to similar objects; before any success anywhere it fills the range space-first, away from the
-offsets that already failed. Both are plain numpy and scipy; nothing here knows of a bus.
+offsets that already failed. ``OperatorExplorer`` is what the thesis' lab actually did: "the operator
+gives offsets to the system for a successful grasp" (§6.6.2) — the robot reaches to the middle of the
+range and a person moves the hand to where it grasps, before the grasp (the caregiver's correction, as
+in stage 2), so a stage-1 label is the offset plus that push. All are plain numpy and scipy; nothing
+here knows of a bus.
 """
 
 from __future__ import annotations
@@ -46,6 +50,7 @@ class Explorer(Protocol):
     """A stage-1 strategy: propose an offset for a context, then learn the attempt's outcome."""
 
     name: str
+    corrected: bool  # a person moves the hand before the grasp (the label is offset + correction)
 
     def propose(self, context: ExploreContext, rng: np.random.Generator) -> np.ndarray:
         """The offset (m, 3) to try next in ``context``."""
@@ -60,6 +65,7 @@ class RandomExplorer:
     """The thesis' explorer: offsets uniform in the style's range, independent of everything seen."""
 
     name = "random"
+    corrected = False
 
     def __init__(self, ranges: dict[str, Box3]) -> None:
         self.ranges = ranges
@@ -69,6 +75,28 @@ class RandomExplorer:
 
     def observe(self, context: ExploreContext, offset: np.ndarray, success: bool) -> None:
         return None  # random exploration learns nothing
+
+
+class OperatorExplorer:
+    """The thesis' lab: the robot reaches to the middle of the range, a person puts the hand where it grasps.
+
+    The person is the caregiver of stage 2 (``caregiver/correct``: caregiver-sim, or someone at the
+    terminal on hardware), who leaves a hand that is already good where it is and, after a failed grasp,
+    moves it to their own best spot. The explorer itself learns nothing.
+    """
+
+    name = "operator"
+    corrected = True
+
+    def __init__(self, ranges: dict[str, Box3]) -> None:
+        self.ranges = ranges
+
+    def propose(self, context: ExploreContext, rng: np.random.Generator) -> np.ndarray:
+        box = self.ranges[context.style]
+        return (np.asarray(box.low, dtype=float) + np.asarray(box.high, dtype=float)) / 2
+
+    def observe(self, context: ExploreContext, offset: np.ndarray, success: bool) -> None:
+        return None
 
 
 @dataclass
@@ -86,6 +114,7 @@ class GuidedExplorer:
     """
 
     name = "guided"
+    corrected = False
 
     def __init__(
         self, ranges: dict[str, Box3], candidates: int = 256, max_history: int = 300, success_repulsion: float = 0.5
@@ -252,12 +281,14 @@ def _context_id(context: ExploreContext) -> str:
 
 
 def make_explorer(name: str, ranges: dict[str, Box3], candidates: int = 256) -> Explorer:
-    """An explorer by name: ``random`` (the thesis) or ``guided`` (GP classifier)."""
+    """An explorer by name: ``random`` (the thesis), ``guided`` (GP classifier) or ``operator`` (a person)."""
     if name == "random":
         return RandomExplorer(ranges)
     if name == "guided":
         return GuidedExplorer(ranges, candidates=candidates)
-    raise KeyError(f"no exploration strategy {name!r}; known: random, guided")
+    if name == "operator":
+        return OperatorExplorer(ranges)
+    raise KeyError(f"no exploration strategy {name!r}; known: random, guided, operator")
 
 
 def attempts_per_success(attempts: int, successes: int) -> float | None:

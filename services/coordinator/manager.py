@@ -396,7 +396,7 @@ class ExperimentManager:
             rng = rng_for(config.seed, "explore", strategy, style, obj.name, position_index, attempt_index)
             return OffsetChoice(explorer.propose(_context(style, obj.name, position_index, features), rng))
 
-        return lambda robot: self.attempt(robot, spec, choose)
+        return lambda robot: self.attempt(robot, spec, choose, correct=explorer.corrected)
 
     # ------------------------------------------------------------------------------------ training
 

@@ -1,6 +1,7 @@
 """The three model families of the thesis (§5.4, §6.6, §7.2.3), one GP per axis, stored as data.
 
-* ``stage1``  — successful stage-1 trials; selected features → the offsets tried (§5.4.3).
+* ``stage1``  — successful stage-1 trials; selected features → the offsets that grasped (§5.4.3): the
+  offset tried, plus the operator's correction where a person moved the hand (§6.6.2).
 * ``stage2``  — successful stage-2 trials; selected features + that axis' stage-1 prediction → the
   caregiver's correction (§5.4.4). The sum stage 1 + stage 2 is the offset the robot uses (§6.6.3).
 * ``control`` — the thesis' control group: the same stage-2 trials, selected features only → the final
@@ -91,15 +92,17 @@ def training_data(stage: ModelStage, trials: Sequence[tuple[int, TrialRecord]]) 
     n_features = len(names)
     features = np.array([r.features for _, r in rows], dtype=np.float64).reshape(len(rows), n_features)
     offsets = np.array([r.offset for _, r in rows], dtype=np.float64).reshape(len(rows), 3)
+    # a stage-1 trial carries a correction only when an operator moved the hand (stage 2 always does)
+    corrections = np.array(
+        [np.zeros(3) if r.correction is None else r.correction for _, r in rows], dtype=np.float64
+    ).reshape(len(rows), 3)
+    final = offsets + corrections
     stage1_offsets = None
-    final = offsets
     if source_stage == "stage2":
-        corrections = np.array([r.correction for _, r in rows], dtype=np.float64).reshape(len(rows), 3)
         stage1_offsets = np.array([r.stage1_prediction for _, r in rows], dtype=np.float64).reshape(-1, 3)
-        final = offsets + corrections
         targets = corrections if stage == "stage2" else final
     else:
-        targets = offsets
+        targets = final
     return TrainingData(
         stage,
         names,

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from collections import Counter
 
+import numpy as np
 import pytest
 
 from graspling.services.coordinator import analysis
@@ -12,6 +13,7 @@ from graspling.services.coordinator.journal import Journal
 from graspling.services.coordinator.manager import ExperimentManager
 from graspling.services.coordinator.report import write_report
 from graspling.services.coordinator.service import build_metrics
+from graspling.services.learner.models import training_data
 from tests.coordinator.toylab import TOY_CONFIG, ToyLearner, ToyRobot
 
 SMALL = TOY_CONFIG.with_overrides(
@@ -147,3 +149,28 @@ def test_a_service_lost_mid_trial_redoes_it_from_place_and_stores_it_once(tmp_pa
 def test_analysis_reads_the_thesis_numbers():
     assert analysis.THESIS_CV_CM["side"]["two_stage"]["x"] == (0.7462, 0.8018)
     assert analysis.THESIS_SUCCESS["top"]["stage1-only"] == (10, 10)
+
+
+def test_an_operator_stage_1_learns_where_the_person_put_the_hand(tmp_path):
+    config = LEAN.with_overrides(exploration=("operator", "random"))
+    _manager, learner = _run(tmp_path, config=config)
+    journal = Journal(tmp_path / "coordinator.sqlite")
+    try:
+        records = [r for r, _e, _s in journal.trials() if r.stage == "stage1"]
+        metrics = build_metrics(journal, config, "run", ("side",), {})
+    finally:
+        journal.close()
+    operator = sorted((r for r in records if r.run_id == "run"), key=lambda r: r.trial_key)
+    assert operator and all(r.condition == "explore-operator" and r.correction is not None for r in operator)
+    # the robot reached to the middle of the range; the person's push made every grasp hold at once
+    box = config.offset_ranges["side"]
+    middle = (np.array(box.low) + np.array(box.high)) / 2
+    assert all(np.allclose(r.offset, middle) and r.tactile_success for r in operator)
+    assert metrics["styles"]["side"]["stage1_attempts_per_success"]["operator"] == 1.0
+    # the label stage 1 trains on is the offset plus the push, not the offset the robot chose
+    data = training_data("stage1", learner.store.trials("run", "side"))
+    np.testing.assert_allclose(data.targets, [np.add(r.offset, r.correction) for r in operator])
+    assert np.ptp(data.targets, axis=0).max() > 0.005  # the person's spot moves with the object
+    # the random explorer ran beside it, under its own run and without a person
+    beside = [r for r in records if r.run_id == "run.explore-random"]
+    assert beside and all(r.correction is None for r in beside)
