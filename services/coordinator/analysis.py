@@ -354,9 +354,9 @@ def stage2_summary(records: Sequence[TrialRecord], style: str, run_id: str) -> d
 def object_effect(records: Sequence[TrialRecord], style: str, run_id: str) -> dict[str, Any]:
     """Whether the labels depend on the object at all, per axis: a one-way ANOVA over the objects.
 
-    Two sets of labels: the stage-1 offsets that grasped (what stage 1 learns; with an operator's push
-    added where a person moved the hand) and the stage-2 final
-    offsets, offset + correction over the held attempts (what two-stage and control predict in CV).
+    Two sets of labels: the stage-1 offsets that grasped (what stage 1 learns, an operator's push
+    included where a person moved the hand) and the stage-2 final offsets, offset + correction over the
+    held attempts (what two-stage and control predict in CV).
     Where the final offsets do not depend on the object, neither model has anything object-specific to
     learn, and a stage-1 prediction has nothing to pass on: their CV errors then differ by noise. Per
     axis ``{"p": F-test p-value, "eta2": the between-object share of the variance}``, both None when
