@@ -16,10 +16,9 @@ setup:
 experiment: setup
 	.venv/bin/graspling experiment $(ARGS)
 
-test: setup
+test: setup typecheck  # one make run: setup runs once, before the type check
 	.venv/bin/ruff check .
 	.venv/bin/ruff format --check .
-	$(MAKE) --no-print-directory typecheck
 	.venv/bin/python -m pytest -q
 
 # Strict mypy on shared/ (STYLE.md). mypy cannot follow pyproject's package-dir mapping (the package
