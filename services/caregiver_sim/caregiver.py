@@ -17,6 +17,11 @@ zero). After a failed grasp (``attempt`` ≥ 1) the person aims at the rule's sp
 stage 2 learns depends on where stage 1 put the hand, as it did in the thesis' lab (§7.2.3: the
 stage-1 prediction is the most relevant input of the stage-2 models).
 
+A person does not correct a hand that knocked the object away: if the object stands more than
+``knocked_m`` (2 cm) from where it was put, the features the robot saw no longer describe where it is,
+and a correction there would teach the robot a palm position relative to an object that is elsewhere.
+The person refuses (``failed``) and the attempt is redone from a fresh placement.
+
 The correction is the palm's displacement as the robot measures it (the controller's palm estimate
 after minus before), so the learner can add it to the offsets the robot reached with: reaching with
 offset + correction puts the palm where the person put it.
@@ -33,7 +38,7 @@ from typing import Protocol
 import numpy as np
 
 from graspling.services.caregiver_sim.rules import GraspRule, true_surface_centre
-from graspling.shared.errors import NOT_READY, RpcError
+from graspling.shared.errors import FAILED, NOT_READY, RpcError
 from graspling.shared.messages import CorrectReply, ReachReply, WorldTruth
 
 
@@ -62,6 +67,7 @@ class CaregiverSettings:
     seed: int = 0  # seeds the person's imprecision
     accept_m: float = 0.004  # m per axis either side of the rule's spot: a first correction moves the hand
     # only into this box (0 = always to the spot itself, as after a failed grasp)
+    knocked_m: float = 0.02  # m on the table from where the object was put: farther, it was knocked away
 
 
 @dataclass
@@ -113,11 +119,25 @@ class Caregiver:
             return np.where(moved, nearest + noise, hand)
         return spot + noise
 
-    def correct(self, arm: Arm, style: str, attempt: int = 0) -> CorrectReply:
-        """Move the held hand to where a grasp of the object holds; the palm's displacement."""
+    def correct(
+        self, arm: Arm, style: str, attempt: int = 0, placed_position: np.ndarray | None = None
+    ) -> CorrectReply:
+        """Move the held hand to where a grasp of the object holds; the palm's displacement.
+
+        ``placed_position`` (m, robot frame), where the object was put: if the reach knocked it farther
+        than ``knocked_m`` on the table, RpcError ``failed`` and the hand is not touched.
+        """
         truth = arm.truth()
         if truth.object is None:
             raise RpcError(NOT_READY, "there is no object on the table to grasp")
+        if placed_position is not None:
+            moved = float(np.linalg.norm(np.asarray(truth.object_position[:2]) - np.asarray(placed_position[:2])))
+            if moved > self.settings.knocked_m:
+                raise RpcError(
+                    FAILED,
+                    f"the {truth.object} was knocked {100 * moved:.1f} cm from where it was put: place it again",
+                    "placed_position",
+                )
         # The person's imprecision for this object where it stands, at this try: the same trial corrected
         # again (a retry, another run, another robot) is corrected the same way.
         rng = np.random.default_rng(np.random.SeedSequence([self.settings.seed, situation_key(truth, style), attempt]))

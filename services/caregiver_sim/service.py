@@ -41,6 +41,7 @@ class Config(ServiceConfig):
     push_duration_s: float = 0.5  # s of simulated motion per push (a nudge of a few mm)
     seed: int = 0  # seeds the person's imprecision
     accept_m: float = 0.004  # m per axis around the rule's spot: a first correction only moves the hand into this box
+    knocked_m: float = 0.02  # m: an object this far from where it was put was knocked away; no correction
     calibration: str = ""  # grasp-rule YAML; empty = the calibration.yaml shipped with the service
 
 
@@ -95,6 +96,7 @@ def serve(config: Config, bus: Bus, stopping: threading.Event) -> None:
         push_duration_s=config.push_duration_s,
         seed=config.seed,
         accept_m=config.accept_m,
+        knocked_m=config.knocked_m,
     )
     caregiver = Caregiver(rules, settings)
     arm = BusArm(bus)
@@ -103,7 +105,7 @@ def serve(config: Config, bus: Bus, stopping: threading.Event) -> None:
     def correct(request: m.CorrectRequest) -> m.CorrectReply:
         if not caregiver.round_objects:
             caregiver.round_objects = arm.shapes()
-        reply = caregiver.correct(arm, request.style, request.attempt)
+        reply = caregiver.correct(arm, request.style, request.attempt, request.placed_position)
         done = caregiver.last
         if done is not None:
             log.info(

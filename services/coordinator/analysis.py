@@ -321,7 +321,12 @@ def stage2_summary(records: Sequence[TrialRecord], style: str, run_id: str) -> d
     first = [r for r in rows if r.trial_key.endswith("/0")]
     poses = {r.trial_key.rsplit("/", 1)[0] for r in rows}
     held = {r.trial_key.rsplit("/", 1)[0] for r in rows if r.tactile_success}
-    corrections = np.array([r.correction for r in rows if r.correction is not None]).reshape(-1, 3) * 100
+    # attempts whose hand was never corrected: the reach was refused, or the caregiver refused (the
+    # reach had knocked the object away); their zero corrections are no corrections
+    uncorrected = [r for r in rows if r.tactile_summary.get("refused") or r.tactile_summary.get("caregiver_refused")]
+    corrections = (
+        np.array([r.correction for r in rows if r.correction is not None and r not in uncorrected]).reshape(-1, 3) * 100
+    )
     predictions = np.array([r.stage1_prediction for r in rows if r.stage1_prediction is not None]).reshape(-1, 3) * 100
     finals = (
         np.array(
@@ -334,6 +339,7 @@ def stage2_summary(records: Sequence[TrialRecord], style: str, run_id: str) -> d
         "attempts": len(rows),
         "poses_held": len(held),
         "first_correction_success": rate_of(first, tactile=True).as_dict(),
+        "caregiver_refused": sum(1 for r in rows if r.tactile_summary.get("caregiver_refused")),
         "mean_abs_correction_cm": (
             {axis: float(np.mean(np.abs(corrections[:, i]))) for i, axis in enumerate(AXES)}
             if len(corrections)

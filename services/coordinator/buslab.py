@@ -109,7 +109,8 @@ class TerminalCaregiver:
         self.palm_now = palm_now
         self.prompt = prompt
 
-    def correct(self, style: str, attempt: int) -> m.CorrectReply:
+    def correct(self, style: str, attempt: int, placed_position: np.ndarray | None = None) -> m.CorrectReply:
+        # the person sees for themselves whether the object was knocked away (they put it back then)
         before = self.palm_now()
         again = " again" if attempt else ""
         self.prompt(
@@ -185,10 +186,15 @@ class BusRobot:
         )
         return call(self.bus, keys.ARM_REACH, request)
 
-    def correct(self, style: str, attempt: int) -> m.CorrectReply:
+    def correct(self, style: str, attempt: int, placed_position: np.ndarray | None = None) -> m.CorrectReply:
         if self.caregiver is not None:
-            return self.caregiver.correct(style, attempt)
-        return call(self.bus, keys.CAREGIVER_CORRECT, m.CorrectRequest(style=style, attempt=attempt))  # type: ignore[arg-type]
+            return self.caregiver.correct(style, attempt, placed_position)
+        request = m.CorrectRequest(
+            style=style,  # type: ignore[arg-type]
+            attempt=attempt,
+            placed_position=None if placed_position is None else np.asarray(placed_position, dtype=float),
+        )
+        return call(self.bus, keys.CAREGIVER_CORRECT, request)
 
     def grasp(self) -> m.GraspReply:
         return call(self.bus, keys.HAND_GRASP, m.GraspRequest())

@@ -67,8 +67,12 @@ class Robot(Protocol):
         """Move the palm to ``target`` (robot frame) for ``style``; RpcError('unreachable') if refused."""
         ...
 
-    def correct(self, style: str, attempt: int) -> CorrectReply:
-        """The hand is held before the grasp: the caregiver moves it; the palm's displacement."""
+    def correct(self, style: str, attempt: int, placed_position: np.ndarray | None = None) -> CorrectReply:
+        """The hand is held before the grasp: the caregiver moves it; the palm's displacement.
+
+        ``placed_position`` is where the object was put; RpcError ``failed`` if the caregiver will not
+        correct (the reach knocked the object away).
+        """
         ...
 
     def grasp(self) -> GraspReply: ...

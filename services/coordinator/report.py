@@ -44,6 +44,15 @@ def _rate(data: dict[str, Any] | None) -> str:
     return Rate(int(data["successes"]), int(data["n"])).text()
 
 
+def _refusals(count: int) -> str:
+    if not count:
+        return ""
+    return (
+        f" The caregiver refused {count} attempt{'s' if count != 1 else ''}: the reach had knocked the object away, "
+        "so the attempt was redone from a fresh placement and its offsets are no label."
+    )
+
+
 def _thesis_rate(style: str, condition: str) -> str:
     found = THESIS_SUCCESS.get(style, {}).get(condition)
     return "—" if found is None else Rate(*found).text()
@@ -402,7 +411,8 @@ def _style_section(style: str, data: dict[str, Any], figures: dict[str, str]) ->
             f"{stage2.get('poses', 0)} poses, {stage2.get('attempts', 0)} attempts; the first correction held "
             f"in {_rate(stage2.get('first_correction_success'))}; mean |correction| "
             + ", ".join(f"{axis} {_cm(mean.get(axis), 2)} cm" for axis in AXES)
-            + ".",
+            + "."
+            + _refusals(stage2.get("caregiver_refused", 0)),
         ]
     trials = data.get("trials", {})
     if trials:

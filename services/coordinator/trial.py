@@ -1,9 +1,10 @@
 """One grasp attempt, the thesis' reach-grasp-lift (§6.6.1), against the Robot interface.
 
 place -> features (scene >= the place's scene_seq) -> offsets -> reach(bounding-box surface centre +
-offsets) -> [stage 2: the caregiver corrects] -> grasp -> lift -> ground truth (read while lifted) ->
-the TrialRecord. Storing it and releasing the hand are the caller's (the experiment journals the
-record first, so an acknowledged trial is never lost and a retried one is never stored twice).
+offsets) -> [stage 2: the caregiver corrects, or refuses because the reach knocked the object away, which
+ends the attempt as a failure] -> grasp -> lift -> ground truth (read while lifted) -> the TrialRecord.
+Storing it and releasing the hand are the caller's (the experiment journals the record first, so an
+acknowledged trial is never lost and a retried one is never stored twice).
 
 A service lost in the middle (:class:`ServiceLost`) aborts the attempt; ``run_attempt`` waits for the
 service to be back and redoes the attempt from place, with the same offsets and the same trial key.
@@ -23,6 +24,7 @@ import numpy as np
 
 from graspling.services.coordinator.lab import Robot, RpcError, ServiceLost
 from graspling.services.coordinator.plan import TrialSpec
+from graspling.shared.errors import FAILED, NOT_READY
 from graspling.shared.messages import CorrectReply, ObjectFeatures, PlaceReply, PredictReply, TrialRecord
 
 log = logging.getLogger("graspling.coordinator")
@@ -180,29 +182,36 @@ def run_once(
         if correct:
             phase("correct", spec)
             try:
-                correction = robot.correct(spec.style, spec.attempt)
+                correction = robot.correct(spec.style, spec.attempt, np.asarray(placed.position, dtype=float))
             except RpcError as error:
-                if error.code == "not_ready":  # the caregiver lost the robot (it restarts): redo the trial
+                if error.code == NOT_READY:  # the caregiver lost the robot (it restarts): redo the trial
                     raise ServiceLost("caregiver-sim", "caregiver/correct", str(error)) from None
-                raise
-            extras["palm_before"] = [float(v) for v in correction.palm_before]
-            extras["palm_after"] = [float(v) for v in correction.palm_after]
-        phase("grasp", spec)
-        try:
-            grasp = robot.grasp()
-            for finger in grasp.fingers:
-                summary[f"{finger.finger}_taxel_sum"] = float(finger.taxel_sum)
-                summary[f"{finger.finger}_contact"] = float(finger.contact)
-            summary["grasp_contact"] = float(grasp.contact)
-            phase("lift", spec)
-            lift = robot.lift(settings.lift_height_m, settings.lift_duration_s, settings.lift_hold_s)
-            tactile = bool(lift.held)
-            summary["min_contact_fingers"] = float(lift.min_contact_fingers)
-        except RpcError as error:  # e.g. a lift the arm cannot make from here: the attempt failed
-            if error.code not in REFUSALS:
-                raise
-            extras["refused"] = f"{error.code}: {error.message}"
-            summary["refused_after_reach"] = 1.0
+                if error.code != FAILED:
+                    raise
+                # the caregiver will not correct (the reach knocked the object away): the attempt failed,
+                # and its offsets must not become a label
+                extras["caregiver_refused"] = f"{error.code}: {error.message}"
+                summary["caregiver_refused"] = 1.0
+            if correction is not None:
+                extras["palm_before"] = [float(v) for v in correction.palm_before]
+                extras["palm_after"] = [float(v) for v in correction.palm_after]
+        if "caregiver_refused" not in extras:
+            phase("grasp", spec)
+            try:
+                grasp = robot.grasp()
+                for finger in grasp.fingers:
+                    summary[f"{finger.finger}_taxel_sum"] = float(finger.taxel_sum)
+                    summary[f"{finger.finger}_contact"] = float(finger.contact)
+                summary["grasp_contact"] = float(grasp.contact)
+                phase("lift", spec)
+                lift = robot.lift(settings.lift_height_m, settings.lift_duration_s, settings.lift_hold_s)
+                tactile = bool(lift.held)
+                summary["min_contact_fingers"] = float(lift.min_contact_fingers)
+            except RpcError as error:  # e.g. a lift the arm cannot make from here: the attempt failed
+                if error.code not in REFUSALS:
+                    raise
+                extras["refused"] = f"{error.code}: {error.message}"
+                summary["refused_after_reach"] = 1.0
         truth = robot.truth()  # while the hand is up: did the object really rise with it?
         if truth is None:
             rose = None

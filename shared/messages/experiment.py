@@ -7,7 +7,7 @@ from typing import ClassVar, Literal
 
 import numpy as np
 
-from graspling.shared.codec import array_field
+from graspling.shared.codec import array_field, optional_array_field
 
 
 @dataclass(frozen=True)
@@ -15,10 +15,13 @@ class CorrectRequest:
     """``caregiver/correct``: the hand is held before the grasp; move it to where a grasp would hold."""
 
     SCHEMA: ClassVar[str] = "CorrectRequest"
-    VERSION: ClassVar[int] = 1
+    VERSION: ClassVar[int] = 2
 
     style: Literal["side", "top"]
     attempt: int = 0  # 0 for the first correction, 1.. after a failed grasp
+    placed_position: np.ndarray | None = optional_array_field(
+        "<f8", (3,), doc="m, robot frame: where the object was put; a person refuses to correct if it was knocked away"
+    )
 
 
 @dataclass(frozen=True)

@@ -142,6 +142,21 @@ def test_a_refused_push_stops_the_person_where_the_hand_is():
     assert np.allclose(reply.correction, 0.0)
 
 
+def test_an_object_knocked_away_is_not_corrected_and_the_hand_stays():
+    arm = ToyArm(object_x=-0.33)  # the object stands 3 cm from where it was put: the reach pushed it
+    caregiver = Caregiver(RULES, CaregiverSettings(noise_m=0.0))
+    before = arm.commanded.copy()
+    with pytest.raises(RpcError) as error:
+        caregiver.correct(arm, "side", placed_position=np.array([-0.30, 0.16, 0.0]))
+    assert error.value.code == "failed" and error.value.field == "placed_position"
+    assert "knocked 3.0 cm" in error.value.message
+    assert arm.reaches == 0 and np.array_equal(arm.commanded, before)
+    # nudged by 1 cm, it is still where the robot saw it, near enough: the person corrects
+    nudged = ToyArm(object_x=-0.31)
+    reply = caregiver.correct(nudged, "side", placed_position=np.array([-0.30, 0.16, 0.0]))
+    assert nudged.reaches >= 1 and np.linalg.norm(reply.correction) > 0.005
+
+
 def test_no_object_is_not_ready():
     with pytest.raises(RpcError) as error:
         Caregiver(RULES).correct(ToyArm(object_name=None), "side")

@@ -174,3 +174,29 @@ def test_an_operator_stage_1_learns_where_the_person_put_the_hand(tmp_path):
     # the random explorer ran beside it, under its own run and without a person
     beside = [r for r in records if r.run_id == "run.explore-random"]
     assert beside and all(r.correction is None for r in beside)
+
+
+def test_an_object_the_reach_knocks_away_gives_no_label_and_its_pose_is_retried(tmp_path):
+    robot = ToyRobot(knocked_by_reach=frozenset({"obj0"}))  # every reach pushes obj0 3 cm aside
+    _manager, learner = _run(tmp_path, robot=robot, config=LEAN)
+    journal = Journal(tmp_path / "coordinator.sqlite")
+    try:
+        trials = [(r, e) for r, e, _s in journal.trials() if r.run_id == "run" and r.stage == "stage2"]
+        metrics = build_metrics(journal, LEAN, "run", ("side",), {})
+    finally:
+        journal.close()
+    knocked = [(r, e) for r, e in trials if r.object == "obj0"]
+    # each obj0 pose was placed again and retried, up to the bound, and the caregiver refused every time
+    assert len(knocked) == LEAN.stage2_positions * LEAN.max_corrections
+    for record, extras in knocked:
+        assert not record.tactile_success and record.tactile_summary["caregiver_refused"] == 1.0
+        assert "knocked away" in extras["caregiver_refused"] and "palm_after" not in extras
+        assert np.array_equal(record.correction, np.zeros(3)) and "grasp_contact" not in record.tactile_summary
+    # the other objects were corrected as usual, and only their held poses train stage 2
+    held = [r for r, _e in trials if r.tactile_success]
+    assert held and all(r.object != "obj0" for r in held)
+    assert len(training_data("stage2", learner.store.trials("run", "side"))) == len(held)
+    stage2 = metrics["styles"]["side"]["stage2"]
+    assert stage2["caregiver_refused"] == len(knocked)
+    report = write_report(tmp_path, metrics).read_text()
+    assert f"The caregiver refused {len(knocked)} attempts: the reach had knocked the object away" in report

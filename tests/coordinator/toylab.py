@@ -3,8 +3,9 @@
 The toy robot keeps what matters to the experiment's logic and nothing else: a perceived bounding box
 that is off by a position-dependent calibration error, a reach that lands off by a position-dependent
 kinematic error, and a grasp that holds when the true palm lands within a tolerance of an
-object-dependent good spot. The caregiver pushes the palm to that spot (plus 3 mm of noise). It can
-also lose a service on a chosen call, to exercise the redo-from-place path.
+object-dependent good spot. The caregiver pushes the palm to that spot (plus 3 mm of noise), and refuses
+when the reach knocked the object away (``knocked_by_reach``: those objects are pushed 3 cm by every
+reach). It can also lose a service on a chosen call, to exercise the redo-from-place path.
 """
 
 from __future__ import annotations
@@ -111,6 +112,7 @@ class ToyRobot:
     calls: dict[str, int] = field(default_factory=dict)
     lost: int = 0
     catalog_objects: list[CatalogObject] = field(default_factory=toy_catalog)
+    knocked_by_reach: frozenset[str] = frozenset()  # objects every reach pushes 3 cm along -y
 
     def __post_init__(self) -> None:
         self.rng = np.random.default_rng(self.seed)
@@ -178,15 +180,19 @@ class ToyRobot:
         if not (-0.6 < target[0] < -0.1 and -0.2 < target[1] < 0.5):
             raise RpcError("unreachable", "toy: outside the workspace", "target")
         self.style = style
+        if self.object is not None and self.object.name in self.knocked_by_reach:
+            self.position = self.position + [0.0, -0.03, 0.0]
         self.commanded = np.asarray(target, dtype=float).copy()
         self.true_palm = self.commanded + 0.5 * world_error(self.commanded)
         return ReachReply(
             reached=True, error_m=0.0, palm_position=self.commanded.copy(), palm_orientation=np.array([0, 0, 0, 1.0])
         )
 
-    def correct(self, style: str, attempt: int) -> CorrectReply:
+    def correct(self, style: str, attempt: int, placed_position: np.ndarray | None = None) -> CorrectReply:
         self._count("correct")
         assert self.object is not None
+        if placed_position is not None and np.linalg.norm(self.position[:2] - placed_position[:2]) > 0.02:
+            raise RpcError("failed", "toy: the object was knocked away: place it again", "placed_position")
         before = self.commanded.copy()
         wanted_true = (
             self._true_surface()
