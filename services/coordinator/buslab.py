@@ -25,7 +25,7 @@ from graspling.services.coordinator.stack import alive_in
 from graspling.shared import keys
 from graspling.shared import messages as m
 from graspling.shared.bus import Bus, Latest
-from graspling.shared.errors import CallFailed, RpcError
+from graspling.shared.errors import FAILED, CallFailed, RpcError
 from graspling.shared.keys import Key
 
 log = logging.getLogger("graspling.coordinator")
@@ -110,13 +110,18 @@ class TerminalCaregiver:
         self.prompt = prompt
 
     def correct(self, style: str, attempt: int, placed_position: np.ndarray | None = None) -> m.CorrectReply:
-        # the person sees for themselves whether the object was knocked away (they put it back then)
+        """The person moves the hand; or, if the reach knocked the object away, says so (RpcError failed).
+
+        The person sees for themselves where the object went, so ``placed_position`` is not needed.
+        """
         before = self.palm_now()
         again = " again" if attempt else ""
-        self.prompt(
+        answer = self.prompt(
             f"\nThe hand is held before a {style} grasp. Move it{again} to where the grasp would hold, "
-            "let go, then press Enter: "
+            "let go, then press Enter (or type k and Enter if the reach knocked the object away): "
         )
+        if answer.strip().lower().startswith("k"):
+            raise RpcError(FAILED, "the person says the reach knocked the object away: place it again")
         after = self.palm_now()
         return m.CorrectReply(correction=after - before, palm_before=before, palm_after=after)
 

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from graspling.services.coordinator.buslab import TerminalCaregiver, TerminalWorld, load_catalog_file
+from graspling.shared.errors import RpcError
 
 
 def test_terminal_world_asks_for_the_pose_and_reads_the_catalog_file(tmp_path):
@@ -27,3 +29,11 @@ def test_terminal_caregiver_measures_the_palm_before_and_after_the_person_moved_
     caregiver = TerminalCaregiver(lambda: next(palms), prompt=lambda text: prompts.append(text) or "")
     reply = caregiver.correct("side", 0)
     assert np.allclose(reply.correction, [-0.01, 0.01, 0.01]) and "side" in prompts[0]
+
+
+def test_terminal_caregiver_says_when_the_reach_knocked_the_object_away():
+    palms = iter([np.array([-0.3, 0.2, 0.05])])
+    caregiver = TerminalCaregiver(lambda: next(palms), prompt=lambda text: "k")
+    with pytest.raises(RpcError) as error:
+        caregiver.correct("top", 0)
+    assert error.value.code == "failed" and "knocked" in error.value.message
