@@ -10,6 +10,7 @@
     graspling bus check --service icub-sim
     graspling bench bus --json
     graspling experiment --config quick  # the whole experiment, ending in a report
+    graspling compare runs/seed0 runs/seed1   # two-stage against the control over several runs
 
 Every verb takes the bus flags (--mode, --connect, --listen, --ns, --zenoh-config) and --json.
 """
@@ -148,6 +149,11 @@ def cmd_experiment(args: argparse.Namespace, rest: list[str]) -> int:
     return int(module.main(rest) or 0)
 
 
+def cmd_compare(args: argparse.Namespace, rest: list[str]) -> int:
+    module = importlib.import_module("graspling.services.coordinator.compare")
+    return int(module.main(rest) or 0)
+
+
 def cmd_perceive(args: argparse.Namespace, rest: list[str]) -> int:
     module = importlib.import_module("graspling.perceive")
     return int(module.main(rest) or 0)
@@ -213,10 +219,17 @@ def build_parser() -> argparse.ArgumentParser:
 
     verbs.add_parser("experiment", help="the whole experiment, ending in a report (see --help)", add_help=False)
     verbs.add_parser("perceive", help="Figure 5.1/5.2 pictures of the placed object", add_help=False)
+    verbs.add_parser("compare", help="two-stage against the control over several run folders", add_help=False)
     return parser
 
 
-PASSTHROUGH = {"run": cmd_run, "bench": cmd_bench, "experiment": cmd_experiment, "perceive": cmd_perceive}
+PASSTHROUGH = {
+    "run": cmd_run,
+    "bench": cmd_bench,
+    "experiment": cmd_experiment,
+    "perceive": cmd_perceive,
+    "compare": cmd_compare,
+}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -8,7 +8,7 @@ from collections import Counter
 import numpy as np
 import pytest
 
-from graspling.services.coordinator import analysis
+from graspling.services.coordinator import analysis, compare
 from graspling.services.coordinator.journal import Journal
 from graspling.services.coordinator.manager import ExperimentManager
 from graspling.services.coordinator.report import write_report
@@ -105,7 +105,11 @@ def test_every_mode_runs_and_the_report_is_written(tmp_path):
     assert min(finals[a]["p"] for a in "xyz") < 0.05
     assert "Do the labels depend on the object? One-way ANOVA" in report
     assert (tmp_path / "sweep_side.png").exists() and (tmp_path / "correction_side.png").exists()
-    json.dumps(metrics)
+    # a finished run folder is what `graspling compare` reads: every axis of the style is compared
+    (tmp_path / "metrics.json").write_text(json.dumps(metrics))
+    compared = compare.compare([tmp_path])
+    assert [(r["style"], r["axis"]) for r in compared["axis_runs"]] == [("side", a) for a in "xyz"]
+    assert compared["tally"]["object_matters"]["axis_runs"] >= 1
     journal.close()
 
 

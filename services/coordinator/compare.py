@@ -1,0 +1,218 @@
+"""Several finished runs side by side: does two-stage beat the control over seeds, axis by axis?
+
+    graspling compare runs/seed0 runs/seed1 runs/seed2      # a markdown table and its tally
+    graspling compare runs/* --json
+
+One run decides little on an axis where the two families differ by noise (docs/experiment.md, "Two-stage
+against the control group"), so the question the thesis' Tables 7.3 / 7.6 answer is asked over seeds:
+run the main command with ``--seed 0 … N`` and compare the folders. Each run's ``metrics.json`` already
+holds the paired difference per axis (two-stage minus control, with the 95 % interval of the corrected
+resampled t-test) and whether the final offsets depend on the object (a one-way ANOVA); this module only
+reads them and counts. Bus-free: it needs nothing but the run folders.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from graspling.services.coordinator.analysis import OBJECT_EFFECT_ALPHA
+
+AXES = ("x", "y", "z")
+
+
+@dataclass(frozen=True)
+class AxisRun:
+    """One style's axis in one run: two-stage minus control (cm) and whether the object matters there."""
+
+    run: str
+    seed: int | None
+    style: str
+    axis: str
+    difference_cm: float
+    ci95_cm: tuple[float, float]
+    object_p: float | None  # ANOVA p of the stage-2 final offsets over the training objects
+
+    @property
+    def lower(self) -> bool:
+        return self.difference_cm < 0
+
+    @property
+    def clearly_lower(self) -> bool:
+        return self.ci95_cm[1] < 0
+
+    @property
+    def clearly_higher(self) -> bool:
+        return self.ci95_cm[0] > 0
+
+    @property
+    def object_matters(self) -> bool:
+        return self.object_p is not None and self.object_p < OBJECT_EFFECT_ALPHA
+
+
+def load_metrics(folder: Path) -> dict[str, Any]:
+    """A run folder's metrics.json; ValueError naming the folder if it has none or it is not a run's."""
+    path = Path(folder) / "metrics.json"
+    if not path.is_file():
+        raise ValueError(f"{folder}: no metrics.json (not a finished run folder)")
+    try:
+        metrics = json.loads(path.read_text())
+    except json.JSONDecodeError as error:
+        raise ValueError(f"{path}: not JSON ({error})") from None
+    if not isinstance(metrics, dict) or not isinstance(metrics.get("styles"), dict):
+        raise ValueError(f"{path}: no per-style figures")
+    return metrics
+
+
+def axis_runs(name: str, metrics: dict[str, Any]) -> list[AxisRun]:
+    """Every style and axis of one run that has a paired difference."""
+    seed = (metrics.get("config") or {}).get("seed")
+    rows = []
+    for style, figures in metrics["styles"].items():
+        differences = figures.get("cv_difference_cm") or {}
+        finals = (figures.get("object_effect") or {}).get("stage2_final") or {}
+        for axis in AXES:
+            found = differences.get(axis)
+            if not found:
+                continue
+            low, high = found["ci95"]
+            rows.append(
+                AxisRun(name, seed, style, axis, float(found["mean"]), (float(low), float(high)), _p(finals.get(axis)))
+            )
+    return rows
+
+
+def tally(rows: Sequence[AxisRun]) -> dict[str, Any]:
+    """The counts over all axis-runs, and the runs that are below the control on every axis."""
+    runs = sorted({r.run for r in rows})
+    matters = [r for r in rows if r.object_matters]
+    flat = [r for r in rows if not r.object_matters]
+    return {
+        "runs": len(runs),
+        "axis_runs": len(rows),
+        "lower": sum(r.lower for r in rows),
+        "clearly_lower": sum(r.clearly_lower for r in rows),
+        "clearly_higher": sum(r.clearly_higher for r in rows),
+        "object_matters": {"axis_runs": len(matters), "lower": sum(r.lower for r in matters)},
+        "object_does_not_matter": {"axis_runs": len(flat), "lower": sum(r.lower for r in flat)},
+        "lower_on_every_axis": [run for run in runs if all(r.lower for r in rows if r.run == run)],
+        "per_axis": {
+            f"{style} {axis}": {
+                "lower": sum(r.lower for r in rows if (r.style, r.axis) == (style, axis)),
+                "of": sum(1 for r in rows if (r.style, r.axis) == (style, axis)),
+            }
+            for style, axis in sorted({(r.style, r.axis) for r in rows})
+        },
+    }
+
+
+def compare(folders: Sequence[Path]) -> dict[str, Any]:
+    """Read the runs and compare them: ``{"runs": [...], "axis_runs": [...], "tally": {...}}``."""
+    runs = []
+    rows: list[AxisRun] = []
+    for folder in folders:
+        metrics = load_metrics(folder)
+        name = str(metrics.get("run_id") or Path(folder).name)
+        if any(r["run"] == name for r in runs):
+            name = f"{name} ({folder})"  # two folders of one run id stay apart
+        runs.append(
+            {
+                "run": name,
+                "folder": str(folder),
+                "seed": (metrics.get("config") or {}).get("seed"),
+                "novel_success": {
+                    style: {
+                        "two_stage": _successes(figures.get("novel_success")),
+                        "control": _successes(figures.get("control_success")),
+                    }
+                    for style, figures in metrics["styles"].items()
+                },
+            }
+        )
+        rows += axis_runs(name, metrics)
+    return {
+        "runs": runs,
+        "axis_runs": [{**r.__dict__, "ci95_cm": list(r.ci95_cm)} for r in rows],
+        "tally": tally(rows),
+    }
+
+
+def markdown(comparison: dict[str, Any]) -> str:
+    """The comparison as a markdown table (one row per run and style) and a plain tally."""
+    rows = [AxisRun(**{**r, "ci95_cm": tuple(r["ci95_cm"])}) for r in comparison["axis_runs"]]
+    lines = [
+        "Two-stage minus control, mean absolute CV error in cm, with the 95 % interval of the paired test; "
+        f"**bold**: the interval is below zero; `obj`: the ANOVA p of the final offsets over the objects "
+        f"(< {OBJECT_EFFECT_ALPHA}: they depend on the object).",
+        "",
+        "| run | seed | style | x | y | z | lower on | novel success two-stage / control |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for run in comparison["runs"]:
+        for style, success in run["novel_success"].items():
+            mine = {r.axis: r for r in rows if r.run == run["run"] and r.style == style}
+            cells = [_cell(mine.get(axis)) for axis in AXES]
+            lower = sum(r.lower for r in mine.values())
+            lines.append(
+                f"| {run['run']} | {run['seed'] if run['seed'] is not None else '—'} | {style} | "
+                + " | ".join(cells)
+                + f" | {lower} of {len(mine)} | {success['two_stage']} / {success['control']} |"
+            )
+    counts = comparison["tally"]
+    matters, flat = counts["object_matters"], counts["object_does_not_matter"]
+    every = counts["lower_on_every_axis"]
+    lines += [
+        "",
+        f"Over {counts['runs']} runs, two-stage is lower in {counts['lower']} of {counts['axis_runs']} axis-runs, "
+        f"clearly lower in {counts['clearly_lower']}; the control is clearly lower in {counts['clearly_higher']}.",
+        f"Where the final offsets depend on the object: lower in {matters['lower']} of {matters['axis_runs']}; "
+        f"where they do not: {flat['lower']} of {flat['axis_runs']}.",
+        "Per axis: " + "; ".join(f"{name} {v['lower']} of {v['of']}" for name, v in counts["per_axis"].items()) + ".",
+        "Below the control on every axis: " + (", ".join(every) if every else "no run") + ".",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def _cell(row: AxisRun | None) -> str:
+    if row is None:
+        return "—"
+    text = f"{row.difference_cm:+.3f} ({row.ci95_cm[0]:+.2f} … {row.ci95_cm[1]:+.2f})"
+    if row.clearly_lower:
+        text = f"**{text}**"
+    return text + ("" if row.object_p is None else f" obj {row.object_p:.2g}")
+
+
+def _p(effect: dict[str, Any] | None) -> float | None:
+    if not effect or effect.get("p") is None:
+        return None
+    return float(effect["p"])
+
+
+def _successes(rate: dict[str, Any] | None) -> str:
+    if not rate or not rate.get("n"):
+        return "—"
+    return f"{rate['successes']}/{rate['n']}"
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``graspling compare RUN_FOLDER …``: two-stage against the control over several runs."""
+    parser = argparse.ArgumentParser(prog="graspling compare", description=__doc__.split("\n\n")[0])
+    parser.add_argument("folders", nargs="+", type=Path, help="finished run folders (each with metrics.json)")
+    parser.add_argument("--json", action="store_true", help="the comparison as JSON")
+    args = parser.parse_args(argv)
+    try:
+        comparison = compare(args.folders)
+    except ValueError as error:
+        print(f"graspling compare: {error}", file=sys.stderr)
+        return 2
+    print(json.dumps(comparison, indent=2) if args.json else markdown(comparison), end="" if not args.json else "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,62 @@
+"""`graspling compare`: several runs' paired differences, counted the way docs/experiment.md counts them."""
+
+from __future__ import annotations
+
+import json
+
+from graspling.services.coordinator import compare
+
+
+def _run_folder(tmp_path, name, seed, differences, object_p):
+    """A run folder whose metrics.json holds only what compare reads (side style)."""
+    folder = tmp_path / name
+    folder.mkdir()
+    side = {
+        "cv_difference_cm": {
+            axis: {"mean": mean, "ci95": [low, high], "p": 0.5} for axis, (mean, low, high) in differences.items()
+        },
+        "object_effect": {"stage2_final": {axis: {"p": p, "eta2": 0.1} for axis, p in object_p.items()}},
+        "novel_success": {"rate": 0.98, "n": 50, "successes": 49, "ci95": [0.9, 1.0]},
+        "control_success": {"rate": 0.96, "n": 50, "successes": 48, "ci95": [0.86, 0.99]},
+    }
+    metrics = {"run_id": name, "config": {"seed": seed}, "styles": {"side": side}}
+    (folder / "metrics.json").write_text(json.dumps(metrics))
+    return folder
+
+
+def test_two_runs_are_tallied_per_axis_and_by_whether_the_object_matters(tmp_path):
+    every = _run_folder(
+        tmp_path,
+        "s0",
+        0,
+        {"x": (-0.1, -0.2, -0.01), "y": (-0.02, -0.1, 0.06), "z": (-0.03, -0.2, 0.1)},
+        {"x": 0.001, "y": 0.5, "z": 0.2},
+    )
+    tie = _run_folder(
+        tmp_path,
+        "s1",
+        1,
+        {"x": (-0.05, -0.1, 0.0), "y": (0.01, -0.05, 0.07), "z": (0.2, 0.05, 0.35)},
+        {"x": 0.01, "y": 0.6, "z": 0.03},
+    )
+    result = compare.compare([every, tie])
+    counts = result["tally"]
+    assert counts["axis_runs"] == 6 and counts["lower"] == 4
+    assert counts["clearly_lower"] == 1 and counts["clearly_higher"] == 1  # s0 x; s1 z
+    assert counts["object_matters"] == {"axis_runs": 3, "lower": 2}  # s0 x, s1 x lower; s1 z higher
+    assert counts["object_does_not_matter"] == {"axis_runs": 3, "lower": 2}
+    assert counts["lower_on_every_axis"] == ["s0"]
+    assert counts["per_axis"]["side y"] == {"lower": 1, "of": 2}
+    text = compare.markdown(result)
+    assert "| s0 | 0 | side | **-0.100 (-0.20 … -0.01)** obj 0.001 |" in text and "3 of 3 | 49/50 / 48/50 |" in text
+    assert "lower in 4 of 6 axis-runs, clearly lower in 1; the control is clearly lower in 1" in text
+    assert "Below the control on every axis: s0." in text
+
+
+def test_a_folder_that_is_not_a_finished_run_is_a_clear_error(tmp_path, capsys):
+    (tmp_path / "broken").mkdir()
+    (tmp_path / "broken" / "metrics.json").write_text("{not json")
+    assert compare.main([str(tmp_path / "empty")]) == 2
+    assert "no metrics.json" in capsys.readouterr().err
+    assert compare.main([str(tmp_path / "broken")]) == 2
+    assert "not JSON" in capsys.readouterr().err
