@@ -113,7 +113,7 @@ def tally(rows: Sequence[AxisRun]) -> dict[str, Any]:
 
 def compare(folders: Sequence[Path]) -> dict[str, Any]:
     """Read the runs and compare them: ``{"runs": [...], "axis_runs": [...], "tally": {...}}``."""
-    runs = []
+    runs: list[dict[str, Any]] = []
     rows: list[AxisRun] = []
     for folder in folders:
         metrics = load_metrics(folder)
