@@ -14,10 +14,10 @@ reads them and counts. Bus-free: it needs nothing but the run folders.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -26,7 +26,7 @@ from graspling.services.coordinator.analysis import OBJECT_EFFECT_ALPHA
 AXES = ("x", "y", "z")
 
 
-@dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True)
 class AxisRun:
     """One style's axis in one run: two-stage minus control (cm) and whether the object matters there."""
 
@@ -137,7 +137,7 @@ def compare(folders: Sequence[Path]) -> dict[str, Any]:
         rows += axis_runs(name, metrics)
     return {
         "runs": runs,
-        "axis_runs": [{**r.__dict__, "ci95_cm": list(r.ci95_cm)} for r in rows],
+        "axis_runs": [{**dataclasses.asdict(r), "ci95_cm": list(r.ci95_cm)} for r in rows],
         "tally": tally(rows),
     }
 
