@@ -479,7 +479,9 @@ class ExperimentManager:
             def job(robot: Robot) -> list[Attempt]:
                 attempts = []
                 for attempt_index in range(self.config.max_corrections):
-                    spec = replace(first, attempt=attempt_index)
+                    # the attempts before this one all failed; those the caregiver corrected count as tries
+                    tries = sum(1 for a in attempts if "palm_after" in a.extras)
+                    spec = replace(first, attempt=attempt_index, failed_corrections=tries)
                     result = self.attempt(robot, spec, lambda f: self._stage1_choice(style, f, ids), correct=True)
                     if result is None:
                         continue

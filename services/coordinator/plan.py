@@ -222,6 +222,10 @@ class TrialSpec:
     pose: tuple[float, float, float]  # x (m), y (m), yaw (rad)
     group: str  # the unit of work this attempt belongs to (a pose, an object-position pair)
     attempt: int = 0
+    # attempts of this group that the caregiver corrected and that failed before this one: the caregiver's
+    # try (CorrectRequest.attempt). It differs from ``attempt`` when an attempt was not corrected at all
+    # (the reach was refused, or knocked the object away): the next correction is still the person's first.
+    failed_corrections: int = 0
 
     @property
     def trial_key(self) -> str:

@@ -182,7 +182,8 @@ def run_once(
         if correct:
             phase("correct", spec)
             try:
-                correction = robot.correct(spec.style, spec.attempt, np.asarray(placed.position, dtype=float))
+                where = np.asarray(placed.position, dtype=float)
+                correction = robot.correct(spec.style, spec.failed_corrections, where)
             except RpcError as error:
                 if error.code == NOT_READY:  # the caregiver lost the robot (it restarts): redo the trial
                     raise ServiceLost("caregiver-sim", "caregiver/correct", str(error)) from None

@@ -204,3 +204,23 @@ def test_an_object_the_reach_knocks_away_gives_no_label_and_its_pose_is_retried(
     assert stage2["caregiver_refused"] == len(knocked)
     report = write_report(tmp_path, metrics).read_text()
     assert f"The caregiver refused {len(knocked)} attempts: the reach had knocked the object away" in report
+
+
+def test_after_a_knocked_attempt_the_next_correction_is_still_the_caregivers_first(tmp_path):
+    robot = ToyRobot(knocked_until_refused={"obj0"})  # the first stage-2 reach of obj0 knocks it, no later one
+    _run(tmp_path, robot=robot, config=LEAN)
+    journal = Journal(tmp_path / "coordinator.sqlite")
+    try:
+        mine = sorted(
+            (r.trial_key, e)
+            for r, e, _s in journal.trials()
+            if r.run_id == "run" and r.stage == "stage2" and r.object == "obj0"
+        )
+    finally:
+        journal.close()
+    refused = [key for key, extras in mine if "caregiver_refused" in extras]
+    assert len(refused) == 1 and refused[0].endswith("/0")
+    retried = dict(mine)[refused[0][:-1] + "1"]
+    assert "palm_after" in retried  # the pose was placed again and this time corrected...
+    # ...as a first correction (try 0): the person had not corrected this pose before
+    assert robot.corrections and all(attempt == 0 for name, attempt in robot.corrections if name == "obj0")

@@ -5,7 +5,8 @@ that is off by a position-dependent calibration error, a reach that lands off by
 kinematic error, and a grasp that holds when the true palm lands within a tolerance of an
 object-dependent good spot. The caregiver pushes the palm to that spot (plus 3 mm of noise), and refuses
 when the reach knocked the object away (``knocked_by_reach``: those objects are pushed 3 cm by every
-reach). It can also lose a service on a chosen call, to exercise the redo-from-place path.
+reach; ``knocked_until_refused``: until the first refusal). It can also lose a service on a chosen call,
+to exercise the redo-from-place path.
 """
 
 from __future__ import annotations
@@ -113,6 +114,9 @@ class ToyRobot:
     lost: int = 0
     catalog_objects: list[CatalogObject] = field(default_factory=toy_catalog)
     knocked_by_reach: frozenset[str] = frozenset()  # objects every reach pushes 3 cm along -y
+    knocked_until_refused: set[str] = field(default_factory=set)  # pushed by every reach until the caregiver
+    #                                                               has refused once (the object is then put back)
+    corrections: list[tuple[str, int]] = field(default_factory=list)  # (object, the caregiver's try) per correction
 
     def __post_init__(self) -> None:
         self.rng = np.random.default_rng(self.seed)
@@ -180,7 +184,7 @@ class ToyRobot:
         if not (-0.6 < target[0] < -0.1 and -0.2 < target[1] < 0.5):
             raise RpcError("unreachable", "toy: outside the workspace", "target")
         self.style = style
-        if self.object is not None and self.object.name in self.knocked_by_reach:
+        if self.object is not None and self.object.name in self.knocked_by_reach | self.knocked_until_refused:
             self.position = self.position + [0.0, -0.03, 0.0]
         self.commanded = np.asarray(target, dtype=float).copy()
         self.true_palm = self.commanded + 0.5 * world_error(self.commanded)
@@ -192,7 +196,9 @@ class ToyRobot:
         self._count("correct")
         assert self.object is not None
         if placed_position is not None and np.linalg.norm(self.position[:2] - placed_position[:2]) > 0.02:
+            self.knocked_until_refused.discard(self.object.name)
             raise RpcError("failed", "toy: the object was knocked away: place it again", "placed_position")
+        self.corrections.append((self.object.name, attempt))
         before = self.commanded.copy()
         wanted_true = (
             self._true_surface()
