@@ -60,3 +60,12 @@ def test_a_folder_that_is_not_a_finished_run_is_a_clear_error(tmp_path, capsys):
     assert "no metrics.json" in capsys.readouterr().err
     assert compare.main([str(tmp_path / "broken")]) == 2
     assert "not JSON" in capsys.readouterr().err
+
+
+def test_the_graspling_command_compares_run_folders(tmp_path, capsys):
+    from graspling.cli import main
+
+    folder = _run_folder(tmp_path, "s0", 0, {"x": (-0.1, -0.2, -0.01)}, {"x": 0.001})
+    assert main(["compare", str(folder), "--json"]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    assert printed["tally"]["lower_on_every_axis"] == ["s0"] and printed["runs"][0]["seed"] == 0
