@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+from graspling.cli import main as graspling
 from graspling.services.coordinator import compare
 
 
@@ -63,9 +64,7 @@ def test_a_folder_that_is_not_a_finished_run_is_a_clear_error(tmp_path, capsys):
 
 
 def test_the_graspling_command_compares_run_folders(tmp_path, capsys):
-    from graspling.cli import main
-
     folder = _run_folder(tmp_path, "s0", 0, {"x": (-0.1, -0.2, -0.01)}, {"x": 0.001})
-    assert main(["compare", str(folder), "--json"]) == 0
+    assert graspling(["compare", str(folder), "--json"]) == 0
     printed = json.loads(capsys.readouterr().out)
     assert printed["tally"]["lower_on_every_axis"] == ["s0"] and printed["runs"][0]["seed"] == 0
