@@ -130,6 +130,7 @@ class Caregiver:
         truth = arm.truth()
         if truth.object is None:
             raise RpcError(NOT_READY, "there is no object on the table to grasp")
+        moved = None
         if placed_position is not None:
             moved = float(np.linalg.norm(np.asarray(truth.object_position[:2]) - np.asarray(placed_position[:2])))
             if moved > self.settings.knocked_m:
@@ -162,7 +163,7 @@ class Caregiver:
             believed = np.asarray(reply.palm_position, dtype=float)
             true_palm = np.asarray(arm.truth().palm_position, dtype=float)
         self.last = CorrectionLog(aimed, pushes, float(np.linalg.norm(aimed - true_palm)), refused, true_palm)
-        return CorrectReply(correction=believed - before, palm_before=before, palm_after=believed)
+        return CorrectReply(correction=believed - before, palm_before=before, palm_after=believed, object_moved_m=moved)
 
 
 __all__ = ["Arm", "Caregiver", "CaregiverSettings", "CorrectionLog", "true_surface_centre"]

@@ -340,6 +340,11 @@ def stage2_summary(records: Sequence[TrialRecord], style: str, run_id: str) -> d
         "poses_held": len(held),
         "first_correction_success": rate_of(first, tactile=True).as_dict(),
         "caregiver_refused": sum(1 for r in rows if r.tactile_summary.get("caregiver_refused")),
+        # how far the reach had moved the object when the caregiver corrected (farther than the caregiver's
+        # knocked_m, it refuses): what the refusal threshold cuts into
+        "object_moved_cm": _spread(
+            [100 * r.tactile_summary["object_moved_m"] for r in rows if "object_moved_m" in r.tactile_summary]
+        ),
         "mean_abs_correction_cm": (
             {axis: float(np.mean(np.abs(corrections[:, i]))) for i, axis in enumerate(AXES)}
             if len(corrections)
@@ -499,6 +504,19 @@ def analyse(
             "trials": _counts(style_records, run_id),
         }
     return out
+
+
+def _spread(values: Sequence[float]) -> dict[str, float | int] | None:
+    """n, median, 90th percentile and maximum of some magnitudes; None without any."""
+    if not values:
+        return None
+    data = np.asarray(values, dtype=float)
+    return {
+        "n": len(data),
+        "median": float(np.median(data)),
+        "p90": float(np.percentile(data, 90)),
+        "max": float(data.max()),
+    }
 
 
 def _counts(records: Sequence[TrialRecord], run_id: str) -> dict[str, int]:

@@ -44,6 +44,15 @@ def _rate(data: dict[str, Any] | None) -> str:
     return Rate(int(data["successes"]), int(data["n"])).text()
 
 
+def _moved(spread: dict[str, Any] | None) -> str:
+    if not spread:
+        return ""
+    return (
+        f" When the caregiver corrected, the reach had moved the object by a median of {spread['median']:.2f} cm "
+        f"(90 % within {spread['p90']:.2f} cm, at most {spread['max']:.2f} cm; {spread['n']} corrections)."
+    )
+
+
 def _refusals(count: int) -> str:
     if not count:
         return ""
@@ -412,6 +421,7 @@ def _style_section(style: str, data: dict[str, Any], figures: dict[str, str]) ->
             f"in {_rate(stage2.get('first_correction_success'))}; mean |correction| "
             + ", ".join(f"{axis} {_cm(mean.get(axis), 2)} cm" for axis in AXES)
             + "."
+            + _moved(stage2.get("object_moved_cm"))
             + _refusals(stage2.get("caregiver_refused", 0)),
         ]
     trials = data.get("trials", {})

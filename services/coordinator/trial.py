@@ -196,6 +196,8 @@ def run_once(
             if correction is not None:
                 extras["palm_before"] = [float(v) for v in correction.palm_before]
                 extras["palm_after"] = [float(v) for v in correction.palm_after]
+                if correction.object_moved_m is not None:  # how far the reach had moved the object
+                    summary["object_moved_m"] = float(correction.object_moved_m)
         if "caregiver_refused" not in extras:
             phase("grasp", spec)
             try:

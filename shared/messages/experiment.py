@@ -27,11 +27,12 @@ class CorrectRequest:
 @dataclass(frozen=True)
 class CorrectReply:
     SCHEMA: ClassVar[str] = "CorrectReply"
-    VERSION: ClassVar[int] = 1
+    VERSION: ClassVar[int] = 2
 
     correction: np.ndarray = array_field("<f8", (3,), doc="m, palm displacement, robot frame")
     palm_before: np.ndarray = array_field("<f8", (3,))
     palm_after: np.ndarray = array_field("<f8", (3,))
+    object_moved_m: float | None = None  # m on the table from placed_position when corrected; None: not known
 
 
 @dataclass(frozen=True)

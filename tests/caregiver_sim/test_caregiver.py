@@ -155,6 +155,7 @@ def test_an_object_knocked_away_is_not_corrected_and_the_hand_stays():
     nudged = ToyArm(object_x=-0.31)
     reply = caregiver.correct(nudged, "side", placed_position=np.array([-0.30, 0.16, 0.0]))
     assert nudged.reaches >= 1 and np.linalg.norm(reply.correction) > 0.005
+    assert reply.object_moved_m == pytest.approx(0.01)  # what the refusal threshold is judged against
 
 
 def test_no_object_is_not_ready():

@@ -202,8 +202,12 @@ def test_an_object_the_reach_knocks_away_gives_no_label_and_its_pose_is_retried(
     assert len(training_data("stage2", learner.store.trials("run", "side"))) == len(held)
     stage2 = metrics["styles"]["side"]["stage2"]
     assert stage2["caregiver_refused"] == len(knocked)
+    # the corrected attempts say how far their objects had moved: the toy's others do not move at all
+    corrected = [r for r, e in trials if "palm_after" in e]
+    assert stage2["object_moved_cm"] == {"n": len(corrected), "median": 0.0, "p90": 0.0, "max": 0.0}
     report = write_report(tmp_path, metrics).read_text()
     assert f"The caregiver refused {len(knocked)} attempts: the reach had knocked the object away" in report
+    assert f"a median of 0.00 cm (90 % within 0.00 cm, at most 0.00 cm; {len(corrected)} corrections)" in report
 
 
 def test_after_a_knocked_attempt_the_next_correction_is_still_the_caregivers_first(tmp_path):

@@ -208,7 +208,13 @@ class ToyRobot:
         for _ in range(3):  # the person pushes, looks, pushes again
             self.commanded = self.commanded + (wanted_true - self.true_palm)
             self.true_palm = self.commanded + 0.5 * world_error(self.commanded)
-        return CorrectReply(correction=self.commanded - before, palm_before=before, palm_after=self.commanded.copy())
+        moved = None if placed_position is None else float(np.linalg.norm(self.position[:2] - placed_position[:2]))
+        return CorrectReply(
+            correction=self.commanded - before,
+            palm_before=before,
+            palm_after=self.commanded.copy(),
+            object_moved_m=moved,
+        )
 
     def grasp(self) -> GraspReply:
         self._count("grasp")
