@@ -30,6 +30,7 @@ def live_stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
         graspling_cmd("up", "--connect", endpoint, "--log-dir", str(logs)),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
+        cwd=logs,  # the learner's default store (runs/learner) goes here, not into the checkout
     )
 
     def alive() -> set[str]:

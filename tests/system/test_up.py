@@ -41,6 +41,7 @@ def test_up_brings_every_service_alive_and_ctrl_c_stops_them_all(tmp_path: Path)
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
+        cwd=tmp_path,  # the learner's default store (runs/learner) goes here, not into the checkout
         env=dict(os.environ, PYTHONUNBUFFERED="1"),
     )
     try:
@@ -77,6 +78,7 @@ def test_up_restarts_a_killed_service(tmp_path: Path) -> None:
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
+        cwd=tmp_path,
     )
     try:
         assert wait_until(lambda: victim in bus_ls(endpoint), 60, interval_s=0.5)
