@@ -321,11 +321,18 @@ def stage2_summary(records: Sequence[TrialRecord], style: str, run_id: str) -> d
     first = [r for r in rows if r.trial_key.endswith("/0")]
     poses = {r.trial_key.rsplit("/", 1)[0] for r in rows}
     held = {r.trial_key.rsplit("/", 1)[0] for r in rows if r.tactile_success}
-    # attempts whose hand was never corrected: the reach was refused, or the caregiver refused (the
-    # reach had knocked the object away); their zero corrections are no corrections
-    uncorrected = [r for r in rows if r.tactile_summary.get("refused") or r.tactile_summary.get("caregiver_refused")]
+    # only attempts whose hand was corrected: a refused reach or a caregiver's refusal (the reach had
+    # knocked the object away) carries a zero correction that is no correction
     corrections = (
-        np.array([r.correction for r in rows if r.correction is not None and r not in uncorrected]).reshape(-1, 3) * 100
+        np.array(
+            [
+                r.correction
+                for r in rows
+                if r.correction is not None
+                and not (r.tactile_summary.get("refused") or r.tactile_summary.get("caregiver_refused"))
+            ]
+        ).reshape(-1, 3)
+        * 100
     )
     predictions = np.array([r.stage1_prediction for r in rows if r.stage1_prediction is not None]).reshape(-1, 3) * 100
     finals = (

@@ -179,6 +179,7 @@ def run_once(
     if reach is not None:
         summary["reach_error_m"] = float(reach.error_m)
         summary["reached"] = float(reach.reached)
+        caregiver_refused = False
         if correct:
             phase("correct", spec)
             try:
@@ -191,6 +192,7 @@ def run_once(
                     raise
                 # the caregiver will not correct (the reach knocked the object away): the attempt failed,
                 # and its offsets must not become a label
+                caregiver_refused = True
                 extras["caregiver_refused"] = f"{error.code}: {error.message}"
                 summary["caregiver_refused"] = 1.0
             if correction is not None:
@@ -198,7 +200,7 @@ def run_once(
                 extras["palm_after"] = [float(v) for v in correction.palm_after]
                 if correction.object_moved_m is not None:  # how far the reach had moved the object
                     summary["object_moved_m"] = float(correction.object_moved_m)
-        if "caregiver_refused" not in extras:
+        if not caregiver_refused:
             phase("grasp", spec)
             try:
                 grasp = robot.grasp()
