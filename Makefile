@@ -27,4 +27,4 @@ test: setup typecheck  # one make run: setup runs once, before the type check
 typecheck: setup
 	rm -rf .typecheck && mkdir -p .typecheck/graspling
 	for entry in graspling/* shared services; do ln -s ../../$$entry .typecheck/graspling/; done
-	cd .typecheck && ../.venv/bin/mypy --config-file ../pyproject.toml -p graspling.shared
+	cd .typecheck && ../.venv/bin/mypy --config-file ../pyproject.toml -p graspling.shared -p graspling.services.coordinator

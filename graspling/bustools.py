@@ -19,7 +19,7 @@ from graspling.jsonmsg import payload_from_json, to_json
 from graspling.shared import codec, keys
 from graspling.shared.bus import Bus, Subscription, request_raw
 from graspling.shared.errors import CallFailed, RpcError
-from graspling.shared.keys import Key, Kind
+from graspling.shared.keys import AnyKey, Kind
 
 
 def list_alive(bus: Bus, timeout_s: float = 1.0) -> list[dict[str, str]]:
@@ -27,7 +27,7 @@ def list_alive(bus: Bus, timeout_s: float = 1.0) -> list[dict[str, str]]:
     return bus.alive(timeout_s)
 
 
-def pub_key(path: str) -> Key:
+def pub_key(path: str) -> AnyKey:
     key = keys.by_path(path)
     if key.kind is not Kind.PUB:
         raise SystemExit(f"{path} is an {key.kind.value} key, not a publication")

@@ -27,7 +27,7 @@ from graspling.shared import codec, keys
 from graspling.shared import messages as m
 from graspling.shared.bus import Bus, request_raw
 from graspling.shared.errors import BAD_REQUEST, CallFailed, RpcError
-from graspling.shared.keys import Key, Kind
+from graspling.shared.keys import AnyKey, Kind
 
 RATE_TOLERANCE = 0.98  # a publication passes at >= 98 % of its declared rate (window edges)
 
@@ -80,7 +80,7 @@ class CheckReport:
         return "\n".join(lines)
 
 
-def malformed_payloads(key: Key) -> dict[str, bytes]:
+def malformed_payloads(key: AnyKey) -> dict[str, bytes]:
     """Requests that are wrong in the ways the contract says must be answered with bad_request."""
     request = key.request
     assert request is not None
@@ -96,7 +96,7 @@ def malformed_payloads(key: Key) -> dict[str, bytes]:
     }
 
 
-def check_rpc(bus: Bus, key: Key) -> list[CheckResult]:
+def check_rpc(bus: Bus, key: AnyKey) -> list[CheckResult]:
     results = []
     for label, payload in malformed_payloads(key).items():
         try:
@@ -122,7 +122,7 @@ def check_rpc(bus: Bus, key: Key) -> list[CheckResult]:
     return results
 
 
-def check_pub(bus: Bus, key: Key, seconds: float, rate_tolerance: float = RATE_TOLERANCE) -> list[CheckResult]:
+def check_pub(bus: Bus, key: AnyKey, seconds: float, rate_tolerance: float = RATE_TOLERANCE) -> list[CheckResult]:
     stamps: list[float] = []
     lock = threading.Lock()
 

@@ -22,7 +22,7 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import cache
-from typing import Any, Generic, TypeVar
+from typing import Any, Generic, TypeVar, cast
 
 import zenoh
 
@@ -34,7 +34,7 @@ from graspling.shared.errors import (
     RpcTimeout,
     RpcUnavailable,
 )
-from graspling.shared.keys import Key, Kind, QoS
+from graspling.shared.keys import AnyKey, Key, Kind, QoS, ReplyT, RequestT
 from graspling.shared.messages import ErrorReply
 
 log = logging.getLogger("graspling.bus")
@@ -108,7 +108,7 @@ def _qos_kwargs(qos: QoS) -> dict[str, Any]:
 class Publisher(Generic[T]):
     """Publishes one key's messages; each put validates (no NaN, right shapes) and encodes."""
 
-    def __init__(self, session: zenoh.Session, key: Key, namespace: str) -> None:
+    def __init__(self, session: zenoh.Session, key: AnyKey, namespace: str) -> None:
         assert key.kind is Kind.PUB and key.message is not None, f"{key.path} is not a pub key"
         self.key = key
         self.key_expr = key.under(namespace)
@@ -162,7 +162,7 @@ class Subscription(Generic[T]):
     def __init__(
         self,
         session: zenoh.Session,
-        key: Key,
+        key: AnyKey,
         namespace: str,
         callback: Callable[[T], None],
         key_expr: str | None = None,
@@ -250,19 +250,20 @@ class Server:
     """
 
     def __init__(
-        self, session: zenoh.Session, key: Key, namespace: str, handler: Callable[[Any], Any], queue_limit: int = 256
+        self, session: zenoh.Session, key: AnyKey, namespace: str, handler: Callable[[Any], Any], queue_limit: int = 256
     ) -> None:
         assert key.kind is Kind.RPC and key.request is not None and key.reply is not None, (
             f"{key.path} is not an rpc key"
         )
         self.key = key
         self.key_expr = key.under(namespace)
-        self._request_type: type = key.request
-        self._reply_type: type = key.reply
+        # plain ``type``: mypy does not count ``type[Any]`` as hashable for the cached _encoding
+        self._request_type = cast(type, key.request)
+        self._reply_type = cast(type, key.reply)
         self.handled = 0
         self.errors = 0
         self._handler = handler
-        self._reply_encoding = _encoding(key.reply)
+        self._reply_encoding = _encoding(self._reply_type)
         self._error_encoding = _encoding(ErrorReply)
         self._closing = False
         # zenoh's own channel hands queries to the worker: its blocking recv releases the GIL and
@@ -326,7 +327,9 @@ class Server:
             self._queryable.undeclare()
 
 
-def call(session: zenoh.Session, key: Key, namespace: str, request: Any, timeout: float | None = None) -> Any:
+def call(
+    session: zenoh.Session, key: Key[RequestT, ReplyT], namespace: str, request: RequestT, timeout: float | None = None
+) -> ReplyT:
     """Call an rpc key and return its decoded reply.
 
     Raises :class:`RpcError` for a structured error answer, :class:`RpcTimeout` when a responder
@@ -341,7 +344,7 @@ def call(session: zenoh.Session, key: Key, namespace: str, request: Any, timeout
 
 
 def request_raw(
-    session: zenoh.Session, key: Key, namespace: str, payload: bytes | bytearray, timeout: float | None = None
+    session: zenoh.Session, key: AnyKey, namespace: str, payload: bytes | bytearray, timeout: float | None = None
 ) -> bytes:
     """Send an already-encoded request to an rpc key; return the reply's payload bytes.
 
@@ -349,11 +352,12 @@ def request_raw(
     "Timeout" error only after the deadline, so reading stops at the first reply.
     """
     timeout_s = key.timeout_s if timeout is None else timeout
+    request_type = cast(type, key.request)
     started = time.monotonic()
     replies = session.get(
         key.under(namespace),
         payload=payload,
-        encoding=_encoding(key.request),
+        encoding=_encoding(request_type),
         timeout=timeout_s,
         target=zenoh.QueryTarget.BEST_MATCHING,
         consolidation=zenoh.ConsolidationMode.NONE,
@@ -404,24 +408,24 @@ class Bus:
             self._declared.append(thing)
         return thing
 
-    def publisher(self, key: Key) -> Publisher[Any]:
+    def publisher(self, key: AnyKey) -> Publisher[Any]:
         """A publisher for a pub key of the table."""
         return self._keep(Publisher(self.session, key, self.namespace))
 
-    def subscribe(self, key: Key, callback: Callable[[Any], None]) -> Subscription[Any]:
+    def subscribe(self, key: AnyKey, callback: Callable[[Any], None]) -> Subscription[Any]:
         """Subscribe to a pub key; ``callback`` gets decoded, validated messages."""
         return self._keep(Subscription(self.session, key, self.namespace, callback))
 
-    def latest(self, key: Key) -> tuple[Latest[Any], Subscription[Any]]:
+    def latest(self, key: AnyKey) -> tuple[Latest[Any], Subscription[Any]]:
         """Subscribe and keep the newest message: returns the holder and the subscription (its stats)."""
         holder: Latest[Any] = Latest()
         return holder, self.subscribe(key, holder)
 
-    def serve(self, key: Key, handler: Callable[[Any], Any]) -> Server:
+    def serve(self, key: AnyKey, handler: Callable[[Any], Any]) -> Server:
         """Answer an rpc key with ``handler(request) -> reply`` (raise RpcError for an error reply)."""
         return self._keep(Server(self.session, key, self.namespace, handler))
 
-    def call(self, key: Key, request: Any, timeout: float | None = None) -> Any:
+    def call(self, key: Key[RequestT, ReplyT], request: RequestT, timeout: float | None = None) -> ReplyT:
         """Call an rpc key; see :func:`call` for what it raises."""
         return call(self.session, key, self.namespace, request, timeout)
 

@@ -11,9 +11,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import StrEnum
-from typing import Any
+from typing import Any, Generic, TypeVar
 
 from graspling.shared import messages as m
+
+RequestT = TypeVar("RequestT")
+ReplyT = TypeVar("ReplyT")
 
 CONTRACT_VERSION = 1
 DEFAULT_NAMESPACE = "graspling"
@@ -47,15 +50,16 @@ STATUS = QoS(reliable=True, block=False, express=False, priority="background")
 
 
 @dataclass(frozen=True)
-class Key:
-    """One entry of the bus contract."""
+class Key(Generic[RequestT, ReplyT]):
+    """One entry of the bus contract; an rpc key is typed by its request and reply (``Key[ReachRequest,
+    ReachReply]``), so a call through it returns the reply's type."""
 
     path: str  # relative to the namespace
     kind: Kind
     owner: str  # the service that publishes or answers it
     message: type | None = None  # pub: the sample type
-    request: type | None = None  # rpc: the request type
-    reply: type | None = None  # rpc: the reply type
+    request: type[RequestT] | None = None  # rpc: the request type
+    reply: type[ReplyT] | None = None  # rpc: the reply type
     rate_hz: float | None = None  # pub: the least rate a conforming publisher keeps
     timeout_s: float = 5.0  # rpc: how long a caller waits by default
     qos: QoS = STREAM
@@ -88,17 +92,27 @@ class Key:
         }
 
 
+AnyKey = Key[Any, Any]  # a key of any kind and types
+
+
 def _pub(
     path: str, owner: str, message: type, rate_hz: float | None, qos: QoS, description: str, *, sim_only: bool = False
-) -> Key:
+) -> AnyKey:
     return Key(
         path, Kind.PUB, owner, message=message, rate_hz=rate_hz, qos=qos, sim_only=sim_only, description=description
     )
 
 
 def _rpc(
-    path: str, owner: str, request: type, reply: type, timeout_s: float, description: str, *, sim_only: bool = False
-) -> Key:
+    path: str,
+    owner: str,
+    request: type[RequestT],
+    reply: type[ReplyT],
+    timeout_s: float,
+    description: str,
+    *,
+    sim_only: bool = False,
+) -> Key[RequestT, ReplyT]:
     return Key(
         path,
         Kind.RPC,
@@ -318,17 +332,17 @@ BENCH_FRAMES = _pub(
 BENCH_ECHO = _rpc("bench/echo", "bench", m.Echo, m.Echo, 5.0, "a 64-byte echo for `graspling bench bus`")
 
 # -- liveliness ---------------------------------------------------------------------------------------------
-ALIVE = Key(
+ALIVE: AnyKey = Key(
     "alive/{service}",
     Kind.LIVELINESS,
     "every service",
     description="liveliness token of a running service, declared at @{ns}/alive/{service}/{version}/{contract}",
 )
 
-ALL: tuple[Key, ...] = tuple(value for value in globals().values() if isinstance(value, Key))
+ALL: tuple[AnyKey, ...] = tuple(value for value in globals().values() if isinstance(value, Key))
 
 
-def by_path(path: str) -> Key:
+def by_path(path: str) -> AnyKey:
     """The table entry for a relative key path (``icub/right_arm/reach``); KeyError if none."""
     for key in ALL:
         if key.path == path:
@@ -336,7 +350,7 @@ def by_path(path: str) -> Key:
     raise KeyError(f"no key {path!r} in the table; `graspling bus contract` lists them")
 
 
-def owned_by(service: str) -> tuple[Key, ...]:
+def owned_by(service: str) -> tuple[AnyKey, ...]:
     """The keys a service publishes or answers."""
     return tuple(key for key in ALL if key.owner == service)
 

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from graspling.services.coordinator.plan import AXES, ExperimentConfig, distance_to_fixed, sweep_positions
+from graspling.services.coordinator.plan import AXES, ExperimentConfig, distance_to_fixed, is_redraw, sweep_positions
 from graspling.shared.messages import EvaluateReply, TrainReply, TrialRecord
 
 Z95 = 1.959963984540054  # standard normal quantile of 0.975
@@ -247,7 +247,7 @@ def best_threshold(rows: Sequence[dict[str, Any]]) -> float | None:
     """The threshold with the lowest mean error over the three axes."""
     if not rows:
         return None
-    return min(rows, key=lambda row: float(np.mean(list(row["error_cm"].values()))))["threshold"]
+    return float(min(rows, key=lambda row: float(np.mean(list(row["error_cm"].values()))))["threshold"])
 
 
 # ----------------------------------------------------------------------------------- the analysis
@@ -345,6 +345,8 @@ def stage2_summary(records: Sequence[TrialRecord], style: str, run_id: str) -> d
         "poses": len(poses),
         "attempts": len(rows),
         "poses_held": len(held),
+        # new poses drawn for poses given up without a grasp (ExperimentConfig.stage2_redraws)
+        "poses_redrawn": sum(1 for pose in poses if is_redraw(pose.rsplit("/", 1)[-1])),
         "first_correction_success": rate_of(first, tactile=True).as_dict(),
         "caregiver_refused": sum(1 for r in rows if r.tactile_summary.get("caregiver_refused")),
         # how far the reach had moved the object when the caregiver corrected (farther than the caregiver's

@@ -15,7 +15,6 @@ import math
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import yaml
@@ -26,13 +25,13 @@ from graspling.shared import keys
 from graspling.shared import messages as m
 from graspling.shared.bus import Bus, Latest
 from graspling.shared.errors import FAILED, CallFailed, RpcError
-from graspling.shared.keys import Key
+from graspling.shared.keys import Key, ReplyT, RequestT
 
 log = logging.getLogger("graspling.coordinator")
 PLACE_TRIES = 3  # world/place refused as "not home": send the arm home and try again, this often in all
 
 
-def call(bus: Bus, key: Key, request: Any, timeout: float | None = None) -> Any:
+def call(bus: Bus, key: Key[RequestT, ReplyT], request: RequestT, timeout: float | None = None) -> ReplyT:
     """``bus.call``, with "nobody answered" turned into ServiceLost (structured errors pass through)."""
     try:
         return bus.call(key, request, timeout)

@@ -93,7 +93,7 @@ class OperatorExplorer:
 
     def propose(self, context: ExploreContext, rng: np.random.Generator) -> np.ndarray:
         box = self.ranges[context.style]
-        return (np.asarray(box.low, dtype=float) + np.asarray(box.high, dtype=float)) / 2
+        return np.asarray((np.asarray(box.low, dtype=float) + np.asarray(box.high, dtype=float)) / 2)
 
     def observe(self, context: ExploreContext, offset: np.ndarray, success: bool) -> None:
         return None
@@ -150,7 +150,7 @@ class GuidedExplorer:
             successes = inputs[here & (labels == 1), :3]
             nearest = np.min(np.linalg.norm(scaled[:, None, :3] - successes[None, :, :3], axis=2), axis=1)
             score = score - (nearest < self.success_repulsion) * 1.0
-        return offsets[int(np.argmax(score))]
+        return np.asarray(offsets[int(np.argmax(score))], dtype=float)
 
     def observe(self, context: ExploreContext, offset: np.ndarray, success: bool) -> None:
         row = self._inputs(np.asarray(offset, dtype=float)[None, :], context)[0]
@@ -182,7 +182,7 @@ class GuidedExplorer:
         """No success seen yet: prefer the candidate farthest from every failed try of similar objects."""
         if len(inputs) == 0:
             centre = np.full(3, 0.5)
-            return -np.linalg.norm(candidates[:, :3] - centre, axis=1)  # start in the middle of the range
+            return np.asarray(-np.linalg.norm(candidates[:, :3] - centre, axis=1))  # start in the middle of the range
         return GuidedExplorer._nearest(inputs[labels == 0], candidates)
 
     @staticmethod
@@ -191,7 +191,7 @@ class GuidedExplorer:
         (a try on another object says less about this one)."""
         context_gap = np.linalg.norm(candidates[:1, 3:] - rows[:, 3:], axis=1)
         offset_gap = np.linalg.norm(candidates[:, None, :3] - rows[None, :, :3], axis=2)
-        return np.sqrt(offset_gap**2 + (0.5 * context_gap[None, :]) ** 2).min(axis=1)
+        return np.asarray(np.sqrt(offset_gap**2 + (0.5 * context_gap[None, :]) ** 2).min(axis=1))
 
 
 class LaplaceGPClassifier:
@@ -219,7 +219,7 @@ class LaplaceGPClassifier:
     def kernel(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         a, b = a / self.scales, b / self.scales
         squared = (a**2).sum(1)[:, None] + (b**2).sum(1)[None, :] - 2 * a @ b.T
-        return self.signal_variance * np.exp(-0.5 * np.maximum(squared, 0.0))
+        return np.asarray(self.signal_variance * np.exp(-0.5 * np.maximum(squared, 0.0)))
 
     def fit(self, inputs: np.ndarray, labels: np.ndarray, iterations: int = 30) -> LaplaceGPClassifier:
         """Find the posterior mode of the latent function (Newton's method, Algorithm 3.1)."""
@@ -260,7 +260,7 @@ class LaplaceGPClassifier:
 
         v = solve_triangular(self._lower, self._w_sqrt[:, None] * cross, lower=True)
         variance = np.maximum(self.signal_variance - (v**2).sum(0), 1e-12)
-        return 1.0 / (1.0 + np.exp(-mean / np.sqrt(1.0 + math.pi * variance / 8.0)))
+        return np.asarray(1.0 / (1.0 + np.exp(-mean / np.sqrt(1.0 + math.pi * variance / 8.0))))
 
     @classmethod
     def fitted(cls, inputs: np.ndarray, labels: np.ndarray) -> LaplaceGPClassifier:
@@ -273,7 +273,7 @@ def _cho_solve(lower: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     """Solve (L L^T) x = rhs for a lower-triangular L."""
     from scipy.linalg import solve_triangular
 
-    return solve_triangular(lower.T, solve_triangular(lower, rhs, lower=True), lower=False)
+    return np.asarray(solve_triangular(lower.T, solve_triangular(lower, rhs, lower=True), lower=False))
 
 
 def _context_id(context: ExploreContext) -> str:

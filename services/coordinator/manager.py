@@ -30,7 +30,8 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Any, Protocol
+from functools import partial
+from typing import Any, Protocol, TypeVar
 
 import numpy as np
 
@@ -44,6 +45,7 @@ from graspling.services.coordinator.plan import (
     TrialSpec,
     choose_objects,
     rng_for,
+    stage2_redraw,
     stage2_specs,
     sweep_positions,
     test_poses,
@@ -70,6 +72,8 @@ from graspling.shared.messages import (
 )
 
 log = logging.getLogger("graspling.coordinator")
+ReplyT = TypeVar("ReplyT")  # what a learner call answers
+ResultT = TypeVar("ResultT")  # what a phase's work returns
 
 LEARNER = "learner"
 
@@ -200,7 +204,7 @@ class ExperimentManager:
         estimates["learning-curve"] = sum(c.curve_test_trials * 2 for size in c.curve_sizes if size < stage2_attempts)
         return estimates
 
-    def _phase(self, mode: str, style: Style, estimates: dict[str, int], work: Callable[[], Any]) -> Any:
+    def _phase(self, mode: str, style: Style, estimates: dict[str, int], work: Callable[[], ResultT]) -> ResultT:
         """Run one phase under its progress mode, then correct the bar by the attempts it really took."""
         self.progress.set_mode(mode, style)
         before = self.attempts_seen
@@ -216,13 +220,12 @@ class ExperimentManager:
         estimates = estimates or self.estimates(len(training), len(novel))
         models = self.models.setdefault(style, StyleModels())
         for index, strategy in enumerate(self.config.exploration):
+            run_id = self.exploration_run_id(index)
             self._phase(
                 f"stage1-{strategy}",
                 style,
                 estimates,
-                lambda index=index, strategy=strategy: self.stage1(
-                    style, strategy, training, self.exploration_run_id(index)
-                ),
+                partial(self.stage1, style, strategy, training, run_id),
             )
         models.stage1 = self._phase("training", style, estimates, lambda: self.train(style, "stage1"))
         self._phase("stage1-test", style, estimates, lambda: self.stage1_test(style, novel))
@@ -274,7 +277,7 @@ class ExperimentManager:
     def _append(self, record: TrialRecord) -> Any:
         return self._learner_call(lambda: self.learner.append(record))
 
-    def _learner_call(self, call: Callable[[], Any]) -> Any:
+    def _learner_call(self, call: Callable[[], ReplyT]) -> ReplyT:
         for retry in range(self.settings.max_retries + 1):
             try:
                 return call()
@@ -472,21 +475,36 @@ class ExperimentManager:
     # ------------------------------------------------------------------------------------- stage 2
 
     def stage2(self, style: Style, training: list[ObjectInfo]) -> list[list[Attempt]]:
-        """Training objects at random poses; stage-1 offsets; the caregiver corrects (bounded retries)."""
+        """Training objects at random poses; stage-1 offsets; the caregiver corrects (bounded retries).
+
+        A pose given up without a grasp is replaced by a new random pose of the same object
+        (``stage2_redraws`` times at most), so a pose the reach knocks the object away from every time
+        does not cost the object its label.
+        """
         ids = self.model_ids(style, "stage1")
+
+        def corrected_pose(robot: Robot, first: TrialSpec) -> list[Attempt]:
+            attempts: list[Attempt] = []
+            for attempt_index in range(self.config.max_corrections):
+                # the attempts before this one all failed; those the caregiver corrected count as tries
+                tries = sum(1 for a in attempts if "palm_after" in a.extras)
+                spec = replace(first, attempt=attempt_index, failed_corrections=tries)
+                result = self.attempt(robot, spec, lambda f: self._stage1_choice(style, f, ids), correct=True)
+                if result is None:
+                    continue
+                attempts.append(result)
+                if result.success:
+                    break
+            return attempts
 
         def job_for(first: TrialSpec) -> Callable[[Robot], list[Attempt]]:
             def job(robot: Robot) -> list[Attempt]:
-                attempts = []
-                for attempt_index in range(self.config.max_corrections):
-                    # the attempts before this one all failed; those the caregiver corrected count as tries
-                    tries = sum(1 for a in attempts if "palm_after" in a.extras)
-                    spec = replace(first, attempt=attempt_index, failed_corrections=tries)
-                    result = self.attempt(robot, spec, lambda f: self._stage1_choice(style, f, ids), correct=True)
-                    if result is None:
-                        continue
-                    attempts.append(result)
-                    if result.success:
+                attempts: list[Attempt] = []
+                for number in range(self.config.stage2_redraws + 1):
+                    spec = first if number == 0 else stage2_redraw(self.config, first, number)
+                    pose_attempts = corrected_pose(robot, spec)
+                    attempts.extend(pose_attempts)
+                    if pose_attempts and pose_attempts[-1].success:
                         break
                 return attempts
 
@@ -643,7 +661,7 @@ class ExperimentManager:
                 results[name] = known
                 continue
             try:
-                reply = self._learner_call(lambda request=request: self.learner.evaluate(request))
+                reply = self._learner_call(partial(self.learner.evaluate, request))
             except RpcError as error:  # too few trials for k folds, say: the report says so
                 self.progress.note(f"{style}: evaluation {name} refused: {error}")
                 results[name] = None

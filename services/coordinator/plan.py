@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -96,6 +97,10 @@ class ExperimentConfig:
     # stage 2 (caregiver corrections at random positions)
     stage2_positions: int = 4  # random poses per training object: 10 x 4 = 40 (thesis)
     max_corrections: int = 3  # caregiver tries per stage-2 pose before it is given up (bounded)
+    # a pose given up without a grasp (every reach knocked the object away, or every correction failed) is
+    # replaced by a new random pose of the same object, at most this often, so each object keeps its
+    # stage2_positions labels where it can
+    stage2_redraws: int = 2
     workspace: Workspace = field(default_factory=Workspace)
     # testing
     test_fixed_per_position: int = 1  # stage-1-only test: per novel object and fixed position (5 x 2 = 10)
@@ -271,6 +276,21 @@ def stage2_specs(
     return specs
 
 
+def stage2_redraw(config: ExperimentConfig, first: TrialSpec, number: int) -> TrialSpec:
+    """Replacement ``number`` (1, 2, ...) of stage-2 pose ``first``, given up without a grasp: the same
+    object at a new random pose (drawn by the pose's name, so a resumed run draws the same one), group
+    ``<group>r<number>``, attempt 0."""
+    rng = rng_for(config.seed, "poses", "stage2-redraw", first.style, first.group, number)
+    return dataclasses.replace(
+        first, pose=config.workspace.draw(rng), group=f"{first.group}r{number}", attempt=0, failed_corrections=0
+    )
+
+
+def is_redraw(group: str) -> bool:
+    """Whether a stage-2 group (a trial key's second-to-last part) is a replacement pose (:func:`stage2_redraw`)."""
+    return re.fullmatch(r"p\d+r\d+", group) is not None
+
+
 def test_poses(
     config: ExperimentConfig, style: str, novel: Sequence[ObjectInfo], count: int, purpose: str = "test"
 ) -> list[tuple[ObjectInfo, tuple[float, float, float]]]:
@@ -320,7 +340,7 @@ def config_from_dict(data: dict[str, object]) -> ExperimentConfig:
     if isinstance(ranges, dict):
         config = dataclasses.replace(
             config, offset_ranges={style: Box3(tuple(box["low"]), tuple(box["high"])) for style, box in ranges.items()}
-        )  # type: ignore[index]
+        )
     if isinstance(workspace, dict):
         config = dataclasses.replace(config, workspace=Workspace(**{k: tuple(v) for k, v in workspace.items()}))
     return config

@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import math
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -51,6 +52,12 @@ def _moved(spread: dict[str, Any] | None) -> str:
         f" When the caregiver corrected, the reach had moved the object by a median of {spread['median']:.2f} cm "
         f"(90 % within {spread['p90']:.2f} cm, at most {spread['max']:.2f} cm; {spread['n']} corrections)."
     )
+
+
+def _redrawn(count: int) -> str:
+    if not count:
+        return ""
+    return f" ({count} of the poses new ones, drawn for poses given up without a grasp)"
 
 
 def _refusals(count: int) -> str:
@@ -176,13 +183,13 @@ def figure_learning_curve(path: Path, style: str, curve: list[dict[str, Any]]) -
 
 def figure_success(path: Path, style: str, data: dict[str, Any]) -> bool:
     """Success rates of every test condition with their Wilson 95 % intervals."""
-    bars = [
+    conditions = [
         ("stage-1 only\n(fixed pos.)", data.get("stage1_fixed_success")),
         ("two-stage", data.get("novel_success")),
         ("control", data.get("control_success")),
         ("hand-coded", data.get("handcoded_success")),
     ]
-    bars = [(label, d) for label, d in bars if d and d.get("n")]
+    bars: list[tuple[str, dict[str, Any]]] = [(label, d) for label, d in conditions if d and d.get("n")]
     if not bars:
         return False
     fig, panel = plt.subplots(figsize=(5.5, 3.4))
@@ -417,7 +424,10 @@ def _style_section(style: str, data: dict[str, Any], figures: dict[str, str]) ->
             "",
             "### Stage 2",
             "",
-            f"{stage2.get('poses', 0)} poses, {stage2.get('attempts', 0)} attempts; the first correction held "
+            f"{stage2.get('poses', 0)} poses, {stage2.get('attempts', 0)} attempts, a grasp held at "
+            f"{stage2.get('poses_held', 0)} poses"
+            + _redrawn(stage2.get("poses_redrawn", 0))
+            + "; the first correction held "
             f"in {_rate(stage2.get('first_correction_success'))}; mean |correction| "
             + ", ".join(f"{axis} {_cm(mean.get(axis), 2)} cm" for axis in AXES)
             + "."
@@ -455,16 +465,16 @@ def write_report(folder: Path, metrics: dict[str, Any]) -> Path:
         lines += ["## The figures, plainly", ""] + [f"- {line}" for line in checks] + [""]
     for style, data in styles.items():
         figures: dict[str, str] = {}
-        makers = {
-            "success": lambda p, s=style, d=data: figure_success(p, s, d),
-            "sweep": lambda p, s=style, d=data: figure_sweep(p, s, d.get("threshold_sweep", [])),
-            "correction": lambda p, s=style, d=data: figure_correction(p, s, d.get("correction_sweep", {})),
-            "curve": lambda p, s=style, d=data: figure_learning_curve(p, s, d.get("learning_curve", [])),
-            "exploration": lambda p, s=style, d=data: figure_exploration(p, s, d.get("stage1_exploration", {})),
-        }
-        for name, make in makers.items():
+        makers: list[tuple[str, Callable[[Path, str, Any], bool], Any]] = [
+            ("success", figure_success, data),
+            ("sweep", figure_sweep, data.get("threshold_sweep", [])),
+            ("correction", figure_correction, data.get("correction_sweep", {})),
+            ("curve", figure_learning_curve, data.get("learning_curve", [])),
+            ("exploration", figure_exploration, data.get("stage1_exploration", {})),
+        ]
+        for name, make, shown in makers:
             filename = f"{name}_{style}.png"
-            if make(folder / filename):
+            if make(folder / filename, style, shown):
                 figures[name] = filename
         lines += _style_section(style, data, figures)
     config = metrics.get("config", {})

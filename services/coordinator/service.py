@@ -193,7 +193,8 @@ def build_metrics(
         "trials_total": len(records),
         "styles": analysis.analyse(records, _steps(journal), config, run_id, styles),
     }
-    return json.loads(json.dumps(metrics, default=_jsonable))
+    plain: dict[str, Any] = json.loads(json.dumps(metrics, default=_jsonable))
+    return plain
 
 
 def _jsonable(value: Any) -> Any:

@@ -8,13 +8,13 @@ from collections import Counter
 import numpy as np
 import pytest
 
-from graspling.services.coordinator import analysis, compare
+from graspling.services.coordinator import analysis, compare, plan
 from graspling.services.coordinator.journal import Journal
 from graspling.services.coordinator.manager import ExperimentManager
 from graspling.services.coordinator.report import write_report
 from graspling.services.coordinator.service import build_metrics
 from graspling.services.learner.models import training_data
-from tests.coordinator.toylab import TOY_CONFIG, ToyLearner, ToyRobot
+from tests.coordinator.toylab import TOY_CONFIG, ToyLearner, ToyRobot, toy_catalog
 
 SMALL = TOY_CONFIG.with_overrides(
     test_random=4,
@@ -180,7 +180,7 @@ def test_an_operator_stage_1_learns_where_the_person_put_the_hand(tmp_path):
     assert beside and all(r.correction is None for r in beside)
 
 
-def test_an_object_the_reach_knocks_away_gives_no_label_and_its_pose_is_retried(tmp_path):
+def test_an_object_the_reach_knocks_away_gives_no_label_and_its_pose_is_retried_then_redrawn(tmp_path):
     robot = ToyRobot(knocked_by_reach=frozenset({"obj0"}))  # every reach pushes obj0 3 cm aside
     _manager, learner = _run(tmp_path, robot=robot, config=LEAN)
     journal = Journal(tmp_path / "coordinator.sqlite")
@@ -190,8 +190,12 @@ def test_an_object_the_reach_knocks_away_gives_no_label_and_its_pose_is_retried(
     finally:
         journal.close()
     knocked = [(r, e) for r, e in trials if r.object == "obj0"]
-    # each obj0 pose was placed again and retried, up to the bound, and the caregiver refused every time
-    assert len(knocked) == LEAN.stage2_positions * LEAN.max_corrections
+    # each obj0 pose was placed again and retried, up to the bound, and the caregiver refused every time;
+    # then a new pose was drawn for it, stage2_redraws times, each at a place of its own
+    poses = {r.trial_key.rsplit("/", 1)[0]: r.pose for r, _e in knocked}
+    assert len(poses) == LEAN.stage2_positions * (1 + LEAN.stage2_redraws)
+    assert len({tuple(np.round(pose, 6)) for pose in poses.values()}) == len(poses)
+    assert len(knocked) == len(poses) * LEAN.max_corrections
     for record, extras in knocked:
         assert not record.tactile_success and record.tactile_summary["caregiver_refused"] == 1.0
         assert "knocked away" in extras["caregiver_refused"] and "palm_after" not in extras
@@ -202,12 +206,41 @@ def test_an_object_the_reach_knocks_away_gives_no_label_and_its_pose_is_retried(
     assert len(training_data("stage2", learner.store.trials("run", "side"))) == len(held)
     stage2 = metrics["styles"]["side"]["stage2"]
     assert stage2["caregiver_refused"] == len(knocked)
+    # the other objects held at their first poses: no new pose was drawn for them
+    assert stage2["poses_redrawn"] == LEAN.stage2_positions * LEAN.stage2_redraws
     # the corrected attempts say how far their objects had moved: the toy's others do not move at all
     corrected = [r for r, e in trials if "palm_after" in e]
     assert stage2["object_moved_cm"] == {"n": len(corrected), "median": 0.0, "p90": 0.0, "max": 0.0}
     report = write_report(tmp_path, metrics).read_text()
     assert f"The caregiver refused {len(knocked)} attempts: the reach had knocked the object away" in report
     assert f"a median of 0.00 cm (90 % within 0.00 cm, at most 0.00 cm; {len(corrected)} corrections)" in report
+
+
+def test_a_pose_given_up_is_replaced_by_a_new_pose_of_the_same_object(tmp_path):
+    catalog = [plan.ObjectInfo(o.name, o.set) for o in toy_catalog()]
+    training, _novel = plan.choose_objects(catalog, LEAN)
+    first = plan.stage2_specs(LEAN, "run", "side", training)[0]  # obj0's first stage-2 pose
+    robot = ToyRobot(knocked_at=[first.pose[:2]])  # every reach knocks obj0 away there, and only there
+    _manager, learner = _run(tmp_path, robot=robot, config=LEAN)
+    journal = Journal(tmp_path / "coordinator.sqlite")
+    try:
+        mine = sorted((r.trial_key, r) for r, _e, _s in journal.trials() if r.run_id == "run" and r.stage == "stage2")
+        metrics = build_metrics(journal, LEAN, "run", ("side",), {})
+    finally:
+        journal.close()
+    at_first = [r for key, r in mine if f"/{first.group}/" in key]
+    assert len(at_first) == LEAN.max_corrections and all(r.tactile_summary["caregiver_refused"] for r in at_first)
+    redrawn = [r for key, r in mine if f"/{first.group}r1/" in key]
+    assert redrawn and redrawn[0].object == first.object and redrawn[-1].tactile_success
+    assert tuple(redrawn[0].pose) != tuple(first.pose)
+    assert not any(f"/{first.group}r2/" in key for key, _r in mine)  # the new pose held: no second one
+    # so the object keeps every one of its labels
+    rows = training_data("stage2", learner.store.trials("run", "side"))
+    assert len(rows) == len(training) * LEAN.stage2_positions
+    assert metrics["styles"]["side"]["stage2"]["poses_redrawn"] == 1
+    # and a run resumed from its journal draws the same new pose
+    again = plan.stage2_redraw(LEAN, first, 1)
+    assert np.allclose(again.pose, redrawn[0].pose) and again.trial_key == redrawn[0].trial_key
 
 
 def test_after_a_knocked_attempt_the_next_correction_is_still_the_caregivers_first(tmp_path):

@@ -5,8 +5,8 @@ that is off by a position-dependent calibration error, a reach that lands off by
 kinematic error, and a grasp that holds when the true palm lands within a tolerance of an
 object-dependent good spot. The caregiver pushes the palm to that spot (plus 3 mm of noise), and refuses
 when the reach knocked the object away (``knocked_by_reach``: those objects are pushed 3 cm by every
-reach; ``knocked_until_refused``: until the first refusal). It can also lose a service on a chosen call,
-to exercise the redo-from-place path.
+reach; ``knocked_until_refused``: until the first refusal; ``knocked_at``: any object placed there). It
+can also lose a service on a chosen call, to exercise the redo-from-place path.
 """
 
 from __future__ import annotations
@@ -116,12 +116,15 @@ class ToyRobot:
     knocked_by_reach: frozenset[str] = frozenset()  # objects every reach pushes 3 cm along -y
     knocked_until_refused: set[str] = field(default_factory=set)  # pushed by every reach until the caregiver
     #                                                               has refused once (the object is then put back)
+    knocked_at: list[tuple[float, float]] = field(default_factory=list)  # (x, y) m: every reach pushes an object
+    #                                                                   placed there (within 1 mm) 3 cm along -y
     corrections: list[tuple[str, int]] = field(default_factory=list)  # (object, the caregiver's try) per correction
 
     def __post_init__(self) -> None:
         self.rng = np.random.default_rng(self.seed)
         self.scene_seq = 0
         self.object: CatalogObject | None = None
+        self.knocks_here = False  # the object stands at one of knocked_at
         self.position = np.zeros(3)
         self.commanded = np.zeros(3)
         self.true_palm = np.zeros(3)
@@ -142,6 +145,7 @@ class ToyRobot:
         self._count("place")
         self.object = next(o for o in self.catalog_objects if o.name == obj)
         self.position = np.array([x, y, TABLE_Z + self.object.size[2] / 2])
+        self.knocks_here = any(np.hypot(x - kx, y - ky) < 1e-3 for kx, ky in self.knocked_at)
         self.lifted = False
         self.scene_seq += 1
         # noise drawn from the placement itself, so a redone or resumed trial sees what the first one saw
@@ -184,7 +188,8 @@ class ToyRobot:
         if not (-0.6 < target[0] < -0.1 and -0.2 < target[1] < 0.5):
             raise RpcError("unreachable", "toy: outside the workspace", "target")
         self.style = style
-        if self.object is not None and self.object.name in self.knocked_by_reach | self.knocked_until_refused:
+        knocked = self.object is not None and self.object.name in self.knocked_by_reach | self.knocked_until_refused
+        if knocked or (self.object is not None and self.knocks_here):
             self.position = self.position + [0.0, -0.03, 0.0]
         self.commanded = np.asarray(target, dtype=float).copy()
         self.true_palm = self.commanded + 0.5 * world_error(self.commanded)
