@@ -20,7 +20,7 @@ stage-1 prediction is the most relevant input of the stage-2 models).
 A person does not correct a hand that knocked the object away: if the object stands more than
 ``knocked_m`` (2 cm) from where it was put, the features the robot saw no longer describe where it is,
 and a correction there would teach the robot a palm position relative to an object that is elsewhere.
-The person refuses (``failed``) and the attempt is redone from a fresh placement.
+The person refuses (``failed``); the coordinator gives the pose up and places the object elsewhere.
 
 The correction is the palm's displacement as the robot measures it (the controller's palm estimate
 after minus before), so the learner can add it to the offsets the robot reached with: reaching with

@@ -477,9 +477,10 @@ class ExperimentManager:
     def stage2(self, style: Style, training: list[ObjectInfo]) -> list[list[Attempt]]:
         """Training objects at random poses; stage-1 offsets; the caregiver corrects (bounded retries).
 
-        A pose given up without a grasp is replaced by a new random pose of the same object
-        (``stage2_redraws`` times at most), so a pose the reach knocks the object away from every time
-        does not cost the object its label.
+        A pose is given up after ``max_corrections`` failed attempts, or at once when the reach knocked
+        the object away (the caregiver refused: the same offsets there would knock it again), and replaced
+        by a new random pose of the same object (``stage2_redraws`` times at most), so such a pose does not
+        cost the object its label.
         """
         ids = self.model_ids(style, "stage1")
 
@@ -493,7 +494,9 @@ class ExperimentManager:
                 if result is None:
                     continue
                 attempts.append(result)
-                if result.success:
+                # a grasp that failed is tried again (the caregiver aims at its spot); a reach that knocked
+                # the object away is not: the same offsets at the same place knock it again
+                if result.success or "caregiver_refused" in result.extras:
                     break
             return attempts
 

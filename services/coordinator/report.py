@@ -65,7 +65,7 @@ def _refusals(count: int) -> str:
         return ""
     return (
         f" The caregiver refused {count} attempt{'s' if count != 1 else ''}: the reach had knocked the object away, "
-        "so the attempt was redone from a fresh placement and its offsets are no label."
+        "so its offsets are no label and the object was placed at a new pose."
     )
 
 

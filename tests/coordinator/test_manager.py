@@ -180,7 +180,7 @@ def test_an_operator_stage_1_learns_where_the_person_put_the_hand(tmp_path):
     assert beside and all(r.correction is None for r in beside)
 
 
-def test_an_object_the_reach_knocks_away_gives_no_label_and_its_pose_is_retried_then_redrawn(tmp_path):
+def test_an_object_the_reach_knocks_away_gives_no_label_and_its_pose_is_redrawn(tmp_path):
     robot = ToyRobot(knocked_by_reach=frozenset({"obj0"}))  # every reach pushes obj0 3 cm aside
     _manager, learner = _run(tmp_path, robot=robot, config=LEAN)
     journal = Journal(tmp_path / "coordinator.sqlite")
@@ -190,12 +190,12 @@ def test_an_object_the_reach_knocks_away_gives_no_label_and_its_pose_is_retried_
     finally:
         journal.close()
     knocked = [(r, e) for r, e in trials if r.object == "obj0"]
-    # each obj0 pose was placed again and retried, up to the bound, and the caregiver refused every time;
-    # then a new pose was drawn for it, stage2_redraws times, each at a place of its own
+    # the caregiver refused every obj0 attempt; a knocked pose is not retried where it knocked (the same
+    # offsets would knock again) but given up, and a new pose drawn, stage2_redraws times, each its own
     poses = {r.trial_key.rsplit("/", 1)[0]: r.pose for r, _e in knocked}
     assert len(poses) == LEAN.stage2_positions * (1 + LEAN.stage2_redraws)
     assert len({tuple(np.round(pose, 6)) for pose in poses.values()}) == len(poses)
-    assert len(knocked) == len(poses) * LEAN.max_corrections
+    assert len(knocked) == len(poses) and all(r.trial_key.endswith("/0") for r, _e in knocked)
     for record, extras in knocked:
         assert not record.tactile_success and record.tactile_summary["caregiver_refused"] == 1.0
         assert "knocked away" in extras["caregiver_refused"] and "palm_after" not in extras
@@ -229,7 +229,7 @@ def test_a_pose_given_up_is_replaced_by_a_new_pose_of_the_same_object(tmp_path):
     finally:
         journal.close()
     at_first = [r for key, r in mine if f"/{first.group}/" in key]
-    assert len(at_first) == LEAN.max_corrections and all(r.tactile_summary["caregiver_refused"] for r in at_first)
+    assert len(at_first) == 1 and at_first[0].tactile_summary["caregiver_refused"]  # given up at once
     redrawn = [r for key, r in mine if f"/{first.group}r1/" in key]
     assert redrawn and redrawn[0].object == first.object and redrawn[-1].tactile_success
     assert tuple(redrawn[0].pose) != tuple(first.pose)
@@ -257,7 +257,8 @@ def test_after_a_knocked_attempt_the_next_correction_is_still_the_caregivers_fir
         journal.close()
     refused = [key for key, extras in mine if "caregiver_refused" in extras]
     assert len(refused) == 1 and refused[0].endswith("/0")
-    retried = dict(mine)[refused[0][:-1] + "1"]
-    assert "palm_after" in retried  # the pose was placed again and this time corrected...
-    # ...as a first correction (try 0): the person had not corrected this pose before
+    group = refused[0].rsplit("/", 2)[-2]
+    redrawn = dict(mine)[refused[0].replace(f"/{group}/0", f"/{group}r1/0")]
+    assert "palm_after" in redrawn  # a new pose was drawn and this time the hand corrected...
+    # ...as a first correction (try 0)
     assert robot.corrections and all(attempt == 0 for name, attempt in robot.corrections if name == "obj0")
