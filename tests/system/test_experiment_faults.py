@@ -80,7 +80,9 @@ def check_complete(folder: Path, store: Path) -> dict:
     assert counts["test/two-stage"] == counts["test/control"] == counts["test/hand-coded"] == 4
     assert counts["test/stage1-only"] == 4
     quick = plan.quick()
-    assert metrics["styles"]["side"]["stage2"]["poses"] == quick.training_objects * quick.stage2_positions
+    stage2 = metrics["styles"]["side"]["stage2"]
+    # the planned poses, and a new one for each pose given up without a grasp (knocked, say)
+    assert stage2["poses"] - stage2["poses_redrawn"] == quick.training_objects * quick.stage2_positions
     return metrics
 
 
