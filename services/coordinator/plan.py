@@ -138,7 +138,7 @@ class ExperimentConfig:
 
 
 def thesis() -> ExperimentConfig:
-    """The thesis' amounts: 10 training / 5 novel objects; 20 stage-1 and 40 stage-2 successes; tests 10 + 50."""
+    """The thesis' amounts: 10 training / 5 novel objects; 20 stage-1 successes, 40 stage-2 poses; tests 10 + 50."""
     return ExperimentConfig(name="thesis")
 
 
