@@ -97,7 +97,7 @@ class ExperimentConfig:
     # stage 2 (caregiver corrections at random positions)
     stage2_positions: int = 4  # random poses per training object: 10 x 4 = 40 (thesis)
     max_corrections: int = 3  # caregiver tries per stage-2 pose before it is given up (bounded)
-    # a pose given up without a grasp (every reach knocked the object away, or every correction failed) is
+    # a pose given up without a grasp (the reach knocked the object away, or every correction failed) is
     # replaced by a new random pose of the same object, at most this often, so each object keeps its
     # stage2_positions labels where it can
     stage2_redraws: int = 2
