@@ -65,7 +65,7 @@ def _refusals(count: int) -> str:
         return ""
     return (
         f" The caregiver refused {count} attempt{'s' if count != 1 else ''}: the reach had knocked the object away, "
-        "so its offsets are no label and the object was placed at a new pose."
+        "so its offsets are no label and the pose was given up (a new one drawn, `stage2_redraws` allowing)."
     )
 
 
