@@ -478,9 +478,10 @@ class ExperimentManager:
         """Training objects at random poses; stage-1 offsets; the caregiver corrects (bounded retries).
 
         A pose is given up after ``max_corrections`` failed attempts, or at once when the reach knocked
-        the object away (the caregiver refused: the same offsets there would knock it again), and replaced
-        by a new random pose of the same object (``stage2_redraws`` times at most), so such a pose does not
-        cost the object its label.
+        the object away (the caregiver refused) or the arm refused the reach (``unreachable``): the same
+        stage-1 offsets at the same place would do the same again. A pose given up is replaced by a new
+        random pose of the same object (``stage2_redraws`` times at most), so it does not cost the object
+        its label.
         """
         ids = self.model_ids(style, "stage1")
 
@@ -495,8 +496,9 @@ class ExperimentManager:
                     continue
                 attempts.append(result)
                 # a grasp that failed is tried again (the caregiver aims at its spot); a reach that knocked
-                # the object away is not: the same offsets at the same place knock it again
-                if result.success or "caregiver_refused" in result.extras:
+                # the object away, or that the arm refused, is not: the next attempt reaches with the same
+                # stage-1 offsets at the same place, and would knock it again or be refused again
+                if result.success or "caregiver_refused" in result.extras or "correction_skipped" in result.extras:
                     break
             return attempts
 

@@ -243,6 +243,28 @@ def test_a_pose_given_up_is_replaced_by_a_new_pose_of_the_same_object(tmp_path):
     assert np.allclose(again.pose, redrawn[0].pose) and again.trial_key == redrawn[0].trial_key
 
 
+def test_a_pose_whose_reach_the_arm_refuses_is_given_up_at_once_and_replaced(tmp_path):
+    catalog = [plan.ObjectInfo(o.name, o.set) for o in toy_catalog()]
+    training, _novel = plan.choose_objects(catalog, LEAN)
+    first = plan.stage2_specs(LEAN, "run", "side", training)[0]  # obj0's first stage-2 pose
+    robot = ToyRobot(unreachable_at=[first.pose[:2]])  # the arm refuses every reach there
+    _manager, learner = _run(tmp_path, robot=robot, config=LEAN)
+    journal = Journal(tmp_path / "coordinator.sqlite")
+    try:
+        mine = sorted((r.trial_key, r, e) for r, e, _s in journal.trials() if r.run_id == "run" and r.stage == "stage2")
+    finally:
+        journal.close()
+    # the same stage-1 offsets at the same place are refused again: one attempt, not max_corrections
+    at_first = [(r, e) for key, r, e in mine if f"/{first.group}/" in key]
+    assert len(at_first) == 1
+    record, extras = at_first[0]
+    assert "unreachable" in extras["refused"] and extras["correction_skipped"] and not record.tactile_success
+    redrawn = [r for key, r, _e in mine if f"/{first.group}r1/" in key]
+    assert redrawn and redrawn[-1].tactile_success and tuple(redrawn[0].pose) != tuple(first.pose)
+    # so the object keeps every one of its labels
+    assert len(training_data("stage2", learner.store.trials("run", "side"))) == len(training) * LEAN.stage2_positions
+
+
 def test_after_a_knocked_attempt_the_next_correction_is_still_the_caregivers_first(tmp_path):
     robot = ToyRobot(knocked_until_refused={"obj0"})  # the first stage-2 reach of obj0 knocks it, no later one
     _run(tmp_path, robot=robot, config=LEAN)

@@ -5,8 +5,10 @@ that is off by a position-dependent calibration error, a reach that lands off by
 kinematic error, and a grasp that holds when the true palm lands within a tolerance of an
 object-dependent good spot. The caregiver pushes the palm to that spot (plus 3 mm of noise), and refuses
 when the reach knocked the object away (``knocked_by_reach``: those objects are pushed 3 cm by every
-reach; ``knocked_until_refused``: until the first refusal; ``knocked_at``: any object placed there). It
-can also lose a service on a chosen call, to exercise the redo-from-place path.
+reach; ``knocked_until_refused``: until the first refusal; ``knocked_at``: any object placed there). Its
+arm refuses every reach to an object placed at one of ``unreachable_at``, as the real one refuses a hand
+that would go into the table. It can also lose a service on a chosen call, to exercise the
+redo-from-place path.
 """
 
 from __future__ import annotations
@@ -118,6 +120,8 @@ class ToyRobot:
     #                                                               has refused once (the object is then put back)
     knocked_at: list[tuple[float, float]] = field(default_factory=list)  # (x, y) m: every reach pushes an object
     #                                                                   placed there (within 1 mm) 3 cm along -y
+    unreachable_at: list[tuple[float, float]] = field(default_factory=list)  # (x, y) m: every reach to an
+    #                                                                   object placed there is refused
     corrections: list[tuple[str, int]] = field(default_factory=list)  # (object, the caregiver's try) per correction
 
     def __post_init__(self) -> None:
@@ -125,6 +129,7 @@ class ToyRobot:
         self.scene_seq = 0
         self.object: CatalogObject | None = None
         self.knocks_here = False  # the object stands at one of knocked_at
+        self.refuses_here = False  # the object stands at one of unreachable_at
         self.position = np.zeros(3)
         self.commanded = np.zeros(3)
         self.true_palm = np.zeros(3)
@@ -146,6 +151,7 @@ class ToyRobot:
         self.object = next(o for o in self.catalog_objects if o.name == obj)
         self.position = np.array([x, y, TABLE_Z + self.object.size[2] / 2])
         self.knocks_here = any(np.hypot(x - kx, y - ky) < 1e-3 for kx, ky in self.knocked_at)
+        self.refuses_here = any(np.hypot(x - ux, y - uy) < 1e-3 for ux, uy in self.unreachable_at)
         self.lifted = False
         self.scene_seq += 1
         # noise drawn from the placement itself, so a redone or resumed trial sees what the first one saw
@@ -187,6 +193,8 @@ class ToyRobot:
         self._count("reach")
         if not (-0.6 < target[0] < -0.1 and -0.2 < target[1] < 0.5):
             raise RpcError("unreachable", "toy: outside the workspace", "target")
+        if self.refuses_here:
+            raise RpcError("unreachable", "toy: the hand would go into the table", "target")
         self.style = style
         knocked = self.object is not None and self.object.name in self.knocked_by_reach | self.knocked_until_refused
         if knocked or (self.object is not None and self.knocks_here):
