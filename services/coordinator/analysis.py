@@ -349,6 +349,8 @@ def stage2_summary(records: Sequence[TrialRecord], style: str, run_id: str) -> d
         "poses_redrawn": sum(1 for pose in poses if is_redraw(pose.rsplit("/", 1)[-1])),
         "first_correction_success": rate_of(first, tactile=True).as_dict(),
         "caregiver_refused": sum(1 for r in rows if r.tactile_summary.get("caregiver_refused")),
+        # reaches the arm refused (unreachable: e.g. the hand would go into the table); never corrected
+        "reach_refused": sum(1 for r in rows if r.tactile_summary.get("refused")),
         # how far the reach had moved the object when the caregiver corrected (farther than the caregiver's
         # knocked_m, it refuses): what the refusal threshold cuts into
         "object_moved_cm": _spread(

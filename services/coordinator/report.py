@@ -69,6 +69,15 @@ def _refusals(count: int) -> str:
     )
 
 
+def _reach_refusals(count: int) -> str:
+    if not count:
+        return ""
+    return (
+        f" The arm refused {count} reach{'es' if count != 1 else ''} (unreachable): nothing moved, the caregiver "
+        "had no hand to correct, and the pose was given up too."
+    )
+
+
 def _thesis_rate(style: str, condition: str) -> str:
     found = THESIS_SUCCESS.get(style, {}).get(condition)
     return "—" if found is None else Rate(*found).text()
@@ -432,7 +441,8 @@ def _style_section(style: str, data: dict[str, Any], figures: dict[str, str]) ->
             + ", ".join(f"{axis} {_cm(mean.get(axis), 2)} cm" for axis in AXES)
             + "."
             + _moved(stage2.get("object_moved_cm"))
-            + _refusals(stage2.get("caregiver_refused", 0)),
+            + _refusals(stage2.get("caregiver_refused", 0))
+            + _reach_refusals(stage2.get("reach_refused", 0)),
         ]
     trials = data.get("trials", {})
     if trials:

@@ -263,6 +263,14 @@ def test_a_pose_whose_reach_the_arm_refuses_is_given_up_at_once_and_replaced(tmp
     assert redrawn and redrawn[-1].tactile_success and tuple(redrawn[0].pose) != tuple(first.pose)
     # so the object keeps every one of its labels
     assert len(training_data("stage2", learner.store.trials("run", "side"))) == len(training) * LEAN.stage2_positions
+    # and the report counts the refusal
+    journal = Journal(tmp_path / "coordinator.sqlite")
+    try:
+        metrics = build_metrics(journal, LEAN, "run", ("side",), {})
+    finally:
+        journal.close()
+    assert metrics["styles"]["side"]["stage2"]["reach_refused"] == 1
+    assert "The arm refused 1 reach (unreachable)" in write_report(tmp_path, metrics).read_text()
 
 
 def test_after_a_knocked_attempt_the_next_correction_is_still_the_caregivers_first(tmp_path):
