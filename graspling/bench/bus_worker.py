@@ -43,6 +43,11 @@ def percentile(values: list[float], q: float) -> float:
     return float(np.percentile(np.asarray(values), q)) if values else float("nan")
 
 
+def _matching(publisher: zenoh.Publisher) -> bool:
+    """Whether a bare zenoh publisher has subscribers: its matching_status is a MatchingStatus."""
+    return bool(publisher.matching_status.matching)  # type: ignore[attr-defined]  # zenoh's stub says bool
+
+
 def frames_pub(session: zenoh.Session, count: int, first: str) -> dict[str, Any]:
     """Send ``count`` frames with each implementation, alternating blocks of BLOCK_FRAMES."""
     frame = np.random.default_rng(0).random((480, 640, 3), dtype=np.float32)
@@ -53,7 +58,7 @@ def frames_pub(session: zenoh.Session, count: int, first: str) -> dict[str, Any]
         reliability=zenoh.Reliability.RELIABLE,
         priority=zenoh.Priority.DATA_HIGH,
     )
-    while not (publisher.has_subscribers() and bare.matching_status.matching):
+    while not (publisher.has_subscribers() and _matching(bare)):
         time.sleep(0.05)
     time.sleep(0.3)
 
@@ -67,7 +72,8 @@ def frames_pub(session: zenoh.Session, count: int, first: str) -> dict[str, Any]
     puts = {"graspling": put_graspling, "bare": put_bare}
     order = (first, next(impl for impl in IMPLS if impl != first))
     sent = dict.fromkeys(IMPLS, 0)
-    put_s = {impl: [] for impl in IMPLS}  # wall time of each put: encode + zenoh taking the frame
+    # wall time of each put: encode + zenoh taking the frame
+    put_s: dict[str, list[float]] = {impl: [] for impl in IMPLS}
     block = 0
     while min(sent.values()) < count:
         impl = order[block % 2]

@@ -26,6 +26,7 @@ import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -33,6 +34,7 @@ from threadpoolctl import threadpool_limits
 from graspling.services.featurizer.errors import FeaturizerError
 from graspling.services.featurizer.featurizer import Featurizer, FeaturizerConfig
 from graspling.shared import messages as m
+from graspling.shared.messages.world import ShapeKind
 
 TABLE_TOP_Z = -0.05  # m, icub-sim's table top in the robot frame
 TABLE_X = (-0.62, -0.14)  # m, icub-sim's table
@@ -53,7 +55,7 @@ class BenchObject:
     """What the bench needs of a catalog object."""
 
     name: str
-    shape: str  # box | cylinder | sphere | capsule | mesh
+    shape: ShapeKind
     size: tuple[float, float, float]  # m, extents at yaw 0
     vertices: np.ndarray | None = None  # mesh only: (V, 3) m, centred, scaled to size
     triangles: np.ndarray | None = None
@@ -68,7 +70,7 @@ def catalog_objects(path: Path | None = None) -> list[BenchObject]:
         vertices = triangles = None
         if spec.shape == "mesh":
             vertices, triangles = scaled_mesh(spec)
-        objects.append(BenchObject(spec.name, spec.shape, tuple(spec.size), vertices, triangles))
+        objects.append(BenchObject(spec.name, spec.shape, spec.size, vertices, triangles))
     return objects
 
 
@@ -162,7 +164,7 @@ def run_bench(
     seed: int = 7,
     catalog: Path | None = None,
     calibration_error: tuple[float, float] = (0.0, 0.0),
-) -> dict:
+) -> dict[str, Any]:
     """Featurize every catalog object at every pose; the timing figures and the accuracy table.
 
     ``calibration_error`` (deg, m): featurize with a calibration off by that much, as kinect-sim
@@ -174,7 +176,7 @@ def run_bench(
     camera_to_robot = calibrate(true_camera_to_robot, *calibration_error, seed=seed).published_camera_to_robot
     camera = DepthCamera(true_camera_to_robot, seed=seed)
     featurizer = Featurizer(FeaturizerConfig())
-    rows: list[dict] = []
+    rows: list[dict[str, Any]] = []
     wall_ms: list[float] = []
     cpu_ms: list[float] = []
     with threadpool_limits(limits=1):
@@ -184,7 +186,7 @@ def run_bench(
                 yaw = np.radians(yaw_deg)
                 centre, size = true_box(obj, x, y, yaw)
                 points, _ = camera.render(geometry, world_poses(obj, x, y, yaw))
-                row: dict = {"object": obj.name, "shape": obj.shape, "x": x, "y": y, "yaw_deg": yaw_deg}
+                row: dict[str, Any] = {"object": obj.name, "shape": obj.shape, "x": x, "y": y, "yaw_deg": yaw_deg}
                 try:
                     for _ in range(repeats):
                         start_wall, start_cpu = time.perf_counter(), time.thread_time()
@@ -244,7 +246,7 @@ def _percentile(values: list[float], q: float) -> float | None:
     return round(float(np.percentile(values, q)), 2) if values else None
 
 
-def markdown_table(bench: dict) -> str:
+def markdown_table(bench: dict[str, Any]) -> str:
     """The accuracy rows as the Markdown table ``docs/featurizer.md`` shows."""
     lines = [
         "| object | shape | x, y (m) | yaw (deg) | points | size error x, y, z (cm) "

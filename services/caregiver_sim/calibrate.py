@@ -133,16 +133,22 @@ def best_offset(outcomes: list[Outcome], grid: tuple[np.ndarray, np.ndarray, np.
     padded_s = np.pad(successes, 1)
     padded_c = np.pad(counts, 1)
     smooth_s = sum(
-        np.roll(np.roll(np.roll(padded_s, i, 0), j, 1), k, 2)
-        for i in (-1, 0, 1)
-        for j in (-1, 0, 1)
-        for k in (-1, 0, 1)
+        (
+            np.roll(np.roll(np.roll(padded_s, i, 0), j, 1), k, 2)
+            for i in (-1, 0, 1)
+            for j in (-1, 0, 1)
+            for k in (-1, 0, 1)
+        ),
+        start=np.zeros_like(padded_s),
     )[1:-1, 1:-1, 1:-1]
     smooth_c = sum(
-        np.roll(np.roll(np.roll(padded_c, i, 0), j, 1), k, 2)
-        for i in (-1, 0, 1)
-        for j in (-1, 0, 1)
-        for k in (-1, 0, 1)
+        (
+            np.roll(np.roll(np.roll(padded_c, i, 0), j, 1), k, 2)
+            for i in (-1, 0, 1)
+            for j in (-1, 0, 1)
+            for k in (-1, 0, 1)
+        ),
+        start=np.zeros_like(padded_c),
     )[1:-1, 1:-1, 1:-1]
     # the point itself must hold too: the neighbourhood only breaks ties toward the region's middle
     own = np.divide(successes, counts, out=np.zeros(shape), where=counts > 0)

@@ -37,7 +37,7 @@ def rotated_extents(size: np.ndarray, orientation: np.ndarray, round_footprint: 
             [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
         ]
     )
-    return np.abs(rotation) @ size
+    return np.asarray(np.abs(rotation) @ size)
 
 
 def true_surface_centre(truth: WorldTruth, style: str, round_footprint: bool = False) -> np.ndarray:
@@ -62,12 +62,14 @@ class GraspRule:
     notes: dict[str, Any] = field(default_factory=dict)  # how it was calibrated
 
     def offset(self, extents: np.ndarray) -> np.ndarray:
-        return np.asarray(self.base, dtype=float) + np.asarray(self.per_size, dtype=float) @ np.asarray(extents)
+        return np.asarray(
+            np.asarray(self.base, dtype=float) + np.asarray(self.per_size, dtype=float) @ np.asarray(extents)
+        )
 
     def palm_target(self, truth: WorldTruth, style: str, round_footprint: bool = False) -> np.ndarray:
         """The true palm position this rule wants for the object in ``truth``."""
         extents = rotated_extents(truth.object_size, truth.object_orientation, round_footprint)
-        return true_surface_centre(truth, style, round_footprint) + self.offset(extents)
+        return np.asarray(true_surface_centre(truth, style, round_footprint) + self.offset(extents))
 
     def to_dict(self) -> dict[str, Any]:
         return {

@@ -25,6 +25,7 @@ from graspling.shared import keys
 from graspling.shared import messages as m
 from graspling.shared.bus import Bus, Latest
 from graspling.shared.errors import NOT_READY, CallFailed, RpcError
+from graspling.shared.keys import ReplyT, RequestT
 from graspling.shared.runner import ServiceConfig, run_service
 
 log = logging.getLogger("graspling.caregiver")
@@ -78,7 +79,7 @@ class BusArm:
             for o in catalog.objects
         }
 
-    def _call(self, key: keys.Key, request: object) -> object:
+    def _call(self, key: keys.Key[RequestT, ReplyT], request: RequestT) -> ReplyT:
         try:
             return self.bus.call(key, request)
         except CallFailed as error:  # the robot is gone: the coordinator waits for it and redoes the trial

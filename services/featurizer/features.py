@@ -21,6 +21,7 @@ Where §5.1 leaves a choice open, graspling makes it here (and ``docs/featurizer
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -98,7 +99,7 @@ _BOX_MEANINGS = {
     "bbox_center_z": "box centre, robot z (m)",
     "bbox_yaw": "yaw of the footprint's longer edge from robot x, [-pi/2, pi/2) (rad); 0 for a solid of revolution",
 }
-_FAMILY_MEANINGS = {
+_FAMILY_MEANINGS: dict[str, tuple[str, str, Callable[[float], float]]] = {  # label, unit, edge -> shown value
     "azimuth": ("normal azimuth atan2(n_x, n_z)", "deg", np.degrees),
     "zenith": ("normal zenith arccos(n_y)", "deg", np.degrees),
     "shape_index": ("shape index", "", lambda value: value),

@@ -13,7 +13,7 @@ def transform_points(points: np.ndarray, transform: np.ndarray) -> np.ndarray:
     """Apply a 4x4 homogeneous transform to (N, 3) points; float32 in, float32 out (the cloud's dtype)."""
     rotation = transform[:3, :3].astype(points.dtype)
     translation = transform[:3, 3].astype(points.dtype)
-    return points @ rotation.T + translation
+    return np.asarray(points @ rotation.T + translation)
 
 
 @dataclass(frozen=True)
@@ -26,7 +26,7 @@ class Plane:
 
     def height_of(self, points: np.ndarray) -> np.ndarray:
         """Signed distance of (N, 3) points above the plane, m (positive on the normal's side)."""
-        return points @ self.normal.astype(points.dtype) + np.asarray(self.offset, points.dtype)
+        return np.asarray(points @ self.normal.astype(points.dtype) + np.asarray(self.offset, points.dtype))
 
     def z_at(self, x: float, y: float) -> float:
         """The plane's z at robot-frame (x, y): where an object standing there touches the table."""
@@ -99,7 +99,7 @@ class Rectangle:
         """The four corners, (4, 2), counter-clockwise."""
         along = np.array([np.cos(self.yaw), np.sin(self.yaw)]) * self.length / 2
         across = np.array([-np.sin(self.yaw), np.cos(self.yaw)]) * self.width / 2
-        return self.center + np.array([along + across, -along + across, -along - across, along - across])
+        return np.asarray(self.center + np.array([along + across, -along + across, -along - across, along - across]))
 
 
 def wrap_half_turn(angle: float) -> float:

@@ -18,6 +18,7 @@ Matplotlib's object-oriented API with its Agg canvas: no display, no pyplot stat
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from matplotlib.figure import Figure
@@ -27,12 +28,15 @@ from graspling.services.featurizer.features import HISTOGRAM_SPECS, family_value
 from graspling.services.featurizer.featurizer import FeatureResult, Featurizer
 from graspling.services.featurizer.geometry import transform_points
 
+if TYPE_CHECKING:  # mplot3d is imported by matplotlib itself when a figure asks for projection="3d"
+    from mpl_toolkits.mplot3d import Axes3D
+
 DPI = 90
 SCENE_POINTS = 12_000  # raw points drawn at most (a full frame would take long to draw and look grey)
 _BOX_EDGES = [(0, 1), (0, 2), (1, 3), (2, 3), (4, 5), (4, 6), (5, 7), (6, 7), (0, 4), (1, 5), (2, 6), (3, 7)]
 
 
-def _axes_3d(figure, position, result: FeatureResult, title: str, margin: float):
+def _axes_3d(figure: Figure, position: int, result: FeatureResult, title: str, margin: float) -> Axes3D:
     axes = figure.add_subplot(position, projection="3d")
     low = result.box.center - result.box.size / 2 - margin
     high = result.box.center + result.box.size / 2 + margin
@@ -56,14 +60,14 @@ def _axes_3d(figure, position, result: FeatureResult, title: str, margin: float)
     return axes
 
 
-def _draw_box(axes, result: FeatureResult) -> None:
+def _draw_box(axes: Axes3D, result: FeatureResult) -> None:
     corners = result.box.corners()
     for a, b in _BOX_EDGES:
         axes.plot(*zip(corners[a], corners[b], strict=True), color="tab:red", linewidth=1.2)
 
 
 def _sampled(result: FeatureResult) -> np.ndarray:
-    return result.points[result.surface.indices]
+    return np.asarray(result.points[result.surface.indices])
 
 
 def _scene(result: FeatureResult, points_kinect: np.ndarray, kinect_to_robot: np.ndarray, path: Path) -> Path:

@@ -194,7 +194,8 @@ def segment(
     sizes = np.bincount(labels, minlength=cluster_count)
     order = np.argsort(labels, kind="stable")
     lowest = np.minimum.reduceat(heights[order], np.searchsorted(labels[order], np.arange(cluster_count)))
-    centroid_xy = np.stack([np.bincount(labels, points[:, axis], cluster_count) for axis in (0, 1)], axis=1)
+    # float64: bincount with weights sums them (numpy's stub types every bincount as intp)
+    centroid_xy: np.ndarray = np.stack([np.bincount(labels, points[:, axis], cluster_count) for axis in (0, 1)], axis=1)
     centroid_xy /= np.maximum(sizes, 1)[:, None]
     inner = config.crop_margin - config.boundary_tolerance
     at_boundary = ~_in_box(points, config.workspace_x, config.workspace_y, inner) | (

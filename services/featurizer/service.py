@@ -15,6 +15,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from graspling.services.featurizer.errors import FeaturizerError
@@ -60,10 +61,8 @@ def build_manager(config: Config) -> PerceptionManager:
         bounds = getattr(config, name)
         if len(bounds) != 2 or not bounds[0] < bounds[1]:
             raise ValueError(f"{name} needs two increasing numbers (min, max), got {bounds}")
-    segmentation = SegmentationConfig(
-        workspace_x=tuple(config.workspace_x),  # type: ignore[arg-type]
-        workspace_y=tuple(config.workspace_y),
-    )  # type: ignore[arg-type]
+    (x_min, x_max), (y_min, y_max) = config.workspace_x, config.workspace_y  # two values each, checked above
+    segmentation = SegmentationConfig(workspace_x=(x_min, x_max), workspace_y=(y_min, y_max))
     featurizer = Featurizer(FeaturizerConfig(segmentation=segmentation, seed=config.seed))
     return PerceptionManager(featurizer, max_frame_age_s=config.max_frame_age_s)
 
@@ -159,6 +158,11 @@ def serve(config: Config, bus: Bus, stopping: threading.Event) -> None:
     _stream(bus, manager, calibration, out, stopping)
 
 
+def _not_frame(done: int | None) -> Callable[[m.PointCloudFrame], bool]:
+    """A wait_for predicate: true for any frame but number ``done`` (the last one featurized)."""
+    return lambda frame: frame.seq != done
+
+
 def _stream(
     bus: Bus, manager: PerceptionManager, calibration: Calibration, out: FeaturePublisher, stopping: threading.Event
 ) -> None:
@@ -189,7 +193,7 @@ def _stream(
                 continue
             if subscription is None:
                 subscription = Subscription(bus.session, keys.KINECT_POINTS, bus.namespace, newest)
-            frame = newest.wait_for(lambda f, done=last_seq: f.seq != done, timeout_s=IDLE_POLL_S)
+            frame = newest.wait_for(_not_frame(last_seq), timeout_s=IDLE_POLL_S)
             if frame is None:
                 continue
             last_seq = frame.seq

@@ -65,7 +65,9 @@ def _window_offsets(config: SurfaceConfig) -> np.ndarray:
     return np.stack([dr.ravel(), dc.ravel()], axis=1)
 
 
-def _smallest_eigenvectors(cxx, cxy, cxz, cyy, cyz, czz) -> np.ndarray:
+def _smallest_eigenvectors(
+    cxx: np.ndarray, cxy: np.ndarray, cxz: np.ndarray, cyy: np.ndarray, cyz: np.ndarray, czz: np.ndarray
+) -> np.ndarray:
     """Unit eigenvectors of the smallest eigenvalue of symmetric 3x3 matrices given by their six entries
     (closed form: trigonometric eigenvalues, then the largest cross product of two rows of A - lambda I;
     several times faster than a batched ``eigh`` on thousands of tiny matrices)."""
@@ -88,7 +90,7 @@ def _smallest_eigenvectors(cxx, cxy, cxz, cyy, cyz, czz) -> np.ndarray:
     length = lengths[np.arange(len(best)), best]
     # An isotropic neighbourhood (p = 0) has no preferred normal; any unit vector is as good as another.
     picked[length <= 0] = (0.0, 0.0, 1.0)
-    return picked / np.where(length > 0, length, 1.0)[:, None]
+    return np.asarray(picked / np.where(length > 0, length, 1.0)[:, None])
 
 
 def _window_sums(images: np.ndarray, rows: np.ndarray, cols: np.ndarray, half_window: int) -> np.ndarray:
@@ -134,7 +136,7 @@ def smooth_depth(points_kinect: np.ndarray, rows: np.ndarray, cols: np.ndarray, 
     # A window whose pixels lie on one line cannot fit a plane: fall back to the mean depth there.
     planar = np.abs(det) > 1e-6 * n**3
     fitted = np.where(planar, det_a / np.where(planar, det, 1.0), dz / n)
-    return (observed * (fitted / depth)[:, None]).astype(np.float32)
+    return np.asarray((observed * (fitted / depth)[:, None]).astype(np.float32))
 
 
 def estimate_surface(

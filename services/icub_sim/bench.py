@@ -14,6 +14,7 @@ import argparse
 import json
 import statistics
 import time
+from typing import Any
 
 import numpy as np
 
@@ -48,7 +49,7 @@ def _skin_ms(controller: Controller, repeats: int = 200) -> list[float]:
     return times
 
 
-def run_bench(seconds: float = 10.0) -> dict:
+def run_bench(seconds: float = 10.0) -> dict[str, Any]:
     """Run the three measurements within about ``seconds`` of wall time; {"figures": {...}, ...}."""
     catalog = load_catalog()
     spec = catalog[BENCH_OBJECT]

@@ -22,8 +22,10 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-SHAPES = ("box", "cylinder", "sphere", "capsule", "mesh")
-SETS = ("training", "novel")
+from graspling.shared.messages.world import ObjectSet, ShapeKind
+
+SHAPES: tuple[ShapeKind, ...] = ("box", "cylinder", "sphere", "capsule", "mesh")
+SETS: tuple[ObjectSet, ...] = ("training", "novel")
 DEFAULT_CATALOG = Path(__file__).with_name("catalog") / "objects.yaml"
 
 
@@ -36,8 +38,8 @@ class ObjectSpec:
     """One catalog entry, validated; ``mesh`` is an absolute path when the shape is a mesh."""
 
     name: str
-    set: str
-    shape: str
+    set: ObjectSet
+    shape: ShapeKind
     size: tuple[float, float, float]
     mass: float
     friction: float

@@ -14,6 +14,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 
@@ -94,12 +95,15 @@ class ReachResult:
     palm: np.ndarray  # 4x4, controller's estimate
 
 
+StopReason = Literal["threshold", "limit", "timeout"]  # why a finger stopped closing
+
+
 @dataclass
 class FingerResult:
     finger: str
     contact: bool
     taxel_sum: float
-    stopped_by: str
+    stopped_by: StopReason
 
 
 @dataclass
@@ -254,7 +258,7 @@ class Controller:
             orientation_weight=cfg.orientation_weight,
             twist_weight=cfg.twist_weight,
         )
-        return tracked[0]
+        return np.asarray(tracked[0])
 
     def palm_estimate(self) -> np.ndarray:
         """The palm pose the controller believes in: its model evaluated at the encoders."""
@@ -570,7 +574,7 @@ class Controller:
         deadline = self._deadline()
         rate = CONTROL_STEPS * TIME_STEP / cfg.close_time_s
         closure = dict(self.hand.closure)
-        stopped: dict[str, str] = {}
+        stopped: dict[str, StopReason] = {}
         self.moving = True
         try:
             ticks = max(1, round(duration_s / (CONTROL_STEPS * TIME_STEP)))

@@ -24,6 +24,7 @@ import multiprocessing
 import time
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -116,15 +117,16 @@ class Outcome:
 
 
 _worlds: dict[int, tuple[World, Controller]] = {}
-_overrides: dict[str, dict[str, object]] = {"controller": {}, "world": {}, "trial": {}}
+# Settings from the command line (KEY=VALUE, parsed to whatever type the key takes), by target.
+_overrides: dict[str, dict[str, Any]] = {"controller": {}, "world": {}, "trial": {}}
 TRIAL_SETTINGS = ("reach_s", "lift_s")  # run_trial's durations, settable as trial.KEY=VALUE
 _catalog = load_catalog()
 
 
 def _run(attempt: Try, rose_m: float) -> Outcome:
     if attempt.seed not in _worlds:
-        world = World(WorldConfig(seed=attempt.seed, **_overrides["world"]))  # type: ignore[arg-type]
-        _worlds[attempt.seed] = (world, Controller(world, ControllerConfig(**_overrides["controller"])))  # type: ignore[arg-type]
+        world = World(WorldConfig(seed=attempt.seed, **_overrides["world"]))
+        _worlds[attempt.seed] = (world, Controller(world, ControllerConfig(**_overrides["controller"])))
     world, controller = _worlds[attempt.seed]
     x, y, yaw = attempt.pose
     result: TrialResult = run_trial(
@@ -142,7 +144,7 @@ def _run(attempt: Try, rose_m: float) -> Outcome:
     return Outcome(attempt, result.refused, result.held, lift, lift >= rose_m)
 
 
-def _run_chunk(args: tuple[list[Try], float, dict[str, dict[str, object]]]) -> list[Outcome]:
+def _run_chunk(args: tuple[list[Try], float, dict[str, dict[str, Any]]]) -> list[Outcome]:
     attempts, rose_m, overrides = args
     _overrides.update(overrides)
     return [_run(attempt, rose_m) for attempt in attempts]
@@ -162,6 +164,12 @@ def run_tries(attempts: list[Try], rose_m: float = 0.03, workers: int = 1) -> li
     for index in range(len(attempts)):
         merged.append(done_here[index // 2] if index % 2 == 0 else done_there[index // 2])
     return merged
+
+
+def _rounded(offset: np.ndarray) -> tuple[float, float, float]:
+    """A try's offset (m): three floats, rounded to 0.01 mm."""
+    x, y, z = (float(v) for v in offset.round(5))
+    return x, y, z
 
 
 def make_tries(
@@ -196,9 +204,7 @@ def make_tries(
                         float(rng.uniform(*WORKSPACE["yaw"])),
                     )
                     offset = base + step + rng.uniform(-jitter, jitter, 3)
-                    attempts.append(
-                        Try(name, style, pose, tuple(float(v) for v in offset.round(5)), seed=index, label=label)
-                    )
+                    attempts.append(Try(name, style, pose, _rounded(offset), seed=index, label=label))
     return attempts
 
 
@@ -223,11 +229,7 @@ def scan_tries(
                                 float(rng.uniform(*WORKSPACE["yaw"])),
                             )
                             offset = np.array([x, y, z]) + rng.uniform(-jitter, jitter, 3)
-                            attempts.append(
-                                Try(
-                                    name, style, pose, tuple(float(v) for v in offset.round(5)), seed=index, label=label
-                                )
-                            )
+                            attempts.append(Try(name, style, pose, _rounded(offset), seed=index, label=label))
     return attempts
 
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 
@@ -37,11 +38,13 @@ class DHLink:
 
     def transform(self, theta: float) -> np.ndarray:
         """The 4x4 transform of this link at joint angle ``theta``."""
-        return rot_z(theta + self.offset) @ trans(0.0, 0.0, self.d) @ trans(self.a, 0.0, 0.0) @ rot_x(self.alpha)
+        return np.asarray(
+            rot_z(theta + self.offset) @ trans(0.0, 0.0, self.d) @ trans(self.a, 0.0, 0.0) @ rot_x(self.alpha)
+        )
 
     def constant(self) -> np.ndarray:
         """The part of the transform that follows the joint rotation: Rz(offset) Tz(d) Tx(a) Rx(alpha)."""
-        return rot_z(self.offset) @ trans(0.0, 0.0, self.d) @ trans(self.a, 0.0, 0.0) @ rot_x(self.alpha)
+        return np.asarray(rot_z(self.offset) @ trans(0.0, 0.0, self.d) @ trans(self.a, 0.0, 0.0) @ rot_x(self.alpha))
 
 
 def rot_x(angle: float) -> np.ndarray:
@@ -400,7 +403,7 @@ class ArmKinematics:
 
 def tilt_angles(current: np.ndarray, target: np.ndarray) -> np.ndarray:
     """Angles (rad) between each current palm normal (z column of (S, 3, 3)) and the target's."""
-    return np.arccos(np.clip(current[:, :, 2] @ target[:, 2], -1.0, 1.0))
+    return np.asarray(np.arccos(np.clip(current[:, :, 2] @ target[:, 2], -1.0, 1.0)))
 
 
 def twist_angle(current: np.ndarray, target: np.ndarray) -> float:
@@ -450,7 +453,7 @@ def rotation_error(current: np.ndarray, target: np.ndarray) -> np.ndarray:
         # 180 degrees: take the axis from the symmetric part
         values, vectors = np.linalg.eigh((relative + np.eye(3)) / 2.0)
         return vectors[:, int(np.argmax(values))] * angle
-    return axis / norm * angle
+    return np.asarray(axis / norm * angle)
 
 
 def quaternion_from_matrix(rotation: np.ndarray) -> np.ndarray:
@@ -470,7 +473,7 @@ def quaternion_from_matrix(rotation: np.ndarray) -> np.ndarray:
         s = 2.0 * math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
         q = [(m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s, (m[1, 0] - m[0, 1]) / s]
     quaternion = np.array(q)
-    return quaternion / np.linalg.norm(quaternion)
+    return np.asarray(quaternion / np.linalg.norm(quaternion))
 
 
 def matrix_from_quaternion(quaternion: np.ndarray) -> np.ndarray:
@@ -488,6 +491,9 @@ def matrix_from_quaternion(quaternion: np.ndarray) -> np.ndarray:
 # ------------------------------------------------------------------------------------- the body (URDF)
 
 
+PrimitiveKind = Literal["box", "capsule", "cylinder", "sphere"]  # the shapes a link is built of
+
+
 @dataclass(frozen=True)
 class ShapeSpec:
     """A primitive collision and visual shape in its link's frame.
@@ -496,7 +502,7 @@ class ShapeSpec:
     sphere (diameter x3), the convention of ``world/geometry``.
     """
 
-    kind: str
+    kind: PrimitiveKind
     size: tuple[float, float, float]
     local: np.ndarray  # 4x4 in the link frame
 
@@ -540,7 +546,7 @@ def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
         axis /= np.linalg.norm(axis)
         return 2 * np.outer(axis, axis) - np.eye(3)
     vx = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
-    return np.eye(3) + vx + vx @ vx / (1.0 + c)
+    return np.asarray(np.eye(3) + vx + vx @ vx / (1.0 + c))
 
 
 # The torso and hips as boxes in the robot root frame (x backward, y right, z up, origin at the waist):

@@ -13,6 +13,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from graspling.services.icub_sim.controller import ControllerConfig, Refused
@@ -21,6 +22,7 @@ from graspling.services.icub_sim.world import WorldConfig
 from graspling.shared import keys
 from graspling.shared.bus import Bus
 from graspling.shared.errors import RpcError
+from graspling.shared.keys import ReplyT, RequestT
 from graspling.shared.runner import ServiceConfig, run_service
 
 log = logging.getLogger("graspling.icub_sim")
@@ -60,10 +62,10 @@ def build_sim(config: Config) -> IcubSim:
     return IcubSim(world, controller, config.catalog)
 
 
-def _guard(handler):  # type: ignore[no-untyped-def]
+def _guard(handler: Callable[[RequestT], ReplyT]) -> Callable[[RequestT], ReplyT]:
     """Turn the logic's refusals into structured rpc errors."""
 
-    def wrapped(request):  # type: ignore[no-untyped-def]
+    def wrapped(request: RequestT) -> ReplyT:
         try:
             return handler(request)
         except Refused as refusal:

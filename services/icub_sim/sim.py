@@ -12,8 +12,10 @@ from __future__ import annotations
 import math
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 
@@ -24,6 +26,7 @@ from graspling.services.icub_sim.world import World, WorldConfig
 from graspling.shared import messages as m
 
 HOME_TOLERANCE_M = 0.05  # m: place() wants the palm this close to home, so the hand is out of the way
+T = TypeVar("T")  # what a motion returns
 
 
 @dataclass
@@ -152,7 +155,7 @@ class IcubSim:
         palm = self.controller.palm_estimate()
         return palm[:3, 3].copy(), model.quaternion_from_matrix(palm[:3, :3])
 
-    def _motion(self, run):  # type: ignore[no-untyped-def]
+    def _motion(self, run: Callable[[], T]) -> T:
         with self.lock:
             try:
                 result = run()
@@ -179,7 +182,7 @@ class IcubSim:
     def grasp(self, request: m.GraspRequest) -> m.GraspReply:
         """``icub/right_hand/grasp``."""
         fingers = self._motion(lambda: self.controller.grasp(request.taxel_threshold, request.duration_s))
-        contacts = [m.FingerContact(f.finger, f.contact, f.taxel_sum, f.stopped_by) for f in fingers]  # type: ignore[arg-type]
+        contacts = [m.FingerContact(f.finger, f.contact, f.taxel_sum, f.stopped_by) for f in fingers]
         touching = {f.finger for f in fingers if f.contact}
         return m.GraspReply(fingers=contacts, contact="thumb" in touching and len(touching) >= 2)
 
@@ -215,7 +218,7 @@ class IcubSim:
                     name=spec.name,
                     set=spec.set,
                     shape=spec.shape,
-                    mass=spec.mass,  # type: ignore[arg-type]
+                    mass=spec.mass,
                     friction=spec.friction,
                     size=np.array(spec.size),
                     color=np.array(spec.color),
@@ -272,7 +275,7 @@ class IcubSim:
                     m.Shape(
                         shape.kind,
                         np.array(shape.size, dtype=float),
-                        shape.local[:3, 3].copy(),  # type: ignore[arg-type]
+                        shape.local[:3, 3].copy(),
                         model.quaternion_from_matrix(shape.local[:3, :3]),
                     )
                     for shape in link.shapes
@@ -311,4 +314,4 @@ def object_shape(spec: ObjectSpec) -> m.Shape:
             vertices=vertices.astype(np.float32),
             triangles=triangles.astype(np.int32),
         )
-    return m.Shape(spec.shape, size, np.zeros(3), identity)  # type: ignore[arg-type]
+    return m.Shape(spec.shape, size, np.zeros(3), identity)

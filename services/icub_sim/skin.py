@@ -57,7 +57,7 @@ def palm_taxels() -> np.ndarray:
             grid.append((x, y, surface_z))
     palm_frame = np.array(grid)
     in_hand = model.ARM_LINKS[-1].constant()
-    return palm_frame @ in_hand[:3, :3].T + in_hand[:3, 3]
+    return np.asarray(palm_frame @ in_hand[:3, :3].T + in_hand[:3, 3])
 
 
 def default_layout() -> SkinLayout:

@@ -18,6 +18,7 @@ import multiprocessing
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -50,8 +51,8 @@ def offset_vector(style: str, along: float, normal: float, across: float) -> tup
 
 _worlds: dict[int, tuple[World, Controller]] = {}
 # ControllerConfig / WorldConfig fields to override in the workers (tuning runs; empty for the shipped maps)
-CONTROLLER_OVERRIDES: dict[str, float] = {}
-WORLD_OVERRIDES: dict[str, float] = {}
+CONTROLLER_OVERRIDES: dict[str, Any] = {}
+WORLD_OVERRIDES: dict[str, Any] = {}
 _catalog = load_catalog()
 
 
@@ -106,7 +107,9 @@ def plot_map(
     import matplotlib.pyplot as plt
 
     rate = np.array([r.held for r in results], dtype=float).reshape(len(along), len(normal), seeds).mean(axis=2)
-    refused = np.array([r.refused is not None for r in results]).reshape(len(along), len(normal), seeds).all(axis=2)
+    refused = np.asarray(
+        np.array([r.refused is not None for r in results]).reshape(len(along), len(normal), seeds).all(axis=2)
+    )
     names = AXES[style]
     figure, axis = plt.subplots(figsize=(4.6, 4.0), dpi=110)
     image = axis.imshow(
@@ -116,7 +119,7 @@ def plot_map(
         vmin=0,
         vmax=1,
         aspect="auto",
-        extent=[along[0] * 100 - 0.25, along[-1] * 100 + 0.25, normal[0] * 100 - 0.25, normal[-1] * 100 + 0.25],
+        extent=(along[0] * 100 - 0.25, along[-1] * 100 + 0.25, normal[0] * 100 - 0.25, normal[-1] * 100 + 0.25),
     )
     for i, a in enumerate(along):
         for j, n in enumerate(normal):
@@ -147,7 +150,8 @@ def main(argv: list[str] | None = None) -> int:
     arguments.out.mkdir(parents=True, exist_ok=True)
     grid = np.round(np.arange(-arguments.span, arguments.span + 1e-9, arguments.step), 4)
     seeds = list(range(arguments.seeds))
-    summary: dict[str, object] = {"grid_m": grid.tolist(), "seeds": seeds, "maps": []}
+    maps: list[dict[str, object]] = []
+    summary: dict[str, object] = {"grid_m": grid.tolist(), "seeds": seeds, "maps": maps}
     all_results: list[TrialResult] = []
     started = time.monotonic()
     for name in arguments.objects.split(","):
@@ -158,12 +162,12 @@ def main(argv: list[str] | None = None) -> int:
             path = arguments.out / f"success_map_{style}_{name}.png"
             plot_map(results, grid, grid, len(seeds), f"{name}, {style} grasp at {FIXED_POSITIONS[0]}", path, style)
             rate = float(np.mean([r.held for r in results]))
-            summary["maps"].append(
+            maps.append(
                 {
                     "object": name,
                     "style": style,
                     "png": path.name,
-                    "success_rate": rate,  # type: ignore[union-attr]
+                    "success_rate": rate,
                     "results": [asdict(r) for r in results],
                 }
             )

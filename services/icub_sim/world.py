@@ -145,7 +145,7 @@ class World:
         if cfg.joint_offsets_deg is not None:
             if len(cfg.joint_offsets_deg) != 7:
                 raise ValueError("joint_offsets_deg needs 7 values, one per arm joint")
-            return np.radians(np.asarray(cfg.joint_offsets_deg, dtype=float))
+            return np.asarray(np.radians(np.asarray(cfg.joint_offsets_deg, dtype=float)))
         rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 0x1C0B]))
         draw = rng.normal(0.0, cfg.joint_offset_std_deg, 7)
         return np.radians(np.clip(draw, -cfg.joint_offset_max_deg, cfg.joint_offset_max_deg))
@@ -186,7 +186,7 @@ class World:
         )
         self.table_extents = extents
         self.table_centre = np.array(centre)
-        return table
+        return int(table)
 
     # ----------------------------------------------------------------------------------------- motors
 
@@ -252,7 +252,7 @@ class World:
 
     def arm_encoders(self) -> np.ndarray:
         """What the arm's encoders read (rad): the body's angle minus the offset the model does not know."""
-        return self._joint_positions(self.arm_joints) - self.joint_offsets
+        return np.asarray(self._joint_positions(self.arm_joints) - self.joint_offsets)
 
     def hand_angles(self) -> np.ndarray:
         """The hand joints' angles (rad, model order)."""
@@ -261,7 +261,7 @@ class World:
     def true_palm(self) -> np.ndarray:
         """The palm's true 4x4 pose in the robot frame, from the physics."""
         state = self._client.getLinkState(self.robot, self.joint_index["r_wrist_yaw"], computeForwardKinematics=1)
-        return _pose_matrix(state[4], state[5]) @ self.palm_in_hand
+        return np.asarray(_pose_matrix(state[4], state[5]) @ self.palm_in_hand)
 
     def link_pose(self, link: int) -> np.ndarray:
         """A robot link's frame (URDF link frame) in the robot frame."""
@@ -393,7 +393,7 @@ class World:
             spinningFriction=self.config.object_spinning_friction,
             frictionAnchor=int(self.config.friction_anchor),
         )
-        return body
+        return int(body)
 
     def object_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """The object's (position, quaternion xyzw); zeros and identity when there is none."""

@@ -23,8 +23,15 @@ import os
 import subprocess
 import sys
 import time
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:  # imported where they are used: the parent process only starts the child
+    from graspling.shared import messages as m
+    from graspling.shared.messages.world import ShapeKind
+
+Vector3 = tuple[float, float, float]
 
 SINGLE_THREAD_ENV = {
     "OMP_NUM_THREADS": "1",
@@ -36,7 +43,7 @@ FRAMES = 60  # timed frames per figure
 WARMUP_FRAMES = 5  # untimed frames first (numba compiles or loads its cache on the first)
 
 
-def run_bench() -> dict:
+def run_bench() -> dict[str, Any]:
     """The figures, measured in a single-threaded child pinned to one CPU: {"figures": {...},
     "scene": {...}}."""
     env = {**os.environ, **SINGLE_THREAD_ENV}
@@ -50,15 +57,16 @@ def run_bench() -> dict:
     )
     if result.returncode != 0:
         raise RuntimeError(f"the kinect-sim bench failed: {result.stderr.strip()[-2000:]}")
-    return json.loads(result.stdout.strip().splitlines()[-1])
+    figures: dict[str, Any] = json.loads(result.stdout.strip().splitlines()[-1])
+    return figures
 
 
-def bench_scene(arm_phase: float = 0.0):
+def bench_scene(arm_phase: float = 0.0) -> tuple[m.SceneGeometry, m.WorldState]:
     """(geometry, world state) of the bench: table, object and a reaching arm, robot frame."""
     from graspling.services.kinect_sim.geometry import axis_angle_matrix
     from graspling.shared import messages as m
 
-    def shape(kind: str, size, position=(0.0, 0.0, 0.0)) -> m.Shape:
+    def shape(kind: ShapeKind, size: Vector3, position: Vector3 = (0.0, 0.0, 0.0)) -> m.Shape:
         return m.Shape(
             kind=kind,
             size=np.asarray(size, float),
@@ -66,7 +74,7 @@ def bench_scene(arm_phase: float = 0.0):
             local_orientation=np.array([0.0, 0.0, 0.0, 1.0]),
         )
 
-    bodies: dict[str, tuple[list[m.Shape], tuple[float, float, float]]] = {
+    bodies: dict[str, tuple[list[m.Shape], Vector3]] = {
         "table": ([shape("box", (0.6, 1.0, 0.05))], (-0.55, 0.15, -0.125)),
         "object": ([shape("cylinder", (0.065, 0.065, 0.18))], (-0.35, 0.12, -0.01)),
         "torso": ([shape("box", (0.12, 0.25, 0.30))], (0.0, 0.0, 0.15)),
@@ -76,7 +84,7 @@ def bench_scene(arm_phase: float = 0.0):
     }
     # The right arm reaches forward and down towards the object; the phase sweeps it a few centimetres.
     sweep = 0.03 * np.sin(arm_phase)
-    chain = [
+    chain: list[tuple[str, ShapeKind, Vector3, Vector3]] = [
         ("right_upper_arm", "capsule", (0.06, 0.06, 0.15), (-0.05, 0.18, 0.12)),
         ("right_forearm", "capsule", (0.05, 0.05, 0.14), (-0.18, 0.17 + sweep, 0.02)),
         ("right_palm", "box", (0.08, 0.06, 0.02), (-0.27, 0.15 + sweep, -0.02)),
@@ -117,7 +125,7 @@ def _quaternion(rotation: np.ndarray) -> np.ndarray:
     )
 
 
-def _measure() -> dict:
+def _measure() -> dict[str, Any]:
     from graspling.services.kinect_sim.calibration import CameraPlacement
     from graspling.services.kinect_sim.camera import DepthCamera
     from graspling.services.kinect_sim.replica import ReplicaScene
@@ -138,6 +146,7 @@ def _measure() -> dict:
             full_wall.append(time.perf_counter() - wall)
             full_cpu.append(time.thread_time() - cpu)
             raster_wall.append(raster_done - wall)
+    assert prepared is not None  # the loop above ran: there are WARMUP_FRAMES + FRAMES states
     for _ in range(FRAMES):
         wall, cpu = time.perf_counter(), time.thread_time()
         camera.measure(prepared)

@@ -208,27 +208,27 @@ class KinectNoise:
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def _prepare_kernel(
-    depth,
-    cosine,
-    focal_baseline,
-    min_range,
-    max_range,
-    projector_shadow,
-    grazing_start,
-    grazing_max,
-    edge_jump_px,
-    edge_dropout,
-    speckle_dropout,
-    axial_sigma_at_1m,
-    grazing_sigma,
-    level_step,
-    disparity,
-    usable,
-    loss,
-    sigma,
-    level,
-    level_sigma,
-):  # pragma: no cover
+    depth: np.ndarray,
+    cosine: np.ndarray,
+    focal_baseline: float,
+    min_range: float,
+    max_range: float,
+    projector_shadow: bool,
+    grazing_start: float,
+    grazing_max: float,
+    edge_jump_px: float,
+    edge_dropout: float,
+    speckle_dropout: float,
+    axial_sigma_at_1m: float,
+    grazing_sigma: float,
+    level_step: float,
+    disparity: np.ndarray,
+    usable: np.ndarray,
+    loss: np.ndarray,
+    sigma: np.ndarray,
+    level: np.ndarray,
+    level_sigma: np.ndarray,
+) -> None:  # pragma: no cover
     height, width = depth.shape
     for v in range(height):
         for u in range(width):
@@ -294,24 +294,24 @@ def _prepare_kernel(
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def _apply_kernel(
-    usable,
-    loss,
-    sigma,
-    level,
-    level_sigma,
-    uniforms,
-    inverse_normal,
-    level_depth,
-    quantise_disparity,
-    quantise_mm,
-    min_range,
-    max_range,
-    ray_x,
-    ray_y,
-    depth,
-    points,
-    depth_mm,
-):  # pragma: no cover
+    usable: np.ndarray,
+    loss: np.ndarray,
+    sigma: np.ndarray,
+    level: np.ndarray,
+    level_sigma: np.ndarray,
+    uniforms: np.ndarray,
+    inverse_normal: np.ndarray,
+    level_depth: np.ndarray,
+    quantise_disparity: bool,
+    quantise_mm: bool,
+    min_range: float,
+    max_range: float,
+    ray_x: np.ndarray,
+    ray_y: np.ndarray,
+    depth: np.ndarray,
+    points: np.ndarray,
+    depth_mm: np.ndarray,
+) -> None:  # pragma: no cover
     height, width = usable.shape
     table_size = inverse_normal.shape[0] - 1
     level_count = level_depth.shape[0]

@@ -16,6 +16,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from graspling.services.kinect_sim.calibration import CameraPlacement
@@ -70,13 +71,19 @@ class Config(ServiceConfig):
     geometry_retry_s: float = 1.0  # s between world/geometry attempts while it fails
 
 
+def _triple(values: list[float]) -> tuple[float, float, float]:
+    """The three numbers of a config vector (its length is checked before) as a tuple."""
+    x, y, z = values
+    return x, y, z
+
+
 def build_sensor(config: Config) -> KinectSim:
     """The sensor logic a config describes; ValueError for a config that makes no sense."""
     for name in ("camera_eye", "camera_target", "camera_up"):
         if len(getattr(config, name)) != 3:
             raise ValueError(f"{name} needs three numbers (x, y, z), got {getattr(config, name)}")
     placement = CameraPlacement(
-        eye=tuple(config.camera_eye), target=tuple(config.camera_target), up=tuple(config.camera_up)
+        eye=_triple(config.camera_eye), target=_triple(config.camera_target), up=_triple(config.camera_up)
     )
     intrinsics = Intrinsics(fx=config.fx, fy=config.fy, cx=config.cx, cy=config.cy)
     if config.noise:
@@ -162,11 +169,11 @@ def serve(config: Config, bus: Bus, stopping: threading.Event) -> None:
         fetcher.join(timeout=1.0)
 
 
-def _frame_loop(  # type: ignore[no-untyped-def]
+def _frame_loop(
     sim: KinectSim,
-    put_points,
-    put_depth,
-    wanted,
+    put_points: Callable[[m.PointCloudFrame], None],
+    put_depth: Callable[[m.DepthFrame], None],
+    wanted: Callable[[], bool],
     period: float,
     stopping: threading.Event,
 ) -> None:

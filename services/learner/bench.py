@@ -33,23 +33,29 @@ from typing import Any
 
 import numpy as np
 
-from graspling.services.learner.crossval import cross_validate
+from graspling.services.learner.crossval import Evaluation, cross_validate
 from graspling.services.learner.gpr import one_blas_thread
 from graspling.services.learner.learner import Learner, LearnerSettings
-from graspling.services.learner.models import SelectionRuleSpec, train_model, training_data
+from graspling.services.learner.models import ModelStage, SelectionRuleSpec, train_model, training_data
 from graspling.services.learner.store import TrialStore
 from graspling.services.learner.synthetic import SyntheticWorld
 from graspling.shared.messages.learner import EvaluateRequest, PredictRequest, TrainRequest
 
 RUN = "bench"
 THESIS_TABLE_7_2_CM = {"x": 0.3754, "y": 0.2582, "z": 0.298}  # side grasp, stage 1, mean error
+# The model family each evaluation of the kernel comparison trains, and the evaluation itself.
+FAMILY_EVALUATIONS: tuple[tuple[ModelStage, Evaluation], ...] = (
+    ("stage1", "stage1"),
+    ("stage2", "two_stage"),
+    ("control", "control"),
+)
 
 
-def _evaluate_seconds(learner: Learner, stage: str, rounds: int) -> tuple[float, float, list[float]]:
+def _evaluate_seconds(learner: Learner, stage: Evaluation, rounds: int) -> tuple[float, float, list[float]]:
     """Median wall and CPU seconds of a 3-fold x 500 evaluation, and its per-axis mean errors (cm)."""
     times, cpu, errors = [], [], []
     for r in range(rounds):
-        request = EvaluateRequest(run_id=RUN, style="side", stage=stage, folds=3, repeats=500, seed=r)  # type: ignore[arg-type]
+        request = EvaluateRequest(run_id=RUN, style="side", stage=stage, folds=3, repeats=500, seed=r)
         started, started_cpu = time.perf_counter(), time.process_time()
         reply = learner.evaluate(request)
         times.append(time.perf_counter() - started)
@@ -120,7 +126,7 @@ def run_bench(rounds: int = 3, predict_calls: int = 500, seed: int = 0) -> dict[
         two_stage_s, _, two_stage_errors = _evaluate_seconds(learner, "two_stage", 1)
         control_s, _, control_errors = _evaluate_seconds(learner, "control", 1)
         for stage in ("stage2", "control"):
-            learner.train(TrainRequest(run_id=RUN, style="side", stage=stage))  # type: ignore[arg-type]
+            learner.train(TrainRequest(run_id=RUN, style="side", stage=stage))
 
         obj = world.objects[0]
         request = PredictRequest(
@@ -187,8 +193,8 @@ def kernel_comparison(repeats: int = 5, seed: int = 0) -> dict[str, Any]:
     trials = list(enumerate(stage1_trials + stage2_trials))
     result: dict[str, Any] = {}
     with one_blas_thread():
-        for family, evaluation in (("stage1", "stage1"), ("stage2", "two_stage"), ("control", "control")):
-            data = training_data(family, trials)  # type: ignore[arg-type]
+        for family, evaluation in FAMILY_EVALUATIONS:
+            data = training_data(family, trials)
             row = {}
             for kernel in ("isotropic", "ard"):
                 outcome = cross_validate(
@@ -196,10 +202,10 @@ def kernel_comparison(repeats: int = 5, seed: int = 0) -> dict[str, Any]:
                     evaluation,
                     selection,
                     repeats=repeats,
-                    seed=seed,  # type: ignore[arg-type]
+                    seed=seed,
                     kernel=kernel,
                     refit_per_fold=True,
-                )  # type: ignore[arg-type]
+                )
                 row[kernel] = [round(float(v), 4) for v in outcome.mean_cm]
             result[evaluation] = row
     return result

@@ -60,11 +60,11 @@ class CVOutcome:
 
     @property
     def mean_cm(self) -> np.ndarray:
-        return self.errors.reshape(-1, 3).mean(axis=0) * 100.0
+        return np.asarray(self.errors.reshape(-1, 3).mean(axis=0) * 100.0)
 
     @property
     def std_cm(self) -> np.ndarray:
-        return self.errors.reshape(-1, 3).std(axis=0) * 100.0
+        return np.asarray(self.errors.reshape(-1, 3).std(axis=0) * 100.0)
 
     @property
     def fold_means_cm(self) -> np.ndarray:
@@ -77,7 +77,7 @@ class CVOutcome:
         folds = int(self.fold_of.max()) + 1
         one_hot = self.fold_of[:, :, None] == np.arange(folds)[None, None, :]  # (repeats, n, folds)
         sums = np.einsum("rnf,rna->rfa", one_hot, self.errors)
-        return (sums / one_hot.sum(axis=1)[:, :, None]).reshape(-1, 3) * 100.0
+        return np.asarray((sums / one_hot.sum(axis=1)[:, :, None]).reshape(-1, 3) * 100.0)
 
 
 def fold_assignments(n_rows: int, folds: int, repeats: int, seed: int) -> np.ndarray:

@@ -256,7 +256,7 @@ def _squared_distances(left: np.ndarray, right: np.ndarray) -> np.ndarray:
     """Squared Euclidean distances between the rows of (b, m, d) and (b, n, d), clipped at zero."""
     cross = np.einsum("bmd,bnd->bmn", left, right)
     squared = (left**2).sum(axis=-1)[:, :, None] + (right**2).sum(axis=-1)[:, None, :] - 2.0 * cross
-    return np.maximum(squared, 0.0)
+    return np.asarray(np.maximum(squared, 0.0))
 
 
 # ------------------------------------------------------------------------------------- one-axis model
@@ -361,7 +361,7 @@ def choose_kernel(
         for test in parts:
             train = np.setdiff1d(np.arange(len(y)), test)
             for kind in ("isotropic", "ard"):
-                gp = AxisGP.fit(x[train], y[train], kind, restarts=0)  # type: ignore[arg-type]
+                gp = AxisGP.fit(x[train], y[train], kind, restarts=0)
                 mean, _ = gp.predict(x[test])
                 errors[kind].extend(np.abs(mean - y[test]).tolist())
     scores = {kind: float(np.mean(v)) for kind, v in errors.items()}

@@ -162,7 +162,7 @@ class Learner:
                 fields["combined"] = fields["stage1"] + correction
         if "control" in available:
             fields["control"], fields["control_std"] = available["control"].predict(values["control"])
-        return PredictReply(model_ids={stage: model.model_id for stage, model in available.items()}, **fields)  # type: ignore[arg-type]
+        return PredictReply(model_ids={stage: model.model_id for stage, model in available.items()}, **fields)
 
     def _model_for(self, request: PredictRequest, stage: ModelStage) -> OffsetModel | None:
         wanted = request.model_ids.get(stage)
@@ -333,7 +333,7 @@ def _reorder(request: PredictRequest, model: OffsetModel) -> np.ndarray:
 def _model_stage(stage: str, field: str) -> ModelStage:
     if stage not in MODEL_STAGES:
         raise LearnerError(BAD_REQUEST, f"unknown stage {stage!r}; use {', '.join(MODEL_STAGES)}", field)
-    return stage  # type: ignore[return-value]
+    return stage
 
 
 def _selection(rule: str, k: int, threshold: float) -> SelectionRuleSpec:

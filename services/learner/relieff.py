@@ -115,7 +115,7 @@ def rrelieff_weights(
     if single_target:
         weights = weights[:, :1, :]
     if single_subset:
-        return weights[0]
+        return np.asarray(weights[0])
     return weights
 
 
@@ -160,7 +160,7 @@ def selection_masks(
         return weights >= threshold
     ranks = feature_ranks(weights)
     if rule == "top_k":
-        return ranks < min(k, n_features)
+        return np.asarray(ranks < min(k, n_features))
     if rule == "thesis":
         common = (ranks < top).all(axis=-2)  # (..., d)
         mean_rank = ranks.mean(axis=-2)
@@ -201,7 +201,7 @@ class RReliefF:
         """The features axis ``axis`` keeps: a boolean mask, or their indices ordered by weight."""
         support, weights = self._fitted()
         if not indices:
-            return support[axis]
+            return np.asarray(support[axis])
         chosen = np.flatnonzero(support[axis])
         return chosen[np.argsort(-weights[axis, chosen], kind="stable")]
 

@@ -18,6 +18,7 @@ from pathlib import Path
 
 from graspling.services.learner.gpr import import_sklearn, one_blas_thread
 from graspling.services.learner.learner import Learner, LearnerSettings
+from graspling.services.learner.models import KernelChoice
 from graspling.services.learner.store import TrialStore
 from graspling.shared import keys
 from graspling.shared.bus import Bus
@@ -27,6 +28,7 @@ log = logging.getLogger("graspling.learner")
 
 SERVICE = "learner"
 STORE_NAME = "trials.db"
+KERNELS: tuple[KernelChoice, ...] = ("isotropic", "ard", "auto")
 
 
 @dataclass
@@ -46,14 +48,15 @@ class Config(ServiceConfig):
 
     def settings(self) -> LearnerSettings:
         """The learner logic's settings; ValueError for values that make no sense."""
-        if self.kernel not in ("isotropic", "ard", "auto"):
+        kernel = self.kernel
+        if kernel not in KERNELS:
             raise ValueError(f"kernel must be isotropic, ard or auto, got {self.kernel!r}")
         if self.restarts < 0 or self.neighbours < 1 or self.min_train_trials < 2:
             raise ValueError("restarts >= 0, neighbours >= 1 and min_train_trials >= 2 are required")
         return LearnerSettings(
-            kernel=self.kernel,
+            kernel=kernel,
             restarts=self.restarts,
-            seed=self.seed,  # type: ignore[arg-type]
+            seed=self.seed,
             n_neighbors=self.neighbours,
             min_train_trials=self.min_train_trials,
             max_repeats=self.max_repeats,

@@ -16,10 +16,11 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 
-from graspling.shared.messages.learner import TrialRecord
+from graspling.shared.messages.learner import Style, TrialRecord
 
 POSITION_NAMES = ("pos-x", "pos-y", "pos-z")
 SIZE_NAMES = ("size-x", "size-y", "size-z")
@@ -107,13 +108,13 @@ class SyntheticWorld:
 
     def true_offset(self, obj: SyntheticObject, position: tuple[float, float]) -> np.ndarray:
         """The offset that makes the grasp hold (m)."""
-        return self.shape_offset(obj) + self.placement_error(position)
+        return np.asarray(self.shape_offset(obj) + self.placement_error(position))
 
     def random_position(self) -> tuple[float, float]:
         (x0, x1), (y0, y1) = WORKSPACE
         return float(self.rng.uniform(x0, x1)), float(self.rng.uniform(y0, y1))
 
-    def stage1_trials(self, count: int, run_id: str = "synthetic", style: str = "side") -> list[TrialRecord]:
+    def stage1_trials(self, count: int, run_id: str = "synthetic", style: Style = "side") -> list[TrialRecord]:
         """``count`` successful stage-1 trials: objects in turn at the two fixed positions."""
         names = feature_names(self.n_features)
         trials = []
@@ -129,7 +130,7 @@ class SyntheticWorld:
         count: int,
         stage1: Callable[[np.ndarray], np.ndarray],
         run_id: str = "synthetic",
-        style: str = "side",
+        style: Style = "side",
         start: int = 0,
     ) -> list[TrialRecord]:
         """``count`` successful stage-2 trials at random positions, corrected by a caregiver.
@@ -166,8 +167,8 @@ class SyntheticWorld:
         self,
         run_id: str,
         key: str,
-        stage: str,
-        style: str,
+        stage: Literal["stage1", "stage2", "test"],
+        style: Style,
         obj: SyntheticObject,
         position: tuple[float, float],
         names: list[str],
@@ -182,7 +183,7 @@ class SyntheticWorld:
             trial_key=key,
             stage=stage,
             condition="synthetic",
-            style=style,  # type: ignore[arg-type]
+            style=style,
             object=obj.name,
             object_set="training",
             feature_names=names,
