@@ -110,11 +110,12 @@ def call_json(bus: Bus, path: str, body_text: str, timeout_s: float | None) -> C
     key = keys.by_path(path)
     if key.kind is not Kind.RPC:
         raise SystemExit(f"{path} is a {key.kind.value} key, not an rpc")
+    assert key.request is not None and key.reply is not None, f"{path}: an rpc key without its types"
     try:
         body = json.loads(body_text) if body_text.strip() else {}
     except json.JSONDecodeError as error:
         return CallOutcome(2, {"code": "bad_request", "message": f"the body is not JSON: {error}", "field": None})
-    payload = payload_from_json(body, key.request)  # type: ignore[arg-type]
+    payload = payload_from_json(body, key.request)
     try:
         reply = request_raw(bus.session, key, bus.namespace, payload, timeout_s)
     except RpcError as error:
@@ -122,6 +123,6 @@ def call_json(bus: Bus, path: str, body_text: str, timeout_s: float | None) -> C
     except CallFailed as error:
         return CallOutcome(1, {"error": type(error).__name__, "message": str(error)})
     try:
-        return CallOutcome(0, to_json(codec.decode(reply, key.reply)))  # type: ignore[arg-type]
+        return CallOutcome(0, to_json(codec.decode(reply, key.reply)))
     except codec.DecodeError as error:
-        return CallOutcome(1, {"error": "bad_reply", "message": f"the reply is not a {key.reply.__name__}: {error}"})  # type: ignore[union-attr]
+        return CallOutcome(1, {"error": "bad_reply", "message": f"the reply is not a {key.reply.__name__}: {error}"})

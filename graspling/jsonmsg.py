@@ -12,7 +12,7 @@ import numpy as np
 from graspling.shared import codec
 
 
-def payload_from_json(body: Any, message_type: type) -> bytes:
+def payload_from_json(body: Any, message_type: type[codec.Message]) -> bytes:
     """Encode a JSON body as a payload of ``message_type`` *without* validating it.
 
     Lists in array fields become arrays of the field's dtype; everything else goes as written, so a
@@ -22,8 +22,8 @@ def payload_from_json(body: Any, message_type: type) -> bytes:
     if not isinstance(body, dict):
         return codec.pack(body)
     converted = _convert(body, message_type)
-    converted["_schema"] = message_type.SCHEMA  # type: ignore[attr-defined]
-    converted["_v"] = message_type.VERSION  # type: ignore[attr-defined]
+    converted["_schema"] = message_type.SCHEMA
+    converted["_v"] = message_type.VERSION
     return codec.pack(converted)
 
 
@@ -51,11 +51,12 @@ def _convert(body: dict[str, Any], message_type: type) -> dict[str, Any]:
 
 
 def _dataclass_in(hint: Any) -> type | None:
-    if dataclasses.is_dataclass(hint):
-        return hint  # type: ignore[return-value]
+    """The dataclass a type hint is, or holds as an argument (``list[Pose]``, ``Pose | None``)."""
+    if isinstance(hint, type) and dataclasses.is_dataclass(hint):
+        return hint
     for arg in typing.get_args(hint):
-        if dataclasses.is_dataclass(arg):
-            return arg  # type: ignore[return-value]
+        if isinstance(arg, type) and dataclasses.is_dataclass(arg):
+            return arg
     return None
 
 

@@ -33,7 +33,7 @@ import math
 import struct
 import typing
 from dataclasses import dataclass
-from typing import Any, TypeVar
+from typing import Any, ClassVar, Protocol, TypeVar
 
 import msgspec
 import numpy as np
@@ -42,7 +42,14 @@ ARRAY_EXT_CODE = 1
 ENCODING_PREFIX = "application/msgpack;"
 
 
-M = TypeVar("M")
+class Message(Protocol):
+    """What the codec needs of a message type: the schema name and version its payloads carry."""
+
+    SCHEMA: ClassVar[str]
+    VERSION: ClassVar[int]
+
+
+M = TypeVar("M", bound=Message)
 
 
 @dataclass(frozen=True, slots=True)
@@ -112,7 +119,7 @@ def _array_to_ext(array: np.ndarray) -> msgspec.msgpack.Ext:
     buffer = np.empty(len(header) + array.nbytes, dtype=np.uint8)
     buffer[: len(header)] = np.frombuffer(header, dtype=np.uint8)
     buffer[len(header) :] = array.reshape(-1).view(np.uint8)
-    return msgspec.msgpack.Ext(ARRAY_EXT_CODE, memoryview(buffer))  # type: ignore[arg-type]
+    return msgspec.msgpack.Ext(ARRAY_EXT_CODE, buffer.data)
 
 
 def _ext_to_array(code: int, data: memoryview) -> np.ndarray:
@@ -264,20 +271,20 @@ def _may_hold_large_arrays(message_type: type) -> bool:
     return False
 
 
-def _header_suffix(message_type: type) -> bytes:
+def _header_suffix(message_type: type[Message]) -> bytes:
     """The msgpack of the two header entries, ``"_schema": SCHEMA, "_v": VERSION``."""
     suffix = _HEADER_SUFFIX.get(message_type)
     if suffix is None:
         suffix = _HEADER_SUFFIX[message_type] = (
             _encoder.encode("_schema")
-            + _encoder.encode(message_type.SCHEMA)  # type: ignore[attr-defined]
+            + _encoder.encode(message_type.SCHEMA)
             + _encoder.encode("_v")
-            + _encoder.encode(message_type.VERSION)  # type: ignore[attr-defined]
+            + _encoder.encode(message_type.VERSION)
         )
     return suffix
 
 
-def _with_header(encoded: bytes, message_type: type) -> bytes:
+def _with_header(encoded: bytes, message_type: type[Message]) -> bytes:
     """Add the ``_schema`` and ``_v`` entries to msgspec's encoding of a dataclass (a msgpack map).
 
     msgspec encodes a dataclass in C, five times faster than building a dict first; the two header
@@ -370,9 +377,9 @@ def pack(value: Any) -> bytes:
     return _encoder.encode(value)
 
 
-def encoding_of(message_type: type) -> str:
+def encoding_of(message_type: type[Message]) -> str:
     """The zenoh encoding string that names a message type: ``application/msgpack;Schema@version``."""
-    return f"{ENCODING_PREFIX}{message_type.SCHEMA}@{message_type.VERSION}"  # type: ignore[attr-defined]
+    return f"{ENCODING_PREFIX}{message_type.SCHEMA}@{message_type.VERSION}"
 
 
 # ---------------------------------------------------------------------------------------------- decode
@@ -405,10 +412,9 @@ def decode(payload: bytes | bytearray | memoryview, message_type: type[M]) -> M:
         header = _header_decoder.decode(payload)
     except (msgspec.DecodeError, msgspec.ValidationError) as error:
         raise DecodeError(f"not a graspling message: {error}") from None
-    if header._schema != message_type.SCHEMA or header._v != message_type.VERSION:  # type: ignore[attr-defined]
+    if header._schema != message_type.SCHEMA or header._v != message_type.VERSION:
         raise DecodeError(
-            f"expected schema {message_type.SCHEMA}@{message_type.VERSION}, "  # type: ignore[attr-defined]
-            f"got {header._schema or '?'}@{header._v}",
+            f"expected schema {message_type.SCHEMA}@{message_type.VERSION}, got {header._schema or '?'}@{header._v}",
             "_schema",
         )
     decoder = _DECODERS.get(message_type) or _decoder_for(message_type)

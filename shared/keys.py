@@ -14,9 +14,10 @@ from enum import StrEnum
 from typing import Any, Generic, TypeVar
 
 from graspling.shared import messages as m
+from graspling.shared.codec import Message
 
-RequestT = TypeVar("RequestT")
-ReplyT = TypeVar("ReplyT")
+RequestT = TypeVar("RequestT", bound=Message)
+ReplyT = TypeVar("ReplyT", bound=Message)
 
 CONTRACT_VERSION = 1
 DEFAULT_NAMESPACE = "graspling"
@@ -57,7 +58,7 @@ class Key(Generic[RequestT, ReplyT]):
     path: str  # relative to the namespace
     kind: Kind
     owner: str  # the service that publishes or answers it
-    message: type | None = None  # pub: the sample type
+    message: type[Message] | None = None  # pub: the sample type
     request: type[RequestT] | None = None  # rpc: the request type
     reply: type[ReplyT] | None = None  # rpc: the reply type
     rate_hz: float | None = None  # pub: the least rate a conforming publisher keeps
@@ -76,9 +77,9 @@ class Key(Generic[RequestT, ReplyT]):
             "key": self.path,
             "kind": self.kind.value,
             "owner": self.owner,
-            "message": self.message.SCHEMA if self.message else None,  # type: ignore[attr-defined]
-            "request": self.request.SCHEMA if self.request else None,  # type: ignore[attr-defined]
-            "reply": self.reply.SCHEMA if self.reply else None,  # type: ignore[attr-defined]
+            "message": self.message.SCHEMA if self.message else None,
+            "request": self.request.SCHEMA if self.request else None,
+            "reply": self.reply.SCHEMA if self.reply else None,
             "rate_hz": self.rate_hz,
             "timeout_s": self.timeout_s if self.kind is Kind.RPC else None,
             "qos": {
@@ -96,7 +97,14 @@ AnyKey = Key[Any, Any]  # a key of any kind and types
 
 
 def _pub(
-    path: str, owner: str, message: type, rate_hz: float | None, qos: QoS, description: str, *, sim_only: bool = False
+    path: str,
+    owner: str,
+    message: type[Message],
+    rate_hz: float | None,
+    qos: QoS,
+    description: str,
+    *,
+    sim_only: bool = False,
 ) -> AnyKey:
     return Key(
         path, Kind.PUB, owner, message=message, rate_hz=rate_hz, qos=qos, sim_only=sim_only, description=description

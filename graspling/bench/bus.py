@@ -67,7 +67,8 @@ def _read_json(process: subprocess.Popen[str], timeout_s: float) -> dict[str, An
         raise RuntimeError(f"bench worker timed out: {err[-2000:]}") from None
     for line in reversed(out.splitlines()):
         if line.startswith("{"):
-            return json.loads(line)  # type: ignore[no-any-return]
+            result: dict[str, Any] = json.loads(line)
+            return result
     raise RuntimeError(f"bench worker gave no result (exit {process.returncode}): {err[-2000:]}")
 
 

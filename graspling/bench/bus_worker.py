@@ -107,7 +107,8 @@ def frames_sub(session: zenoh.Session, count: int, _first: str) -> dict[str, Any
     def on_sample(sample: zenoh.Sample) -> None:
         # What any consumer must do: take the payload's bytes and view them as the array.
         np.frombuffer(sample.payload.to_bytes(), dtype=np.float32).reshape(480, 640, 3)
-        stamp, seq = struct.unpack("<dq", sample.attachment.to_bytes())  # type: ignore[union-attr]
+        assert sample.attachment is not None, "a bare frame without its stamp attachment"
+        stamp, seq = struct.unpack("<dq", sample.attachment.to_bytes())
         record("bare", seq, stamp)
 
     session.declare_subscriber(FRAME_KEY, on_sample)
@@ -152,11 +153,12 @@ def rpc_server(session: zenoh.Session, _count: int, _first: str) -> dict[str, An
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     Bus(session, NAMESPACE, owns_session=False).serve(keys.BENCH_ECHO, lambda request: request)
-    session.declare_queryable(
-        ECHO_KEY,
-        lambda query: query.reply(ECHO_KEY, query.payload.to_bytes()),  # type: ignore[union-attr]
-        complete=True,
-    )
+
+    def echo(query: zenoh.Query) -> None:
+        assert query.payload is not None, "a bare echo request without its payload"
+        query.reply(ECHO_KEY, query.payload.to_bytes())
+
+    session.declare_queryable(ECHO_KEY, echo, complete=True)
     print("ready", flush=True)
     stop.wait(300)
     return {}
@@ -173,7 +175,8 @@ def rpc_client(session: zenoh.Session, count: int, first: str) -> dict[str, Any]
 
     def call_bare() -> None:
         for reply in session.get(ECHO_KEY, payload=raw, timeout=5.0):
-            reply.ok.payload.to_bytes()  # type: ignore[union-attr]
+            assert reply.ok is not None, "the bare echo answered an error"
+            reply.ok.payload.to_bytes()
             break
 
     calls = {"graspling": call_graspling, "bare": call_bare}

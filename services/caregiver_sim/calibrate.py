@@ -31,6 +31,7 @@ from graspling.services.caregiver_sim.caregiver import Caregiver, CaregiverSetti
 from graspling.services.caregiver_sim.rules import (
     CALIBRATION_FILE,
     GraspRule,
+    grasp_style,
     load_rules,
     rotated_extents,
     save_rules,
@@ -72,9 +73,10 @@ def run_one(
     bus.call(keys.WORLD_PLACE, m.PlaceRequest(object=obj, x=position[0], y=position[1], yaw=0.0))
     truth = arm.truth()
     spot = caregiver.rules[style].palm_target(truth, style, caregiver.round_objects.get(obj, False))
+    grasp = grasp_style(style)  # never raises: palm_target has taken the style, so it is side or top
     try:
-        arm.reach(spot, style, 2.0)
-        caregiver.correct(arm, style)
+        arm.reach(spot, grasp, 2.0)
+        caregiver.correct(arm, grasp)
         bus.call(keys.HAND_GRASP, m.GraspRequest())
         lift = bus.call(keys.ARM_LIFT, m.LiftRequest())
         rose = arm.truth().object_height_m > rose_threshold_m
@@ -108,7 +110,8 @@ def sweep(
             caregiver = Caregiver({style: rule}, CaregiverSettings(noise_m=0.0, accept_m=0.0))
             caregiver.round_objects = shapes
             held, rose, error = run_one(bus, arm, caregiver, style, obj, position)
-            outcomes.append(Outcome(style, obj, position, tuple(float(v) for v in offset), held, rose, error))  # type: ignore[arg-type]
+            x, y, z = (float(v) for v in offset)  # a point of the three-axis grid
+            outcomes.append(Outcome(style, obj, position, (x, y, z), held, rose, error))
             if progress and len(outcomes) % 25 == 0:
                 rate = len(outcomes) / (time.monotonic() - started)
                 print(
@@ -276,8 +279,8 @@ def main(argv: list[str] | None = None) -> int:
         for text in args.grid:
             style, _, axes = text.partition("=")
             parts = [axis.split(":") for axis in axes.split(",")]
-            axes_m = tuple(np.linspace(float(a) / 100, float(b) / 100, int(n)) for a, b, n in parts)
-            grids[style] = axes_m  # type: ignore[assignment]
+            x_m, y_m, z_m = (np.linspace(float(a) / 100, float(b) / 100, int(n)) for a, b, n in parts)
+            grids[style] = (x_m, y_m, z_m)
         for style in [s for s in args.styles.split(",") if s]:
             started = time.monotonic()
             grid = grids[style]

@@ -40,6 +40,7 @@ import numpy as np
 from graspling.services.caregiver_sim.rules import GraspRule, true_surface_centre
 from graspling.shared.errors import FAILED, NOT_READY, RpcError
 from graspling.shared.messages import CorrectReply, ReachReply, WorldTruth
+from graspling.shared.messages.icub import GraspStyle
 
 
 class Arm(Protocol):
@@ -53,7 +54,7 @@ class Arm(Protocol):
         """Where the controller believes the palm is (m, robot frame)."""
         ...
 
-    def reach(self, target: np.ndarray, style: str, duration_s: float) -> ReachReply:
+    def reach(self, target: np.ndarray, style: GraspStyle, duration_s: float) -> ReachReply:
         """Move the palm to ``target`` in the controller's frame; RpcError if refused."""
         ...
 
@@ -120,7 +121,7 @@ class Caregiver:
         return spot + noise
 
     def correct(
-        self, arm: Arm, style: str, attempt: int = 0, placed_position: np.ndarray | None = None
+        self, arm: Arm, style: GraspStyle, attempt: int = 0, placed_position: np.ndarray | None = None
     ) -> CorrectReply:
         """Move the held hand to where a grasp of the object holds; the palm's displacement.
 

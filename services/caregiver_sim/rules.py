@@ -17,6 +17,7 @@ import numpy as np
 import yaml
 
 from graspling.shared.messages import WorldTruth
+from graspling.shared.messages.icub import GraspStyle
 
 CALIBRATION_FILE = Path(__file__).with_name("calibration.yaml")
 
@@ -38,6 +39,16 @@ def rotated_extents(size: np.ndarray, orientation: np.ndarray, round_footprint: 
         ]
     )
     return np.asarray(np.abs(rotation) @ size)
+
+
+GRASP_STYLES: tuple[GraspStyle, ...] = ("side", "top")
+
+
+def grasp_style(style: str) -> GraspStyle:
+    """``style`` as one of the grasp styles the arm reaches with; ValueError, as below, for any other."""
+    if style not in GRASP_STYLES:
+        raise ValueError(f"unknown grasp style {style!r}")
+    return style
 
 
 def true_surface_centre(truth: WorldTruth, style: str, round_footprint: bool = False) -> np.ndarray:

@@ -26,6 +26,7 @@ from graspling.shared import messages as m
 from graspling.shared.bus import Bus, Latest
 from graspling.shared.errors import NOT_READY, CallFailed, RpcError
 from graspling.shared.keys import ReplyT, RequestT
+from graspling.shared.messages.icub import GraspStyle
 from graspling.shared.runner import ServiceConfig, run_service
 
 log = logging.getLogger("graspling.caregiver")
@@ -63,10 +64,10 @@ class BusArm:
             raise RpcError(NOT_READY, "no (still) arm state on icub/right_arm/state within 2 s")
         return np.array(state.palm_position, dtype=float)
 
-    def reach(self, target: np.ndarray, style: str, duration_s: float) -> m.ReachReply:
+    def reach(self, target: np.ndarray, style: GraspStyle, duration_s: float) -> m.ReachReply:
         request = m.ReachRequest(
             target=np.asarray(target, dtype=float),
-            style=style,  # type: ignore[arg-type]
+            style=style,
             duration_s=duration_s,
         )
         return self._call(keys.ARM_REACH, request)

@@ -127,8 +127,10 @@ class Rate:
     def text(self) -> str:
         if not self.n:
             return "—"
-        lo, hi = self.ci95  # type: ignore[misc]
-        return f"{100 * self.rate:.1f} % ({self.successes}/{self.n}; 95 % CI {100 * lo:.1f}–{100 * hi:.1f} %)"  # type: ignore[operator]
+        rate, interval = self.rate, self.ci95
+        assert rate is not None and interval is not None  # n, a count, is > 0 here
+        lo, hi = interval
+        return f"{100 * rate:.1f} % ({self.successes}/{self.n}; 95 % CI {100 * lo:.1f}–{100 * hi:.1f} %)"
 
 
 def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, float] | None:
@@ -299,8 +301,9 @@ def correction_sweep(
         points = []
         for position in order:  # from the stage-1 position outwards
             group = by_position[position]
-            magnitudes = [abs(float(r.correction[axis_index])) * 100 for r in group]  # type: ignore[index]
-            norms = [float(np.linalg.norm(r.correction)) * 100 for r in group]  # type: ignore[arg-type]
+            corrections = [r.correction for r in group if r.correction is not None]  # all: rows were corrected
+            magnitudes = [abs(float(c[axis_index])) * 100 for c in corrections]
+            norms = [float(np.linalg.norm(c)) * 100 for c in corrections]
             x, y = float(group[0].pose[0]), float(group[0].pose[1])
             points.append(
                 {

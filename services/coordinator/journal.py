@@ -25,7 +25,7 @@ from typing import Any, TypeVar
 from graspling.shared import codec
 from graspling.shared.messages import TrialRecord
 
-T = TypeVar("T")
+T = TypeVar("T", bound=codec.Message)
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);

@@ -70,6 +70,7 @@ from graspling.shared.messages import (
     TrainRequest,
     TrialRecord,
 )
+from graspling.shared.messages.learner import Stage
 
 log = logging.getLogger("graspling.coordinator")
 ReplyT = TypeVar("ReplyT")  # what a learner call answers
@@ -173,7 +174,7 @@ class ExperimentManager:
         """Everything, for each style; returns once the last evaluation is journaled."""
         started = time.monotonic()
         catalog = [
-            ObjectInfo(o.name, o.set, tuple(float(v) for v in o.size))  # type: ignore[arg-type]
+            ObjectInfo(o.name, o.set, _xyz(o.size))
             for o in self._robot_call(self.pool.robots[0], lambda robot: robot.catalog())
         ]
         training, novel = choose_objects(catalog, self.config)
@@ -403,14 +404,14 @@ class ExperimentManager:
 
     # ------------------------------------------------------------------------------------ training
 
-    def train(self, style: Style, stage: str, run_id: str | None = None, step: str | None = None) -> TrainReply:
+    def train(self, style: Style, stage: Stage, run_id: str | None = None, step: str | None = None) -> TrainReply:
         """Train (or take the journaled result of training) one model family."""
         run_id = run_id or self.run_id
         name = step or f"{style}/train/{stage}"
         known = self.journal.step(name, TrainReply)
         if known is not None:
             return known
-        reply = self._learner_call(lambda: self.learner.train(TrainRequest(run_id=run_id, style=style, stage=stage)))  # type: ignore[arg-type]
+        reply = self._learner_call(lambda: self.learner.train(TrainRequest(run_id=run_id, style=style, stage=stage)))
         self.journal.set_step(name, reply)
         self.progress.note(f"{style}: trained {stage} on {reply.n_trials} trials ({reply.model_id})")
         return reply

@@ -15,7 +15,7 @@ import re
 import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
@@ -126,9 +126,9 @@ class ExperimentConfig:
     reuse_perception: bool = True  # re-placing the same object at the same pose keeps its features
     max_trial_retries: int = 5  # redo a trial from place this often when a service dies during it
 
-    def with_overrides(self, **changes: object) -> ExperimentConfig:
+    def with_overrides(self, **changes: Any) -> ExperimentConfig:
         """A copy with some fields changed (names as the fields)."""
-        return dataclasses.replace(self, **changes)  # type: ignore[arg-type]
+        return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict[str, object]:
         """JSON-able description of this config, for metrics.json and the report."""
@@ -336,7 +336,9 @@ def config_from_dict(data: dict[str, object]) -> ExperimentConfig:
     unknown = set(values) - set(fields)
     if unknown:
         raise ValueError(f"unknown config fields {sorted(unknown)}")
-    config = ExperimentConfig(**{name: _as_tuple(value) for name, value in values.items()})  # type: ignore[arg-type]
+    # JSON values, typed by nothing but the config that wrote them (ExperimentConfig.to_dict)
+    fields_json: dict[str, Any] = {name: _as_tuple(value) for name, value in values.items()}
+    config = ExperimentConfig(**fields_json)
     if isinstance(ranges, dict):
         config = dataclasses.replace(
             config, offset_ranges={style: Box3(tuple(box["low"]), tuple(box["high"])) for style, box in ranges.items()}

@@ -97,7 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
 # ----------------------------------------------------------------------------------------- set-up
 
 
-def _run_folder(args: argparse.Namespace) -> tuple[Path, str, plan.ExperimentConfig, tuple[str, ...], bool]:
+def _run_folder(args: argparse.Namespace) -> tuple[Path, str, plan.ExperimentConfig, tuple[plan.Style, ...], bool]:
     """(folder, run id, config, styles, resumed) from the flags, or from the journal of --resume."""
     if args.resume:
         folder = Path(args.resume)
@@ -163,7 +163,10 @@ def _robots(session: Any, namespaces: list[str], catalog: Path | None, use_runni
         if use_running and not world_present(bus):
             if catalog is None:
                 raise SystemExit(f"{namespace}: world/* is absent (a real lab?); give the objects with --catalog FILE")
-            world = TerminalWorld(load_catalog_file(catalog))
+            try:
+                world = TerminalWorld(load_catalog_file(catalog))
+            except (OSError, ValueError) as error:
+                raise SystemExit(f"--catalog: {error}") from None
             log.warning("%s: no world/* — a person places the objects", namespace)
         robot = BusRobot(bus, world)
         if use_running and not any(e["service"] == "caregiver-sim" for e in alive_in(bus, namespace)):
@@ -264,7 +267,7 @@ def main(argv: list[str] | None = None) -> int:
         robots = _robots(session, namespaces, Path(args.catalog) if args.catalog else None, args.use_running)
         _status_publisher(base, progress, stopping)
         manager = ExperimentManager(config, run_id, robots, BusLearner(base), journal, progress, stopping=interrupt)
-        outcome = manager.run(styles)  # type: ignore[arg-type]
+        outcome = manager.run(styles)
         progress.close()
         sessions = [
             *journal.meta("sessions", []),

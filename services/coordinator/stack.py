@@ -51,8 +51,16 @@ class QuietLauncher(Launcher):
     """A Launcher that logs its events (started, exited, restarted) instead of printing them: the
     terminal belongs to the progress bar. ``events`` keeps them: (wall time, kind, service, pid)."""
 
-    def __init__(self, *args: object, **kwargs: object) -> None:
-        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
+    def __init__(
+        self,
+        services: list[str],
+        bus: BusConfig,
+        router_listen: list[str] | None,
+        log_dir: Path,
+        emit_json: bool = False,
+        extra_args: dict[str, list[str]] | None = None,
+    ) -> None:
+        super().__init__(services, bus, router_listen, log_dir, emit_json, extra_args)
         self.events: list[tuple[float, str, str, int | None]] = []
 
     def event(self, kind: str, child: Child, **extra: object) -> None:

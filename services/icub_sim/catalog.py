@@ -85,7 +85,7 @@ def _parse(entry: object, index: int, base: Path) -> ObjectSpec:
     shape = entry.get("shape")
     if shape not in SHAPES:
         raise CatalogError(f"{where}.shape: expected one of {SHAPES}, got {shape!r}")
-    size = _vector(entry.get("size"), 3, f"{where}.size")
+    size = _vector(entry.get("size"), f"{where}.size")
     if any(not 0.005 <= s <= 0.5 for s in size):
         raise CatalogError(f"{where}.size: every extent must lie in 0.005 .. 0.5 m")
     mass = _number(entry.get("mass", 0.2), f"{where}.mass")
@@ -94,7 +94,7 @@ def _parse(entry: object, index: int, base: Path) -> ObjectSpec:
         raise CatalogError(f"{where}.mass: must lie in 0.001 .. 5 kg")
     if not 0.05 <= friction <= 3.0:
         raise CatalogError(f"{where}.friction: must lie in 0.05 .. 3")
-    color = _vector(entry.get("color", [0.6, 0.6, 0.6]), 3, f"{where}.color")
+    color = _vector(entry.get("color", [0.6, 0.6, 0.6]), f"{where}.color")
     mesh = entry.get("mesh")
     mesh_path: Path | None = None
     if shape == "mesh":
@@ -112,11 +112,11 @@ def _number(value: object, where: str) -> float:
     return float(value)
 
 
-def _vector(value: object, length: int, where: str) -> tuple[float, float, float]:
-    if not isinstance(value, list | tuple) or len(value) != length:
-        raise CatalogError(f"{where}: expected a list of {length} numbers")
-    numbers = tuple(_number(v, f"{where}[{i}]") for i, v in enumerate(value))
-    return numbers  # type: ignore[return-value]
+def _vector(value: object, where: str) -> tuple[float, float, float]:
+    if not isinstance(value, list | tuple) or len(value) != 3:
+        raise CatalogError(f"{where}: expected a list of 3 numbers")
+    x, y, z = (_number(v, f"{where}[{i}]") for i, v in enumerate(value))
+    return x, y, z
 
 
 def load_mesh(path: Path) -> tuple[np.ndarray, np.ndarray]:

@@ -40,7 +40,7 @@ class Refused(Exception):
         self.code = code
         self.field = field
 
-    def __reduce__(self):  # type: ignore[no-untyped-def]
+    def __reduce__(self) -> tuple[type[Refused], tuple[str, str, str | None]]:
         return (Refused, (self.code, str(self), self.field))
 
 

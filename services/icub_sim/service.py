@@ -20,7 +20,8 @@ from graspling.services.icub_sim.controller import ControllerConfig, Refused
 from graspling.services.icub_sim.sim import IcubSim
 from graspling.services.icub_sim.world import WorldConfig
 from graspling.shared import keys
-from graspling.shared.bus import Bus
+from graspling.shared import messages as m
+from graspling.shared.bus import Bus, Publisher
 from graspling.shared.errors import RpcError
 from graspling.shared.keys import ReplyT, RequestT
 from graspling.shared.runner import ServiceConfig, run_service
@@ -102,12 +103,12 @@ def serve(config: Config, bus: Bus, stopping: threading.Event) -> None:
         sim.close()
 
 
-def _publish(  # type: ignore[no-untyped-def]
+def _publish(
     sim: IcubSim,
     config: Config,
-    arm_publisher,
-    skin_publisher,
-    world_publisher,
+    arm_publisher: Publisher[m.ArmState],
+    skin_publisher: Publisher[m.SkinFrame],
+    world_publisher: Publisher[m.WorldState],
     stopping: threading.Event,
 ) -> None:
     """Pace the publishers by the wall clock; world/state also goes out at once on a scene change."""

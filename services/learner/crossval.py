@@ -190,13 +190,16 @@ def _sweep(
             errors = np.abs(data.final_offsets[None] - (data.stage1_offsets[None] + predictions))
         else:
             errors = np.abs(data.targets[None] - predictions)
-        counts = tuple(sum(1 for name in axis.inputs if not name.startswith("stage1-offset-")) for axis in full.axes)
-        fold_counts = tuple(float(c) for c in masks.sum(axis=2).mean(axis=0))
+        # one model axis and one mask row per axis: three of each
+        count_x, count_y, count_z = (
+            sum(1 for name in axis.inputs if not name.startswith("stage1-offset-")) for axis in full.axes
+        )
+        fold_x, fold_y, fold_z = (float(c) for c in masks.sum(axis=2).mean(axis=0))
         outcomes.append(
             CVOutcome(
                 errors,
-                counts,  # type: ignore[arg-type]
-                fold_counts,  # type: ignore[arg-type]
+                (count_x, count_y, count_z),
+                (fold_x, fold_y, fold_z),
                 time.perf_counter() - started,
                 plan.assignment,
             )

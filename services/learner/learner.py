@@ -27,6 +27,7 @@ from graspling.services.learner.models import (
     train_model,
     training_data,
 )
+from graspling.services.learner.relieff import SelectionRule
 from graspling.services.learner.store import TrialStore
 from graspling.shared import codec
 from graspling.shared.errors import BAD_REQUEST, NOT_FOUND, NOT_READY
@@ -47,7 +48,7 @@ from graspling.shared.messages.learner import (
 log = logging.getLogger("graspling.learner")
 
 MODEL_STAGES: tuple[ModelStage, ...] = ("stage1", "stage2", "control")
-SELECTIONS = ("top_k", "threshold", "thesis")
+SELECTIONS: tuple[SelectionRule, ...] = ("top_k", "threshold", "thesis")
 
 
 @dataclass(frozen=True)
@@ -127,7 +128,7 @@ class Learner:
             stage=stage,
             n_trials=model.n_trials,
             axes=[
-                AxisSelection(axis=a.axis, features=list(a.inputs), weights=[float(w) for w in a.relevance])  # type: ignore[arg-type]
+                AxisSelection(axis=a.axis, features=list(a.inputs), weights=[float(w) for w in a.relevance])
                 for a in model.axes
             ],
         )
@@ -341,11 +342,11 @@ def _selection(rule: str, k: int, threshold: float) -> SelectionRuleSpec:
         raise LearnerError(BAD_REQUEST, f"unknown selection {rule!r}; use {', '.join(SELECTIONS)}", "selection")
     if rule in ("top_k", "thesis") and k < 1:
         raise LearnerError(BAD_REQUEST, f"k must be at least 1, got {k}", "k")
-    return SelectionRuleSpec(rule, k, threshold)  # type: ignore[arg-type]
+    return SelectionRuleSpec(rule, k, threshold)
 
 
 def _axis_errors(mean_cm: np.ndarray, std_cm: np.ndarray) -> list[AxisError]:
     return [
-        AxisError(axis=axis, mean_cm=float(m), std_cm=float(s))  # type: ignore[arg-type]
+        AxisError(axis=axis, mean_cm=float(m), std_cm=float(s))
         for axis, m, s in zip(AXES, mean_cm, std_cm, strict=True)
     ]

@@ -35,7 +35,8 @@ from graspling.services.learner.relieff import (
 )
 from graspling.shared.messages.learner import TrialRecord
 
-AXES = ("x", "y", "z")
+Axis = Literal["x", "y", "z"]
+AXES: tuple[Axis, Axis, Axis] = ("x", "y", "z")
 ModelStage = Literal["stage1", "stage2", "control"]
 KernelChoice = Literal["isotropic", "ard", "auto"]
 MODEL_FORMAT = 1  # version of the JSON layout below; bump on any change
@@ -134,7 +135,7 @@ class SelectionRuleSpec:
 class AxisModel:
     """One axis of a model: its input columns (by name), their ReliefF weights, its GP."""
 
-    axis: str
+    axis: Axis
     inputs: tuple[str, ...]  # selected features (best weight first), then stage1-offset-<axis> in stage 2
     relevance: tuple[float, ...]  # ReliefF weight of each input, same order
     gp: AxisGP
@@ -208,10 +209,13 @@ class OffsetModel:
         mean = np.empty(3)
         std = np.empty(3)
         for a, axis_model in enumerate(self.axes):
-            row = [
-                stage1_offset[a] if name == stage1_input(axis_model.axis) else values[columns[name]]  # type: ignore[index]
-                for name in axis_model.inputs
-            ]
+            row = []
+            for name in axis_model.inputs:
+                if name == stage1_input(axis_model.axis):
+                    assert stage1_offset is not None  # only stage-2 models have this input; checked above
+                    row.append(stage1_offset[a])
+                else:
+                    row.append(values[columns[name]])
             m, s = axis_model.gp.predict(np.array([row], dtype=np.float64).reshape(1, len(row)))
             mean[a], std[a] = m[0], s[0]
         return mean, std

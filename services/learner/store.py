@@ -26,10 +26,11 @@ from collections.abc import Iterator
 from contextlib import contextmanager, suppress
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal, cast
 
 import numpy as np
 
-from graspling.shared.messages.learner import TrialRecord
+from graspling.shared.messages.learner import Style, TrialRecord
 
 SCHEMA_VERSION = 1
 
@@ -298,18 +299,22 @@ def _vector(row: dict[str, object], prefix: str) -> np.ndarray | None:
 
 
 def _record(row: dict[str, object]) -> TrialRecord:
-    """Rebuild the TrialRecord a row was stored from."""
+    """Rebuild the TrialRecord a row was stored from.
+
+    The casts are the table's own checks, which the type checker cannot see: CHECK constraints hold stage,
+    style and object_set to TrialRecord's literals, and started_at, finished_at are REAL NOT NULL.
+    """
     true_success = row["true_success"]
     offset = _vector(row, "offset")
     assert offset is not None
     return TrialRecord(
         run_id=str(row["run_id"]),
         trial_key=str(row["trial_key"]),
-        stage=row["stage"],  # type: ignore[arg-type]
+        stage=cast(Literal["stage1", "stage2", "test"], row["stage"]),
         condition=str(row["condition"]),
-        style=row["style"],  # type: ignore[arg-type]
+        style=cast(Style, row["style"]),
         object=str(row["object"]),
-        object_set=row["object_set"],  # type: ignore[arg-type]
+        object_set=cast(Literal["training", "novel"], row["object_set"]),
         feature_names=list(json.loads(str(row["names_json"]))),
         tactile_success=bool(row["tactile_success"]),
         true_success=None if true_success is None else bool(true_success),
@@ -319,6 +324,6 @@ def _record(row: dict[str, object]) -> TrialRecord:
         stage1_prediction=_vector(row, "stage1"),
         correction=_vector(row, "correction"),
         tactile_summary={k: float(v) for k, v in json.loads(str(row["tactile_json"])).items()},
-        started_at=float(row["started_at"]),  # type: ignore[arg-type]
-        finished_at=float(row["finished_at"]),  # type: ignore[arg-type]
+        started_at=float(cast(float, row["started_at"])),
+        finished_at=float(cast(float, row["finished_at"])),
     )

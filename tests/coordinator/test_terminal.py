@@ -23,6 +23,31 @@ def test_terminal_world_asks_for_the_pose_and_reads_the_catalog_file(tmp_path):
     assert np.allclose(placed.position[:2], [-0.35, 0.15]) and placed.scene_seq == 0
 
 
+@pytest.mark.parametrize(
+    ("text", "says"),
+    [
+        ("objects: []\n", "no objects"),
+        ("objects: {mug: 1}\n", "a list of objects"),
+        ("objects:\n  - {set: training, size: [0.1, 0.1, 0.1]}\n", "object 1: needs at least a name"),
+        ("objects:\n  - {name: mug, set: spare, size: [0.1, 0.1, 0.1]}\n", "(mug): set 'spare'"),
+        ("objects:\n  - {name: mug, shape: torus, size: [0.1, 0.1, 0.1]}\n", "(mug): shape 'torus'"),
+        ("objects:\n  - {name: mug}\n", "(mug): size must be three numbers, got None"),
+        ("objects:\n  - {name: mug, size: [0.1, 0.1]}\n", "(mug): size must be three numbers"),
+        ("objects:\n  - {name: mug, size: [0.1, .nan, 0.1]}\n", "(mug): size must be three numbers"),
+        ("objects:\n  - {name: mug, size: [0.1, -0.1, 0.1]}\n", "size must be three positive lengths"),
+        ("objects:\n  - {name: mug, size: [0.1, 0.1, 0.1], color: [2, 0, 0]}\n", "color must be three numbers in 0..1"),
+        ("objects:\n  - {name: mug, size: [0.1, 0.1, 0.1], mass: heavy}\n", "mass must be a positive number"),
+        ("objects: [unclosed\n", "not YAML"),
+    ],
+)
+def test_a_catalog_file_a_trial_could_not_use_is_refused_with_the_object_and_field_named(tmp_path, text, says):
+    catalog = tmp_path / "objects.yaml"
+    catalog.write_text(text)
+    with pytest.raises(ValueError) as error:
+        load_catalog_file(catalog)
+    assert str(catalog) in str(error.value) and says in str(error.value)
+
+
 def test_terminal_caregiver_measures_the_palm_before_and_after_the_person_moved_it():
     palms = iter([np.array([-0.3, 0.2, 0.05]), np.array([-0.31, 0.21, 0.06])])
     prompts: list[str] = []
