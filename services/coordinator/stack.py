@@ -16,6 +16,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 from urllib.parse import urlsplit
 
 from graspling.launcher import Child, Launcher
@@ -51,16 +52,8 @@ class QuietLauncher(Launcher):
     """A Launcher that logs its events (started, exited, restarted) instead of printing them: the
     terminal belongs to the progress bar. ``events`` keeps them: (wall time, kind, service, pid)."""
 
-    def __init__(
-        self,
-        services: list[str],
-        bus: BusConfig,
-        router_listen: list[str] | None,
-        log_dir: Path,
-        emit_json: bool = False,
-        extra_args: dict[str, list[str]] | None = None,
-    ) -> None:
-        super().__init__(services, bus, router_listen, log_dir, emit_json, extra_args)
+    def __init__(self, *args: Any, **kwargs: Any) -> None:  # Launcher's own parameters
+        super().__init__(*args, **kwargs)
         self.events: list[tuple[float, str, str, int | None]] = []
 
     def event(self, kind: str, child: Child, **extra: object) -> None:
