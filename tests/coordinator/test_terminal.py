@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from graspling.services.coordinator.buslab import TerminalCaregiver, TerminalWorld, load_catalog_file
+from graspling.services.icub_sim.catalog import DEFAULT_CATALOG, load_catalog
 from graspling.shared.errors import RpcError
 
 
@@ -21,6 +22,16 @@ def test_terminal_world_asks_for_the_pose_and_reads_the_catalog_file(tmp_path):
     placed = world.place("mug", -0.35, 0.15, 0.0)
     assert "mug" in prompts[0] and "-0.350" in prompts[0] and "+0.150" in prompts[0]
     assert np.allclose(placed.position[:2], [-0.35, 0.15]) and placed.scene_seq == 0
+
+
+def test_icub_sims_own_catalog_is_a_catalog_file_the_hardware_path_reads():
+    objects = load_catalog_file(DEFAULT_CATALOG)
+    specs = load_catalog()  # what icub-sim itself reads from the same file
+    assert [o.name for o in objects] == list(specs)
+    for obj in objects:
+        spec = specs[obj.name]
+        assert (obj.set, obj.shape, obj.mass) == (spec.set, spec.shape, spec.mass)
+        assert np.allclose(obj.size, spec.size)
 
 
 @pytest.mark.parametrize(
