@@ -22,8 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from graspling.services.coordinator.analysis import OBJECT_EFFECT_ALPHA
-
-AXES = ("x", "y", "z")
+from graspling.services.coordinator.plan import AXES
 
 
 @dataclasses.dataclass(frozen=True)

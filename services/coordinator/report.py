@@ -28,8 +28,8 @@ from graspling.services.coordinator.analysis import (  # noqa: E402
     Rate,
     verdicts,
 )
+from graspling.services.coordinator.plan import AXES  # noqa: E402
 
-AXES = ("x", "y", "z")
 AXIS_COLOURS = {"x": "tab:red", "y": "tab:green", "z": "tab:blue"}
 TABLE_NUMBERS = {"side": ("7.1", "7.2", "7.3"), "top": ("7.4", "7.5", "7.6")}
 SWEEP_FIGURE = {"side": "7.2", "top": "7.3"}
