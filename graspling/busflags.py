@@ -58,15 +58,3 @@ def bus_config_from(args: argparse.Namespace) -> BusConfig:
         namespace=args.ns,
         zenoh_config=args.zenoh_config,
     )
-
-
-def service_flags(config: BusConfig) -> list[str]:
-    """The flags that give a child `graspling run SERVICE` the same bus as ``config``."""
-    flags = ["--ns", config.namespace, "--mode", config.mode]
-    for endpoint in config.connect:
-        flags += ["--connect", endpoint]
-    for endpoint in config.listen:
-        flags += ["--listen", endpoint]
-    if config.zenoh_config:
-        flags += ["--zenoh-config", config.zenoh_config]
-    return flags

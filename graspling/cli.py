@@ -67,7 +67,7 @@ def cmd_router(args: argparse.Namespace) -> int:
 
 
 def cmd_up(args: argparse.Namespace) -> int:
-    from graspling.launcher import Launcher
+    from graspling.services.coordinator.supervision.launcher import Launcher
 
     names = [e.name for e in SERVICES if e.always_on]
     if args.only:

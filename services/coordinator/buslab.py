@@ -23,7 +23,7 @@ import yaml
 
 from graspling.services.coordinator.lab import ServiceLost
 from graspling.services.coordinator.plan import Style
-from graspling.services.coordinator.stack import alive_in
+from graspling.services.coordinator.supervision.stack import alive_in
 from graspling.shared import keys
 from graspling.shared import messages as m
 from graspling.shared.bus import Bus, Latest

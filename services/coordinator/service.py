@@ -44,7 +44,7 @@ from graspling.services.coordinator.manager import ExperimentManager
 from graspling.services.coordinator.pool import Interrupted
 from graspling.services.coordinator.progress import ConsoleProgress, LogHandler
 from graspling.services.coordinator.report import write_report
-from graspling.services.coordinator.stack import Stack, alive_in, robot_namespaces
+from graspling.services.coordinator.supervision.stack import Stack, alive_in, robot_namespaces
 from graspling.shared import keys
 from graspling.shared.bus import Bus, open_session
 from graspling.shared.messages import EvaluateReply, TrainReply

@@ -21,7 +21,7 @@ import psutil
 import pytest
 
 from graspling.services.coordinator import plan
-from graspling.services.coordinator.stack import BASE_SERVICES, ROBOT_SERVICES
+from graspling.services.coordinator.supervision.stack import BASE_SERVICES, ROBOT_SERVICES
 from tests.conftest import free_port, graspling_cmd, stop_process, wait_until
 from tests.system.test_experiment_quick import graspling_processes, journal_keys, store_keys
 from tests.system.test_up import bus_ls

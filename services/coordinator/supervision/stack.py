@@ -1,11 +1,11 @@
 """The services an experiment needs: use the ones that run, start (and later stop) the missing ones.
 
 An experiment needs, in every robot namespace, icub-sim, kinect-sim, featurizer and caregiver-sim, and
-one learner under the base namespace. ``Stack.ensure`` looks at the liveliness tokens: what is alive is
-used as it is (a `graspling up`, a compose deployment, a hardware bridge); what is missing is started
-as supervised child processes with graspling's :class:`~graspling.launcher.Launcher` — which restarts a
-child that dies, as `graspling up` does — and the router too when nothing listens on the endpoint.
-Children's logs go to ``<run folder>/logs/``; ``Stack.stop`` stops only what this stack started.
+one learner under the base namespace. ``Stack.ensure`` looks at the liveliness tokens: what is alive
+is used as it is (a `graspling up`, a compose deployment, a hardware bridge); what is missing is started as
+supervised child processes with the :class:`~graspling.services.coordinator.supervision.launcher.Launcher`
+— which restarts a child that dies, as `graspling up` does — and the router too when nothing listens on the
+endpoint. Children's logs go to ``<run folder>/logs/``; ``Stack.stop`` stops only what this stack started.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import urlsplit
 
-from graspling.launcher import Child, Launcher
+from graspling.services.coordinator.supervision.launcher import Child, Launcher
 from graspling.shared.bus import Bus, BusConfig
 
 log = logging.getLogger("graspling.coordinator")
@@ -102,9 +102,16 @@ class Stack:
 
     def missing(self, bus: Bus) -> dict[str, list[str]]:
         """Per namespace, the services with no liveliness token."""
+        return self._missing_in(self._views(bus))
+
+    def _views(self, bus: Bus) -> dict[str, Bus]:
+        """One view of ``bus`` per wanted namespace, made once for a polling loop to reuse."""
+        return {namespace: _namespace_view(bus, namespace) for namespace in self.wanted()}
+
+    def _missing_in(self, views: dict[str, Bus]) -> dict[str, list[str]]:
         out = {}
         for namespace, services in self.wanted().items():
-            alive = {entry["service"] for entry in alive_in(bus, namespace)}
+            alive = alive_services(views[namespace])
             absent = [s for s in services if s not in alive]
             if absent:
                 out[namespace] = absent
@@ -115,9 +122,10 @@ class Stack:
 
         Returns what was started, per namespace. Raises RuntimeError naming what never came up.
         """
-        missing = self.missing(bus)
+        views = self._views(bus)
+        missing = self._missing_in(views)
         if missing and start and missing != self.wanted():  # part of the stack is alive
-            missing = self._wait_for_the_rest(bus, missing)
+            missing = self._wait_for_the_rest(views, missing)
         if missing and start:
             for namespace, services in missing.items():
                 log.info("starting %s under %s", ", ".join(services), namespace)
@@ -131,10 +139,10 @@ class Stack:
             if not start:
                 raise RuntimeError("not running: " + "; ".join(f"{ns}: {', '.join(s)}" for ns, s in still.items()))
             time.sleep(0.5)
-            still = self.missing(bus)
+            still = self._missing_in(views)
         return missing
 
-    def _wait_for_the_rest(self, bus: Bus, missing: dict[str, list[str]]) -> dict[str, list[str]]:
+    def _wait_for_the_rest(self, views: dict[str, Bus], missing: dict[str, list[str]]) -> dict[str, list[str]]:
         """Part of the stack is alive: it may be coming up (a `graspling up` or compose just started), and a
         second learner or kinect beside it would answer the same keys. Give the rest ``coming_up_grace_s``."""
         log.info(
@@ -145,7 +153,7 @@ class Stack:
         deadline = time.monotonic() + self.coming_up_grace_s
         while missing and time.monotonic() < deadline:
             time.sleep(0.5)
-            missing = self.missing(bus)
+            missing = self._missing_in(views)
         return missing
 
     def _launch(self, services: list[str], namespace: str, router_listen: list[str] | None = None) -> None:
@@ -185,7 +193,16 @@ class Stack:
         self._threads.clear()
 
 
+def _namespace_view(bus: Bus, namespace: str) -> Bus:
+    """``bus``'s session seen under ``namespace`` (the session stays ``bus``'s to close)."""
+    return Bus(bus.session, namespace, owns_session=False)
+
+
+def alive_services(view: Bus, timeout_s: float = 0.5) -> set[str]:
+    """The services with a liveliness token in the view's own namespace (not its sub-namespaces)."""
+    return {entry["service"] for entry in view.alive(timeout_s) if "/" not in entry["service"]}
+
+
 def alive_in(bus: Bus, namespace: str, timeout_s: float = 0.5) -> list[dict[str, str]]:
     """The liveliness tokens in ``namespace`` (only that namespace, not its sub-namespaces)."""
-    view = Bus(bus.session, namespace, owns_session=False)
-    return [entry for entry in view.alive(timeout_s) if "/" not in entry["service"]]
+    return [entry for entry in _namespace_view(bus, namespace).alive(timeout_s) if "/" not in entry["service"]]

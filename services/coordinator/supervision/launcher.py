@@ -1,4 +1,6 @@
-"""`graspling up`: the embedded stack — a zenoh router and every service as child processes.
+"""The process launcher: a zenoh router and graspling services as supervised child processes.
+
+It is what `graspling up` runs, and what an experiment uses (``stack``) to start the services it misses:
 
     graspling up                      # router on tcp/127.0.0.1:7447 + all always-on services
     graspling up --only icub-sim,learner --ns graspling/sim2
@@ -36,6 +38,7 @@ HEALTHY_S = 30.0  # a child that ran this long resets its restart backoff
 MAX_BACKOFF_S = 10.0
 
 _PR_SET_PDEATHSIG = 1
+ROUTER_CHILD_MODULE = "graspling.services.coordinator.supervision.launcher"  # this module: the router child
 
 
 def _die_with_parent() -> None:
@@ -75,6 +78,18 @@ class Child:
         self.restart_at = None
 
 
+def service_flags(config: BusConfig) -> list[str]:
+    """The flags that give a child `graspling run SERVICE` the same bus as ``config``."""
+    flags = ["--ns", config.namespace, "--mode", config.mode]
+    for endpoint in config.connect:
+        flags += ["--connect", endpoint]
+    for endpoint in config.listen:
+        flags += ["--listen", endpoint]
+    if config.zenoh_config:
+        flags += ["--zenoh-config", config.zenoh_config]
+    return flags
+
+
 def graspling_command() -> list[str]:
     """How to start a graspling subcommand from here: this interpreter, the CLI module."""
     return [sys.executable, "-m", "graspling"]
@@ -99,14 +114,13 @@ class Launcher:
         self.children: list[Child] = []
         log_dir.mkdir(parents=True, exist_ok=True)
         base = graspling_command()
-        from graspling.busflags import service_flags
         from graspling.shared import keys
 
         self.router_listen = list(router_listen or [])
         if router_listen:
             # The router's token lives in the default namespace, as `graspling router` declares it.
             token = keys.alive_key(keys.DEFAULT_NAMESPACE, "router", graspling_version())
-            argv = [sys.executable, "-m", "graspling.launcher", "--router", token, *router_listen]
+            argv = [sys.executable, "-m", ROUTER_CHILD_MODULE, "--router", token, *router_listen]
             if bus.zenoh_config:
                 argv += ["--zenoh-config", bus.zenoh_config]
             self.children.append(Child("router", argv, log_dir / "router.log"))
@@ -252,5 +266,5 @@ def run_router(argv: list[str]) -> int:
 
 if __name__ == "__main__":
     if sys.argv[1:2] != ["--router"]:
-        sys.exit("usage: python -m graspling.launcher --router TOKEN_KEY ENDPOINT... (run by `graspling up`)")
+        sys.exit(f"usage: python -m {ROUTER_CHILD_MODULE} --router TOKEN_KEY ENDPOINT... (run by `graspling up`)")
     sys.exit(run_router(sys.argv[1:]))
