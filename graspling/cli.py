@@ -33,7 +33,7 @@ import zenoh
 from graspling.busflags import add_bus_arguments, bus_config_from
 from graspling.json_stdout import JsonOutput, json_alone_on_stdout
 from graspling.shared.bus import DEFAULT_ROUTER, BusConfig, temporary_bus
-from graspling.shared.services import SERVICES, service
+from graspling.shared.services import SERVICES, always_on, service
 
 BENCHES = {
     "bus": "graspling.bench.bus",
@@ -69,7 +69,7 @@ def cmd_router(args: argparse.Namespace) -> int:
 def cmd_up(args: argparse.Namespace) -> int:
     from graspling.services.coordinator.supervision.launcher import Launcher
 
-    names = [e.name for e in SERVICES if e.always_on]
+    names = [entry.name for entry in always_on()]
     if args.only:
         wanted = [n.strip() for n in args.only.split(",") if n.strip()]
         for name in wanted:

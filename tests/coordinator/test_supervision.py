@@ -8,7 +8,7 @@ from pathlib import Path
 from graspling.services.coordinator.supervision import launcher
 from graspling.services.coordinator.supervision.stack import BASE_SERVICES, ROBOT_SERVICES, Stack, robot_namespaces
 from graspling.shared.bus import BusConfig
-from graspling.shared.services import SERVICES
+from graspling.shared.services import always_on
 
 
 def client_config(namespace: str = "graspling") -> BusConfig:
@@ -22,7 +22,7 @@ def test_the_stack_wants_every_always_on_service_per_robot_or_once_for_the_bus(t
         "graspling/sim2": ["icub-sim", "kinect-sim", "featurizer", "caregiver-sim"],
         "graspling": ["learner"],
     }
-    assert set(ROBOT_SERVICES) | set(BASE_SERVICES) == {entry.name for entry in SERVICES if entry.always_on}
+    assert set(ROBOT_SERVICES) | set(BASE_SERVICES) == {entry.name for entry in always_on()}
 
 
 def test_one_robot_runs_everything_under_the_base_namespace(tmp_path: Path) -> None:

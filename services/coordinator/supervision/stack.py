@@ -1,7 +1,8 @@
 """The services an experiment needs: use the ones that run, start (and later stop) the missing ones.
 
-An experiment needs, in every robot namespace, icub-sim, kinect-sim, featurizer and caregiver-sim, and
-one learner under the base namespace. ``Stack.ensure`` looks at the liveliness tokens: what is alive
+An experiment needs every always-on service of the process table (``graspling.shared.services``): the
+per-robot ones (icub-sim, kinect-sim, featurizer, caregiver-sim) in every robot namespace, and the others
+(the learner) once under the base namespace. ``Stack.ensure`` looks at the liveliness tokens: what is alive
 is used as it is (a `graspling up`, a compose deployment, a hardware bridge); what is missing is started as
 supervised child processes with the :class:`~graspling.services.coordinator.supervision.launcher.Launcher`
 — which restarts a child that dies, as `graspling up` does — and the router too when nothing listens on the
@@ -21,11 +22,12 @@ from urllib.parse import urlsplit
 
 from graspling.services.coordinator.supervision.launcher import Child, Launcher
 from graspling.shared.bus import Bus, BusConfig
+from graspling.shared.services import experiment_services
 
 log = logging.getLogger("graspling.coordinator")
 
-ROBOT_SERVICES = ("icub-sim", "kinect-sim", "featurizer", "caregiver-sim")
-BASE_SERVICES = ("learner",)
+ROBOT_SERVICES = experiment_services(per_robot=True)  # in every robot namespace
+BASE_SERVICES = experiment_services(per_robot=False)  # once, under the base namespace
 
 
 def robot_namespaces(base: str, sims: int) -> list[str]:
