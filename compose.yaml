@@ -1,10 +1,13 @@
 # graspling under Docker Compose: a zenoh router and one container per always-on service, all from the
 # one image of deploy/Dockerfile (the command picks the process). docs/deploy.md tells how to run it.
+# The services are those of the process table, shared/services.py; this file is written by hand, and
+# tests/deploy/test_compose_matches_process_table.py fails when the two drift apart.
 #
 #   deploy/build-image.sh                      # builds graspling:latest (works without an image registry)
 #   docker compose up -d                       # router + the five services
 #   graspling bus ls --connect tcp/127.0.0.1:7447
-#   docker compose --profile experiment run --rm experiment     # one quick experiment, report in /runs
+#   docker compose --profile experiment run --rm experiment     # one quick experiment, in a fresh
+#                                                               # /runs/quick-<date>-<time>/
 #   docker compose down -v
 #
 # Docker networks carry no multicast: nothing is scouted, every service names the router by its explicit
@@ -18,7 +21,8 @@
 x-graspling: &graspling
   image: ${GRASPLING_IMAGE:-graspling:latest}
   init: true                      # a real PID 1 forwards SIGTERM and reaps children
-  restart: unless-stopped         # a crashed service comes back and rejoins the bus
+  restart: unless-stopped         # a crashed service comes back and rejoins the bus (docker kill and
+                                  # docker stop are manual stops, which this does not undo)
   stop_grace_period: 5s           # services leave within 2 s of SIGTERM (the runner's watchdog)
   networks: [bus]
   environment:
@@ -67,15 +71,16 @@ services:
 
   # One experiment, then the container exits: `docker compose --profile experiment run --rm experiment`.
   # graspling-wait holds it until every service's liveliness token is on the bus (compose only orders
-  # the starts), and --use-running keeps it from starting services of its own beside these.
+  # the starts), and --use-running keeps it from starting services of its own beside these. Each run
+  # gets a fresh folder, runs/quick-<date>-<time> (the image's runs/ is /runs); GRASPLING_RUN_ID=NAME
+  # picks /runs/NAME instead (graspling-wait adds --out), which a second run with it would refuse.
   experiment:
     <<: *graspling
     profiles: [experiment]
     restart: "no"
     depends_on: [router, icub-sim, kinect-sim, featurizer, learner, caregiver-sim]
     entrypoint: [graspling-wait]
-    command: [experiment, --connect, "tcp/router:7447", --config, quick, --use-running, --no-progress,
-              --out, "/runs/${GRASPLING_RUN_ID:-compose-quick}"]
+    command: [experiment, --connect, "tcp/router:7447", --config, quick, --use-running, --no-progress]
     environment:
       GRASPLING_NAMESPACE: ${GRASPLING_NAMESPACE:-graspling}
       GRASPLING_LOG_FORMAT: ${GRASPLING_LOG_FORMAT:-text}
@@ -83,6 +88,7 @@ services:
       GRASPLING_MODE: client
       GRASPLING_ZENOH_CONFIG: /etc/graspling/zenoh/client.json5
       GRASPLING_WAIT_FOR: icub-sim,kinect-sim,featurizer,learner,caregiver-sim
+      GRASPLING_RUN_ID: ${GRASPLING_RUN_ID:-}      # empty: a fresh runs/<config>-<date>-<time>
     volumes:
       - "${GRASPLING_RUNS:-runs}:/runs"     # runs/<run-id>/: journal, metrics.json, report.md, figures
 

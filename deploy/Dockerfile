@@ -11,13 +11,19 @@ ARG BASE_IMAGE=debian:bookworm-slim
 
 # The dependency list alone, out of pyproject.toml: the install below is cached on this file's content,
 # so editing anything else in pyproject.toml (the `packages` list) does not reinstall every dependency.
+# Both stages start with the same two steps, so the classic builder makes those layers once and shares
+# them; what is this stage's alone is small and labelled, and build-image.sh prunes it after the build
+# (the classic builder leaves a finished stage behind as an untagged image; BuildKit keeps none).
 FROM ${BASE_IMAGE} AS requirements
 COPY deploy/system-packages.sh /usr/local/sbin/graspling-system-packages
 RUN graspling-system-packages
 COPY pyproject.toml /pyproject.toml
 RUN python3 -c 'import tomllib; print("\n".join(tomllib.load(open("/pyproject.toml", "rb"))["project"]["dependencies"]))' > /requirements.txt
+LABEL io.graspling.image="graspling" io.graspling.stage="requirements"
 
 FROM ${BASE_IMAGE}
+COPY deploy/system-packages.sh /usr/local/sbin/graspling-system-packages
+RUN graspling-system-packages
 # build-image.sh prunes this project's superseded (dangling) images by this label, and no one else's.
 LABEL io.graspling.image="graspling"
 
@@ -29,9 +35,7 @@ ARG PIP_TRUSTED_HOST=
 ARG PIP_FIND_LINKS=
 ARG PIP_NO_INDEX=
 
-COPY deploy/system-packages.sh /usr/local/sbin/graspling-system-packages
-RUN graspling-system-packages \
-    && useradd --create-home --uid 10001 --shell /usr/sbin/nologin graspling \
+RUN useradd --create-home --uid 10001 --shell /usr/sbin/nologin graspling \
     && mkdir -p /runs /graspling && chown graspling:graspling /runs /graspling \
     && ln -s /runs /graspling/runs \
     && python3 -m venv /opt/graspling

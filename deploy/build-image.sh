@@ -81,5 +81,8 @@ step=$SECONDS
 say "docker build -t $tag (base $base)"
 docker build --force-rm "${build_args[@]}" -f "$here/Dockerfile" -t "$tag" "$repo" >&2
 say "image $tag built in $((SECONDS - step)) s; total $((SECONDS - start)) s"
-# Each rebuild leaves the previous image untagged (2.5 GB); drop those of this project only.
+# A rebuild leaves the previous image untagged (2.5 GB), and the classic builder leaves the Dockerfile's
+# requirements stage as an untagged image too; both carry the project's label: drop those, no one else's.
 docker image prune --force --filter "label=io.graspling.image=graspling" >/dev/null || true
+left="$(docker images --quiet --filter dangling=true --filter "label=io.graspling.image=graspling")"
+if [[ -n "$left" ]]; then say "untagged graspling images left behind: $left"; fi

@@ -12,12 +12,40 @@
 # DOCKERD_STORAGE_DRIVER (skip the overlay2 → vfs choice).
 # Exit: 0 the engine answers (it was already running, or this started it); 3 no dockerd; 4 not root;
 # 5 it did not come up (the log says why).
+# The engine outlives this script. `deploy/start-dockerd.sh --stop` stops the one it started (the process
+# in DOCKERD_PIDFILE): SIGTERM, on which dockerd stops its containers and exits; it waits DOCKERD_WAIT
+# seconds for that (exit 0 stopped or nothing to stop, 5 still running).
 set -uo pipefail
 
 log_file="${DOCKERD_LOG:-/tmp/graspling-dockerd.log}"
 pid_file="${DOCKERD_PIDFILE:-/tmp/graspling-dockerd.pid}"
 wait_seconds="${DOCKERD_WAIT:-60}"
 say() { printf '[start-dockerd] %s\n' "$*" >&2; }
+
+stop_engine() {
+    [[ -f "$pid_file" ]] || { say "no $pid_file: no engine started by this script"; return 0; }
+    local pid deadline
+    pid="$(cat "$pid_file")"
+    if ! kill -0 "$pid" 2>/dev/null; then
+        say "dockerd $pid (from $pid_file) is not running"
+        rm -f "$pid_file"
+        return 0
+    fi
+    say "stopping dockerd $pid: it stops its containers, then exits"
+    kill -TERM "$pid"
+    deadline=$((SECONDS + wait_seconds))
+    while kill -0 "$pid" 2>/dev/null; do
+        ((SECONDS < deadline)) || { say "dockerd $pid still runs after $wait_seconds s (see $log_file)"; return 5; }
+        sleep 0.2
+    done
+    rm -f "$pid_file"
+    say "dockerd $pid stopped"
+}
+
+if [[ "${1:-}" == "--stop" ]]; then
+    stop_engine
+    exit $?
+fi
 
 if docker info >/dev/null 2>&1; then
     say "a Docker engine already answers"

@@ -5,8 +5,13 @@
 # runs with --use-running, so it never starts services of its own beside the compose ones.
 #
 # Environment: GRASPLING_WAIT_FOR (comma-separated service names; empty: wait for nothing),
-# GRASPLING_CONNECT (the router endpoint), GRASPLING_WAIT_TIMEOUT (s, default 300).
+# GRASPLING_CONNECT (the router endpoint), GRASPLING_WAIT_TIMEOUT (s, default 300),
+# GRASPLING_RUN_ID (the run folder's name: adds `--out /runs/NAME`; unset or empty adds nothing, and the
+# experiment makes a fresh runs/<config>-<date>-<time>, so that every `compose run` is a new run).
 set -eu
+if [ -n "${GRASPLING_RUN_ID:-}" ]; then
+    set -- "$@" --out "/runs/$GRASPLING_RUN_ID"
+fi
 wanted="${GRASPLING_WAIT_FOR:-}"
 timeout="${GRASPLING_WAIT_TIMEOUT:-300}"
 start=$(date +%s)

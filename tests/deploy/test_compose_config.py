@@ -138,7 +138,10 @@ def test_experiment_is_a_one_shot_profile_writing_to_the_runs_volume(config: dic
     assert command[0] == "experiment"
     assert option(command, "--connect") == ROUTER_ENDPOINT
     assert option(command, "--config") == "quick"
-    assert option(command, "--out").startswith("/runs/")
+    # No --out: each run makes a fresh runs/quick-<date>-<time> (runs/ is /runs in the image), so a
+    # second `compose run` is a new run; GRASPLING_RUN_ID names the folder instead (graspling-wait).
+    assert "--out" not in command
+    assert experiment["environment"]["GRASPLING_RUN_ID"] == ""
     # It waits for every service's token, then uses those and starts none of its own.
     assert "--use-running" in command
     assert experiment["entrypoint"] == ["graspling-wait"]
@@ -165,7 +168,7 @@ def test_variables_choose_port_image_namespace_and_run_id() -> None:
     assert published_ports(services["router"]) == [("127.0.0.1", "17447", 7447)]
     assert {service["image"] for service in services.values()} == {"graspling:test"}
     assert services["icub-sim"]["environment"]["GRASPLING_NAMESPACE"] == "graspling/sim2"
-    assert option(services["experiment"]["command"], "--out") == "/runs/r42"
+    assert services["experiment"]["environment"]["GRASPLING_RUN_ID"] == "r42"
 
 
 def test_zenoh_files_turn_multicast_off_and_name_explicit_endpoints() -> None:

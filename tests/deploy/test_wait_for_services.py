@@ -33,13 +33,16 @@ else:
     return tmp_path
 
 
-def run(tmp_path: Path, alive: list[str], wait_for: str, timeout: str = "20") -> subprocess.CompletedProcess[str]:
+def run(
+    tmp_path: Path, alive: list[str], wait_for: str, timeout: str = "20", run_id: str | None = None
+) -> subprocess.CompletedProcess[str]:
     (tmp_path / "alive.json").write_text(json.dumps({"services": [{"service": s} for s in alive]}))
     env = {
-        **os.environ,
+        **{k: v for k, v in os.environ.items() if k != "GRASPLING_RUN_ID"},
         "PATH": f"{tmp_path / 'bin'}:{os.environ['PATH']}",
         "GRASPLING_WAIT_FOR": wait_for,
         "GRASPLING_WAIT_TIMEOUT": timeout,
+        **({"GRASPLING_RUN_ID": run_id} if run_id is not None else {}),
     }
     return subprocess.run(
         ["sh", str(SCRIPT), "experiment", "--config", "quick"], capture_output=True, text=True, env=env, timeout=60
@@ -64,4 +67,16 @@ def test_gives_up_naming_what_is_missing(fake_graspling: Path) -> None:
 def test_waits_for_nothing_when_nothing_is_named(fake_graspling: Path) -> None:
     result = run(fake_graspling, [], "")
     assert result.returncode == 0
+    assert result.stdout.strip() == "ran: experiment --config quick"
+
+
+def test_a_run_id_names_the_run_folder_under_runs(fake_graspling: Path) -> None:
+    result = run(fake_graspling, ["learner"], "learner", run_id="r42")
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == "ran: experiment --config quick --out /runs/r42"
+
+
+def test_an_empty_run_id_leaves_the_experiment_its_fresh_default_folder(fake_graspling: Path) -> None:
+    result = run(fake_graspling, ["learner"], "learner", run_id="")
+    assert result.returncode == 0, result.stderr
     assert result.stdout.strip() == "ran: experiment --config quick"
