@@ -115,99 +115,15 @@ def segment(
     """
     check_frame(points_kinect, kinect_to_robot)
     transform = np.asarray(kinect_to_robot, dtype=np.float64)
-    stride = config.table_stride
-
-    # 1. The table, from a sparse sample of the frame.
-    sample = points_kinect[::stride, ::stride].reshape(-1, 3)
-    # One pass for all three coordinates: a NaN or an infinity anywhere makes the sum non-finite.
-    sample_valid = np.isfinite(sample[:, 0] + sample[:, 1] + sample[:, 2])
-    if not sample_valid.any():
-        raise FeaturizerError("failed", "the frame holds no valid points (empty or all NaN)", "points")
-    sample_index = np.flatnonzero(sample_valid)
-    sample_robot = transform_points(sample[sample_valid], transform)
-    over_workspace = _in_box(sample_robot, config.workspace_x, config.workspace_y, config.crop_margin)
-    table_sample = sample_robot[over_workspace]
-    table = fit_horizontal_plane(
-        table_sample,
-        rng,
-        iterations=config.ransac_iterations,
-        inlier_distance=config.ransac_inlier_distance,
-        max_tilt_deg=config.max_table_tilt_deg,
-    )
-    if table is None or table.inlier_count < config.min_table_points:
-        found = 0 if table is None else table.inlier_count
-        raise FeaturizerError(
-            "failed",
-            f"no table: no horizontal plane under the workspace ({found} of {len(table_sample)} "
-            f"samples on the best one, {config.min_table_points} needed)",
-            "points",
-        )
-
-    # 2. The crop: the pixel rectangle of the samples standing on the table over the workspace.
-    sample_height = table.height_of(sample_robot)
-    standing = over_workspace & (sample_height > config.min_height) & (sample_height < config.max_height)
-    if not standing.any():
-        raise FeaturizerError("not_found", "no object: nothing stands on the table in the workspace")
-    sample_cols = points_kinect[::stride, ::stride].shape[1]
-    rows = sample_index[standing] // sample_cols * stride
-    cols = sample_index[standing] % sample_cols * stride
-    height, width = points_kinect.shape[:2]
-    row0, row1 = max(int(rows.min()) - stride, 0), min(int(rows.max()) + stride + 1, height)
-    col0, col1 = max(int(cols.min()) - stride, 0), min(int(cols.max()) + stride + 1, width)
-    crop = points_kinect[row0:row1, col0:col1]
-    crop_valid = np.isfinite(crop[..., 0] + crop[..., 1] + crop[..., 2])
-    crop_robot = np.full(crop.shape, np.nan, dtype=np.float32)
-    crop_robot[crop_valid] = transform_points(crop[crop_valid], transform)
-    with np.errstate(invalid="ignore"):
-        crop_height = table.height_of(crop_robot)
-        above = (
-            crop_valid
-            & (crop_height > config.min_height)
-            & (crop_height < config.max_height)
-            & _in_box(crop_robot, config.workspace_x, config.workspace_y, config.crop_margin)
-        )
-
-    # 3. Region growing over the organized neighbourhood: pixel pairs up to grow_reach apart whose points
-    # are closer than grow_distance are joined; shifted image slices compare all pairs of one offset at once.
-    index = np.full(above.shape, -1, dtype=np.int64)
-    count = int(above.sum())
-    index[above] = np.arange(count)
+    sample = _sample_frame(points_kinect, transform, config.table_stride)
+    over_workspace = _in_box(sample.robot, config.workspace_x, config.workspace_y, config.crop_margin)
+    table = _fit_table(sample.robot[over_workspace], config, rng)
+    row0, row1, col0, col1 = _crop_window(sample, over_workspace, table, points_kinect.shape[:2], config)
+    crop_robot, crop_height, above = _points_above_table(points_kinect[row0:row1, col0:col1], transform, table, config)
+    cluster_count, labels = _grow_regions(above, crop_robot, config)
     point_rows, point_cols = np.nonzero(above)
-    points = crop_robot[above]
-    heights = crop_height[above]
-    coordinates = [np.where(above, crop_robot[..., axis], np.nan) for axis in range(3)]
-    sources, targets = [], []
-    crop_h, crop_w = above.shape
-    for dr, dc in _half_neighbourhood(config.grow_reach):
-        here = (slice(0, crop_h - dr), slice(max(-dc, 0), crop_w - max(dc, 0)))
-        there = (slice(dr, crop_h), slice(max(dc, 0), crop_w + min(dc, 0)))
-        squared = sum((coordinate[here] - coordinate[there]) ** 2 for coordinate in coordinates)
-        with np.errstate(invalid="ignore"):
-            close = squared < np.float32(config.grow_distance**2)  # NaN (not above) compares False
-        sources.append(index[here][close])
-        targets.append(index[there][close])
-    source, target = np.concatenate(sources), np.concatenate(targets)
-    graph = coo_matrix((np.ones(len(source), dtype=np.int8), (source, target)), shape=(count, count))
-    cluster_count, labels = connected_components(graph, directed=False)
-
-    # 4. The object of interest.
-    sizes = np.bincount(labels, minlength=cluster_count)
-    order = np.argsort(labels, kind="stable")
-    lowest = np.minimum.reduceat(heights[order], np.searchsorted(labels[order], np.arange(cluster_count)))
-    # float64: bincount with weights sums them (numpy's stub types every bincount as intp)
-    centroid_xy: np.ndarray = np.stack([np.bincount(labels, points[:, axis], cluster_count) for axis in (0, 1)], axis=1)
-    centroid_xy /= np.maximum(sizes, 1)[:, None]
-    inner = config.crop_margin - config.boundary_tolerance
-    at_boundary = ~_in_box(points, config.workspace_x, config.workspace_y, inner) | (
-        heights > config.max_height - config.boundary_tolerance
-    )
-    cut = np.bincount(labels, at_boundary, cluster_count) > 0
-    qualified = (
-        (sizes >= config.min_cluster_points)
-        & (lowest <= config.support_gap)
-        & ~cut
-        & _in_box(centroid_xy, config.workspace_x, config.workspace_y)
-    )
+    points, heights = crop_robot[above], crop_height[above]
+    sizes, qualified, cut = _qualify_clusters(labels, cluster_count, points, heights, config)
     candidates = int(qualified.sum())
     if candidates == 0:
         raise FeaturizerError(
@@ -227,3 +143,141 @@ def segment(
         clusters=int(cluster_count),
         crop=(row0, row1, col0, col1),
     )
+
+
+@dataclass(frozen=True)
+class _FrameSample:
+    """The valid points among every ``stride``-th pixel of every ``stride``-th row, in the robot frame."""
+
+    robot: np.ndarray  # (S, 3): the valid samples, robot frame
+    index: np.ndarray  # (S,) int: each sample's flat index in the sampled grid
+    grid_columns: int  # columns of the sampled grid (to turn a flat index back into a pixel)
+    stride: int  # px between samples
+
+
+def _sample_frame(points_kinect: np.ndarray, transform: np.ndarray, stride: int) -> _FrameSample:
+    """Step 1's sparse sample of the frame; ``failed`` when it holds no valid point."""
+    grid = points_kinect[::stride, ::stride]
+    sample = grid.reshape(-1, 3)
+    # One pass for all three coordinates: a NaN or an infinity anywhere makes the sum non-finite.
+    sample_valid = np.isfinite(sample[:, 0] + sample[:, 1] + sample[:, 2])
+    if not sample_valid.any():
+        raise FeaturizerError("failed", "the frame holds no valid points (empty or all NaN)", "points")
+    return _FrameSample(
+        robot=transform_points(sample[sample_valid], transform),
+        index=np.flatnonzero(sample_valid),
+        grid_columns=grid.shape[1],
+        stride=stride,
+    )
+
+
+def _fit_table(table_sample: np.ndarray, config: SegmentationConfig, rng: np.random.Generator) -> Plane:
+    """Step 1: the dominant horizontal plane of the samples over the workspace; ``failed`` when none is."""
+    table = fit_horizontal_plane(
+        table_sample,
+        rng,
+        iterations=config.ransac_iterations,
+        inlier_distance=config.ransac_inlier_distance,
+        max_tilt_deg=config.max_table_tilt_deg,
+    )
+    if table is None or table.inlier_count < config.min_table_points:
+        found = 0 if table is None else table.inlier_count
+        raise FeaturizerError(
+            "failed",
+            f"no table: no horizontal plane under the workspace ({found} of {len(table_sample)} "
+            f"samples on the best one, {config.min_table_points} needed)",
+            "points",
+        )
+    return table
+
+
+def _crop_window(
+    sample: _FrameSample,
+    over_workspace: np.ndarray,
+    table: Plane,
+    frame_shape: tuple[int, int],
+    config: SegmentationConfig,
+) -> tuple[int, int, int, int]:
+    """Step 2: the pixel rectangle (row0, row1, col0, col1) of the samples standing on the table over the
+    workspace, a sample's spacing wider on every side; ``not_found`` when nothing stands there."""
+    sample_height = table.height_of(sample.robot)
+    standing = over_workspace & (sample_height > config.min_height) & (sample_height < config.max_height)
+    if not standing.any():
+        raise FeaturizerError("not_found", "no object: nothing stands on the table in the workspace")
+    stride = sample.stride
+    rows = sample.index[standing] // sample.grid_columns * stride
+    cols = sample.index[standing] % sample.grid_columns * stride
+    height, width = frame_shape
+    row0, row1 = max(int(rows.min()) - stride, 0), min(int(rows.max()) + stride + 1, height)
+    col0, col1 = max(int(cols.min()) - stride, 0), min(int(cols.max()) + stride + 1, width)
+    return row0, row1, col0, col1
+
+
+def _points_above_table(
+    crop: np.ndarray, transform: np.ndarray, table: Plane, config: SegmentationConfig
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Step 2, point by point over the crop: its robot-frame points (NaN where invalid), their heights
+    above the table, and the mask of those between ``min_height`` and ``max_height`` over the grown
+    workspace."""
+    crop_valid = np.isfinite(crop[..., 0] + crop[..., 1] + crop[..., 2])
+    crop_robot = np.full(crop.shape, np.nan, dtype=np.float32)
+    crop_robot[crop_valid] = transform_points(crop[crop_valid], transform)
+    with np.errstate(invalid="ignore"):
+        crop_height = table.height_of(crop_robot)
+        above = (
+            crop_valid
+            & (crop_height > config.min_height)
+            & (crop_height < config.max_height)
+            & _in_box(crop_robot, config.workspace_x, config.workspace_y, config.crop_margin)
+        )
+    return crop_robot, crop_height, above
+
+
+def _grow_regions(above: np.ndarray, crop_robot: np.ndarray, config: SegmentationConfig) -> tuple[int, np.ndarray]:
+    """Step 3: (cluster count, cluster label of each point above the table in ``np.nonzero`` order).
+
+    Region growing over the organized neighbourhood: pixel pairs up to grow_reach apart whose points are
+    closer than grow_distance are joined; shifted image slices compare all pairs of one offset at once.
+    """
+    index = np.full(above.shape, -1, dtype=np.int64)
+    count = int(above.sum())
+    index[above] = np.arange(count)
+    coordinates = [np.where(above, crop_robot[..., axis], np.nan) for axis in range(3)]
+    sources, targets = [], []
+    crop_h, crop_w = above.shape
+    for dr, dc in _half_neighbourhood(config.grow_reach):
+        here = (slice(0, crop_h - dr), slice(max(-dc, 0), crop_w - max(dc, 0)))
+        there = (slice(dr, crop_h), slice(max(dc, 0), crop_w + min(dc, 0)))
+        squared = sum((coordinate[here] - coordinate[there]) ** 2 for coordinate in coordinates)
+        with np.errstate(invalid="ignore"):
+            close = squared < np.float32(config.grow_distance**2)  # NaN (not above) compares False
+        sources.append(index[here][close])
+        targets.append(index[there][close])
+    source, target = np.concatenate(sources), np.concatenate(targets)
+    graph = coo_matrix((np.ones(len(source), dtype=np.int8), (source, target)), shape=(count, count))
+    cluster_count, labels = connected_components(graph, directed=False)
+    return int(cluster_count), labels
+
+
+def _qualify_clusters(
+    labels: np.ndarray, cluster_count: int, points: np.ndarray, heights: np.ndarray, config: SegmentationConfig
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Step 4, per cluster: (its size, whether it is a candidate, whether it reaches beyond the crop)."""
+    sizes = np.bincount(labels, minlength=cluster_count)
+    order = np.argsort(labels, kind="stable")
+    lowest = np.minimum.reduceat(heights[order], np.searchsorted(labels[order], np.arange(cluster_count)))
+    # float64: bincount with weights sums them (numpy's stub types every bincount as intp)
+    centroid_xy: np.ndarray = np.stack([np.bincount(labels, points[:, axis], cluster_count) for axis in (0, 1)], axis=1)
+    centroid_xy /= np.maximum(sizes, 1)[:, None]
+    inner = config.crop_margin - config.boundary_tolerance
+    at_boundary = ~_in_box(points, config.workspace_x, config.workspace_y, inner) | (
+        heights > config.max_height - config.boundary_tolerance
+    )
+    cut = np.bincount(labels, at_boundary, cluster_count) > 0
+    qualified = (
+        (sizes >= config.min_cluster_points)
+        & (lowest <= config.support_gap)
+        & ~cut
+        & _in_box(centroid_xy, config.workspace_x, config.workspace_y)
+    )
+    return sizes, qualified, cut
