@@ -150,11 +150,46 @@ def estimate_surface(
     within ``config.max_estimates``; their neighbourhoods always use every point. The per-neighbour sums
     are batched matrix products over (M, K, .) arrays, a handful of numpy calls for all points.
     """
-    count = len(points)
+    centres = _estimate_centres(rows, cols, config.max_estimates)
+    hood = _neighbourhoods(points, rows, cols, centres, config)
+    centres = hood.centres
+    normals = _plane_normals(hood)
+    # Turned to face the camera, so that on a convex object they point outwards.
+    towards_camera = np.asarray(camera_position, np.float64)[None, :] - points[centres].astype(np.float64)
+    normals *= np.where((normals * towards_camera).sum(axis=1) < 0, -1.0, 1.0)[:, None]
+    a, b, c, d, e, f = _fit_quadrics(hood, normals, config.radius)
+    k1, k2 = _principal_curvatures(a, b, c, d, e)
+    # Flat points get the middle of the scale: a plane's curvature has no direction (module doc).
+    shape_index = (2.0 / np.pi) * np.arctan2(k1 + k2, k2 - k1)
+    curvedness = np.sqrt((k1 * k1 + k2 * k2) / 2.0)
+    shape_index[curvedness < config.flat_curvedness] = 0.0
+    denoised = points[centres].astype(np.float64) + f[:, None] * normals
+    return SurfaceEstimates(indices=centres, normals=normals, k1=k1, k2=k2, shape_index=shape_index, denoised=denoised)
+
+
+def _estimate_centres(rows: np.ndarray, cols: np.ndarray, max_estimates: int) -> np.ndarray:
+    """The points on every ``stride``-th pixel, for the smallest stride that gives at most ``max_estimates``."""
     stride = 1
-    while np.count_nonzero((rows % stride == 0) & (cols % stride == 0)) > config.max_estimates:
+    while np.count_nonzero((rows % stride == 0) & (cols % stride == 0)) > max_estimates:
         stride += 1
-    centres = np.flatnonzero((rows % stride == 0) & (cols % stride == 0))
+    return np.flatnonzero((rows % stride == 0) & (cols % stride == 0))
+
+
+@dataclass(frozen=True)
+class _Neighbourhoods:
+    """The neighbours of the estimate centres that have enough of them, as offsets from the centre."""
+
+    centres: np.ndarray  # (M,) int: the object points with at least min_neighbours neighbours
+    deltas: np.ndarray  # (M, K, 3) float32, neighbour minus centre in units of the radius, 0 for outsiders
+    inside: np.ndarray  # (M, K) bool: the window's pixel is a neighbour (same object, within the radius)
+    neighbour_count: np.ndarray  # (M,) float64: neighbours per centre
+
+
+def _neighbourhoods(
+    points: np.ndarray, rows: np.ndarray, cols: np.ndarray, centres: np.ndarray, config: SurfaceConfig
+) -> _Neighbourhoods:
+    """Each centre's neighbours read off the image window around its pixel (see module doc)."""
+    count = len(points)
     row0, col0 = rows.min(), cols.min()
     pad = config.half_window
     index = np.full((rows.max() - row0 + 1 + 2 * pad, cols.max() - col0 + 1 + 2 * pad), count, dtype=np.int64)
@@ -166,28 +201,36 @@ def estimate_surface(
     # One extra point far away stands for "no neighbour", so that gathers need no masking.
     # Offsets are float32 in units of the radius (|offset| <= 1 inside): float32 halves the memory
     # traffic that dominates the cost, and unit-scale numbers keep the normal equations well conditioned.
-    scale = config.radius
-    padded = np.concatenate([points.astype(np.float32), np.full((1, 3), 1e3, np.float32)]) / np.float32(scale)
+    padded = np.concatenate([points.astype(np.float32), np.full((1, 3), 1e3, np.float32)]) / np.float32(config.radius)
     deltas = np.take(padded, neighbours, axis=0) - padded[centres, None, :]  # (M, K, 3) neighbour - centre
     inside = (deltas[:, :, 0] ** 2 + deltas[:, :, 1] ** 2 + deltas[:, :, 2] ** 2) < 1.0
     neighbour_count = inside.sum(axis=1)
     valid = neighbour_count >= config.min_neighbours
-    centres, inside = centres[valid], inside[valid]
-    neighbour_count = neighbour_count[valid].astype(np.float64)
     # Zeroed outsiders contribute nothing to any sum below; only the counts need the mask.
     deltas = deltas[valid]
-    deltas *= inside[:, :, None]
+    deltas *= inside[valid][:, :, None]
+    return _Neighbourhoods(
+        centres=centres[valid],
+        deltas=deltas,
+        inside=inside[valid],
+        neighbour_count=neighbour_count[valid].astype(np.float64),
+    )
 
-    # Plane fit: covariance of the neighbourhood about its mean. One batched matmul of [offsets, mask]
-    # with itself gives every sum of products and every sum at once.
-    augmented = np.concatenate([deltas, inside[:, :, None].astype(np.float32)], axis=2)  # (M, K, 4)
+
+def _plane_normals(hood: _Neighbourhoods) -> np.ndarray:
+    """(M, 3) unit normals of the plane fits (either orientation): covariance of each neighbourhood about
+    its mean. One batched matmul of [offsets, mask] with itself gives every sum of products and every sum
+    at once."""
+    augmented = np.concatenate([hood.deltas, hood.inside[:, :, None].astype(np.float32)], axis=2)  # (M, K, 4)
     gram = (augmented.transpose(0, 2, 1) @ augmented).astype(np.float64)
-    mean = gram[:, 3, :3] / neighbour_count[:, None]
-    cov = gram[:, :3, :3] / neighbour_count[:, None, None] - mean[:, :, None] * mean[:, None, :]
-    normals = _smallest_eigenvectors(cov[:, 0, 0], cov[:, 0, 1], cov[:, 0, 2], cov[:, 1, 1], cov[:, 1, 2], cov[:, 2, 2])
-    towards_camera = np.asarray(camera_position, np.float64)[None, :] - points[centres].astype(np.float64)
-    normals *= np.where((normals * towards_camera).sum(axis=1) < 0, -1.0, 1.0)[:, None]
+    mean = gram[:, 3, :3] / hood.neighbour_count[:, None]
+    cov = gram[:, :3, :3] / hood.neighbour_count[:, None, None] - mean[:, :, None] * mean[:, None, :]
+    return _smallest_eigenvectors(cov[:, 0, 0], cov[:, 0, 1], cov[:, 0, 2], cov[:, 1, 1], cov[:, 1, 2], cov[:, 2, 2])
 
+
+def _fit_quadrics(hood: _Neighbourhoods, normals: np.ndarray, scale: float) -> np.ndarray:
+    """(6, M): the coefficients a..f of ``h = a x^2 + b xy + c y^2 + d x + e y + f`` fitted to each
+    neighbourhood in its tangent frame (x, y along the tangents, h along the normal), in metres."""
     # Tangent frame (u, v, n): u is any unit vector orthogonal to n (built from the axis n is least
     # aligned with, so it never degenerates), v = n x u.
     helper = np.zeros_like(normals)
@@ -196,26 +239,31 @@ def estimate_surface(
     u /= np.linalg.norm(u, axis=1, keepdims=True)
     v = np.cross(normals, u)
     frame = np.stack([u, v, normals], axis=2).astype(np.float32)  # (M, 3, 3): columns u, v, n
-    local = deltas @ frame  # (M, K, 3): x, y, h of every neighbour
+    local = hood.deltas @ frame  # (M, K, 3): x, y, h of every neighbour
     x, y, h = local[:, :, 0], local[:, :, 1], local[:, :, 2]
 
-    # Quadric fit h = a x^2 + b xy + c y^2 + d x + e y + f by least squares (normal equations by one
-    # batched matmul; outsiders have zero rows because x = y = 0 and the constant column is the mask).
+    # Least squares by the normal equations in one batched matmul; outsiders have zero rows because
+    # x = y = 0 and the constant column is the mask.
     design = np.empty(x.shape + (6,), np.float32)  # (M, K, 6)
     np.multiply(x, x, out=design[:, :, 0])
     np.multiply(x, y, out=design[:, :, 1])
     np.multiply(y, y, out=design[:, :, 2])
-    design[:, :, 3], design[:, :, 4], design[:, :, 5] = x, y, inside
+    design[:, :, 3], design[:, :, 4], design[:, :, 5] = x, y, hood.inside
     transposed = design.transpose(0, 2, 1)
     normal_matrix = (transposed @ design).astype(np.float64)
     rhs = (transposed @ h[:, :, None])[:, :, 0].astype(np.float64)
     # A tiny ridge keeps every system solvable when neighbours are nearly collinear (a thin rim); on unit-
     # scale coordinates it moves a well-posed fit by about a millionth.
-    normal_matrix += np.eye(6) * 1e-6 * neighbour_count[:, None, None]
+    normal_matrix += np.eye(6) * 1e-6 * hood.neighbour_count[:, None, None]
     a, b, c, d, e, f = np.linalg.solve(normal_matrix, rhs[:, :, None])[:, :, 0].T
-    a, b, c, f = a / scale, b / scale, c / scale, f * scale  # back to metres (d, e are slopes)
+    return np.stack([a / scale, b / scale, c / scale, d, e, f * scale])  # back to metres (d, e are slopes)
 
-    # Shape operator of the Monge patch at the origin, with the inward normal so that convex is positive.
+
+def _principal_curvatures(
+    a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray, e: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(k1, k2), k1 <= k2: the eigenvalues of the shape operator of the Monge patch
+    ``h = a x^2 + b xy + c y^2 + d x + e y`` at the origin, with the inward normal so that convex is positive."""
     g = 1.0 + d * d + e * e
     first_e, first_f, first_g = 1.0 + d * d, d * e, 1.0 + e * e
     second_l, second_m, second_n = -2.0 * a / np.sqrt(g), -b / np.sqrt(g), -2.0 * c / np.sqrt(g)
@@ -223,9 +271,4 @@ def estimate_surface(
     mean_curvature = (first_e * second_n - 2.0 * first_f * second_m + first_g * second_l) / (2.0 * denominator)
     gaussian_curvature = (second_l * second_n - second_m**2) / denominator
     spread = np.sqrt(np.maximum(mean_curvature**2 - gaussian_curvature, 0.0))
-    k1, k2 = mean_curvature - spread, mean_curvature + spread
-    shape_index = (2.0 / np.pi) * np.arctan2(k1 + k2, k2 - k1)
-    curvedness = np.sqrt((k1 * k1 + k2 * k2) / 2.0)
-    shape_index[curvedness < config.flat_curvedness] = 0.0
-    denoised = points[centres].astype(np.float64) + f[:, None] * normals
-    return SurfaceEstimates(indices=centres, normals=normals, k1=k1, k2=k2, shape_index=shape_index, denoised=denoised)
+    return mean_curvature - spread, mean_curvature + spread
