@@ -230,27 +230,15 @@ def _prepare_kernel(
     level_sigma: np.ndarray,
 ) -> None:  # pragma: no cover
     height, width = depth.shape
-    for v in range(height):
-        for u in range(width):
-            z = depth[v, u]
-            disparity[v, u] = focal_baseline / z if np.isfinite(z) and z > 0.0 else 0.0
+    _fill_disparity(depth, focal_baseline, disparity)
     shadowed = np.zeros(width, np.bool_)
     for v in range(height):
         if projector_shadow:
-            # A point at column u, disparity d, lies on projector column u - d. What hides it from the
-            # projector is on the same projector column but nearer, hence at a larger camera column: the
-            # pixel is in shadow when some pixel to its right has a smaller projector column.
-            nearest_right = np.inf
-            for u in range(width - 1, -1, -1):
-                projector_column = u - disparity[v, u]
-                shadowed[u] = nearest_right < projector_column - 0.25
-                nearest_right = min(nearest_right, projector_column)
+            _mark_projector_shadow(disparity[v], shadowed)
         for u in range(width):  # forwards: the outputs fill page by page (backwards costs ~40 % more)
             z = depth[v, u]
             returns = np.isfinite(z) and min_range <= z <= max_range and not shadowed[u]
-            # acos to within 7e-5 rad (Abramowitz & Stegun 4.4.45), a third the cost of libm's
-            c = min(max(cosine[v, u], 0.0), 1.0)
-            angle = math.sqrt(1.0 - c) * (1.5707288 + c * (-0.2121144 + c * (0.0742610 - 0.0187293 * c)))
+            angle = _incidence_angle(cosine[v, u])
             if grazing_max < math.pi / 2 and angle >= grazing_max:
                 returns = False
             if not returns:
@@ -262,7 +250,7 @@ def _prepare_kernel(
                 keep = 1.0 - min((angle - grazing_start) / max(grazing_max - grazing_start, 1e-9), 1.0)
             if edge_dropout > 0.0:
                 # On a depth edge: a 4-neighbour sees no surface, or one over edge_jump_px px of disparity
-                # away. (Written out: a helper call per pixel costs more than the whole rest.)
+                # away. (Written out: even inlined by numba, a helper here costs 40 % of the kernel.)
                 d = disparity[v, u]
                 edge = False
                 if u > 0:
@@ -280,16 +268,59 @@ def _prepare_kernel(
                 if edge:
                     keep *= 1.0 - edge_dropout
             keep *= 1.0 - speckle_dropout
-            theta = min(angle, math.radians(89.0))
             usable[v, u] = z
             loss[v, u] = 1.0 - keep
-            axial = (
-                axial_sigma_at_1m * z * z + grazing_sigma / math.sqrt(z) * theta * theta / (math.pi / 2 - theta) ** 2
-            )
+            axial = _axial_sigma(z, angle, axial_sigma_at_1m, grazing_sigma)
             sigma[v, u] = axial
             # The same noise as disparity: d = step / z, so a depth error e is a disparity error step e / z^2.
             level[v, u] = level_step / z
             level_sigma[v, u] = level_step * axial / (z * z)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _fill_disparity(depth: np.ndarray, focal_baseline: float, disparity: np.ndarray) -> None:  # pragma: no cover
+    """Disparity (px) of every pixel, 0 where nothing was hit."""
+    height, width = depth.shape
+    for v in range(height):
+        for u in range(width):
+            z = depth[v, u]
+            disparity[v, u] = focal_baseline / z if np.isfinite(z) and z > 0.0 else 0.0
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _mark_projector_shadow(disparity_row: np.ndarray, shadowed: np.ndarray) -> None:  # pragma: no cover
+    """Which pixels of one row the projector's pattern cannot reach, into ``shadowed``.
+
+    A point at column u, disparity d, lies on projector column u - d. What hides it from the projector
+    is on the same projector column but nearer, hence at a larger camera column: the pixel is in shadow
+    when some pixel to its right has a smaller projector column.
+    """
+    nearest_right = np.inf
+    for u in range(disparity_row.shape[0] - 1, -1, -1):
+        projector_column = u - disparity_row[u]
+        shadowed[u] = nearest_right < projector_column - 0.25
+        nearest_right = min(nearest_right, projector_column)
+
+
+# The per-pixel helpers below are inlined into the kernel by numba itself ("always"): a real call per
+# pixel costs more than the whole rest of the pixel's work (the depth-edge test stays written out in the
+# kernel, where even an inlined helper slows it down).
+
+
+@njit(inline="always", error_model="numpy")
+def _incidence_angle(cosine: float) -> float:  # pragma: no cover
+    """The angle (rad) whose cosine is ``cosine`` clipped to [0, 1]: acos to within 7e-5 rad
+    (Abramowitz & Stegun 4.4.45), a third the cost of libm's."""
+    c = min(max(cosine, 0.0), 1.0)
+    return math.sqrt(1.0 - c) * (1.5707288 + c * (-0.2121144 + c * (0.0742610 - 0.0187293 * c)))
+
+
+@njit(inline="always", error_model="numpy")
+def _axial_sigma(z: float, angle: float, axial_sigma_at_1m: float, grazing_sigma: float) -> float:  # pragma: no cover
+    """Axial standard deviation (m) at depth ``z`` and incidence ``angle``: the depth-squared term and
+    the extra noise at grazing incidence (the angle capped at 89 deg)."""
+    theta = min(angle, math.radians(89.0))
+    return axial_sigma_at_1m * z * z + grazing_sigma / math.sqrt(z) * theta * theta / (math.pi / 2 - theta) ** 2
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
