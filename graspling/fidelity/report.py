@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -119,21 +120,46 @@ def text_map(measurement: Measurement, style: str, kind: str) -> str:
 
 
 def _plots(out: Path, measurement: Measurement, figures: dict[str, Any]) -> list[Path]:
+    """Draw the three figures into ``out``: the workspace map, the success regions, the palm error."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    written: list[Path] = []
+    for name, draw in (
+        ("workspace_map.png", _workspace_figure),
+        ("success_regions.png", _success_region_figure),
+        ("palm_error.png", _palm_error_figure),
+    ):
+        figure = draw(plt, measurement, figures)
+        figure.savefig(out / name)
+        plt.close(figure)
+        written.append(out / name)
+    return written
+
+
+def _image_extent(
+    xs: Sequence[float] | np.ndarray, ys: Sequence[float] | np.ndarray, half_cell_cm: float
+) -> tuple[float, float, float, float]:
+    """imshow's (left, right, bottom, top) in cm for cells centred on ``xs`` x ``ys`` (m): robot y across,
+    the near edge of the table at the bottom, the far one at the top (as the text maps)."""
+    return (
+        100 * ys[0] - half_cell_cm,
+        100 * ys[-1] + half_cell_cm,
+        100 * xs[-1] + half_cell_cm,
+        100 * xs[0] - half_cell_cm,
+    )
+
+
+def _workspace_figure(plt: Any, measurement: Measurement, _figures: dict[str, Any]) -> Any:
+    """The workspace over the whole table: kinematic beside physical, a row per style."""
     from matplotlib.colors import ListedColormap
     from matplotlib.patches import Patch
 
-    written: list[Path] = []
     xs, ys = table_grid(measurement.config.cell_m)
     cells = _cell_lookup(measurement)
-    half = 50 * measurement.config.cell_m
-    # (left, right, bottom, top): the near edge at the bottom, the far one at the top
-    extent = (100 * ys[0] - half, 100 * ys[-1] + half, 100 * xs[-1] + half, 100 * xs[0] - half)
-
-    # 1. the workspace: kinematic beside physical, per style
+    extent = _image_extent(xs, ys, 50 * measurement.config.cell_m)
     figure, axes = plt.subplots(2, 2, figsize=(10, 8.5), dpi=100)
     for row, style in enumerate(STYLES):
         for column, (kind, names, colours) in enumerate(
@@ -164,12 +190,11 @@ def _plots(out: Path, measurement: Measurement, figures: dict[str, Any]) -> list
     figure.legend(handles=handles, loc="lower center", ncol=3, fontsize=8, frameon=False)
     figure.suptitle(f"{measurement.config.object} at its good offsets, {100 * measurement.config.cell_m:g} cm cells")
     figure.tight_layout(rect=(0, 0.08, 1, 0.97))
-    path = out / "workspace_map.png"
-    figure.savefig(path)
-    plt.close(figure)
-    written.append(path)
+    return figure
 
-    # 2. the success regions: centre and width per axis, per object and position
+
+def _success_region_figure(plt: Any, measurement: Measurement, figures: dict[str, Any]) -> Any:
+    """The success regions: centre and width per axis, per object and position, a row per style."""
     figure, axes = plt.subplots(2, 3, figsize=(12, 6.5), dpi=100, squeeze=False)
     labels = [position_label(p) for p in measurement.positions]
     names = sorted({row["object"] for row in measurement.scans})
@@ -202,42 +227,27 @@ def _plots(out: Path, measurement: Measurement, figures: dict[str, Any]) -> list
         figure.legend(handles, legend_labels, loc="lower center", ncol=min(5, len(handles)), fontsize=8, frameon=False)
     figure.suptitle("where each object's grasp holds, per axis, at each position (x, y in m)")
     figure.tight_layout(rect=(0, 0.07, 1, 0.96))
-    path = out / "success_regions.png"
-    figure.savefig(path)
-    plt.close(figure)
-    written.append(path)
+    return figure
 
-    # 3. the palm error of the body's joint offsets at the reach goals
+
+def _palm_error_figure(plt: Any, measurement: Measurement, _figures: dict[str, Any]) -> Any:
+    """The palm error of the body's joint offsets at the reach goals, over the text maps' window."""
     window_x, window_y = _map_window(measurement)
+    cells = _cell_lookup(measurement)
     figure, axes = plt.subplots(1, 2, figsize=(10, 4.2), dpi=100, squeeze=False)
     for column, style in enumerate(STYLES):
         axis = axes[0][column]
         if not window_x:
             axis.set_title(f"{style}: no reach goal")
             continue
-        values = np.array(
-            [
-                [
-                    np.nan
-                    if cells[(x, y)]["kinematic"][style]["palm_error_cm"] is None
-                    else cells[(x, y)]["kinematic"][style]["palm_error_cm"]
-                    for y in window_y
-                ]
-                for x in window_x
-            ],
-            dtype=float,
-        )
+        errors = [[cells[(x, y)]["kinematic"][style]["palm_error_cm"] for y in window_y] for x in window_x]
+        values = np.array([[np.nan if error is None else error for error in row] for row in errors], dtype=float)
         image = axis.imshow(
             values,
             cmap="magma_r",
             aspect="equal",
             interpolation="nearest",
-            extent=(
-                100 * window_y[0] - half,
-                100 * window_y[-1] + half,
-                100 * window_x[-1] + half,
-                100 * window_x[0] - half,
-            ),
+            extent=_image_extent(window_x, window_y, 50 * measurement.config.cell_m),
             origin="upper",
         )
         axis.set_title(f"{style}: true minus model palm (cm)", fontsize=10)
@@ -246,11 +256,7 @@ def _plots(out: Path, measurement: Measurement, figures: dict[str, Any]) -> list
         figure.colorbar(image, ax=axis)
     figure.suptitle(f"the body's joint offsets (seed {measurement.config.seed}) at the planned reach goals")
     figure.tight_layout()
-    path = out / "palm_error.png"
-    figure.savefig(path)
-    plt.close(figure)
-    written.append(path)
-    return written
+    return figure
 
 
 # ------------------------------------------------------------------------------------------ text
