@@ -272,10 +272,22 @@ def _plain(value: float | None) -> str:
 
 def render_markdown(measurement: Measurement, figures: dict[str, Any], command: str, commit: str | None) -> str:
     """fidelity.md: the figures, what each means, the grids, the command and the time it took."""
-    config = measurement.config
-    grid = grids(config)
-    cell_cm = 100 * config.cell_m
     lines = [
+        *_summary_lines(measurement, figures, command, commit),
+        *_grid_lines(measurement),
+        *_workspace_lines(measurement, figures),
+        *_success_region_lines(figures),
+        *_perception_lines(figures),
+        *_correction_lines(figures),
+        *_body_error_lines(measurement, figures),
+    ]
+    return "\n".join(lines)
+
+
+def _summary_lines(measurement: Measurement, figures: dict[str, Any], command: str, commit: str | None) -> list[str]:
+    """The title, and the command with what the run cost."""
+    config = measurement.config
+    return [
         "# The lab measured: `graspling fidelity`",
         "",
         f"`{command}`" + (f" at commit `{commit}`" if commit else "") + f"; {figures['trials']} physical trials "
@@ -287,6 +299,14 @@ def render_markdown(measurement: Measurement, figures: dict[str, Any], command: 
         f"{config.sims} cores of their own (a trial {figures['trial_cpu_s_mean'] or 0:.2f} CPU s). "
         f"One body: joint offsets of seed {config.seed}.",
         "",
+    ]
+
+
+def _grid_lines(measurement: Measurement) -> list[str]:
+    """## Grids: what was measured where."""
+    config = measurement.config
+    grid = grids(config)
+    return [
         "## Grids",
         "",
         f"* workspace: {grid['workspace_cells']} over the whole table, `{config.object}` at each cell centre "
@@ -298,6 +318,13 @@ def render_markdown(measurement: Measurement, figures: dict[str, Any], command: 
         f"{', '.join(f'{d:+g}' for d in grid['scan_deltas_cm'])} cm, the other axes at the good offset.",
         f"* success = the object rose ≥ {100 * config.rose_m:g} cm and the tactile verdict said held.",
         "",
+    ]
+
+
+def _workspace_lines(measurement: Measurement, figures: dict[str, Any]) -> list[str]:
+    """## Workspace: its figures, the text maps, and what the physics cuts from the model's cells."""
+    cell_cm = 100 * measurement.config.cell_m
+    lines = [
         "## Workspace",
         "",
         f"**workspace_cm2 = {figures['workspace_cm2']}** ({figures['workspace_cells']} cells of {cell_cm:g} × "
@@ -323,7 +350,12 @@ def render_markdown(measurement: Measurement, figures: dict[str, Any], command: 
             "```",
             "",
         ]
-    lines += [
+    return lines + _cut_lines(measurement, figures)
+
+
+def _cut_lines(measurement: Measurement, figures: dict[str, Any]) -> list[str]:
+    """The cells the model allows, by what the physics made of them: a table, then a line per style."""
+    lines = [
         "**What cuts the difference** — the cells the model allows, by what the physics made of them:",
         "",
         "| style | model allows | held | " + " | ".join(OUTCOME_WORDS[n] for n in OUTCOMES if n != "held") + " |",
@@ -349,7 +381,12 @@ def render_markdown(measurement: Measurement, figures: dict[str, Any], command: 
             + ", ".join(f"{count} {OUTCOME_WORDS[name]}" for count, name in causes)
             + "."
         )
-    lines += [
+    return lines
+
+
+def _success_region_lines(figures: dict[str, Any]) -> list[str]:
+    """## Success regions: how they are measured, their spread per style, then every region."""
+    lines = [
         "",
         "## Success regions",
         "",
@@ -380,8 +417,13 @@ def render_markdown(measurement: Measurement, figures: dict[str, Any], command: 
                     + " | ".join(f"{_cm(per_axis[a]['centre_cm'])} / {_plain(per_axis[a]['width_cm'])}" for a in AXES)
                     + " |"
                 )
+    return lines
+
+
+def _perception_lines(figures: dict[str, Any]) -> list[str]:
+    """## Perception: the perceived grasp surface's error, per style and per object and position."""
     summary = figures["perception_summary"]
-    lines += [
+    lines = [
         "",
         "## Perception",
         "",
@@ -412,7 +454,12 @@ def render_markdown(measurement: Measurement, figures: dict[str, Any], command: 
                     f"| {name} | {label} | {', '.join(_cm(v) for v in entry['side'])} | "
                     f"{', '.join(_cm(v) for v in entry['top'])} |"
                 )
-    lines += [
+    return lines
+
+
+def _correction_lines(figures: dict[str, Any]) -> list[str]:
+    """## The needed correction over the table: its mean, sd and slope per style and axis."""
+    lines = [
         "",
         "## The needed correction over the table",
         "",
@@ -431,14 +478,19 @@ def render_markdown(measurement: Measurement, figures: dict[str, Any], command: 
                 f"{_plain(figures['correction_sd_cm'][style][axis])} | "
                 f"{_cm(figures['correction_slope_cm_per_10cm'][style][axis])} |"
             )
+    return lines
+
+
+def _body_error_lines(measurement: Measurement, figures: dict[str, Any]) -> list[str]:
+    """## The body's errors: the palm error of the joint offsets, and where everything else is."""
     palm = figures["palm_error_cm"]
-    lines += [
+    return [
         "",
         "## The body's errors",
         "",
         f"At every reach goal the model plans on the workspace grid, the true palm (the body, with the joint "
-        f"offsets of seed {config.seed}) minus the model's palm at the same joints: mean **{_plain(palm['mean'])} "
-        f"cm**, largest **{_plain(palm['max'])} cm** (side {_plain(palm['side']['mean'])} / "
+        f"offsets of seed {measurement.config.seed}) minus the model's palm at the same joints: mean "
+        f"**{_plain(palm['mean'])} cm**, largest **{_plain(palm['max'])} cm** (side {_plain(palm['side']['mean'])} / "
         f"{_plain(palm['side']['max'])} cm over {palm['side']['goals']} goals, top {_plain(palm['top']['mean'])} / "
         f"{_plain(palm['top']['max'])} cm over {palm['top']['goals']}).",
         "",
@@ -447,4 +499,3 @@ def render_markdown(measurement: Measurement, figures: dict[str, Any], command: 
         "All figures and every cell, scan and frame: `fidelity.json`.",
         "",
     ]
-    return "\n".join(lines)
