@@ -33,6 +33,7 @@ import numpy as np
 import pybullet
 from pybullet_utils.bullet_client import BulletClient
 
+from graspling.services.icub_sim import robot_body
 from graspling.services.icub_sim import robot_model as model
 from graspling.services.icub_sim.catalog import ObjectSpec, scaled_mesh
 
@@ -135,7 +136,7 @@ class World:
     def __init__(self, config: WorldConfig | None = None) -> None:
         self.config = config or WorldConfig()
         cfg = self.config
-        self.links = model.robot_links()
+        self.links = robot_body.robot_links()
         self.kinematics_truth = model.ArmKinematics(self.joint_offsets_from(cfg))
         self.joint_offsets = self.kinematics_truth.offsets.copy()
         self.sim_time = 0.0
@@ -155,7 +156,7 @@ class World:
             client.setPhysicsEngineParameter(enableConeFriction=int(cfg.cone_friction))
         self._tmp = tempfile.TemporaryDirectory(prefix="icub_sim_")
         urdf_path = Path(self._tmp.name) / "icub_right_arm.urdf"
-        urdf_path.write_text(model.urdf(self.links))
+        urdf_path.write_text(robot_body.urdf(self.links))
         self.robot = client.loadURDF(str(urdf_path), useFixedBase=True, flags=pybullet.URDF_USE_INERTIA_FROM_FILE)
         self.joint_index: dict[str, int] = {}
         self.link_index: dict[str, int] = {"root": -1}

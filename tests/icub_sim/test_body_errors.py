@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from graspling.services.icub_sim import robot_body
 from graspling.services.icub_sim import robot_model as model
 from graspling.services.icub_sim import world as world_module
 from graspling.services.icub_sim.world import World, WorldConfig
@@ -130,7 +131,7 @@ def test_motor_caps_are_icubs_and_hold_the_arm() -> None:
     world = settled(WorldConfig(**OFF), ARM_OUT_SIDEWAYS)
     try:
         caps = np.array([link.effort for link in world.links if link.joint in model.CHAIN_JOINT_NAMES])
-        np.testing.assert_array_equal(caps, model.CHAIN_EFFORTS)
+        np.testing.assert_array_equal(caps, robot_body.CHAIN_EFFORTS)
         assert np.all(np.abs(world.gravity_torques(world.body_targets())) < caps)
     finally:
         world.close()
