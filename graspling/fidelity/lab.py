@@ -21,7 +21,8 @@ from typing import Any
 import numpy as np
 
 from graspling.services.icub_sim.catalog import load_catalog
-from graspling.services.icub_sim.controller import Controller, Refused
+from graspling.services.icub_sim.controller import Controller
+from graspling.services.icub_sim.safety import Refused
 from graspling.services.icub_sim.trial import Robots, run_trial, surface_centre
 
 STYLES = ("side", "top")

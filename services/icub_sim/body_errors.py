@@ -24,7 +24,8 @@ from typing import Any
 
 import numpy as np
 
-from graspling.services.icub_sim.controller import Controller, Refused
+from graspling.services.icub_sim.controller import Controller
+from graspling.services.icub_sim.safety import Refused
 from graspling.services.icub_sim.world import World, WorldConfig
 
 X_RANGE_M = (-0.48, -0.16)

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from graspling.services.icub_sim.catalog import load_catalog
-from graspling.services.icub_sim.controller import ControllerConfig
+from graspling.services.icub_sim.controller_config import ControllerConfig
 from graspling.services.icub_sim.trial import Robots, TrialResult, run_trial
 from graspling.services.icub_sim.world import WorldConfig
 from graspling.shared import workspace

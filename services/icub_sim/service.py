@@ -17,7 +17,8 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from graspling.services.icub_sim.controller import ControllerConfig, Refused
+from graspling.services.icub_sim.controller_config import ControllerConfig
+from graspling.services.icub_sim.safety import Refused
 from graspling.services.icub_sim.sim import IcubSim
 from graspling.services.icub_sim.world import WorldConfig
 from graspling.shared import keys

@@ -22,7 +22,9 @@ import numpy as np
 
 from graspling.services.icub_sim import robot_model as model
 from graspling.services.icub_sim.catalog import ObjectSpec, load_catalog, scaled_mesh
-from graspling.services.icub_sim.controller import Controller, ControllerConfig, MotionTimeout, Refused
+from graspling.services.icub_sim.controller import Controller
+from graspling.services.icub_sim.controller_config import ControllerConfig
+from graspling.services.icub_sim.safety import MotionTimeout, Refused
 from graspling.services.icub_sim.world import World, WorldConfig
 from graspling.shared import messages as m
 

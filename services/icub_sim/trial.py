@@ -14,7 +14,9 @@ from typing import Any, Literal
 import numpy as np
 
 from graspling.services.icub_sim.catalog import ObjectSpec
-from graspling.services.icub_sim.controller import Controller, ControllerConfig, Refused
+from graspling.services.icub_sim.controller import Controller
+from graspling.services.icub_sim.controller_config import ControllerConfig
+from graspling.services.icub_sim.safety import Refused
 from graspling.services.icub_sim.world import World, WorldConfig
 from graspling.shared import workspace
 

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from graspling.services.icub_sim.controller import Refused
+from graspling.services.icub_sim.safety import Refused
 from graspling.services.icub_sim.service import Config, build_sim
 from graspling.services.icub_sim.sim import IcubSim
 from graspling.services.icub_sim.trial import FIXED_POSITIONS, run_trial
@@ -212,7 +212,7 @@ def test_a_nudge_goes_straight_and_leaves_the_object_standing() -> None:
 
 
 def test_a_motion_that_overruns_its_time_stops_holds_and_says_timeout() -> None:
-    from graspling.services.icub_sim.controller import ControllerConfig
+    from graspling.services.icub_sim.controller_config import ControllerConfig
 
     simulation = IcubSim(WorldConfig(seed=2), ControllerConfig(wall_timeout_s=0.05))
     try:

@@ -14,7 +14,8 @@ from __future__ import annotations
 import pytest
 
 from graspling.services.icub_sim.catalog import load_catalog
-from graspling.services.icub_sim.controller import Controller, ControllerConfig
+from graspling.services.icub_sim.controller import Controller
+from graspling.services.icub_sim.controller_config import ControllerConfig
 from graspling.services.icub_sim.reliability import good_offset
 from graspling.services.icub_sim.trial import FIXED_POSITIONS, run_trial
 from graspling.services.icub_sim.world import World, WorldConfig

@@ -9,7 +9,8 @@ import pytest
 
 from graspling.services.icub_sim import robot_model as model
 from graspling.services.icub_sim.catalog import CatalogError, load_catalog, scaled_mesh
-from graspling.services.icub_sim.controller import STYLE_ROTATIONS, Controller
+from graspling.services.icub_sim.controller import Controller
+from graspling.services.icub_sim.controller_core import STYLE_ROTATIONS
 from graspling.services.icub_sim.world import World, WorldConfig
 
 
