@@ -40,7 +40,7 @@ fi
 # (they are declared cache=True; a cold compile costs seconds of CPU). Quick when already warm.
 .venv/bin/python -m compileall -q shared services graspling >/dev/null || true
 .venv/bin/python - <<'PY' || echo "setup: kinect-sim's numba warm-up failed; its first frame will compile"
-from graspling.services.kinect_sim.bench import bench_scene
+from graspling.bench.render import bench_scene
 from graspling.services.kinect_sim.calibration import CameraPlacement
 from graspling.services.kinect_sim.camera import DepthCamera
 from graspling.services.kinect_sim.replica import ReplicaScene

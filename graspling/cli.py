@@ -39,7 +39,7 @@ BENCHES = {
     "bus": "graspling.bench.bus",
     "sim": "graspling.bench.sim",
     "perception": "graspling.bench.perception",
-    "learner": "graspling.services.learner.bench",
+    "learner": "graspling.bench.learner",
 }
 
 

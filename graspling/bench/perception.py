@@ -2,7 +2,8 @@
 
     graspling bench perception --json
 
-Both are measured on one core (single-threaded numerics); see each service's bench module for how.
+Both are measured on one core (single-threaded numerics); see render.py (kinect-sim) and featurize.py (the
+featurizer) for how.
 The accuracy table covers every catalog object at several poses with the calibration error off.
 """
 
@@ -16,7 +17,7 @@ from typing import Any
 def run_bench() -> dict[str, Any]:
     """{"figures": {"render_ms_median", "featurize_ms_median", ...}, "accuracy": {...}}."""
     from graspling.bench.featurize import run_bench as featurizer_bench
-    from graspling.services.kinect_sim.bench import run_bench as render_bench
+    from graspling.bench.render import run_bench as render_bench
 
     render = render_bench()
     featurize = featurizer_bench()

@@ -2,7 +2,7 @@
 
     graspling bench sim --json
 
-Robot + table + one object, in PyBullet DIRECT mode; see services/icub_sim/bench.py for the scene.
+Robot + table + one object, in PyBullet DIRECT mode; see graspling/bench/icub_sim.py for the scene.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seconds", type=float, default=10.0, help="s of measurement per figure")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
-    from graspling.services.icub_sim.bench import run_bench
+    from graspling.bench.icub_sim import run_bench
 
     result = run_bench(args.seconds)
     print(json.dumps(result, indent=2) if args.json else "\n".join(f"{k}: {v}" for k, v in result["figures"].items()))

@@ -1,9 +1,10 @@
 """`graspling bench learner`: how long the thesis' evaluation protocol and one prediction take.
 
     graspling bench learner --json
-    python -m graspling.services.learner.bench --rounds 3
+    python -m graspling.bench.learner --rounds 3
 
-On a seeded synthetic world (:mod:`.synthetic`): 40 successful stage-1 trials x 127 features, 3 axes.
+On a seeded synthetic world (:mod:`graspling.services.learner.synthetic`): 40 successful stage-1 trials x 127
+features, 3 axes.
 
 * ``cv_3fold_500_s`` — ``learner/evaluate`` of stage 1 with the thesis' protocol, 3-fold x 500 repeats
   (4,500 GP fits: RReliefF and the selection inside every fold, hyper-parameters held, see crossval.py),

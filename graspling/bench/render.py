@@ -1,7 +1,7 @@
 """How long kinect-sim takes to make a frame, on one core.
 
-    python -m graspling.services.kinect_sim.bench        # prints the figures as JSON
-    graspling bench perception --json                    # this and the featurizer's figures
+    python -m graspling.bench.render     # prints the figures as JSON
+    graspling bench perception --json    # this and the featurizer's figures
 
 The scene is the experiment's: the table, an object on it, and an iCub-sized arm of capsules and boxes
 (torso, upper arm, forearm, palm, 15 finger segments) reaching into the workspace, seen from the default
@@ -48,7 +48,7 @@ def run_bench() -> dict[str, Any]:
     "scene": {...}}."""
     env = {**os.environ, **SINGLE_THREAD_ENV}
     result = subprocess.run(
-        [sys.executable, "-m", "graspling.services.kinect_sim.bench", "--child"],
+        [sys.executable, "-m", "graspling.bench.render", "--child"],
         env=env,
         capture_output=True,
         text=True,

@@ -1,6 +1,6 @@
 """Bench of icub-sim: physics steps per second, full trials per second, skin cost per step.
 
-    python -m graspling.services.icub_sim.bench --seconds 10      # graspling bench sim --json
+    python -m graspling.bench.icub_sim --seconds 10  # graspling bench sim --json
 
 ``steps_per_s``: world steps (robot + table + one object, the arm's and hand's motors on, the hand
 holding the object) per wall second; ``trials_per_s``: full trials (place + settle, reach 1.5 s, grasp,
