@@ -20,9 +20,9 @@ import numpy as np
 
 from graspling.services.icub_sim.catalog import load_catalog
 from graspling.services.icub_sim.controller import Controller
-from graspling.services.icub_sim.reliability import good_offset
 from graspling.services.icub_sim.trial import FIXED_POSITIONS, run_trial, surface_centre
 from graspling.services.icub_sim.world import World, WorldConfig
+from graspling.tools.reliability import good_offset
 
 BENCH_OBJECT = "soup_can"
 BENCH_OFFSETS = {style: good_offset(BENCH_OBJECT, style) for style in ("side", "top")}  # good ones (docs)

@@ -1,6 +1,6 @@
 """The simulated lab that ``graspling fidelity`` measures: jobs, and the robots that run them.
 
-Bus-free, as the success maps and the reliability table run (``services/icub_sim/success_map.py``,
+Bus-free, as the success maps and the reliability table run (``graspling/tools/success_map.py``,
 ``reliability.py``): every worker process keeps its own world and controller (``trial.Robots``), all of
 the same seed, so every trial is made on the same body (the same joint offsets) whichever process runs
 it, and a result depends only on its job (each trial starts with the robot set exactly home).

@@ -37,9 +37,9 @@ from graspling.fidelity.lab import (
     TrialJob,
 )
 from graspling.services.icub_sim.catalog import load_catalog
-from graspling.services.icub_sim.reliability import good_offset
 from graspling.services.icub_sim.world import WorldConfig
 from graspling.shared import workspace
+from graspling.tools.reliability import good_offset
 
 AXES = ("x", "y", "z")  # robot frame, as the coordinator adds offsets
 

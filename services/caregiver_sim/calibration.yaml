@@ -1,4 +1,4 @@
-# The simulated caregiver's grasp rules, written by `python -m graspling.services.caregiver_sim.calibrate` (docs/caregiver.md).
+# The simulated caregiver's grasp rules, written by `python -m graspling.tools.calibrate_caregiver` (docs/caregiver.md).
 about: {made: '2026-12-18', from: "graspling fidelity --sims 2 --positions=-0.45,-0.03;-0.33,0.0 (docs/fidelity.md)"}
 rules:
   side:

@@ -2,7 +2,8 @@
 
 What the person knows: where the object really is and how big it is (``world/truth``, the sim-only key
 a person's eyes stand in for) and a grasp rule — where the palm goes relative to the object for each
-grasp style, learned by "practice" in simulation (``calibrate.py``, stored in ``calibration.yaml``).
+grasp style, learned by "practice" in simulation (``graspling/tools/calibrate_caregiver.py``,
+stored in ``calibration.yaml``).
 What the person does: look at the hand, push it toward where it should be, look again, and push again
 (at most ``max_pushes`` times, until it is within ``tolerance_m``). Each push is an
 ``icub/right_arm/reach`` from where the controller believes the palm is by the error the person sees

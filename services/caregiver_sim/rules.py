@@ -5,9 +5,10 @@ offset from the face the style approaches (the right, +y face for side; the top 
 part that grows with the object's extents (a wider object sits deeper in the hand, say), and, where the
 style needs it, a floor under the palm: a side-turned hand spans ~7 cm from thumb to little finger, so a
 person holds a short object higher up its side than its middle, so the hand does not hit the table
-(``min_palm_height_m`` above the object's base). The numbers come from ``calibrate.py``, fitted to the
-centres of the regions where grasps of each object held (measured in simulation at several table
-positions); they are stored in ``calibration.yaml`` next to this file.
+(``min_palm_height_m`` above the object's base). The numbers come from the calibration tool
+(``graspling/tools/calibrate_caregiver.py``), fitted to the centres of the regions where grasps of each
+object held (measured in simulation at several table positions); they are stored in ``calibration.yaml``
+next to this file.
 """
 
 from __future__ import annotations
@@ -224,7 +225,7 @@ def save_rules(rules: dict[str, GraspRule], path: Path, header: dict[str, Any] |
     data = {"about": header or {}, "rules": {style: rule.to_dict() for style, rule in rules.items()}}
     text = (
         "# The simulated caregiver's grasp rules, written by "
-        "`python -m graspling.services.caregiver_sim.calibrate` (docs/caregiver.md).\n"
+        "`python -m graspling.tools.calibrate_caregiver` (docs/caregiver.md).\n"
     )
     path.write_text(text + yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=110))
 

@@ -208,7 +208,7 @@ def test_a_rule_fitted_to_success_regions_finds_their_size_trend_and_the_floor()
 
 
 def test_rules_are_fitted_to_a_fidelity_runs_regions_and_their_spots_lie_inside(tmp_path):
-    from graspling.services.caregiver_sim.calibrate import regions_from_fidelity, rules_from_fidelity
+    from graspling.tools.calibrate_caregiver import regions_from_fidelity, rules_from_fidelity
 
     sizes = {"can": [0.066, 0.066, 0.10], "box": [0.05, 0.05, 0.08], "ball": [0.066, 0.066, 0.066]}
 

@@ -16,9 +16,9 @@ import pytest
 from graspling.services.icub_sim.catalog import load_catalog
 from graspling.services.icub_sim.controller import Controller
 from graspling.services.icub_sim.controller_config import ControllerConfig
-from graspling.services.icub_sim.reliability import good_offset
 from graspling.services.icub_sim.trial import FIXED_POSITIONS, run_trial
 from graspling.services.icub_sim.world import World, WorldConfig
+from graspling.tools.reliability import good_offset
 
 pytestmark = pytest.mark.timeout(600)
 

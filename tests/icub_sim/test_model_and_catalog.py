@@ -133,9 +133,9 @@ def test_user_catalog_with_its_own_mesh(tmp_path: Path) -> None:
 
 
 def test_the_torso_reaches_with_the_arm_across_the_workspace_within_icubs_limits(perfect_world) -> None:
-    from graspling.services.icub_sim.reliability import good_offset
     from graspling.services.icub_sim.trial import surface_centre
     from graspling.shared import workspace
+    from graspling.tools.reliability import good_offset
 
     controller = Controller(perfect_world)
     can = load_catalog()["soup_can"]

@@ -5,7 +5,7 @@ the bounding box's surface centre (two axes at a time, the third at ``fixed``) a
 seed draws other joint offsets, so the palm lands a little elsewhere, as on another day in the lab).
 Writes PNGs for docs/ and prints the tactile/truth agreement.
 
-    python -m graspling.services.icub_sim.success_map --out docs/img --seeds 3
+    python -m graspling.tools.success_map --out docs/img --seeds 3
 
 Runs trials in this process and at most one worker process (``--workers``), each with its own worlds.
 """

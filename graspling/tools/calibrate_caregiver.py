@@ -1,13 +1,13 @@
 """Calibrate the caregiver's grasp rules in simulation: where must the palm be for a grasp to hold?
 
     graspling up --only icub-sim &                 # any icub-sim on the bus
-    python -m graspling.services.caregiver_sim.calibrate --out services/caregiver_sim/calibration.yaml
+    python -m graspling.tools.calibrate_caregiver --out services/caregiver_sim/calibration.yaml
 
 For each style and each calibration object (placed at the stage-1 positions), the person's own way of
-moving the hand (:class:`~.caregiver.Caregiver`, without noise) puts the true palm at each point of a
-grid of offsets from the true bounding box's surface centre; the robot grasps and lifts; the ground truth
-says whether the object rose. The rule's base is the grid point with the most successes in its
-neighbourhood, over all objects (the centre of the region where grasps hold, not its edge); with
+moving the hand (:class:`~graspling.services.caregiver_sim.caregiver.Caregiver`, without noise) puts the
+true palm at each point of a grid of offsets from the true bounding box's surface centre; the robot grasps
+and lifts; the ground truth says whether the object rose. The rule's base is the grid point with the most
+successes in its neighbourhood, over all objects (the centre of the region where grasps hold, not its edge); with
 ``--per-size`` each object's own best point is regressed on the object's extent along the fingers. Finally the rule
 is checked with the person's 3 mm of noise on every calibration object, and the check goes into the file.
 Only the bus is used (world/place, world/truth, icub/*): the caregiver never imports the simulator.
@@ -15,12 +15,12 @@ Only the bus is used (world/place, world/truth, icub/*): the caregiver never imp
 The shipped rules are fitted instead to the success regions ``graspling fidelity`` measured (no bus):
 
     graspling fidelity --out runs/fidelity
-    python -m graspling.services.caregiver_sim.calibrate --from-fidelity runs/fidelity/fidelity.json
+    python -m graspling.tools.calibrate_caregiver --from-fidelity runs/fidelity/fidelity.json
 
 For each style, every training object's region centre at every measured position — where the *true* palm
 stood when grasps held (the scan's commanded centre plus the body's miss, ``true_palm_centre_cm``) — is a
-sample, and :func:`~.rules.fit_rule` fits ``base + per_size @ extents`` (and the side style's floor) to
-them: where a person who has handled these objects puts the hand, wherever they stand.
+sample, and :func:`~graspling.services.caregiver_sim.rules.fit_rule` fits ``base + per_size @ extents`` (and the
+side style's floor) to them: where a person who has handled these objects puts the hand, wherever they stand.
 """
 
 from __future__ import annotations
@@ -290,7 +290,7 @@ def rules_from_fidelity(path: Path) -> dict[str, GraspRule]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
-        prog="python -m graspling.services.caregiver_sim.calibrate",
+        prog="python -m graspling.tools.calibrate_caregiver",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )

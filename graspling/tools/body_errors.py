@@ -9,8 +9,8 @@ and run by the controller (its own model, no truth); after it settles two errors
 
 Each source of body error alone (the others off), all together, and none:
 
-    python -m graspling.services.icub_sim.body_errors --seeds 8          # the table (2 processes, ~5 min)
-    python -m graspling.services.icub_sim.body_errors --seeds 1 --grid 3 --json out.json
+    python -m graspling.tools.body_errors --seeds 8          # the table (2 processes, ~5 min)
+    python -m graspling.tools.body_errors --seeds 1 --grid 3 --json out.json
 """
 
 from __future__ import annotations

@@ -8,10 +8,10 @@ gives how often the tactile verdict agrees with the truth, and with ``--bad`` th
 from the good offset in each direction (too deep, too far, forward, back, too high / low), which should
 be low: a bounded region, as in the thesis' Figure 1.1.
 
-    python -m graspling.services.icub_sim.reliability --tries 20            # every object, both styles
-    python -m graspling.services.icub_sim.reliability --objects soup_can --styles side --bad
-    python -m graspling.services.icub_sim.reliability --set controller.squeeze=0.5 --set world.solver_iterations=20
-    python -m graspling.services.icub_sim.reliability --set trial.reach_s=1.2     # another reach duration
+    python -m graspling.tools.reliability --tries 20            # every object, both styles
+    python -m graspling.tools.reliability --objects soup_can --styles side --bad
+    python -m graspling.tools.reliability --set controller.squeeze=0.5 --set world.solver_iterations=20
+    python -m graspling.tools.reliability --set trial.reach_s=1.2     # another reach duration
 
 Runs in this process and at most one worker process (``--workers 1``; 0 = this process only).
 """
