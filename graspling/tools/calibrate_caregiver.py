@@ -289,6 +289,23 @@ def rules_from_fidelity(path: Path) -> dict[str, GraspRule]:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Fit the rules (to a fidelity run, or by a sweep over the bus), or check the ones in ``--out``."""
+    args = _parser().parse_args(argv)
+    if args.from_fidelity:
+        return _fit_to_fidelity(args)
+    with temporary_bus(bus_config_from(args)) as bus:
+        catalog = bus.call(keys.WORLD_OBJECTS, m.Empty()).objects
+        training = [o for o in catalog if o.set == "training"]
+        names = [n for n in args.objects.split(",") if n] or _spread(training, 3)
+        if args.check_only:
+            _check_only(bus, args, names)
+            return 0
+        _sweep_and_check(bus, args, catalog, names)
+    print(f"wrote {args.out}", file=sys.stderr)
+    return 0
+
+
+def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="python -m graspling.tools.calibrate_caregiver",
         description=__doc__,
@@ -324,102 +341,105 @@ def main(argv: list[str] | None = None) -> int:
         help="another grid for a style, in cm (e.g. to refine around a first sweep's best)",
     )
     add_bus_arguments(parser)
-    args = parser.parse_args(argv)
-    if args.from_fidelity:
-        fitted = rules_from_fidelity(Path(args.from_fidelity))
-        for style, rule in fitted.items():
-            print(
-                f"{style}: base {np.round(100 * rule.base, 2).tolist()} cm, floor {rule.min_palm_height_m}, "
-                f"fit rms {rule.notes['fit_rms_cm']} cm over {rule.notes['regions']} regions",
-                file=sys.stderr,
-            )
-        save_rules(fitted, Path(args.out), {"made": time.strftime("%Y-%m-%d"), "from": str(args.from_fidelity)})
-        print(f"wrote {args.out}", file=sys.stderr)
-        return 0
-    with temporary_bus(bus_config_from(args)) as bus:
-        catalog = bus.call(keys.WORLD_OBJECTS, m.Empty()).objects
-        training = [o for o in catalog if o.set == "training"]
-        names = [n for n in args.objects.split(",") if n] or _spread(training, 3)
-        positions = list(STAGE1_POSITIONS[: args.positions])
-        if args.check_only:
-            loaded_rules = load_rules(Path(args.out))
-            checked = check(bus, loaded_rules, names, list(STAGE1_POSITIONS), args.noise_m, args.check_repeats)
-            header = yaml.safe_load(Path(args.out).read_text()).get("about", {})
-            for style, result in checked.items():
-                rounded = {k: round(v, 3) for k, v in result.items()}
-                loaded_rules[style].notes["check_with_noise"] = {
-                    "noise_m": args.noise_m,
-                    "objects": list(names),
-                    "positions": [list(p) for p in STAGE1_POSITIONS],
-                    **rounded,
-                }
-                print(
-                    f"{style}: with {1000 * args.noise_m:.0f} mm noise: {result['held_rate']:.0%} held over "
-                    f"{result['trials']:.0f} trials",
-                    file=sys.stderr,
-                )
-            save_rules(loaded_rules, Path(args.out), header)
-            return 0
-        rules: dict[str, GraspRule] = {}
-        raw = []
-        grids = dict(DEFAULT_GRID)
-        for text in args.grid:
-            style, _, axes = text.partition("=")
-            parts = [axis.split(":") for axis in axes.split(",")]
-            x_m, y_m, z_m = (np.linspace(float(a) / 100, float(b) / 100, int(n)) for a, b, n in parts)
-            grids[style] = (x_m, y_m, z_m)
-        for style in [s for s in args.styles.split(",") if s]:
-            started = time.monotonic()
-            grid = grids[style]
-            outcomes = sweep(bus, style, names, positions, grid)
-            raw += [o.__dict__ for o in outcomes]
-            base, own = best_offset(outcomes, grid)
-            per_size = np.zeros((3, 3))
-            per_object: dict[str, list[float]] = {}
-            if args.per_size:
-                extents_by_name = {o.name: np.asarray(o.size, dtype=float) for o in catalog}
-                base, per_size, per_object = per_size_rule(outcomes, grid, extents_by_name)
-            held = float(np.mean([o.rose for o in outcomes]))
-            agree = float(np.mean([o.rose == o.held for o in outcomes]))
-            rules[style] = GraspRule(
-                base,
-                per_size,
-                {
-                    "per_object_best_m": {name: [round(v, 4) for v in off] for name, off in per_object.items()},
-                    "objects": list(names),
-                    "positions": [list(p) for p in positions],
-                    "grid_points": len(outcomes),
-                    "grid_cm": [[round(100 * float(a[0]), 2), round(100 * float(a[-1]), 2), len(a)] for a in grid],
-                    "grid_success_rate": round(held, 3),
-                    "success_at_rule_point": round(own, 3),
-                    "tactile_truth_agreement": round(agree, 3),
-                    "sweep_s": round(time.monotonic() - started, 1),
-                },
-            )
-            print(
-                f"{style}: rule base {np.round(100 * base, 2).tolist()} cm; {own:.0%} of objects x positions held "
-                f"there; {held:.0%} of the grid held",
-                file=sys.stderr,
-            )
-        checked = check(bus, rules, names, list(STAGE1_POSITIONS), args.noise_m, args.check_repeats)
-        for style, result in checked.items():
-            rounded = {k: round(v, 3) for k, v in result.items()}
-            rules[style].notes["check_with_noise"] = {"noise_m": args.noise_m, **rounded}
-            print(
-                f"{style}: with {1000 * args.noise_m:.0f} mm noise: {result['held_rate']:.0%} held over "
-                f"{result['trials']:.0f} trials",
-                file=sys.stderr,
-            )
-        extents = {
-            o.name: [round(float(v), 4) for v in rotated_extents(o.size, np.array([0, 0, 0, 1.0]))]
-            for o in catalog
-            if o.name in names
-        }
-        save_rules(rules, Path(args.out), {"made": time.strftime("%Y-%m-%d"), "object_extents_m": extents})
-        if args.raw:
-            Path(args.raw).write_text(json.dumps(raw))
+    return parser
+
+
+def _fit_to_fidelity(args: argparse.Namespace) -> int:
+    """No bus: fit the rules to the success regions of a fidelity run and write them to ``--out``."""
+    fitted = rules_from_fidelity(Path(args.from_fidelity))
+    for style, rule in fitted.items():
+        print(
+            f"{style}: base {np.round(100 * rule.base, 2).tolist()} cm, floor {rule.min_palm_height_m}, "
+            f"fit rms {rule.notes['fit_rms_cm']} cm over {rule.notes['regions']} regions",
+            file=sys.stderr,
+        )
+    save_rules(fitted, Path(args.out), {"made": time.strftime("%Y-%m-%d"), "from": str(args.from_fidelity)})
     print(f"wrote {args.out}", file=sys.stderr)
     return 0
+
+
+def _check_only(bus: Bus, args: argparse.Namespace, names: list[str]) -> None:
+    """Check the rules already in ``--out`` with the person's noise and record the check there."""
+    loaded_rules = load_rules(Path(args.out))
+    checked = check(bus, loaded_rules, names, list(STAGE1_POSITIONS), args.noise_m, args.check_repeats)
+    header = yaml.safe_load(Path(args.out).read_text()).get("about", {})
+    for style, result in checked.items():
+        rounded = {k: round(v, 3) for k, v in result.items()}
+        loaded_rules[style].notes["check_with_noise"] = {
+            "noise_m": args.noise_m,
+            "objects": list(names),
+            "positions": [list(p) for p in STAGE1_POSITIONS],
+            **rounded,
+        }
+        print(
+            f"{style}: with {1000 * args.noise_m:.0f} mm noise: {result['held_rate']:.0%} held over "
+            f"{result['trials']:.0f} trials",
+            file=sys.stderr,
+        )
+    save_rules(loaded_rules, Path(args.out), header)
+
+
+def _sweep_and_check(bus: Bus, args: argparse.Namespace, catalog: list[m.CatalogObject], names: list[str]) -> None:
+    """Sweep each style's grid, fit its rule, check every rule with the noise and write them to ``--out``."""
+    positions = list(STAGE1_POSITIONS[: args.positions])
+    rules: dict[str, GraspRule] = {}
+    raw = []
+    grids = dict(DEFAULT_GRID)
+    for text in args.grid:
+        style, _, axes = text.partition("=")
+        parts = [axis.split(":") for axis in axes.split(",")]
+        x_m, y_m, z_m = (np.linspace(float(a) / 100, float(b) / 100, int(n)) for a, b, n in parts)
+        grids[style] = (x_m, y_m, z_m)
+    for style in [s for s in args.styles.split(",") if s]:
+        started = time.monotonic()
+        grid = grids[style]
+        outcomes = sweep(bus, style, names, positions, grid)
+        raw += [o.__dict__ for o in outcomes]
+        base, own = best_offset(outcomes, grid)
+        per_size = np.zeros((3, 3))
+        per_object: dict[str, list[float]] = {}
+        if args.per_size:
+            extents_by_name = {o.name: np.asarray(o.size, dtype=float) for o in catalog}
+            base, per_size, per_object = per_size_rule(outcomes, grid, extents_by_name)
+        held = float(np.mean([o.rose for o in outcomes]))
+        agree = float(np.mean([o.rose == o.held for o in outcomes]))
+        rules[style] = GraspRule(
+            base,
+            per_size,
+            {
+                "per_object_best_m": {name: [round(v, 4) for v in off] for name, off in per_object.items()},
+                "objects": list(names),
+                "positions": [list(p) for p in positions],
+                "grid_points": len(outcomes),
+                "grid_cm": [[round(100 * float(a[0]), 2), round(100 * float(a[-1]), 2), len(a)] for a in grid],
+                "grid_success_rate": round(held, 3),
+                "success_at_rule_point": round(own, 3),
+                "tactile_truth_agreement": round(agree, 3),
+                "sweep_s": round(time.monotonic() - started, 1),
+            },
+        )
+        print(
+            f"{style}: rule base {np.round(100 * base, 2).tolist()} cm; {own:.0%} of objects x positions held "
+            f"there; {held:.0%} of the grid held",
+            file=sys.stderr,
+        )
+    checked = check(bus, rules, names, list(STAGE1_POSITIONS), args.noise_m, args.check_repeats)
+    for style, result in checked.items():
+        rounded = {k: round(v, 3) for k, v in result.items()}
+        rules[style].notes["check_with_noise"] = {"noise_m": args.noise_m, **rounded}
+        print(
+            f"{style}: with {1000 * args.noise_m:.0f} mm noise: {result['held_rate']:.0%} held over "
+            f"{result['trials']:.0f} trials",
+            file=sys.stderr,
+        )
+    extents = {
+        o.name: [round(float(v), 4) for v in rotated_extents(o.size, np.array([0, 0, 0, 1.0]))]
+        for o in catalog
+        if o.name in names
+    }
+    save_rules(rules, Path(args.out), {"made": time.strftime("%Y-%m-%d"), "object_extents_m": extents})
+    if args.raw:
+        Path(args.raw).write_text(json.dumps(raw))
 
 
 def _spread(objects: list[m.CatalogObject], count: int) -> list[str]:
