@@ -155,7 +155,7 @@ def cmd_experiment(args: argparse.Namespace, rest: list[str]) -> int:
 
 
 def cmd_compare(args: argparse.Namespace, rest: list[str]) -> int:
-    module = importlib.import_module("graspling.services.coordinator.compare")
+    module = importlib.import_module("graspling.services.coordinator.analysis.compare")
     return int(module.main(rest) or 0)
 
 

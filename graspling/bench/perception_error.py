@@ -4,7 +4,7 @@
     python -m graspling.bench.perception_error --markdown    # the table in docs/featurizer.md
 
 The coordinator reaches from the perceived box's grasp surface - the right (+y) face's centre for the
-side grasp, the top face's for the top grasp (``services/coordinator/trial.py: surface_centre``) - plus
+side grasp, the top face's for the top grasp (``services/coordinator/experiment/trial.py: surface_centre``) - plus
 the offsets. This measures how far that reference is from the same face of the object's true box, without
 a bus: the catalog object stands on icub-sim's table at the pose, kinect-sim's Kinect model
 (``DepthCamera``, full noise) renders it from its default placement, the featurizer fits the box of
@@ -43,8 +43,8 @@ from graspling.bench.featurize import (
     true_box,
     world_poses,
 )
-from graspling.services.coordinator.plan import STYLES, Style
-from graspling.services.coordinator.trial import surface_centre
+from graspling.services.coordinator.experiment.plan import STYLES, Style
+from graspling.services.coordinator.experiment.trial import surface_centre
 from graspling.services.featurizer.box import BOX_KINDS
 from graspling.services.featurizer.featurizer import Featurizer, FeaturizerConfig
 from graspling.shared import workspace

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from graspling.bench.perception_error import measure
-from graspling.services.coordinator.plan import STYLES
+from graspling.services.coordinator.experiment.plan import STYLES
 from graspling.services.kinect_sim.service import Config as KinectConfig
 
 _KINECT = KinectConfig()

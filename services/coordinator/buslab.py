@@ -21,8 +21,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from graspling.services.coordinator.lab import ServiceLost
-from graspling.services.coordinator.plan import Style
+from graspling.services.coordinator.experiment.lab import ServiceLost
+from graspling.services.coordinator.experiment.plan import Style
 from graspling.services.coordinator.supervision.stack import alive_in
 from graspling.shared import keys
 from graspling.shared import messages as m

@@ -30,7 +30,8 @@ from pathlib import Path
 from typing import Any
 
 from graspling.busflags import add_bus_arguments, bus_config_from
-from graspling.services.coordinator import analysis, plan
+from graspling.services.coordinator.analysis import metrics as analysis
+from graspling.services.coordinator.analysis.report import write_report
 from graspling.services.coordinator.buslab import (
     BusLearner,
     BusRobot,
@@ -39,11 +40,11 @@ from graspling.services.coordinator.buslab import (
     load_catalog_file,
     world_present,
 )
-from graspling.services.coordinator.journal import Journal
-from graspling.services.coordinator.manager import ExperimentManager
-from graspling.services.coordinator.pool import Interrupted
-from graspling.services.coordinator.progress import ConsoleProgress, LogHandler
-from graspling.services.coordinator.report import write_report
+from graspling.services.coordinator.experiment import plan
+from graspling.services.coordinator.experiment.journal import Journal
+from graspling.services.coordinator.experiment.manager import ExperimentManager
+from graspling.services.coordinator.experiment.pool import Interrupted
+from graspling.services.coordinator.experiment.progress import ConsoleProgress, LogHandler
 from graspling.services.coordinator.supervision.stack import Stack, alive_in, robot_namespaces
 from graspling.shared import keys
 from graspling.shared.bus import Bus, open_session

@@ -78,7 +78,7 @@ def test_compare_and_experiment_failures_under_json_are_errors_in_json(tmp_path,
 
 
 def test_an_unexpected_failure_is_one_line_and_no_traceback(tmp_path, capsys, monkeypatch):
-    from graspling.services.coordinator import compare
+    from graspling.services.coordinator.analysis import compare
 
     def broken(folders):
         raise RuntimeError("the disk fell off")

@@ -7,25 +7,26 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from graspling.services.coordinator import analysis, plan
+from graspling.services.coordinator.analysis import effects, metrics, statistics
+from graspling.services.coordinator.experiment import plan
 from graspling.shared.messages import AxisError, AxisSelection, EvaluateReply, SweepPoint, TrainReply, TrialRecord
 
 
 def test_wilson_interval_matches_published_values():
     # Newcombe (1998), Table I: 81/263 -> 0.2553 .. 0.3662; and the edges stay inside [0, 1]
-    lo, hi = analysis.wilson_interval(81, 263)
+    lo, hi = statistics.wilson_interval(81, 263)
     assert lo == pytest.approx(0.2553, abs=1e-4) and hi == pytest.approx(0.3662, abs=1e-4)
-    lo, hi = analysis.wilson_interval(50, 50)
+    lo, hi = statistics.wilson_interval(50, 50)
     assert hi == 1.0 and lo == pytest.approx(0.9287, abs=1e-4)
-    lo, hi = analysis.wilson_interval(0, 10)
+    lo, hi = statistics.wilson_interval(0, 10)
     assert lo == 0.0 and hi == pytest.approx(0.2775, abs=1e-4)
-    assert analysis.wilson_interval(0, 0) is None
+    assert statistics.wilson_interval(0, 0) is None
     with pytest.raises(ValueError):
-        analysis.wilson_interval(3, 2)
+        statistics.wilson_interval(3, 2)
 
 
 def test_rate_text_and_dict():
-    rate = analysis.Rate(35, 40)
+    rate = statistics.Rate(35, 40)
     assert rate.as_dict()["rate"] == 0.875 and rate.as_dict()["n"] == 40
     assert rate.text().startswith("87.5 % (35/40; 95 % CI 73.9")
 
@@ -65,12 +66,12 @@ def test_success_counts_the_ground_truth_and_agreement_counts_lifted_attempts():
         _record("b", "test", "two-stage", True, False),
         _record("c", "test", "two-stage", False, False),
     ]
-    assert analysis.rate_of(records).successes == 1
-    assert analysis.rate_of(records, tactile=True).successes == 2
-    agreement = analysis.verdict_agreement(records)
+    assert statistics.rate_of(records).successes == 1
+    assert statistics.rate_of(records, tactile=True).successes == 2
+    agreement = metrics.verdict_agreement(records)
     assert (agreement.successes, agreement.n) == (2, 3)
     hardware = [_record("d", "test", "two-stage", True, None)]
-    assert analysis.rate_of(hardware).successes == 1 and analysis.verdict_agreement(hardware).n == 0
+    assert statistics.rate_of(hardware).successes == 1 and metrics.verdict_agreement(hardware).n == 0
 
 
 def _axes(values):
@@ -90,11 +91,11 @@ def test_cv_and_sweep_tables_and_best_threshold():
             SweepPoint(threshold=0.06, axes=_axes([0.3, 0.9, 0.9]), feature_counts=[3, 2, 1]),
         ],
     )
-    assert analysis.cv_means(reply) == {"x": 0.5, "y": 0.6, "z": 0.7}
-    rows = analysis.sweep_table(reply)
+    assert statistics.cv_means(reply) == {"x": 0.5, "y": 0.6, "z": 0.7}
+    rows = statistics.sweep_table(reply)
     assert [r["threshold"] for r in rows] == [0.02, 0.04, 0.06] and rows[0]["features"] == {"x": 30, "y": 20, "z": 10}
-    assert analysis.best_threshold(rows) == 0.04
-    assert analysis.cv_means(None) is None and analysis.sweep_table(None) == []
+    assert statistics.best_threshold(rows) == 0.04
+    assert statistics.cv_means(None) is None and statistics.sweep_table(None) == []
 
 
 def test_feature_table_merges_axes_and_lists_stage1_inputs_last():
@@ -109,8 +110,8 @@ def test_feature_table_merges_axes_and_lists_stage1_inputs_last():
             AxisSelection(axis="z", features=["stage1-offset-z"], weights=[0.02]),
         ],
     )
-    table = dict(analysis.feature_table(reply))
-    names = [name for name, _ in analysis.feature_table(reply)]
+    table = dict(statistics.feature_table(reply))
+    names = [name for name, _ in statistics.feature_table(reply)]
     assert names[:2] == ["pos_y", "size_x"] and names[2:] == ["stage1-offset-x", "stage1-offset-y", "stage1-offset-z"]
     assert table["size_x"] == [0.2, 0.05, None] and table["stage1-offset-z"] == [None, None, 0.02]
 
@@ -138,10 +139,10 @@ def test_correction_sweep_and_verdicts():
             records.append(
                 _record(f"{axis}{step}", "test", f"correction-sweep-{axis}", True, True, correction, (x, y, 0.0))
             )
-    sweep = analysis.correction_sweep(records, "side", config)
+    sweep = metrics.correction_sweep(records, "side", config)
     assert [p["mean_abs_correction_cm"] for p in sweep["x"]] == pytest.approx([0.0, 1.0, 2.0])
     assert sweep["y"][0]["distance_cm"] == pytest.approx(0.0)
-    verdicts = analysis.verdicts(
+    verdicts = metrics.verdicts(
         {
             "side": {
                 "novel_success": {"rate": 0.96, "n": 50},
@@ -158,7 +159,7 @@ def test_correction_sweep_and_verdicts():
     }
 
     def verdict(two_stage_y: float) -> str:
-        return analysis.verdicts(
+        return metrics.verdicts(
             {
                 "side": {
                     "novel_success": {"rate": 0.96, "n": 50},
@@ -179,20 +180,20 @@ def test_the_thesis_run_states_whether_it_kept_to_ten_minutes():
         style: {"novel_success": {"rate": 1.0, "n": 50}, "two_stage_cv_cm": None, "control_cv_cm": None}
         for style in ("side", "top")
     }
-    slow = analysis.verdicts(styles, {"config": {"name": "thesis"}, "wall_s": 660.0, "robots": ["a", "b"]})
+    slow = metrics.verdicts(styles, {"config": {"name": "thesis"}, "wall_s": 660.0, "robots": ["a", "b"]})
     assert "11.0 min on 2 simulated robot(s) — NOT within the target of 10 min" in slow[0]
-    fast = analysis.verdicts(styles, {"config": {"name": "thesis"}, "wall_s": 540.0, "robots": ["a"]})
+    fast = metrics.verdicts(styles, {"config": {"name": "thesis"}, "wall_s": 540.0, "robots": ["a"]})
     assert "— within the target" in fast[0]
     # other configs, or one style, have no time target
-    assert not any("min on" in line for line in analysis.verdicts(styles, {"config": {"name": "quick"}, "wall_s": 9e3}))
+    assert not any("min on" in line for line in metrics.verdicts(styles, {"config": {"name": "quick"}, "wall_s": 9e3}))
     assert not any(
         "min on" in line
-        for line in analysis.verdicts({"side": styles["side"]}, {"config": {"name": "thesis"}, "wall_s": 9e3})
+        for line in metrics.verdicts({"side": styles["side"]}, {"config": {"name": "thesis"}, "wall_s": 9e3})
     )
 
 
 def test_figures_draw_a_perfect_rate_whose_interval_ends_a_rounding_error_past_it(tmp_path):
-    from graspling.services.coordinator.report import figure_learning_curve, figure_success
+    from graspling.services.coordinator.analysis.report import figure_learning_curve, figure_success
 
     perfect = {"rate": 1.0, "n": 20, "successes": 20, "ci95": [0.839, 1.0000000000000002]}
     assert figure_learning_curve(
@@ -210,7 +211,7 @@ def test_stage2_summary_measures_the_spread_of_what_both_models_predict():
             [(True, [0.01, 0.002, 0.0]), (True, [0.03, 0.002, 0.0]), (False, [0.5, 0.5, 0.5])]
         )
     ]
-    summary = analysis.stage2_summary(rows, "side", "run")
+    summary = metrics.stage2_summary(rows, "side", "run")
     assert summary["final_offset_sd_cm"] == pytest.approx({"x": 1.0, "y": 0.0, "z": 0.0})
     assert summary["poses"] == 3 and summary["poses_held"] == 2
 
@@ -236,7 +237,7 @@ def _side_verdict(two_stage_cv_cm: tuple[float, float, float], **style_metrics) 
         "control_cv_cm": {"x": 0.5, "y": 0.5, "z": 0.5},
         **style_metrics,
     }
-    return analysis.verdicts({"side": data})[1]
+    return metrics.verdicts({"side": data})[1]
 
 
 def test_the_paired_cv_difference_corrects_for_folds_that_share_their_training_rows():
@@ -246,7 +247,7 @@ def test_the_paired_cv_difference_corrects_for_folds_that_share_their_training_r
     control = rng.uniform(0.4, 0.6, (6, 3))
     shift = np.array([-0.2, 0.0, 0.01])  # x clearly lower; y identical; z a hair higher, within the noise
     two_stage = control + shift + np.array([1, 1, 1]) * rng.normal(0, 0.02, (6, 1)) * [1, 0, 1]
-    difference = analysis.paired_cv_difference(_evaluation(two_stage), _evaluation(control))
+    difference = statistics.paired_cv_difference(_evaluation(two_stage), _evaluation(control))
     d = two_stage - control
     # Nadeau & Bengio's corrected variance for 3 folds x 2 repeats: (1/6 + 1/2) s^2, 5 degrees of freedom
     se = np.sqrt((1 / 6 + 1 / 2) * d.var(axis=0, ddof=1))
@@ -260,9 +261,9 @@ def test_the_paired_cv_difference_corrects_for_folds_that_share_their_training_r
     # the uncorrected test would be more sure than the folds allow
     assert difference["z"]["p"] > 2 * stats.t.sf(abs(d[:, 2].mean()) / (d[:, 2].std(ddof=1) / np.sqrt(6)), 5)
     # other folds (another trial count), or an evaluation without fold errors, pair with nothing
-    assert analysis.paired_cv_difference(_evaluation(two_stage, n_trials=39), _evaluation(control)) is None
+    assert statistics.paired_cv_difference(_evaluation(two_stage, n_trials=39), _evaluation(control)) is None
     without = replace(_evaluation(two_stage), fold_mean_cm=None)
-    assert analysis.paired_cv_difference(without, _evaluation(control)) is None
+    assert statistics.paired_cv_difference(without, _evaluation(control)) is None
     # the verdict names the axes whose whole interval lies below zero
     line = _side_verdict((0.3, 0.5, 0.51), cv_difference_cm=difference)
     assert "NOT on every axis" in line and "clearly lower on x." in line and "y +0.000 cm (+0.000 … +0.000)" in line
@@ -286,7 +287,7 @@ def test_the_position_effect_finds_a_label_that_follows_x_and_not_one_that_does_
         # x: 0.5 cm of label per cm of pose x, above 1 mm noise; y: noise alone; z: the same everywhere
         final = np.array([0.5 * (x + 0.365) + rng.normal(0, 0.001), rng.normal(0, 0.002), 0.02])
         rows.append(_held_at((x, y), final, key=f"p{index}"))
-    effect = analysis.position_effect(rows, "side", "run")
+    effect = effects.position_effect(rows, "side", "run")
     finals = effect["stage2_final"]
     assert (finals["n"], finals["positions"], finals["predictors"]) == (30, 30, 2)
     assert finals["x"]["p"] < 1e-6 and finals["x"]["r2"] > 0.8
@@ -316,7 +317,7 @@ def test_the_position_effect_of_labels_independent_of_the_position_is_rarely_sig
             _held_at((rng.uniform(-0.385, -0.345), rng.uniform(0.13, 0.19)), rng.normal(0, 0.005, 3), key=f"{draw}-{i}")
             for i in range(20)
         ]
-        significant += analysis.position_effect(rows, "side", "run")["stage2_final"]["y"]["p"] < 0.05
+        significant += effects.position_effect(rows, "side", "run")["stage2_final"]["y"]["p"] < 0.05
     assert 2 <= significant <= 20
 
 
@@ -332,7 +333,7 @@ def test_at_stage_one_s_two_positions_the_position_effect_is_the_two_group_t_tes
             final = np.array([shift + rng.normal(0, 0.002), rng.normal(0, 0.002), 0.02 + rng.normal(0, 0.002)])
             labels[position].append(100 * final)
             rows.append(_held_at(position, final, stage="stage1", key=f"{position[0]}-{i}"))
-    stage1 = analysis.position_effect(rows, "side", "run")["stage1"]
+    stage1 = effects.position_effect(rows, "side", "run")["stage1"]
     assert (stage1["n"], stage1["positions"], stage1["predictors"]) == (16, 2, 1)
     for index, axis in enumerate("xyz"):
         groups = [np.array(labels[near])[:, index], np.array(labels[far])[:, index]]
@@ -344,7 +345,7 @@ def test_the_position_effect_of_degenerate_labels_is_not_testable_rather_than_a_
     rng = np.random.default_rng(14)
 
     def effect(rows):
-        return analysis.position_effect(rows, "side", "run")["stage2_final"]
+        return effects.position_effect(rows, "side", "run")["stage2_final"]
 
     assert effect([]) is None
     # every pose the same: nothing to regress on
@@ -398,7 +399,7 @@ def test_the_object_effect_tells_axes_that_depend_on_the_object_from_those_that_
         replace(rows[0], trial_key="run/side/stage2/caregiver/can0/1", tactile_success=False, offset=np.ones(3))
     )
     rows.append(replace(rows[1], run_id="run.curve-10", offset=np.ones(3)))
-    effect = analysis.object_effect(rows, "side", "run")
+    effect = effects.object_effect(rows, "side", "run")
     finals = effect["stage2_final"]
     assert finals["objects"] == 4 and finals["n"] == 16
     assert finals["x"]["p"] == pytest.approx(stats.f_oneway(*x_by_object.values()).pvalue)
@@ -406,7 +407,7 @@ def test_the_object_effect_tells_axes_that_depend_on_the_object_from_those_that_
     assert finals["y"]["p"] > 0.05
     assert finals["z"] == {"p": None, "eta2": None}
     assert effect["stage1"] is None  # no stage-1 trials in this run
-    assert analysis.object_effect(rows, "top", "run") == {"stage1": None, "stage2_final": None}
+    assert effects.object_effect(rows, "top", "run") == {"stage1": None, "stage2_final": None}
     # a missed axis whose final offsets do not depend on the object is said to be noise
     line = _side_verdict((0.3, 0.51, 0.51), object_effect=effect)
     assert (

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 
 from graspling.cli import main as graspling
-from graspling.services.coordinator import compare
+from graspling.services.coordinator.analysis import compare
 
 
 def _run_folder(tmp_path, name, seed, differences, object_p, position_p=None):

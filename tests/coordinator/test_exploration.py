@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from graspling.services.coordinator.exploration import (
+from graspling.services.coordinator.experiment.exploration import (
     ExploreContext,
     GuidedExplorer,
     LaplaceGPClassifier,
     RandomExplorer,
 )
-from graspling.services.coordinator.plan import Box3, rng_for
+from graspling.services.coordinator.experiment.plan import Box3, rng_for
 
 RANGES = {"side": Box3((-0.03, -0.01, -0.03), (0.03, 0.03, 0.03))}
 

@@ -8,10 +8,11 @@ from collections import Counter
 import numpy as np
 import pytest
 
-from graspling.services.coordinator import analysis, compare, plan
-from graspling.services.coordinator.journal import Journal
-from graspling.services.coordinator.manager import ExperimentManager
-from graspling.services.coordinator.report import write_report
+from graspling.services.coordinator.analysis import compare, thesis
+from graspling.services.coordinator.analysis.report import write_report
+from graspling.services.coordinator.experiment import plan
+from graspling.services.coordinator.experiment.journal import Journal
+from graspling.services.coordinator.experiment.manager import ExperimentManager
 from graspling.services.coordinator.service import build_metrics
 from graspling.services.learner.models import training_data
 from tests.coordinator.toylab import TOY_CONFIG, ToyLearner, ToyRobot, toy_catalog
@@ -156,8 +157,8 @@ def test_a_service_lost_mid_trial_redoes_it_from_place_and_stores_it_once(tmp_pa
 
 
 def test_analysis_reads_the_thesis_numbers():
-    assert analysis.THESIS_CV_CM["side"]["two_stage"]["x"] == (0.7462, 0.8018)
-    assert analysis.THESIS_SUCCESS["top"]["stage1-only"] == (10, 10)
+    assert thesis.THESIS_CV_CM["side"]["two_stage"]["x"] == (0.7462, 0.8018)
+    assert thesis.THESIS_SUCCESS["top"]["stage1-only"] == (10, 10)
 
 
 def test_an_operator_stage_1_learns_where_the_person_put_the_hand(tmp_path):

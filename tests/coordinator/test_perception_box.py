@@ -7,11 +7,11 @@ from pathlib import Path
 
 import pytest
 
-from graspling.services.coordinator import plan
-from graspling.services.coordinator.journal import Journal
-from graspling.services.coordinator.manager import ExperimentManager
+from graspling.services.coordinator.experiment import plan
+from graspling.services.coordinator.experiment.journal import Journal
+from graspling.services.coordinator.experiment.manager import ExperimentManager
+from graspling.services.coordinator.experiment.trial import PerceptionMismatch
 from graspling.services.coordinator.service import started_service_flags
-from graspling.services.coordinator.trial import PerceptionMismatch
 from graspling.services.featurizer.service import Config as FeaturizerServiceConfig
 from graspling.services.featurizer.service import build_manager
 from graspling.shared.runner import load_config

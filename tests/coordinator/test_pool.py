@@ -8,9 +8,9 @@ import time
 
 import pytest
 
-from graspling.services.coordinator.journal import Journal
-from graspling.services.coordinator.manager import ExperimentManager
-from graspling.services.coordinator.pool import Interrupted, RobotPool
+from graspling.services.coordinator.experiment.journal import Journal
+from graspling.services.coordinator.experiment.manager import ExperimentManager
+from graspling.services.coordinator.experiment.pool import Interrupted, RobotPool
 from graspling.shared.messages import PlaceReply
 from tests.coordinator.toylab import TOY_FLOW, ToyLearner, ToyRobot
 

@@ -18,9 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
-from graspling.services.coordinator import plan
-from graspling.services.coordinator.lab import ServiceLost
-from graspling.services.coordinator.plan import Box3
+from graspling.services.coordinator.experiment import plan
+from graspling.services.coordinator.experiment.lab import ServiceLost
+from graspling.services.coordinator.experiment.plan import Box3
 from graspling.services.learner.learner import Learner, LearnerSettings
 from graspling.services.learner.store import TrialStore
 from graspling.shared.errors import RpcError

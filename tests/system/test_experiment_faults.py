@@ -20,7 +20,7 @@ from pathlib import Path
 import psutil
 import pytest
 
-from graspling.services.coordinator import plan
+from graspling.services.coordinator.experiment import plan
 from graspling.services.coordinator.supervision.stack import BASE_SERVICES, ROBOT_SERVICES
 from tests.conftest import free_port, graspling_cmd, stop_process, wait_until
 from tests.system.test_experiment_quick import graspling_processes, journal_keys, store_keys

@@ -15,8 +15,8 @@ from collections import defaultdict
 
 from tqdm import tqdm
 
-from graspling.services.coordinator.plan import TrialSpec
-from graspling.services.coordinator.trial import Attempt
+from graspling.services.coordinator.experiment.plan import TrialSpec
+from graspling.services.coordinator.experiment.trial import Attempt
 from graspling.shared.messages import CoordinatorStatus
 
 

@@ -22,8 +22,8 @@ from typing import Any
 
 import numpy as np
 
-from graspling.services.coordinator.lab import Robot, RpcError, ServiceLost
-from graspling.services.coordinator.plan import TrialSpec
+from graspling.services.coordinator.experiment.lab import Robot, RpcError, ServiceLost
+from graspling.services.coordinator.experiment.plan import TrialSpec
 from graspling.shared.errors import FAILED, NOT_READY
 from graspling.shared.messages import CorrectReply, ObjectFeatures, PlaceReply, PredictReply, TrialRecord
 

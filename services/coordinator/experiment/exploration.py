@@ -22,7 +22,7 @@ from typing import Protocol
 
 import numpy as np
 
-from graspling.services.coordinator.plan import Box3
+from graspling.services.coordinator.experiment.plan import Box3
 
 # Context scales: how far apart two objects must be, in each context dimension, to count as different.
 SIZE_SCALE_M = 0.03  # m of bounding-box extent

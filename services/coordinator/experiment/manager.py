@@ -35,10 +35,10 @@ from typing import Any, Protocol, TypeVar
 
 import numpy as np
 
-from graspling.services.coordinator.exploration import ExploreContext, Explorer, make_explorer
-from graspling.services.coordinator.journal import Journal
-from graspling.services.coordinator.lab import Learner, Robot, RpcError, ServiceLost
-from graspling.services.coordinator.plan import (
+from graspling.services.coordinator.experiment.exploration import ExploreContext, Explorer, make_explorer
+from graspling.services.coordinator.experiment.journal import Journal
+from graspling.services.coordinator.experiment.lab import Learner, Robot, RpcError, ServiceLost
+from graspling.services.coordinator.experiment.plan import (
     ExperimentConfig,
     ObjectInfo,
     Style,
@@ -50,8 +50,8 @@ from graspling.services.coordinator.plan import (
     sweep_positions,
     test_poses,
 )
-from graspling.services.coordinator.pool import RobotPool
-from graspling.services.coordinator.trial import (
+from graspling.services.coordinator.experiment.pool import RobotPool
+from graspling.services.coordinator.experiment.trial import (
     Attempt,
     OffsetChoice,
     PerceptionCache,

@@ -1,7 +1,7 @@
 """The run's report: ``report.md`` with the thesis' tables beside this run's, and the figures as PNGs.
 
 ``write_report(folder, metrics)`` needs only the metrics dict (``metrics.json``), so a report can be
-rebuilt from a finished run folder: ``python -m graspling.services.coordinator.report runs/<id>``.
+rebuilt from a finished run folder: ``python -m graspling.services.coordinator.analysis.report runs/<id>``.
 """
 
 from __future__ import annotations
@@ -19,17 +19,16 @@ matplotlib.use("Agg")  # files only; never a window
 
 import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
 
-from graspling.services.coordinator.analysis import (  # noqa: E402
-    OBJECT_EFFECT_ALPHA,
-    POSITION_EFFECT_ALPHA,
+from graspling.services.coordinator.analysis.effects import OBJECT_EFFECT_ALPHA, POSITION_EFFECT_ALPHA  # noqa: E402
+from graspling.services.coordinator.analysis.metrics import verdicts  # noqa: E402
+from graspling.services.coordinator.analysis.statistics import Rate  # noqa: E402
+from graspling.services.coordinator.analysis.thesis import (  # noqa: E402
     THESIS_BEST_THRESHOLD,
     THESIS_CV_CM,
     THESIS_FEATURES,
     THESIS_SUCCESS,
-    Rate,
-    verdicts,
 )
-from graspling.services.coordinator.plan import AXES  # noqa: E402
+from graspling.services.coordinator.experiment.plan import AXES  # noqa: E402
 
 AXIS_COLOURS = {"x": "tab:red", "y": "tab:green", "z": "tab:blue"}
 TABLE_NUMBERS = {"side": ("7.1", "7.2", "7.3"), "top": ("7.4", "7.5", "7.6")}
@@ -356,9 +355,20 @@ def _features_section(style: str, data: dict[str, Any], stage: str) -> list[str]
 
 
 def _style_section(style: str, data: dict[str, Any], figures: dict[str, str]) -> list[str]:
-    t_feat, t_s1, t_two = TABLE_NUMBERS[style]
+    """One style's part of the report: its tables beside the thesis', its figures and its counts."""
     lines = [f"## {style.capitalize()} grasp", ""]
-    lines += [
+    lines += _success_section(style, data, figures)
+    lines += _tables_section(style, data)
+    lines += _figures_section(style, data, figures)
+    lines += _exploration_section(data, figures)
+    lines += _stage2_section(data)
+    lines += _trials_section(data)
+    return lines + [""]
+
+
+def _success_section(style: str, data: dict[str, Any], figures: dict[str, str]) -> list[str]:
+    """The success rates of every test condition beside the thesis', and how far touch agreed with the truth."""
+    lines = [
         "### Success rates",
         "",
         "| test | thesis | this run |",
@@ -382,7 +392,14 @@ def _style_section(style: str, data: dict[str, Any], figures: dict[str, str]) ->
     ]
     if "success" in figures:
         lines += [f"![success rates]({figures['success']})", ""]
-    lines += (
+    return lines
+
+
+def _tables_section(style: str, data: dict[str, Any]) -> list[str]:
+    """Tables 7.1-7.6: the relevant features, the CV errors of stage 1, two-stage and control, and the
+    tests of their difference and of the labels' dependence on object and position."""
+    t_feat, t_s1, t_two = TABLE_NUMBERS[style]
+    lines = (
         [f"### Table {t_feat}: relevant features and their ReliefF weights", "", "(a) stage 1", ""]
         + _features_section(style, data, "stage1")
         + ["", "(b) stage 2", ""]
@@ -412,7 +429,12 @@ def _style_section(style: str, data: dict[str, Any], figures: dict[str, str]) ->
             lines += _difference_rows(style, data)
             lines += _object_effect_rows(data)
             lines += _position_effect_rows(data)
-    lines += [f"### Figure {SWEEP_FIGURE[style]}: relevancy threshold", ""]
+    return lines
+
+
+def _figures_section(style: str, data: dict[str, Any], figures: dict[str, str]) -> list[str]:
+    """Figures 7.2/7.3 (the relevancy threshold), 7.6 (the correction sweep) and the learning curve."""
+    lines = [f"### Figure {SWEEP_FIGURE[style]}: relevancy threshold", ""]
     if "sweep" in figures:
         best = data.get("best_threshold")
         lines += [
@@ -440,8 +462,13 @@ def _style_section(style: str, data: dict[str, Any], figures: dict[str, str]) ->
             )
     else:
         lines += ["(no learning-curve points)"]
+    return lines
+
+
+def _exploration_section(data: dict[str, Any], figures: dict[str, str]) -> list[str]:
+    """Stage 1's exploration strategies side by side: attempts per success."""
     exploration = data.get("stage1_exploration", {})
-    lines += [
+    lines = [
         "",
         "### Stage-1 exploration strategies",
         "",
@@ -455,35 +482,45 @@ def _style_section(style: str, data: dict[str, Any], figures: dict[str, str]) ->
         )
     if "exploration" in figures:
         lines += ["", f"![exploration]({figures['exploration']})"]
+    return lines
+
+
+def _stage2_section(data: dict[str, Any]) -> list[str]:
+    """Stage 2 in one paragraph: poses, attempts, held grasps, corrections and refusals."""
     stage2 = data.get("stage2", {})
-    if stage2:
-        mean = stage2.get("mean_abs_correction_cm") or {}
-        lines += [
-            "",
-            "### Stage 2",
-            "",
-            f"{stage2.get('poses', 0)} poses, {stage2.get('attempts', 0)} attempts, a grasp held at "
-            f"{stage2.get('poses_held', 0)} poses"
-            + _redrawn(stage2.get("poses_redrawn", 0))
-            + "; the first correction held "
-            f"in {_rate(stage2.get('first_correction_success'))}; mean |correction| "
-            + ", ".join(f"{axis} {_cm(mean.get(axis), 2)} cm" for axis in AXES)
-            + "."
-            + _moved(stage2.get("object_moved_cm"))
-            + _refusals(stage2.get("caregiver_refused", 0))
-            + _reach_refusals(stage2.get("reach_refused", 0)),
-        ]
+    if not stage2:
+        return []
+    mean = stage2.get("mean_abs_correction_cm") or {}
+    return [
+        "",
+        "### Stage 2",
+        "",
+        f"{stage2.get('poses', 0)} poses, {stage2.get('attempts', 0)} attempts, a grasp held at "
+        f"{stage2.get('poses_held', 0)} poses"
+        + _redrawn(stage2.get("poses_redrawn", 0))
+        + "; the first correction held "
+        f"in {_rate(stage2.get('first_correction_success'))}; mean |correction| "
+        + ", ".join(f"{axis} {_cm(mean.get(axis), 2)} cm" for axis in AXES)
+        + "."
+        + _moved(stage2.get("object_moved_cm"))
+        + _refusals(stage2.get("caregiver_refused", 0))
+        + _reach_refusals(stage2.get("reach_refused", 0)),
+    ]
+
+
+def _trials_section(data: dict[str, Any]) -> list[str]:
+    """The attempts by stage and condition, folded away."""
     trials = data.get("trials", {})
-    if trials:
-        lines += [
-            "",
-            "<details><summary>attempts by stage and condition</summary>",
-            "",
-            "| stage/condition | attempts |",
-            "|---|---|",
-        ]
-        lines += [f"| {name} | {count} |" for name, count in trials.items()] + ["", "</details>"]
-    return lines + [""]
+    if not trials:
+        return []
+    lines = [
+        "",
+        "<details><summary>attempts by stage and condition</summary>",
+        "",
+        "| stage/condition | attempts |",
+        "|---|---|",
+    ]
+    return lines + [f"| {name} | {count} |" for name, count in trials.items()] + ["", "</details>"]
 
 
 def write_report(folder: Path, metrics: dict[str, Any]) -> Path:
@@ -528,7 +565,7 @@ def main(argv: list[str] | None = None) -> int:
     """Rebuild report.md and the figures of a run folder from its metrics.json."""
     args = sys.argv[1:] if argv is None else argv
     if len(args) != 1:
-        print("usage: python -m graspling.services.coordinator.report RUN_FOLDER", file=sys.stderr)
+        print("usage: python -m graspling.services.coordinator.analysis.report RUN_FOLDER", file=sys.stderr)
         return 2
     folder = Path(args[0])
     metrics = json.loads((folder / "metrics.json").read_text())

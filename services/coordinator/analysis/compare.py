@@ -22,8 +22,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from graspling.services.coordinator.analysis import OBJECT_EFFECT_ALPHA, POSITION_EFFECT_ALPHA
-from graspling.services.coordinator.plan import AXES
+from graspling.services.coordinator.analysis.effects import OBJECT_EFFECT_ALPHA, POSITION_EFFECT_ALPHA
+from graspling.services.coordinator.experiment.plan import AXES
 
 
 @dataclasses.dataclass(frozen=True)

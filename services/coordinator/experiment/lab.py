@@ -13,7 +13,7 @@ from typing import Protocol
 
 import numpy as np
 
-from graspling.services.coordinator.plan import Style
+from graspling.services.coordinator.experiment.plan import Style
 from graspling.shared.errors import RpcError
 from graspling.shared.messages import (
     CatalogObject,
