@@ -1,0 +1,103 @@
+"""Stage-1 training (thesis §6.6.2): every training object at the two fixed positions, offsets from an
+explorer, until ``stage1_successes`` grasps hold per object and position.
+
+The first strategy in ``config.exploration`` (random, as in the thesis) trains the stage-1 model; every
+other one runs the same protocol under its own run id (``<run>.explore-guided``) so attempts per success
+compare side by side without changing how much data stage 1 trains on.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from graspling.services.coordinator.experiment.attempts import Job, journaled_attempt
+from graspling.services.coordinator.experiment.context import RunContext
+from graspling.services.coordinator.experiment.exploration import ExploreContext, Explorer, make_explorer
+from graspling.services.coordinator.experiment.plan import ObjectInfo, Style, TrialSpec
+from graspling.services.coordinator.experiment.trial import OffsetChoice
+from graspling.shared.messages import ObjectFeatures
+
+
+def exploration_run_id(ctx: RunContext, index: int) -> str:
+    """The run id a stage-1 strategy stores under: the run's own for the first, a sibling otherwise."""
+    if index == 0:
+        return ctx.run_id
+    return f"{ctx.run_id}.explore-{ctx.config.exploration[index]}"
+
+
+def run_stage1(
+    ctx: RunContext, style: Style, strategy: str, training: list[ObjectInfo], run_id: str
+) -> list[dict[str, Any]]:
+    """Explore at the fixed positions until enough grasps hold per object and position.
+
+    In rounds: each object-position pair still short of successes makes one attempt per round, the
+    robots share a round's attempts, and the explorer learns a round's outcomes in plan order once
+    the round is over. So what an explorer that learns (the guided one) proposes depends on the
+    outcomes alone, not on which robot finished first: the same seed gives the same stage 1.
+    """
+    config = ctx.config
+    explorer = make_explorer(strategy, config.offset_ranges, config.guided_candidates)
+    pairs = [(obj, index) for obj in training for index in range(len(config.fixed_positions))]
+    tallies: list[dict[str, Any]] = [
+        {"object": obj.name, "position": index, "attempts": 0, "successes": 0} for obj, index in pairs
+    ]
+    for attempt_index in range(config.stage1_max_attempts):  # a round: one try of every open pair
+        open_pairs = [i for i, tally in enumerate(tallies) if tally["successes"] < config.stage1_successes]
+        if not open_pairs:
+            break
+        jobs = [_explore_job(ctx, style, strategy, explorer, *pairs[i], attempt_index, run_id) for i in open_pairs]
+        for i, result in zip(open_pairs, ctx.pool.map(jobs), strict=True):
+            if result is None:  # not perceived: the try counts, nothing was learned
+                continue
+            obj, index = pairs[i]
+            context = ExploreContext(
+                style, obj.name, index, xyz(result.extras["bbox_center"]), xyz(result.extras["bbox_size"])
+            )
+            explorer.observe(context, np.asarray(result.record.offset), result.success)
+            tallies[i]["attempts"] += 1
+            tallies[i]["successes"] += int(result.success)
+    return tallies
+
+
+def _explore_job(
+    ctx: RunContext,
+    style: Style,
+    strategy: str,
+    explorer: Explorer,
+    obj: ObjectInfo,
+    position_index: int,
+    attempt_index: int,
+    run_id: str,
+) -> Job:
+    """One exploration attempt on ``obj`` at a fixed position, the explorer proposing the offsets."""
+    x, y = ctx.config.fixed_positions[position_index]
+    spec = TrialSpec(
+        run_id,
+        style,
+        "stage1",
+        f"explore-{strategy}",
+        obj.name,
+        obj.set,
+        (x, y, 0.0),
+        f"{obj.name}@{position_index}",
+        attempt_index,
+    )
+
+    def choose(features: ObjectFeatures) -> OffsetChoice:
+        rng = ctx.rng("explore", strategy, style, obj.name, position_index, attempt_index)
+        return OffsetChoice(explorer.propose(_context(style, obj.name, position_index, features), rng))
+
+    return lambda robot: journaled_attempt(ctx, robot, spec, choose, correct=explorer.corrected)
+
+
+def _context(style: str, obj: str, position_index: int, features: ObjectFeatures) -> ExploreContext:
+    return ExploreContext(style, obj, position_index, xyz(features.bbox_center), xyz(features.bbox_size))
+
+
+def xyz(values: Sequence[float] | np.ndarray) -> tuple[float, float, float]:
+    """Three numbers (a perceived box's centre or size) as the plain floats an explorer's context holds."""
+    x, y, z = (float(v) for v in values)
+    return x, y, z
