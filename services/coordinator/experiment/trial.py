@@ -145,102 +145,140 @@ def run_once(
     reused = features is not None
     if features is None:
         phase("perceive", spec)
-        try:
-            features = robot.features(placed.scene_seq)
-        except RpcError as error:
-            raise PerceptionFailed(f"{spec.object}: {error}") from None
-        if settings.bbox_kind is not None and features.bbox_kind != settings.bbox_kind:
-            raise PerceptionMismatch(
-                f"{robot.name}: the featurizer sends the {features.bbox_kind} box, the config asks for the "
-                f"{settings.bbox_kind} one; restart that featurizer with --bbox-kind {settings.bbox_kind} "
-                f"(or run with --set bbox_kind={features.bbox_kind})"
-            )
-        # the object of interest must be where it was put: a box far from it is a stale scene or a wrong cluster
-        misplaced = float(np.linalg.norm(np.asarray(features.bbox_center[:2]) - np.asarray(placed.position[:2])))
-        if misplaced > settings.perception_tolerance_m:
-            raise PerceptionFailed(f"{spec.object}: perceived {100 * misplaced:.1f} cm from where it was placed")
+        features = _perceive(robot, spec, placed, settings)
         if cache is not None:
             cache.put(robot.name, spec.object, placed, features)
     phase("predict", spec)
     choice = choose(features)
     reference = surface_centre(features.bbox_center, features.bbox_size, spec.style)
     target = reference + np.asarray(choice.offset, dtype=float)
-    extras: dict[str, Any] = {
-        "robot": robot.name,
-        "scene_seq": placed.scene_seq,
-        "features_reused": reused,
-        "placed_position": [float(v) for v in placed.position],
-        "bbox_center": [float(v) for v in features.bbox_center],
-        "bbox_size": [float(v) for v in features.bbox_size],
-        "bbox_kind": features.bbox_kind,
-        "point_count": int(features.point_count),
-        "target": [float(v) for v in target],
-    }
-    summary: dict[str, float] = {}
-    correction: CorrectReply | None = None
-    tactile = False
-    rose: bool | None = None
+    outcome = _Outcome(
+        extras={
+            "robot": robot.name,
+            "scene_seq": placed.scene_seq,
+            "features_reused": reused,
+            "placed_position": [float(v) for v in placed.position],
+            "bbox_center": [float(v) for v in features.bbox_center],
+            "bbox_size": [float(v) for v in features.bbox_size],
+            "bbox_kind": features.bbox_kind,
+            "point_count": int(features.point_count),
+            "target": [float(v) for v in target],
+        }
+    )
     phase("reach", spec)
+    if _reach(robot, spec, target, settings, outcome):
+        caregiver_refused = correct and _correct(robot, spec, placed, outcome, phase)
+        if not caregiver_refused:
+            _grasp_and_lift(robot, spec, settings, outcome, phase)
+        truth = robot.truth()  # while the hand is up: did the object really rise with it?
+        if truth is not None:
+            outcome.rose = bool(truth.object == spec.object and truth.object_height_m > settings.rose_threshold_m)
+            outcome.summary["object_height_m"] = float(truth.object_height_m)
+    else:
+        # nothing moved: the object stayed on the table (in simulation the truth can say so)
+        outcome.rose = None if robot.truth() is None else False
+        if correct:
+            outcome.extras["correction_skipped"] = "the reach was refused"
+    return Attempt(_record(spec, features, choice, outcome, started), outcome.extras)
+
+
+@dataclass
+class _Outcome:
+    """What an attempt found out, filled in step by step."""
+
+    extras: dict[str, Any]  # JSON-like, for the journal (Attempt.extras)
+    summary: dict[str, float] = field(default_factory=dict)  # TrialRecord.tactile_summary
+    correction: CorrectReply | None = None
+    tactile: bool = False  # the lift held
+    rose: bool | None = None  # the ground truth: the object rose with the hand (None: no truth)
+
+
+def _perceive(robot: Robot, spec: TrialSpec, placed: PlaceReply, settings: TrialSettings) -> ObjectFeatures:
+    """The features of the placed object; PerceptionFailed if none, or a box far from where it was put."""
+    try:
+        features = robot.features(placed.scene_seq)
+    except RpcError as error:
+        raise PerceptionFailed(f"{spec.object}: {error}") from None
+    if settings.bbox_kind is not None and features.bbox_kind != settings.bbox_kind:
+        raise PerceptionMismatch(
+            f"{robot.name}: the featurizer sends the {features.bbox_kind} box, the config asks for the "
+            f"{settings.bbox_kind} one; restart that featurizer with --bbox-kind {settings.bbox_kind} "
+            f"(or run with --set bbox_kind={features.bbox_kind})"
+        )
+    # the object of interest must be where it was put: a box far from it is a stale scene or a wrong cluster
+    misplaced = float(np.linalg.norm(np.asarray(features.bbox_center[:2]) - np.asarray(placed.position[:2])))
+    if misplaced > settings.perception_tolerance_m:
+        raise PerceptionFailed(f"{spec.object}: perceived {100 * misplaced:.1f} cm from where it was placed")
+    return features
+
+
+def _reach(robot: Robot, spec: TrialSpec, target: np.ndarray, settings: TrialSettings, outcome: _Outcome) -> bool:
+    """Reach for ``target``; False when the arm refused (the refusal is noted in the outcome)."""
     try:
         reach = robot.reach(target, spec.style, settings.reach_duration_s)
     except RpcError as error:
         if error.code not in REFUSALS:
             raise
-        extras["refused"] = f"{error.code}: {error.message}"
-        summary["refused"] = 1.0
-        reach = None
-    if reach is not None:
-        summary["reach_error_m"] = float(reach.error_m)
-        summary["reached"] = float(reach.reached)
-        caregiver_refused = False
-        if correct:
-            phase("correct", spec)
-            try:
-                where = np.asarray(placed.position, dtype=float)
-                correction = robot.correct(spec.style, spec.failed_corrections, where)
-            except RpcError as error:
-                if error.code == NOT_READY:  # the caregiver lost the robot (it restarts): redo the trial
-                    raise ServiceLost("caregiver-sim", "caregiver/correct", str(error)) from None
-                if error.code != FAILED:
-                    raise
-                # the caregiver will not correct (the reach knocked the object away): the attempt failed,
-                # and its offsets must not become a label
-                caregiver_refused = True
-                extras["caregiver_refused"] = f"{error.code}: {error.message}"
-                summary["caregiver_refused"] = 1.0
-            if correction is not None:
-                extras["palm_before"] = [float(v) for v in correction.palm_before]
-                extras["palm_after"] = [float(v) for v in correction.palm_after]
-                if correction.object_moved_m is not None:  # how far the reach had moved the object
-                    summary["object_moved_m"] = float(correction.object_moved_m)
-        if not caregiver_refused:
-            phase("grasp", spec)
-            try:
-                grasp = robot.grasp()
-                for finger in grasp.fingers:
-                    summary[f"{finger.finger}_taxel_sum"] = float(finger.taxel_sum)
-                    summary[f"{finger.finger}_contact"] = float(finger.contact)
-                summary["grasp_contact"] = float(grasp.contact)
-                phase("lift", spec)
-                lift = robot.lift(settings.lift_height_m, settings.lift_duration_s, settings.lift_hold_s)
-                tactile = bool(lift.held)
-                summary["min_contact_fingers"] = float(lift.min_contact_fingers)
-            except RpcError as error:  # e.g. a lift the arm cannot make from here: the attempt failed
-                if error.code not in REFUSALS:
-                    raise
-                extras["refused"] = f"{error.code}: {error.message}"
-                summary["refused_after_reach"] = 1.0
-        truth = robot.truth()  # while the hand is up: did the object really rise with it?
-        if truth is None:
-            rose = None
-        else:
-            rose = bool(truth.object == spec.object and truth.object_height_m > settings.rose_threshold_m)
-            summary["object_height_m"] = float(truth.object_height_m)
-    else:
-        # nothing moved: the object stayed on the table (in simulation the truth can say so)
-        rose = None if robot.truth() is None else False
-        if correct:
-            extras["correction_skipped"] = "the reach was refused"
+        outcome.extras["refused"] = f"{error.code}: {error.message}"
+        outcome.summary["refused"] = 1.0
+        return False
+    outcome.summary["reach_error_m"] = float(reach.error_m)
+    outcome.summary["reached"] = float(reach.reached)
+    return True
+
+
+def _correct(robot: Robot, spec: TrialSpec, placed: PlaceReply, outcome: _Outcome, phase: PhaseHook) -> bool:
+    """The caregiver moves the held hand; True when it refused (the reach knocked the object away)."""
+    phase("correct", spec)
+    try:
+        where = np.asarray(placed.position, dtype=float)
+        correction = robot.correct(spec.style, spec.failed_corrections, where)
+    except RpcError as error:
+        if error.code == NOT_READY:  # the caregiver lost the robot (it restarts): redo the trial
+            raise ServiceLost("caregiver-sim", "caregiver/correct", str(error)) from None
+        if error.code != FAILED:
+            raise
+        # the caregiver will not correct (the reach knocked the object away): the attempt failed,
+        # and its offsets must not become a label
+        outcome.extras["caregiver_refused"] = f"{error.code}: {error.message}"
+        outcome.summary["caregiver_refused"] = 1.0
+        return True
+    outcome.correction = correction
+    outcome.extras["palm_before"] = [float(v) for v in correction.palm_before]
+    outcome.extras["palm_after"] = [float(v) for v in correction.palm_after]
+    if correction.object_moved_m is not None:  # how far the reach had moved the object
+        outcome.summary["object_moved_m"] = float(correction.object_moved_m)
+    return False
+
+
+def _grasp_and_lift(
+    robot: Robot, spec: TrialSpec, settings: TrialSettings, outcome: _Outcome, phase: PhaseHook
+) -> None:
+    """Close the hand and lift: the tactile verdict (a refused lift is a failed attempt)."""
+    summary = outcome.summary
+    phase("grasp", spec)
+    try:
+        grasp = robot.grasp()
+        for finger in grasp.fingers:
+            summary[f"{finger.finger}_taxel_sum"] = float(finger.taxel_sum)
+            summary[f"{finger.finger}_contact"] = float(finger.contact)
+        summary["grasp_contact"] = float(grasp.contact)
+        phase("lift", spec)
+        lift = robot.lift(settings.lift_height_m, settings.lift_duration_s, settings.lift_hold_s)
+        outcome.tactile = bool(lift.held)
+        summary["min_contact_fingers"] = float(lift.min_contact_fingers)
+    except RpcError as error:  # e.g. a lift the arm cannot make from here: the attempt failed
+        if error.code not in REFUSALS:
+            raise
+        outcome.extras["refused"] = f"{error.code}: {error.message}"
+        summary["refused_after_reach"] = 1.0
+
+
+def _record(
+    spec: TrialSpec, features: ObjectFeatures, choice: OffsetChoice, outcome: _Outcome, started: float
+) -> TrialRecord:
+    """The attempt as the learner stores it."""
+    correction = outcome.correction
     record = TrialRecord(
         run_id=spec.run_id,
         trial_key=spec.trial_key,
@@ -250,21 +288,21 @@ def run_once(
         object=spec.object,
         object_set=spec.object_set,
         feature_names=list(features.names),
-        tactile_success=tactile,
-        true_success=rose,
+        tactile_success=outcome.tactile,
+        true_success=outcome.rose,
         pose=np.array(spec.pose, dtype=float),
         features=np.array(features.values, dtype=float),
         offset=np.array(choice.offset, dtype=float),
         stage1_prediction=None if choice.stage1_prediction is None else np.array(choice.stage1_prediction, dtype=float),
         correction=None if correction is None else np.array(correction.correction, dtype=float),
-        tactile_summary=summary,
+        tactile_summary=outcome.summary,
         started_at=started,
         finished_at=time.time(),
     )
     if spec.stage == "stage2" and record.correction is None:
         # a refused reach never reached the caregiver; the learner needs a correction on stage-2 rows
         record = replace(record, correction=np.zeros(3))
-    return Attempt(record, extras)
+    return record
 
 
 def run_attempt(
