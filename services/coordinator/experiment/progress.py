@@ -1,8 +1,9 @@
 """What the person watching sees: a tqdm bar (trials, successes so far, ETA) and ``coordinator/status``.
 
-``ConsoleProgress`` is the manager's ProgressSink. It counts attempts and successes, keeps the mode,
-phase and object of the attempt in flight, and hands a :class:`CoordinatorStatus` snapshot to whoever
-publishes it (the service publishes one a second). Notes go above the bar (``tqdm.write``).
+``ConsoleProgress`` is the experiment's ProgressSink (``context.ProgressSink``). It counts attempts and
+successes, keeps the mode, phase and object of the attempt in flight, and hands a
+:class:`CoordinatorStatus` snapshot to whoever publishes it (the service publishes one a second). Notes
+go above the bar (``tqdm.write``).
 """
 
 from __future__ import annotations
