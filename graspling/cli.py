@@ -30,9 +30,9 @@ from typing import Any
 
 import zenoh
 
-from graspling.busflags import add_bus_arguments, bus_config_from
 from graspling.json_stdout import JsonOutput, json_alone_on_stdout
 from graspling.shared.bus import DEFAULT_ROUTER, BusConfig, temporary_bus
+from graspling.shared.config import add_bus_arguments, bus_config_from
 from graspling.shared.services import SERVICES, always_on, service
 
 BENCHES = {
@@ -62,8 +62,8 @@ def cmd_run(args: argparse.Namespace, rest: list[str]) -> int:
 def cmd_router(args: argparse.Namespace) -> int:
     from graspling.router import run_router
 
-    listen = args.listen or [DEFAULT_ROUTER]
-    return run_router(listen, args.zenoh_config)
+    listen = args.listen or [DEFAULT_ROUTER]  # the router listens where told, not on GRASPLING_LISTEN
+    return run_router(listen, bus_config_from(args).zenoh_config)
 
 
 def cmd_up(args: argparse.Namespace) -> int:

@@ -14,10 +14,10 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from graspling.busflags import add_bus_arguments, bus_config_from
 from graspling.shared import keys
 from graspling.shared import messages as m
 from graspling.shared.bus import temporary_bus
+from graspling.shared.config import add_bus_arguments, bus_config_from
 from graspling.shared.errors import CallFailed, RpcError
 
 

@@ -20,13 +20,14 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cache
 from typing import Any, Generic, TypeVar, cast
 
 import zenoh
 
 from graspling.shared import codec, keys
+from graspling.shared.config import setting
 from graspling.shared.errors import (
     BAD_REQUEST,
     INTERNAL,
@@ -47,15 +48,26 @@ DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
 
 @dataclass
 class BusConfig:
-    """How a process joins the bus. Every graspling command takes these as flags (see cli_args)."""
+    """How a process joins the bus. Every graspling command takes these as flags (see
+    :func:`graspling.shared.config.add_bus_arguments`); the last two are set in code or YAML only."""
 
-    mode: str = "client"  # zenoh mode: client (through a router), peer, or router
-    connect: list[str] = field(default_factory=lambda: [DEFAULT_ROUTER])  # endpoints to connect to
-    listen: list[str] = field(default_factory=list)  # endpoints to listen on (router and peers)
-    namespace: str = keys.DEFAULT_NAMESPACE  # key prefix; a second robot runs under e.g. graspling/sim2
-    zenoh_config: str | None = None  # a zenoh json5 file applied first; the fields above override it
-    multicast: bool = False  # multicast scouting: off, so runs are deterministic and Docker-friendly
-    open_timeout_s: float = 10.0  # how long to keep trying to reach the router when opening
+    namespace: str = setting(
+        keys.DEFAULT_NAMESPACE, "key prefix; a second simulated robot uses graspling/sim2", aliases=("--ns",)
+    )
+    mode: str = setting(
+        "client", "zenoh mode: client reaches everything through a router", choices=("client", "peer", "router")
+    )
+    connect: list[str] = setting(
+        default_factory=lambda: [DEFAULT_ROUTER],
+        help=f"endpoint(s) to connect to (default {DEFAULT_ROUTER}; comma-separated in env)",
+        metavar="ENDPOINT",
+    )
+    listen: list[str] = setting(
+        default_factory=list, help="endpoint(s) to listen on (peer and router mode)", metavar="ENDPOINT"
+    )
+    zenoh_config: str | None = setting(None, "zenoh json5 file applied first; the flags above override it")
+    multicast: bool = setting(False, "multicast scouting: off, so runs are deterministic, Docker-friendly", flag=False)
+    open_timeout_s: float = setting(10.0, "s to keep trying to reach the router when opening", flag=False)
 
 
 def zenoh_config(config: BusConfig) -> zenoh.Config:

@@ -5,15 +5,15 @@ Every service module ends with::
     def main(argv: list[str] | None = None) -> int:
         return run_service("icub-sim", Config, serve, argv)
 
-and `graspling run icub-sim` calls it. Configuration comes from the dataclass defaults, then a YAML
-file (``--config FILE``), then the environment (``GRASPLING_<FIELD>``, e.g. ``GRASPLING_CONNECT``),
-then command-line flags (``--field-name``): each later source overrides the earlier.
+and `graspling run icub-sim` calls it. ``Config`` extends :class:`ServiceConfig` (the bus and the
+logging) with the service's own settings and its logic's config as sections; the runner reads it with
+:func:`graspling.shared.config.load_config`: the dataclass defaults, then a YAML file (``--config
+FILE``), then the environment (``GRASPLING_<FIELD>``, e.g. ``GRASPLING_CONNECT``), then command-line
+flags (``--field-name``), each later source overriding the earlier.
 """
 
 from __future__ import annotations
 
-import argparse
-import dataclasses
 import json
 import logging
 import os
@@ -21,18 +21,13 @@ import signal
 import sys
 import threading
 import time
-import types
-import typing
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from pathlib import Path
+from dataclasses import dataclass
 from typing import Any, TypeVar
 
-import yaml
-
 import graspling
-from graspling.shared import keys
-from graspling.shared.bus import DEFAULT_ROUTER, Bus, BusConfig, open_session
+from graspling.shared.bus import Bus, BusConfig, open_session
+from graspling.shared.config import load_config, section, setting
 
 log = logging.getLogger("graspling")
 
@@ -45,116 +40,9 @@ SHUTDOWN_GRACE_S = 2.0  # after SIGINT/SIGTERM the service must be gone within t
 class ServiceConfig:
     """The fields every service has: how it joins the bus and how it logs."""
 
-    namespace: str = keys.DEFAULT_NAMESPACE  # key prefix; a second simulated robot uses graspling/sim2
-    mode: str = "client"  # zenoh mode: client reaches everything through the router
-    connect: list[str] = field(default_factory=lambda: [DEFAULT_ROUTER])  # router endpoint(s)
-    listen: list[str] = field(default_factory=list)  # endpoints to listen on (peer/router mode only)
-    zenoh_config: str | None = None  # optional zenoh json5 file, applied before the fields above
-    log_level: str = "info"  # debug, info, warning, error
-    log_format: str = "text"  # text, or json: one JSON object per line for log collectors
-
-    def bus_config(self) -> BusConfig:
-        """The BusConfig these fields describe."""
-        return BusConfig(
-            mode=self.mode,
-            connect=list(self.connect),
-            listen=list(self.listen),
-            namespace=self.namespace,
-            zenoh_config=self.zenoh_config,
-        )
-
-
-# ------------------------------------------------------------------------------------------- config
-
-
-def _field_comments(config_type: type) -> dict[str, str]:
-    """The trailing ``# comment`` of each field in the config's source, used as the flag's help."""
-    comments: dict[str, str] = {}
-    for klass in reversed(config_type.__mro__):
-        try:
-            import inspect
-
-            source = inspect.getsource(klass)
-        except (OSError, TypeError):
-            continue
-        for line in source.splitlines():
-            stripped = line.strip()
-            if ":" in stripped and "#" in stripped and not stripped.startswith(("#", "def ", "return")):
-                name = stripped.split(":", 1)[0].strip()
-                if name.isidentifier():
-                    comments[name] = stripped.split("#", 1)[1].strip()
-    return comments
-
-
-def _coerce(value: Any, hint: Any, name: str) -> Any:
-    """Turn a YAML / environment / flag value into the field's type; ValueError if it can't."""
-    origin = typing.get_origin(hint)
-    args = [a for a in typing.get_args(hint) if a is not type(None)]
-    if origin in (typing.Union, types.UnionType):
-        if value is None or value == "":
-            return None
-        return _coerce(value, args[0], name)
-    if origin is list:
-        if isinstance(value, str):
-            value = [value]
-        value = [
-            part for item in value for part in (item.split(",") if isinstance(item, str) else [item]) if part != ""
-        ]
-        return [_coerce(item, args[0] if args else str, name) for item in value]
-    if hint is bool:
-        if isinstance(value, str):
-            lowered = value.lower()
-            if lowered not in ("1", "0", "true", "false", "yes", "no", "on", "off"):
-                raise ValueError(f"{name}: expected a boolean, got {value!r}")
-            return lowered in ("1", "true", "yes", "on")
-        return bool(value)
-    if hint in (int, float, str):
-        return hint(value)
-    if hint is Path:
-        return Path(value)
-    return value
-
-
-def load_config(config_type: type[C], argv: list[str] | None, prog: str, description: str = "") -> C:
-    """Build a service config from defaults, ``--config`` YAML, GRASPLING_* environment and flags."""
-    hints = typing.get_type_hints(config_type)
-    comments = _field_comments(config_type)
-    parser = argparse.ArgumentParser(prog=prog, description=description)
-    parser.add_argument("--config", help="YAML file of config fields (overridden by env and flags)")
-    for f in dataclasses.fields(config_type):
-        flag = "--" + f.name.replace("_", "-")
-        help_text = comments.get(f.name, "") + f"  [env GRASPLING_{f.name.upper()}]"
-        if f.name == "namespace":
-            parser.add_argument("--ns", flag, dest=f.name, help=help_text)
-        elif typing.get_origin(hints[f.name]) is list:
-            parser.add_argument(flag, dest=f.name, action="append", help=help_text + " (repeatable)")
-        elif hints[f.name] is bool:
-            parser.add_argument(flag, dest=f.name, action=argparse.BooleanOptionalAction, default=None, help=help_text)
-        else:
-            parser.add_argument(flag, dest=f.name, help=help_text)
-    args = parser.parse_args(argv)
-
-    values: dict[str, Any] = {}
-    if args.config:
-        loaded = yaml.safe_load(Path(args.config).read_text()) or {}
-        if not isinstance(loaded, dict):
-            parser.error(f"{args.config}: expected a mapping of config fields")
-        unknown = set(loaded) - {f.name for f in dataclasses.fields(config_type)}
-        if unknown:
-            parser.error(f"{args.config}: unknown fields {sorted(unknown)}")
-        values.update(loaded)
-    for f in dataclasses.fields(config_type):
-        env = os.environ.get(f"GRASPLING_{f.name.upper()}")
-        if env is not None:
-            values[f.name] = env
-        flag_value = getattr(args, f.name)
-        if flag_value is not None:
-            values[f.name] = flag_value
-    try:
-        coerced = {name: _coerce(value, hints[name], name) for name, value in values.items()}
-    except (ValueError, TypeError) as error:
-        parser.error(str(error))
-    return config_type(**coerced)
+    bus: BusConfig = section(BusConfig)  # --ns, --mode, --connect, --listen, --zenoh-config
+    log_level: str = setting("info", "debug, info, warning, error")
+    log_format: str = setting("text", "text, or json: one JSON object per line for log collectors")
 
 
 # ------------------------------------------------------------------------------------------ logging
@@ -226,11 +114,10 @@ def run_service(
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
 
-    bus_config = config.bus_config()
-    session = _open_with_retry(bus_config, stopping)
+    session = _open_with_retry(config.bus, stopping)
     if session is None:
         return 1 if not stopping.was_set() else 0
-    bus = Bus(session, config.namespace)
+    bus = Bus(session, config.bus.namespace)
 
     def announce() -> None:
         bus.declare_alive(service, graspling.__version__)
@@ -238,10 +125,10 @@ def run_service(
             "%s %s up on %s (mode %s, connect %s, listen %s)",
             service,
             graspling.__version__,
-            config.namespace,
-            config.mode,
-            ",".join(config.connect),
-            ",".join(config.listen),
+            config.bus.namespace,
+            config.bus.mode,
+            ",".join(config.bus.connect),
+            ",".join(config.bus.listen),
         )
 
     try:

@@ -36,7 +36,6 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from graspling.busflags import add_bus_arguments, bus_config_from
 from graspling.services.caregiver_sim.caregiver import Caregiver, CaregiverSettings
 from graspling.services.caregiver_sim.rules import (
     CALIBRATION_FILE,
@@ -53,6 +52,7 @@ from graspling.services.caregiver_sim.service import BusArm
 from graspling.shared import keys, workspace
 from graspling.shared import messages as m
 from graspling.shared.bus import Bus, temporary_bus
+from graspling.shared.config import add_bus_arguments, bus_config_from
 from graspling.shared.errors import RpcError
 
 STAGE1_POSITIONS = workspace.FIXED_POSITIONS  # m, where the coordinator's stage 1 places the objects

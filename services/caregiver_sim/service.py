@@ -24,6 +24,7 @@ from graspling.services.caregiver_sim.rules import CALIBRATION_FILE, load_rules
 from graspling.shared import keys
 from graspling.shared import messages as m
 from graspling.shared.bus import Bus, Latest
+from graspling.shared.config import section, setting
 from graspling.shared.errors import NOT_READY, CallFailed, RpcError
 from graspling.shared.keys import ReplyT, RequestT
 from graspling.shared.messages.icub import GraspStyle
@@ -37,13 +38,20 @@ ROUND_SHAPES = ("cylinder", "sphere", "capsule")
 
 @dataclass
 class Config(ServiceConfig):
-    noise_m: float = 0.003  # m, std on each axis of where the person aims (eye-hand imprecision)
-    max_pushes: int = 3  # pushes per correction (push, look, push again)
-    tolerance_m: float = 0.0015  # m: this close to the aimed-at spot, the person stops pushing
-    push_duration_s: float = 0.5  # s of simulated motion per push (a nudge of a few mm)
-    seed: int = 0  # seeds the person's imprecision
-    knocked_m: float = 0.02  # m: an object this far from where it was put was knocked away; no correction
-    calibration: str = ""  # grasp-rule YAML; empty = the calibration.yaml shipped with the service
+    """caregiver-sim's settings: the person (:class:`CaregiverSettings`) and the grasp rules."""
+
+    person: CaregiverSettings = section(
+        CaregiverSettings,
+        flags={
+            "noise_m": "m, std on each axis of where the person aims (eye-hand imprecision)",
+            "max_pushes": "pushes per correction (push, look, push again)",
+            "tolerance_m": "m: this close to the aimed-at spot, the person stops pushing",
+            "push_duration_s": "s of simulated motion per push (a nudge of a few mm)",
+            "seed": "seeds the person's imprecision",
+            "knocked_m": "m: an object this far from where it was put was knocked away; no correction",
+        },
+    )
+    calibration: str = setting("", "grasp-rule YAML; empty = the calibration.yaml shipped with the service")
 
 
 class BusArm:
@@ -90,17 +98,9 @@ def serve(config: Config, bus: Bus, stopping: threading.Event) -> None:
     """Answer caregiver/correct until ``stopping`` is set."""
     path = Path(config.calibration) if config.calibration else CALIBRATION_FILE
     rules = load_rules(path)
-    settings = CaregiverSettings(
-        noise_m=config.noise_m,
-        max_pushes=config.max_pushes,
-        tolerance_m=config.tolerance_m,
-        push_duration_s=config.push_duration_s,
-        seed=config.seed,
-        knocked_m=config.knocked_m,
-    )
-    caregiver = Caregiver(rules, settings)
+    caregiver = Caregiver(rules, config.person)
     arm = BusArm(bus)
-    log.info("grasp rules from %s for %s; noise %.1f mm", path, ", ".join(rules), 1000 * config.noise_m)
+    log.info("grasp rules from %s for %s; noise %.1f mm", path, ", ".join(rules), 1000 * config.person.noise_m)
 
     def correct(request: m.CorrectRequest) -> m.CorrectReply:
         if not caregiver.round_objects:

@@ -29,7 +29,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-from graspling.busflags import add_bus_arguments, bus_config_from
 from graspling.services.coordinator import analysis, plan
 from graspling.services.coordinator.buslab import (
     BusLearner,
@@ -47,6 +46,7 @@ from graspling.services.coordinator.report import write_report
 from graspling.services.coordinator.supervision.stack import Stack, alive_in, robot_namespaces
 from graspling.shared import keys
 from graspling.shared.bus import Bus, open_session
+from graspling.shared.config import add_bus_arguments, bus_config_from
 from graspling.shared.messages import EvaluateReply, TrainReply
 
 log = logging.getLogger("graspling.coordinator")

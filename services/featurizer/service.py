@@ -16,16 +16,16 @@ import logging
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from graspling.services.featurizer.box import BOX_KINDS
 from graspling.services.featurizer.errors import FeaturizerError
 from graspling.services.featurizer.featurizer import Featurizer, FeaturizerConfig
 from graspling.services.featurizer.perception import PerceptionManager
-from graspling.services.featurizer.segmentation import SegmentationConfig
 from graspling.shared import keys
 from graspling.shared import messages as m
 from graspling.shared.bus import Bus, Latest, Publisher, Subscription
+from graspling.shared.config import section, setting
 from graspling.shared.errors import NOT_READY, TIMEOUT, RpcError, RpcTimeout, RpcUnavailable
 from graspling.shared.runner import ServiceConfig, run_service
 
@@ -37,40 +37,36 @@ SNAPSHOT_MARGIN_S = 2.0  # s the rpc to kinect/snapshot may take beyond the wait
 IDLE_POLL_S = 0.5  # s between checks whether anyone subscribes to featurizer/object
 
 
-def _default_workspace_x() -> list[float]:
-    return list(SegmentationConfig().workspace_x)
-
-
-def _default_workspace_y() -> list[float]:
-    return list(SegmentationConfig().workspace_y)
-
-
 @dataclass
 class Config(ServiceConfig):
-    seed: int = 0  # seeds RANSAC's sampling (re-seeded per frame: the same frame, the same features)
-    workspace_x: list[float] = field(default_factory=_default_workspace_x)  # m, robot x range (min,max) of objects
-    workspace_y: list[float] = field(default_factory=_default_workspace_y)  # m, robot y range (min, max)
-    max_frame_age_s: float = 2.0  # s; an older frame is stale and refused (0: any age)
-    calibration_refresh_s: float = 10.0  # s between re-reads of tf/kinect/robot (a restarted camera)
-    calibration_timeout_s: float = 3.0  # s to wait for tf/kinect/robot
-    stream: bool = True  # featurize kinect/points while featurizer/object has subscribers
-    # which box the first 7 features (and the reply's bbox_*) describe; docs/featurizer.md, "The box"
-    bbox_kind: str = "visible"  # visible: min/max of the points seen (thesis 5.1); completed: back completed
+    """The featurizer's settings: its pipeline (:class:`FeaturizerConfig`) and how it uses the bus."""
+
+    features: FeaturizerConfig = section(
+        FeaturizerConfig,
+        flags={
+            "seed": "seeds RANSAC's sampling (re-seeded per frame: the same frame, the same features)",
+            "segmentation.workspace_x": "m, robot x range (min,max) of objects",
+            "segmentation.workspace_y": "m, robot y range (min, max)",
+            # which box the first 7 features (and the reply's bbox_*) describe; docs/featurizer.md, "The box"
+            "bbox_kind": "visible: min/max of the points seen (thesis 5.1); completed: back completed",
+        },
+    )
+    max_frame_age_s: float = setting(2.0, "s; an older frame is stale and refused (0: any age)")
+    calibration_refresh_s: float = setting(10.0, "s between re-reads of tf/kinect/robot (a restarted camera)")
+    calibration_timeout_s: float = setting(3.0, "s to wait for tf/kinect/robot")
+    stream: bool = setting(True, "featurize kinect/points while featurizer/object has subscribers")
 
 
 def build_manager(config: Config) -> PerceptionManager:
     """The perception logic a config describes; ValueError for a config that makes no sense."""
+    segmentation = config.features.segmentation
     for name in ("workspace_x", "workspace_y"):
-        bounds = getattr(config, name)
+        bounds = getattr(segmentation, name)
         if len(bounds) != 2 or not bounds[0] < bounds[1]:
-            raise ValueError(f"{name} needs two increasing numbers (min, max), got {bounds}")
-    (x_min, x_max), (y_min, y_max) = config.workspace_x, config.workspace_y  # two values each, checked above
-    bbox_kind = next((kind for kind in BOX_KINDS if kind == config.bbox_kind), None)
-    if bbox_kind is None:
-        raise ValueError(f"bbox_kind must be one of {', '.join(BOX_KINDS)}, got {config.bbox_kind!r}")
-    segmentation = SegmentationConfig(workspace_x=(x_min, x_max), workspace_y=(y_min, y_max))
-    featurizer = Featurizer(FeaturizerConfig(segmentation=segmentation, seed=config.seed, bbox_kind=bbox_kind))
-    return PerceptionManager(featurizer, max_frame_age_s=config.max_frame_age_s)
+            raise ValueError(f"{name} needs two increasing numbers (min, max), got {list(bounds)}")
+    if config.features.bbox_kind not in BOX_KINDS:
+        raise ValueError(f"bbox_kind must be one of {', '.join(BOX_KINDS)}, got {config.features.bbox_kind!r}")
+    return PerceptionManager(Featurizer(config.features), max_frame_age_s=config.max_frame_age_s)
 
 
 class Calibration:
@@ -154,9 +150,9 @@ def serve(config: Config, bus: Bus, stopping: threading.Event) -> None:
     bus.serve(keys.FEATURES, features)
     log.info(
         "workspace x %s, y %s (robot frame, m); box: %s; streaming %s",
-        config.workspace_x,
-        config.workspace_y,
-        config.bbox_kind,
+        list(config.features.segmentation.workspace_x),
+        list(config.features.segmentation.workspace_y),
+        config.features.bbox_kind,
         "on demand" if config.stream else "off",
     )
     if not config.stream:

@@ -11,6 +11,7 @@ sim-only ``world/*`` keys. The logic lives in :mod:`.sim`; this module only wire
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import threading
 import time
@@ -24,6 +25,7 @@ from graspling.services.icub_sim.world import WorldConfig
 from graspling.shared import keys
 from graspling.shared import messages as m
 from graspling.shared.bus import Bus, Publisher
+from graspling.shared.config import section, setting
 from graspling.shared.errors import RpcError
 from graspling.shared.keys import ReplyT, RequestT
 from graspling.shared.runner import ServiceConfig, run_service
@@ -33,21 +35,38 @@ log = logging.getLogger("graspling.icub_sim")
 SERVICE = "icub-sim"
 
 
+def _lab_world() -> WorldConfig:
+    # The service's robot has iCub's whole per-joint spread of offsets (WorldConfig's own default is half)
+    return WorldConfig(joint_offset_scale=1.0)
+
+
 @dataclass
 class Config(ServiceConfig):
-    seed: int = 0  # draws the body-minus-model joint offsets (the lab's kinematic error)
-    gui: bool = False  # open a PyBullet window (people watching); headless DIRECT otherwise
-    catalog: str | None = None  # object catalog YAML; the shipped 15 objects when unset
-    state_rate_hz: float = 100.0  # Hz, arm state and skin publishing (wall clock; the contract asks >= 50)
-    world_rate_hz: float = 40.0  # Hz, world/state publishing (wall clock; the contract asks >= 30)
-    joint_offset_std_deg: float | None = None  # deg, std of the seeded joint offsets; unset = iCub's per joint
-    joint_offset_scale: float = 1.0  # x iCub's per-joint spread of the offsets (when joint_offset_std_deg is unset)
-    joint_offset_max_deg: float | None = None  # deg, the offsets are clipped to this; unset = 2 std per joint
-    position_loop_error: float = 1.0  # x iCub's position-loop steady-state error under gravity (0 = off)
-    link_compliance_deg_per_nm: float = 0.0  # deg / (N m), sag beyond the encoders (no iCub figure: off)
-    encoder_quantisation: bool = True  # the encoders read in iCub's steps (12-bit AEA)
-    table_top_z: float = -0.05  # m, table top in the robot frame
-    motion_timeout_s: float = 30.0  # s of wall time after which a motion stops and holds
+    """icub-sim's settings: the world (:class:`WorldConfig`), the behaviours, and the publishing rates."""
+
+    world: WorldConfig = section(
+        WorldConfig,
+        default_factory=_lab_world,
+        flags={
+            "seed": "draws the body-minus-model joint offsets (the lab's kinematic error)",
+            "gui": "open a PyBullet window (people watching); headless DIRECT otherwise",
+            "joint_offset_std_deg": "deg, std of the seeded joint offsets; unset = iCub's per joint",
+            "joint_offset_scale": "x iCub's per-joint spread of the offsets (when joint_offset_std_deg is unset)",
+            "joint_offset_max_deg": "deg, the offsets are clipped to this; unset = 2 std per joint",
+            "position_loop_error": "x iCub's position-loop steady-state error under gravity (0 = off)",
+            "link_compliance_deg_per_nm": "deg / (N m), sag beyond the encoders (no iCub figure: off)",
+            "encoder_quantisation": "the encoders read in iCub's steps (12-bit AEA)",
+            "table_top_z": "m, table top in the robot frame",
+        },
+    )
+    catalog: str | None = setting(None, "object catalog YAML; the shipped 15 objects when unset")
+    state_rate_hz: float = setting(100.0, "Hz, arm state and skin publishing (wall clock; the contract asks >= 50)")
+    world_rate_hz: float = setting(40.0, "Hz, world/state publishing (wall clock; the contract asks >= 30)")
+    behaviours: ControllerConfig = section(
+        ControllerConfig,
+        flags={"wall_timeout_s": "s of wall time after which a motion stops and holds"},
+        names={"wall_timeout_s": "motion_timeout_s"},
+    )
 
 
 def build_sim(config: Config) -> IcubSim:
@@ -55,20 +74,8 @@ def build_sim(config: Config) -> IcubSim:
     # scene_seq never goes back, not even across a restart: it starts from the wall clock in ms (a world
     # changes its scene far less often than once a millisecond), so a camera or a caller holding the
     # last run's counter takes the restarted world's scenes as newer, not as stale ones to ignore.
-    world = WorldConfig(
-        seed=config.seed,
-        gui=config.gui,
-        table_top_z=config.table_top_z,
-        joint_offset_std_deg=config.joint_offset_std_deg,
-        joint_offset_scale=config.joint_offset_scale,
-        joint_offset_max_deg=config.joint_offset_max_deg,
-        position_loop_error=config.position_loop_error,
-        link_compliance_deg_per_nm=config.link_compliance_deg_per_nm,
-        encoder_quantisation=config.encoder_quantisation,
-        first_scene_seq=int(time.time() * 1000),
-    )
-    controller = ControllerConfig(wall_timeout_s=config.motion_timeout_s)
-    return IcubSim(world, controller, config.catalog)
+    world = dataclasses.replace(config.world, first_scene_seq=int(time.time() * 1000))
+    return IcubSim(world, config.behaviours, config.catalog)
 
 
 def _guard(handler: Callable[[RequestT], ReplyT]) -> Callable[[RequestT], ReplyT]:

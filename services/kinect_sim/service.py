@@ -17,7 +17,7 @@ import logging
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from graspling.services.kinect_sim.calibration import CameraPlacement
 from graspling.services.kinect_sim.camera import Intrinsics
@@ -28,6 +28,7 @@ from graspling.services.kinect_sim.sensor import BadWorldState, KinectSim, frame
 from graspling.shared import keys
 from graspling.shared import messages as m
 from graspling.shared.bus import Bus
+from graspling.shared.config import section, setting
 from graspling.shared.errors import BAD_REQUEST, NOT_READY, TIMEOUT, CallFailed, RpcError
 from graspling.shared.runner import ServiceConfig, run_service
 
@@ -41,62 +42,56 @@ MAX_CATCH_UP_S = 0.5  # s; frames this far behind schedule are made up back to b
 FRAME_CLOCK_MARGIN = 1e-4
 
 
-def _default_eye() -> list[float]:
-    return list(CameraPlacement().eye)
-
-
-def _default_target() -> list[float]:
-    return list(CameraPlacement().target)
-
-
 @dataclass
 class Config(ServiceConfig):
-    seed: int = 0  # seeds the calibration error and the depth noise
-    rate_hz: float = 30.0  # frames per second, paced by the wall clock (a Kinect v1 runs at 30)
-    camera_eye: list[float] = field(default_factory=_default_eye)  # m, robot frame: the camera's centre
-    camera_target: list[float] = field(default_factory=_default_target)  # m, robot frame: looked at
-    camera_up: list[float] = field(default_factory=lambda: [0.0, 0.0, 1.0])  # robot-frame up in image
-    fx: float = 525.0  # px, focal length (the ROS openni driver's value for a Kinect v1)
-    fy: float = 525.0  # px
-    cx: float = 319.5  # px, principal point
-    cy: float = 239.5  # px
-    rotation_error_deg: float = 1.5  # deg, size of the published calibration's rotation error
-    translation_error_m: float = 0.01  # m, size of the published calibration's translation error
-    noise: bool = True  # False: exact depth, no missing returns (for debugging, not for experiments)
-    axial_sigma_at_1m: float = 1.425e-3  # m, depth noise std at 1 m; grows with depth squared
-    min_range: float = 0.5  # m, nearer surfaces give no return
-    max_range: float = 4.0  # m, farther surfaces give no return
-    edge_dropout: float = 0.5  # probability of a missing return on a depth edge
-    speckle_dropout: float = 0.001  # probability of a missing return anywhere
-    geometry_retry_s: float = 1.0  # s between world/geometry attempts while it fails
+    """kinect-sim's settings: the camera (placement, intrinsics, error model) and its pacing."""
 
-
-def _triple(values: list[float]) -> tuple[float, float, float]:
-    """The three numbers of a config vector (its length is checked before) as a tuple."""
-    x, y, z = values
-    return x, y, z
+    seed: int = setting(0, "seeds the calibration error and the depth noise")
+    rate_hz: float = setting(30.0, "frames per second, paced by the wall clock (a Kinect v1 runs at 30)")
+    placement: CameraPlacement = section(
+        CameraPlacement,
+        flags={
+            "eye": "m, robot frame: the camera's centre",
+            "target": "m, robot frame: looked at",
+            "up": "robot-frame up in image",
+        },
+        names={"eye": "camera_eye", "target": "camera_target", "up": "camera_up"},
+    )
+    intrinsics: Intrinsics = section(
+        Intrinsics,
+        flags={
+            "fx": "px, focal length (the ROS openni driver's value for a Kinect v1)",
+            "fy": "px",
+            "cx": "px, principal point",
+            "cy": "px",
+        },
+    )
+    rotation_error_deg: float = setting(1.5, "deg, size of the published calibration's rotation error")
+    translation_error_m: float = setting(0.01, "m, size of the published calibration's translation error")
+    noise: bool = setting(True, "False: exact depth, no missing returns (for debugging, not for experiments)")
+    depth_noise: NoiseConfig = section(
+        NoiseConfig,
+        flags={
+            "axial_sigma_at_1m": "m, depth noise std at 1 m; grows with depth squared",
+            "min_range": "m, nearer surfaces give no return",
+            "max_range": "m, farther surfaces give no return",
+            "edge_dropout": "probability of a missing return on a depth edge",
+            "speckle_dropout": "probability of a missing return anywhere",
+        },
+    )
+    geometry_retry_s: float = setting(1.0, "s between world/geometry attempts while it fails")
 
 
 def build_sensor(config: Config) -> KinectSim:
     """The sensor logic a config describes; ValueError for a config that makes no sense."""
-    for name in ("camera_eye", "camera_target", "camera_up"):
-        if len(getattr(config, name)) != 3:
-            raise ValueError(f"{name} needs three numbers (x, y, z), got {getattr(config, name)}")
-    placement = CameraPlacement(
-        eye=_triple(config.camera_eye), target=_triple(config.camera_target), up=_triple(config.camera_up)
+    for name in ("eye", "target", "up"):
+        vector = getattr(config.placement, name)
+        if len(vector) != 3:
+            raise ValueError(f"camera_{name} needs three numbers (x, y, z), got {list(vector)}")
+    noise = config.depth_noise if config.noise else NoiseConfig.exact()
+    return KinectSim(
+        config.placement, config.intrinsics, noise, config.rotation_error_deg, config.translation_error_m, config.seed
     )
-    intrinsics = Intrinsics(fx=config.fx, fy=config.fy, cx=config.cx, cy=config.cy)
-    if config.noise:
-        noise = NoiseConfig(
-            axial_sigma_at_1m=config.axial_sigma_at_1m,
-            min_range=config.min_range,
-            max_range=config.max_range,
-            edge_dropout=config.edge_dropout,
-            speckle_dropout=config.speckle_dropout,
-        )
-    else:
-        noise = NoiseConfig.exact()
-    return KinectSim(placement, intrinsics, noise, config.rotation_error_deg, config.translation_error_m, config.seed)
 
 
 def serve(config: Config, bus: Bus, stopping: threading.Event) -> None:
@@ -156,8 +151,8 @@ def serve(config: Config, bus: Bus, stopping: threading.Event) -> None:
     calibration = sim.calibration
     log.info(
         "camera at %s looking at %s; calibration off by %.2f deg and %.3f m (seed %d)",
-        config.camera_eye,
-        config.camera_target,
+        list(config.placement.eye),
+        list(config.placement.target),
         calibration.rotation_error_deg,
         calibration.translation_error_m,
         config.seed,

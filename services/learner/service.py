@@ -22,6 +22,7 @@ from graspling.services.learner.models import KernelChoice
 from graspling.services.learner.store import TrialStore
 from graspling.shared import keys
 from graspling.shared.bus import Bus
+from graspling.shared.config import section, setting
 from graspling.shared.runner import ServiceConfig, run_service
 
 log = logging.getLogger("graspling.learner")
@@ -33,14 +34,22 @@ KERNELS: tuple[KernelChoice, ...] = ("isotropic", "ard", "auto")
 
 @dataclass
 class Config(ServiceConfig):
-    store: str | None = None  # the SQLite trial store file; overrides run_dir
-    run_dir: str = "runs/learner"  # the run folder; the store is <run_dir>/trials.db (several runs share it)
-    kernel: str = "isotropic"  # isotropic (one length scale, the thesis' form), ard, or auto (CV picks per axis)
-    restarts: int = 4  # extra L-BFGS starts per hyper-parameter fit (scikit-learn n_restarts_optimizer)
-    seed: int = 0  # seeds the optimiser restarts
-    neighbours: int = 10  # RReliefF neighbours (the thesis uses 10)
-    min_train_trials: int = 5  # fewer successful trials than this: train and evaluate answer not_ready
-    max_repeats: int = 5000  # evaluate refuses more repeats (a bound on the rpc's time)
+    """The learner's settings: where the store is, and how it fits (:class:`LearnerSettings`)."""
+
+    store: str | None = setting(None, "the SQLite trial store file; overrides run_dir")
+    run_dir: str = setting("runs/learner", "the run folder; the store is <run_dir>/trials.db (several runs share it)")
+    fitting: LearnerSettings = section(
+        LearnerSettings,
+        flags={
+            "kernel": "isotropic (one length scale, the thesis' form), ard, or auto (CV picks per axis)",
+            "restarts": "extra L-BFGS starts per hyper-parameter fit (scikit-learn n_restarts_optimizer)",
+            "seed": "seeds the optimiser restarts",
+            "n_neighbors": "RReliefF neighbours (the thesis uses 10)",
+            "min_train_trials": "fewer successful trials than this: train and evaluate answer not_ready",
+            "max_repeats": "evaluate refuses more repeats (a bound on the rpc's time)",
+        },
+        names={"n_neighbors": "neighbours"},
+    )
 
     def store_path(self) -> Path:
         """Where the trial store lives."""
@@ -48,19 +57,12 @@ class Config(ServiceConfig):
 
     def settings(self) -> LearnerSettings:
         """The learner logic's settings; ValueError for values that make no sense."""
-        kernel = self.kernel
-        if kernel not in KERNELS:
-            raise ValueError(f"kernel must be isotropic, ard or auto, got {self.kernel!r}")
-        if self.restarts < 0 or self.neighbours < 1 or self.min_train_trials < 2:
+        fitting = self.fitting
+        if fitting.kernel not in KERNELS:
+            raise ValueError(f"kernel must be isotropic, ard or auto, got {fitting.kernel!r}")
+        if fitting.restarts < 0 or fitting.n_neighbors < 1 or fitting.min_train_trials < 2:
             raise ValueError("restarts >= 0, neighbours >= 1 and min_train_trials >= 2 are required")
-        return LearnerSettings(
-            kernel=kernel,
-            restarts=self.restarts,
-            seed=self.seed,
-            n_neighbors=self.neighbours,
-            min_train_trials=self.min_train_trials,
-            max_repeats=self.max_repeats,
-        )
+        return fitting
 
 
 def serve(config: Config, bus: Bus, stopping: threading.Event) -> None:

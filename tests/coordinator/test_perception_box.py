@@ -12,9 +12,10 @@ from graspling.services.coordinator.journal import Journal
 from graspling.services.coordinator.manager import ExperimentManager
 from graspling.services.coordinator.service import started_service_flags
 from graspling.services.coordinator.trial import PerceptionMismatch
+from graspling.services.featurizer.featurizer import FeaturizerConfig
 from graspling.services.featurizer.service import Config as FeaturizerServiceConfig
 from graspling.services.featurizer.service import build_manager
-from graspling.shared.runner import load_config
+from graspling.shared.config import load_config
 from tests.coordinator.toylab import TOY_CONFIG, ToyLearner, ToyRobot
 
 LEAN = TOY_CONFIG.with_overrides(
@@ -33,7 +34,7 @@ def test_a_featurizer_the_experiment_starts_is_given_the_configs_box(tmp_path: P
         flags = started_service_flags(config, tmp_path, None)["featurizer"]
         # the flags as the featurizer's own command line reads them
         service_config = load_config(FeaturizerServiceConfig, flags, "featurizer")
-        assert service_config.bbox_kind == kind
+        assert service_config.features.bbox_kind == kind
         assert build_manager(service_config).featurizer.config.bbox_kind == kind
 
 
@@ -41,7 +42,7 @@ def test_a_box_kind_no_one_knows_is_refused_by_the_config_and_by_the_featurizer(
     with pytest.raises(ValueError, match="bbox_kind"):
         plan.apply_overrides(plan.thesis(), ["bbox_kind=hull"])
     with pytest.raises(ValueError, match="bbox_kind"):
-        build_manager(FeaturizerServiceConfig(bbox_kind="hull"))
+        build_manager(FeaturizerServiceConfig(features=FeaturizerConfig(bbox_kind="hull")))
 
 
 def test_a_run_journaled_before_the_choice_resumes_with_the_completed_box() -> None:

@@ -8,6 +8,7 @@ from pathlib import Path
 from graspling.services.coordinator.supervision import launcher
 from graspling.services.coordinator.supervision.stack import BASE_SERVICES, ROBOT_SERVICES, Stack, robot_namespaces
 from graspling.shared.bus import BusConfig
+from graspling.shared.config import service_flags
 from graspling.shared.services import always_on
 
 
@@ -35,8 +36,8 @@ def test_launcher_children_run_the_cli_with_the_same_bus(tmp_path: Path) -> None
     children = launcher.Launcher(["learner"], config, ["tcp/127.0.0.1:7447"], tmp_path).children
     router, learner = children
     assert router.argv[1:4] == ["-m", launcher.ROUTER_CHILD_MODULE, "--router"]
-    assert learner.argv[1:] == ["-m", "graspling", "run", "learner", *launcher.service_flags(config)]
-    assert launcher.service_flags(config) == [
+    assert learner.argv[1:] == ["-m", "graspling", "run", "learner", *service_flags(config)]
+    assert service_flags(config) == [
         "--ns", "graspling/sim2", "--mode", "client", "--connect", "tcp/127.0.0.1:7447"
     ]  # fmt: skip
 

@@ -17,7 +17,7 @@ import pytest
 import yaml
 
 from graspling.cli import build_parser
-from graspling.shared.runner import load_config
+from graspling.shared.config import load_config
 from graspling.shared.services import SERVICES
 
 REPO = Path(__file__).resolve().parents[2]
@@ -204,9 +204,9 @@ def test_service_command_parses_with_the_service_runner(config: dict[str, Any], 
     assert (args.verb, args.service) == ("run", entry.name)
     module = importlib.import_module(entry.module)
     service_config = load_config(module.Config, rest, prog=f"graspling run {entry.name}")
-    assert service_config.connect == [ROUTER_ENDPOINT]
-    assert service_config.mode == "client"
-    assert service_config.zenoh_config == f"{ZENOH_DIR_IN_IMAGE}/client.json5"
+    assert service_config.bus.connect == [ROUTER_ENDPOINT]
+    assert service_config.bus.mode == "client"
+    assert service_config.bus.zenoh_config == f"{ZENOH_DIR_IN_IMAGE}/client.json5"
 
 
 def test_experiment_command_parses_with_the_experiment_cli(config: dict[str, Any]) -> None:

@@ -1,4 +1,4 @@
-"""The service runner: config precedence, liveliness, and a clean stop on SIGINT / SIGTERM."""
+"""The service runner: liveliness, and a clean stop on SIGINT / SIGTERM (config: test_config.py)."""
 
 from __future__ import annotations
 
@@ -8,50 +8,11 @@ import subprocess
 import sys
 import textwrap
 import time
-from dataclasses import dataclass, field
-from pathlib import Path
 
 import pytest
 
 from graspling.shared.bus import Bus, BusConfig
-from graspling.shared.runner import ServiceConfig, load_config
 from tests.conftest import free_port, wait_until
-
-
-@dataclass
-class DemoConfig(ServiceConfig):
-    seed: int = 0  # random seed
-    rate_hz: float = 50.0  # publication rate
-    gui: bool = False  # open a window
-    objects: list[str] = field(default_factory=list)  # names
-
-
-def test_config_layers_defaults_then_yaml_then_environment_then_flags(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    config_file = tmp_path / "demo.yaml"
-    config_file.write_text("seed: 3\nrate_hz: 10\nobjects: [cup, can]\n")
-    monkeypatch.setenv("GRASPLING_RATE_HZ", "20")
-    monkeypatch.setenv("GRASPLING_CONNECT", "tcp/10.0.0.1:7447,tcp/10.0.0.2:7447")
-    config = load_config(DemoConfig, ["--config", str(config_file), "--gui", "--ns", "graspling/sim2"], "demo")
-    assert config.seed == 3  # from the file
-    assert config.rate_hz == 20.0  # the environment beats the file
-    assert config.gui is True and config.namespace == "graspling/sim2"  # flags
-    assert config.objects == ["cup", "can"]
-    assert config.connect == ["tcp/10.0.0.1:7447", "tcp/10.0.0.2:7447"]
-    assert load_config(DemoConfig, ["--seed", "9"], "demo").seed == 9
-
-
-def test_bad_config_values_are_refused_with_a_message(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    with pytest.raises(SystemExit):
-        load_config(DemoConfig, ["--seed", "many"], "demo")
-    assert "seed" in capsys.readouterr().err
-    bad = tmp_path / "bad.yaml"
-    bad.write_text("speed: 3\n")
-    with pytest.raises(SystemExit):
-        load_config(DemoConfig, ["--config", str(bad)], "demo")
-    assert "unknown fields" in capsys.readouterr().err
-
 
 DEMO_SERVICE = textwrap.dedent("""
     import sys, threading

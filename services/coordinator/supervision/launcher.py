@@ -78,18 +78,6 @@ class Child:
         self.restart_at = None
 
 
-def service_flags(config: BusConfig) -> list[str]:
-    """The flags that give a child `graspling run SERVICE` the same bus as ``config``."""
-    flags = ["--ns", config.namespace, "--mode", config.mode]
-    for endpoint in config.connect:
-        flags += ["--connect", endpoint]
-    for endpoint in config.listen:
-        flags += ["--listen", endpoint]
-    if config.zenoh_config:
-        flags += ["--zenoh-config", config.zenoh_config]
-    return flags
-
-
 def graspling_command() -> list[str]:
     """How to start a graspling subcommand from here: this interpreter, the CLI module."""
     return [sys.executable, "-m", "graspling"]
@@ -115,6 +103,7 @@ class Launcher:
         log_dir.mkdir(parents=True, exist_ok=True)
         base = graspling_command()
         from graspling.shared import keys
+        from graspling.shared.config import service_flags
 
         self.router_listen = list(router_listen or [])
         if router_listen:
