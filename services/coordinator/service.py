@@ -26,6 +26,7 @@ import signal
 import sys
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -45,7 +46,7 @@ from graspling.services.coordinator.progress import ConsoleProgress, LogHandler
 from graspling.services.coordinator.report import write_report
 from graspling.services.coordinator.supervision.stack import Stack, alive_in, robot_namespaces
 from graspling.shared import keys
-from graspling.shared.bus import Bus, open_session
+from graspling.shared.bus import Bus, BusConfig, open_session
 from graspling.shared.config import add_bus_arguments, bus_config_from
 from graspling.shared.messages import EvaluateReply, TrainReply
 
@@ -231,10 +232,39 @@ def started_service_flags(config: plan.ExperimentConfig, folder: Path, catalog: 
     return flags
 
 
+@dataclass
+class RunContext:
+    """One session of a run: what the flags (or the journal of --resume) chose, and what it holds open."""
+
+    args: argparse.Namespace
+    began: float  # time.monotonic() when the command started
+    folder: Path
+    run_id: str
+    config: plan.ExperimentConfig
+    styles: tuple[plan.Style, ...]
+    resumed: bool
+    progress: ConsoleProgress
+    journal: Journal
+    bus_config: BusConfig
+    namespaces: list[str]
+    stack: Stack
+    session: Any = None  # the zenoh session, once opened
+    ended: str = "interrupted"  # how this session ended, as its entry in the journal's sessions says
+
+
 def main(argv: list[str] | None = None) -> int:
-    """``graspling experiment``: run (or resume) an experiment and write its report."""
+    """``graspling experiment``: run (or resume) an experiment and write its report.
+
+    Exit code 0 when the run completed, 130 when interrupted (Ctrl-C, SIGTERM), 1 when it failed;
+    the journal keeps every acked trial either way, for ``--resume``.
+    """
     began = time.monotonic()
     args = build_parser().parse_args(argv)
+    return run_experiment(open_run(args, began))
+
+
+def open_run(args: argparse.Namespace, began: float) -> RunContext:
+    """The run folder, its logging and journal, the bus and the stack of services, from the flags."""
     folder, run_id, config, styles, resumed = _run_folder(args)
     progress = ConsoleProgress(run_id, enabled=not args.no_progress)
     _setup_logging(folder, None if args.no_progress else progress)
@@ -248,7 +278,17 @@ def main(argv: list[str] | None = None) -> int:
     bus_config.mode, bus_config.listen = "client", []
     namespaces = robot_namespaces(bus_config.namespace, max(1, args.sims))
     stack = Stack(bus_config, namespaces, folder, started_service_flags(config, folder, args.catalog))
+    return RunContext(
+        args, began, folder, run_id, config, styles, resumed, progress, journal, bus_config, namespaces, stack
+    )
 
+
+def run_experiment(run: RunContext) -> int:
+    """Run the session's trials and report them; on an interrupt or a failure say how to resume.
+
+    Returns the exit code (0 completed, 130 interrupted, 1 failed). Whatever happens, the session is
+    journaled, the services this command started are stopped and the journal is closed.
+    """
     # Ctrl-C and SIGTERM raise KeyboardInterrupt, and also set an event the robots look at before each
     # trial: an interrupt that lands where Python cannot raise it (a finaliser, a callback) still stops
     # the run at the next trial instead of being lost.
@@ -261,111 +301,132 @@ def main(argv: list[str] | None = None) -> int:
     previous = signal.signal(signal.SIGTERM, on_signal)
     previous_int = signal.signal(signal.SIGINT, on_signal)
     stopping = threading.Event()
-    session = None
     code = 0
-    ended = "interrupted"  # how this session ended, as its entry in the journal's sessions says
     try:
-        progress.note(
-            f"run {run_id} ({config.name}, {', '.join(styles)}) in {folder}" + (" — resuming" if resumed else "")
-        )
-        if not args.use_running:
-            stack.start_router_if_needed()
-        session = open_session(bus_config)
-        base = Bus(session, bus_config.namespace, owns_session=False)
-        if args.use_running:
-            started: dict[str, list[str]] = {}
-            for namespace, absent in stack.missing(base).items():
-                log.warning("%s: not alive: %s (--use-running starts nothing)", namespace, ", ".join(absent))
-        else:
-            started = stack.ensure(base, timeout_s=args.startup_timeout)
-        if started:
-            progress.note("started " + "; ".join(f"{ns}: {', '.join(s)}" for ns, s in started.items()))
-        startup_s = time.monotonic() - began
-        robots = _robots(session, namespaces, Path(args.catalog) if args.catalog else None, args.use_running)
-        _status_publisher(base, progress, stopping)
-        manager = ExperimentManager(config, run_id, robots, BusLearner(base), journal, progress, stopping=interrupt)
-        outcome = manager.run(styles)
-        progress.close()
-        sessions = [
-            *journal.meta("sessions", []),
-            {
-                "wall_s": time.monotonic() - began,
-                "startup_s": startup_s,
-                "experiment_s": outcome.wall_s,
-                "resumed": resumed,
-                "ended": "completed",
-            },
-        ]
-        journal.set_meta("sessions", sessions)
-        ended = "completed"
-        metrics = build_metrics(
-            journal,
-            config,
-            run_id,
-            styles,
-            {
-                "wall_s": sum(s["wall_s"] for s in sessions),
-                "startup_s": startup_s,
-                "experiment_s": outcome.wall_s,
-                "sessions": sessions,
-                "robots": outcome.robots,
-                "retried_trials": manager.retries,
-                "perception_failures": manager.perception_failures,
-                "service_restarts": stack.restarts(),
-                "started_services": stack.started,
-                "mode_seconds": dict(progress.mode_seconds),
-            },
-        )
-        (folder / "metrics.json").write_text(json.dumps(metrics, indent=1))
-        report = write_report(folder, metrics)
-        said = sys.stderr if args.json else sys.stdout  # --json: stdout is metrics.json alone
-        for line in analysis.verdicts(metrics["styles"], metrics):
-            print(line, file=said)
-        print(f"wall time {metrics['wall_s']:.0f} s; report: {report}", file=said)
-        if args.json:
-            print(json.dumps(metrics, indent=1))
+        _report(run, _run_trials(run, interrupt, stopping))
     except (KeyboardInterrupt, Interrupted):
-        progress.close()
-        print(
-            f"\ninterrupted: {journal.count('acked')} trials are safe in {folder}; continue with\n"
-            f"  graspling experiment --resume {folder}",
-            file=sys.stderr,
-        )
-        if args.json:
-            print(json.dumps(_resumable("interrupted", folder, journal.count("acked"))))
+        _say_interrupted(run)
         code = 130
     except Exception as error:  # the journal stays whole: say so, and how to go on
-        progress.close()
-        log.exception("the experiment failed")
-        print(
-            f"experiment failed: {type(error).__name__}: {error} (traceback in {folder / 'coordinator.log'});\n"
-            f"{journal.count('acked')} trials are safe; continue with  graspling experiment --resume {folder}",
-            file=sys.stderr,
-        )
-        if args.json:
-            print(json.dumps(_resumable(f"{type(error).__name__}: {error}", folder, journal.count("acked"))))
+        _say_failed(run, error)
         code = 1
-        ended = "failed"
+        run.ended = "failed"
     finally:
         stopping.set()
-        if ended != "completed":  # an interrupted or failed session's time counts in the run's wall time too
-            journal.set_meta(
+        if run.ended != "completed":  # an interrupted or failed session's time counts in the run's wall time too
+            run.journal.set_meta(
                 "sessions",
                 [
-                    *journal.meta("sessions", []),
-                    {"wall_s": time.monotonic() - began, "resumed": resumed, "ended": ended},
+                    *run.journal.meta("sessions", []),
+                    {"wall_s": time.monotonic() - run.began, "resumed": run.resumed, "ended": run.ended},
                 ],
             )
         signal.signal(signal.SIGTERM, previous)
         signal.signal(signal.SIGINT, previous_int)
-        if session is not None:
-            try:
-                session.close()
-            except Exception:
-                log.debug("closing the session failed", exc_info=True)
-        stack.stop()
-        journal.close()
+        _close(run)
     return code
+
+
+def _run_trials(run: RunContext, interrupt: threading.Event, stopping: threading.Event) -> dict[str, Any]:
+    """Join the bus, start what is missing, run the trials; metrics.json's content."""
+    args, progress = run.args, run.progress
+    progress.note(
+        f"run {run.run_id} ({run.config.name}, {', '.join(run.styles)}) in {run.folder}"
+        + (" — resuming" if run.resumed else "")
+    )
+    if not args.use_running:
+        run.stack.start_router_if_needed()
+    run.session = open_session(run.bus_config)
+    base = Bus(run.session, run.bus_config.namespace, owns_session=False)
+    if args.use_running:
+        started: dict[str, list[str]] = {}
+        for namespace, absent in run.stack.missing(base).items():
+            log.warning("%s: not alive: %s (--use-running starts nothing)", namespace, ", ".join(absent))
+    else:
+        started = run.stack.ensure(base, timeout_s=args.startup_timeout)
+    if started:
+        progress.note("started " + "; ".join(f"{ns}: {', '.join(s)}" for ns, s in started.items()))
+    startup_s = time.monotonic() - run.began
+    catalog = Path(args.catalog) if args.catalog else None
+    robots = _robots(run.session, run.namespaces, catalog, args.use_running)
+    _status_publisher(base, progress, stopping)
+    manager = ExperimentManager(
+        run.config, run.run_id, robots, BusLearner(base), run.journal, progress, stopping=interrupt
+    )
+    outcome = manager.run(run.styles)
+    progress.close()
+    sessions = [
+        *run.journal.meta("sessions", []),
+        {
+            "wall_s": time.monotonic() - run.began,
+            "startup_s": startup_s,
+            "experiment_s": outcome.wall_s,
+            "resumed": run.resumed,
+            "ended": "completed",
+        },
+    ]
+    run.journal.set_meta("sessions", sessions)
+    run.ended = "completed"
+    extra = {
+        "wall_s": sum(s["wall_s"] for s in sessions),
+        "startup_s": startup_s,
+        "experiment_s": outcome.wall_s,
+        "sessions": sessions,
+        "robots": outcome.robots,
+        "retried_trials": manager.retries,
+        "perception_failures": manager.perception_failures,
+        "service_restarts": run.stack.restarts(),
+        "started_services": run.stack.started,
+        "mode_seconds": dict(progress.mode_seconds),
+    }
+    return build_metrics(run.journal, run.config, run.run_id, run.styles, extra)
+
+
+def _report(run: RunContext, metrics: dict[str, Any]) -> None:
+    """Write metrics.json and report.md, and say the verdicts (--json: stdout is metrics.json alone)."""
+    (run.folder / "metrics.json").write_text(json.dumps(metrics, indent=1))
+    report = write_report(run.folder, metrics)
+    said = sys.stderr if run.args.json else sys.stdout
+    for line in analysis.verdicts(metrics["styles"], metrics):
+        print(line, file=said)
+    print(f"wall time {metrics['wall_s']:.0f} s; report: {report}", file=said)
+    if run.args.json:
+        print(json.dumps(metrics, indent=1))
+
+
+def _say_interrupted(run: RunContext) -> None:
+    run.progress.close()
+    safe = run.journal.count("acked")
+    print(
+        f"\ninterrupted: {safe} trials are safe in {run.folder}; continue with\n"
+        f"  graspling experiment --resume {run.folder}",
+        file=sys.stderr,
+    )
+    if run.args.json:
+        print(json.dumps(_resumable("interrupted", run.folder, safe)))
+
+
+def _say_failed(run: RunContext, error: Exception) -> None:
+    run.progress.close()
+    log.exception("the experiment failed")
+    print(
+        f"experiment failed: {type(error).__name__}: {error} (traceback in {run.folder / 'coordinator.log'});\n"
+        f"{run.journal.count('acked')} trials are safe; continue with  graspling experiment --resume {run.folder}",
+        file=sys.stderr,
+    )
+    if run.args.json:
+        print(json.dumps(_resumable(f"{type(error).__name__}: {error}", run.folder, run.journal.count("acked"))))
+
+
+def _close(run: RunContext) -> None:
+    """Close the session, stop the services this command started, close the journal."""
+    if run.session is not None:
+        try:
+            run.session.close()
+        except Exception:
+            log.debug("closing the session failed", exc_info=True)
+    run.stack.stop()
+    run.journal.close()
 
 
 if __name__ == "__main__":
