@@ -113,14 +113,17 @@ class Leaf:
 
     @property
     def flag(self) -> str:
+        """The command-line flag, e.g. ``--noise-m``."""
         return "--" + self.name.replace("_", "-")
 
     @property
     def env(self) -> str:
+        """The environment variable, e.g. ``GRASPLING_NOISE_M``."""
         return ENV_PREFIX + self.name.upper()
 
     @property
     def repeatable(self) -> bool:
+        """Whether it holds several values (a list or tuple: the flag repeats, the variable has commas)."""
         return _sequence_origin(self.hint) is not None
 
 
@@ -140,7 +143,8 @@ def _walk(
     known = {f.name for f in dataclasses.fields(config_type)}
     for picked in (*(flags or {}), *names):
         if picked.split(".")[0] not in known:
-            raise ConfigError(f"{config_type.__name__} has no field {picked!r} (picked in {'.'.join(path)})")
+            where = ".".join(path) or "the config"
+            raise ConfigError(f"{config_type.__name__} has no field {picked!r} (picked for {where})")
     for f in dataclasses.fields(config_type):
         here = (*path, f.name)
         hint = hints[f.name]
@@ -173,10 +177,19 @@ def _within(mapping: Mapping[str, str], prefix: str) -> dict[str, str]:
 
 
 def flag_leaves(config_type: type) -> list[Leaf]:
-    """The leaves of ``config_type`` that are flags, in field order; ConfigError if two share a name."""
+    """The leaves of ``config_type`` that are flags, in field order.
+
+    ConfigError if two share a flat name, or if a flat name is another top-level field's (a YAML key
+    at the top would not know which one it sets).
+    """
     found = [leaf for leaf, exposed in _walk(config_type, (), None, {}) if exposed]
+    top_level = {f.name for f in dataclasses.fields(config_type)}
     seen: dict[str, Leaf] = {}
     for leaf in found:
+        if leaf.name in top_level and leaf.path != (leaf.name,):
+            raise ConfigError(
+                f"{config_type.__name__}: {'.'.join(leaf.path)}'s flat name {leaf.name!r} is a field of the config"
+            )
         for name in (leaf.name, *(alias.lstrip("-").replace("-", "_") for alias in leaf.aliases)):
             other = seen.setdefault(name, leaf)
             if other is not leaf:

@@ -109,6 +109,13 @@ def test_two_leaves_with_one_flat_name_fail_loudly() -> None:
         flag_leaves(Clash)
 
     @dataclass
+    class Shadowing(ServiceConfig):
+        person: Person = section(Person, flags={"noise_m": "m"}, names={"noise_m": "person"})
+
+    with pytest.raises(ConfigError, match="person"):
+        flag_leaves(Shadowing)
+
+    @dataclass
     class Misspelt(ServiceConfig):
         person: Person = section(Person, flags={"noise": "m"})
 
