@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from graspling.services.coordinator import service
-from graspling.services.coordinator.journal import Journal
+from graspling.services.coordinator.experiment.journal import Journal
 
 
 @pytest.fixture
