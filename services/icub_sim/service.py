@@ -35,18 +35,12 @@ log = logging.getLogger("graspling.icub_sim")
 SERVICE = "icub-sim"
 
 
-def _lab_world() -> WorldConfig:
-    # The service's robot has iCub's whole per-joint spread of offsets (WorldConfig's own default is half)
-    return WorldConfig(joint_offset_scale=1.0)
-
-
 @dataclass
 class Config(ServiceConfig):
     """icub-sim's settings: the world (:class:`WorldConfig`), the behaviours, and the publishing rates."""
 
     world: WorldConfig = section(
         WorldConfig,
-        default_factory=_lab_world,
         flags={
             "seed": "draws the body-minus-model joint offsets (the lab's kinematic error)",
             "gui": "open a PyBullet window (people watching); headless DIRECT otherwise",

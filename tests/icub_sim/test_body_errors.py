@@ -135,3 +135,16 @@ def test_motor_caps_are_icubs_and_hold_the_arm() -> None:
         assert np.all(np.abs(world.gravity_torques(world.body_targets())) < caps)
     finally:
         world.close()
+
+
+def test_the_service_runs_the_body_that_fidelity_measures() -> None:
+    """icub-sim's robot is the one `graspling fidelity` and docs/icub-sim.md describe (half iCub's spread).
+
+    A service default apart from WorldConfig's once ran every experiment on an uncorrected robot (palm
+    3.7 cm off on average) while the lab was measured and documented at 1.7 cm.
+    """
+    from graspling.services.icub_sim.service import Config
+
+    service_world = Config().world
+    assert service_world == WorldConfig()
+    assert service_world.joint_offset_scale == 0.5
