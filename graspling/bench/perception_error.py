@@ -4,7 +4,7 @@
     python -m graspling.bench.perception_error --markdown    # the table in docs/featurizer.md
 
 The coordinator reaches from the perceived box's grasp surface - the right (+y) face's centre for the
-side grasp, the top face's for the top grasp (``services/coordinator/trial.py: surface_centre``) - plus
+side grasp, the top face's for the top grasp (``shared/grasp_surface.py: surface_centre``) - plus
 the offsets. This measures how far that reference is from the same face of the object's true box, without
 a bus: the catalog object stands on icub-sim's table at the pose, kinect-sim's Kinect model
 (``DepthCamera``, full noise) renders it from its default placement, the featurizer fits the box of
@@ -43,12 +43,12 @@ from graspling.bench.featurize import (
     true_box,
     world_poses,
 )
-from graspling.services.coordinator.plan import STYLES, Style
-from graspling.services.coordinator.trial import surface_centre
 from graspling.services.featurizer.box import BOX_KINDS
 from graspling.services.featurizer.featurizer import Featurizer, FeaturizerConfig
 from graspling.shared import workspace
+from graspling.shared.grasp_surface import surface_centre
 from graspling.shared.messages.features import BoxKind
+from graspling.shared.vocabulary import GRASP_STYLES, GraspStyle
 
 # Where the table is measured, (x, y) m in the robot frame, yaw 0 as stage 1 places objects: the two
 # stage-1 positions, then three corners of the featurizer's workspace, nearer and farther from the camera
@@ -71,7 +71,7 @@ class PerceptionError:
     x: float  # m, where the object stands (robot frame)
     y: float  # m
     yaw: float  # rad
-    style: Style
+    style: GraspStyle
     bbox_kind: BoxKind
     error: tuple[float, float, float]  # m, perceived - true surface centre, robot x, y, z
     perceived: tuple[float, float, float]  # m, the perceived box's surface centre
@@ -107,7 +107,7 @@ def render(
     return points, published
 
 
-def true_surface_centre(obj: BenchObject, x: float, y: float, yaw: float, style: Style) -> np.ndarray:
+def true_surface_centre(obj: BenchObject, x: float, y: float, yaw: float, style: GraspStyle) -> np.ndarray:
     """The grasp surface's centre (m, robot frame) of the object's true axis-aligned box at the pose."""
     centre, size = true_box(obj, x, y, yaw)
     return surface_centre(centre, size, style)
@@ -118,7 +118,7 @@ def measure(
     x: float,
     y: float,
     yaw: float,
-    styles: Sequence[Style] = STYLES,
+    styles: Sequence[GraspStyle] = GRASP_STYLES,
     bbox_kinds: Sequence[BoxKind] = BOX_KINDS,
     calibration_error: tuple[float, float] = (0.0, 0.0),
     catalog: Path | None = None,
@@ -157,7 +157,7 @@ def perception_error(
     x: float,
     y: float,
     yaw: float,
-    style: Style,
+    style: GraspStyle,
     bbox_kind: BoxKind = "visible",
     calibration_error: tuple[float, float] = (0.0, 0.0),
     catalog: Path | None = None,
@@ -175,7 +175,7 @@ def perception_errors(
     objects: Sequence[str] | None = None,
     positions: Sequence[tuple[float, float]] = STUDY_POSITIONS,
     yaw: float = 0.0,
-    styles: Sequence[Style] = STYLES,
+    styles: Sequence[GraspStyle] = GRASP_STYLES,
     bbox_kinds: Sequence[BoxKind] = BOX_KINDS,
     calibration_error: tuple[float, float] = (0.0, 0.0),
     catalog: Path | None = None,

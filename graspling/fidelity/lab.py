@@ -24,7 +24,6 @@ from graspling.services.icub_sim.catalog import load_catalog
 from graspling.services.icub_sim.controller import Controller, Refused
 from graspling.services.icub_sim.trial import Robots, run_trial, surface_centre
 
-STYLES = ("side", "top")
 # What a cell or a trial can come to, in the order of docs/experiment.md's map codes
 OUTCOMES = ("held", "rose_not_held", "not_held", "lift_refused", "reach_refused", "off_table")
 MAP_CODES = {

@@ -30,7 +30,6 @@ from graspling.fidelity import figures as fig
 from graspling.fidelity.config import FidelityConfig
 from graspling.fidelity.lab import (
     OUTCOMES,
-    STYLES,
     CellCheck,
     Lab,
     PerceptionJob,
@@ -40,6 +39,7 @@ from graspling.services.icub_sim.catalog import load_catalog
 from graspling.services.icub_sim.reliability import good_offset
 from graspling.services.icub_sim.world import WorldConfig
 from graspling.shared import workspace
+from graspling.shared.vocabulary import GRASP_STYLES
 
 AXES = ("x", "y", "z")  # robot frame, as the coordinator adds offsets
 
@@ -114,7 +114,7 @@ def measure(config: FidelityConfig, progress: Progress = _no_progress) -> Measur
     measurement.cpu_seconds = {
         "workspace": round(
             sum(
-                c["kinematic_cpu_s"] + sum(c["physical"][s].get("cpu_s", 0.0) for s in STYLES)
+                c["kinematic_cpu_s"] + sum(c["physical"][s].get("cpu_s", 0.0) for s in GRASP_STYLES)
                 for c in measurement.cells
             ),
             1,
@@ -124,14 +124,14 @@ def measure(config: FidelityConfig, progress: Progress = _no_progress) -> Measur
     }
     measurement.cpu_seconds["total"] = round(sum(measurement.cpu_seconds.values()), 1)
     measurement.trials = sum(
-        1 for cell in measurement.cells for style in STYLES if cell["physical"][style].get("measured") == "trial"
+        1 for cell in measurement.cells for style in GRASP_STYLES if cell["physical"][style].get("measured") == "trial"
     ) + len(_unique_scan_jobs(measurement.scans))
     return measurement
 
 
 def _workspace(lab: Lab, config: FidelityConfig, progress: Progress) -> list[dict[str, Any]]:
     spec = load_catalog()[config.object]
-    offsets = tuple((style, good_offset(config.object, style, spec.size[2])) for style in STYLES)
+    offsets = tuple((style, good_offset(config.object, style, spec.size[2])) for style in GRASP_STYLES)
     xs, ys = table_grid(config.cell_m)
     checks = [CellCheck(config.object, float(x), float(y), offsets, config.lift_m) for x in xs for y in ys]
     kinematic = lab.run(checks, progress("workspace: kinematics", len(checks)))
@@ -143,7 +143,7 @@ def _workspace(lab: Lab, config: FidelityConfig, progress: Progress) -> list[dic
             "y": check.y,
             "fits": result["fits"],
             "kinematic_cpu_s": result["cpu_s"],
-            "kinematic": {style: result[style] for style in STYLES},
+            "kinematic": {style: result[style] for style in GRASP_STYLES},
             "physical": {},
         }
         for style, offset in offsets:
@@ -169,7 +169,7 @@ def _positions(cells: list[dict[str, Any]], config: FidelityConfig) -> tuple[lis
     held = [
         (cell["x"], cell["y"])
         for cell in cells
-        if all(cell["physical"][style]["outcome"] == "held" for style in STYLES)
+        if all(cell["physical"][style]["outcome"] == "held" for style in GRASP_STYLES)
     ]
     chosen = fig.farthest_points(held, fixed, config.extra_positions)
     how = "the held cells farthest from the stage-1 positions"
@@ -194,7 +194,7 @@ def _scans(
     unique: dict[tuple[str, str, tuple[float, float], tuple[float, float, float]], int] = {}
     jobs: list[TrialJob] = []
     for name in names:
-        for style in STYLES:
+        for style in GRASP_STYLES:
             good = np.array(good_offset(name, style, catalog[name].size[2]))
             for position in positions:
                 for axis_index, axis in enumerate(AXES):
@@ -249,13 +249,13 @@ def figures(measurement: Measurement) -> dict[str, Any]:
     def grid(predicate: Callable[[dict[str, Any]], bool]) -> np.ndarray:
         return np.array([[predicate(cells[(float(x), float(y))]) for y in ys] for x in xs], dtype=bool)
 
-    held_both = grid(lambda c: all(c["physical"][s]["outcome"] == "held" for s in STYLES))
-    kinematic_both = grid(lambda c: c["fits"] and all(c["kinematic"][s]["outcome"] == "ok" for s in STYLES))
+    held_both = grid(lambda c: all(c["physical"][s]["outcome"] == "held" for s in GRASP_STYLES))
+    kinematic_both = grid(lambda c: c["fits"] and all(c["kinematic"][s]["outcome"] == "ok" for s in GRASP_STYLES))
     region = fig.largest_region(held_both, cell_cm)
     kinematic_region = fig.largest_region(kinematic_both, cell_cm)
     outcome_counts = {
         style: {name: sum(c["physical"][style]["outcome"] == name for c in measurement.cells) for name in OUTCOMES}
-        for style in STYLES
+        for style in GRASP_STYLES
     }
     # what cuts the kinematic map down to the physical one: the outcomes of the cells the model allows
     cut = {
@@ -268,7 +268,7 @@ def figures(measurement: Measurement) -> dict[str, Any]:
             for name in OUTCOMES
             if name != "held"
         }
-        for style in STYLES
+        for style in GRASP_STYLES
     }
     regions, fractions, centres = _success_regions(measurement)
     palm = {
@@ -277,9 +277,9 @@ def figures(measurement: Measurement) -> dict[str, Any]:
             for c in measurement.cells
             if c["kinematic"][style]["palm_error_cm"] is not None
         ]
-        for style in STYLES
+        for style in GRASP_STYLES
     }
-    every_palm = [v for style in STYLES for v in palm[style]]
+    every_palm = [v for style in GRASP_STYLES for v in palm[style]]
     return {
         "cell_cm": cell_cm,
         "workspace_cm2": fig.rounded(float(held_both.sum()) * area, 1),
@@ -287,7 +287,9 @@ def figures(measurement: Measurement) -> dict[str, Any]:
         "workspace_y_cm": fig.rounded(region.y_cm, 1),
         "workspace_cells": int(held_both.sum()),
         "workspace_region_cells": region.cells,
-        "workspace_per_style_cm2": {style: fig.rounded(outcome_counts[style]["held"] * area, 1) for style in STYLES},
+        "workspace_per_style_cm2": {
+            style: fig.rounded(outcome_counts[style]["held"] * area, 1) for style in GRASP_STYLES
+        },
         "kinematic_workspace_cm2": fig.rounded(float(kinematic_both.sum()) * area, 1),
         "kinematic_workspace_x_cm": fig.rounded(kinematic_region.x_cm, 1),
         "kinematic_workspace_y_cm": fig.rounded(kinematic_region.y_cm, 1),
@@ -308,7 +310,7 @@ def figures(measurement: Measurement) -> dict[str, Any]:
                     "max": fig.rounded(float(np.max(palm[style])) if palm[style] else None),
                     "goals": len(palm[style]),
                 }
-                for style in STYLES
+                for style in GRASP_STYLES
             },
         },
         "trials": measurement.trials,
@@ -325,7 +327,7 @@ def _trial_cpu_mean(measurement: Measurement) -> float | None:
     times = [
         cell["physical"][s]["cpu_s"]
         for cell in measurement.cells
-        for s in STYLES
+        for s in GRASP_STYLES
         if cell["physical"][s].get("measured") == "trial" and cell["physical"][s]["outcome"] != "reach_refused"
     ] + [row["cpu_s"] for row in _unique_scan_jobs(measurement.scans) if row["outcome"] != "reach_refused"]
     return float(np.mean(times)) if times else None
@@ -339,8 +341,8 @@ def _success_regions(measurement: Measurement) -> tuple[dict[str, Any], dict[str
     for row in measurement.scans:
         key = (row["style"], row["object"], position_label(row["position"]), row["axis"])
         groups.setdefault(key, []).append(row)
-    regions: dict[str, Any] = {style: {} for style in STYLES}
-    held_fractions: dict[str, list[float]] = {style: [] for style in STYLES}
+    regions: dict[str, Any] = {style: {} for style in GRASP_STYLES}
+    held_fractions: dict[str, list[float]] = {style: [] for style in GRASP_STYLES}
     centres: Centres = {}
     for (style, name, label, axis), rows in groups.items():
         rows = sorted(rows, key=lambda r: r["delta_cm"])
@@ -365,7 +367,7 @@ def _success_regions(measurement: Measurement) -> tuple[dict[str, Any], dict[str
         centres[(style, name, label, axis)] = result.centre_cm
     fractions = {
         style: fig.rounded(float(np.mean(held_fractions[style])), 3) if held_fractions[style] else None
-        for style in STYLES
+        for style in GRASP_STYLES
     }
     return regions, fractions, centres
 
@@ -374,7 +376,7 @@ def _best_offset_sd(centres: Centres, measurement: Measurement) -> dict[str, Any
     labels = [position_label(p) for p in measurement.positions]
     names = sorted({key[1] for key in centres})
     result: dict[str, Any] = {}
-    for style in STYLES:
+    for style in GRASP_STYLES:
         across_objects: dict[str, float | None] = {}
         across_positions: dict[str, float | None] = {}
         for axis in AXES:
@@ -398,9 +400,9 @@ def _perception_figures(measurement: Measurement) -> dict[str, Any]:
     for row in measurement.perception:
         label = position_label(row["position"])
         table.setdefault(row["object"], {})[label] = (
-            {"error": row["error"]} if "error" in row else {style: row[style] for style in STYLES}
+            {"error": row["error"]} if "error" in row else {style: row[style] for style in GRASP_STYLES}
         )
-    for style in STYLES:
+    for style in GRASP_STYLES:
         errors = np.array([row[style] for row in measurement.perception if style in row], dtype=float).reshape(-1, 3)
         summary[style] = {
             "mean_cm": dict(zip(AXES, (fig.rounded(v) for v in errors.mean(axis=0)), strict=True))
@@ -432,7 +434,7 @@ def _correction_figures(centres: Centres, measurement: Measurement) -> tuple[dic
     sd: dict[str, dict[str, float | None]] = {}
     slope: dict[str, dict[str, float | None]] = {}
     mean: dict[str, dict[str, float | None]] = {}
-    for style in STYLES:
+    for style in GRASP_STYLES:
         sd[style], slope[style], mean[style] = {}, {}, {}
         for axis in AXES:
             distances: list[float] = []

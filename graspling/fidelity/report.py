@@ -13,9 +13,10 @@ from typing import Any
 
 import numpy as np
 
-from graspling.fidelity.lab import MAP_CODES, OUTCOMES, STYLES
+from graspling.fidelity.lab import MAP_CODES, OUTCOMES
 from graspling.fidelity.measure import AXES, Measurement, corrections, grids, position_label, table_grid
 from graspling.services.icub_sim.catalog import load_catalog
+from graspling.shared.vocabulary import GRASP_STYLES
 
 KINEMATIC_CODES = {"ok": "ok", "lift_refused": "-L", "reach_refused": "--"}
 OUTCOME_COLOURS = {
@@ -92,7 +93,7 @@ def _map_window(measurement: Measurement) -> tuple[list[float], list[float]]:
         (i, j)
         for i, x in enumerate(xs)
         for j, y in enumerate(ys)
-        if any(cells[(float(x), float(y))]["kinematic"][s]["outcome"] != "reach_refused" for s in STYLES)
+        if any(cells[(float(x), float(y))]["kinematic"][s]["outcome"] != "reach_refused" for s in GRASP_STYLES)
     ]
     if not allowed:
         return [], []
@@ -135,7 +136,7 @@ def _plots(out: Path, measurement: Measurement, figures: dict[str, Any]) -> list
 
     # 1. the workspace: kinematic beside physical, per style
     figure, axes = plt.subplots(2, 2, figsize=(10, 8.5), dpi=100)
-    for row, style in enumerate(STYLES):
+    for row, style in enumerate(GRASP_STYLES):
         for column, (kind, names, colours) in enumerate(
             (
                 ("kinematic", list(KINEMATIC_COLOURS), KINEMATIC_COLOURS),
@@ -174,7 +175,7 @@ def _plots(out: Path, measurement: Measurement, figures: dict[str, Any]) -> list
     labels = [position_label(p) for p in measurement.positions]
     names = sorted({row["object"] for row in measurement.scans})
     regions = figures["success_regions"]
-    for row, style in enumerate(STYLES):
+    for row, style in enumerate(GRASP_STYLES):
         for column, axis_name in enumerate(AXES):
             axis = axes[row][column]
             for k, name in enumerate(names):
@@ -210,7 +211,7 @@ def _plots(out: Path, measurement: Measurement, figures: dict[str, Any]) -> list
     # 3. the palm error of the body's joint offsets at the reach goals
     window_x, window_y = _map_window(measurement)
     figure, axes = plt.subplots(1, 2, figsize=(10, 4.2), dpi=100, squeeze=False)
-    for column, style in enumerate(STYLES):
+    for column, style in enumerate(GRASP_STYLES):
         axis = axes[0][column]
         if not window_x:
             axis.set_title(f"{style}: no reach goal")
@@ -308,7 +309,7 @@ def render_markdown(measurement: Measurement, figures: dict[str, Any], command: 
         "model does not refuse outright, one cell of margin; every other cell is `--`.",
         "",
     ]
-    for style in STYLES:
+    for style in GRASP_STYLES:
         lines += [
             "```",
             text_map(measurement, style, "kinematic"),
@@ -323,7 +324,7 @@ def render_markdown(measurement: Measurement, figures: dict[str, Any], command: 
         "| style | model allows | held | " + " | ".join(OUTCOME_WORDS[n] for n in OUTCOMES if n != "held") + " |",
         "|---|---|---|" + "---|" * (len(OUTCOMES) - 1),
     ]
-    for style in STYLES:
+    for style in GRASP_STYLES:
         cut = figures["kinematic_cells_not_held"][style]
         allowed = sum(c["kinematic"][style]["outcome"] == "ok" for c in measurement.cells)
         held = figures["outcomes"][style]["held"]
@@ -331,7 +332,7 @@ def render_markdown(measurement: Measurement, figures: dict[str, Any], command: 
             f"| {style} | {allowed} | {held} | " + " | ".join(str(cut[n]) for n in OUTCOMES if n != "held") + " |"
         )
     lines.append("")
-    for style in STYLES:
+    for style in GRASP_STYLES:
         cut = figures["kinematic_cells_not_held"][style]
         lost = sum(cut.values())
         if lost == 0:
@@ -355,7 +356,7 @@ def render_markdown(measurement: Measurement, figures: dict[str, Any], command: 
         "| style | success_fraction | sd across objects x, y, z (cm) | sd across positions x, y, z (cm) |",
         "|---|---|---|---|",
     ]
-    for style in STYLES:
+    for style in GRASP_STYLES:
         sd = figures["best_offset_sd_cm"][style]
         lines.append(
             f"| {style} | {_plain(figures['success_fraction'][style])} | "
@@ -366,7 +367,7 @@ def render_markdown(measurement: Measurement, figures: dict[str, Any], command: 
         )
     lines += ["", "![success regions](success_regions.png)", ""]
     lines += ["| style | object | position (m) | x: centre / width (cm) | y | z |", "|---|---|---|---|---|---|"]
-    for style in STYLES:
+    for style in GRASP_STYLES:
         for name, per_position in sorted(figures["success_regions"][style].items()):
             for label, per_axis in per_position.items():
                 lines.append(
@@ -387,7 +388,7 @@ def render_markdown(measurement: Measurement, figures: dict[str, Any], command: 
         "| style | mean x, y, z | mean |·| x, y, z | largest (norm) |",
         "|---|---|---|---|",
     ]
-    for style in STYLES:
+    for style in GRASP_STYLES:
         entry = summary[style]
         if entry["mean_cm"] is None:
             lines.append(f"| {style} | – | – | – |")
@@ -418,7 +419,7 @@ def render_markdown(measurement: Measurement, figures: dict[str, Any], command: 
         "| style | axis | mean (cm) | sd (cm) | slope (cm per 10 cm) |",
         "|---|---|---|---|---|",
     ]
-    for style in STYLES:
+    for style in GRASP_STYLES:
         for axis in AXES:
             lines.append(
                 f"| {style} | {axis} | {_cm(figures['correction_mean_cm'][style][axis])} | "

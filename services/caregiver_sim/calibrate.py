@@ -43,7 +43,6 @@ from graspling.services.caregiver_sim.rules import (
     GraspRule,
     RegionCentre,
     fit_rule,
-    grasp_style,
     load_rules,
     rotated_extents,
     save_rules,
@@ -54,6 +53,7 @@ from graspling.shared import keys, workspace
 from graspling.shared import messages as m
 from graspling.shared.bus import Bus, temporary_bus
 from graspling.shared.errors import RpcError
+from graspling.shared.grasp_surface import grasp_style
 
 STAGE1_POSITIONS = workspace.FIXED_POSITIONS  # m, where the coordinator's stage 1 places the objects
 DEFAULT_GRID = {  # m, per style: offsets tried along x, y, z from the true surface centre

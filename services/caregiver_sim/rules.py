@@ -19,8 +19,8 @@ from typing import Any
 import numpy as np
 import yaml
 
+from graspling.shared.grasp_surface import surface_centre
 from graspling.shared.messages import WorldTruth
-from graspling.shared.messages.icub import GraspStyle
 
 CALIBRATION_FILE = Path(__file__).with_name("calibration.yaml")
 
@@ -44,27 +44,13 @@ def rotated_extents(size: np.ndarray, orientation: np.ndarray, round_footprint: 
     return np.asarray(np.abs(rotation) @ size)
 
 
-GRASP_STYLES: tuple[GraspStyle, ...] = ("side", "top")
-
-
-def grasp_style(style: str) -> GraspStyle:
-    """``style`` as one of the grasp styles the arm reaches with; ValueError, as below, for any other."""
-    if style not in GRASP_STYLES:
-        raise ValueError(f"unknown grasp style {style!r}")
-    return style
-
-
 def true_surface_centre(truth: WorldTruth, style: str, round_footprint: bool = False) -> np.ndarray:
-    """The centre of the true bounding box's right (+y) face for side, or its top face for top (m)."""
+    """The centre of the true bounding box's right (+y) face for side, or its top face for top (m).
+
+    The rule of :mod:`graspling.shared.grasp_surface`, applied to the object's true pose and extents.
+    """
     extents = rotated_extents(truth.object_size, truth.object_orientation, round_footprint)
-    centre = np.asarray(truth.object_position, dtype=float).copy()
-    if style == "side":
-        centre[1] += extents[1] / 2
-    elif style == "top":
-        centre[2] += extents[2] / 2
-    else:
-        raise ValueError(f"unknown grasp style {style!r}")
-    return centre
+    return surface_centre(truth.object_position, extents, style)
 
 
 @dataclass

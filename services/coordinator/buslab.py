@@ -22,7 +22,6 @@ import numpy as np
 import yaml
 
 from graspling.services.coordinator.lab import ServiceLost
-from graspling.services.coordinator.plan import Style
 from graspling.services.coordinator.stack import alive_in
 from graspling.shared import keys
 from graspling.shared import messages as m
@@ -30,6 +29,7 @@ from graspling.shared.bus import Bus, Latest
 from graspling.shared.errors import FAILED, CallFailed, RpcError
 from graspling.shared.keys import Key, ReplyT, RequestT
 from graspling.shared.messages.world import ObjectSet, ShapeKind
+from graspling.shared.vocabulary import GraspStyle
 
 log = logging.getLogger("graspling.coordinator")
 PLACE_TRIES = 3  # world/place refused as "not home": send the arm home and try again, this often in all
@@ -232,7 +232,7 @@ class BusRobot:
         request = m.FeaturesRequest(min_scene_seq=min_scene_seq, timeout_s=self.features_timeout_s)
         return call(self.bus, keys.FEATURES, request, timeout=self.features_timeout_s + keys.FEATURES.timeout_s)
 
-    def reach(self, target: np.ndarray, style: Style, duration_s: float) -> m.ReachReply:
+    def reach(self, target: np.ndarray, style: GraspStyle, duration_s: float) -> m.ReachReply:
         request = m.ReachRequest(
             target=np.asarray(target, dtype=float),
             style=style,
@@ -240,7 +240,7 @@ class BusRobot:
         )
         return call(self.bus, keys.ARM_REACH, request)
 
-    def correct(self, style: Style, attempt: int, placed_position: np.ndarray | None = None) -> m.CorrectReply:
+    def correct(self, style: GraspStyle, attempt: int, placed_position: np.ndarray | None = None) -> m.CorrectReply:
         if self.caregiver is not None:
             return self.caregiver.correct(style, attempt, placed_position)
         request = m.CorrectRequest(

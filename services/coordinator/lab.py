@@ -13,7 +13,6 @@ from typing import Protocol
 
 import numpy as np
 
-from graspling.services.coordinator.plan import Style
 from graspling.shared.errors import RpcError
 from graspling.shared.messages import (
     CatalogObject,
@@ -33,6 +32,7 @@ from graspling.shared.messages import (
     TrialRecord,
     WorldTruth,
 )
+from graspling.shared.vocabulary import GraspStyle
 
 __all__ = ["Learner", "Robot", "RpcError", "ServiceLost"]
 
@@ -64,11 +64,11 @@ class Robot(Protocol):
         """The features of the object of interest in a frame showing scene ``min_scene_seq`` or later."""
         ...
 
-    def reach(self, target: np.ndarray, style: Style, duration_s: float) -> ReachReply:
+    def reach(self, target: np.ndarray, style: GraspStyle, duration_s: float) -> ReachReply:
         """Move the palm to ``target`` (robot frame) for ``style``; RpcError('unreachable') if refused."""
         ...
 
-    def correct(self, style: Style, attempt: int, placed_position: np.ndarray | None = None) -> CorrectReply:
+    def correct(self, style: GraspStyle, attempt: int, placed_position: np.ndarray | None = None) -> CorrectReply:
         """The hand is held before the grasp: the caregiver moves it; the palm's displacement.
 
         ``placed_position`` is where the object was put; RpcError ``failed`` if the caregiver will not

@@ -41,7 +41,6 @@ from graspling.services.coordinator.lab import Learner, Robot, RpcError, Service
 from graspling.services.coordinator.plan import (
     ExperimentConfig,
     ObjectInfo,
-    Style,
     TrialSpec,
     choose_objects,
     rng_for,
@@ -70,7 +69,7 @@ from graspling.shared.messages import (
     TrainRequest,
     TrialRecord,
 )
-from graspling.shared.messages.learner import Stage
+from graspling.shared.vocabulary import GraspStyle, ModelFamily
 
 log = logging.getLogger("graspling.coordinator")
 ReplyT = TypeVar("ReplyT")  # what a learner call answers
@@ -171,7 +170,7 @@ class ExperimentManager:
 
     # ------------------------------------------------------------------------------------- the run
 
-    def run(self, styles: Sequence[Style] | None = None) -> ExperimentOutcome:
+    def run(self, styles: Sequence[GraspStyle] | None = None) -> ExperimentOutcome:
         """Everything, for each style; returns once the last evaluation is journaled."""
         started = time.monotonic()
         catalog = [
@@ -206,7 +205,7 @@ class ExperimentManager:
         estimates["learning-curve"] = sum(c.curve_test_trials * 2 for size in c.curve_sizes if size < stage2_attempts)
         return estimates
 
-    def _phase(self, mode: str, style: Style, estimates: dict[str, int], work: Callable[[], ResultT]) -> ResultT:
+    def _phase(self, mode: str, style: GraspStyle, estimates: dict[str, int], work: Callable[[], ResultT]) -> ResultT:
         """Run one phase under its progress mode, then correct the bar by the attempts it really took."""
         self.progress.set_mode(mode, style)
         before = self.attempts_seen
@@ -216,7 +215,11 @@ class ExperimentManager:
         return result
 
     def run_style(
-        self, style: Style, training: list[ObjectInfo], novel: list[ObjectInfo], estimates: dict[str, int] | None = None
+        self,
+        style: GraspStyle,
+        training: list[ObjectInfo],
+        novel: list[ObjectInfo],
+        estimates: dict[str, int] | None = None,
     ) -> None:
         """Every mode of the experiment for one grasp style (see the module docstring)."""
         estimates = estimates or self.estimates(len(training), len(novel))
@@ -341,7 +344,7 @@ class ExperimentManager:
 
     # ------------------------------------------------------------------------------------- stage 1
 
-    def stage1(self, style: Style, strategy: str, training: list[ObjectInfo], run_id: str) -> list[dict[str, Any]]:
+    def stage1(self, style: GraspStyle, strategy: str, training: list[ObjectInfo], run_id: str) -> list[dict[str, Any]]:
         """Explore at the fixed positions until enough grasps hold per object and position.
 
         In rounds: each object-position pair still short of successes makes one attempt per round, the
@@ -374,7 +377,7 @@ class ExperimentManager:
 
     def _stage1_job(
         self,
-        style: Style,
+        style: GraspStyle,
         strategy: str,
         explorer: Explorer,
         obj: ObjectInfo,
@@ -405,7 +408,9 @@ class ExperimentManager:
 
     # ------------------------------------------------------------------------------------ training
 
-    def train(self, style: Style, stage: Stage, run_id: str | None = None, step: str | None = None) -> TrainReply:
+    def train(
+        self, style: GraspStyle, stage: ModelFamily, run_id: str | None = None, step: str | None = None
+    ) -> TrainReply:
         """Train (or take the journaled result of training) one model family."""
         run_id = run_id or self.run_id
         name = step or f"{style}/train/{stage}"
@@ -418,7 +423,7 @@ class ExperimentManager:
         return reply
 
     def predict(
-        self, style: Style, features: ObjectFeatures, model_ids: dict[str, str], run_id: str | None = None
+        self, style: GraspStyle, features: ObjectFeatures, model_ids: dict[str, str], run_id: str | None = None
     ) -> PredictReply:
         request = PredictRequest(
             run_id=run_id or self.run_id,
@@ -429,7 +434,7 @@ class ExperimentManager:
         )
         return self._learner_call(lambda: self.learner.predict(request))
 
-    def model_ids(self, style: Style, *stages: str) -> dict[str, str]:
+    def model_ids(self, style: GraspStyle, *stages: str) -> dict[str, str]:
         models = self.models[style]
         ids = {}
         for stage in stages:
@@ -441,7 +446,7 @@ class ExperimentManager:
 
     # ------------------------------------------------------------------------------- stage-1 test
 
-    def stage1_test(self, style: Style, novel: list[ObjectInfo]) -> list[Attempt | None]:
+    def stage1_test(self, style: GraspStyle, novel: list[ObjectInfo]) -> list[Attempt | None]:
         """§7.2.2: novel objects at the fixed positions, reached with the stage-1 prediction alone."""
         ids = self.model_ids(style, "stage1")
         jobs = []
@@ -462,7 +467,7 @@ class ExperimentManager:
         return self.pool.map(jobs)
 
     def _stage1_choice(
-        self, style: Style, features: ObjectFeatures, ids: dict[str, str], run_id: str | None = None
+        self, style: GraspStyle, features: ObjectFeatures, ids: dict[str, str], run_id: str | None = None
     ) -> OffsetChoice:
         prediction = self.predict(style, features, ids, run_id)
         if prediction.stage1 is None:
@@ -476,7 +481,7 @@ class ExperimentManager:
 
     # ------------------------------------------------------------------------------------- stage 2
 
-    def stage2(self, style: Style, training: list[ObjectInfo]) -> list[list[Attempt]]:
+    def stage2(self, style: GraspStyle, training: list[ObjectInfo]) -> list[list[Attempt]]:
         """Training objects at random poses; stage-1 offsets; the caregiver corrects (bounded retries).
 
         A pose is given up after ``max_corrections`` failed attempts, or at once when the reach knocked
@@ -523,7 +528,7 @@ class ExperimentManager:
 
     def tests(
         self,
-        style: Style,
+        style: GraspStyle,
         novel: list[ObjectInfo],
         run_id: str | None = None,
         conditions: Sequence[str] | None = None,
@@ -564,7 +569,7 @@ class ExperimentManager:
 
     # ---------------------------------------------------------------------------- correction sweep
 
-    def correction_sweep(self, style: Style, training: list[ObjectInfo]) -> list[Attempt | None]:
+    def correction_sweep(self, style: GraspStyle, training: list[ObjectInfo]) -> list[Attempt | None]:
         """Figure 7.6: training objects moved away from a stage-1 position along x and along y; the
         caregiver corrects the stage-1 prediction at each position, and the correction is recorded."""
         ids = self.model_ids(style, "stage1")
@@ -587,7 +592,7 @@ class ExperimentManager:
 
     # ------------------------------------------------------------------------------ learning curve
 
-    def stage2_records(self, style: Style) -> list[TrialRecord]:
+    def stage2_records(self, style: GraspStyle) -> list[TrialRecord]:
         """This run's stage-2 attempts of a style, in plan order (pose, then attempt)."""
         records = [
             r
@@ -596,7 +601,7 @@ class ExperimentManager:
         ]
         return sorted(records, key=lambda r: r.trial_key)
 
-    def learning_curve(self, style: Style, novel: list[ObjectInfo]) -> None:
+    def learning_curve(self, style: GraspStyle, novel: list[ObjectInfo]) -> None:
         """Success on novel objects after training on the first n stage-2 trials, two-stage vs control.
 
         Each point is its own learner run (``<run>.curve-<n>``) holding copies of the first n stage-2
@@ -636,7 +641,7 @@ class ExperimentManager:
 
     # --------------------------------------------------------------------------------- evaluations
 
-    def evaluations(self, style: Style) -> dict[str, EvaluateReply | None]:
+    def evaluations(self, style: GraspStyle) -> dict[str, EvaluateReply | None]:
         """Cross-validation (Tables 7.2, 7.3, 7.5, 7.6) and the relevancy-threshold sweep (Figures 7.2, 7.3)."""
         c = self.config
         results: dict[str, EvaluateReply | None] = {}

@@ -21,9 +21,8 @@ import numpy as np
 
 from graspling.shared import workspace
 from graspling.shared.messages.features import BoxKind
+from graspling.shared.vocabulary import GRASP_STYLES, GraspStyle, TrialPhase
 
-Style = Literal["side", "top"]
-STYLES: tuple[Style, ...] = ("side", "top")
 AXES = ("x", "y", "z")
 
 # The two fixed stage-1 object positions (thesis Figure 7.1 a, b), (x, y) in the robot frame, m
@@ -81,7 +80,7 @@ class ExperimentConfig:
 
     name: str
     seed: int = 0  # seeds every draw of the run (poses, random offsets, the guided explorer's candidates)
-    styles: tuple[Style, ...] = STYLES
+    styles: tuple[GraspStyle, ...] = GRASP_STYLES
     training_objects: int = 10  # taken from the catalog's training set, in catalog order
     novel_objects: int = 5  # taken from the catalog's novel set
     object_names: tuple[str, ...] = ()  # pick these (training and novel ones) instead of the first of each set
@@ -237,8 +236,8 @@ class TrialSpec:
     """One planned attempt: where, what, how its offsets are chosen, and its idempotency key."""
 
     run_id: str
-    style: Style
-    stage: Literal["stage1", "stage2", "test"]
+    style: GraspStyle
+    stage: TrialPhase
     condition: str  # explore-random, explore-guided, caregiver, two-stage, control, hand-coded, ...
     object: str
     object_set: Literal["training", "novel"]
@@ -283,7 +282,7 @@ def random_poses(config: ExperimentConfig, purpose: str, style: str, count: int)
 
 
 def stage2_specs(
-    config: ExperimentConfig, run_id: str, style: Style, training: Sequence[ObjectInfo]
+    config: ExperimentConfig, run_id: str, style: GraspStyle, training: Sequence[ObjectInfo]
 ) -> list[TrialSpec]:
     """Stage 2: every training object at ``stage2_positions`` random poses (attempt 0 of each)."""
     poses = random_poses(config, "stage2", style, len(training) * config.stage2_positions)

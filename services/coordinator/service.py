@@ -48,6 +48,7 @@ from graspling.services.coordinator.stack import Stack, alive_in, robot_namespac
 from graspling.shared import keys
 from graspling.shared.bus import Bus, open_session
 from graspling.shared.messages import EvaluateReply, TrainReply
+from graspling.shared.vocabulary import GRASP_STYLES, GraspStyle
 
 log = logging.getLogger("graspling.coordinator")
 
@@ -97,7 +98,7 @@ def build_parser() -> argparse.ArgumentParser:
 # ----------------------------------------------------------------------------------------- set-up
 
 
-def _run_folder(args: argparse.Namespace) -> tuple[Path, str, plan.ExperimentConfig, tuple[plan.Style, ...], bool]:
+def _run_folder(args: argparse.Namespace) -> tuple[Path, str, plan.ExperimentConfig, tuple[GraspStyle, ...], bool]:
     """(folder, run id, config, styles, resumed) from the flags, or from the journal of --resume."""
     if args.resume:
         folder = Path(args.resume)
@@ -117,7 +118,7 @@ def _run_folder(args: argparse.Namespace) -> tuple[Path, str, plan.ExperimentCon
         config = config.with_overrides(seed=args.seed)
     if args.set:
         config = plan.apply_overrides(config, args.set)
-    styles = tuple(plan.STYLES) if args.style == "both" else (args.style,)
+    styles = tuple(GRASP_STYLES) if args.style == "both" else (args.style,)
     config = config.with_overrides(styles=styles)
     folder = Path(args.out) if args.out else Path("runs") / f"{config.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     if (folder / JOURNAL_NAME).exists():

@@ -25,6 +25,7 @@ import numpy as np
 from graspling.services.coordinator.lab import Robot, RpcError, ServiceLost
 from graspling.services.coordinator.plan import TrialSpec
 from graspling.shared.errors import FAILED, NOT_READY
+from graspling.shared.grasp_surface import surface_centre
 from graspling.shared.messages import CorrectReply, ObjectFeatures, PlaceReply, PredictReply, TrialRecord
 
 log = logging.getLogger("graspling.coordinator")
@@ -40,19 +41,6 @@ class PerceptionFailed(Exception):
 class PerceptionMismatch(RuntimeError):
     """The featurizer describes another box than the experiment's config asks for: a featurizer found
     running was started with the other ``--bbox-kind``. Not retried - every trial would be the same."""
-
-
-def surface_centre(bbox_center: np.ndarray, bbox_size: np.ndarray, style: str) -> np.ndarray:
-    """The reach reference of §5.4.1: the right (+y) face's centre for side, the top face's for top."""
-    centre = np.asarray(bbox_center, dtype=float).copy()
-    size = np.asarray(bbox_size, dtype=float)
-    if style == "side":
-        centre[1] += size[1] / 2
-    elif style == "top":
-        centre[2] += size[2] / 2
-    else:
-        raise ValueError(f"unknown grasp style {style!r}")
-    return centre
 
 
 @dataclass(frozen=True)

@@ -33,10 +33,10 @@ from graspling.services.icub_sim.controller import ControllerConfig
 from graspling.services.icub_sim.trial import Robots, TrialResult, run_trial
 from graspling.services.icub_sim.world import WorldConfig
 from graspling.shared import workspace
+from graspling.shared.vocabulary import GRASP_STYLES
 
 # The experiment's band of random poses: x, y in m, yaw in rad.
 WORKSPACE = {"x": workspace.RANDOM_X_M, "y": workspace.RANDOM_Y_M, "yaw": workspace.RANDOM_YAW_RAD}
-STYLES = ("side", "top")
 
 # Good offsets (m, robot frame) from the true bounding box's surface centre (side: the +y face, top: the top
 # face), per object and style: where the true palm stood, on average over the two stage-1 positions, at the
@@ -200,7 +200,7 @@ def make_tries(
                 else good_offset(name, style, _catalog[name].size[2]),
                 dtype=float,
             )
-            rng = np.random.default_rng(np.random.SeedSequence([seed, sum(map(ord, name)), STYLES.index(style)]))
+            rng = np.random.default_rng(np.random.SeedSequence([seed, sum(map(ord, name)), GRASP_STYLES.index(style)]))
             plan = [("good", np.zeros(3), tries)] + [
                 (label, np.asarray(step), bad_tries) for label, step in BAD_STEPS[style].items()
             ]
@@ -225,7 +225,9 @@ def scan_tries(
     for name in names:
         for style in styles:
             base = good_offset(name, style, _catalog[name].size[2])
-            rng = np.random.default_rng(np.random.SeedSequence([seed, sum(map(ord, name)), STYLES.index(style), 7]))
+            rng = np.random.default_rng(
+                np.random.SeedSequence([seed, sum(map(ord, name)), GRASP_STYLES.index(style), 7])
+            )
             for x in grid.get("x", [base[0]]):
                 for y in grid.get("y", [base[1]]):
                     for z in grid.get("z", [base[2]]):

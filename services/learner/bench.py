@@ -36,15 +36,16 @@ import numpy as np
 from graspling.services.learner.crossval import Evaluation, cross_validate
 from graspling.services.learner.gpr import one_blas_thread
 from graspling.services.learner.learner import Learner, LearnerSettings
-from graspling.services.learner.models import ModelStage, SelectionRuleSpec, train_model, training_data
+from graspling.services.learner.models import SelectionRuleSpec, train_model, training_data
 from graspling.services.learner.store import TrialStore
 from graspling.services.learner.synthetic import SyntheticWorld
 from graspling.shared.messages.learner import EvaluateRequest, PredictRequest, TrainRequest
+from graspling.shared.vocabulary import ModelFamily
 
 RUN = "bench"
 THESIS_TABLE_7_2_CM = {"x": 0.3754, "y": 0.2582, "z": 0.298}  # side grasp, stage 1, mean error
 # The model family each evaluation of the kernel comparison trains, and the evaluation itself.
-FAMILY_EVALUATIONS: tuple[tuple[ModelStage, Evaluation], ...] = (
+FAMILY_EVALUATIONS: tuple[tuple[ModelFamily, Evaluation], ...] = (
     ("stage1", "stage1"),
     ("stage2", "two_stage"),
     ("control", "control"),

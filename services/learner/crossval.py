@@ -43,8 +43,9 @@ from graspling.services.learner.models import (
     train_model,
 )
 from graspling.services.learner.relieff import THESIS_NEIGHBOURS, rrelieff_weights, selection_masks
+from graspling.shared.vocabulary import ModelFamily
 
-Evaluation = Literal["stage1", "stage2", "control", "two_stage"]
+Evaluation = Literal[ModelFamily, "two_stage"]
 _FOLDS_PER_BATCH = 512  # GPs solved per numpy batch: bounds memory at large trial counts
 
 

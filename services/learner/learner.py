@@ -21,7 +21,6 @@ from graspling.services.learner.errors import LearnerError
 from graspling.services.learner.models import (
     AXES,
     KernelChoice,
-    ModelStage,
     OffsetModel,
     SelectionRuleSpec,
     train_model,
@@ -44,10 +43,10 @@ from graspling.shared.messages.learner import (
     TrialAck,
     TrialRecord,
 )
+from graspling.shared.vocabulary import MODEL_FAMILIES, ModelFamily
 
 log = logging.getLogger("graspling.learner")
 
-MODEL_STAGES: tuple[ModelStage, ...] = ("stage1", "stage2", "control")
 SELECTIONS: tuple[SelectionRule, ...] = ("top_k", "threshold", "thesis")
 
 
@@ -139,14 +138,14 @@ class Learner:
         """Offsets from every available model for a style; stage 2 needs stage 1 (it takes its output)."""
         _validate(request)
         _check_names(request.feature_names, len(request.features))
-        unknown = set(request.model_ids) - set(MODEL_STAGES)
+        unknown = set(request.model_ids) - set(MODEL_FAMILIES)
         if unknown:
             raise LearnerError(
                 BAD_REQUEST,
-                f"model_ids has unknown stages {sorted(unknown)}; use {', '.join(MODEL_STAGES)}",
+                f"model_ids has unknown stages {sorted(unknown)}; use {', '.join(MODEL_FAMILIES)}",
                 "model_ids",
             )
-        models = {stage: self._model_for(request, stage) for stage in MODEL_STAGES}
+        models = {stage: self._model_for(request, stage) for stage in MODEL_FAMILIES}
         available = {stage: model for stage, model in models.items() if model is not None}
         if not available:
             raise LearnerError(
@@ -165,7 +164,7 @@ class Learner:
             fields["control"], fields["control_std"] = available["control"].predict(values["control"])
         return PredictReply(model_ids={stage: model.model_id for stage, model in available.items()}, **fields)
 
-    def _model_for(self, request: PredictRequest, stage: ModelStage) -> OffsetModel | None:
+    def _model_for(self, request: PredictRequest, stage: ModelFamily) -> OffsetModel | None:
         wanted = request.model_ids.get(stage)
         field = f"model_ids.{stage}"
         if wanted is None:
@@ -205,7 +204,7 @@ class Learner:
         started = time.perf_counter()
         if request.stage not in ("stage1", "stage2", "control", "two_stage"):
             raise LearnerError(BAD_REQUEST, f"unknown stage {request.stage!r}", "stage")
-        family: ModelStage = "stage2" if request.stage == "two_stage" else request.stage
+        family: ModelFamily = "stage2" if request.stage == "two_stage" else request.stage
         selection = _selection(request.selection, request.k, request.threshold)
         data = training_data(family, self.store.trials(request.run_id, request.style))
         if request.folds < 2:
@@ -275,7 +274,7 @@ class Learner:
             fold_mean_cm=main.fold_means_cm,
         )
 
-    def _require_rows(self, rows: int, stage: ModelStage, run_id: str, style: str) -> None:
+    def _require_rows(self, rows: int, stage: ModelFamily, run_id: str, style: str) -> None:
         if rows < self.settings.min_train_trials:
             source = "stage-1" if stage == "stage1" else "stage-2"
             raise LearnerError(
@@ -331,9 +330,9 @@ def _reorder(request: PredictRequest, model: OffsetModel) -> np.ndarray:
     return np.asarray(request.features, dtype=np.float64)[[position[n] for n in model.feature_names]]
 
 
-def _model_stage(stage: str, field: str) -> ModelStage:
-    if stage not in MODEL_STAGES:
-        raise LearnerError(BAD_REQUEST, f"unknown stage {stage!r}; use {', '.join(MODEL_STAGES)}", field)
+def _model_stage(stage: str, field: str) -> ModelFamily:
+    if stage not in MODEL_FAMILIES:
+        raise LearnerError(BAD_REQUEST, f"unknown stage {stage!r}; use {', '.join(MODEL_FAMILIES)}", field)
     return stage
 
 

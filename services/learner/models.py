@@ -34,10 +34,10 @@ from graspling.services.learner.relieff import (
     selection_masks,
 )
 from graspling.shared.messages.learner import TrialRecord
+from graspling.shared.vocabulary import ModelFamily
 
 Axis = Literal["x", "y", "z"]
 AXES: tuple[Axis, Axis, Axis] = ("x", "y", "z")
-ModelStage = Literal["stage1", "stage2", "control"]
 KernelChoice = Literal["isotropic", "ard", "auto"]
 MODEL_FORMAT = 1  # version of the JSON layout below; bump on any change
 
@@ -51,7 +51,7 @@ def stage1_input(axis: str) -> str:
 class TrainingData:
     """The rows one model family trains on, in arrays: features, labels and (stage 2) stage-1 offsets."""
 
-    stage: ModelStage
+    stage: ModelFamily
     feature_names: tuple[str, ...]
     features: np.ndarray  # (n, d)
     targets: np.ndarray  # (n, 3) m, the label of each axis
@@ -71,7 +71,7 @@ class TrainingData:
         return np.hstack([self.features, self.stage1_offsets]), names
 
 
-def training_data(stage: ModelStage, trials: Sequence[tuple[int, TrialRecord]]) -> TrainingData:
+def training_data(stage: ModelFamily, trials: Sequence[tuple[int, TrialRecord]]) -> TrainingData:
     """Select and shape the rows a model family trains on from stored (trial id, record) pairs.
 
     stage1 uses the successful stage-1 trials; stage2 and control the successful stage-2 trials, in the
@@ -167,7 +167,7 @@ class OffsetModel:
 
     run_id: str
     style: str
-    stage: ModelStage
+    stage: ModelFamily
     feature_names: tuple[str, ...]  # the full feature list a prediction must supply
     selection: SelectionRuleSpec
     axes: list[AxisModel]

@@ -30,7 +30,8 @@ from typing import Literal, cast
 
 import numpy as np
 
-from graspling.shared.messages.learner import Style, TrialRecord
+from graspling.shared.messages.learner import TrialRecord
+from graspling.shared.vocabulary import GraspStyle, TrialPhase
 
 SCHEMA_VERSION = 1
 
@@ -310,9 +311,9 @@ def _record(row: dict[str, object]) -> TrialRecord:
     return TrialRecord(
         run_id=str(row["run_id"]),
         trial_key=str(row["trial_key"]),
-        stage=cast(Literal["stage1", "stage2", "test"], row["stage"]),
+        stage=cast(TrialPhase, row["stage"]),
         condition=str(row["condition"]),
-        style=cast(Style, row["style"]),
+        style=cast(GraspStyle, row["style"]),
         object=str(row["object"]),
         object_set=cast(Literal["training", "novel"], row["object_set"]),
         feature_names=list(json.loads(str(row["names_json"]))),

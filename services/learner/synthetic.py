@@ -16,11 +16,11 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Literal
 
 import numpy as np
 
-from graspling.shared.messages.learner import Style, TrialRecord
+from graspling.shared.messages.learner import TrialRecord
+from graspling.shared.vocabulary import GraspStyle, TrialPhase
 
 POSITION_NAMES = ("pos-x", "pos-y", "pos-z")
 SIZE_NAMES = ("size-x", "size-y", "size-z")
@@ -114,7 +114,7 @@ class SyntheticWorld:
         (x0, x1), (y0, y1) = WORKSPACE
         return float(self.rng.uniform(x0, x1)), float(self.rng.uniform(y0, y1))
 
-    def stage1_trials(self, count: int, run_id: str = "synthetic", style: Style = "side") -> list[TrialRecord]:
+    def stage1_trials(self, count: int, run_id: str = "synthetic", style: GraspStyle = "side") -> list[TrialRecord]:
         """``count`` successful stage-1 trials: objects in turn at the two fixed positions."""
         names = feature_names(self.n_features)
         trials = []
@@ -130,7 +130,7 @@ class SyntheticWorld:
         count: int,
         stage1: Callable[[np.ndarray], np.ndarray],
         run_id: str = "synthetic",
-        style: Style = "side",
+        style: GraspStyle = "side",
         start: int = 0,
     ) -> list[TrialRecord]:
         """``count`` successful stage-2 trials at random positions, corrected by a caregiver.
@@ -167,8 +167,8 @@ class SyntheticWorld:
         self,
         run_id: str,
         key: str,
-        stage: Literal["stage1", "stage2", "test"],
-        style: Style,
+        stage: TrialPhase,
+        style: GraspStyle,
         obj: SyntheticObject,
         position: tuple[float, float],
         names: list[str],

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar, Literal
+from typing import ClassVar
 
 import numpy as np
 
 from graspling.shared.codec import array_field, optional_array_field
+from graspling.shared.vocabulary import GraspStyle
 
 
 @dataclass(frozen=True)
@@ -17,7 +18,7 @@ class CorrectRequest:
     SCHEMA: ClassVar[str] = "CorrectRequest"
     VERSION: ClassVar[int] = 2
 
-    style: Literal["side", "top"]
+    style: GraspStyle
     attempt: int = 0  # 0 for the first correction, 1.. after a failed grasp
     placed_position: np.ndarray | None = optional_array_field(
         "<f8", (3,), doc="m, robot frame: where the object was put; a person refuses to correct if it was knocked away"

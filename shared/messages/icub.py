@@ -8,8 +8,8 @@ from typing import ClassVar, Literal
 import numpy as np
 
 from graspling.shared.codec import array_field
+from graspling.shared.vocabulary import GraspStyle
 
-GraspStyle = Literal["side", "top"]
 FINGERS = ("index", "middle", "ring", "little", "thumb")
 SKIN_SLOTS = 192  # iCub's right_hand_comp port: fingertips 12 each at 0-59, palm 48 at 96-143
 

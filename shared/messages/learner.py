@@ -8,9 +8,8 @@ from typing import ClassVar, Literal
 import numpy as np
 
 from graspling.shared.codec import array_field, optional_array_field
+from graspling.shared.vocabulary import GraspStyle, ModelFamily, TrialPhase
 
-Stage = Literal["stage1", "stage2", "control"]
-Style = Literal["side", "top"]
 Selection = Literal["top_k", "threshold", "thesis"]
 
 
@@ -23,9 +22,9 @@ class TrialRecord:
 
     run_id: str
     trial_key: str  # the caller's idempotency key: appending the same key twice stores it once
-    stage: Literal["stage1", "stage2", "test"]
+    stage: TrialPhase
     condition: str  # what produced the offsets: explore-random, explore-guided, two-stage, control, ...
-    style: Style
+    style: GraspStyle
     object: str
     object_set: Literal["training", "novel"]
     feature_names: list[str]
@@ -58,8 +57,8 @@ class TrainRequest:
     VERSION: ClassVar[int] = 1
 
     run_id: str
-    style: Style
-    stage: Stage
+    style: GraspStyle
+    stage: ModelFamily
     selection: Selection = "thesis"  # thesis = 7 features from the per-axis top-20 (§5.4.3)
     k: int = 7  # features per axis for top_k
     threshold: float = 0.04  # relevancy threshold for selection = threshold
@@ -81,8 +80,8 @@ class TrainReply:
     VERSION: ClassVar[int] = 1
 
     model_id: str
-    style: Style
-    stage: Stage
+    style: GraspStyle
+    stage: ModelFamily
     n_trials: int
     axes: list[AxisSelection]
 
@@ -95,7 +94,7 @@ class PredictRequest:
     VERSION: ClassVar[int] = 1
 
     run_id: str
-    style: Style
+    style: GraspStyle
     feature_names: list[str]
     features: np.ndarray = array_field("<f8", (-1,))
     # stage -> model id to use instead of the run's newest model of that stage (e.g. to replay a test)
@@ -127,8 +126,8 @@ class EvaluateRequest:
     VERSION: ClassVar[int] = 1
 
     run_id: str
-    style: Style
-    stage: Literal["stage1", "stage2", "control", "two_stage"]
+    style: GraspStyle
+    stage: Literal[ModelFamily, "two_stage"]  # a family, or stage-1 prediction + stage-2 correction
     folds: int = 3
     repeats: int = 500
     seed: int = 0

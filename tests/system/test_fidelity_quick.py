@@ -10,7 +10,8 @@ from typing import Any
 
 import pytest
 
-from graspling.fidelity.lab import OUTCOMES, STYLES
+from graspling.fidelity.lab import OUTCOMES
+from graspling.shared.vocabulary import GRASP_STYLES
 from tests.conftest import graspling_cmd
 
 pytestmark = [pytest.mark.system, pytest.mark.timeout(600)]
@@ -61,12 +62,12 @@ def test_fidelity_quick_prints_the_figures_and_writes_the_report(quick_run: tupl
     cells = saved["cells"]
     assert len(cells) == 6 * 10  # 8 cm cells over the 48 x 80 cm table
     for cell in cells:
-        for style in STYLES:
+        for style in GRASP_STYLES:
             assert cell["physical"][style]["outcome"] in OUTCOMES
             assert cell["kinematic"][style]["outcome"] in ("ok", "lift_refused", "reach_refused")
             if cell["kinematic"][style]["outcome"] != "ok":  # trials only where the model allows them
                 assert cell["physical"][style]["measured"] == "kinematic"
-    both = sum(all(cell["physical"][s]["outcome"] == "held" for s in STYLES) for cell in cells)
+    both = sum(all(cell["physical"][s]["outcome"] == "held" for s in GRASP_STYLES) for cell in cells)
     assert figures["workspace_cm2"] == pytest.approx(both * 8.0 * 8.0)
     assert figures["workspace_cells"] == both
     if both == 0:
@@ -76,7 +77,7 @@ def test_fidelity_quick_prints_the_figures_and_writes_the_report(quick_run: tupl
 
     # success regions: one object, the two stage-1 positions and one more, three axes, both styles
     assert len(figures["positions"]) == 3
-    for style in STYLES:
+    for style in GRASP_STYLES:
         assert 0.0 <= figures["success_fraction"][style] <= 1.0
         per_position = figures["success_regions"][style]["soup_can"]
         assert len(per_position) == 3
@@ -90,7 +91,7 @@ def test_fidelity_quick_prints_the_figures_and_writes_the_report(quick_run: tupl
     frames = figures["perception_error_cm"]["soup_can"]
     assert len(frames) == 3
     for entry in frames.values():
-        assert "error" in entry or all(abs(v) < 3.0 for style in STYLES for v in entry[style])
+        assert "error" in entry or all(abs(v) < 3.0 for style in GRASP_STYLES for v in entry[style])
     assert figures["palm_error_cm"]["max"] is None or 0.0 < figures["palm_error_cm"]["max"] < 10.0
 
     markdown = (out / "fidelity.md").read_text()
@@ -113,7 +114,7 @@ def test_the_same_seed_measures_the_same_lab_with_one_robot(
         cells = [
             (c["x"], c["y"], s, c["physical"][s]["outcome"], c["physical"][s].get("lift_cm"))
             for c in saved["cells"]
-            for s in STYLES
+            for s in GRASP_STYLES
         ]
         scans = [
             (r["object"], r["style"], r["position"], r["axis"], r["delta_cm"], r["outcome"], r["lift_cm"])
