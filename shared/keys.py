@@ -19,7 +19,7 @@ from graspling.shared.codec import Message
 RequestT = TypeVar("RequestT", bound=Message)
 ReplyT = TypeVar("ReplyT", bound=Message)
 
-CONTRACT_VERSION = 2  # 2: icub/torso/state; WorldTruth 2 carries the torso's joint offsets
+CONTRACT_VERSION = 3  # 2: icub/torso/state, WorldTruth 2; 3: ObjectFeatures 3 names its feature set by id
 DEFAULT_NAMESPACE = "graspling"
 
 

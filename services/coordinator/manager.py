@@ -59,6 +59,7 @@ from graspling.services.coordinator.trial import (
     release,
     run_attempt,
 )
+from graspling.shared.feature_schema import feature_names_of
 from graspling.shared.messages import (
     EvaluateReply,
     EvaluateRequest,
@@ -428,7 +429,7 @@ class ExperimentManager:
         request = PredictRequest(
             run_id=run_id or self.run_id,
             style=style,
-            feature_names=list(features.names),
+            feature_names=list(feature_names_of(features.feature_set)),
             features=np.asarray(features.values, dtype=float),
             model_ids=dict(model_ids),
         )

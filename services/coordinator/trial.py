@@ -25,6 +25,7 @@ import numpy as np
 from graspling.services.coordinator.lab import Robot, RpcError, ServiceLost
 from graspling.services.coordinator.plan import TrialSpec
 from graspling.shared.errors import FAILED, NOT_READY
+from graspling.shared.feature_schema import feature_names_of
 from graspling.shared.grasp_surface import surface_centre
 from graspling.shared.messages import CorrectReply, ObjectFeatures, PlaceReply, PredictReply, TrialRecord
 
@@ -237,7 +238,7 @@ def run_once(
         style=spec.style,
         object=spec.object,
         object_set=spec.object_set,
-        feature_names=list(features.names),
+        feature_names=list(feature_names_of(features.feature_set)),
         tactile_success=tactile,
         true_success=rose,
         pose=np.array(spec.pose, dtype=float),

@@ -27,8 +27,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from graspling.services.featurizer.box import ObjectBox
-from graspling.services.featurizer.feature_names import FEATURE_NAMES, HISTOGRAM_BINS
 from graspling.services.featurizer.surface import SurfaceEstimates
+from graspling.shared.feature_schema import FEATURE_NAMES, HISTOGRAM_BINS
 
 
 @dataclass(frozen=True)
@@ -80,7 +80,7 @@ def histogram(values: np.ndarray, spec: HistogramSpec) -> np.ndarray:
 
 
 def feature_vector(box: ObjectBox, surface: SurfaceEstimates) -> np.ndarray:
-    """The 127 values in the order of :data:`feature_names.FEATURE_NAMES`."""
+    """The 127 values in the order of :data:`graspling.shared.feature_schema.FEATURE_NAMES`."""
     parts = [box.size, box.center, [box.yaw]]
     for family, values in family_values(surface).items():
         parts.append(histogram(values, HISTOGRAM_SPECS[family]))

@@ -18,11 +18,11 @@ import numpy as np
 
 from graspling.services.featurizer.box import BoxConfig, ObjectBox, fit_box
 from graspling.services.featurizer.errors import FeaturizerError
-from graspling.services.featurizer.feature_names import FEATURE_NAMES
 from graspling.services.featurizer.features import feature_vector
 from graspling.services.featurizer.geometry import transform_points
 from graspling.services.featurizer.segmentation import Segmentation, SegmentationConfig, segment
 from graspling.services.featurizer.surface import SurfaceConfig, SurfaceEstimates, estimate_surface, smooth_depth
+from graspling.shared.feature_schema import FEATURE_NAMES
 from graspling.shared.messages.features import BoxKind
 
 

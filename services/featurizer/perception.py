@@ -15,6 +15,7 @@ import numpy as np
 from graspling.services.featurizer.errors import FeaturizerError
 from graspling.services.featurizer.featurizer import FeatureResult, Featurizer
 from graspling.shared import messages as m
+from graspling.shared.feature_schema import FEATURE_SET
 
 MAX_REQUEST_TIMEOUT_S = 10.0  # s; as long as kinect/snapshot waits for a frame (featurizer/features'
 #                                callers wait 15 s: the wait, the transfer and the featurizing fit)
@@ -51,7 +52,7 @@ def to_message(result: FeatureResult, frame: m.PointCloudFrame) -> m.ObjectFeatu
         stamp=frame.stamp,
         frame_seq=frame.seq,
         scene_seq=frame.scene_seq,
-        names=list(result.names),
+        feature_set=FEATURE_SET,
         point_count=int(len(result.points)),
         candidates=int(result.segmentation.candidates),
         bbox_yaw=float(result.box.yaw),

@@ -23,10 +23,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 from matplotlib.figure import Figure
 
-from graspling.services.featurizer.feature_names import BOX_FEATURES, FEATURE_INDEX, HISTOGRAM_BINS
 from graspling.services.featurizer.features import HISTOGRAM_SPECS, family_values
 from graspling.services.featurizer.featurizer import FeatureResult, Featurizer
 from graspling.services.featurizer.geometry import transform_points
+from graspling.shared.feature_schema import BOX_FEATURES, FEATURE_INDEX, HISTOGRAM_BINS
 
 if TYPE_CHECKING:  # mplot3d is imported by matplotlib itself when a figure asks for projection="3d"
     from mpl_toolkits.mplot3d import Axes3D

@@ -8,8 +8,7 @@ from typing import ClassVar, Literal
 import numpy as np
 
 from graspling.shared.codec import array_field
-
-FEATURE_COUNT = 127
+from graspling.shared.feature_schema import FEATURE_COUNT
 
 # Which box the first seven features describe (docs/featurizer.md): "visible", the thesis' min/max of the
 # points the camera sees (§5.1), or "completed", that box completed behind them
@@ -31,17 +30,18 @@ class FeaturesRequest:
 class ObjectFeatures:
     """``featurizer/features`` reply and ``featurizer/object`` samples (docs/featurizer.md).
 
-    ``values`` follow ``names``; the first seven are ``bbox_size`` (x, y, z), ``bbox_center`` (x, y, z)
-    and ``bbox_yaw``, repeated below as fields for callers that only want the box.
+    ``values`` follow the names of the feature set ``feature_set`` names (see
+    :func:`graspling.shared.feature_schema.feature_names_of`); the first seven are ``bbox_size`` (x, y, z),
+    ``bbox_center`` (x, y, z) and ``bbox_yaw``, repeated below as fields for callers that only want the box.
     """
 
     SCHEMA: ClassVar[str] = "ObjectFeatures"
-    VERSION: ClassVar[int] = 2  # 2: bbox_kind
+    VERSION: ClassVar[int] = 3  # 2: bbox_kind; 3: feature_set (the id of the names) instead of the 127 names
 
     stamp: float  # s, the featurized frame's stamp (its capture time), not when it was featurized
     frame_seq: int  # the kinect frame featurized
     scene_seq: int  # the scene it shows
-    names: list[str]  # FEATURE_COUNT names, in the documented stable order
+    feature_set: str  # the id of the ordered FEATURE_COUNT names (graspling.shared.feature_schema.FEATURE_SET)
     point_count: int  # points of the object of interest
     candidates: int  # objects found standing on the table in the workspace (the object of interest,
     #                  the one with the most points, is one of them)

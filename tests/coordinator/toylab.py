@@ -24,6 +24,7 @@ from graspling.services.coordinator.plan import Box3
 from graspling.services.learner.learner import Learner, LearnerSettings
 from graspling.services.learner.store import TrialStore
 from graspling.shared.errors import RpcError
+from graspling.shared.feature_schema import FEATURE_SET
 from graspling.shared.messages import (
     CatalogObject,
     CorrectReply,
@@ -63,7 +64,6 @@ TOY_CONFIG = plan.quick().with_overrides(
 )
 # a run of the trial flow only: no sweeps, no curve, one CV repeat
 TOY_FLOW = TOY_CONFIG.with_overrides(cv_repeats=1, curve_sizes=(), correction_sweep_steps=0, sweep_thresholds=())
-NAMES = [f"feature_{i:03d}" for i in range(127)]
 
 
 def toy_catalog() -> list[CatalogObject]:
@@ -172,7 +172,7 @@ class ToyRobot:
             stamp=0.0,
             frame_seq=self.scene_seq,
             scene_seq=self.scene_seq,
-            names=list(NAMES),
+            feature_set=FEATURE_SET,
             point_count=500,
             candidates=1,
             bbox_yaw=0.0,

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from graspling.services.featurizer.feature_names import FEATURE_INDEX, FEATURE_NAMES, HISTOGRAM_FAMILIES
 from graspling.services.featurizer.featurizer import Featurizer, FeaturizerConfig
+from graspling.shared.feature_schema import FEATURE_INDEX, FEATURE_NAMES, HISTOGRAM_FAMILIES
 from tests.featurizer.synthetic_scene import Camera, Primitive, Scene, render
 
 DOCS = Path(__file__).resolve().parents[2] / "docs" / "featurizer.md"

@@ -12,6 +12,7 @@ from graspling.services.featurizer.featurizer import Featurizer
 from graspling.services.featurizer.perception import PerceptionManager
 from graspling.shared import codec
 from graspling.shared import messages as m
+from graspling.shared.feature_schema import FEATURE_SET
 from tests.featurizer.synthetic_scene import Primitive, Scene, render
 
 NOW = 1_000.0
@@ -43,10 +44,10 @@ def test_an_answer_is_a_valid_message_that_survives_the_wire(scene) -> None:
         m.FeaturesRequest(min_scene_seq=3, timeout_s=1.0), lambda seq, wait: frame, lambda: calibration
     )
     assert (reply.frame_seq, reply.scene_seq, reply.stamp) == (41, 3, frame.stamp)
-    assert len(reply.names) == 127 and reply.candidates == 1 and reply.point_count > 500
+    assert reply.feature_set == FEATURE_SET and reply.candidates == 1 and reply.point_count > 500
     decoded = codec.decode(codec.encode(reply), m.ObjectFeatures)
     np.testing.assert_array_equal(decoded.values, reply.values)
-    assert decoded.names == reply.names
+    assert decoded.feature_set == reply.feature_set
     np.testing.assert_allclose(decoded.bbox_size, (0.066, 0.066, 0.102), atol=0.01)
 
 

@@ -23,6 +23,7 @@ from graspling.shared import codec, keys
 from graspling.shared import messages as m
 from graspling.shared.bus import Bus, BusConfig, request_raw
 from graspling.shared.errors import RpcError
+from graspling.shared.feature_schema import FEATURE_SET, feature_names_of
 from tests.conftest import free_port
 from tests.featurizer.synthetic_scene import Primitive, Scene, render
 
@@ -118,8 +119,8 @@ def running() -> Iterator[tuple[Bus, subprocess.Popen]]:
 def test_features_of_the_can(running) -> None:
     bus, _ = running
     reply = bus.call(keys.FEATURES, m.FeaturesRequest(min_scene_seq=1, timeout_s=3.0))
-    assert reply.scene_seq == 1 and len(reply.names) == 127 and np.isfinite(reply.values).all()
-    assert reply.names[0] == "bbox_size_x" and reply.candidates == 1
+    assert reply.scene_seq == 1 and reply.feature_set == FEATURE_SET and np.isfinite(reply.values).all()
+    assert feature_names_of(reply.feature_set)[0] == "bbox_size_x" and reply.candidates == 1
     np.testing.assert_allclose(reply.bbox_size, CAN.axis_aligned_size(), atol=0.01)
     np.testing.assert_allclose(reply.bbox_center, CAN.center, atol=0.01)
 

@@ -20,6 +20,7 @@ import pytest
 from graspling.shared import keys
 from graspling.shared import messages as m
 from graspling.shared.bus import Bus, BusConfig
+from graspling.shared.feature_schema import FEATURE_SET
 from tests.conftest import free_port
 
 pytestmark = [pytest.mark.system, pytest.mark.timeout(240)]
@@ -115,7 +116,7 @@ def test_features_of_a_kinect_sim_frame(running) -> None:
                 raise
             time.sleep(0.5)
     centre, size = true_box(juice_box, X, Y, YAW)
-    assert reply.candidates == 1 and np.isfinite(reply.values).all() and len(reply.names) == 127
+    assert reply.candidates == 1 and np.isfinite(reply.values).all() and reply.feature_set == FEATURE_SET
     np.testing.assert_allclose(reply.bbox_size, size, atol=0.01)
     # The calibration's 1.5 deg at 0.9 m and 1 cm move the centre by up to about 3.5 cm.
     assert np.linalg.norm(reply.bbox_center - centre) < 0.04
