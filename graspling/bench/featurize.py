@@ -66,10 +66,11 @@ class BenchObject:
 
 def catalog_objects(path: Path | None = None) -> list[BenchObject]:
     """The icub-sim catalog's objects (meshes scaled as icub-sim scales them)."""
-    from graspling.services.icub_sim.catalog import load_catalog, scaled_mesh
+    from graspling.services.icub_sim.catalog import DEFAULT_CATALOG, scaled_mesh
+    from graspling.shared.catalog import load_catalog
 
     objects = []
-    for spec in load_catalog(path).values():
+    for spec in load_catalog(path or DEFAULT_CATALOG).values():
         vertices = triangles = None
         if spec.shape == "mesh":
             vertices, triangles = scaled_mesh(spec)

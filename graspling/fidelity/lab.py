@@ -20,9 +20,10 @@ from typing import Any
 
 import numpy as np
 
-from graspling.services.icub_sim.catalog import load_catalog
+from graspling.services.icub_sim.catalog import DEFAULT_CATALOG
 from graspling.services.icub_sim.controller import Controller, Refused
 from graspling.services.icub_sim.trial import Robots, run_trial, surface_centre
+from graspling.shared.catalog import load_catalog
 
 # What a cell or a trial can come to, in the order of docs/experiment.md's map codes
 OUTCOMES = ("held", "rose_not_held", "not_held", "lift_refused", "reach_refused", "off_table")
@@ -87,7 +88,7 @@ class _Worker:
         self.rose_m = rose_m
         self.robots = Robots()
         self.calibrated = Robots(world_overrides={"joint_offset_std_deg": 0.0, "position_loop_error": 0.0})
-        self.catalog = load_catalog()
+        self.catalog = load_catalog(DEFAULT_CATALOG)
 
     def run(self, job: Job) -> dict[str, Any]:
         """The job's result, with the CPU seconds this process spent on it (``cpu_s``): on a shared

@@ -35,10 +35,11 @@ from graspling.fidelity.lab import (
     PerceptionJob,
     TrialJob,
 )
-from graspling.services.icub_sim.catalog import load_catalog
+from graspling.services.icub_sim.catalog import DEFAULT_CATALOG
 from graspling.services.icub_sim.reliability import good_offset
 from graspling.services.icub_sim.world import WorldConfig
 from graspling.shared import workspace
+from graspling.shared.catalog import load_catalog
 from graspling.shared.vocabulary import GRASP_STYLES
 
 AXES = ("x", "y", "z")  # robot frame, as the coordinator adds offsets
@@ -90,7 +91,7 @@ def _timed(measurement: Measurement, phase: str) -> Iterator[None]:
 
 def measure(config: FidelityConfig, progress: Progress = _no_progress) -> Measurement:
     """Run the whole measurement on ``config.sims`` robots."""
-    catalog = load_catalog()
+    catalog = load_catalog(DEFAULT_CATALOG)
     names = list(config.objects) if config.objects else [s.name for s in catalog.values() if s.set == "training"]
     for name in [config.object, *names]:
         if name not in catalog:
@@ -130,7 +131,7 @@ def measure(config: FidelityConfig, progress: Progress = _no_progress) -> Measur
 
 
 def _workspace(lab: Lab, config: FidelityConfig, progress: Progress) -> list[dict[str, Any]]:
-    spec = load_catalog()[config.object]
+    spec = load_catalog(DEFAULT_CATALOG)[config.object]
     offsets = tuple((style, good_offset(config.object, style, spec.size[2])) for style in GRASP_STYLES)
     xs, ys = table_grid(config.cell_m)
     checks = [CellCheck(config.object, float(x), float(y), offsets, config.lift_m) for x in xs for y in ys]
@@ -188,7 +189,7 @@ def _scans(
     positions: list[tuple[float, float]],
     progress: Progress,
 ) -> list[dict[str, Any]]:
-    catalog = load_catalog()
+    catalog = load_catalog(DEFAULT_CATALOG)
     deltas = config.scan_deltas()
     rows: list[dict[str, Any]] = []
     unique: dict[tuple[str, str, tuple[float, float], tuple[float, float, float]], int] = {}

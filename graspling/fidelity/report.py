@@ -15,7 +15,8 @@ import numpy as np
 
 from graspling.fidelity.lab import MAP_CODES, OUTCOMES
 from graspling.fidelity.measure import AXES, Measurement, corrections, grids, position_label, table_grid
-from graspling.services.icub_sim.catalog import load_catalog
+from graspling.services.icub_sim.catalog import DEFAULT_CATALOG
+from graspling.shared.catalog import load_catalog
 from graspling.shared.vocabulary import GRASP_STYLES
 
 KINEMATIC_CODES = {"ok": "ok", "lift_refused": "-L", "reach_refused": "--"}
@@ -40,7 +41,7 @@ OUTCOME_WORDS = {
 
 def _object_sizes(measurement: Measurement) -> dict[str, list[float]]:
     names = sorted({row["object"] for row in measurement.scans})
-    catalog = load_catalog()
+    catalog = load_catalog(DEFAULT_CATALOG)
     return {name: [float(v) for v in catalog[name].size] for name in names if name in catalog}
 
 

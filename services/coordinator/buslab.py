@@ -14,12 +14,9 @@ import logging
 import math
 import sys
 import time
-import typing
 from collections.abc import Callable
-from pathlib import Path
 
 import numpy as np
-import yaml
 
 from graspling.services.coordinator.lab import ServiceLost
 from graspling.services.coordinator.stack import alive_in
@@ -28,7 +25,6 @@ from graspling.shared import messages as m
 from graspling.shared.bus import Bus, Latest
 from graspling.shared.errors import FAILED, CallFailed, RpcError
 from graspling.shared.keys import Key, ReplyT, RequestT
-from graspling.shared.messages.world import ObjectSet, ShapeKind
 from graspling.shared.vocabulary import GraspStyle
 
 log = logging.getLogger("graspling.coordinator")
@@ -63,67 +59,6 @@ def ask_on_stderr(text: str) -> str:
     """``input`` with the question on stderr: stdout stays the command's answer (``--json``'s metrics)."""
     print(text, end="", file=sys.stderr, flush=True)
     return input()
-
-
-def load_catalog_file(path: Path) -> list[m.CatalogObject]:
-    """Objects from a catalog YAML in icub-sim's format (``objects: [{name, set, shape, size, ...}]``).
-
-    Raises ValueError naming the file and the object for anything a trial could not use: no objects, an
-    entry without a name, an unknown set or shape, a size that is not three positive lengths (m), a colour
-    that is not three numbers in 0..1, a mass or friction that is not a positive number.
-    """
-    try:
-        data = yaml.safe_load(Path(path).read_text()) or {}
-    except yaml.YAMLError as error:
-        raise ValueError(f"{path}: not YAML: {error}") from None
-    entries = data.get("objects", []) if isinstance(data, dict) else None
-    if not isinstance(entries, list):
-        raise ValueError(f"{path}: expected `objects:` with a list of objects")
-    objects = [_catalog_object(entry, f"{path}: object {index + 1}") for index, entry in enumerate(entries)]
-    if not objects:
-        raise ValueError(f"{path}: no objects")
-    return objects
-
-
-def _catalog_object(entry: object, where: str) -> m.CatalogObject:
-    if not isinstance(entry, dict) or not entry.get("name"):
-        raise ValueError(f"{where}: needs at least a name")
-    where = f"{where} ({entry['name']})"
-    object_set, shape = entry.get("set", "training"), entry.get("shape", "box")
-    if object_set not in typing.get_args(ObjectSet):
-        raise ValueError(f"{where}: set {object_set!r}; use {' or '.join(typing.get_args(ObjectSet))}")
-    if shape not in typing.get_args(ShapeKind):
-        raise ValueError(f"{where}: shape {shape!r}; use one of {', '.join(typing.get_args(ShapeKind))}")
-    size = _numbers(entry.get("size"), where, "size")
-    color = _numbers(entry.get("color", [0.5, 0.5, 0.5]), where, "color")
-    if not (size > 0).all():
-        raise ValueError(f"{where}: size must be three positive lengths in metres, got {size.tolist()}")
-    if not ((color >= 0) & (color <= 1)).all():
-        raise ValueError(f"{where}: color must be three numbers in 0..1, got {color.tolist()}")
-    mass, friction = (
-        _positive(entry.get(name, default), where, name) for name, default in (("mass", 0.2), ("friction", 0.8))
-    )
-    return m.CatalogObject(
-        name=str(entry["name"]), set=object_set, shape=shape, mass=mass, friction=friction, size=size, color=color
-    )
-
-
-def _numbers(value: object, where: str, name: str) -> np.ndarray:
-    """Three finite numbers, or ValueError naming the object and the field."""
-    try:
-        array = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        array = np.array([])
-    if array.shape != (3,) or not np.isfinite(array).all():
-        raise ValueError(f"{where}: {name} must be three numbers, got {value!r}")
-    return array
-
-
-def _positive(value: object, where: str, name: str) -> float:
-    number = float(value) if isinstance(value, int | float) and not isinstance(value, bool) else math.nan
-    if not (math.isfinite(number) and number > 0):
-        raise ValueError(f"{where}: {name} must be a positive number, got {value!r}")
-    return number
 
 
 class TerminalWorld:

@@ -36,7 +36,6 @@ from graspling.services.coordinator.buslab import (
     BusRobot,
     TerminalCaregiver,
     TerminalWorld,
-    load_catalog_file,
     world_present,
 )
 from graspling.services.coordinator.journal import Journal
@@ -47,6 +46,7 @@ from graspling.services.coordinator.report import write_report
 from graspling.services.coordinator.stack import Stack, alive_in, robot_namespaces
 from graspling.shared import keys
 from graspling.shared.bus import Bus, open_session
+from graspling.shared.catalog import load_catalog
 from graspling.shared.messages import EvaluateReply, TrainReply
 from graspling.shared.vocabulary import GRASP_STYLES, GraspStyle
 
@@ -165,7 +165,7 @@ def _robots(session: Any, namespaces: list[str], catalog: Path | None, use_runni
             if catalog is None:
                 raise SystemExit(f"{namespace}: world/* is absent (a real lab?); give the objects with --catalog FILE")
             try:
-                world = TerminalWorld(load_catalog_file(catalog))
+                world = TerminalWorld([spec.to_message() for spec in load_catalog(catalog).values()])
             except (OSError, ValueError) as error:
                 raise SystemExit(f"--catalog: {error}") from None
             log.warning("%s: no world/* — a person places the objects", namespace)

@@ -18,11 +18,12 @@ from typing import Any
 
 import numpy as np
 
-from graspling.services.icub_sim.catalog import load_catalog
+from graspling.services.icub_sim.catalog import DEFAULT_CATALOG
 from graspling.services.icub_sim.controller import Controller
 from graspling.services.icub_sim.reliability import good_offset
 from graspling.services.icub_sim.trial import FIXED_POSITIONS, run_trial, surface_centre
 from graspling.services.icub_sim.world import World, WorldConfig
+from graspling.shared.catalog import load_catalog
 
 BENCH_OBJECT = "soup_can"
 BENCH_OFFSETS = {style: good_offset(BENCH_OBJECT, style) for style in ("side", "top")}  # good ones (docs)
@@ -51,7 +52,7 @@ def _skin_ms(controller: Controller, repeats: int = 200) -> list[float]:
 
 def run_bench(seconds: float = 10.0) -> dict[str, Any]:
     """Run the three measurements within about ``seconds`` of wall time; {"figures": {...}, ...}."""
-    catalog = load_catalog()
+    catalog = load_catalog(DEFAULT_CATALOG)
     spec = catalog[BENCH_OBJECT]
     world = World(WorldConfig(seed=0))
     try:

@@ -28,11 +28,12 @@ from typing import Any
 
 import numpy as np
 
-from graspling.services.icub_sim.catalog import load_catalog
+from graspling.services.icub_sim.catalog import DEFAULT_CATALOG
 from graspling.services.icub_sim.controller import ControllerConfig
 from graspling.services.icub_sim.trial import Robots, TrialResult, run_trial
 from graspling.services.icub_sim.world import WorldConfig
 from graspling.shared import workspace
+from graspling.shared.catalog import load_catalog
 from graspling.shared.vocabulary import GRASP_STYLES
 
 # The experiment's band of random poses: x, y in m, yaw in rad.
@@ -130,7 +131,7 @@ class Outcome:
 _overrides: dict[str, dict[str, Any]] = {"controller": {}, "world": {}, "trial": {}}
 _robots = Robots(_overrides["world"], _overrides["controller"])  # one per seed in each process
 TRIAL_SETTINGS = ("reach_s", "lift_s")  # run_trial's durations, settable as trial.KEY=VALUE
-_catalog = load_catalog()
+_catalog = load_catalog(DEFAULT_CATALOG)
 
 
 def _run(attempt: Try, rose_m: float) -> Outcome:

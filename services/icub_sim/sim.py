@@ -21,10 +21,11 @@ from typing import TypeVar
 import numpy as np
 
 from graspling.services.icub_sim import robot_model as model
-from graspling.services.icub_sim.catalog import ObjectSpec, load_catalog, scaled_mesh
+from graspling.services.icub_sim.catalog import DEFAULT_CATALOG, scaled_mesh
 from graspling.services.icub_sim.controller import Controller, ControllerConfig, MotionTimeout, Refused
 from graspling.services.icub_sim.world import World, WorldConfig
 from graspling.shared import messages as m
+from graspling.shared.catalog import ObjectSpec, load_catalog
 
 log = logging.getLogger("graspling.icub_sim")
 HOME_TOLERANCE_M = 0.05  # m: place() wants the palm this close to home, so the hand is out of the way
@@ -59,7 +60,7 @@ class IcubSim:
         catalog_path: Path | str | None = None,
         snapshot_period_s: float = 0.01,
     ) -> None:
-        self.catalog = load_catalog(catalog_path)
+        self.catalog = load_catalog(catalog_path or DEFAULT_CATALOG)
         self.world = World(world_config)
         self.lock = threading.RLock()
         self.snapshot_period_s = snapshot_period_s
@@ -225,18 +226,7 @@ class IcubSim:
     def objects(self) -> m.ObjectCatalog:
         """``world/objects``."""
         return m.ObjectCatalog(
-            objects=[
-                m.CatalogObject(
-                    name=spec.name,
-                    set=spec.set,
-                    shape=spec.shape,
-                    mass=spec.mass,
-                    friction=spec.friction,
-                    size=np.array(spec.size),
-                    color=np.array(spec.color),
-                )
-                for spec in self.catalog.values()
-            ]
+            objects=[spec.to_message() for spec in self.catalog.values()]
         )
 
     def place(self, request: m.PlaceRequest) -> m.PlaceReply:

@@ -22,8 +22,9 @@ from typing import Any
 
 import numpy as np
 
-from graspling.services.icub_sim.catalog import load_catalog
+from graspling.services.icub_sim.catalog import DEFAULT_CATALOG
 from graspling.services.icub_sim.trial import FIXED_POSITIONS, Robots, TrialResult, run_trial
+from graspling.shared.catalog import load_catalog
 
 # Offsets (m) along the palm's approach axes, per style: "along" runs along the fingers (robot x),
 # "normal" along the palm normal (robot y for side: + is away from the object; robot z for top:
@@ -52,7 +53,7 @@ CONTROLLER_OVERRIDES: dict[str, Any] = {}
 WORLD_OVERRIDES: dict[str, Any] = {}
 # one world per seed per worker process: the joint offsets are the seed's
 _robots = Robots(WORLD_OVERRIDES, CONTROLLER_OVERRIDES)
-_catalog = load_catalog()
+_catalog = load_catalog(DEFAULT_CATALOG)
 
 
 def _run(job: Job) -> TrialResult:

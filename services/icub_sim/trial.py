@@ -13,10 +13,10 @@ from typing import Any, Literal
 
 import numpy as np
 
-from graspling.services.icub_sim.catalog import ObjectSpec
 from graspling.services.icub_sim.controller import Controller, ControllerConfig, Refused
 from graspling.services.icub_sim.world import World, WorldConfig
 from graspling.shared import workspace
+from graspling.shared.catalog import ObjectSpec
 
 # The two fixed stage-1 object positions (thesis Figure 7.1 a, b), as the coordinator plans them.
 FIXED_POSITIONS = workspace.FIXED_POSITIONS

@@ -34,7 +34,8 @@ import pybullet
 from pybullet_utils.bullet_client import BulletClient
 
 from graspling.services.icub_sim import robot_model as model
-from graspling.services.icub_sim.catalog import ObjectSpec, scaled_mesh
+from graspling.services.icub_sim.catalog import scaled_mesh
+from graspling.shared.catalog import ObjectSpec
 
 TIME_STEP = 1.0 / 240.0  # s; PyBullet's default and what the bench figures are quoted at
 

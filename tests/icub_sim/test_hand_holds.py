@@ -13,11 +13,12 @@ from __future__ import annotations
 
 import pytest
 
-from graspling.services.icub_sim.catalog import load_catalog
+from graspling.services.icub_sim.catalog import DEFAULT_CATALOG
 from graspling.services.icub_sim.controller import Controller, ControllerConfig
 from graspling.services.icub_sim.reliability import good_offset
 from graspling.services.icub_sim.trial import FIXED_POSITIONS, run_trial
 from graspling.services.icub_sim.world import World, WorldConfig
+from graspling.shared.catalog import load_catalog
 
 pytestmark = pytest.mark.timeout(600)
 
@@ -35,7 +36,7 @@ def lab():
 @pytest.mark.parametrize("style", ["side", "top"])
 def test_the_hand_holds_the_catalog_at_the_good_offsets(lab, style) -> None:
     world, controller = lab
-    catalog = load_catalog()
+    catalog = load_catalog(DEFAULT_CATALOG)
     held = []
     for name, spec in catalog.items():
         offset = good_offset(name, style, spec.size[2])

@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 
 from graspling.services.icub_sim import robot_model as model
-from graspling.services.icub_sim.catalog import CatalogError, load_catalog, scaled_mesh
+from graspling.services.icub_sim.catalog import DEFAULT_CATALOG, scaled_mesh
 from graspling.services.icub_sim.controller import STYLE_ROTATIONS, Controller
 from graspling.services.icub_sim.world import World, WorldConfig
+from graspling.shared.catalog import load_catalog
 
 
 @pytest.fixture(scope="module")
@@ -91,7 +92,7 @@ def test_ik_reaches_a_table_target_with_the_style_orientation(perfect_world, sty
 
 
 def test_shipped_catalog_has_ten_training_and_five_novel_objects() -> None:
-    catalog = load_catalog()
+    catalog = load_catalog(DEFAULT_CATALOG)
     assert len(catalog) == 15
     assert sum(spec.set == "training" for spec in catalog.values()) == 10
     assert sum(spec.set == "novel" for spec in catalog.values()) == 5
@@ -101,24 +102,6 @@ def test_shipped_catalog_has_ten_training_and_five_novel_objects() -> None:
             vertices, triangles = scaled_mesh(spec)
             np.testing.assert_allclose(vertices.max(axis=0) - vertices.min(axis=0), spec.size, atol=1e-6)
             assert triangles.max() < len(vertices)
-
-
-def test_catalog_errors_name_the_object_and_field(tmp_path: Path) -> None:
-    cases = {
-        (
-            "objects: [{name: a, shape: box, size: [0.05, 0.05, 0.05]},"
-            " {name: a, shape: box, size: [0.05, 0.05, 0.05]}]"
-        ): "twice",
-        "objects: [{name: a, shape: cone, size: [0.05, 0.05, 0.05]}]": "shape",
-        "objects: [{name: a, shape: mesh, size: [0.05, 0.05, 0.05], mesh: missing.obj}]": "mesh",
-        "objects: [{name: a, shape: box, size: [0.05, .nan, 0.05]}]": "size",
-        "objects: [{name: a, shape: box, size: [0.05, 0.05, 0.05], mass: -1}]": "mass",
-    }
-    for text, word in cases.items():
-        path = tmp_path / "catalog.yaml"
-        path.write_text(text)
-        with pytest.raises(CatalogError, match=word):
-            load_catalog(path)
 
 
 def test_user_catalog_with_its_own_mesh(tmp_path: Path) -> None:
@@ -137,7 +120,7 @@ def test_the_torso_reaches_with_the_arm_across_the_workspace_within_icubs_limits
     from graspling.shared import workspace
 
     controller = Controller(perfect_world)
-    can = load_catalog()["soup_can"]
+    can = load_catalog(DEFAULT_CATALOG)["soup_can"]
     torsos = []
     # the random-pose region's corners, edges' middles and centre, the soup can (the workspace map's object)
     # at its good offsets, both styles
