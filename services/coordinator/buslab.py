@@ -139,7 +139,7 @@ class BusRobot:
         """The palm position from the newest arm state (the robot's own estimate)."""
         state = self.arm_state().wait_for(lambda s: True, timeout_s)
         if state is None:
-            raise ServiceLost("icub-sim", keys.ARM_STATE.path, "no arm state")
+            raise ServiceLost(keys.ARM_STATE.owner, keys.ARM_STATE.path, "no arm state")
         return np.array(state.palm_position, dtype=float)
 
     def catalog(self) -> list[m.CatalogObject]:
@@ -201,7 +201,7 @@ class BusRobot:
         call(self.bus, keys.ARM_HOME, m.Empty())
 
     def wait_for(self, service: str, timeout_s: float) -> bool:
-        if service == "caregiver-sim" and self.caregiver is not None:
+        if service == keys.CAREGIVER_CORRECT.owner and self.caregiver is not None:
             return True
         return wait_alive(self.bus, service, timeout_s)
 

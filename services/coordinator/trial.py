@@ -24,6 +24,7 @@ import numpy as np
 
 from graspling.services.coordinator.lab import Robot, RpcError, ServiceLost
 from graspling.services.coordinator.plan import TrialSpec
+from graspling.shared import keys
 from graspling.shared.errors import FAILED, NOT_READY
 from graspling.shared.feature_schema import feature_names_of
 from graspling.shared.grasp_surface import surface_centre
@@ -189,7 +190,7 @@ def run_once(
                 correction = robot.correct(spec.style, spec.failed_corrections, where)
             except RpcError as error:
                 if error.code == NOT_READY:  # the caregiver lost the robot (it restarts): redo the trial
-                    raise ServiceLost("caregiver-sim", "caregiver/correct", str(error)) from None
+                    raise ServiceLost(keys.CAREGIVER_CORRECT.owner, keys.CAREGIVER_CORRECT.path, str(error)) from None
                 if error.code != FAILED:
                     raise
                 # the caregiver will not correct (the reach knocked the object away): the attempt failed,
