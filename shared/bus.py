@@ -9,6 +9,9 @@ key strings, encodings and QoS come from the table. A service holds one :class:`
     with Bus.open(BusConfig(mode="peer", listen=["tcp/127.0.0.1:7447"])) as bus:
         bus.serve(keys.WORLD_OBJECTS, lambda request: m.ObjectCatalog(objects=[]))
         catalog = bus.call(keys.WORLD_OBJECTS, m.Empty())
+        second_robot = bus.view("graspling/sim2")  # the same session, another namespace
+
+The typed clients of :mod:`graspling.shared.clients` call a service's keys through a bus.
 """
 
 from __future__ import annotations
@@ -390,6 +393,7 @@ class Bus:
         self.namespace = namespace
         self._owns_session = owns_session
         self._declared: list[Any] = []
+        self._views: dict[str, Bus] = {}
         self._lock = threading.Lock()
 
     @classmethod
@@ -402,6 +406,20 @@ class Bus:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+    def view(self, namespace: str) -> Bus:
+        """This bus's session under another namespace (a second robot's ``graspling/sim2``).
+
+        The view shares the session: opening one costs nothing, asking again for the same namespace gives
+        the same view, and what is declared through a view is closed with this bus.
+        """
+        if namespace == self.namespace:
+            return self
+        with self._lock:
+            view = self._views.get(namespace)
+            if view is None:
+                view = self._views[namespace] = Bus(self.session, namespace, owns_session=False)
+            return view
 
     def _keep(self, thing: T) -> T:
         with self._lock:
@@ -446,6 +464,9 @@ class Bus:
         """Undeclare everything declared through this bus, then close the session if it owns it."""
         with self._lock:
             declared, self._declared = self._declared, []
+            views, self._views = list(self._views.values()), {}
+        for view in views:
+            view.close()
         for thing in reversed(declared):
             try:
                 if isinstance(thing, zenoh.LivelinessToken):

@@ -35,7 +35,7 @@ import numpy as np
 from graspling.services.caregiver_sim.rules import GraspRule, true_surface_centre
 from graspling.shared.errors import FAILED, NOT_READY, RpcError
 from graspling.shared.messages import CorrectReply, ReachReply, WorldTruth
-from graspling.shared.messages.icub import GraspStyle
+from graspling.shared.vocabulary import GraspStyle
 
 
 class Arm(Protocol):

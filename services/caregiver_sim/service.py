@@ -24,10 +24,11 @@ from graspling.services.caregiver_sim.rules import CALIBRATION_FILE, load_rules
 from graspling.shared import keys
 from graspling.shared import messages as m
 from graspling.shared.bus import Bus, Latest
+from graspling.shared.clients import IcubClient, WorldClient
 from graspling.shared.errors import NOT_READY, CallFailed, RpcError
-from graspling.shared.keys import ReplyT, RequestT
-from graspling.shared.messages.icub import GraspStyle
+from graspling.shared.keys import AnyKey
 from graspling.shared.runner import ServiceConfig, run_service
+from graspling.shared.vocabulary import GraspStyle
 
 log = logging.getLogger("graspling.caregiver")
 
@@ -46,44 +47,39 @@ class Config(ServiceConfig):
     calibration: str = ""  # grasp-rule YAML; empty = the calibration.yaml shipped with the service
 
 
+def robot_gone(key: AnyKey, error: CallFailed) -> RpcError:
+    """The answer when the robot's keys are silent: not_ready, so the coordinator waits for it and redoes
+    the trial."""
+    return RpcError(NOT_READY, f"{key.path}: {error}")
+
+
 class BusArm:
     """The caregiver's Arm over the robot's keys: world/truth, icub/right_arm/reach, the arm state."""
 
     def __init__(self, bus: Bus) -> None:
-        self.bus = bus
-        self.state: Latest[m.ArmState]
-        self.state, _ = bus.latest(keys.ARM_STATE)
+        self.icub = IcubClient(bus, robot_gone)
+        self.world = WorldClient(bus, robot_gone)
+        self.state: Latest[m.ArmState] = self.icub.arm_state()
 
     def truth(self) -> m.WorldTruth:
-        return self._call(keys.WORLD_TRUTH, m.Empty())
+        return self.world.truth()
 
     def palm_estimate(self) -> np.ndarray:
         state = self.state.wait_for(lambda s: not s.moving, 2.0)
         if state is None:
-            raise RpcError(NOT_READY, "no (still) arm state on icub/right_arm/state within 2 s")
+            raise RpcError(NOT_READY, f"no (still) arm state on {keys.ARM_STATE.path} within 2 s")
         return np.array(state.palm_position, dtype=float)
 
     def reach(self, target: np.ndarray, style: GraspStyle, duration_s: float) -> m.ReachReply:
-        request = m.ReachRequest(
-            target=np.asarray(target, dtype=float),
-            style=style,
-            duration_s=duration_s,
-        )
-        return self._call(keys.ARM_REACH, request)
+        return self.icub.reach(target, style, duration_s)
 
     def shapes(self) -> dict[str, bool]:
         """Which catalog objects have a round footprint (their extents do not turn with yaw)."""
-        catalog = self._call(keys.WORLD_OBJECTS, m.Empty())
+        catalog = self.world.objects()
         return {
             o.name: o.shape in ROUND_SHAPES or (o.shape == "mesh" and abs(o.size[0] - o.size[1]) < 1e-6)
             for o in catalog.objects
         }
-
-    def _call(self, key: keys.Key[RequestT, ReplyT], request: RequestT) -> ReplyT:
-        try:
-            return self.bus.call(key, request)
-        except CallFailed as error:  # the robot is gone: the coordinator waits for it and redoes the trial
-            raise RpcError(NOT_READY, f"{key.path}: {error}") from None
 
 
 def serve(config: Config, bus: Bus, stopping: threading.Event) -> None:

@@ -1,7 +1,8 @@
 """The Robot and Learner of :mod:`.lab` over the bus — and, where a simulated key is absent, a person.
 
-``BusRobot`` calls the keys of one robot namespace (icub, world, featurizer, caregiver); an rpc nothing
-answered or that timed out becomes :class:`ServiceLost` naming the key's owner, so the trial flow can
+``BusRobot`` calls the keys of one robot namespace through the typed clients of
+:mod:`graspling.shared.clients` (icub, world, featurizer, caregiver); an rpc nothing answered or that
+timed out becomes :class:`ServiceLost` naming the key's owner, so the trial flow can
 wait for the service's liveliness token and redo the trial. The hardware path: without ``world/*`` a
 :class:`TerminalWorld` asks the person at the terminal to place each object; without
 ``caregiver/correct`` a :class:`TerminalCaregiver` asks them to move the hand, and the correction is
@@ -22,21 +23,19 @@ from graspling.services.coordinator.lab import ServiceLost
 from graspling.services.coordinator.stack import alive_in
 from graspling.shared import keys
 from graspling.shared import messages as m
-from graspling.shared.bus import Bus, Latest
-from graspling.shared.errors import FAILED, CallFailed, RpcError
-from graspling.shared.keys import Key, ReplyT, RequestT
+from graspling.shared.bus import Bus
+from graspling.shared.clients import CaregiverClient, FeaturizerClient, IcubClient, LearnerClient, WorldClient
+from graspling.shared.errors import FAILED, NOT_READY, CallFailed, RpcError
+from graspling.shared.keys import AnyKey
 from graspling.shared.vocabulary import GraspStyle
 
 log = logging.getLogger("graspling.coordinator")
 PLACE_TRIES = 3  # world/place refused as "not home": send the arm home and try again, this often in all
 
 
-def call(bus: Bus, key: Key[RequestT, ReplyT], request: RequestT, timeout: float | None = None) -> ReplyT:
-    """``bus.call``, with "nobody answered" turned into ServiceLost (structured errors pass through)."""
-    try:
-        return bus.call(key, request, timeout)
-    except CallFailed as error:
-        raise ServiceLost(key.owner, key.path, str(error)) from None
+def service_lost(key: AnyKey, error: CallFailed) -> ServiceLost:
+    """What a client of the experiment raises when nothing answered ``key``: the key's owner is lost."""
+    return ServiceLost(key.owner, key.path, str(error))
 
 
 def wait_alive(bus: Bus, service: str, timeout_s: float, poll_s: float = 0.3) -> bool:
@@ -114,7 +113,8 @@ class TerminalCaregiver:
 
 
 class BusRobot:
-    """A Robot over the keys of one namespace (see :mod:`.lab`)."""
+    """A Robot over the keys of one namespace (see :mod:`.lab`): the typed clients of icub, world,
+    featurizer and caregiver, or the person at the terminal in place of world and caregiver."""
 
     def __init__(
         self,
@@ -128,16 +128,14 @@ class BusRobot:
         self.world = world  # None: the world keys answer (simulation)
         self.caregiver = caregiver  # None: caregiver-sim answers
         self.features_timeout_s = features_timeout_s
-        self._arm: Latest[m.ArmState] | None = None
-
-    def arm_state(self) -> Latest[m.ArmState]:
-        if self._arm is None:
-            self._arm, _ = self.bus.latest(keys.ARM_STATE)
-        return self._arm
+        self.icub = IcubClient(bus, service_lost)
+        self.world_keys = WorldClient(bus, service_lost)
+        self.featurizer = FeaturizerClient(bus, service_lost)
+        self.caregiver_keys = CaregiverClient(bus, service_lost)
 
     def palm_now(self, timeout_s: float = 2.0) -> np.ndarray:
         """The palm position from the newest arm state (the robot's own estimate)."""
-        state = self.arm_state().wait_for(lambda s: True, timeout_s)
+        state = self.icub.arm_state().wait_for(lambda s: True, timeout_s)
         if state is None:
             raise ServiceLost(keys.ARM_STATE.owner, keys.ARM_STATE.path, "no arm state")
         return np.array(state.palm_position, dtype=float)
@@ -145,17 +143,16 @@ class BusRobot:
     def catalog(self) -> list[m.CatalogObject]:
         if self.world is not None:
             return list(self.world.objects)
-        return list(call(self.bus, keys.WORLD_OBJECTS, m.Empty()).objects)
+        return list(self.world_keys.objects().objects)
 
     def place(self, obj: str, x: float, y: float, yaw: float) -> m.PlaceReply:
         if self.world is not None:
             return self.world.place(obj, x, y, yaw)
-        request = m.PlaceRequest(object=obj, x=x, y=y, yaw=yaw)
         for tries_left in reversed(range(PLACE_TRIES)):
             try:
-                return call(self.bus, keys.WORLD_PLACE, request)
+                return self.world_keys.place(obj, x, y, yaw)
             except RpcError as error:
-                if error.code != "not_ready" or not tries_left:
+                if error.code != NOT_READY or not tries_left:
                     raise
                 # the world places only with the arm home and the hand open (an earlier run may have stopped
                 # with the hand up, or a home motion was blocked by the object): send it home, then place
@@ -164,41 +161,30 @@ class BusRobot:
         raise AssertionError("unreachable")
 
     def features(self, min_scene_seq: int) -> m.ObjectFeatures:
-        request = m.FeaturesRequest(min_scene_seq=min_scene_seq, timeout_s=self.features_timeout_s)
-        return call(self.bus, keys.FEATURES, request, timeout=self.features_timeout_s + keys.FEATURES.timeout_s)
+        return self.featurizer.features(min_scene_seq, self.features_timeout_s)
 
     def reach(self, target: np.ndarray, style: GraspStyle, duration_s: float) -> m.ReachReply:
-        request = m.ReachRequest(
-            target=np.asarray(target, dtype=float),
-            style=style,
-            duration_s=duration_s,
-        )
-        return call(self.bus, keys.ARM_REACH, request)
+        return self.icub.reach(target, style, duration_s)
 
     def correct(self, style: GraspStyle, attempt: int, placed_position: np.ndarray | None = None) -> m.CorrectReply:
         if self.caregiver is not None:
             return self.caregiver.correct(style, attempt, placed_position)
-        request = m.CorrectRequest(
-            style=style,
-            attempt=attempt,
-            placed_position=None if placed_position is None else np.asarray(placed_position, dtype=float),
-        )
-        return call(self.bus, keys.CAREGIVER_CORRECT, request)
+        return self.caregiver_keys.correct(style, attempt, placed_position)
 
     def grasp(self) -> m.GraspReply:
-        return call(self.bus, keys.HAND_GRASP, m.GraspRequest())
+        return self.icub.grasp()
 
     def lift(self, height_m: float, duration_s: float = 1.5, hold_s: float = 1.0) -> m.LiftReply:
-        return call(self.bus, keys.ARM_LIFT, m.LiftRequest(height_m=height_m, hold_s=hold_s, duration_s=duration_s))
+        return self.icub.lift(height_m, duration_s, hold_s)
 
     def truth(self) -> m.WorldTruth | None:
         if self.world is not None:
             return None
-        return call(self.bus, keys.WORLD_TRUTH, m.Empty())
+        return self.world_keys.truth()
 
     def release(self) -> None:
-        call(self.bus, keys.HAND_OPEN, m.Empty())
-        call(self.bus, keys.ARM_HOME, m.Empty())
+        self.icub.open_hand()
+        self.icub.home()
 
     def wait_for(self, service: str, timeout_s: float) -> bool:
         if service == keys.CAREGIVER_CORRECT.owner and self.caregiver is not None:
@@ -206,23 +192,11 @@ class BusRobot:
         return wait_alive(self.bus, service, timeout_s)
 
 
-class BusLearner:
-    """The Learner of :mod:`.lab` over the learner's four keys."""
+class BusLearner(LearnerClient):
+    """The Learner of :mod:`.lab`: the learner's client, a silent learner raising ServiceLost."""
 
     def __init__(self, bus: Bus) -> None:
-        self.bus = bus
-
-    def append(self, record: m.TrialRecord) -> m.TrialAck:
-        return call(self.bus, keys.LEARNER_TRIALS, record)
-
-    def train(self, request: m.TrainRequest) -> m.TrainReply:
-        return call(self.bus, keys.LEARNER_TRAIN, request)
-
-    def predict(self, request: m.PredictRequest) -> m.PredictReply:
-        return call(self.bus, keys.LEARNER_PREDICT, request)
-
-    def evaluate(self, request: m.EvaluateRequest) -> m.EvaluateReply:
-        return call(self.bus, keys.LEARNER_EVALUATE, request)
+        super().__init__(bus, service_lost)
 
     def wait_for(self, service: str, timeout_s: float) -> bool:
         return wait_alive(self.bus, service, timeout_s)
@@ -233,9 +207,10 @@ def world_present(bus: Bus, timeout_s: float = 3.0, tries: int = 3) -> bool:
 
     Asked a few times: a session opened a moment ago may not have learned every route yet.
     """
+    world = WorldClient(bus)
     for attempt in range(tries):
         try:
-            bus.call(keys.WORLD_OBJECTS, m.Empty(), timeout=timeout_s)
+            world.objects(timeout_s)
             return True
         except CallFailed:
             if attempt + 1 < tries:
