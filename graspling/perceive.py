@@ -15,9 +15,8 @@ import argparse
 from pathlib import Path
 
 from graspling.busflags import add_bus_arguments, bus_config_from
-from graspling.shared import keys
-from graspling.shared import messages as m
 from graspling.shared.bus import temporary_bus
+from graspling.shared.clients import KinectClient, WorldClient
 from graspling.shared.errors import CallFailed, RpcError
 
 
@@ -43,14 +42,11 @@ def main(argv: list[str] | None = None) -> int:
     from graspling.services.featurizer.pictures import write_pictures
 
     with temporary_bus(bus_config_from(args)) as bus:
+        kinect = KinectClient(bus)
         try:
-            scene = 0
-            if args.place:
-                scene = bus.call(
-                    keys.WORLD_PLACE, m.PlaceRequest(object=args.place, x=args.x, y=args.y, yaw=args.yaw)
-                ).scene_seq
-            frame = bus.call(keys.KINECT_SNAPSHOT, m.SnapshotRequest(min_scene_seq=scene, timeout_s=5.0))
-            transform = bus.call(keys.KINECT_TF, m.Empty())
+            scene = WorldClient(bus).place(args.place, args.x, args.y, args.yaw).scene_seq if args.place else 0
+            frame = kinect.snapshot(min_scene_seq=scene, wait_s=5.0)
+            transform = kinect.calibration()
         except (RpcError, CallFailed) as error:
             parser.exit(2, f"graspling perceive: {error}\n")
     try:

@@ -156,10 +156,10 @@ def _status_publisher(bus: Bus, progress: ConsoleProgress, stopping: threading.E
     return thread
 
 
-def _robots(session: Any, namespaces: list[str], catalog: Path | None, use_running: bool) -> list[BusRobot]:
+def _robots(base: Bus, namespaces: list[str], catalog: Path | None, use_running: bool) -> list[BusRobot]:
     robots = []
     for namespace in namespaces:
-        bus = Bus(session, namespace, owns_session=False)
+        bus = base.view(namespace)
         world = caregiver = None
         if use_running and not world_present(bus):
             if catalog is None:
@@ -282,7 +282,7 @@ def main(argv: list[str] | None = None) -> int:
         if started:
             progress.note("started " + "; ".join(f"{ns}: {', '.join(s)}" for ns, s in started.items()))
         startup_s = time.monotonic() - began
-        robots = _robots(session, namespaces, Path(args.catalog) if args.catalog else None, args.use_running)
+        robots = _robots(base, namespaces, Path(args.catalog) if args.catalog else None, args.use_running)
         _status_publisher(base, progress, stopping)
         manager = ExperimentManager(config, run_id, robots, BusLearner(base), journal, progress, stopping=interrupt)
         outcome = manager.run(styles)

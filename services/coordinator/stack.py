@@ -187,5 +187,4 @@ class Stack:
 
 def alive_in(bus: Bus, namespace: str, timeout_s: float = 0.5) -> list[dict[str, str]]:
     """The liveliness tokens in ``namespace`` (only that namespace, not its sub-namespaces)."""
-    view = Bus(bus.session, namespace, owns_session=False)
-    return [entry for entry in view.alive(timeout_s) if "/" not in entry["service"]]
+    return [entry for entry in bus.view(namespace).alive(timeout_s) if "/" not in entry["service"]]
