@@ -366,7 +366,7 @@ def _success_regions(measurement: Measurement) -> tuple[dict[str, Any], dict[str
         }
         held_fractions[style].append(result.held_fraction)
         centres[(style, name, label, axis)] = result.centre_cm
-    fractions = {
+    fractions: dict[str, float | None] = {
         style: fig.rounded(float(np.mean(held_fractions[style])), 3) if held_fractions[style] else None
         for style in GRASP_STYLES
     }
