@@ -10,7 +10,7 @@ import json
 import typing
 from typing import Any
 
-from graspling.shared import keys, messages
+from graspling.shared import feature_schema, keys, messages
 
 
 def contract_json() -> dict[str, Any]:
@@ -25,6 +25,7 @@ def contract_json() -> dict[str, Any]:
     return {
         "contract_version": keys.CONTRACT_VERSION,
         "default_namespace": keys.DEFAULT_NAMESPACE,
+        "feature_set": {"id": feature_schema.FEATURE_SET, "names": list(feature_schema.FEATURE_NAMES)},
         "keys": [key.as_row() for key in keys.ALL],
         "schemas": schemas,
     }
@@ -72,6 +73,8 @@ def contract_markdown() -> str:
         "a test keeps this file in step. Keys live under a namespace (default "
         f"`{doc['default_namespace']}`); contract version {doc['contract_version']}.",
         "The wire format of every payload is in [wire-format.md](wire-format.md).",
+        f"`ObjectFeatures` name their feature set `{doc['feature_set']['id']}`: the "
+        f"{len(doc['feature_set']['names'])} names of `shared/feature_schema.py`, in that order.",
         "",
         "| key | kind | owner | message (pub) / request → reply (rpc) | rate | QoS | sim only | carries |",
         "|---|---|---|---|---|---|---|---|",
