@@ -24,9 +24,10 @@ from graspling.services.icub_sim.reliability import good_offset
 from graspling.services.icub_sim.trial import FIXED_POSITIONS, run_trial, surface_centre
 from graspling.services.icub_sim.world import World, WorldConfig
 from graspling.shared.catalog import load_catalog
+from graspling.shared.vocabulary import GRASP_STYLES
 
 BENCH_OBJECT = "soup_can"
-BENCH_OFFSETS = {style: good_offset(BENCH_OBJECT, style) for style in ("side", "top")}  # good ones (docs)
+BENCH_OFFSETS = {style: good_offset(BENCH_OBJECT, style) for style in GRASP_STYLES}  # good ones (docs)
 
 
 def _steps_per_s(world: World, seconds: float) -> tuple[list[float], list[float]]:
@@ -62,7 +63,7 @@ def run_bench(seconds: float = 10.0) -> dict[str, Any]:
         trial_cpu: list[float] = []
         outcomes = []
         budget = time.monotonic() + seconds * 0.5
-        styles = ("side", "top")
+        styles = GRASP_STYLES
         index = 0
         while time.monotonic() < budget or len(trial_times) < 2:
             style = styles[index % 2]

@@ -25,6 +25,7 @@ import numpy as np
 from graspling.services.icub_sim.catalog import DEFAULT_CATALOG
 from graspling.services.icub_sim.trial import FIXED_POSITIONS, Robots, TrialResult, run_trial
 from graspling.shared.catalog import load_catalog
+from graspling.shared.vocabulary import GRASP_STYLES
 
 # Offsets (m) along the palm's approach axes, per style: "along" runs along the fingers (robot x),
 # "normal" along the palm normal (robot y for side: + is away from the object; robot z for top:
@@ -151,7 +152,7 @@ def main(argv: list[str] | None = None) -> int:
     all_results: list[TrialResult] = []
     started = time.monotonic()
     for name in arguments.objects.split(","):
-        for style in ("side", "top"):
+        for style in GRASP_STYLES:
             jobs = grid_jobs(name, style, FIXED_POSITIONS[0], grid, grid, 0.0, seeds)
             results = run_jobs(jobs, arguments.workers)
             all_results += results
