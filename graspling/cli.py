@@ -30,16 +30,16 @@ from typing import Any
 
 import zenoh
 
-from graspling.busflags import add_bus_arguments, bus_config_from
 from graspling.json_stdout import JsonOutput, json_alone_on_stdout
 from graspling.shared.bus import DEFAULT_ROUTER, BusConfig, temporary_bus
-from graspling.shared.services import SERVICES, service
+from graspling.shared.config import add_bus_arguments, bus_config_from
+from graspling.shared.services import SERVICES, always_on, service
 
 BENCHES = {
     "bus": "graspling.bench.bus",
     "sim": "graspling.bench.sim",
     "perception": "graspling.bench.perception",
-    "learner": "graspling.services.learner.bench",
+    "learner": "graspling.bench.learner",
 }
 
 
@@ -62,14 +62,14 @@ def cmd_run(args: argparse.Namespace, rest: list[str]) -> int:
 def cmd_router(args: argparse.Namespace) -> int:
     from graspling.router import run_router
 
-    listen = args.listen or [DEFAULT_ROUTER]
-    return run_router(listen, args.zenoh_config)
+    listen = args.listen or [DEFAULT_ROUTER]  # the router listens where told, not on GRASPLING_LISTEN
+    return run_router(listen, bus_config_from(args).zenoh_config)
 
 
 def cmd_up(args: argparse.Namespace) -> int:
-    from graspling.launcher import Launcher
+    from graspling.services.coordinator.supervision.launcher import Launcher
 
-    names = [e.name for e in SERVICES if e.always_on]
+    names = [entry.name for entry in always_on()]
     if args.only:
         wanted = [n.strip() for n in args.only.split(",") if n.strip()]
         for name in wanted:
@@ -155,7 +155,7 @@ def cmd_experiment(args: argparse.Namespace, rest: list[str]) -> int:
 
 
 def cmd_compare(args: argparse.Namespace, rest: list[str]) -> int:
-    module = importlib.import_module("graspling.services.coordinator.compare")
+    module = importlib.import_module("graspling.services.coordinator.analysis.compare")
     return int(module.main(rest) or 0)
 
 

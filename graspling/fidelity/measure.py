@@ -36,11 +36,11 @@ from graspling.fidelity.lab import (
     TrialJob,
 )
 from graspling.services.icub_sim.catalog import DEFAULT_CATALOG
-from graspling.services.icub_sim.reliability import good_offset
 from graspling.services.icub_sim.world import WorldConfig
 from graspling.shared import workspace
 from graspling.shared.catalog import load_catalog
 from graspling.shared.vocabulary import GRASP_STYLES
+from graspling.tools.reliability import good_offset
 
 AXES = ("x", "y", "z")  # robot frame, as the coordinator adds offsets
 

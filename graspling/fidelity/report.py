@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -121,21 +122,46 @@ def text_map(measurement: Measurement, style: str, kind: str) -> str:
 
 
 def _plots(out: Path, measurement: Measurement, figures: dict[str, Any]) -> list[Path]:
+    """Draw the three figures into ``out``: the workspace map, the success regions, the palm error."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    written: list[Path] = []
+    for name, draw in (
+        ("workspace_map.png", _workspace_figure),
+        ("success_regions.png", _success_region_figure),
+        ("palm_error.png", _palm_error_figure),
+    ):
+        figure = draw(plt, measurement, figures)
+        figure.savefig(out / name)
+        plt.close(figure)
+        written.append(out / name)
+    return written
+
+
+def _image_extent(
+    xs: Sequence[float] | np.ndarray, ys: Sequence[float] | np.ndarray, half_cell_cm: float
+) -> tuple[float, float, float, float]:
+    """imshow's (left, right, bottom, top) in cm for cells centred on ``xs`` x ``ys`` (m): robot y across,
+    the near edge of the table at the bottom, the far one at the top (as the text maps)."""
+    return (
+        100 * ys[0] - half_cell_cm,
+        100 * ys[-1] + half_cell_cm,
+        100 * xs[-1] + half_cell_cm,
+        100 * xs[0] - half_cell_cm,
+    )
+
+
+def _workspace_figure(plt: Any, measurement: Measurement, _figures: dict[str, Any]) -> Any:
+    """The workspace over the whole table: kinematic beside physical, a row per style."""
     from matplotlib.colors import ListedColormap
     from matplotlib.patches import Patch
 
-    written: list[Path] = []
     xs, ys = table_grid(measurement.config.cell_m)
     cells = _cell_lookup(measurement)
-    half = 50 * measurement.config.cell_m
-    # (left, right, bottom, top): the near edge at the bottom, the far one at the top
-    extent = (100 * ys[0] - half, 100 * ys[-1] + half, 100 * xs[-1] + half, 100 * xs[0] - half)
-
-    # 1. the workspace: kinematic beside physical, per style
+    extent = _image_extent(xs, ys, 50 * measurement.config.cell_m)
     figure, axes = plt.subplots(2, 2, figsize=(10, 8.5), dpi=100)
     for row, style in enumerate(GRASP_STYLES):
         for column, (kind, names, colours) in enumerate(
@@ -166,12 +192,11 @@ def _plots(out: Path, measurement: Measurement, figures: dict[str, Any]) -> list
     figure.legend(handles=handles, loc="lower center", ncol=3, fontsize=8, frameon=False)
     figure.suptitle(f"{measurement.config.object} at its good offsets, {100 * measurement.config.cell_m:g} cm cells")
     figure.tight_layout(rect=(0, 0.08, 1, 0.97))
-    path = out / "workspace_map.png"
-    figure.savefig(path)
-    plt.close(figure)
-    written.append(path)
+    return figure
 
-    # 2. the success regions: centre and width per axis, per object and position
+
+def _success_region_figure(plt: Any, measurement: Measurement, figures: dict[str, Any]) -> Any:
+    """The success regions: centre and width per axis, per object and position, a row per style."""
     figure, axes = plt.subplots(2, 3, figsize=(12, 6.5), dpi=100, squeeze=False)
     labels = [position_label(p) for p in measurement.positions]
     names = sorted({row["object"] for row in measurement.scans})
@@ -204,42 +229,27 @@ def _plots(out: Path, measurement: Measurement, figures: dict[str, Any]) -> list
         figure.legend(handles, legend_labels, loc="lower center", ncol=min(5, len(handles)), fontsize=8, frameon=False)
     figure.suptitle("where each object's grasp holds, per axis, at each position (x, y in m)")
     figure.tight_layout(rect=(0, 0.07, 1, 0.96))
-    path = out / "success_regions.png"
-    figure.savefig(path)
-    plt.close(figure)
-    written.append(path)
+    return figure
 
-    # 3. the palm error of the body's joint offsets at the reach goals
+
+def _palm_error_figure(plt: Any, measurement: Measurement, _figures: dict[str, Any]) -> Any:
+    """The palm error of the body's joint offsets at the reach goals, over the text maps' window."""
     window_x, window_y = _map_window(measurement)
+    cells = _cell_lookup(measurement)
     figure, axes = plt.subplots(1, 2, figsize=(10, 4.2), dpi=100, squeeze=False)
     for column, style in enumerate(GRASP_STYLES):
         axis = axes[0][column]
         if not window_x:
             axis.set_title(f"{style}: no reach goal")
             continue
-        values = np.array(
-            [
-                [
-                    np.nan
-                    if cells[(x, y)]["kinematic"][style]["palm_error_cm"] is None
-                    else cells[(x, y)]["kinematic"][style]["palm_error_cm"]
-                    for y in window_y
-                ]
-                for x in window_x
-            ],
-            dtype=float,
-        )
+        errors = [[cells[(x, y)]["kinematic"][style]["palm_error_cm"] for y in window_y] for x in window_x]
+        values = np.array([[np.nan if error is None else error for error in row] for row in errors], dtype=float)
         image = axis.imshow(
             values,
             cmap="magma_r",
             aspect="equal",
             interpolation="nearest",
-            extent=(
-                100 * window_y[0] - half,
-                100 * window_y[-1] + half,
-                100 * window_x[-1] + half,
-                100 * window_x[0] - half,
-            ),
+            extent=_image_extent(window_x, window_y, 50 * measurement.config.cell_m),
             origin="upper",
         )
         axis.set_title(f"{style}: true minus model palm (cm)", fontsize=10)
@@ -248,11 +258,7 @@ def _plots(out: Path, measurement: Measurement, figures: dict[str, Any]) -> list
         figure.colorbar(image, ax=axis)
     figure.suptitle(f"the body's joint offsets (seed {measurement.config.seed}) at the planned reach goals")
     figure.tight_layout()
-    path = out / "palm_error.png"
-    figure.savefig(path)
-    plt.close(figure)
-    written.append(path)
-    return written
+    return figure
 
 
 # ------------------------------------------------------------------------------------------ text
@@ -268,10 +274,22 @@ def _plain(value: float | None) -> str:
 
 def render_markdown(measurement: Measurement, figures: dict[str, Any], command: str, commit: str | None) -> str:
     """fidelity.md: the figures, what each means, the grids, the command and the time it took."""
-    config = measurement.config
-    grid = grids(config)
-    cell_cm = 100 * config.cell_m
     lines = [
+        *_summary_lines(measurement, figures, command, commit),
+        *_grid_lines(measurement),
+        *_workspace_lines(measurement, figures),
+        *_success_region_lines(figures),
+        *_perception_lines(figures),
+        *_correction_lines(figures),
+        *_body_error_lines(measurement, figures),
+    ]
+    return "\n".join(lines)
+
+
+def _summary_lines(measurement: Measurement, figures: dict[str, Any], command: str, commit: str | None) -> list[str]:
+    """The title, and the command with what the run cost."""
+    config = measurement.config
+    return [
         "# The lab measured: `graspling fidelity`",
         "",
         f"`{command}`" + (f" at commit `{commit}`" if commit else "") + f"; {figures['trials']} physical trials "
@@ -283,6 +301,14 @@ def render_markdown(measurement: Measurement, figures: dict[str, Any], command: 
         f"{config.sims} cores of their own (a trial {figures['trial_cpu_s_mean'] or 0:.2f} CPU s). "
         f"One body: joint offsets of seed {config.seed}.",
         "",
+    ]
+
+
+def _grid_lines(measurement: Measurement) -> list[str]:
+    """## Grids: what was measured where."""
+    config = measurement.config
+    grid = grids(config)
+    return [
         "## Grids",
         "",
         f"* workspace: {grid['workspace_cells']} over the whole table, `{config.object}` at each cell centre "
@@ -294,6 +320,13 @@ def render_markdown(measurement: Measurement, figures: dict[str, Any], command: 
         f"{', '.join(f'{d:+g}' for d in grid['scan_deltas_cm'])} cm, the other axes at the good offset.",
         f"* success = the object rose ≥ {100 * config.rose_m:g} cm and the tactile verdict said held.",
         "",
+    ]
+
+
+def _workspace_lines(measurement: Measurement, figures: dict[str, Any]) -> list[str]:
+    """## Workspace: its figures, the text maps, and what the physics cuts from the model's cells."""
+    cell_cm = 100 * measurement.config.cell_m
+    lines = [
         "## Workspace",
         "",
         f"**workspace_cm2 = {figures['workspace_cm2']}** ({figures['workspace_cells']} cells of {cell_cm:g} × "
@@ -319,7 +352,12 @@ def render_markdown(measurement: Measurement, figures: dict[str, Any], command: 
             "```",
             "",
         ]
-    lines += [
+    return lines + _cut_lines(measurement, figures)
+
+
+def _cut_lines(measurement: Measurement, figures: dict[str, Any]) -> list[str]:
+    """The cells the model allows, by what the physics made of them: a table, then a line per style."""
+    lines = [
         "**What cuts the difference** — the cells the model allows, by what the physics made of them:",
         "",
         "| style | model allows | held | " + " | ".join(OUTCOME_WORDS[n] for n in OUTCOMES if n != "held") + " |",
@@ -345,7 +383,12 @@ def render_markdown(measurement: Measurement, figures: dict[str, Any], command: 
             + ", ".join(f"{count} {OUTCOME_WORDS[name]}" for count, name in causes)
             + "."
         )
-    lines += [
+    return lines
+
+
+def _success_region_lines(figures: dict[str, Any]) -> list[str]:
+    """## Success regions: how they are measured, their spread per style, then every region."""
+    lines = [
         "",
         "## Success regions",
         "",
@@ -376,8 +419,13 @@ def render_markdown(measurement: Measurement, figures: dict[str, Any], command: 
                     + " | ".join(f"{_cm(per_axis[a]['centre_cm'])} / {_plain(per_axis[a]['width_cm'])}" for a in AXES)
                     + " |"
                 )
+    return lines
+
+
+def _perception_lines(figures: dict[str, Any]) -> list[str]:
+    """## Perception: the perceived grasp surface's error, per style and per object and position."""
     summary = figures["perception_summary"]
-    lines += [
+    lines = [
         "",
         "## Perception",
         "",
@@ -408,7 +456,12 @@ def render_markdown(measurement: Measurement, figures: dict[str, Any], command: 
                     f"| {name} | {label} | {', '.join(_cm(v) for v in entry['side'])} | "
                     f"{', '.join(_cm(v) for v in entry['top'])} |"
                 )
-    lines += [
+    return lines
+
+
+def _correction_lines(figures: dict[str, Any]) -> list[str]:
+    """## The needed correction over the table: its mean, sd and slope per style and axis."""
+    lines = [
         "",
         "## The needed correction over the table",
         "",
@@ -427,14 +480,19 @@ def render_markdown(measurement: Measurement, figures: dict[str, Any], command: 
                 f"{_plain(figures['correction_sd_cm'][style][axis])} | "
                 f"{_cm(figures['correction_slope_cm_per_10cm'][style][axis])} |"
             )
+    return lines
+
+
+def _body_error_lines(measurement: Measurement, figures: dict[str, Any]) -> list[str]:
+    """## The body's errors: the palm error of the joint offsets, and where everything else is."""
     palm = figures["palm_error_cm"]
-    lines += [
+    return [
         "",
         "## The body's errors",
         "",
         f"At every reach goal the model plans on the workspace grid, the true palm (the body, with the joint "
-        f"offsets of seed {config.seed}) minus the model's palm at the same joints: mean **{_plain(palm['mean'])} "
-        f"cm**, largest **{_plain(palm['max'])} cm** (side {_plain(palm['side']['mean'])} / "
+        f"offsets of seed {measurement.config.seed}) minus the model's palm at the same joints: mean "
+        f"**{_plain(palm['mean'])} cm**, largest **{_plain(palm['max'])} cm** (side {_plain(palm['side']['mean'])} / "
         f"{_plain(palm['side']['max'])} cm over {palm['side']['goals']} goals, top {_plain(palm['top']['mean'])} / "
         f"{_plain(palm['top']['max'])} cm over {palm['top']['goals']}).",
         "",
@@ -443,4 +501,3 @@ def render_markdown(measurement: Measurement, figures: dict[str, Any], command: 
         "All figures and every cell, scan and frame: `fidelity.json`.",
         "",
     ]
-    return "\n".join(lines)

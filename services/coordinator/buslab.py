@@ -19,8 +19,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from graspling.services.coordinator.lab import ServiceLost
-from graspling.services.coordinator.stack import alive_in
+from graspling.services.coordinator.experiment.lab import ServiceLost
+from graspling.services.coordinator.supervision.stack import alive_in
 from graspling.shared import keys
 from graspling.shared import messages as m
 from graspling.shared.bus import Bus

@@ -22,7 +22,9 @@ import numpy as np
 
 from graspling.services.icub_sim import robot_model as model
 from graspling.services.icub_sim.catalog import DEFAULT_CATALOG, scaled_mesh
-from graspling.services.icub_sim.controller import Controller, ControllerConfig, MotionTimeout, Refused
+from graspling.services.icub_sim.controller import Controller
+from graspling.services.icub_sim.controller_config import ControllerConfig
+from graspling.services.icub_sim.safety import MotionTimeout, Refused
 from graspling.services.icub_sim.world import World, WorldConfig
 from graspling.shared import messages as m
 from graspling.shared.catalog import ObjectSpec, load_catalog
@@ -225,9 +227,7 @@ class IcubSim:
 
     def objects(self) -> m.ObjectCatalog:
         """``world/objects``."""
-        return m.ObjectCatalog(
-            objects=[spec.to_message() for spec in self.catalog.values()]
-        )
+        return m.ObjectCatalog(objects=[spec.to_message() for spec in self.catalog.values()])
 
     def place(self, request: m.PlaceRequest) -> m.PlaceReply:
         """``world/place``: the arm must be home (the hand out of the way)."""

@@ -17,7 +17,7 @@ import pytest
 import yaml
 
 from graspling.cli import build_parser
-from graspling.shared.runner import load_config
+from graspling.shared.config import load_config
 from graspling.shared.services import SERVICES
 
 REPO = Path(__file__).resolve().parents[2]
@@ -138,7 +138,10 @@ def test_experiment_is_a_one_shot_profile_writing_to_the_runs_volume(config: dic
     assert command[0] == "experiment"
     assert option(command, "--connect") == ROUTER_ENDPOINT
     assert option(command, "--config") == "quick"
-    assert option(command, "--out").startswith("/runs/")
+    # No --out: each run makes a fresh runs/quick-<date>-<time> (runs/ is /runs in the image), so a
+    # second `compose run` is a new run; GRASPLING_RUN_ID names the folder instead (graspling-wait).
+    assert "--out" not in command
+    assert experiment["environment"]["GRASPLING_RUN_ID"] == ""
     # It waits for every service's token, then uses those and starts none of its own.
     assert "--use-running" in command
     assert experiment["entrypoint"] == ["graspling-wait"]
@@ -165,7 +168,7 @@ def test_variables_choose_port_image_namespace_and_run_id() -> None:
     assert published_ports(services["router"]) == [("127.0.0.1", "17447", 7447)]
     assert {service["image"] for service in services.values()} == {"graspling:test"}
     assert services["icub-sim"]["environment"]["GRASPLING_NAMESPACE"] == "graspling/sim2"
-    assert option(services["experiment"]["command"], "--out") == "/runs/r42"
+    assert services["experiment"]["environment"]["GRASPLING_RUN_ID"] == "r42"
 
 
 def test_zenoh_files_turn_multicast_off_and_name_explicit_endpoints() -> None:
@@ -201,9 +204,9 @@ def test_service_command_parses_with_the_service_runner(config: dict[str, Any], 
     assert (args.verb, args.service) == ("run", entry.name)
     module = importlib.import_module(entry.module)
     service_config = load_config(module.Config, rest, prog=f"graspling run {entry.name}")
-    assert service_config.connect == [ROUTER_ENDPOINT]
-    assert service_config.mode == "client"
-    assert service_config.zenoh_config == f"{ZENOH_DIR_IN_IMAGE}/client.json5"
+    assert service_config.bus.connect == [ROUTER_ENDPOINT]
+    assert service_config.bus.mode == "client"
+    assert service_config.bus.zenoh_config == f"{ZENOH_DIR_IN_IMAGE}/client.json5"
 
 
 def test_experiment_command_parses_with_the_experiment_cli(config: dict[str, Any]) -> None:

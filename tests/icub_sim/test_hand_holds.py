@@ -14,11 +14,12 @@ from __future__ import annotations
 import pytest
 
 from graspling.services.icub_sim.catalog import DEFAULT_CATALOG
-from graspling.services.icub_sim.controller import Controller, ControllerConfig
-from graspling.services.icub_sim.reliability import good_offset
+from graspling.services.icub_sim.controller import Controller
+from graspling.services.icub_sim.controller_config import ControllerConfig
 from graspling.services.icub_sim.trial import FIXED_POSITIONS, run_trial
 from graspling.services.icub_sim.world import World, WorldConfig
 from graspling.shared.catalog import load_catalog
+from graspling.tools.reliability import good_offset
 
 pytestmark = pytest.mark.timeout(600)
 

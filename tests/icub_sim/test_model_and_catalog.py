@@ -9,7 +9,8 @@ import pytest
 
 from graspling.services.icub_sim import robot_model as model
 from graspling.services.icub_sim.catalog import DEFAULT_CATALOG, scaled_mesh
-from graspling.services.icub_sim.controller import STYLE_ROTATIONS, Controller
+from graspling.services.icub_sim.controller import Controller
+from graspling.services.icub_sim.controller_core import STYLE_ROTATIONS
 from graspling.services.icub_sim.world import World, WorldConfig
 from graspling.shared.catalog import load_catalog
 
@@ -115,9 +116,9 @@ def test_user_catalog_with_its_own_mesh(tmp_path: Path) -> None:
 
 
 def test_the_torso_reaches_with_the_arm_across_the_workspace_within_icubs_limits(perfect_world) -> None:
-    from graspling.services.icub_sim.reliability import good_offset
     from graspling.services.icub_sim.trial import surface_centre
     from graspling.shared import workspace
+    from graspling.tools.reliability import good_offset
 
     controller = Controller(perfect_world)
     can = load_catalog(DEFAULT_CATALOG)["soup_can"]

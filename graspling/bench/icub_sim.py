@@ -1,6 +1,6 @@
 """Bench of icub-sim: physics steps per second, full trials per second, skin cost per step.
 
-    python -m graspling.services.icub_sim.bench --seconds 10      # graspling bench sim --json
+    python -m graspling.bench.icub_sim --seconds 10  # graspling bench sim --json
 
 ``steps_per_s``: world steps (robot + table + one object, the arm's and hand's motors on, the hand
 holding the object) per wall second; ``trials_per_s``: full trials (place + settle, reach 1.5 s, grasp,
@@ -20,11 +20,11 @@ import numpy as np
 
 from graspling.services.icub_sim.catalog import DEFAULT_CATALOG
 from graspling.services.icub_sim.controller import Controller
-from graspling.services.icub_sim.reliability import good_offset
 from graspling.services.icub_sim.trial import FIXED_POSITIONS, run_trial, surface_centre
 from graspling.services.icub_sim.world import World, WorldConfig
 from graspling.shared.catalog import load_catalog
 from graspling.shared.vocabulary import GRASP_STYLES
+from graspling.tools.reliability import good_offset
 
 BENCH_OBJECT = "soup_can"
 BENCH_OFFSETS = {style: good_offset(BENCH_OBJECT, style) for style in GRASP_STYLES}  # good ones (docs)
