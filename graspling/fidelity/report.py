@@ -14,9 +14,11 @@ from typing import Any
 
 import numpy as np
 
-from graspling.fidelity.lab import MAP_CODES, OUTCOMES, STYLES
+from graspling.fidelity.lab import MAP_CODES, OUTCOMES
 from graspling.fidelity.measure import AXES, Measurement, corrections, grids, position_label, table_grid
-from graspling.services.icub_sim.catalog import load_catalog
+from graspling.services.icub_sim.catalog import DEFAULT_CATALOG
+from graspling.shared.catalog import load_catalog
+from graspling.shared.vocabulary import GRASP_STYLES
 
 KINEMATIC_CODES = {"ok": "ok", "lift_refused": "-L", "reach_refused": "--"}
 OUTCOME_COLOURS = {
@@ -40,7 +42,7 @@ OUTCOME_WORDS = {
 
 def _object_sizes(measurement: Measurement) -> dict[str, list[float]]:
     names = sorted({row["object"] for row in measurement.scans})
-    catalog = load_catalog()
+    catalog = load_catalog(DEFAULT_CATALOG)
     return {name: [float(v) for v in catalog[name].size] for name in names if name in catalog}
 
 
@@ -93,7 +95,7 @@ def _map_window(measurement: Measurement) -> tuple[list[float], list[float]]:
         (i, j)
         for i, x in enumerate(xs)
         for j, y in enumerate(ys)
-        if any(cells[(float(x), float(y))]["kinematic"][s]["outcome"] != "reach_refused" for s in STYLES)
+        if any(cells[(float(x), float(y))]["kinematic"][s]["outcome"] != "reach_refused" for s in GRASP_STYLES)
     ]
     if not allowed:
         return [], []
@@ -161,7 +163,7 @@ def _workspace_figure(plt: Any, measurement: Measurement, _figures: dict[str, An
     cells = _cell_lookup(measurement)
     extent = _image_extent(xs, ys, 50 * measurement.config.cell_m)
     figure, axes = plt.subplots(2, 2, figsize=(10, 8.5), dpi=100)
-    for row, style in enumerate(STYLES):
+    for row, style in enumerate(GRASP_STYLES):
         for column, (kind, names, colours) in enumerate(
             (
                 ("kinematic", list(KINEMATIC_COLOURS), KINEMATIC_COLOURS),
@@ -199,7 +201,7 @@ def _success_region_figure(plt: Any, measurement: Measurement, figures: dict[str
     labels = [position_label(p) for p in measurement.positions]
     names = sorted({row["object"] for row in measurement.scans})
     regions = figures["success_regions"]
-    for row, style in enumerate(STYLES):
+    for row, style in enumerate(GRASP_STYLES):
         for column, axis_name in enumerate(AXES):
             axis = axes[row][column]
             for k, name in enumerate(names):
@@ -235,7 +237,7 @@ def _palm_error_figure(plt: Any, measurement: Measurement, _figures: dict[str, A
     window_x, window_y = _map_window(measurement)
     cells = _cell_lookup(measurement)
     figure, axes = plt.subplots(1, 2, figsize=(10, 4.2), dpi=100, squeeze=False)
-    for column, style in enumerate(STYLES):
+    for column, style in enumerate(GRASP_STYLES):
         axis = axes[0][column]
         if not window_x:
             axis.set_title(f"{style}: no reach goal")
@@ -341,7 +343,7 @@ def _workspace_lines(measurement: Measurement, figures: dict[str, Any]) -> list[
         "model does not refuse outright, one cell of margin; every other cell is `--`.",
         "",
     ]
-    for style in STYLES:
+    for style in GRASP_STYLES:
         lines += [
             "```",
             text_map(measurement, style, "kinematic"),
@@ -361,7 +363,7 @@ def _cut_lines(measurement: Measurement, figures: dict[str, Any]) -> list[str]:
         "| style | model allows | held | " + " | ".join(OUTCOME_WORDS[n] for n in OUTCOMES if n != "held") + " |",
         "|---|---|---|" + "---|" * (len(OUTCOMES) - 1),
     ]
-    for style in STYLES:
+    for style in GRASP_STYLES:
         cut = figures["kinematic_cells_not_held"][style]
         allowed = sum(c["kinematic"][style]["outcome"] == "ok" for c in measurement.cells)
         held = figures["outcomes"][style]["held"]
@@ -369,7 +371,7 @@ def _cut_lines(measurement: Measurement, figures: dict[str, Any]) -> list[str]:
             f"| {style} | {allowed} | {held} | " + " | ".join(str(cut[n]) for n in OUTCOMES if n != "held") + " |"
         )
     lines.append("")
-    for style in STYLES:
+    for style in GRASP_STYLES:
         cut = figures["kinematic_cells_not_held"][style]
         lost = sum(cut.values())
         if lost == 0:
@@ -398,7 +400,7 @@ def _success_region_lines(figures: dict[str, Any]) -> list[str]:
         "| style | success_fraction | sd across objects x, y, z (cm) | sd across positions x, y, z (cm) |",
         "|---|---|---|---|",
     ]
-    for style in STYLES:
+    for style in GRASP_STYLES:
         sd = figures["best_offset_sd_cm"][style]
         lines.append(
             f"| {style} | {_plain(figures['success_fraction'][style])} | "
@@ -409,7 +411,7 @@ def _success_region_lines(figures: dict[str, Any]) -> list[str]:
         )
     lines += ["", "![success regions](success_regions.png)", ""]
     lines += ["| style | object | position (m) | x: centre / width (cm) | y | z |", "|---|---|---|---|---|---|"]
-    for style in STYLES:
+    for style in GRASP_STYLES:
         for name, per_position in sorted(figures["success_regions"][style].items()):
             for label, per_axis in per_position.items():
                 lines.append(
@@ -435,7 +437,7 @@ def _perception_lines(figures: dict[str, Any]) -> list[str]:
         "| style | mean x, y, z | mean |·| x, y, z | largest (norm) |",
         "|---|---|---|---|",
     ]
-    for style in STYLES:
+    for style in GRASP_STYLES:
         entry = summary[style]
         if entry["mean_cm"] is None:
             lines.append(f"| {style} | – | – | – |")
@@ -471,7 +473,7 @@ def _correction_lines(figures: dict[str, Any]) -> list[str]:
         "| style | axis | mean (cm) | sd (cm) | slope (cm per 10 cm) |",
         "|---|---|---|---|---|",
     ]
-    for style in STYLES:
+    for style in GRASP_STYLES:
         for axis in AXES:
             lines.append(
                 f"| {style} | {axis} | {_cm(figures['correction_mean_cm'][style][axis])} | "

@@ -28,15 +28,16 @@ from typing import Any
 
 import numpy as np
 
-from graspling.services.icub_sim.catalog import load_catalog
+from graspling.services.icub_sim.catalog import DEFAULT_CATALOG
 from graspling.services.icub_sim.controller_config import ControllerConfig
 from graspling.services.icub_sim.trial import Robots, TrialResult, run_trial
 from graspling.services.icub_sim.world import WorldConfig
 from graspling.shared import workspace
+from graspling.shared.catalog import load_catalog
+from graspling.shared.vocabulary import GRASP_STYLES
 
 # The experiment's band of random poses: x, y in m, yaw in rad.
 WORKSPACE = {"x": workspace.RANDOM_X_M, "y": workspace.RANDOM_Y_M, "yaw": workspace.RANDOM_YAW_RAD}
-STYLES = ("side", "top")
 
 # Good offsets (m, robot frame) from the true bounding box's surface centre (side: the +y face, top: the top
 # face), per object and style: where the true palm stood, on average over the two stage-1 positions, at the
@@ -130,7 +131,7 @@ class Outcome:
 _overrides: dict[str, dict[str, Any]] = {"controller": {}, "world": {}, "trial": {}}
 _robots = Robots(_overrides["world"], _overrides["controller"])  # one per seed in each process
 TRIAL_SETTINGS = ("reach_s", "lift_s")  # run_trial's durations, settable as trial.KEY=VALUE
-_catalog = load_catalog()
+_catalog = load_catalog(DEFAULT_CATALOG)
 
 
 def _run(attempt: Try, rose_m: float) -> Outcome:
@@ -200,7 +201,7 @@ def make_tries(
                 else good_offset(name, style, _catalog[name].size[2]),
                 dtype=float,
             )
-            rng = np.random.default_rng(np.random.SeedSequence([seed, sum(map(ord, name)), STYLES.index(style)]))
+            rng = np.random.default_rng(np.random.SeedSequence([seed, sum(map(ord, name)), GRASP_STYLES.index(style)]))
             plan = [("good", np.zeros(3), tries)] + [
                 (label, np.asarray(step), bad_tries) for label, step in BAD_STEPS[style].items()
             ]
@@ -225,7 +226,9 @@ def scan_tries(
     for name in names:
         for style in styles:
             base = good_offset(name, style, _catalog[name].size[2])
-            rng = np.random.default_rng(np.random.SeedSequence([seed, sum(map(ord, name)), STYLES.index(style), 7]))
+            rng = np.random.default_rng(
+                np.random.SeedSequence([seed, sum(map(ord, name)), GRASP_STYLES.index(style), 7])
+            )
             for x in grid.get("x", [base[0]]):
                 for y in grid.get("y", [base[1]]):
                     for z in grid.get("z", [base[2]]):

@@ -1,7 +1,8 @@
 """The Robot and Learner of :mod:`.lab` over the bus — and, where a simulated key is absent, a person.
 
-``BusRobot`` calls the keys of one robot namespace (icub, world, featurizer, caregiver); an rpc nothing
-answered or that timed out becomes :class:`ServiceLost` naming the key's owner, so the trial flow can
+``BusRobot`` calls the keys of one robot namespace through the typed clients of
+:mod:`graspling.shared.clients` (icub, world, featurizer, caregiver); an rpc nothing answered or that
+timed out becomes :class:`ServiceLost` naming the key's owner, so the trial flow can
 wait for the service's liveliness token and redo the trial. The hardware path: without ``world/*`` a
 :class:`TerminalWorld` asks the person at the terminal to place each object; without
 ``caregiver/correct`` a :class:`TerminalCaregiver` asks them to move the hand, and the correction is
@@ -14,33 +15,27 @@ import logging
 import math
 import sys
 import time
-import typing
 from collections.abc import Callable
-from pathlib import Path
 
 import numpy as np
-import yaml
 
 from graspling.services.coordinator.experiment.lab import ServiceLost
-from graspling.services.coordinator.experiment.plan import Style
 from graspling.services.coordinator.supervision.stack import alive_in
 from graspling.shared import keys
 from graspling.shared import messages as m
-from graspling.shared.bus import Bus, Latest
-from graspling.shared.errors import FAILED, CallFailed, RpcError
-from graspling.shared.keys import Key, ReplyT, RequestT
-from graspling.shared.messages.world import ObjectSet, ShapeKind
+from graspling.shared.bus import Bus
+from graspling.shared.clients import CaregiverClient, FeaturizerClient, IcubClient, LearnerClient, WorldClient
+from graspling.shared.errors import FAILED, NOT_READY, CallFailed, RpcError
+from graspling.shared.keys import AnyKey
+from graspling.shared.vocabulary import GraspStyle
 
 log = logging.getLogger("graspling.coordinator")
 PLACE_TRIES = 3  # world/place refused as "not home": send the arm home and try again, this often in all
 
 
-def call(bus: Bus, key: Key[RequestT, ReplyT], request: RequestT, timeout: float | None = None) -> ReplyT:
-    """``bus.call``, with "nobody answered" turned into ServiceLost (structured errors pass through)."""
-    try:
-        return bus.call(key, request, timeout)
-    except CallFailed as error:
-        raise ServiceLost(key.owner, key.path, str(error)) from None
+def service_lost(key: AnyKey, error: CallFailed) -> ServiceLost:
+    """What a client of the experiment raises when nothing answered ``key``: the key's owner is lost."""
+    return ServiceLost(key.owner, key.path, str(error))
 
 
 def wait_alive(bus: Bus, service: str, timeout_s: float, poll_s: float = 0.3) -> bool:
@@ -63,67 +58,6 @@ def ask_on_stderr(text: str) -> str:
     """``input`` with the question on stderr: stdout stays the command's answer (``--json``'s metrics)."""
     print(text, end="", file=sys.stderr, flush=True)
     return input()
-
-
-def load_catalog_file(path: Path) -> list[m.CatalogObject]:
-    """Objects from a catalog YAML in icub-sim's format (``objects: [{name, set, shape, size, ...}]``).
-
-    Raises ValueError naming the file and the object for anything a trial could not use: no objects, an
-    entry without a name, an unknown set or shape, a size that is not three positive lengths (m), a colour
-    that is not three numbers in 0..1, a mass or friction that is not a positive number.
-    """
-    try:
-        data = yaml.safe_load(Path(path).read_text()) or {}
-    except yaml.YAMLError as error:
-        raise ValueError(f"{path}: not YAML: {error}") from None
-    entries = data.get("objects", []) if isinstance(data, dict) else None
-    if not isinstance(entries, list):
-        raise ValueError(f"{path}: expected `objects:` with a list of objects")
-    objects = [_catalog_object(entry, f"{path}: object {index + 1}") for index, entry in enumerate(entries)]
-    if not objects:
-        raise ValueError(f"{path}: no objects")
-    return objects
-
-
-def _catalog_object(entry: object, where: str) -> m.CatalogObject:
-    if not isinstance(entry, dict) or not entry.get("name"):
-        raise ValueError(f"{where}: needs at least a name")
-    where = f"{where} ({entry['name']})"
-    object_set, shape = entry.get("set", "training"), entry.get("shape", "box")
-    if object_set not in typing.get_args(ObjectSet):
-        raise ValueError(f"{where}: set {object_set!r}; use {' or '.join(typing.get_args(ObjectSet))}")
-    if shape not in typing.get_args(ShapeKind):
-        raise ValueError(f"{where}: shape {shape!r}; use one of {', '.join(typing.get_args(ShapeKind))}")
-    size = _numbers(entry.get("size"), where, "size")
-    color = _numbers(entry.get("color", [0.5, 0.5, 0.5]), where, "color")
-    if not (size > 0).all():
-        raise ValueError(f"{where}: size must be three positive lengths in metres, got {size.tolist()}")
-    if not ((color >= 0) & (color <= 1)).all():
-        raise ValueError(f"{where}: color must be three numbers in 0..1, got {color.tolist()}")
-    mass, friction = (
-        _positive(entry.get(name, default), where, name) for name, default in (("mass", 0.2), ("friction", 0.8))
-    )
-    return m.CatalogObject(
-        name=str(entry["name"]), set=object_set, shape=shape, mass=mass, friction=friction, size=size, color=color
-    )
-
-
-def _numbers(value: object, where: str, name: str) -> np.ndarray:
-    """Three finite numbers, or ValueError naming the object and the field."""
-    try:
-        array = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        array = np.array([])
-    if array.shape != (3,) or not np.isfinite(array).all():
-        raise ValueError(f"{where}: {name} must be three numbers, got {value!r}")
-    return array
-
-
-def _positive(value: object, where: str, name: str) -> float:
-    number = float(value) if isinstance(value, int | float) and not isinstance(value, bool) else math.nan
-    if not (math.isfinite(number) and number > 0):
-        raise ValueError(f"{where}: {name} must be a positive number, got {value!r}")
-    return number
 
 
 class TerminalWorld:
@@ -179,7 +113,8 @@ class TerminalCaregiver:
 
 
 class BusRobot:
-    """A Robot over the keys of one namespace (see :mod:`.lab`)."""
+    """A Robot over the keys of one namespace (see :mod:`.lab`): the typed clients of icub, world,
+    featurizer and caregiver, or the person at the terminal in place of world and caregiver."""
 
     def __init__(
         self,
@@ -193,34 +128,31 @@ class BusRobot:
         self.world = world  # None: the world keys answer (simulation)
         self.caregiver = caregiver  # None: caregiver-sim answers
         self.features_timeout_s = features_timeout_s
-        self._arm: Latest[m.ArmState] | None = None
-
-    def arm_state(self) -> Latest[m.ArmState]:
-        if self._arm is None:
-            self._arm, _ = self.bus.latest(keys.ARM_STATE)
-        return self._arm
+        self.icub = IcubClient(bus, service_lost)
+        self.world_keys = WorldClient(bus, service_lost)
+        self.featurizer = FeaturizerClient(bus, service_lost)
+        self.caregiver_keys = CaregiverClient(bus, service_lost)
 
     def palm_now(self, timeout_s: float = 2.0) -> np.ndarray:
         """The palm position from the newest arm state (the robot's own estimate)."""
-        state = self.arm_state().wait_for(lambda s: True, timeout_s)
+        state = self.icub.arm_state().wait_for(lambda s: True, timeout_s)
         if state is None:
-            raise ServiceLost("icub-sim", keys.ARM_STATE.path, "no arm state")
+            raise ServiceLost(keys.ARM_STATE.owner, keys.ARM_STATE.path, "no arm state")
         return np.array(state.palm_position, dtype=float)
 
     def catalog(self) -> list[m.CatalogObject]:
         if self.world is not None:
             return list(self.world.objects)
-        return list(call(self.bus, keys.WORLD_OBJECTS, m.Empty()).objects)
+        return list(self.world_keys.objects().objects)
 
     def place(self, obj: str, x: float, y: float, yaw: float) -> m.PlaceReply:
         if self.world is not None:
             return self.world.place(obj, x, y, yaw)
-        request = m.PlaceRequest(object=obj, x=x, y=y, yaw=yaw)
         for tries_left in reversed(range(PLACE_TRIES)):
             try:
-                return call(self.bus, keys.WORLD_PLACE, request)
+                return self.world_keys.place(obj, x, y, yaw)
             except RpcError as error:
-                if error.code != "not_ready" or not tries_left:
+                if error.code != NOT_READY or not tries_left:
                     raise
                 # the world places only with the arm home and the hand open (an earlier run may have stopped
                 # with the hand up, or a home motion was blocked by the object): send it home, then place
@@ -229,65 +161,42 @@ class BusRobot:
         raise AssertionError("unreachable")
 
     def features(self, min_scene_seq: int) -> m.ObjectFeatures:
-        request = m.FeaturesRequest(min_scene_seq=min_scene_seq, timeout_s=self.features_timeout_s)
-        return call(self.bus, keys.FEATURES, request, timeout=self.features_timeout_s + keys.FEATURES.timeout_s)
+        return self.featurizer.features(min_scene_seq, self.features_timeout_s)
 
-    def reach(self, target: np.ndarray, style: Style, duration_s: float) -> m.ReachReply:
-        request = m.ReachRequest(
-            target=np.asarray(target, dtype=float),
-            style=style,
-            duration_s=duration_s,
-        )
-        return call(self.bus, keys.ARM_REACH, request)
+    def reach(self, target: np.ndarray, style: GraspStyle, duration_s: float) -> m.ReachReply:
+        return self.icub.reach(target, style, duration_s)
 
-    def correct(self, style: Style, attempt: int, placed_position: np.ndarray | None = None) -> m.CorrectReply:
+    def correct(self, style: GraspStyle, attempt: int, placed_position: np.ndarray | None = None) -> m.CorrectReply:
         if self.caregiver is not None:
             return self.caregiver.correct(style, attempt, placed_position)
-        request = m.CorrectRequest(
-            style=style,
-            attempt=attempt,
-            placed_position=None if placed_position is None else np.asarray(placed_position, dtype=float),
-        )
-        return call(self.bus, keys.CAREGIVER_CORRECT, request)
+        return self.caregiver_keys.correct(style, attempt, placed_position)
 
     def grasp(self) -> m.GraspReply:
-        return call(self.bus, keys.HAND_GRASP, m.GraspRequest())
+        return self.icub.grasp()
 
     def lift(self, height_m: float, duration_s: float = 1.5, hold_s: float = 1.0) -> m.LiftReply:
-        return call(self.bus, keys.ARM_LIFT, m.LiftRequest(height_m=height_m, hold_s=hold_s, duration_s=duration_s))
+        return self.icub.lift(height_m, duration_s, hold_s)
 
     def truth(self) -> m.WorldTruth | None:
         if self.world is not None:
             return None
-        return call(self.bus, keys.WORLD_TRUTH, m.Empty())
+        return self.world_keys.truth()
 
     def release(self) -> None:
-        call(self.bus, keys.HAND_OPEN, m.Empty())
-        call(self.bus, keys.ARM_HOME, m.Empty())
+        self.icub.open_hand()
+        self.icub.home()
 
     def wait_for(self, service: str, timeout_s: float) -> bool:
-        if service == "caregiver-sim" and self.caregiver is not None:
+        if service == keys.CAREGIVER_CORRECT.owner and self.caregiver is not None:
             return True
         return wait_alive(self.bus, service, timeout_s)
 
 
-class BusLearner:
-    """The Learner of :mod:`.lab` over the learner's four keys."""
+class BusLearner(LearnerClient):
+    """The Learner of :mod:`.lab`: the learner's client, a silent learner raising ServiceLost."""
 
     def __init__(self, bus: Bus) -> None:
-        self.bus = bus
-
-    def append(self, record: m.TrialRecord) -> m.TrialAck:
-        return call(self.bus, keys.LEARNER_TRIALS, record)
-
-    def train(self, request: m.TrainRequest) -> m.TrainReply:
-        return call(self.bus, keys.LEARNER_TRAIN, request)
-
-    def predict(self, request: m.PredictRequest) -> m.PredictReply:
-        return call(self.bus, keys.LEARNER_PREDICT, request)
-
-    def evaluate(self, request: m.EvaluateRequest) -> m.EvaluateReply:
-        return call(self.bus, keys.LEARNER_EVALUATE, request)
+        super().__init__(bus, service_lost)
 
     def wait_for(self, service: str, timeout_s: float) -> bool:
         return wait_alive(self.bus, service, timeout_s)
@@ -298,9 +207,10 @@ def world_present(bus: Bus, timeout_s: float = 3.0, tries: int = 3) -> bool:
 
     Asked a few times: a session opened a moment ago may not have learned every route yet.
     """
+    world = WorldClient(bus)
     for attempt in range(tries):
         try:
-            bus.call(keys.WORLD_OBJECTS, m.Empty(), timeout=timeout_s)
+            world.objects(timeout_s)
             return True
         except CallFailed:
             if attempt + 1 < tries:

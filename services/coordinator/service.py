@@ -37,7 +37,6 @@ from graspling.services.coordinator.buslab import (
     BusRobot,
     TerminalCaregiver,
     TerminalWorld,
-    load_catalog_file,
     world_present,
 )
 from graspling.services.coordinator.experiment import plan
@@ -48,8 +47,10 @@ from graspling.services.coordinator.experiment.progress import ConsoleProgress, 
 from graspling.services.coordinator.supervision.stack import Stack, alive_in, robot_namespaces
 from graspling.shared import keys
 from graspling.shared.bus import Bus, BusConfig, open_session
+from graspling.shared.catalog import load_catalog
 from graspling.shared.config import add_bus_arguments, bus_config_from
 from graspling.shared.messages import EvaluateReply, TrainReply
+from graspling.shared.vocabulary import GRASP_STYLES, GraspStyle
 
 log = logging.getLogger("graspling.coordinator")
 
@@ -99,7 +100,7 @@ def build_parser() -> argparse.ArgumentParser:
 # ----------------------------------------------------------------------------------------- set-up
 
 
-def _run_folder(args: argparse.Namespace) -> tuple[Path, str, plan.ExperimentConfig, tuple[plan.Style, ...], bool]:
+def _run_folder(args: argparse.Namespace) -> tuple[Path, str, plan.ExperimentConfig, tuple[GraspStyle, ...], bool]:
     """(folder, run id, config, styles, resumed) from the flags, or from the journal of --resume."""
     if args.resume:
         folder = Path(args.resume)
@@ -119,7 +120,7 @@ def _run_folder(args: argparse.Namespace) -> tuple[Path, str, plan.ExperimentCon
         config = config.with_overrides(seed=args.seed)
     if args.set:
         config = plan.apply_overrides(config, args.set)
-    styles = tuple(plan.STYLES) if args.style == "both" else (args.style,)
+    styles = tuple(GRASP_STYLES) if args.style == "both" else (args.style,)
     config = config.with_overrides(styles=styles)
     folder = Path(args.out) if args.out else Path("runs") / f"{config.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     if (folder / JOURNAL_NAME).exists():
@@ -157,16 +158,16 @@ def _status_publisher(bus: Bus, progress: ConsoleProgress, stopping: threading.E
     return thread
 
 
-def _robots(session: Any, namespaces: list[str], catalog: Path | None, use_running: bool) -> list[BusRobot]:
+def _robots(base: Bus, namespaces: list[str], catalog: Path | None, use_running: bool) -> list[BusRobot]:
     robots = []
     for namespace in namespaces:
-        bus = Bus(session, namespace, owns_session=False)
+        bus = base.view(namespace)
         world = caregiver = None
         if use_running and not world_present(bus):
             if catalog is None:
                 raise SystemExit(f"{namespace}: world/* is absent (a real lab?); give the objects with --catalog FILE")
             try:
-                world = TerminalWorld(load_catalog_file(catalog))
+                world = TerminalWorld([spec.to_message() for spec in load_catalog(catalog).values()])
             except (OSError, ValueError) as error:
                 raise SystemExit(f"--catalog: {error}") from None
             log.warning("%s: no world/* — a person places the objects", namespace)
@@ -242,7 +243,7 @@ class RunContext:
     folder: Path
     run_id: str
     config: plan.ExperimentConfig
-    styles: tuple[plan.Style, ...]
+    styles: tuple[GraspStyle, ...]
     resumed: bool
     progress: ConsoleProgress
     journal: Journal
@@ -349,7 +350,7 @@ def _run_trials(run: RunContext, interrupt: threading.Event, stopping: threading
         progress.note("started " + "; ".join(f"{ns}: {', '.join(s)}" for ns, s in started.items()))
     startup_s = time.monotonic() - run.began
     catalog = Path(args.catalog) if args.catalog else None
-    robots = _robots(run.session, run.namespaces, catalog, args.use_running)
+    robots = _robots(base, run.namespaces, catalog, args.use_running)
     _status_publisher(base, progress, stopping)
     manager = ExperimentManager(
         run.config, run.run_id, robots, BusLearner(base), run.journal, progress, stopping=interrupt

@@ -136,12 +136,12 @@ def test_liveliness_tokens_name_service_version_and_contract(peer_pair: tuple[Bu
 
 def test_namespaces_keep_two_robots_apart(peer_pair: tuple[Bus, Bus]) -> None:
     listener, connector = peer_pair
-    robot2 = Bus(listener.session, "graspling/sim2", owns_session=False)
+    robot2 = listener.view("graspling/sim2")
     robot2.serve(keys.WORLD_PLACE, place_handler)
     time.sleep(0.2)
     with pytest.raises(RpcUnavailable):
         connector.call(keys.WORLD_PLACE, m.PlaceRequest(object="cup", x=-0.3, y=0.1), timeout=2)
-    caller2 = Bus(connector.session, "graspling/sim2", owns_session=False)
+    caller2 = connector.view("graspling/sim2")
     assert caller2.call(keys.WORLD_PLACE, m.PlaceRequest(object="cup", x=-0.3, y=0.1), timeout=5).scene_seq == 7
     robot2.close()
 

@@ -16,10 +16,11 @@ import numpy as np
 
 from graspling.services.coordinator.experiment.journal import Journal
 from graspling.services.coordinator.experiment.lab import Learner, Robot
-from graspling.services.coordinator.experiment.plan import ExperimentConfig, Style, TrialSpec, rng_for
+from graspling.services.coordinator.experiment.plan import ExperimentConfig, TrialSpec, rng_for
 from graspling.services.coordinator.experiment.pool import RobotPool
 from graspling.services.coordinator.experiment.trial import Attempt, PerceptionCache, TrialSettings
 from graspling.shared.messages import TrainReply
+from graspling.shared.vocabulary import GraspStyle
 
 
 class ProgressSink(Protocol):
@@ -128,7 +129,7 @@ class RunContext:
         """The run's random stream of one named draw (see :func:`plan.rng_for`)."""
         return rng_for(self.config.seed, *names)
 
-    def model_ids(self, style: Style, *stages: str) -> dict[str, str]:
+    def model_ids(self, style: GraspStyle, *stages: str) -> dict[str, str]:
         """The model ids of ``style``'s trained ``stages``; RuntimeError if one is not trained yet."""
         models = self.models[style]
         ids = {}

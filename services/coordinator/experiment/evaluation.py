@@ -10,11 +10,11 @@ from typing import Literal
 from graspling.services.coordinator.experiment.attempts import learner_call
 from graspling.services.coordinator.experiment.context import RunContext
 from graspling.services.coordinator.experiment.lab import RpcError
-from graspling.services.coordinator.experiment.plan import Style
 from graspling.shared.messages import EvaluateReply, EvaluateRequest
+from graspling.shared.vocabulary import GraspStyle
 
 
-def evaluation_requests(ctx: RunContext, style: Style) -> dict[str, EvaluateRequest]:
+def evaluation_requests(ctx: RunContext, style: GraspStyle) -> dict[str, EvaluateRequest]:
     """The four evaluations of a style, by name: three cross-validations on the run's seed and the sweep."""
     c = ctx.config
 
@@ -40,7 +40,7 @@ def evaluation_requests(ctx: RunContext, style: Style) -> dict[str, EvaluateRequ
     }
 
 
-def run_evaluations(ctx: RunContext, style: Style) -> dict[str, EvaluateReply | None]:
+def run_evaluations(ctx: RunContext, style: GraspStyle) -> dict[str, EvaluateReply | None]:
     """Cross-validation (Tables 7.2, 7.3, 7.5, 7.6) and the relevancy-threshold sweep (Figures 7.2, 7.3)."""
     results: dict[str, EvaluateReply | None] = {}
     for name, request in evaluation_requests(ctx, style).items():

@@ -41,7 +41,7 @@ from graspling.services.coordinator.experiment.evaluation import run_evaluations
 from graspling.services.coordinator.experiment.journal import Journal
 from graspling.services.coordinator.experiment.lab import Learner, Robot
 from graspling.services.coordinator.experiment.models import train
-from graspling.services.coordinator.experiment.plan import ExperimentConfig, ObjectInfo, Style, choose_objects
+from graspling.services.coordinator.experiment.plan import ExperimentConfig, ObjectInfo, choose_objects
 from graspling.services.coordinator.experiment.stage1 import exploration_run_id, run_stage1, xyz
 from graspling.services.coordinator.experiment.stage2 import run_stage2
 from graspling.services.coordinator.experiment.testing import (
@@ -51,6 +51,7 @@ from graspling.services.coordinator.experiment.testing import (
     run_tests,
 )
 from graspling.services.coordinator.experiment.trial import TrialSettings
+from graspling.shared.vocabulary import GraspStyle
 
 ResultT = TypeVar("ResultT")  # what a phase's work returns
 
@@ -97,12 +98,12 @@ class ExperimentManager:
         """Attempts given up because the object was not perceived, as ``trial key: why``."""
         return self.context.perception_failures
 
-    def run(self, styles: Sequence[Style] | None = None) -> ExperimentOutcome:
+    def run(self, styles: Sequence[GraspStyle] | None = None) -> ExperimentOutcome:
         """Everything, for each style; returns once the last evaluation is journaled."""
         return run_experiment(self.context, styles)
 
 
-def run_experiment(ctx: RunContext, styles: Sequence[Style] | None = None) -> ExperimentOutcome:
+def run_experiment(ctx: RunContext, styles: Sequence[GraspStyle] | None = None) -> ExperimentOutcome:
     """Every mode for each style (see the module docstring); returns once the last evaluation is journaled."""
     started = time.monotonic()
     catalog = [
@@ -139,7 +140,7 @@ def estimates(config: ExperimentConfig, n_training: int, n_novel: int) -> dict[s
 
 def run_style(
     ctx: RunContext,
-    style: Style,
+    style: GraspStyle,
     training: list[ObjectInfo],
     novel: list[ObjectInfo],
     planned: dict[str, int] | None = None,
@@ -163,7 +164,7 @@ def run_style(
 
 
 def _phase(
-    ctx: RunContext, mode: str, work: Callable[[], ResultT], *, style: Style, planned: dict[str, int]
+    ctx: RunContext, mode: str, work: Callable[[], ResultT], *, style: GraspStyle, planned: dict[str, int]
 ) -> ResultT:
     """Run one phase under its progress mode, then correct the bar by the attempts it really took."""
     ctx.progress.set_mode(mode, style)

@@ -9,14 +9,14 @@ import numpy as np
 
 from graspling.services.coordinator.experiment.attempts import learner_call
 from graspling.services.coordinator.experiment.context import RunContext
-from graspling.services.coordinator.experiment.plan import Style
 from graspling.services.coordinator.experiment.trial import OffsetChoice
+from graspling.shared.feature_schema import feature_names_of
 from graspling.shared.messages import ObjectFeatures, PredictReply, PredictRequest, TrainReply, TrainRequest
-from graspling.shared.messages.learner import Stage
+from graspling.shared.vocabulary import GraspStyle, ModelFamily
 
 
 def train(
-    ctx: RunContext, style: Style, stage: Stage, run_id: str | None = None, step: str | None = None
+    ctx: RunContext, style: GraspStyle, stage: ModelFamily, run_id: str | None = None, step: str | None = None
 ) -> TrainReply:
     """Train (or take the journaled result of training) one model family."""
     run_id = run_id or ctx.run_id
@@ -31,13 +31,13 @@ def train(
 
 
 def predict(
-    ctx: RunContext, style: Style, features: ObjectFeatures, model_ids: dict[str, str], run_id: str | None = None
+    ctx: RunContext, style: GraspStyle, features: ObjectFeatures, model_ids: dict[str, str], run_id: str | None = None
 ) -> PredictReply:
     """Every asked model's prediction for one perception."""
     request = PredictRequest(
         run_id=run_id or ctx.run_id,
         style=style,
-        feature_names=list(features.names),
+        feature_names=list(feature_names_of(features.feature_set)),
         features=np.asarray(features.values, dtype=float),
         model_ids=dict(model_ids),
     )
@@ -45,7 +45,7 @@ def predict(
 
 
 def stage1_choice(
-    ctx: RunContext, style: Style, features: ObjectFeatures, ids: dict[str, str], run_id: str | None = None
+    ctx: RunContext, style: GraspStyle, features: ObjectFeatures, ids: dict[str, str], run_id: str | None = None
 ) -> OffsetChoice:
     """The stage-1 model's offsets for one perception (what stage 2 and the stage-1 tests reach with)."""
     prediction = predict(ctx, style, features, ids, run_id)

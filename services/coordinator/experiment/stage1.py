@@ -16,9 +16,10 @@ import numpy as np
 from graspling.services.coordinator.experiment.attempts import Job, journaled_attempt
 from graspling.services.coordinator.experiment.context import RunContext
 from graspling.services.coordinator.experiment.exploration import ExploreContext, Explorer, make_explorer
-from graspling.services.coordinator.experiment.plan import ObjectInfo, Style, TrialSpec
+from graspling.services.coordinator.experiment.plan import ObjectInfo, TrialSpec
 from graspling.services.coordinator.experiment.trial import OffsetChoice
 from graspling.shared.messages import ObjectFeatures
+from graspling.shared.vocabulary import GraspStyle
 
 
 def exploration_run_id(ctx: RunContext, index: int) -> str:
@@ -29,7 +30,7 @@ def exploration_run_id(ctx: RunContext, index: int) -> str:
 
 
 def run_stage1(
-    ctx: RunContext, style: Style, strategy: str, training: list[ObjectInfo], run_id: str
+    ctx: RunContext, style: GraspStyle, strategy: str, training: list[ObjectInfo], run_id: str
 ) -> list[dict[str, Any]]:
     """Explore at the fixed positions until enough grasps hold per object and position.
 
@@ -64,7 +65,7 @@ def run_stage1(
 
 def _explore_job(
     ctx: RunContext,
-    style: Style,
+    style: GraspStyle,
     strategy: str,
     explorer: Explorer,
     obj: ObjectInfo,

@@ -12,11 +12,12 @@ from graspling.services.coordinator.experiment.attempts import journaled_attempt
 from graspling.services.coordinator.experiment.context import RunContext
 from graspling.services.coordinator.experiment.lab import Robot
 from graspling.services.coordinator.experiment.models import stage1_choice
-from graspling.services.coordinator.experiment.plan import ObjectInfo, Style, TrialSpec, stage2_redraw, stage2_specs
+from graspling.services.coordinator.experiment.plan import ObjectInfo, TrialSpec, stage2_redraw, stage2_specs
 from graspling.services.coordinator.experiment.trial import Attempt
+from graspling.shared.vocabulary import GraspStyle
 
 
-def run_stage2(ctx: RunContext, style: Style, training: list[ObjectInfo]) -> list[list[Attempt]]:
+def run_stage2(ctx: RunContext, style: GraspStyle, training: list[ObjectInfo]) -> list[list[Attempt]]:
     """Training objects at random poses; stage-1 offsets; the caregiver corrects (bounded retries).
 
     A pose is given up after ``max_corrections`` failed attempts, or at once when the reach knocked

@@ -14,12 +14,13 @@ from graspling.services.coordinator.experiment.attempts import append, journaled
 from graspling.services.coordinator.experiment.context import RunContext
 from graspling.services.coordinator.experiment.lab import Robot, RpcError
 from graspling.services.coordinator.experiment.models import predict, stage1_choice, train
-from graspling.services.coordinator.experiment.plan import ObjectInfo, Style, TrialSpec, sweep_positions, test_poses
+from graspling.services.coordinator.experiment.plan import ObjectInfo, TrialSpec, sweep_positions, test_poses
 from graspling.services.coordinator.experiment.trial import Attempt, OffsetChoice
 from graspling.shared.messages import ObjectFeatures, PredictReply, TrialRecord
+from graspling.shared.vocabulary import GraspStyle
 
 
-def run_stage1_test(ctx: RunContext, style: Style, novel: list[ObjectInfo]) -> list[Attempt | None]:
+def run_stage1_test(ctx: RunContext, style: GraspStyle, novel: list[ObjectInfo]) -> list[Attempt | None]:
     """§7.2.2: novel objects at the fixed positions, reached with the stage-1 prediction alone."""
     ids = ctx.model_ids(style, "stage1")
     jobs = []
@@ -42,7 +43,7 @@ def run_stage1_test(ctx: RunContext, style: Style, novel: list[ObjectInfo]) -> l
 
 def run_tests(
     ctx: RunContext,
-    style: Style,
+    style: GraspStyle,
     novel: list[ObjectInfo],
     run_id: str | None = None,
     conditions: Sequence[str] | None = None,
@@ -102,7 +103,7 @@ def condition_offsets(condition: str, prediction: PredictReply) -> OffsetChoice:
     raise KeyError(f"no test condition {condition!r}")
 
 
-def run_correction_sweep(ctx: RunContext, style: Style, training: list[ObjectInfo]) -> list[Attempt | None]:
+def run_correction_sweep(ctx: RunContext, style: GraspStyle, training: list[ObjectInfo]) -> list[Attempt | None]:
     """Figure 7.6: training objects moved away from a stage-1 position along x and along y; the
     caregiver corrects the stage-1 prediction at each position, and the correction is recorded."""
     ids = ctx.model_ids(style, "stage1")
@@ -124,7 +125,7 @@ def run_correction_sweep(ctx: RunContext, style: Style, training: list[ObjectInf
     return ctx.pool.map(jobs)
 
 
-def stage2_records(ctx: RunContext, style: Style) -> list[TrialRecord]:
+def stage2_records(ctx: RunContext, style: GraspStyle) -> list[TrialRecord]:
     """This run's stage-2 attempts of a style, in plan order (pose, then attempt)."""
     records = [
         r for r, _e, _s in ctx.journal.trials() if r.run_id == ctx.run_id and r.style == style and r.stage == "stage2"
@@ -137,7 +138,7 @@ def curve_run_id(ctx: RunContext, size: int) -> str:
     return f"{ctx.run_id}.curve-{size}"
 
 
-def run_learning_curve(ctx: RunContext, style: Style, novel: list[ObjectInfo]) -> None:
+def run_learning_curve(ctx: RunContext, style: GraspStyle, novel: list[ObjectInfo]) -> None:
     """Success on novel objects after training on the first n stage-2 trials, two-stage vs control.
 
     Each point is its own learner run (``<run>.curve-<n>``) holding copies of the first n stage-2

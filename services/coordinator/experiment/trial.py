@@ -24,7 +24,10 @@ import numpy as np
 
 from graspling.services.coordinator.experiment.lab import Robot, RpcError, ServiceLost
 from graspling.services.coordinator.experiment.plan import TrialSpec
+from graspling.shared import keys
 from graspling.shared.errors import FAILED, NOT_READY
+from graspling.shared.feature_schema import feature_names_of
+from graspling.shared.grasp_surface import surface_centre
 from graspling.shared.messages import CorrectReply, ObjectFeatures, PlaceReply, PredictReply, TrialRecord
 
 log = logging.getLogger("graspling.coordinator")
@@ -40,19 +43,6 @@ class PerceptionFailed(Exception):
 class PerceptionMismatch(RuntimeError):
     """The featurizer describes another box than the experiment's config asks for: a featurizer found
     running was started with the other ``--bbox-kind``. Not retried - every trial would be the same."""
-
-
-def surface_centre(bbox_center: np.ndarray, bbox_size: np.ndarray, style: str) -> np.ndarray:
-    """The reach reference of §5.4.1: the right (+y) face's centre for side, the top face's for top."""
-    centre = np.asarray(bbox_center, dtype=float).copy()
-    size = np.asarray(bbox_size, dtype=float)
-    if style == "side":
-        centre[1] += size[1] / 2
-    elif style == "top":
-        centre[2] += size[2] / 2
-    else:
-        raise ValueError(f"unknown grasp style {style!r}")
-    return centre
 
 
 @dataclass(frozen=True)
@@ -235,7 +225,7 @@ def _correct(robot: Robot, spec: TrialSpec, placed: PlaceReply, outcome: _Outcom
         correction = robot.correct(spec.style, spec.failed_corrections, where)
     except RpcError as error:
         if error.code == NOT_READY:  # the caregiver lost the robot (it restarts): redo the trial
-            raise ServiceLost("caregiver-sim", "caregiver/correct", str(error)) from None
+            raise ServiceLost(keys.CAREGIVER_CORRECT.owner, keys.CAREGIVER_CORRECT.path, str(error)) from None
         if error.code != FAILED:
             raise
         # the caregiver will not correct (the reach knocked the object away): the attempt failed,
@@ -287,7 +277,7 @@ def _record(
         style=spec.style,
         object=spec.object,
         object_set=spec.object_set,
-        feature_names=list(features.names),
+        feature_names=list(feature_names_of(features.feature_set)),
         tactile_success=outcome.tactile,
         true_success=outcome.rose,
         pose=np.array(spec.pose, dtype=float),

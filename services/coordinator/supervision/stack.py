@@ -108,7 +108,7 @@ class Stack:
 
     def _views(self, bus: Bus) -> dict[str, Bus]:
         """One view of ``bus`` per wanted namespace, made once for a polling loop to reuse."""
-        return {namespace: _namespace_view(bus, namespace) for namespace in self.wanted()}
+        return {namespace: bus.view(namespace) for namespace in self.wanted()}
 
     def _missing_in(self, views: dict[str, Bus]) -> dict[str, list[str]]:
         out = {}
@@ -195,11 +195,6 @@ class Stack:
         self._threads.clear()
 
 
-def _namespace_view(bus: Bus, namespace: str) -> Bus:
-    """``bus``'s session seen under ``namespace`` (the session stays ``bus``'s to close)."""
-    return Bus(bus.session, namespace, owns_session=False)
-
-
 def alive_services(view: Bus, timeout_s: float = 0.5) -> set[str]:
     """The services with a liveliness token in the view's own namespace (not its sub-namespaces)."""
     return {entry["service"] for entry in view.alive(timeout_s) if "/" not in entry["service"]}
@@ -207,4 +202,4 @@ def alive_services(view: Bus, timeout_s: float = 0.5) -> set[str]:
 
 def alive_in(bus: Bus, namespace: str, timeout_s: float = 0.5) -> list[dict[str, str]]:
     """The liveliness tokens in ``namespace`` (only that namespace, not its sub-namespaces)."""
-    return [entry for entry in _namespace_view(bus, namespace).alive(timeout_s) if "/" not in entry["service"]]
+    return [entry for entry in bus.view(namespace).alive(timeout_s) if "/" not in entry["service"]]
