@@ -20,7 +20,7 @@ import numpy as np
 
 from graspling.services.icub_sim.catalog import DEFAULT_CATALOG
 from graspling.services.icub_sim.controller import Controller
-from graspling.services.icub_sim.trial import FIXED_POSITIONS, run_trial, surface_centre
+from graspling.services.icub_sim.trial import FIXED_POSITIONS, run_trial, true_surface_centre
 from graspling.services.icub_sim.world import World, WorldConfig
 from graspling.shared.catalog import load_catalog
 from graspling.shared.vocabulary import GRASP_STYLES
@@ -75,7 +75,7 @@ def run_bench(seconds: float = 10.0) -> dict[str, Any]:
             index += 1
         # 2. skin cost with the hand closed on the object (contacts present)
         position, _ = world.place(spec, *FIXED_POSITIONS[0], 0.0)
-        controller.reach(surface_centre(spec, position, 0.0, "top") + np.array(BENCH_OFFSETS["top"]), "top")
+        controller.reach(true_surface_centre(spec, position, 0.0, "top") + np.array(BENCH_OFFSETS["top"]), "top")
         controller.grasp()
         contacts = len(world.contacts().links)
         skin = _skin_ms(controller)

@@ -23,7 +23,7 @@ import numpy as np
 from graspling.services.icub_sim.catalog import DEFAULT_CATALOG
 from graspling.services.icub_sim.controller import Controller
 from graspling.services.icub_sim.safety import Refused
-from graspling.services.icub_sim.trial import Robots, run_trial, surface_centre
+from graspling.services.icub_sim.trial import Robots, run_trial, true_surface_centre
 from graspling.shared.catalog import load_catalog
 
 # What a cell or a trial can come to, in the order of docs/experiment.md's map codes
@@ -110,7 +110,7 @@ class _Worker:
         position = np.array([job.x, job.y, world.config.table_top_z + spec.size[2] / 2])
         result: dict[str, Any] = {"fits": world.placement_problem(spec, job.x, job.y) is None}
         for style, offset in job.offsets:
-            target = surface_centre(spec, position, 0.0, style) + np.asarray(offset)
+            target = true_surface_centre(spec, position, 0.0, style) + np.asarray(offset)
             entry: dict[str, Any] = {"outcome": "ok", "reason": None, "palm_error_cm": None}
             try:
                 goal = controller.plan_reach(target, style)[0]

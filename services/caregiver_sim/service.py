@@ -24,6 +24,7 @@ from graspling.services.caregiver_sim.rules import CALIBRATION_FILE, load_rules
 from graspling.shared import keys
 from graspling.shared import messages as m
 from graspling.shared.bus import Bus, Latest
+from graspling.shared.catalog import has_round_footprint
 from graspling.shared.clients import IcubClient, WorldClient
 from graspling.shared.config import section, setting
 from graspling.shared.errors import NOT_READY, CallFailed, RpcError
@@ -34,7 +35,6 @@ from graspling.shared.vocabulary import GraspStyle
 log = logging.getLogger("graspling.caregiver")
 
 SERVICE = "caregiver-sim"
-ROUND_SHAPES = ("cylinder", "sphere", "capsule")
 
 
 @dataclass
@@ -84,10 +84,7 @@ class BusArm:
     def shapes(self) -> dict[str, bool]:
         """Which catalog objects have a round footprint (their extents do not turn with yaw)."""
         catalog = self.world.objects()
-        return {
-            o.name: o.shape in ROUND_SHAPES or (o.shape == "mesh" and abs(o.size[0] - o.size[1]) < 1e-6)
-            for o in catalog.objects
-        }
+        return {o.name: has_round_footprint(o.shape, o.size) for o in catalog.objects}
 
 
 def serve(config: Config, bus: Bus, stopping: threading.Event) -> None:

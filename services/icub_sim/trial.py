@@ -18,7 +18,8 @@ from graspling.services.icub_sim.controller_config import ControllerConfig
 from graspling.services.icub_sim.safety import Refused
 from graspling.services.icub_sim.world import World, WorldConfig
 from graspling.shared import workspace
-from graspling.shared.catalog import ObjectSpec
+from graspling.shared.catalog import ObjectSpec, has_round_footprint
+from graspling.shared.grasp_surface import surface_centre
 
 # The two fixed stage-1 object positions (thesis Figure 7.1 a, b), as the coordinator plans them.
 FIXED_POSITIONS = workspace.FIXED_POSITIONS
@@ -52,21 +53,23 @@ class TrialResult:
         return self.held == self.object_rose
 
 
-def surface_centre(spec: ObjectSpec, position: np.ndarray, yaw: float, style: str) -> np.ndarray:
-    """The centre of the bounding box's right (+y) face for side, or its top face for top, robot frame.
+def footprint_box(spec: ObjectSpec, position: np.ndarray, yaw: float) -> tuple[np.ndarray, np.ndarray]:
+    """The object's axis-aligned bounding box at its yaw, robot frame: (centre, extents), m.
 
-    The box is the axis-aligned box of the object's footprint at its yaw (as a featurizer sees it).
+    The box a featurizer sees of the footprint: a round object's is its own; a box's grows with the yaw.
     """
     sx, sy, sz = spec.size
     c, s = abs(math.cos(yaw)), abs(math.sin(yaw))
-    if spec.shape in ("cylinder", "sphere", "capsule") or (spec.shape == "mesh" and sx == sy):
-        half_y = sy / 2
-    else:
-        half_y = (s * sx + c * sy) / 2
-    bottom = position[2] - sz / 2
-    if style == "side":
-        return np.array([position[0], position[1] + half_y, bottom + sz / 2])
-    return np.array([position[0], position[1], bottom + sz])
+    round_footprint = has_round_footprint(spec.shape, spec.size)
+    extent_x = sx if round_footprint else c * sx + s * sy
+    extent_y = sy if round_footprint else s * sx + c * sy
+    return np.array([position[0], position[1], position[2]], dtype=float), np.array([extent_x, extent_y, sz])
+
+
+def true_surface_centre(spec: ObjectSpec, position: np.ndarray, yaw: float, style: str) -> np.ndarray:
+    """The point a reach aims at on the object's true box: the grasp-surface rule of shared/grasp_surface."""
+    centre, extents = footprint_box(spec, position, yaw)
+    return surface_centre(centre, extents, style)
 
 
 def run_trial(
@@ -91,7 +94,7 @@ def run_trial(
     if fast:
         controller.reset()
     position, _ = world.place(spec, xy[0], xy[1], yaw)
-    target = surface_centre(spec, position, yaw, style) + np.asarray(offset)
+    target = true_surface_centre(spec, position, yaw, style) + np.asarray(offset)
     try:
         reach = controller.reach(target, style, reach_s)
     except Refused as refusal:

@@ -38,8 +38,10 @@ def test_the_catalog_has_one_parser() -> None:
 def test_the_experiment_and_the_caregiver_aim_at_the_one_surface_rule() -> None:
     defined = places(r"^def surface_centre\(")
     assert any(p.startswith("shared/grasp_surface.py") for p in defined), defined
-    # icub-sim's own trial (fidelity maps, benches) keeps a face rule of its own, from a catalog spec and a yaw
-    assert all(p.startswith(("shared/grasp_surface.py", "services/icub_sim/")) for p in defined), defined
+    assert len(defined) == 1 and defined[0].startswith("shared/grasp_surface.py"), defined
+    # icub-sim's own trials (fidelity maps, benches) apply it to the object's true footprint box
+    icub_trials = (REPO / "services/icub_sim/trial.py").read_text()
+    assert "from graspling.shared.grasp_surface import surface_centre" in icub_trials
     caregiver_rules = (REPO / "services/caregiver_sim/rules.py").read_text()
     assert "from graspling.shared.grasp_surface import surface_centre" in caregiver_rules
 

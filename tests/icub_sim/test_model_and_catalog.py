@@ -116,7 +116,7 @@ def test_user_catalog_with_its_own_mesh(tmp_path: Path) -> None:
 
 
 def test_the_torso_reaches_with_the_arm_across_the_workspace_within_icubs_limits(perfect_world) -> None:
-    from graspling.services.icub_sim.trial import surface_centre
+    from graspling.services.icub_sim.trial import true_surface_centre
     from graspling.shared import workspace
     from graspling.tools.reliability import good_offset
 
@@ -129,7 +129,7 @@ def test_the_torso_reaches_with_the_arm_across_the_workspace_within_icubs_limits
         for y in np.linspace(*workspace.RANDOM_Y_M, 3):
             centre = np.array([x, y, perfect_world.config.table_top_z + can.size[2] / 2])
             for style in ("side", "top"):
-                target = surface_centre(can, centre, 0.0, style) + np.asarray(good_offset(can.name, style))
+                target = true_surface_centre(can, centre, 0.0, style) + np.asarray(good_offset(can.name, style))
                 goal, *_ = controller.plan_reach(target, style)  # refuses (raises) if out of reach
                 np.testing.assert_allclose(controller.kinematics.palm(goal)[:3, 3], target, atol=0.003)
                 torsos.append(np.degrees(goal[: model.N_TORSO]))
@@ -139,3 +139,21 @@ def test_the_torso_reaches_with_the_arm_across_the_workspace_within_icubs_limits
     assert np.all((pitch >= -18.0 - 1e-9) & (pitch <= 30.0 + 1e-9)) and np.all(np.abs(yaw) <= 43.0 + 1e-9)
     # the torso takes part: it leans and turns differently for different targets
     assert np.ptp(yaw) > 10.0 and np.ptp(pitch) > 5.0
+
+
+def test_the_true_surface_centre_is_the_shared_rule_on_the_footprints_box() -> None:
+    from graspling.services.icub_sim.trial import true_surface_centre
+
+    catalog = load_catalog(DEFAULT_CATALOG)
+    boxy = next(spec for spec in catalog.values() if spec.shape == "box" and spec.size[0] != spec.size[1])
+    round_one = next(spec for spec in catalog.values() if spec.shape == "cylinder")
+    centre = np.array([-0.35, 0.05, 0.1])
+    sx, sy, sz = boxy.size
+    # turned a quarter, a box shows its length to the side; the top face is the box's top either way
+    np.testing.assert_allclose(true_surface_centre(boxy, centre, np.pi / 2, "side"), centre + [0, sx / 2, 0])
+    np.testing.assert_allclose(true_surface_centre(boxy, centre, 0.0, "side"), centre + [0, sy / 2, 0])
+    np.testing.assert_allclose(true_surface_centre(boxy, centre, 0.3, "top"), centre + [0, 0, sz / 2])
+    # a round footprint does not turn with the yaw
+    np.testing.assert_allclose(
+        true_surface_centre(round_one, centre, 1.0, "side"), centre + [0, round_one.size[1] / 2, 0]
+    )
