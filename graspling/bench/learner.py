@@ -3,7 +3,7 @@
     graspling bench learner --json
     python -m graspling.bench.learner --rounds 3
 
-On a seeded synthetic world (:mod:`graspling.services.learner.synthetic`): 40 successful stage-1 trials x 127
+On a seeded synthetic world (:mod:`graspling.bench.synthetic_trials`): 40 successful stage-1 trials x 127
 features, 3 axes.
 
 * ``cv_3fold_500_s`` — ``learner/evaluate`` of stage 1 with the thesis' protocol, 3-fold x 500 repeats
@@ -39,7 +39,7 @@ from graspling.services.learner.gpr import one_blas_thread
 from graspling.services.learner.learner import Learner, LearnerSettings
 from graspling.services.learner.models import SelectionRuleSpec, train_model, training_data
 from graspling.services.learner.store import TrialStore
-from graspling.services.learner.synthetic import SyntheticWorld
+from graspling.bench.synthetic_trials import SyntheticWorld
 from graspling.shared.messages.learner import EvaluateRequest, PredictRequest, TrainRequest
 from graspling.shared.vocabulary import ModelFamily
 

@@ -272,15 +272,6 @@ def figures(measurement: Measurement) -> dict[str, Any]:
         for style in GRASP_STYLES
     }
     regions, fractions, centres = _success_regions(measurement)
-    palm = {
-        style: [
-            c["kinematic"][style]["palm_error_cm"]
-            for c in measurement.cells
-            if c["kinematic"][style]["palm_error_cm"] is not None
-        ]
-        for style in GRASP_STYLES
-    }
-    every_palm = [v for style in GRASP_STYLES for v in palm[style]]
     return {
         "cell_cm": cell_cm,
         "workspace_cm2": fig.rounded(float(held_both.sum()) * area, 1),
@@ -302,24 +293,38 @@ def figures(measurement: Measurement) -> dict[str, Any]:
         "best_offset_sd_cm": _best_offset_sd(centres, measurement),
         **_perception_figures(measurement),
         **_correction_figures(centres, measurement)[0],
-        "palm_error_cm": {
-            "mean": fig.rounded(float(np.mean(every_palm)) if every_palm else None),
-            "max": fig.rounded(float(np.max(every_palm)) if every_palm else None),
-            **{
-                style: {
-                    "mean": fig.rounded(float(np.mean(palm[style])) if palm[style] else None),
-                    "max": fig.rounded(float(np.max(palm[style])) if palm[style] else None),
-                    "goals": len(palm[style]),
-                }
-                for style in GRASP_STYLES
-            },
-        },
+        "palm_error_cm": _palm_error_figures(measurement),
         "trials": measurement.trials,
         "wall_s": measurement.seconds.get("total"),
         # the robots' CPU time over --sims: the wall time on cores of their own
         "cpu_s": measurement.cpu_seconds.get("total"),
         "free_cores_wall_s": fig.rounded(measurement.cpu_seconds.get("total", 0.0) / config.sims, 1),
         "trial_cpu_s_mean": fig.rounded(_trial_cpu_mean(measurement), 3),
+    }
+
+
+def _palm_error_figures(measurement: Measurement) -> dict[str, Any]:
+    """The palm error the body's errors cause at the workspace's reach goals (cm): overall and per style."""
+    palm = {
+        style: [
+            c["kinematic"][style]["palm_error_cm"]
+            for c in measurement.cells
+            if c["kinematic"][style]["palm_error_cm"] is not None
+        ]
+        for style in GRASP_STYLES
+    }
+    every_palm = [v for style in GRASP_STYLES for v in palm[style]]
+    return {
+        "mean": fig.rounded(float(np.mean(every_palm)) if every_palm else None),
+        "max": fig.rounded(float(np.max(every_palm)) if every_palm else None),
+        **{
+            style: {
+                "mean": fig.rounded(float(np.mean(palm[style])) if palm[style] else None),
+                "max": fig.rounded(float(np.max(palm[style])) if palm[style] else None),
+                "goals": len(palm[style]),
+            }
+            for style in GRASP_STYLES
+        },
     }
 
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from graspling.services.learner.models import SelectionRuleSpec, train_model, training_data
-from graspling.services.learner.synthetic import SyntheticWorld
+from graspling.bench.synthetic_trials import SyntheticWorld
 
 
 @pytest.fixture(scope="session")
