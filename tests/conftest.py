@@ -7,13 +7,13 @@ import signal
 import socket
 import subprocess
 import sys
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 
 from graspling.shared.bus import Bus, BusConfig
+from tests.waiting import wait_for_peers, wait_for_port
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -28,17 +28,6 @@ def free_port() -> int:
 def graspling_cmd(*args: str) -> list[str]:
     """The graspling CLI as a subprocess command line (this interpreter, so the venv is used)."""
     return [sys.executable, "-m", "graspling", *args]
-
-
-def wait_until(predicate, timeout_s: float, interval_s: float = 0.1):  # type: ignore[no-untyped-def]
-    """Poll ``predicate`` until it returns something truthy; that value, or None after the timeout."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(interval_s)
-    return None
 
 
 def stop_process(process: subprocess.Popen, timeout_s: float = 5.0) -> int | None:  # type: ignore[type-arg]
@@ -56,15 +45,16 @@ def stop_process(process: subprocess.Popen, timeout_s: float = 5.0) -> int | Non
 @pytest.fixture
 def router_endpoint() -> Iterator[str]:
     """A `graspling router` process on a free loopback port, stopped after the test."""
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
     process = subprocess.Popen(
         graspling_cmd("router", "--listen", endpoint),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
         env=dict(os.environ, PYTHONUNBUFFERED="1"),
     )
-    time.sleep(0.5)
     try:
+        wait_for_port("127.0.0.1", port, timeout_s=15, what="the router", process=process)
         yield endpoint
     finally:
         stop_process(process)
@@ -76,8 +66,8 @@ def peer_pair() -> Iterator[tuple[Bus, Bus]]:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     listener = Bus.open(BusConfig(mode="peer", listen=[endpoint], connect=[]))
     connector = Bus.open(BusConfig(mode="peer", connect=[endpoint]))
-    time.sleep(0.3)
     try:
+        wait_for_peers(listener, connector)
         yield listener, connector
     finally:
         connector.close()

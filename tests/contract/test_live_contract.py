@@ -15,7 +15,8 @@ from pathlib import Path
 import pytest
 
 from graspling.shared.services import SERVICES
-from tests.conftest import free_port, graspling_cmd, wait_until
+from tests.conftest import free_port, graspling_cmd
+from tests.waiting import WaitTimeout, wait_until
 
 pytestmark = [pytest.mark.contract, pytest.mark.system]
 
@@ -40,10 +41,11 @@ def live_stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
         return {e["service"] for e in json.loads(out.stdout)["services"]} if out.returncode == 0 else set()
 
     try:
-        ready = wait_until(lambda: set(SERVICES_UNDER_TEST) <= alive(), 90, interval_s=1.0)
-        if not ready:
+        try:
+            wait_until(lambda: set(SERVICES_UNDER_TEST) <= alive(), 90, "every service's token", 1.0, process=up)
+        except WaitTimeout as timeout:
             tails = {p.name: p.read_text()[-800:] for p in Path(logs).glob("*.log")}
-            pytest.fail(f"services never all came up: {alive()}; logs: {tails}")
+            pytest.fail(f"{timeout}: services alive {alive()}; logs: {tails}")
         yield endpoint
     finally:
         up.send_signal(signal.SIGINT)

@@ -13,6 +13,7 @@ from graspling.shared import codec, keys
 from graspling.shared import messages as m
 from graspling.shared.bus import Bus, request_raw
 from graspling.shared.errors import RpcError, RpcTimeout, RpcUnavailable
+from tests.waiting import wait_for_server, wait_for_subscriber, wait_for_token, wait_until
 
 
 def place_handler(request: m.PlaceRequest) -> m.PlaceReply:
@@ -26,7 +27,7 @@ def place_handler(request: m.PlaceRequest) -> m.PlaceReply:
 def test_rpc_answers_results_and_structured_errors(peer_pair: tuple[Bus, Bus]) -> None:
     server, client = peer_pair
     server.serve(keys.WORLD_PLACE, place_handler)
-    time.sleep(0.2)
+    wait_for_server(client, keys.WORLD_PLACE)
     reply = client.call(keys.WORLD_PLACE, m.PlaceRequest(object="cup", x=-0.3, y=0.1), timeout=5)
     assert isinstance(reply, m.PlaceReply) and reply.scene_seq == 7
     np.testing.assert_allclose(reply.position, [-0.3, 0.1, 0.0])
@@ -46,7 +47,7 @@ def test_a_crashing_handler_answers_internal_and_the_server_lives(peer_pair: tup
         return m.ObjectCatalog(objects=[])
 
     server.serve(keys.WORLD_OBJECTS, flaky)
-    time.sleep(0.2)
+    wait_for_server(client, keys.WORLD_OBJECTS)
     with pytest.raises(RpcError) as raised:
         client.call(keys.WORLD_OBJECTS, m.Empty(), timeout=5)
     assert raised.value.code == "internal" and "boom" in raised.value.message
@@ -56,7 +57,7 @@ def test_a_crashing_handler_answers_internal_and_the_server_lives(peer_pair: tup
 def test_ten_thousand_malformed_payloads_each_get_a_structured_error(peer_pair: tuple[Bus, Bus]) -> None:
     server, client = peer_pair
     server.serve(keys.WORLD_PLACE, place_handler)
-    time.sleep(0.2)
+    wait_for_server(client, keys.WORLD_PLACE)
     rng = np.random.default_rng(0)
     shapes = [
         lambda i: rng.bytes(int(rng.integers(0, 200))),  # random bytes
@@ -93,7 +94,7 @@ def test_no_responder_and_a_slow_responder_are_told_apart(peer_pair: tuple[Bus, 
         )
 
     server.serve(keys.KINECT_TF, slow)
-    time.sleep(0.2)
+    wait_for_server(client, keys.KINECT_TF)
     with pytest.raises(RpcTimeout):
         client.call(keys.KINECT_TF, m.Empty(), timeout=0.5)
     release.set()
@@ -104,21 +105,15 @@ def test_pub_sub_delivers_validated_messages_and_counts_drops(peer_pair: tuple[B
     got: list[m.SkinFrame] = []
     subscription = subscriber_bus.subscribe(keys.SKIN, got.append)
     publisher = publisher_bus.publisher(keys.SKIN)
-    deadline = time.monotonic() + 5
-    while not publisher.has_subscribers() and time.monotonic() < deadline:
-        time.sleep(0.05)
+    wait_for_subscriber(publisher)
     for seq in (0, 1, 2, 5, 6):  # the publisher skips 3 and 4
         publisher.put(m.SkinFrame(stamp=time.time(), seq=seq, taxels=np.full(192, seq, np.uint8)))
-    deadline = time.monotonic() + 5
-    while len(got) < 5 and time.monotonic() < deadline:
-        time.sleep(0.02)
+    wait_until(lambda: len(got) >= 5, 5, "five skin frames")
     assert [frame.seq for frame in got] == [0, 1, 2, 5, 6]
     assert subscription.stats.dropped == 2 and subscription.stats.malformed == 0
     # Garbage on the key is counted, never handed to the callback.
     publisher_bus.session.put(keys.SKIN.under(publisher_bus.namespace), b"\x00junk")
-    deadline = time.monotonic() + 5
-    while subscription.stats.malformed == 0 and time.monotonic() < deadline:
-        time.sleep(0.02)
+    wait_until(lambda: subscription.stats.malformed, 5, "the garbage sample to be counted")
     assert subscription.stats.malformed == 1 and len(got) == 5
     with pytest.raises(codec.DecodeError):
         publisher.put(m.SkinFrame(stamp=float("nan"), seq=7, taxels=np.zeros(192, np.uint8)))
@@ -127,7 +122,7 @@ def test_pub_sub_delivers_validated_messages_and_counts_drops(peer_pair: tuple[B
 def test_liveliness_tokens_name_service_version_and_contract(peer_pair: tuple[Bus, Bus]) -> None:
     service_bus, observer = peer_pair
     service_bus.declare_alive("icub-sim", "9.9.9")
-    time.sleep(0.3)
+    wait_for_token(observer, "icub-sim", 5)
     alive = observer.alive()
     assert [(a["service"], a["version"], a["contract"]) for a in alive] == [
         ("icub-sim", "9.9.9", str(keys.CONTRACT_VERSION))
@@ -138,10 +133,10 @@ def test_namespaces_keep_two_robots_apart(peer_pair: tuple[Bus, Bus]) -> None:
     listener, connector = peer_pair
     robot2 = listener.view("graspling/sim2")
     robot2.serve(keys.WORLD_PLACE, place_handler)
-    time.sleep(0.2)
+    caller2 = connector.view("graspling/sim2")
+    wait_for_server(caller2, keys.WORLD_PLACE)
     with pytest.raises(RpcUnavailable):
         connector.call(keys.WORLD_PLACE, m.PlaceRequest(object="cup", x=-0.3, y=0.1), timeout=2)
-    caller2 = connector.view("graspling/sim2")
     assert caller2.call(keys.WORLD_PLACE, m.PlaceRequest(object="cup", x=-0.3, y=0.1), timeout=5).scene_seq == 7
     robot2.close()
 

@@ -12,7 +12,8 @@ import time
 import pytest
 
 from graspling.shared.bus import Bus, BusConfig
-from tests.conftest import free_port, wait_until
+from tests.conftest import free_port
+from tests.waiting import wait_for_token, wait_until
 
 DEMO_SERVICE = textwrap.dedent("""
     import sys, threading
@@ -43,15 +44,17 @@ def test_a_service_announces_itself_and_stops_within_two_seconds(router_endpoint
     )
     try:
         with Bus.open(BusConfig(mode="client", connect=[router_endpoint])) as observer:
-            alive = wait_until(lambda: [a for a in observer.alive() if a["service"] == "icub-sim"], 10)
-            assert alive, "the service never declared its liveliness token"
+            wait_for_token(observer, "icub-sim", 10, process=process)
             started = time.monotonic()
             process.send_signal(signum)
             process.wait(5)
             assert time.monotonic() - started < 2.0
             assert process.returncode == 0
-            gone = wait_until(lambda: not [a for a in observer.alive() if a["service"] == "icub-sim"], 5)
-            assert gone, "the liveliness token outlived the service"
+            wait_until(
+                lambda: not [a for a in observer.alive() if a["service"] == "icub-sim"],
+                5,
+                "the liveliness token to go with the service",
+            )
     finally:
         if process.poll() is None:
             process.kill()
@@ -67,14 +70,17 @@ def test_a_service_waits_for_a_router_that_comes_up_late() -> None:
     )
     router = None
     try:
-        time.sleep(1.5)
+        # Its first attempt to open the session lasts about 10 s (zenoh's connect timeout): a router that
+        # comes up during it is one case, one that comes after the runner's retry another; this is the first.
+        time.sleep(1.5)  # not a wait: the router starts late on purpose, while the service tries to reach it
+        assert process.poll() is None, "the service gave up before the router came"
         router = subprocess.Popen(
             [sys.executable, "-m", "graspling", "router", "--listen", endpoint],
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
         )
         with Bus.open(BusConfig(mode="client", connect=[endpoint])) as observer:
-            assert wait_until(lambda: [a for a in observer.alive() if a["service"] == "icub-sim"], 15)
+            wait_for_token(observer, "icub-sim", 15, process=process)
     finally:
         for p in (process, router):
             if p is not None and p.poll() is None:
@@ -93,7 +99,7 @@ SLOW_TO_BUILD_SERVICE = textwrap.dedent("""
         pass
 
     def serve(config, bus, stopping):
-        time.sleep(1.5)  # a simulation being built: not serving yet
+        time.sleep(1.5)  # not a wait: a simulation being built, not serving yet
         bus.serve(keys.WORLD_OBJECTS, lambda request: m.ObjectCatalog(objects=[]))
         stopping.wait()
 
@@ -112,10 +118,7 @@ def test_a_service_is_alive_only_once_it_serves(router_endpoint: str) -> None:
     )
     try:
         with Bus.open(BusConfig(mode="client", connect=[router_endpoint])) as observer:
-            alive = wait_until(
-                lambda: [a for a in observer.alive(timeout_s=0.2) if a["service"] == "icub-sim"], 15, interval_s=0.05
-            )
-            assert alive, "the service never declared its liveliness token"
+            wait_for_token(observer, "icub-sim", 15, process=process)
             # The token says the service answers: the very first call after it appeared gets a reply.
             assert observer.call(keys.WORLD_OBJECTS, m.Empty(), timeout=2.0) == m.ObjectCatalog(objects=[])
     finally:

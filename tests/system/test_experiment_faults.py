@@ -22,9 +22,10 @@ import pytest
 
 from graspling.services.coordinator.experiment import plan
 from graspling.services.coordinator.supervision.stack import BASE_SERVICES, ROBOT_SERVICES
-from tests.conftest import free_port, graspling_cmd, stop_process, wait_until
+from tests.conftest import free_port, graspling_cmd, stop_process
 from tests.system.test_experiment_quick import graspling_processes, journal_keys, store_keys
 from tests.system.test_up import bus_ls
+from tests.waiting import wait_until
 
 # minutes of physics each (3-4 on a quiet 2-core machine for quick); the suite-wide 300 s is for unit tests
 pytestmark = [pytest.mark.system, pytest.mark.timeout(1200)]
@@ -100,7 +101,7 @@ def test_services_killed_mid_run_are_restarted_and_no_trial_is_lost_or_doubled(t
     experiment = None
     try:
         # as a person would: the experiment starts once `graspling up` shows its services alive
-        assert wait_until(lambda: all_alive(endpoint), 120, interval_s=0.5), "graspling up did not come up"
+        wait_until(lambda: all_alive(endpoint), 120, "`graspling up` to show its services alive", 0.5, process=up)
         experiment = subprocess.Popen(
             graspling_cmd("experiment", "--out", str(out), "--connect", endpoint, "--no-progress", *SMALL),
             stdout=subprocess.PIPE,
@@ -111,9 +112,12 @@ def test_services_killed_mid_run_are_restarted_and_no_trial_is_lost_or_doubled(t
         )
         killed = []
         for victim, after in (("icub-sim", 5), ("featurizer", 14), ("learner", 24)):
-            assert wait_until(
-                lambda after=after: acked(out) >= after or experiment.poll() is not None, 600, interval_s=0.2
-            ), f"no progress to {after} trials"
+            wait_until(
+                lambda after=after: acked(out) >= after or experiment.poll() is not None,
+                600,
+                f"progress to {after} trials",
+                0.2,
+            )
             assert experiment.poll() is None, experiment.stdout.read()[-3000:] if experiment.stdout else ""
             child = next(c for c in psutil.Process(up.pid).children() if "run" in c.cmdline() and victim in c.cmdline())
             child.send_signal(signal.SIGKILL)
@@ -142,7 +146,7 @@ def test_an_interrupted_experiment_resumes_without_losing_or_repeating_a_trial(t
         env=dict(os.environ, PYTHONUNBUFFERED="1"),
     )
     try:
-        assert wait_until(lambda: acked(out) >= 18 or first.poll() is not None, 600, interval_s=0.2)
+        wait_until(lambda: acked(out) >= 18 or first.poll() is not None, 600, "18 acknowledged trials", 0.2)
         assert first.poll() is None
         first.send_signal(signal.SIGINT)
         first.wait(60)
@@ -151,7 +155,7 @@ def test_an_interrupted_experiment_resumes_without_losing_or_repeating_a_trial(t
             first.kill()
             first.wait(10)
     assert first.returncode == 130, first.stdout.read()[-3000:] if first.stdout else ""
-    assert wait_until(lambda: not graspling_processes(endpoint), 15), "the interrupted run left processes"
+    wait_until(lambda: not graspling_processes(endpoint), 15, "the interrupted run's processes to end")
     before = records(out)
     assert not (out / "metrics.json").exists() and len(before) >= 18
 

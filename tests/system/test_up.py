@@ -1,8 +1,7 @@
-"""`graspling up`: every service that exists comes up behind the embedded router, and Ctrl-C ends them all."""
+"""`graspling up`: every always-on service comes up behind the embedded router, and Ctrl-C ends them all."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
 import signal
@@ -15,13 +14,14 @@ import psutil
 import pytest
 
 from graspling.shared.services import SERVICES
-from tests.conftest import free_port, graspling_cmd, wait_until
+from tests.conftest import free_port, graspling_cmd
+from tests.waiting import WaitTimeout, wait_until
 
 pytestmark = pytest.mark.system
 
 
-def existing_services() -> list[str]:
-    return [e.name for e in SERVICES if e.always_on and importlib.util.find_spec(e.module) is not None]
+def always_on_services() -> list[str]:
+    return [e.name for e in SERVICES if e.always_on]
 
 
 def bus_ls(endpoint: str) -> list[str]:
@@ -35,7 +35,7 @@ def bus_ls(endpoint: str) -> list[str]:
 
 def test_up_brings_every_service_alive_and_ctrl_c_stops_them_all(tmp_path: Path) -> None:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    expected = sorted(existing_services() + ["router"])
+    expected = sorted(always_on_services() + ["router"])
     up = subprocess.Popen(
         graspling_cmd("up", "--connect", endpoint, "--log-dir", str(tmp_path / "logs")),
         stdout=subprocess.PIPE,
@@ -46,10 +46,12 @@ def test_up_brings_every_service_alive_and_ctrl_c_stops_them_all(tmp_path: Path)
     )
     try:
         started = time.monotonic()
-        seen = wait_until(lambda: (names := bus_ls(endpoint)) == expected and names, 60, interval_s=0.5)
+        try:
+            wait_until(lambda: bus_ls(endpoint) == expected, 60, f"{expected} to be alive", 0.5, process=up)
+        except WaitTimeout as timeout:
+            logs = {p.name: p.read_text()[-1500:] for p in (tmp_path / "logs").glob("*.log")}
+            raise AssertionError(f"{timeout}; alive: {bus_ls(endpoint)}; logs: {logs}") from None
         took = time.monotonic() - started
-        logs = {p.name: p.read_text()[-1500:] for p in (tmp_path / "logs").glob("*.log")}
-        assert seen == expected, f"alive: {bus_ls(endpoint)}, expected {expected}; logs: {logs}"
         print(f"all of {expected} alive after {took:.1f} s")
         children = psutil.Process(up.pid).children(recursive=True)
         assert len(children) >= len(expected)
@@ -58,9 +60,11 @@ def test_up_brings_every_service_alive_and_ctrl_c_stops_them_all(tmp_path: Path)
         up.wait(10)
         assert time.monotonic() - stopped_at < 5.0
         assert up.returncode == 0
-        assert wait_until(
-            lambda: not any(c.is_running() and c.status() != psutil.STATUS_ZOMBIE for c in children), 2
-        ), "children outlived `graspling up`"
+        wait_until(
+            lambda: not any(c.is_running() and c.status() != psutil.STATUS_ZOMBIE for c in children),
+            2,
+            "the children of `graspling up` to end with it",
+        )
     finally:
         if up.poll() is None:
             up.kill()
@@ -68,10 +72,7 @@ def test_up_brings_every_service_alive_and_ctrl_c_stops_them_all(tmp_path: Path)
 
 
 def test_up_restarts_a_killed_service(tmp_path: Path) -> None:
-    names = existing_services()
-    if not names:
-        pytest.skip("no service implemented yet")
-    victim = names[0]
+    victim = always_on_services()[0]
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     up = subprocess.Popen(
         graspling_cmd("up", "--only", victim, "--connect", endpoint, "--json", "--log-dir", str(tmp_path / "logs")),
@@ -81,11 +82,11 @@ def test_up_restarts_a_killed_service(tmp_path: Path) -> None:
         cwd=tmp_path,
     )
     try:
-        assert wait_until(lambda: victim in bus_ls(endpoint), 60, interval_s=0.5)
+        wait_until(lambda: victim in bus_ls(endpoint), 60, f"{victim}'s token", 0.5, process=up)
         child = next(c for c in psutil.Process(up.pid).children() if "run" in c.cmdline() and victim in c.cmdline())
         child.kill()
-        assert wait_until(lambda: victim not in bus_ls(endpoint), 15, interval_s=0.3)
-        assert wait_until(lambda: victim in bus_ls(endpoint), 60, interval_s=0.5), "not restarted"
+        wait_until(lambda: victim not in bus_ls(endpoint), 15, f"the killed {victim}'s token to go", 0.3)
+        wait_until(lambda: victim in bus_ls(endpoint), 60, f"the restarted {victim}'s token", 0.5, process=up)
     finally:
         up.send_signal(signal.SIGINT)
         try:
