@@ -22,7 +22,7 @@ def test_jobs_spread_over_robots_and_come_back_in_order():
 
     def job(index):
         def run(robot):
-            time.sleep(0.01)
+            time.sleep(0.01)  # not a wait: a job that takes a while, so every robot gets some
             with lock:
                 used.append(robot)
             return index * 10
@@ -86,7 +86,7 @@ class JitteryToyRobot(ToyRobot):
         self.jitter = random.Random(jitter_seed)
 
     def place(self, obj: str, x: float, y: float, yaw: float) -> PlaceReply:
-        time.sleep(self.jitter.uniform(0.0, 0.01))
+        time.sleep(self.jitter.uniform(0.0, 0.01))  # not a wait: placings of random length reorder the trials
         return super().place(obj, x, y, yaw)
 
 

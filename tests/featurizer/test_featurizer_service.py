@@ -26,6 +26,7 @@ from graspling.shared.errors import RpcError
 from graspling.shared.feature_schema import FEATURE_SET, feature_names_of
 from tests.conftest import free_port
 from tests.featurizer.synthetic_scene import Primitive, Scene, render
+from tests.waiting import wait_for_answer, wait_until
 
 pytestmark = pytest.mark.timeout(180)
 
@@ -62,7 +63,7 @@ class FakeKinect:
 
     def _snapshot(self, request: m.SnapshotRequest) -> m.PointCloudFrame:
         if request.min_scene_seq not in self.points:
-            time.sleep(min(request.timeout_s, 0.3))
+            time.sleep(min(request.timeout_s, 0.3))  # not a wait: a camera waiting in vain for the scene
             raise RpcError("timeout", f"no frame of scene >= {request.min_scene_seq}", "min_scene_seq")
         return self._frame(request.min_scene_seq)
 
@@ -94,15 +95,13 @@ def running() -> Iterator[tuple[Bus, subprocess.Popen]]:
         ]
     )
     try:
-        deadline = time.monotonic() + 60.0
-        while True:
-            try:
-                test_bus.call(keys.FEATURES, m.FeaturesRequest(min_scene_seq=1, timeout_s=2.0), timeout=5.0)
-                break
-            except Exception:
-                if time.monotonic() > deadline or featurizer.poll() is not None:
-                    raise
-                time.sleep(0.3)
+        wait_for_answer(
+            lambda: test_bus.call(keys.FEATURES, m.FeaturesRequest(min_scene_seq=1, timeout_s=2.0), timeout=5.0),
+            60.0,
+            "the featurizer to answer features",
+            interval_s=0.3,
+            process=featurizer,
+        )
         yield test_bus, featurizer
     finally:
         featurizer.send_signal(signal.SIGTERM)
@@ -156,9 +155,7 @@ def test_the_stream_publishes_while_someone_listens(running) -> None:
     received: list[m.ObjectFeatures] = []
     subscription = bus.subscribe(keys.FEATURES_STREAM, received.append)
     try:
-        deadline = time.monotonic() + 20.0
-        while len(received) < 3 and time.monotonic() < deadline:
-            time.sleep(0.1)
+        wait_until(lambda: len(received) >= 3, 20.0, "three samples of the features stream")
     finally:
         subscription.close()
     assert len(received) >= 3

@@ -22,6 +22,7 @@ from graspling.shared import messages as m
 from graspling.shared.bus import Bus, BusConfig, request_raw
 from graspling.shared.errors import RpcError
 from tests.conftest import free_port
+from tests.waiting import wait_for_answer, wait_until
 
 pytestmark = pytest.mark.timeout(300)
 
@@ -51,15 +52,13 @@ def running() -> Iterator[tuple[Bus, subprocess.Popen]]:
         ]
     )
     try:
-        deadline = time.monotonic() + 90.0
-        while True:
-            try:
-                test_bus.call(keys.WORLD_OBJECTS, m.Empty(), timeout=5.0)
-                break
-            except Exception:
-                if time.monotonic() > deadline or service.poll() is not None:
-                    raise
-                time.sleep(0.3)
+        wait_for_answer(
+            lambda: test_bus.call(keys.WORLD_OBJECTS, m.Empty(), timeout=5.0),
+            90.0,
+            "icub-sim to answer its catalog",
+            interval_s=0.3,
+            process=service,
+        )
         yield test_bus, service
     finally:
         service.send_signal(signal.SIGTERM)
@@ -88,9 +87,9 @@ def _rates(bus: Bus, seconds: float) -> dict[str, tuple[float, object]]:
     published = (keys.ARM_STATE, keys.TORSO_STATE, keys.SKIN, keys.WORLD_STATE)
     counters = {key.path: Counter() for key in published}
     subscriptions = [bus.subscribe(key, counters[key.path]) for key in published]
-    time.sleep(0.5)
+    wait_until(lambda: all(counter.count for counter in counters.values()), 10.0, "a first sample on every key")
     start = {path: counter.count for path, counter in counters.items()}
-    time.sleep(seconds)
+    time.sleep(seconds)  # not a wait: the window the rates are measured over, once samples flow
     rates = {path: ((counter.count - start[path]) / seconds, counter.last) for path, counter in counters.items()}
     for subscription in subscriptions:
         subscription.close()

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import pytest
 
 from graspling.services.kinect_sim.frames import FrameStore, StoreClosed, snapshot_request_problem
+from tests.waiting import wait_until
 
 
 @dataclass(frozen=True)
@@ -32,7 +33,7 @@ def test_waits_for_the_scene_then_answers_the_newest():
 
     def publish() -> None:
         for seq, scene in ((2, 1), (3, 2), (4, 3)):
-            time.sleep(0.05)
+            time.sleep(0.05)  # not a wait: frames that come later, as a camera's do
             store.put(Frame(seq, scene))
 
     thread = threading.Thread(target=publish)
@@ -65,7 +66,7 @@ def test_close_wakes_waiters():
 
     thread = threading.Thread(target=wait)
     thread.start()
-    time.sleep(0.05)
+    wait_until(store.waiting, 5.0, "the thread to wait on the store")
     store.close()
     thread.join(timeout=2.0)
     assert not thread.is_alive() and len(errors) == 1

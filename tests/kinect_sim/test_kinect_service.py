@@ -24,6 +24,7 @@ from graspling.shared.bus import Bus, BusConfig
 from graspling.shared.errors import RpcError
 from tests.conftest import free_port, stop_process
 from tests.kinect_sim.kinect_scenes import TABLE_TOP, table_top_scene
+from tests.waiting import wait_for_answer, wait_until
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -90,15 +91,13 @@ def running() -> Iterator[tuple[Bus, FakeWorld]]:
     )
     try:
         # Ready when the calibration answers (numba may compile the kernels on a first run: seconds).
-        deadline = time.monotonic() + 60.0
-        while True:
-            try:
-                test_bus.call(keys.KINECT_TF, m.Empty(), timeout=1.0)
-                break
-            except Exception:
-                if time.monotonic() > deadline or camera.poll() is not None:
-                    raise
-                time.sleep(0.2)
+        wait_for_answer(
+            lambda: test_bus.call(keys.KINECT_TF, m.Empty(), timeout=1.0),
+            60.0,
+            "the camera to answer its calibration",
+            interval_s=0.2,
+            process=camera,
+        )
         yield test_bus, world
         assert camera.poll() is None, "the camera died during the tests"
     finally:
@@ -137,10 +136,12 @@ def test_points_and_depth_stream_at_30_hz_without_gaps(running):
     depth_seqs: list[int] = []
     points = bus.subscribe(keys.KINECT_POINTS, lambda f: arrivals.append((time.monotonic(), f.seq, f.scene_seq)))
     depth = bus.subscribe(keys.KINECT_DEPTH, lambda f: depth_seqs.append(f.seq))
-    time.sleep(3.0)
+    wait_until(lambda: arrivals and depth_seqs, 10.0, "the first point cloud and depth frames")
+    window_start = time.monotonic()
+    time.sleep(2.5)  # not a wait: the window the rate is measured over, once frames flow
     points.close()
     depth.close()
-    window = [a for a in arrivals if a[0] > arrivals[0][0] + 0.5]  # after the subscription settled
+    window = [a for a in arrivals if a[0] >= window_start]
     rate = (len(window) - 1) / (window[-1][0] - window[0][0])
     # 30 Hz on a quiet machine; the bound leaves room for a CI machine busy with other tests, while a
     # camera that fell back to a slow renderer (~6 Hz for TinyRenderer) or paced itself wrong fails.
@@ -153,22 +154,22 @@ def test_points_and_depth_stream_at_30_hz_without_gaps(running):
 def _snapshot_once_idle(bus: Bus, request: m.SnapshotRequest, deadline_s: float = 10.0) -> m.PointCloudFrame:
     """A snapshot taken once the camera has noticed that nobody streams any more (a subscriber that just
     left can still count as matched for a moment): two snapshots 0.3 s apart one frame apart."""
-    deadline = time.monotonic() + deadline_s
-    last = bus.call(keys.KINECT_SNAPSHOT, request)
-    while time.monotonic() < deadline:
-        time.sleep(0.3)
+    snapshots: list[m.PointCloudFrame] = []
+
+    def next_is_one_frame_on() -> m.PointCloudFrame | None:
         frame = bus.call(keys.KINECT_SNAPSHOT, request)
-        if frame.seq == last.seq + 1:
-            return frame
-        last = frame
-    raise AssertionError("the camera went on measuring frames for nobody")
+        snapshots.append(frame)
+        return frame if len(snapshots) > 1 and frame.seq == snapshots[-2].seq + 1 else None
+
+    # 0.3 s: a camera still streaming at 30 Hz would be nine frames on, not one
+    return wait_until(next_is_one_frame_on, deadline_s, "the camera to stop measuring frames for nobody", 0.3)
 
 
 def test_an_idle_camera_measures_only_the_frames_snapshots_ask_for(running):
     bus, _ = running
     request = m.SnapshotRequest(min_scene_seq=1, timeout_s=5.0)
     first = _snapshot_once_idle(bus, request)
-    time.sleep(1.0)  # 30 ticks of the frame clock with nobody streaming
+    time.sleep(1.0)  # not a wait: 30 ticks of the frame clock with nobody streaming, which must make no frame
     second = bus.call(keys.KINECT_SNAPSHOT, request)
     # the second snapshot is a new frame (measured after it was asked for), and none was made in between
     assert second.seq == first.seq + 1
@@ -211,7 +212,7 @@ def test_bad_requests_and_bad_world_states_get_errors_and_the_camera_lives_on(ru
         orientations=np.array([[0.0, 0.0, 0.0, 1.0]]),
     )
     bus.publisher(keys.WORLD_STATE).put(bad_rows)
-    time.sleep(0.3)
+    time.sleep(0.3)  # not a wait: time for the bad states to reach the camera, which must ignore them
     frame = bus.call(keys.KINECT_SNAPSHOT, m.SnapshotRequest(min_scene_seq=0, timeout_s=2.0))
     assert frame.scene_seq < 99
     assert bus.call(keys.KINECT_TF, m.Empty()).matrix.shape == (4, 4)

@@ -12,7 +12,6 @@ import sqlite3
 import subprocess
 import sys
 import threading
-import time
 from collections.abc import Iterator
 from dataclasses import replace
 from pathlib import Path
@@ -25,6 +24,7 @@ from graspling.shared import codec, keys
 from graspling.shared import messages as m
 from graspling.shared.bus import Bus, BusConfig
 from graspling.shared.errors import CallFailed, RpcError
+from tests.waiting import wait_for_answer
 
 pytestmark = [pytest.mark.timeout(180), pytest.mark.system]
 
@@ -59,17 +59,18 @@ def start_learner(endpoint: str, store: Path) -> subprocess.Popen[bytes]:
 
 def wait_ready(bus: Bus, process: subprocess.Popen[bytes], timeout_s: float = 60.0) -> None:
     """Ready once train answers (a structured not_ready for a run without trials)."""
-    deadline = time.monotonic() + timeout_s
-    while True:
+
+    def refusal() -> RpcError:
         try:
             bus.call(keys.LEARNER_TRAIN, m.TrainRequest(run_id="nobody", style="side", stage="stage1"), timeout=2.0)
         except RpcError as error:
-            assert error.code == "not_ready"
-            return
-        except CallFailed:
-            if time.monotonic() > deadline or process.poll() is not None:
-                raise
-            time.sleep(0.2)
+            return error
+        raise AssertionError("train answered for a run without trials")
+
+    error = wait_for_answer(
+        refusal, timeout_s, "the learner to answer train", retry_on=(CallFailed,), interval_s=0.2, process=process
+    )
+    assert error.code == "not_ready"
 
 
 def stop(process: subprocess.Popen[bytes]) -> int:
