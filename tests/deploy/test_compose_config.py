@@ -6,7 +6,6 @@ graspling CLI it will run. Needs `docker compose` (v2) or Debian's `docker-compo
 from __future__ import annotations
 
 import importlib
-import importlib.util
 import os
 import shutil
 import subprocess
@@ -15,6 +14,7 @@ from typing import Any
 
 import pytest
 import yaml
+import zenoh
 
 from graspling.cli import build_parser
 from graspling.shared.config import load_config
@@ -41,7 +41,8 @@ def compose_command() -> list[str] | None:
 COMPOSE = compose_command()
 pytestmark = pytest.mark.skipif(
     COMPOSE is None,
-    reason="neither `docker compose` nor `docker-compose` is installed (Debian: apt-get install docker-compose)",
+    reason="no Docker Compose: neither `docker compose` nor `docker-compose` is installed"
+    " (Debian: apt-get install docker-compose)",
 )
 
 
@@ -172,7 +173,6 @@ def test_variables_choose_port_image_namespace_and_run_id() -> None:
 
 
 def test_zenoh_files_turn_multicast_off_and_name_explicit_endpoints() -> None:
-    zenoh = pytest.importorskip("zenoh")
     router = zenoh.Config.from_file(str(REPO / "deploy/zenoh/router.json5"))
     client = zenoh.Config.from_file(str(REPO / "deploy/zenoh/client.json5"))
     assert router.get_json("mode") == '"router"'
@@ -197,8 +197,6 @@ def test_router_command_parses_with_the_cli(config: dict[str, Any]) -> None:
 
 @pytest.mark.parametrize("entry", ALWAYS_ON, ids=[entry.name for entry in ALWAYS_ON])
 def test_service_command_parses_with_the_service_runner(config: dict[str, Any], entry: Any) -> None:
-    if importlib.util.find_spec(entry.module) is None:
-        pytest.skip(f"{entry.module} is not written yet")
     command = config["services"][entry.name]["command"]
     args, rest = build_parser().parse_known_args(command)
     assert (args.verb, args.service) == ("run", entry.name)
@@ -210,10 +208,7 @@ def test_service_command_parses_with_the_service_runner(config: dict[str, Any], 
 
 
 def test_experiment_command_parses_with_the_experiment_cli(config: dict[str, Any]) -> None:
-    module_name = "graspling.services.coordinator.service"
-    if importlib.util.find_spec(module_name) is None:
-        pytest.skip(f"{module_name} is not written yet")
-    module = importlib.import_module(module_name)
+    module = importlib.import_module("graspling.services.coordinator.service")
     command = config["services"]["experiment"]["command"]
     args, rest = build_parser().parse_known_args(command)
     assert args.verb == "experiment"

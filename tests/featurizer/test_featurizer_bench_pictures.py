@@ -6,16 +6,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from graspling.bench.featurize import markdown_table, run_bench
 from graspling.services.featurizer.errors import FeaturizerError
 from graspling.services.featurizer.pictures import write_pictures
 from tests.featurizer.synthetic_scene import Primitive, Scene, render
 
 
 def test_every_catalog_object_is_featurized_within_1cm_at_the_workspace_centre() -> None:
-    pytest.importorskip("graspling.services.kinect_sim.camera")
-    pytest.importorskip("graspling.services.icub_sim.catalog")
-    from graspling.bench.featurize import markdown_table, run_bench
-
     bench = run_bench(poses=((-0.35, 0.15, 40.0),), repeats=1)
     rows = bench["accuracy"]["rows"]
     assert len(rows) >= 10 and bench["accuracy"]["summary"]["failed"] == 0

@@ -17,22 +17,15 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
+from graspling.bench.featurize import catalog_objects, scene_geometry, true_box, world_poses
 from graspling.shared import keys
 from graspling.shared import messages as m
 from graspling.shared.bus import Bus, BusConfig
 from graspling.shared.feature_schema import FEATURE_SET
 from tests.conftest import free_port
+from tests.waiting import wait_for_answer, wait_until
 
 pytestmark = [pytest.mark.system, pytest.mark.timeout(240)]
-pytest.importorskip("graspling.services.kinect_sim.service")
-pytest.importorskip("graspling.services.icub_sim.catalog")
-
-from graspling.bench.featurize import (  # noqa: E402  (after the skips: needs both simulators)
-    catalog_objects,
-    scene_geometry,
-    true_box,
-    world_poses,
-)
 
 X, Y, YAW = -0.33, 0.10, 0.5
 
@@ -106,15 +99,12 @@ def running() -> Iterator[tuple[Bus, object]]:
 
 def test_features_of_a_kinect_sim_frame(running) -> None:
     bus, juice_box = running
-    deadline = time.monotonic() + 90.0  # kinect-sim may compile its kernels on a first run
-    while True:
-        try:
-            reply = bus.call(keys.FEATURES, m.FeaturesRequest(min_scene_seq=1, timeout_s=5.0), timeout=10.0)
-            break
-        except Exception:
-            if time.monotonic() > deadline:
-                raise
-            time.sleep(0.5)
+    reply = wait_for_answer(
+        lambda: bus.call(keys.FEATURES, m.FeaturesRequest(min_scene_seq=1, timeout_s=5.0), timeout=10.0),
+        90.0,  # kinect-sim may compile its kernels on a first run
+        "the featurizer's first features of a kinect-sim frame",
+        interval_s=0.5,
+    )
     centre, size = true_box(juice_box, X, Y, YAW)
     assert reply.candidates == 1 and np.isfinite(reply.values).all() and reply.feature_set == FEATURE_SET
     np.testing.assert_allclose(reply.bbox_size, size, atol=0.01)
@@ -130,9 +120,7 @@ def test_the_stream_follows_the_camera(running) -> None:
     received: list[m.ObjectFeatures] = []
     subscription = bus.subscribe(keys.FEATURES_STREAM, received.append)
     try:
-        deadline = time.monotonic() + 30.0
-        while len(received) < 5 and time.monotonic() < deadline:
-            time.sleep(0.1)
+        wait_until(lambda: len(received) >= 5, 30.0, "five samples of the features stream")
     finally:
         subscription.close()
     assert len(received) >= 5
