@@ -18,7 +18,8 @@ def stop(pid_file: Path) -> subprocess.CompletedProcess[str]:
 
 
 def test_stop_ends_the_engine_named_in_the_pid_file(tmp_path: Path) -> None:
-    engine = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(120)"])
+    stand_in = "import time; time.sleep(120)"  # not a wait: a stand-in engine that runs until it is stopped
+    engine = subprocess.Popen([sys.executable, "-c", stand_in])
     # Reap it as soon as it ends, as init reaps the real (detached) dockerd: a zombie would still answer kill -0.
     reaper = threading.Thread(target=engine.wait, daemon=True)
     reaper.start()
