@@ -19,10 +19,13 @@ def test_jobs_spread_over_robots_and_come_back_in_order():
     pool = RobotPool(["a", "b", "c"])
     used: list[str] = []
     lock = threading.Lock()
+    # The first three jobs meet before they end, so each must run on its own robot at the same time.
+    all_robots_busy = threading.Barrier(3, timeout=10.0)
 
     def job(index):
         def run(robot):
-            time.sleep(0.01)  # not a wait: a job that takes a while, so every robot gets some
+            if index < 3:
+                all_robots_busy.wait()
             with lock:
                 used.append(robot)
             return index * 10
