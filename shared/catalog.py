@@ -40,6 +40,8 @@ ROUND_SHAPES: tuple[ShapeKind, ...] = ("cylinder", "sphere", "capsule")
 def has_round_footprint(shape: str, size: typing.Sequence[float]) -> bool:
     """Whether an object's footprint is round, so its box does not turn with its yaw (a mesh as wide as deep)."""
     return shape in ROUND_SHAPES or (shape == "mesh" and abs(size[0] - size[1]) < 1e-6)
+
+
 SIZE_RANGE_M = (0.005, 0.5)  # every extent: smaller is lost between the fingers, larger fills the table
 MASS_RANGE_KG = (0.001, 5.0)  # lighter flies off at a touch, heavier than the arm could ever lift
 FRICTION_RANGE = (0.05, 3.0)  # the physics engine's sensible range for the contact's friction coefficient

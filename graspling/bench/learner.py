@@ -34,12 +34,12 @@ from typing import Any
 
 import numpy as np
 
+from graspling.bench.synthetic_trials import SyntheticWorld
 from graspling.services.learner.crossval import Evaluation, cross_validate
 from graspling.services.learner.gpr import one_blas_thread
 from graspling.services.learner.learner import Learner, LearnerSettings
 from graspling.services.learner.models import SelectionRuleSpec, train_model, training_data
 from graspling.services.learner.store import TrialStore
-from graspling.bench.synthetic_trials import SyntheticWorld
 from graspling.shared.messages.learner import EvaluateRequest, PredictRequest, TrainRequest
 from graspling.shared.vocabulary import ModelFamily
 

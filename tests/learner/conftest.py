@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from graspling.services.learner.models import SelectionRuleSpec, train_model, training_data
 from graspling.bench.synthetic_trials import SyntheticWorld
+from graspling.services.learner.models import SelectionRuleSpec, train_model, training_data
 
 
 @pytest.fixture(scope="session")
