@@ -37,7 +37,7 @@ SETS: tuple[ObjectSet, ...] = typing.get_args(ObjectSet)
 ROUND_SHAPES: tuple[ShapeKind, ...] = ("cylinder", "sphere", "capsule")
 
 
-def has_round_footprint(shape: str, size: typing.Sequence[float]) -> bool:
+def has_round_footprint(shape: str, size: typing.Sequence[float] | np.ndarray) -> bool:
     """Whether an object's footprint is round, so its box does not turn with its yaw (a mesh as wide as deep)."""
     return shape in ROUND_SHAPES or (shape == "mesh" and abs(size[0] - size[1]) < 1e-6)
 
