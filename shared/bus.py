@@ -214,6 +214,34 @@ class Subscription(Generic[T]):
         self._subscriber.undeclare()
 
 
+class RawSubscription:
+    """Hands one key's payloads undecoded, with their arrival time in ns, to a callback (a recorder).
+
+    The callback runs on zenoh's receive thread and gets the payload's bytes (one copy, as
+    :class:`Subscription` pays): keep it short and do any heavy work on a thread of your own.
+    """
+
+    def __init__(
+        self, session: zenoh.Session, key: AnyKey, namespace: str, callback: Callable[[bytes, int], None]
+    ) -> None:
+        assert key.kind is Kind.PUB, f"{key.path} is not a pub key"
+        self.key = key
+        self.received = 0
+        self._callback = callback
+        self._subscriber = session.declare_subscriber(key.under(namespace), self._on_sample)
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        arrived_ns = time.time_ns()
+        self.received += 1
+        try:
+            self._callback(sample.payload.to_bytes(), arrived_ns)
+        except Exception:
+            log.exception("raw subscriber callback for %s failed", self.key.path)
+
+    def close(self) -> None:
+        self._subscriber.undeclare()
+
+
 class Latest(Generic[T]):
     """Keeps the newest message of a subscription and lets a thread wait for one that fits."""
 
@@ -445,6 +473,10 @@ class Bus:
     def subscribe(self, key: AnyKey, callback: Callable[[Any], None]) -> Subscription[Any]:
         """Subscribe to a pub key; ``callback`` gets decoded, validated messages."""
         return self._keep(Subscription(self.session, key, self.namespace, callback))
+
+    def subscribe_raw(self, key: AnyKey, callback: Callable[[bytes, int], None]) -> RawSubscription:
+        """Subscribe to a pub key's payload bytes, undecoded: ``callback(payload, arrived_ns)``."""
+        return self._keep(RawSubscription(self.session, key, self.namespace, callback))
 
     def latest(self, key: AnyKey) -> tuple[Latest[Any], Subscription[Any]]:
         """Subscribe and keep the newest message: returns the holder and the subscription (its stats)."""
