@@ -96,7 +96,9 @@ class RecordingWriter:
             stream = self._file = open(output, "wb")  # noqa: SIM115 (closed in finish)
         else:
             stream = output
-        self._writer = Writer(stream, compression=CompressionType.ZSTD)
+        # no chunk CRCs: 2 ms per 3.7 MB cloud, a fifth of the writer's time; a truncated file is still
+        # told by its missing summary, and zstd frames carry their own checks
+        self._writer = Writer(stream, compression=CompressionType.ZSTD, enable_crcs=False)
         self._writer.start(profile=PROFILE, library=LIBRARY)
         self._writer.add_metadata(
             METADATA_NAME,
