@@ -9,6 +9,8 @@
     graspling bus contract --markdown
     graspling bus check --service icub-sim
     graspling bench bus --json
+    graspling record kinect/points icub/right_arm/state --out r.mcap --seconds 10
+    graspling replay r.mcap --loop       # stands in for kinect-sim: featurizer and bus check work on it
     graspling experiment --config quick  # the whole experiment, ending in a report
     graspling compare runs/seed0 runs/seed1   # two-stage against the control over several runs
     graspling fidelity --sims 2 --json   # the simulated lab measured: workspace, success regions, errors
@@ -154,6 +156,18 @@ def cmd_experiment(args: argparse.Namespace, rest: list[str]) -> int:
     return int(module.main(rest) or 0)
 
 
+def cmd_record(args: argparse.Namespace, rest: list[str]) -> int:
+    from graspling.recording import record
+
+    return int(record.main(rest) or 0)
+
+
+def cmd_replay(args: argparse.Namespace, rest: list[str]) -> int:
+    from graspling.recording import replay
+
+    return int(replay.main(rest) or 0)
+
+
 def cmd_compare(args: argparse.Namespace, rest: list[str]) -> int:
     module = importlib.import_module("graspling.services.coordinator.analysis.compare")
     return int(module.main(rest) or 0)
@@ -233,6 +247,8 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--json", action="store_true")
 
     verbs.add_parser("experiment", help="the whole experiment, ending in a report (see --help)", add_help=False)
+    verbs.add_parser("record", help="record the bus into an MCAP file (see --help)", add_help=False)
+    verbs.add_parser("replay", help="publish a recording again, standing in for kinect-sim", add_help=False)
     verbs.add_parser("perceive", help="Figure 5.1/5.2 pictures of the placed object", add_help=False)
     verbs.add_parser("compare", help="two-stage against the control over several run folders", add_help=False)
     verbs.add_parser("fidelity", help="the simulated lab measured: workspace, success regions, errors", add_help=False)
@@ -243,6 +259,8 @@ PASSTHROUGH = {
     "run": cmd_run,
     "bench": cmd_bench,
     "experiment": cmd_experiment,
+    "record": cmd_record,
+    "replay": cmd_replay,
     "perceive": cmd_perceive,
     "compare": cmd_compare,
     "fidelity": cmd_fidelity,
@@ -252,7 +270,7 @@ PASSTHROUGH = {
 # The verbs a person or a script runs to get an answer (run, router and up are long-lived processes whose
 # stdout is a log or a stream of events): their --json output is JSON alone, failures included, and none
 # ends in a traceback.
-TOOL_VERBS = frozenset({"bus", "bench", "experiment", "compare", "perceive"})
+TOOL_VERBS = frozenset({"bus", "bench", "experiment", "compare", "perceive", "record", "replay"})
 
 
 def main(argv: list[str] | None = None) -> int:
