@@ -42,6 +42,7 @@ BENCHES = {
     "sim": "graspling.bench.sim",
     "perception": "graspling.bench.perception",
     "learner": "graspling.bench.learner",
+    "record": "graspling.bench.record",
 }
 
 
