@@ -12,6 +12,7 @@
     graspling record kinect/points icub/right_arm/state --out r.mcap --seconds 10
     graspling replay r.mcap --loop       # stands in for kinect-sim: featurizer and bus check work on it
     graspling experiment --config quick  # the whole experiment, ending in a report
+    graspling experiment --config quick --record   # ... with its bus traffic in <run folder>/bus.mcap
     graspling compare runs/seed0 runs/seed1   # two-stage against the control over several runs
     graspling fidelity --sims 2 --json   # the simulated lab measured: workspace, success regions, errors
 
@@ -153,8 +154,10 @@ def cmd_bench(args: argparse.Namespace, rest: list[str]) -> int:
 
 
 def cmd_experiment(args: argparse.Namespace, rest: list[str]) -> int:
-    module = importlib.import_module("graspling.experiment")
-    return int(module.main(rest) or 0)
+    # --record starts the recorder beside the run; without it this is the coordinator's own command
+    from graspling.recording import experiment_record
+
+    return int(experiment_record.main(rest) or 0)
 
 
 def cmd_record(args: argparse.Namespace, rest: list[str]) -> int:

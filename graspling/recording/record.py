@@ -45,9 +45,11 @@ from graspling.shared.keys import AnyKey, Kind
 
 # the rpc answers a replay can give again: the calibration, its truth, the catalog, the geometry
 RECORDED_RPCS: tuple[AnyKey, ...] = (keys.KINECT_TF, keys.KINECT_TF_TRUTH, keys.WORLD_OBJECTS, keys.WORLD_GEOMETRY)
+FRAME_KEYS = (keys.KINECT_POINTS, keys.KINECT_DEPTH)  # the large frames --cloud-every decimates
 MAX_QUEUED_BYTES = 768 * 1024 * 1024  # ~200 clouds, 7 s of frames: room for the disk's hiccups
 FOXGLOVE_FRAME_EVERY = 6  # mirror one cloud and depth image in six (5 Hz): a mirror costs ~25 ms a frame
 EXIT_OK, EXIT_NOTHING, EXIT_BAD_INPUT, EXIT_DROPPED = 0, 1, 2, 3
+RPC_RETRY_S = 2.0  # s between attempts at an rpc answer whose service does not answer yet
 OPEN_TIMEOUT_S = 3.0  # s to reach the router (the experiment's recorder waits longer: its router starts late)
 
 
@@ -89,7 +91,7 @@ class KeyCounts:
 
     received: int = 0
     written: int = 0
-    decimated: int = 0  # clouds left out on purpose (--cloud-every)
+    decimated: int = 0  # frames left out on purpose (--cloud-every)
     queue_drops: int = 0
     seq_gaps: int = 0
     last_seq: int | None = None
@@ -136,7 +138,7 @@ class RecordReport:
     def as_text(self) -> str:
         lines = [
             f"  {path:<24} {c.written:>7} written  {c.queue_drops + c.seq_gaps:>4} dropped"
-            + (f"  ({c.decimated} clouds left out)" if c.decimated else "")
+            + (f"  ({c.decimated} frames left out)" if c.decimated else "")
             for path, c in self.counts.items()
         ]
         lines += [f"  {path:<24} rpc answer {outcome}" for path, outcome in self.rpc_answers.items()]
@@ -183,7 +185,9 @@ class Recorder:
     """Subscribes to ``record_keys`` on ``bus`` and writes every sample through ``writer``.
 
     ``start()`` subscribes and fetches the rpc answers; ``stop()`` unsubscribes, drains the queue and
-    closes the file. ``cloud_every`` keeps one ``kinect/points`` frame in N; ``foxglove`` adds the mirrors.
+    closes the file. ``cloud_every`` keeps one kinect reading in N (``seq`` 1, N+1, …, clouds and depth
+    alike); ``foxglove`` adds the mirrors. Missing rpc answers (their service not up yet) are asked for
+    again every ``RPC_RETRY_S`` until they are recorded or the recording ends.
     """
 
     def __init__(
@@ -202,6 +206,7 @@ class Recorder:
         self.queue = SampleQueue()
         self._subscriptions: list[Any] = []
         self._stop_writing = threading.Event()
+        self._stop_asking = threading.Event()
         self._writer_thread = threading.Thread(target=self._write_all, name="mcap-writer", daemon=True)
         self._rpc_thread = threading.Thread(target=self._fetch_rpc_answers, name="rpc-answers", daemon=True)
         self._mirrored: dict[str, int] = {}
@@ -228,14 +233,19 @@ class Recorder:
 
     def _fetch_rpc_answers(self) -> None:
         request = codec.encode(m.Empty())
-        for key in self.rpc_keys:
-            try:
-                reply = request_raw(self.bus.session, key, self.bus.namespace, request, timeout=key.timeout_s)
-            except (RpcError, CallFailed) as error:
-                self.report.rpc_answers[key.path] = f"not recorded: {error}"
-                continue
-            self.queue.offer(("rpc", key, request, reply, time.time_ns()), len(reply))
-            self.report.rpc_answers[key.path] = "recorded"
+        missing = list(self.rpc_keys)
+        while missing:
+            for key in list(missing):
+                try:
+                    reply = request_raw(self.bus.session, key, self.bus.namespace, request, timeout=key.timeout_s)
+                except (RpcError, CallFailed) as error:
+                    self.report.rpc_answers[key.path] = f"not recorded: {error}"
+                    continue
+                self.queue.offer(("rpc", key, request, reply, time.time_ns()), len(reply))
+                self.report.rpc_answers[key.path] = "recorded"
+                missing.remove(key)
+            if self._stop_asking.wait(RPC_RETRY_S):
+                return
 
     def _write_all(self) -> None:
         while True:
@@ -260,9 +270,12 @@ class Recorder:
             if counts.last_seq is not None and header.seq > counts.last_seq + 1:
                 counts.seq_gaps += header.seq - counts.last_seq - 1
             counts.last_seq = header.seq
-        if key is keys.KINECT_POINTS and (counts.written + counts.decimated) % self.cloud_every:
-            counts.decimated += 1
-            return
+        if key in FRAME_KEYS and self.cloud_every > 1:
+            # by seq where there is one: kinect/points and kinect/depth keep the same readings
+            index = header.seq - 1 if header.seq is not None else counts.written + counts.decimated
+            if index % self.cloud_every:
+                counts.decimated += 1
+                return
         log_time_ns = int(header.stamp * 1e9) if header.stamp is not None and header.stamp > 0 else arrived_ns
         self.writer.add_publication(key, payload, log_time_ns)
         counts.written += 1
@@ -288,6 +301,7 @@ class Recorder:
             with contextlib.suppress(Exception):
                 subscription.close()
         self.report.seconds = time.monotonic() - self._started
+        self._stop_asking.set()
         self._rpc_thread.join(timeout=max(key.timeout_s for key in RECORDED_RPCS))
         self._stop_writing.set()
         self._writer_thread.join()
@@ -302,7 +316,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--out", required=True, metavar="FILE.mcap", help="the recording to write")
     parser.add_argument("--seconds", type=float, help="s to record (default: until Ctrl-C or SIGTERM)")
     parser.add_argument("--no-foxglove", action="store_true", help="no Foxglove mirrors of frames and joints")
-    parser.add_argument("--cloud-every", type=int, default=1, metavar="N", help="keep one kinect/points frame in N")
+    parser.add_argument(
+        "--cloud-every",
+        type=int,
+        default=1,
+        metavar="N",
+        help="keep one kinect/points and kinect/depth reading in N (by seq)",
+    )
     parser.add_argument("--open-timeout", type=float, default=OPEN_TIMEOUT_S, help="s to wait for the router")
     parser.add_argument("--json", action="store_true", help='the report as JSON alone on stdout ({"error": …})')
     add_bus_arguments(parser)

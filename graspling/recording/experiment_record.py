@@ -1,0 +1,116 @@
+"""`graspling experiment --record`: the run's bus traffic kept in ``<run folder>/bus.mcap``.
+
+    graspling experiment --config quick --out runs/ci --record
+    graspling experiment --record --record-cloud-every 10       # one kinect reading in ten (3 Hz)
+
+The coordinator knows nothing of recording (a service never imports the command line's tools): this
+command opens the run as ``graspling experiment`` does, starts ``graspling record`` beside it as a
+child process on the run's bus (its first robot's namespace), runs the experiment and stops the recorder
+at the end, which closes the file and writes its report into ``<run folder>/bus-record.json``. The
+recorder waits for the router the run starts itself. Clouds and depth images are decimated
+(``--record-cloud-every N``, default ``DEFAULT_CLOUD_EVERY``: one reading a second) so a thesis run
+stays under the size docs/record-replay.md states. Recording costs the run CPU: a subscriber to
+kinect/points makes kinect-sim render at 30 Hz for the whole run, which it otherwise does only for
+snapshots.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from graspling.shared.config import service_flags
+
+DEFAULT_CLOUD_EVERY = 30  # one kinect reading a second: ~0.5 MB/s, see docs/record-replay.md
+RECORDING_NAME = "bus.mcap"
+REPORT_NAME = "bus-record.json"
+RECORDER_OPEN_TIMEOUT_S = 600.0  # s the recorder waits for the router the run starts (after its services' checks)
+RECORDER_STOP_TIMEOUT_S = 60.0  # s for the recorder to write what it queued and close the file
+
+
+def split_record_flags(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
+    """(the --record flags, the experiment's own flags)."""
+    parser = argparse.ArgumentParser(add_help=False)
+    parser.add_argument("--record", action="store_true")
+    parser.add_argument("--record-cloud-every", type=int, default=DEFAULT_CLOUD_EVERY)
+    return parser.parse_known_args(argv)
+
+
+def recording_path(folder: Path) -> Path:
+    """``bus.mcap``; a resumed run's later sessions get ``bus-2.mcap``, ``bus-3.mcap`` …"""
+    path, session = folder / RECORDING_NAME, 1
+    while path.exists():
+        session += 1
+        path = folder / f"bus-{session}.mcap"
+    return path
+
+
+def start_recorder(folder: Path, bus_flags: list[str], namespace: str, cloud_every: int) -> subprocess.Popen[bytes]:
+    """``graspling record`` of every default key into the folder's recording, its report beside it."""
+    command = [sys.executable, "-m", "graspling", "record", "--out", str(recording_path(folder))]
+    command += ["--cloud-every", str(cloud_every), "--open-timeout", str(RECORDER_OPEN_TIMEOUT_S), "--json"]
+    command += [*bus_flags, "--ns", namespace]
+    with open(folder / REPORT_NAME, "wb") as report, open(folder / "logs" / "recorder.log", "ab") as log:
+        # its own session: Ctrl-C at the terminal stops the run, and the run stops the recorder after it
+        return subprocess.Popen(command, stdout=report, stderr=log, start_new_session=True)
+
+
+def stop_recorder(recorder: subprocess.Popen[bytes], folder: Path) -> str:
+    """SIGTERM (the recorder then closes the file), and the one-line summary of its report."""
+    if recorder.poll() is None:
+        recorder.send_signal(signal.SIGTERM)
+        try:
+            recorder.wait(RECORDER_STOP_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            recorder.kill()
+            recorder.wait(5)
+    try:
+        report = json.loads((folder / REPORT_NAME).read_text())
+    except (OSError, ValueError):
+        return f"the recorder exited with code {recorder.returncode}; see {folder / 'logs' / 'recorder.log'}"
+    if "error" in report:
+        return f"recording failed: {report['error']}"
+    return (
+        f"{report['out']}: {report['samples']} samples on {report['keys']} keys, {report['dropped']} dropped "
+        f"({report['file_bytes'] / 1e6:.1f} MB)"
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``graspling experiment [--record [--record-cloud-every N]] …``; without --record, the plain command."""
+    from graspling.services.coordinator import service as coordinator
+
+    flags, rest = split_record_flags(sys.argv[1:] if argv is None else argv)
+    if not flags.record:
+        return coordinator.main(rest)
+    if flags.record_cloud_every < 1:
+        raise SystemExit(f"--record-cloud-every must be >= 1, got {flags.record_cloud_every}")
+    began = time.monotonic()
+    run = coordinator.open_run(coordinator.build_parser().parse_args(rest), began)
+    (run.folder / "logs").mkdir(parents=True, exist_ok=True)
+    bus_flags = _without_namespace(service_flags(run.bus_config))
+    recorder = start_recorder(run.folder, bus_flags, run.namespaces[0], flags.record_cloud_every)
+    try:
+        return coordinator.run_experiment(run)
+    finally:
+        print(f"graspling experiment: {stop_recorder(recorder, run.folder)}", file=sys.stderr, flush=True)
+
+
+def _without_namespace(bus_flags: list[str]) -> list[str]:
+    """The bus flags less ``--ns`` (the recorder is given the first robot's namespace instead)."""
+    kept: list[str] = []
+    skip = False
+    for flag in bus_flags:
+        if skip:
+            skip = False
+            continue
+        if flag == "--ns":
+            skip = True
+            continue
+        kept.append(flag)
+    return kept
