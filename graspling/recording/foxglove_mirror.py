@@ -8,6 +8,7 @@ Only mirrors: a replay reads the graspling channels and ignores these (see :mod:
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -88,7 +89,7 @@ def joint_states(state: m.ArmState) -> JointStates:
     return JointStates(timestamp=_timestamp(state.stamp), joints=joints)
 
 
-_CONVERTERS = {
+_CONVERTERS: dict[str, Callable[[Any], Any]] = {
     keys.KINECT_POINTS.path: point_cloud,
     keys.KINECT_DEPTH.path: depth_image,
     keys.ARM_STATE.path: joint_states,

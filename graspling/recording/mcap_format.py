@@ -71,14 +71,15 @@ FOXGLOVE_ENCODING = "protobuf"
 # 10-15 ms and compresses the clouds as well (measured 0.244 against 0.250 of the raw size), so the
 # writer's module is handed a level-1 compressor.
 ZSTD_LEVEL = 1
-mcap.writer.zstandard = SimpleNamespace(compress=zstandard.ZstdCompressor(level=ZSTD_LEVEL).compress)  # type: ignore[attr-defined]
+_LEVEL_1 = SimpleNamespace(compress=zstandard.ZstdCompressor(level=ZSTD_LEVEL).compress)
+mcap.writer.zstandard = _LEVEL_1  # type: ignore[assignment,attr-defined]
 
 
 class RecordingError(ValueError):
     """A file that is not a readable graspling recording (missing, truncated, another profile)."""
 
 
-def schema_data(message_type: type) -> bytes:
+def schema_data(message_type: Any) -> bytes:
     """The schema record's data for a message type: UTF-8 JSON of its name, version and field names."""
     fields = [field.name for field in dataclasses.fields(message_type)]
     return json.dumps({"schema": message_type.SCHEMA, "version": message_type.VERSION, "fields": fields}).encode()
@@ -92,6 +93,7 @@ class RecordingWriter:
 
     def __init__(self, output: str | Path | IO[bytes], namespace: str, recorded_keys: list[str]) -> None:
         self._file: IO[bytes] | None = None
+        stream: IO[bytes]
         if isinstance(output, str | Path):
             stream = self._file = open(output, "wb")  # noqa: SIM115 (closed in finish)
         else:
@@ -127,7 +129,7 @@ class RecordingWriter:
             found = self._schemas[(name, encoding)] = self._writer.register_schema(name, encoding, data)
         return found
 
-    def _channel(self, topic: str, message_type: type, metadata: dict[str, str]) -> int:
+    def _channel(self, topic: str, message_type: Any, metadata: dict[str, str]) -> int:
         channel = self._channels.get(topic)
         if channel is None:
             schema = self._schema_id(message_type.SCHEMA, SCHEMA_ENCODING, schema_data(message_type))
@@ -174,7 +176,7 @@ class RecordingWriter:
         if self._writer is None:
             return
         writer, self._writer = self._writer, None  # type: ignore[assignment]
-        writer.finish()
+        writer.finish()  # type: ignore[no-untyped-call]
         if self._file is not None:
             self._file.close()
 

@@ -29,7 +29,7 @@ from collections import deque
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import msgspec
 import zenoh
@@ -178,7 +178,7 @@ class SampleQueue:
                 return None
             item, size = self._items.popleft()
             self._bytes -= size
-            return item
+            return cast(tuple[Any, ...], item)
 
 
 class Recorder:

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import importlib
 import json
 import queue
 import signal
@@ -79,7 +80,7 @@ def make_plan(recording: Recording, wanted: list[str] | None, alive: set[str]) -
                 raise BadInput(error.args[0]) from None
             raise BadInput(f"{path} is not in {recording.path} (it holds {', '.join(sorted(topics))})")
     plan = ReplayPlan([], {}, [])
-    rpc_topics = []
+    rpc_topics: list[str] = []
     for topic in sorted(topics):
         try:
             key = keys.by_path(topic)
@@ -91,7 +92,10 @@ def make_plan(recording: Recording, wanted: list[str] | None, alive: set[str]) -
         if wanted is None and key.owner in alive:
             plan.skipped[topic] = f"{key.owner} is alive and serves it (name it in --keys to replay it anyway)"
             continue
-        (plan.publications if key.kind is Kind.PUB else rpc_topics).append(key if key.kind is Kind.PUB else topic)
+        if key.kind is Kind.PUB:
+            plan.publications.append(key)
+        else:
+            rpc_topics.append(topic)
     plan.replaced = [s for s in REPLACEABLE if any(key.owner == s for key in plan.publications)]
     for topic, kind in topics.items():  # a replaced service's recorded answers come with its streams
         recorded_answer = kind == KIND_RPC_REPLY and topic not in rpc_topics and topic not in plan.skipped
@@ -334,8 +338,8 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of ``graspling replay`` (and, with ``--check``, of process replay)."""
     args = build_parser().parse_args(argv)
     if args.check:
-        from graspling.recording import check  # written beside this module; imported only when asked for
-
+        # process replay lives beside this module (check.py) and is imported only when asked for
+        check = importlib.import_module("graspling.recording.check")
         return int(check.main(args) or 0)
     if not args.recording:
         return _fail(args, "no recording given: graspling replay FILE.mcap (or --check FILE)")
