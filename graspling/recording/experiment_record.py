@@ -18,15 +18,21 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
 
+from graspling.recording.record import default_keys
+from graspling.shared import keys
 from graspling.shared.config import service_flags
 
 DEFAULT_CLOUD_EVERY = 30  # one kinect reading a second: ~0.5 MB/s, see docs/record-replay.md
+# every key `graspling record` takes by default but featurizer/object: a subscriber to it makes the
+# featurizer featurize every frame for the whole run, and the trials keep the features they used anyway
+RECORDED_KEYS = [key.path for key in default_keys() if key is not keys.FEATURES_STREAM]
 RECORDING_NAME = "bus.mcap"
 REPORT_NAME = "bus-record.json"
 RECORDER_OPEN_TIMEOUT_S = 600.0  # s the recorder waits for the router the run starts (after its services' checks)
@@ -52,8 +58,9 @@ def recording_path(folder: Path) -> Path:
 
 def start_recorder(folder: Path, bus_flags: list[str], namespace: str, cloud_every: int) -> subprocess.Popen[bytes]:
     """``graspling record`` of every default key into the folder's recording, its report beside it."""
-    command = [sys.executable, "-m", "graspling", "record", "--out", str(recording_path(folder))]
+    command = [sys.executable, "-m", "graspling", "record", *RECORDED_KEYS, "--out", str(recording_path(folder))]
     command += ["--cloud-every", str(cloud_every), "--open-timeout", str(RECORDER_OPEN_TIMEOUT_S), "--json"]
+    command += ["--parent-pid", str(os.getpid())]
     command += [*bus_flags, "--ns", namespace]
     with open(folder / REPORT_NAME, "wb") as report, open(folder / "logs" / "recorder.log", "ab") as log:
         # its own session: Ctrl-C at the terminal stops the run, and the run stops the recorder after it

@@ -21,6 +21,7 @@ import argparse
 import contextlib
 import dataclasses
 import json
+import os
 import signal
 import sys
 import threading
@@ -51,6 +52,7 @@ FOXGLOVE_FRAME_EVERY = 6  # mirror one cloud and depth image in six (5 Hz): a mi
 EXIT_OK, EXIT_NOTHING, EXIT_BAD_INPUT, EXIT_DROPPED = 0, 1, 2, 3
 RPC_RETRY_S = 2.0  # s between attempts at an rpc answer whose service does not answer yet
 OPEN_TIMEOUT_S = 3.0  # s to reach the router (the experiment's recorder waits longer: its router starts late)
+PARENT_POLL_S = 0.5  # s between looks at --parent-pid
 
 
 class _StampSeq(msgspec.Struct):
@@ -324,6 +326,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="keep one kinect/points and kinect/depth reading in N (by seq)",
     )
     parser.add_argument("--open-timeout", type=float, default=OPEN_TIMEOUT_S, help="s to wait for the router")
+    parser.add_argument("--parent-pid", type=int, help="end the recording when this process is gone")
     parser.add_argument("--json", action="store_true", help='the report as JSON alone on stdout ({"error": …})')
     add_bus_arguments(parser)
     return parser
@@ -347,12 +350,30 @@ def record(bus: Bus, args: argparse.Namespace, record_keys: list[AnyKey], stoppi
     writer = RecordingWriter(out, bus.namespace, [key.path for key in record_keys])
     recorder = Recorder(bus, record_keys, writer, report, not args.no_foxglove, args.cloud_every)
     recorder.start()
+    deadline = None if args.seconds is None else time.monotonic() + args.seconds
+    parent = getattr(args, "parent_pid", None)
     try:
-        stopping.wait(args.seconds)
+        while not stopping.is_set():
+            left = None if deadline is None else deadline - time.monotonic()
+            if left is not None and left <= 0:
+                break
+            if parent is not None and not _alive(parent):
+                break  # the command that started this recorder is gone (killed): end the file properly
+            stopping.wait(PARENT_POLL_S if left is None else min(left, PARENT_POLL_S))
     finally:
         recorder.stop()
     report.file_bytes = out.stat().st_size
     return report
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 def _fail(args: argparse.Namespace, reason: str, code: int = EXIT_BAD_INPUT) -> int:

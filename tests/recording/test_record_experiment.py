@@ -4,6 +4,8 @@ run (a real `graspling record` on a real router, decimating the kinect readings,
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -19,6 +21,7 @@ from graspling.recording.experiment_record import (
 from graspling.shared import keys
 from graspling.shared import messages as m
 from graspling.shared.bus import Bus, BusConfig
+from tests.conftest import graspling_cmd, stop_process
 from tests.waiting import wait_until
 
 pytestmark = pytest.mark.timeout(120)
@@ -64,3 +67,30 @@ def test_the_recorder_beside_a_run_decimates_clouds_and_closes_its_file(router_e
     # one reading in three by seq: of 1..7, 1, 4 and 7
     kept = [r.log_time_ns // 1_000_000_000 - 100 for r in recording.messages(topics=["kinect/points"])]
     assert kept == [1, 4, 7] and report["per_key"]["kinect/points"]["decimated"] == 4
+
+
+def test_the_recorder_ends_its_file_when_the_run_is_gone(router_endpoint: str, tmp_path) -> None:
+    # a stand-in for the experiment's process: it lives until its stdin closes
+    run = subprocess.Popen([sys.executable, "-c", "import sys; sys.stdin.read()"], stdin=subprocess.PIPE)
+    path = tmp_path / "orphan.mcap"
+    recorder = subprocess.Popen(
+        graspling_cmd(
+            "record", "icub/right_arm/state", "--out", str(path), "--connect", router_endpoint,
+            "--parent-pid", str(run.pid), "--json",
+        ),
+        stdout=subprocess.PIPE,
+        text=True,
+    )  # fmt: skip
+    bus = Bus.open(BusConfig(mode="client", connect=[router_endpoint]))
+    try:
+        states = bus.publisher(keys.ARM_STATE)
+        wait_until(states.has_subscribers, 30, "the recorder to subscribe", process=recorder)
+        run.communicate(b"", timeout=10)
+        recorder.wait(30)
+    finally:
+        bus.close()
+        stop_process(recorder)
+        stop_process(run)
+    assert recorder.returncode == 1  # nothing was published: "no sample arrived", and the file is whole
+    assert json.loads(recorder.stdout.read() if recorder.stdout else "{}")["samples"] == 0
+    assert fmt.open_recording(path).info.message_counts == {}
