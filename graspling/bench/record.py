@@ -26,9 +26,10 @@ from typing import Any
 
 from mcap.reader import make_reader
 
+from graspling.shared import keys
 from graspling.shared.bus import Bus, BusConfig
 
-RECORDED = ["kinect/points", "icub/right_arm/state", "world/state", "tf/kinect/robot"]
+RECORDED = [keys.KINECT_POINTS.path, keys.ARM_STATE.path, keys.WORLD_STATE.path, keys.KINECT_TF.path]
 STACK_TIMEOUT_S = 240.0  # s for `graspling up` to bring icub-sim and kinect-sim alive on a busy machine
 HZ_MARGIN_S = 2.0  # bus hz starts after the recorder subscribed and ends before it stops
 
@@ -72,7 +73,8 @@ def measure(endpoint: str, namespace: str, seconds: float, out: Path) -> dict[st
         text=True,
     )
     hz = subprocess.run(
-        _command("bus", "hz", "kinect/points", "--seconds", str(max(1.0, seconds - HZ_MARGIN_S)), "--json", *flags),
+        _command("bus", "hz", keys.KINECT_POINTS.path, "--seconds", str(max(1.0, seconds - HZ_MARGIN_S)), "--json")
+        + flags,
         capture_output=True,
         text=True,
         timeout=seconds + 120,
@@ -86,9 +88,9 @@ def measure(endpoint: str, namespace: str, seconds: float, out: Path) -> dict[st
     return {
         "figures": {
             "seconds": report["seconds"],
-            "clouds": per_key["kinect/points"]["written"],
-            "arm_states": per_key["icub/right_arm/state"]["written"],
-            "world_states": per_key["world/state"]["written"],
+            "clouds": per_key[keys.KINECT_POINTS.path]["written"],
+            "arm_states": per_key[keys.ARM_STATE.path]["written"],
+            "world_states": per_key[keys.WORLD_STATE.path]["written"],
             "dropped": report["dropped"],
             "file_mb": round(report["file_bytes"] / 1e6, 1),
             "hz_while_recording": round(rate.get("rate_hz") or 0.0, 2),

@@ -42,11 +42,12 @@ _XYZ_FIELDS = [
     for index, name in enumerate("xyz")
 ]
 
-# which keys are mirrored, and under which topic (after the "foxglove/" prefix)
+# which keys are mirrored, and under which topic (after the "foxglove/" prefix): the frames under their
+# own key's path, the arm's joints as "<the arm key's first part>/joints", Foxglove's name for the panel
 MIRRORED_TOPICS = {
-    keys.KINECT_POINTS.path: "kinect/points",
-    keys.KINECT_DEPTH.path: "kinect/depth",
-    keys.ARM_STATE.path: "icub/joints",
+    keys.KINECT_POINTS.path: keys.KINECT_POINTS.path,
+    keys.KINECT_DEPTH.path: keys.KINECT_DEPTH.path,
+    keys.ARM_STATE.path: keys.ARM_STATE.path.partition("/")[0] + "/joints",
 }
 
 

@@ -184,7 +184,7 @@ class RecordingWriter:
 class RecordedMessage(NamedTuple):
     """One message of a recording, as :meth:`Recording.messages` yields it."""
 
-    topic: str  # the key path ("kinect/points"), or "foxglove/…" for a mirror
+    topic: str  # the key path relative to the namespace, or "foxglove/…" for a mirror
     kind: str  # KIND_PUBLICATION, KIND_RPC_REPLY or KIND_FOXGLOVE
     schema: str  # the graspling SCHEMA (the Foxglove schema name for a mirror)
     schema_version: str

@@ -7,8 +7,10 @@ after the last one ended and shifts each key's ``seq`` by the number of samples 
 consumer that drops duplicate or older frames (by ``seq`` or stamp) sees a stream that never goes
 back. ``scene_seq`` is kept: the frames show the same scenes again.
 
-    timeline = Timeline(start_ns=..., end_ns=..., samples_per_key={...}, rate=1.0, wall_start_s=time.time())
-    due_s, changes = timeline.place(pass_index=0, key_path="kinect/points", log_time_ns=..., stamp=..., seq=...)
+    timeline = Timeline(start_ns=first_ns, end_ns=last_ns, samples_per_key=counts, rate=1.0, wall_start_s=time.time())
+    due = timeline.due_s(pass_index, log_time_ns)  # when to publish
+    changes = timeline.restamped(pass_index, path, log_time_ns, message.stamp, message.seq)  # stamp, seq
+    message = dataclasses.replace(message, **changes)
 """
 
 from __future__ import annotations
