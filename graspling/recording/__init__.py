@@ -1,0 +1,1 @@
+"""Record the bus into MCAP files and replay them (docs/record-replay.md)."""
