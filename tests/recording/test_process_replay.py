@@ -1,0 +1,188 @@
+"""Process replay: the test recording's frames through the featurizer match their references; a changed
+feature computation fails the check and names the feature; bad files end in exit 2 with one line.
+
+    nice -n 10 .venv/bin/python -m pytest -q tests/recording/test_process_replay.py
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap.writer import Writer
+
+from graspling.recording import check
+from graspling.recording.make_test_recording import write_recording
+from graspling.recording.process_replay import (
+    GROUPS,
+    TOLERANCE,
+    compare,
+    feature_group,
+    featurizer_config,
+    load_references,
+    replay,
+)
+from graspling.services.featurizer import features
+from graspling.shared import codec
+from graspling.shared import messages as m
+from graspling.shared.feature_schema import FEATURE_NAMES
+from tests.conftest import REPO
+
+RECORDING = REPO / "tests" / "data" / "featurizer-replay.mcap"
+REFERENCES = REPO / "tests" / "data" / "featurizer-replay.references.json"
+
+
+@pytest.fixture(scope="module")
+def recorded() -> check.FeaturizerInput:
+    return check.read_featurizer_input(RECORDING)
+
+
+def test_the_test_recording_is_small_and_plain_mcap():
+    assert RECORDING.stat().st_size <= 5_000_000
+    with RECORDING.open("rb") as stream:
+        reader = make_reader(stream)
+        assert reader.get_header().profile == "graspling"
+        summary = reader.get_summary()
+        assert summary is not None
+        channels = {channel.topic: channel for channel in summary.channels.values()}
+        assert channels["kinect/points"].metadata == {
+            "kind": "publication",
+            "schema": "PointCloudFrame",
+            "schema_version": "1",
+        }
+        assert channels["tf/kinect/robot"].metadata["kind"] == "rpc-reply"
+        assert {chunk.compression for chunk in summary.chunk_indexes} == {"zstd"}
+        counts = summary.statistics.channel_message_counts
+        by_topic = {channels_topic: counts[channel.id] for channels_topic, channel in channels.items()}
+    assert by_topic == {"kinect/points": 8, "tf/kinect/robot": 1}
+
+
+def test_every_feature_has_a_group_with_a_tolerance():
+    assert sorted(index for indices in GROUPS.values() for index in indices) == list(range(len(FEATURE_NAMES)))
+    assert set(GROUPS) == set(TOLERANCE)
+    assert feature_group("k1_min") == "k1_extremes" and feature_group("zenith_hist_07") == "zenith_hist"
+
+
+def test_the_recorded_frames_match_their_references(recorded):
+    results = replay(recorded.frames, recorded.transform, featurizer_config())
+    assert all(result.values is not None for result in results)
+    comparison = compare(results, load_references(REFERENCES))
+    assert comparison.ok, [move.feature for move in comparison.moved]
+    assert check.main([str(RECORDING)]) == 0
+
+
+def test_a_changed_zenith_fails_the_check_and_names_the_zenith(monkeypatch, capsys):
+    computed = features.normal_angles
+
+    def zenith_half_a_degree_off(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        azimuth, zenith = computed(normals)
+        return azimuth, zenith + np.radians(0.5)
+
+    monkeypatch.setattr(features, "normal_angles", zenith_half_a_degree_off)
+    assert check.main(["--check", str(RECORDING), "--service", "featurizer"]) == 1
+    table = capsys.readouterr().out
+    assert "zenith_mean" in table and "azimuth" not in table and "bbox" not in table
+    assert check.main(["--check", str(RECORDING), "--service", "featurizer", "--json"]) == 1
+    result = json.loads(capsys.readouterr().out)
+    moved = {move["feature"]: move for move in result["moved"]}
+    assert moved and all(name.startswith("zenith_") for name in moved)
+    assert moved["zenith_mean"]["frames_moved"] == 8
+    assert moved["zenith_mean"]["largest_change"] == pytest.approx(np.radians(0.5), rel=1e-6)
+
+
+def test_update_writes_references_the_check_then_passes(tmp_path, capsys):
+    references = tmp_path / "refs.json"
+    assert check.main([str(RECORDING), "--references", str(references), "--update"]) == 0
+    assert "references of 8 frames" in capsys.readouterr().out
+    written = json.loads(references.read_text())
+    assert json.loads(REFERENCES.read_text())["frames"] == written["frames"]
+    assert check.main([str(RECORDING), "--references", str(references), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["ok"] is True
+
+
+def _bad_input(capsys, *argv: str) -> str:
+    assert check.main(list(argv)) == 2
+    captured = capsys.readouterr()
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in captured.err, captured.err
+    return lines[0]
+
+
+def test_a_truncated_a_garbage_and_a_missing_file_exit_2_with_one_line(tmp_path, capsys):
+    truncated = tmp_path / "truncated.mcap"
+    truncated.write_bytes(RECORDING.read_bytes()[: RECORDING.stat().st_size // 2])
+    assert "not a readable MCAP recording" in _bad_input(capsys, str(truncated))
+    garbage = tmp_path / "garbage.mcap"
+    garbage.write_bytes(np.random.default_rng(0).bytes(10_000))
+    assert "not a readable MCAP recording" in _bad_input(capsys, str(garbage))
+    assert "no such file" in _bad_input(capsys, str(tmp_path / "missing.mcap"))
+    assert "no recording given" in _bad_input(capsys)
+    assert "cannot check service" in _bad_input(capsys, str(RECORDING), "--service", "learner")
+
+
+def test_references_of_another_recording_or_none_exit_2(tmp_path, capsys, recorded):
+    fewer = tmp_path / "fewer.mcap"
+    write_recording(fewer, recorded.frames[:3], recorded.transform)
+    line = _bad_input(capsys, str(fewer), "--references", str(REFERENCES))
+    assert "references of another recording" in line
+    assert "no such references file" in _bad_input(capsys, str(fewer))
+    broken = tmp_path / "broken.json"
+    broken.write_text('{"feature_set": "v1-5c1c94cd", "frames": []}')
+    assert "malformed references" in _bad_input(capsys, str(RECORDING), "--references", str(broken))
+
+
+def test_a_foreign_mcap_or_one_without_the_calibration_exits_2(tmp_path, capsys, recorded):
+    foreign = tmp_path / "foreign.mcap"
+    with foreign.open("wb") as stream:
+        writer = Writer(stream)
+        writer.start(profile="ros2", library="test")
+        writer.finish()
+    assert "not a graspling recording" in _bad_input(capsys, str(foreign))
+    no_tf = tmp_path / "no-tf.mcap"
+    with no_tf.open("wb") as stream:
+        writer = Writer(stream)
+        writer.start(profile="graspling", library="test")
+        schema = writer.register_schema("PointCloudFrame", "graspling-msgpack", b"{}")
+        metadata = {"kind": "publication", "schema": "PointCloudFrame", "schema_version": "1"}
+        channel = writer.register_channel("kinect/points", "graspling-msgpack", schema, metadata)
+        writer.add_message(channel, 1, codec.encode(recorded.frames[0]), 1)
+        writer.finish()
+    assert "no tf/kinect/robot answer" in _bad_input(capsys, str(no_tf))
+    wrong = tmp_path / "wrong-schema.mcap"
+    with wrong.open("wb") as stream:
+        writer = Writer(stream)
+        writer.start(profile="graspling", library="test")
+        schema = writer.register_schema("Transform", "graspling-msgpack", b"{}")
+        metadata = {"kind": "publication", "schema": "Transform", "schema_version": "1"}
+        channel = writer.register_channel("kinect/points", "graspling-msgpack", schema, metadata)
+        writer.add_message(channel, 1, codec.encode(m.Empty()), 1)
+        writer.finish()
+    assert "channel kinect/points holds" in _bad_input(capsys, str(wrong))
+
+
+def test_json_is_alone_on_stdout_for_a_pass_and_for_bad_input(tmp_path):
+    truncated = tmp_path / "truncated.mcap"
+    truncated.write_bytes(RECORDING.read_bytes()[:1000])
+    for path, code in ((RECORDING, 0), (truncated, 2)):
+        done = subprocess.run(
+            [sys.executable, "-m", "graspling.recording.check", "--check", str(path), "--json"],
+            capture_output=True,
+            text=True,
+            cwd=REPO,
+            timeout=120,
+        )
+        assert done.returncode == code, done.stderr
+        answer = json.loads(done.stdout)  # the whole of stdout
+        assert (answer.get("ok") is True) if code == 0 else set(answer) == {"error"}
+        assert "Traceback" not in done.stderr
+
+
+def test_the_reference_file_is_of_the_thesis_featurizer():
+    document = json.loads(Path(REFERENCES).read_text())
+    assert document["bbox_kind"] == featurizer_config().features.bbox_kind == "visible"
+    assert [frame["seq"] for frame in document["frames"]] == list(range(1, 9))
