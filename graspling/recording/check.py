@@ -22,11 +22,15 @@ stdout carries JSON alone (``{"error": ...}`` on failure).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+from mcap.reader import make_reader
 
 from graspling.json_stdout import json_alone_on_stdout
 from graspling.recording.process_replay import (
@@ -53,48 +57,78 @@ class RecordingError(ValueError):
 
 @dataclass(frozen=True)
 class FeaturizerInput:
-    """What a featurizer check reads from a recording."""
+    """What a featurizer check reads from a recording: the calibration at once, the frames one by one
+    (a 10 s recording holds 300 frames of 3.7 MB; they are decoded as they are featurized)."""
 
+    path: Path
     namespace: str
-    frames: list[m.PointCloudFrame]
     transform: m.Transform
+    frame_count: int
+
+    def frames(self) -> Iterator[m.PointCloudFrame]:
+        """The recorded ``kinect/points`` frames in log-time order; RecordingError for a damaged one."""
+        for payload in _payloads(self.path, keys.KINECT_POINTS.path):
+            try:
+                yield codec.decode(payload, m.PointCloudFrame)
+            except codec.DecodeError as error:
+                raise RecordingError(f"{self.path}: a recorded kinect/points frame does not decode: {error}") from None
 
 
 def read_featurizer_input(path: str | Path) -> FeaturizerInput:
-    """The ``kinect/points`` frames and the ``tf/kinect/robot`` reply of a recording, read with the plain
+    """A recording's ``tf/kinect/robot`` reply and its ``kinect/points`` frames, read with the plain
     ``mcap`` reader; :class:`RecordingError` (one line) for anything that is not such a recording."""
-    from mcap.reader import make_reader
-
     path = Path(path)
     if not path.is_file():
         raise RecordingError(f"{path}: no such file")
     points_path, tf_path = keys.KINECT_POINTS.path, keys.KINECT_TF.path
-    payloads: dict[str, list[bytes]] = {points_path: [], tf_path: []}
-    try:
+    with _reading(path):
         with path.open("rb") as stream:
             reader = make_reader(stream)
             header = reader.get_header()
             if header.profile != "graspling":
                 raise RecordingError(f"{path}: an MCAP file of profile {header.profile!r}, not a graspling recording")
             metadata = {record.name: dict(record.metadata) for record in reader.iter_metadata()}
-            for _schema, channel, message in reader.iter_messages(topics=[points_path, tf_path]):
-                _check_channel(path, channel.topic, channel.message_encoding, dict(channel.metadata))
-                payloads[channel.topic].append(bytes(message.data))
-    except RecordingError:
-        raise
-    except Exception as error:  # the mcap library's and zstd's errors for a damaged file are many kinds
-        raise RecordingError(f"{path}: not a readable MCAP recording ({type(error).__name__}: {error})") from None
+            summary = reader.get_summary()
+        counts: dict[str, int] = {}
+        if summary is not None:
+            for channel in summary.channels.values():
+                if channel.topic in (points_path, tf_path):
+                    _check_channel(path, channel.topic, channel.message_encoding, dict(channel.metadata))
+                    if summary.statistics is not None:
+                        count = summary.statistics.channel_message_counts.get(channel.id, 0)
+                        counts[channel.topic] = counts.get(channel.topic, 0) + count
+        replies = list(_payloads(path, tf_path))
     namespace = metadata.get("graspling", {}).get("namespace", keys.DEFAULT_NAMESPACE)
-    if not payloads[points_path]:
+    if not counts.get(points_path):
         raise RecordingError(f"{path}: no {points_path} frames recorded")
-    if not payloads[tf_path]:
+    if not replies:
         raise RecordingError(f"{path}: no {tf_path} answer recorded (the calibration the featurizer needs)")
     try:
-        frames = [codec.decode(payload, m.PointCloudFrame) for payload in payloads[points_path]]
-        transform = codec.decode(payloads[tf_path][-1], m.Transform)
+        transform = codec.decode(replies[-1], m.Transform)
     except codec.DecodeError as error:
-        raise RecordingError(f"{path}: a recorded message does not decode: {error}") from None
-    return FeaturizerInput(namespace, frames, transform)
+        raise RecordingError(f"{path}: the recorded {tf_path} answer does not decode: {error}") from None
+    return FeaturizerInput(path, namespace, transform, counts[points_path])
+
+
+@contextlib.contextmanager
+def _reading(path: Path) -> Iterator[None]:
+    """The mcap library's and zstd's many errors for a damaged file as one RecordingError."""
+    try:
+        yield
+    except RecordingError:
+        raise
+    except Exception as error:
+        raise RecordingError(
+            f"{path}: not a readable MCAP recording, truncated or damaged ({type(error).__name__}: {error})"
+        ) from None
+
+
+def _payloads(path: Path, topic: str) -> Iterator[bytes]:
+    """The data of every message on ``topic``, in log-time order."""
+    with _reading(path), path.open("rb") as stream:
+        for _schema, channel, message in make_reader(stream).iter_messages(topics=[topic]):
+            _check_channel(path, channel.topic, channel.message_encoding, dict(channel.metadata))
+            yield bytes(message.data)
 
 
 def _check_channel(path: Path, topic: str, encoding: str, metadata: dict[str, str]) -> None:
@@ -141,7 +175,7 @@ def run(args: argparse.Namespace) -> tuple[int, dict[str, Any], str]:
     recorded = read_featurizer_input(recording)
     if args.update:
         config = featurizer_config()
-        results = replay(recorded.frames, recorded.transform, config)
+        results = replay(recorded.frames(), recorded.transform, config)
         write_references(references_file, references_of(results, config))
         failed = [result.seq for result in results if result.values is None]
         text = f"wrote {references_file}: references of {len(results)} frames"
@@ -149,7 +183,7 @@ def run(args: argparse.Namespace) -> tuple[int, dict[str, Any], str]:
         return EXIT_OK, {"updated": str(references_file), "frames": len(results), "failed_frames": failed}, text
     references = load_references(references_file)
     config = featurizer_config(references.bbox_kind)
-    results = replay(recorded.frames, recorded.transform, config)
+    results = replay(recorded.frames(), recorded.transform, config)
     check_matches(results, references, config.features.bbox_kind)
     comparison = compare(results, references)
     result = {"file": str(recording), "references": str(references_file), **comparison.as_dict()}
@@ -170,7 +204,8 @@ def table(comparison: Comparison) -> str:
             tolerance = f"{move.tolerance.abs:g}" + (f" + {move.tolerance.rel:g}|ref|" if move.tolerance.rel else "")
             moved = f"{len(move.frames)}/{comparison.frames}"
             lines.append(f"{move.feature:<{width}}  {moved:>12}  {move.largest_change:>+14.6g}  {tolerance}")
-        lines.append(f"{len(comparison.moved)} of 127 features moved")
+        groups = ", ".join(dict.fromkeys(move.group for move in comparison.moved))
+        lines.append(f"{len(comparison.moved)} of 127 features moved, in the groups {groups}")
     for change in comparison.outcome_changed:
         lines.append(f"frame {change['seq']}: was {change['reference']}, now {change['now']}")
     return "\n".join(lines)

@@ -29,6 +29,7 @@ from mcap.writer import CompressionType, Writer
 import graspling
 from graspling.shared import codec, keys, workspace
 from graspling.shared import messages as m
+from graspling.shared.codec import Message
 
 DEFAULT_OUT = Path("tests/data/featurizer-replay.mcap")
 # a cylinder, a box, a sphere and a mesh: every kind of surface the histograms tell apart
@@ -69,9 +70,9 @@ def simulated_frames(
     return frames, sensor.published_transform()
 
 
-def schema_data(message_type: type) -> bytes:
+def schema_data(message_type: type[Message]) -> bytes:
     """The schema record's data: ``{"schema", "version", "fields"}`` as UTF-8 JSON."""
-    names = [f.name for f in fields(message_type)]
+    names = [f.name for f in fields(message_type)]  # type: ignore[arg-type]  # a dataclass
     return json.dumps({"schema": message_type.SCHEMA, "version": message_type.VERSION, "fields": names}).encode()
 
 
@@ -98,10 +99,10 @@ def write_recording(path: Path, frames: Sequence[m.PointCloudFrame], transform: 
         tf = _channel(writer, keys.KINECT_TF.path, m.Transform, {"kind": "rpc-reply", "request": request})
         stamp_ns = round(frames[0].stamp * 1e9) if frames else 0
         writer.add_message(tf, stamp_ns, codec.encode(transform), stamp_ns, 0)
-        writer.finish()
+        writer.finish()  # type: ignore[no-untyped-call]  # mcap leaves it unannotated
 
 
-def _channel(writer: Writer, topic: str, message_type: type, metadata: dict[str, str]) -> int:
+def _channel(writer: Writer, topic: str, message_type: type[Message], metadata: dict[str, str]) -> int:
     schema = writer.register_schema(message_type.SCHEMA, MESSAGE_ENCODING, schema_data(message_type))
     metadata = {**metadata, "schema": message_type.SCHEMA, "schema_version": str(message_type.VERSION)}
     return writer.register_channel(topic, MESSAGE_ENCODING, schema, metadata)

@@ -46,10 +46,10 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, get_args
 
 import numpy as np
 
@@ -57,6 +57,7 @@ from graspling.services.featurizer.errors import FeaturizerError
 from graspling.services.featurizer.service import Config, build_manager
 from graspling.shared import messages as m
 from graspling.shared.feature_schema import FEATURE_NAMES, FEATURE_SET
+from graspling.shared.messages.features import BoxKind
 
 FAMILIES = ("azimuth", "zenith", "shape_index", "k1", "k2")
 
@@ -131,7 +132,7 @@ class FrameResult:
     error: str | None = None  # "code: message" of the FeaturizerError
 
 
-def featurizer_config(bbox_kind: str | None = None) -> Config:
+def featurizer_config(bbox_kind: BoxKind | None = None) -> Config:
     """The featurizer service's config as the thesis experiment starts it (its defaults and the thesis
     config's ``bbox_kind``, or ``bbox_kind``), frames of any age accepted."""
     if bbox_kind is None:
@@ -144,7 +145,7 @@ def featurizer_config(bbox_kind: str | None = None) -> Config:
 
 
 def replay(
-    frames: Sequence[m.PointCloudFrame], transform: m.Transform, config: Config | None = None
+    frames: Iterable[m.PointCloudFrame], transform: m.Transform, config: Config | None = None
 ) -> list[FrameResult]:
     """Each frame through the featurizer as ``featurizer/features`` runs it, with the recorded calibration."""
     manager = build_manager(config or featurizer_config())
@@ -180,7 +181,7 @@ class References:
     """The stored features of a recording's frames and the tolerance they are held to."""
 
     feature_set: str
-    bbox_kind: str
+    bbox_kind: BoxKind
     tolerance: dict[str, Tolerance]
     frames: dict[int, tuple[int, np.ndarray | None, str | None]]  # seq -> (scene_seq, values, error code)
 
@@ -248,7 +249,10 @@ def load_references(path: str | Path) -> References:
             if array is not None and array.shape != (len(FEATURE_NAMES),):
                 raise ValueError(f"frame {frame['seq']} has {array.size} values, not {len(FEATURE_NAMES)}")
             frames[int(frame["seq"])] = (int(frame["scene_seq"]), array, frame.get("error"))
-        references = References(str(document["feature_set"]), str(document["bbox_kind"]), tolerance, frames)
+        bbox_kind = document["bbox_kind"]
+        if bbox_kind not in get_args(BoxKind):
+            raise ValueError(f"bbox_kind {bbox_kind!r} is none of {', '.join(get_args(BoxKind))}")
+        references = References(str(document["feature_set"]), bbox_kind, tolerance, frames)
     except (KeyError, TypeError, ValueError, AttributeError) as error:
         raise ReferenceError(f"{path}: malformed references: {type(error).__name__}: {error}") from None
     missing = sorted(set(GROUPS) - set(tolerance))
@@ -443,7 +447,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", action="store_true", help="the measurement as JSON")
     args = parser.parse_args(argv)
     recorded = read_featurizer_input(args.file)
-    measured = measure_noise(recorded.frames, recorded.transform)
+    measured = measure_noise(list(recorded.frames()), recorded.transform)
     if args.json:
         print(json.dumps(measured))
         return 0

@@ -38,8 +38,10 @@ REFERENCES = REPO / "tests" / "data" / "featurizer-replay.references.json"
 
 
 @pytest.fixture(scope="module")
-def recorded() -> check.FeaturizerInput:
-    return check.read_featurizer_input(RECORDING)
+def recorded() -> tuple[list[m.PointCloudFrame], m.Transform]:
+    recording = check.read_featurizer_input(RECORDING)
+    assert recording.frame_count == 8 and recording.namespace == "graspling"
+    return list(recording.frames()), recording.transform
 
 
 def test_the_test_recording_is_small_and_plain_mcap():
@@ -69,7 +71,8 @@ def test_every_feature_has_a_group_with_a_tolerance():
 
 
 def test_the_recorded_frames_match_their_references(recorded):
-    results = replay(recorded.frames, recorded.transform, featurizer_config())
+    frames, transform = recorded
+    results = replay(frames, transform, featurizer_config())
     assert all(result.values is not None for result in results)
     comparison = compare(results, load_references(REFERENCES))
     assert comparison.ok, [move.feature for move in comparison.moved]
@@ -127,7 +130,8 @@ def test_a_truncated_a_garbage_and_a_missing_file_exit_2_with_one_line(tmp_path,
 
 def test_references_of_another_recording_or_none_exit_2(tmp_path, capsys, recorded):
     fewer = tmp_path / "fewer.mcap"
-    write_recording(fewer, recorded.frames[:3], recorded.transform)
+    frames, transform = recorded
+    write_recording(fewer, frames[:3], transform)
     line = _bad_input(capsys, str(fewer), "--references", str(REFERENCES))
     assert "references of another recording" in line
     assert "no such references file" in _bad_input(capsys, str(fewer))
@@ -150,7 +154,7 @@ def test_a_foreign_mcap_or_one_without_the_calibration_exits_2(tmp_path, capsys,
         schema = writer.register_schema("PointCloudFrame", "graspling-msgpack", b"{}")
         metadata = {"kind": "publication", "schema": "PointCloudFrame", "schema_version": "1"}
         channel = writer.register_channel("kinect/points", "graspling-msgpack", schema, metadata)
-        writer.add_message(channel, 1, codec.encode(recorded.frames[0]), 1)
+        writer.add_message(channel, 1, codec.encode(recorded[0][0]), 1)
         writer.finish()
     assert "no tf/kinect/robot answer" in _bad_input(capsys, str(no_tf))
     wrong = tmp_path / "wrong-schema.mcap"
