@@ -14,7 +14,10 @@ From Python, without a bus::
 The frames go through the featurizer service's own code path: its :class:`Config` (the settings the
 thesis experiment starts it with: its defaults and the experiment's ``bbox_kind``), ``build_manager`` and
 ``PerceptionManager.features_of``, the same calls ``featurizer/features`` makes for a fetched frame; only
-the frame-age check is off (a recorded frame is old by the time it is replayed).
+the frame-age check is off (a recorded frame is old by the time it is replayed). Measured: with
+``graspling up --only icub-sim,kinect-sim,featurizer``, the ``featurizer/features`` answers for the four
+test objects at both stage-1 positions equal, bit for bit, the replay of the ``kinect/points`` frames
+they were computed from (tests/recording/test_process_replay.py checks two of them).
 
 The tolerance, and how it was chosen. A feature moved on a frame when
 ``|value - reference| > abs + rel * |reference|`` with the pair of its group (:data:`TOLERANCE`;

@@ -7,8 +7,11 @@ feature computation fails the check and names the feature; bad files end in exit
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
+import threading
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -28,10 +31,12 @@ from graspling.recording.process_replay import (
     replay,
 )
 from graspling.services.featurizer import features
-from graspling.shared import codec
+from graspling.shared import codec, keys, workspace
 from graspling.shared import messages as m
+from graspling.shared.bus import Bus, BusConfig
 from graspling.shared.feature_schema import FEATURE_NAMES
-from tests.conftest import REPO
+from tests.conftest import REPO, free_port, graspling_cmd, stop_process
+from tests.waiting import wait_for_answer
 
 RECORDING = REPO / "tests" / "data" / "featurizer-replay.mcap"
 REFERENCES = REPO / "tests" / "data" / "featurizer-replay.references.json"
@@ -190,3 +195,54 @@ def test_the_reference_file_is_of_the_thesis_featurizer():
     document = json.loads(Path(REFERENCES).read_text())
     assert document["bbox_kind"] == featurizer_config().features.bbox_kind == "visible"
     assert [frame["seq"] for frame in document["frames"]] == list(range(1, 9))
+
+
+@pytest.mark.system
+@pytest.mark.timeout(240)
+def test_the_live_featurizer_answers_what_process_replay_computes_from_the_same_frames(tmp_path):
+    """`graspling up` with icub-sim, kinect-sim and the featurizer: each featurizer/features answer equals,
+    bit for bit, the process replay of the kinect/points frame it was computed from."""
+    port = free_port()
+    endpoint, namespace = f"tcp/127.0.0.1:{port}", "graspling-replay-test"
+    up = subprocess.Popen(
+        graspling_cmd("up", "--only", "icub-sim,kinect-sim,featurizer", "--connect", endpoint, "--ns", namespace),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        cwd=tmp_path,
+        env=dict(os.environ, PYTHONUNBUFFERED="1"),
+    )
+    frames: dict[int, m.PointCloudFrame] = {}
+    lock = threading.Lock()
+
+    def keep(frame: m.PointCloudFrame) -> None:
+        with lock:
+            frames[frame.seq] = frame
+            for old in [seq for seq in frames if seq < frame.seq - 60]:
+                del frames[old]
+
+    try:
+        bus = wait_for_answer(
+            lambda: Bus.open(BusConfig(namespace=namespace, mode="client", connect=[endpoint], open_timeout_s=2.0)),
+            60,
+            "the router of `graspling up`",
+            process=up,
+        )
+        try:
+            subscription = bus.subscribe(keys.KINECT_POINTS, keep)
+            transform = wait_for_answer(lambda: bus.call(keys.KINECT_TF, m.Empty(), timeout=3.0), 90, "tf/kinect/robot")
+            for name, (x, y) in zip(("juice_box", "tennis_ball"), workspace.FIXED_POSITIONS, strict=True):
+                place = m.PlaceRequest(object=name, x=x, y=y, yaw=0.0)
+                placed = wait_for_answer(partial(bus.call, keys.WORLD_PLACE, place, timeout=30.0), 90, "world/place")
+                request = m.FeaturesRequest(min_scene_seq=placed.scene_seq, timeout_s=8.0)
+                answer = wait_for_answer(partial(bus.call, keys.FEATURES, request, timeout=15.0), 90, "features")
+                with lock:
+                    frame = frames[answer.frame_seq]
+                (replayed,) = replay([frame], transform, featurizer_config())
+                assert replayed.values is not None
+                np.testing.assert_array_equal(replayed.values, answer.values)
+            subscription.close()
+        finally:
+            bus.close()
+    finally:
+        code = stop_process(up, timeout_s=15)
+    assert code == 0, f"graspling up ended with {code}"
