@@ -97,6 +97,8 @@ def read_featurizer_input(path: str | Path) -> FeaturizerInput:
                     if summary.statistics is not None:
                         count = summary.statistics.channel_message_counts.get(channel.id, 0)
                         counts[channel.topic] = counts.get(channel.topic, 0) + count
+        if summary is None or summary.statistics is None:  # a writer without statistics: count them
+            counts[points_path] = sum(1 for _ in _payloads(path, points_path))
         replies = list(_payloads(path, tf_path))
     namespace = metadata.get("graspling", {}).get("namespace", keys.DEFAULT_NAMESPACE)
     if not counts.get(points_path):

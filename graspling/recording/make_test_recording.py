@@ -43,7 +43,8 @@ MESSAGE_ENCODING = "graspling-msgpack"
 def simulated_frames(
     objects: Sequence[str] = DEFAULT_OBJECTS,
 ) -> tuple[list[m.PointCloudFrame], m.Transform]:
-    """One kinect-sim frame of each object at each stage-1 position, and kinect-sim's calibration."""
+    """One kinect-sim frame of each object at each stage-1 position, and kinect-sim's calibration;
+    ValueError naming an object the catalog does not have."""
     from graspling.services.icub_sim.sim import IcubSim
     from graspling.services.icub_sim.world import WorldConfig
     from graspling.services.kinect_sim.service import Config as KinectConfig
@@ -55,7 +56,7 @@ def simulated_frames(
     try:
         unknown = sorted(set(objects) - set(sim.catalog))
         if unknown:
-            raise SystemExit(f"no object {', '.join(unknown)} in the catalog; known: {', '.join(sim.catalog)}")
+            raise ValueError(f"no object {', '.join(unknown)} in the catalog; known: {', '.join(sim.catalog)}")
         for name in objects:
             for x, y in workspace.FIXED_POSITIONS:
                 sim.place(m.PlaceRequest(object=name, x=x, y=y, yaw=0.0))
@@ -125,7 +126,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"the MCAP file (default {DEFAULT_OUT})")
     parser.add_argument("--objects", default=",".join(DEFAULT_OBJECTS), help="catalog objects, comma-separated")
     args = parser.parse_args(argv)
-    frames, transform = simulated_frames(list(_objects(args.objects)))
+    try:
+        frames, transform = simulated_frames(list(_objects(args.objects)))
+    except ValueError as error:
+        parser.error(str(error))
     write_recording(args.out, frames, transform)
     config = featurizer_config()
     results = replay(frames, transform, config)
