@@ -13,7 +13,7 @@ from graspling.shared.bus import Bus
 from graspling.shared.clients import IcubClient, WorldClient
 from graspling.shared.errors import CallFailed, RpcError, RpcUnavailable
 from graspling.shared.keys import Kind
-from tests.conftest import wait_until
+from tests.waiting import wait_until
 
 SECOND_ROBOT = "graspling/sim2"
 
@@ -38,7 +38,9 @@ def test_a_client_sends_its_keys_request_and_returns_the_reply(peer_pair: tuple[
 
     server.serve(keys.ARM_REACH, reach)
     icub = IcubClient(client)
-    reply = wait_until(lambda: answered(lambda: icub.reach(np.array([-0.3, 0.1, 0.05]), "top", 1.0)), 5.0)
+    reply = wait_until(
+        lambda: answered(lambda: icub.reach(np.array([-0.3, 0.1, 0.05]), "top", 1.0)), 5.0, "a reach reply"
+    )
     assert isinstance(reply, m.ReachReply) and reply.reached
     assert reaches[-1].style == "top" and reaches[-1].duration_s == 1.0
     np.testing.assert_allclose(reaches[-1].target, [-0.3, 0.1, 0.05])
@@ -78,7 +80,7 @@ def test_structured_errors_pass_through_any_silence_policy(peer_pair: tuple[Bus,
             return None
         return None
 
-    error = wait_until(place, 5.0)
+    error = wait_until(place, 5.0, "the structured refusal")
     assert error is not None and (error.code, error.field) == ("not_found", "object")
 
 
@@ -88,7 +90,9 @@ def test_a_view_shares_the_session_under_another_namespace(peer_pair: tuple[Bus,
     view = client.view(SECOND_ROBOT)
     assert view.session is client.session and view.namespace == SECOND_ROBOT
     assert client.view(SECOND_ROBOT) is view and client.view(client.namespace) is client
-    reply = wait_until(lambda: answered(lambda: WorldClient(view).objects(timeout_s=2.0)), 5.0)
+    reply = wait_until(
+        lambda: answered(lambda: WorldClient(view).objects(timeout_s=2.0)), 5.0, "the catalog in the view"
+    )
     assert isinstance(reply, m.ObjectCatalog)
     with pytest.raises(CallFailed):
         WorldClient(client).objects(timeout_s=0.5)  # nothing answers in the first robot's namespace
