@@ -25,6 +25,7 @@ from graspling.services.featurizer.perception import PerceptionManager
 from graspling.shared import keys
 from graspling.shared import messages as m
 from graspling.shared.bus import Bus, Latest, Publisher, Subscription
+from graspling.shared.clients import KinectClient
 from graspling.shared.config import section, setting
 from graspling.shared.errors import NOT_READY, TIMEOUT, RpcError, RpcTimeout, RpcUnavailable
 from graspling.shared.runner import ServiceConfig, run_service
@@ -74,7 +75,7 @@ class Calibration:
     one is kept when a re-read fails (the camera did not move because its service blinked)."""
 
     def __init__(self, bus: Bus, refresh_s: float, timeout_s: float) -> None:
-        self._bus = bus
+        self._camera = KinectClient(bus)
         self._refresh_s = refresh_s
         self._timeout_s = timeout_s
         self._lock = threading.Lock()
@@ -87,7 +88,7 @@ class Calibration:
             if self._transform is not None and time.monotonic() - self._read_at < self._refresh_s:
                 return self._transform
             try:
-                self._transform = self._bus.call(keys.KINECT_TF, m.Empty(), timeout=self._timeout_s)
+                self._transform = self._camera.calibration(timeout_s=self._timeout_s)
                 self._read_at = time.monotonic()
             except (RpcError, RpcTimeout, RpcUnavailable) as error:
                 if self._transform is None:
@@ -99,11 +100,7 @@ class Calibration:
 def fetch_frame(bus: Bus, min_scene_seq: int, timeout_s: float) -> m.PointCloudFrame:
     """A frame of scene >= ``min_scene_seq`` from ``kinect/snapshot``, its failures as FeaturizerError."""
     try:
-        return bus.call(
-            keys.KINECT_SNAPSHOT,
-            m.SnapshotRequest(min_scene_seq=min_scene_seq, timeout_s=timeout_s),
-            timeout=timeout_s + SNAPSHOT_MARGIN_S,
-        )
+        return KinectClient(bus).snapshot(min_scene_seq, wait_s=timeout_s, timeout_s=timeout_s + SNAPSHOT_MARGIN_S)
     except RpcError as error:
         raise FeaturizerError(error.code, f"kinect/snapshot: {error.message}", error.field) from None
     except RpcTimeout:

@@ -28,6 +28,7 @@ from graspling.services.kinect_sim.sensor import BadWorldState, KinectSim, frame
 from graspling.shared import keys
 from graspling.shared import messages as m
 from graspling.shared.bus import Bus
+from graspling.shared.clients import WorldClient
 from graspling.shared.config import section, setting
 from graspling.shared.errors import BAD_REQUEST, NOT_READY, TIMEOUT, CallFailed, RpcError
 from graspling.shared.runner import ServiceConfig, run_service
@@ -211,12 +212,13 @@ def _frame_loop(
 
 def _fetch_geometry(sim: KinectSim, bus: Bus, stopping: threading.Event, retry_s: float) -> None:
     """Fetch ``world/geometry`` whenever the sensor wants it, off the frame loop's thread."""
+    world = WorldClient(bus)
     while not stopping.is_set():
         if not sim.geometry_wanted():
             stopping.wait(0.05)
             continue
         try:
-            geometry = bus.call(keys.WORLD_GEOMETRY, m.Empty())
+            geometry = world.geometry()
             sim.on_geometry(geometry)
             log.info(
                 "replica rebuilt from world/geometry of scene %d: %d bodies", geometry.scene_seq, len(geometry.bodies)
