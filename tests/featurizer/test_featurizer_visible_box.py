@@ -125,4 +125,4 @@ def test_the_default_is_the_thesis_box_and_the_reply_says_which_box() -> None:
     for featurizer, kind in ((VISIBLE, "visible"), (COMPLETED, "completed")):
         reply = codec.decode(codec.encode(to_message(featurizer.featurize(points, transform), frame)), m.ObjectFeatures)
         assert reply.bbox_kind == kind
-        assert reply.VERSION == 2
+        assert reply.VERSION >= 2  # the reply names its box since ObjectFeatures 2
