@@ -288,6 +288,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--check", metavar="FILE", help="process replay: run FILE's frames through --service, compare its features"
     )
     parser.add_argument("--service", default="featurizer", help="with --check: the service to check (featurizer)")
+    parser.add_argument("--references", metavar="REF", help="with --check: the references JSON (NAME.references.json)")
+    parser.add_argument("--update", action="store_true", help="with --check: write the references from this run")
     parser.add_argument("--json", action="store_true", help='the outcome as JSON alone on stdout ({"error": …})')
     add_bus_arguments(parser)
     return parser
@@ -336,11 +338,12 @@ def replay(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``graspling replay`` (and, with ``--check``, of process replay)."""
-    args = build_parser().parse_args(argv)
-    if args.check:
-        # process replay lives beside this module (check.py) and is imported only when asked for
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if any(arg == "--check" or arg.startswith("--check=") for arg in argv):
+        # process replay (check.py) parses its own flags (--references, --update …); imported only when asked for
         check = importlib.import_module("graspling.recording.check")
-        return int(check.main(args) or 0)
+        return int(check.main(argv) or 0)
+    args = build_parser().parse_args(argv)
     if not args.recording:
         return _fail(args, "no recording given: graspling replay FILE.mcap (or --check FILE)")
     try:
