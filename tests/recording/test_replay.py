@@ -203,3 +203,11 @@ def test_a_replay_stands_in_for_kinect_sim(recorded: tuple[str, str]) -> None:
         stop_process(featurizer)
         stop_process(replay)
     assert replay.returncode == 0, replay.stderr.read() if replay.stderr else ""
+
+
+def test_check_hands_every_flag_to_process_replay(tmp_path) -> None:
+    missing = tmp_path / "missing.mcap"
+    argv = ["replay", "--check", str(missing), "--service", "featurizer", "--references", "r.json", "--json"]
+    done = subprocess.run(graspling_cmd(*argv), capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2
+    assert json.loads(done.stdout)["error"].startswith("graspling replay --check:")  # process replay's own answer
