@@ -9,7 +9,10 @@
     graspling bus contract --markdown
     graspling bus check --service icub-sim
     graspling bench bus --json
+    graspling record kinect/points icub/right_arm/state --out r.mcap --seconds 10
+    graspling replay r.mcap --loop       # stands in for kinect-sim: featurizer and bus check work on it
     graspling experiment --config quick  # the whole experiment, ending in a report
+    graspling experiment --config quick --record   # ... with its bus traffic in <run folder>/bus.mcap
     graspling compare runs/seed0 runs/seed1   # two-stage against the control over several runs
     graspling fidelity --sims 2 --json   # the simulated lab measured: workspace, success regions, errors
 
@@ -40,6 +43,7 @@ BENCHES = {
     "sim": "graspling.bench.sim",
     "perception": "graspling.bench.perception",
     "learner": "graspling.bench.learner",
+    "record": "graspling.bench.record",
 }
 
 
@@ -150,8 +154,22 @@ def cmd_bench(args: argparse.Namespace, rest: list[str]) -> int:
 
 
 def cmd_experiment(args: argparse.Namespace, rest: list[str]) -> int:
-    module = importlib.import_module("graspling.experiment")
-    return int(module.main(rest) or 0)
+    # --record starts the recorder beside the run; without it this is the coordinator's own command
+    from graspling.recording import experiment_record
+
+    return int(experiment_record.main(rest) or 0)
+
+
+def cmd_record(args: argparse.Namespace, rest: list[str]) -> int:
+    from graspling.recording import record
+
+    return int(record.main(rest) or 0)
+
+
+def cmd_replay(args: argparse.Namespace, rest: list[str]) -> int:
+    from graspling.recording import replay
+
+    return int(replay.main(rest) or 0)
 
 
 def cmd_compare(args: argparse.Namespace, rest: list[str]) -> int:
@@ -233,6 +251,8 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--json", action="store_true")
 
     verbs.add_parser("experiment", help="the whole experiment, ending in a report (see --help)", add_help=False)
+    verbs.add_parser("record", help="record the bus into an MCAP file (see --help)", add_help=False)
+    verbs.add_parser("replay", help="publish a recording again, standing in for kinect-sim", add_help=False)
     verbs.add_parser("perceive", help="Figure 5.1/5.2 pictures of the placed object", add_help=False)
     verbs.add_parser("compare", help="two-stage against the control over several run folders", add_help=False)
     verbs.add_parser("fidelity", help="the simulated lab measured: workspace, success regions, errors", add_help=False)
@@ -243,6 +263,8 @@ PASSTHROUGH = {
     "run": cmd_run,
     "bench": cmd_bench,
     "experiment": cmd_experiment,
+    "record": cmd_record,
+    "replay": cmd_replay,
     "perceive": cmd_perceive,
     "compare": cmd_compare,
     "fidelity": cmd_fidelity,
@@ -252,7 +274,7 @@ PASSTHROUGH = {
 # The verbs a person or a script runs to get an answer (run, router and up are long-lived processes whose
 # stdout is a log or a stream of events): their --json output is JSON alone, failures included, and none
 # ends in a traceback.
-TOOL_VERBS = frozenset({"bus", "bench", "experiment", "compare", "perceive"})
+TOOL_VERBS = frozenset({"bus", "bench", "experiment", "compare", "perceive", "record", "replay"})
 
 
 def main(argv: list[str] | None = None) -> int:
