@@ -3,14 +3,15 @@
     graspling replay r.mcap                               # once, with the recorded timing
     graspling replay r.mcap --loop --rate 2               # over and over, twice as fast
     graspling replay r.mcap --keys kinect/points kinect/depth --connect tcp/127.0.0.1:7561 --ns graspling-rec
-    graspling replay --check tests/data/scenes.mcap --service featurizer   # process replay (see check.py)
+    graspling replay --check tests/data/featurizer-replay.mcap --service featurizer   # process replay (see check.py)
 
 Each sample goes out on its key with a fresh stamp (the wall-clock time it is due) and, on later passes
 of ``--loop``, a ``seq`` that keeps counting (:mod:`.timeline`). Recorded rpc answers are given again
 (``tf/kinect/robot``, ``world/objects`` …), ``kinect/snapshot`` is answered from the replayed clouds
 (the newest with ``scene_seq`` >= N, waiting up to the request's timeout as kinect-sim does), and while
 kinect/* is replayed the replay declares kinect-sim's liveliness token and answers every kinect-sim
-rpc (an answer the recording lacks is a ``not_found`` error), so the featurizer, the CLI and
+rpc (an answer the recording lacks is a ``not_found`` error) and publishes ``kinect/depth`` (made from each
+cloud when the recording lacks it: :mod:`.derived_depth`), so the featurizer, the CLI and
 ``graspling bus check --service kinect-sim`` work against it. A key whose owner is alive on the bus
 is left to that service unless ``--keys`` names it: replaying beside a live icub-sim skips its keys.
 
@@ -37,6 +38,7 @@ from typing import Any
 import zenoh
 
 import graspling
+from graspling.recording.derived_depth import DepthFromClouds
 from graspling.recording.mcap_format import KIND_PUBLICATION, KIND_RPC_REPLY, Recording, RecordingError
 from graspling.recording.timeline import Timeline
 from graspling.services.kinect_sim.frames import FrameStore, StoreClosed, snapshot_request_problem
@@ -150,6 +152,11 @@ class Replayer:
         self.stats = ReplayStats()
         self.frames: FrameStore[m.PointCloudFrame] = FrameStore()
         self._publishers = {key.path: bus.publisher(key) for key in plan.publications}
+        # a camera's stand-in publishes its depth image too: made from the clouds when not recorded
+        self._depth: DepthFromClouds | None = None
+        if keys.KINECT_POINTS in plan.publications and keys.KINECT_DEPTH not in plan.publications:
+            self._depth = DepthFromClouds()
+            self._publishers[keys.KINECT_DEPTH.path] = bus.publisher(keys.KINECT_DEPTH)
         self._samples: queue.Queue[tuple[int, AnyKey, int, Any] | None] = queue.Queue(READ_AHEAD)
         self._stopping = threading.Event()
         self._reader = threading.Thread(target=self._read, name="replay-reader", daemon=True)
@@ -269,6 +276,10 @@ class Replayer:
         self._publishers[key.path].put(message)
         if key is keys.KINECT_POINTS:
             self.frames.put(message)
+            depth = self._depth.frame(message) if self._depth is not None else None
+            if depth is not None:
+                self._publishers[keys.KINECT_DEPTH.path].put(depth)
+                self.stats.published[keys.KINECT_DEPTH.path] = self.stats.published.get(keys.KINECT_DEPTH.path, 0) + 1
         self.stats.published[key.path] = self.stats.published.get(key.path, 0) + 1
         self.stats.passes = max(self.stats.passes, pass_index + 1)
 
