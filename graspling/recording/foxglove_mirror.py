@@ -22,21 +22,12 @@ from foxglove.messages import (
     Timestamp,
 )
 
+from graspling.services.icub_sim.robot_model import ARM_JOINT_NAMES  # iCub's URDF names, ArmState's order
 from graspling.shared import keys
 from graspling.shared import messages as m
 from graspling.shared.keys import AnyKey
 
 CAMERA_FRAME = "kinect"
-# iCub's URDF names of the right arm's seven joints, in ArmState's order
-ARM_JOINT_NAMES = (
-    "r_shoulder_pitch",
-    "r_shoulder_roll",
-    "r_shoulder_yaw",
-    "r_elbow",
-    "r_wrist_prosup",
-    "r_wrist_pitch",
-    "r_wrist_yaw",
-)
 _XYZ_FIELDS = [
     PackedElementField(name=name, offset=4 * index, type=PackedElementFieldNumericType.Float32)
     for index, name in enumerate("xyz")

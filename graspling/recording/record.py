@@ -22,12 +22,10 @@ import contextlib
 import dataclasses
 import json
 import os
-import signal
 import sys
 import threading
 import time
 from collections import deque
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, cast
@@ -37,6 +35,7 @@ import zenoh
 
 from graspling.recording import foxglove_mirror
 from graspling.recording.mcap_format import RecordingWriter
+from graspling.recording.stopping import stop_on_signals
 from graspling.shared import codec, keys
 from graspling.shared import messages as m
 from graspling.shared.bus import Bus, BusConfig, request_raw
@@ -332,17 +331,6 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-@contextlib.contextmanager
-def _stop_on_signals(stopping: threading.Event) -> Iterator[None]:
-    """SIGINT and SIGTERM end the recording (the file is still closed properly)."""
-    previous = {sig: signal.signal(sig, lambda *_: stopping.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-
-
 def record(bus: Bus, args: argparse.Namespace, record_keys: list[AnyKey], stopping: threading.Event) -> RecordReport:
     """Record ``record_keys`` until ``args.seconds`` pass or ``stopping`` is set."""
     out = Path(args.out)
@@ -398,7 +386,7 @@ def main(argv: list[str] | None = None) -> int:
         return _fail(args, f"cannot write {out}: {error.strerror or error}")
     config: BusConfig = dataclasses.replace(bus_config_from(args), open_timeout_s=args.open_timeout)
     stopping = threading.Event()
-    with _stop_on_signals(stopping):
+    with stop_on_signals(stopping):
         try:
             bus = Bus.open(config)
         except zenoh.ZError as error:

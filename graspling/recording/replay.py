@@ -26,12 +26,9 @@ import dataclasses
 import importlib
 import json
 import queue
-import signal
 import sys
 import threading
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -40,6 +37,7 @@ import zenoh
 import graspling
 from graspling.recording.derived_depth import DepthFromClouds
 from graspling.recording.mcap_format import KIND_PUBLICATION, KIND_RPC_REPLY, Recording, RecordingError
+from graspling.recording.stopping import stop_on_signals
 from graspling.recording.timeline import Timeline
 from graspling.services.kinect_sim.frames import FrameStore, StoreClosed, snapshot_request_problem
 from graspling.shared import codec, keys
@@ -306,16 +304,6 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-@contextmanager
-def _stop_on_signals(stopping: threading.Event) -> Iterator[None]:
-    previous = {sig: signal.signal(sig, lambda *_: stopping.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-
-
 def _fail(args: argparse.Namespace, reason: str) -> int:
     print(f"graspling replay: {reason}", file=sys.stderr)
     if args.json:
@@ -331,7 +319,7 @@ def replay(args: argparse.Namespace) -> int:
     wanted = [path.strip("/") for item in args.keys for path in item.split(",") if path.strip()] if args.keys else None
     config = dataclasses.replace(bus_config_from(args), open_timeout_s=args.open_timeout)
     stopping = threading.Event()
-    with _stop_on_signals(stopping):
+    with stop_on_signals(stopping):
         try:
             bus = Bus.open(config)
         except zenoh.ZError as error:
