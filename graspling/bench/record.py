@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import socket
 import subprocess
 import sys
 import tempfile
@@ -26,18 +25,13 @@ from typing import Any
 
 from mcap.reader import make_reader
 
+from graspling.bench.bus import free_port
 from graspling.shared import keys
 from graspling.shared.bus import Bus, BusConfig
 
 RECORDED = [keys.KINECT_POINTS.path, keys.ARM_STATE.path, keys.WORLD_STATE.path, keys.KINECT_TF.path]
 STACK_TIMEOUT_S = 240.0  # s for `graspling up` to bring icub-sim and kinect-sim alive on a busy machine
 HZ_MARGIN_S = 2.0  # bus hz starts after the recorder subscribed and ends before it stops
-
-
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
 
 
 def _command(*args: str) -> list[str]:
@@ -109,7 +103,7 @@ def run_bench(seconds: float, use_running: bool, endpoint: str, namespace: str) 
         out = Path(folder) / "bench.mcap"
         if use_running:
             return measure(endpoint, namespace, seconds, out)
-        endpoint, namespace = f"tcp/127.0.0.1:{_free_port()}", "graspling-bench-record"
+        endpoint, namespace = f"tcp/127.0.0.1:{free_port()}", "graspling-bench-record"
         up = subprocess.Popen(
             _command("up", "--connect", endpoint, "--ns", namespace, "--log-dir", str(Path(folder) / "logs")),
             stdout=subprocess.DEVNULL,
