@@ -16,6 +16,9 @@ from typing import Any, Generic, TypeVar
 from graspling.shared import messages as m
 from graspling.shared.codec import Message
 
+KIB = 1024
+MIB = 1024 * KIB
+
 RequestT = TypeVar("RequestT", bound=Message)
 ReplyT = TypeVar("ReplyT", bound=Message)
 
@@ -66,6 +69,12 @@ class Key(Generic[RequestT, ReplyT]):
     qos: QoS = STREAM
     sim_only: bool = False  # exists only in simulation; hardware has no such key
     description: str = ""
+    # rpc: the call moves the robot, changes the world or writes a store. Only a controller identity may
+    # call it under `graspling up --secure` (docs/security.md); an observer calls the others.
+    acts: bool = False
+    # the largest payload this key carries in either direction (a sample, a request or a reply), checked
+    # before decoding: anything bigger is dropped (a sample) or refused (a request) unread
+    max_bytes: int = 64 * KIB
 
     def under(self, namespace: str) -> str:
         """The full zenoh key expression of this key in ``namespace``."""
@@ -89,6 +98,8 @@ class Key(Generic[RequestT, ReplyT]):
                 "priority": self.qos.priority,
             },
             "sim_only": self.sim_only,
+            "acts": self.acts if self.kind is Kind.RPC else None,
+            "max_bytes": self.max_bytes,
             "description": self.description,
         }
 
@@ -105,9 +116,18 @@ def _pub(
     description: str,
     *,
     sim_only: bool = False,
+    max_bytes: int = 64 * KIB,
 ) -> AnyKey:
     return Key(
-        path, Kind.PUB, owner, message=message, rate_hz=rate_hz, qos=qos, sim_only=sim_only, description=description
+        path,
+        Kind.PUB,
+        owner,
+        message=message,
+        rate_hz=rate_hz,
+        qos=qos,
+        sim_only=sim_only,
+        description=description,
+        max_bytes=max_bytes,
     )
 
 
@@ -120,6 +140,8 @@ def _rpc(
     description: str,
     *,
     sim_only: bool = False,
+    acts: bool = False,
+    max_bytes: int = 64 * KIB,
 ) -> Key[RequestT, ReplyT]:
     return Key(
         path,
@@ -131,6 +153,8 @@ def _rpc(
         qos=CONTROL,
         sim_only=sim_only,
         description=description,
+        acts=acts,
+        max_bytes=max_bytes,
     )
 
 
@@ -169,6 +193,7 @@ ARM_REACH = _rpc(
     30.0,
     "minimum-jerk Cartesian reach of the palm to a robot-frame target, palm oriented by "
     "grasp style; refused before any motion when unreachable",
+    acts=True,
 )
 HAND_GRASP = _rpc(
     "icub/right_hand/grasp",
@@ -177,6 +202,7 @@ HAND_GRASP = _rpc(
     m.GraspReply,
     30.0,
     "close each finger until its fingertip taxels pass a threshold or a safe joint limit",
+    acts=True,
 )
 ARM_LIFT = _rpc(
     "icub/right_arm/lift",
@@ -185,10 +211,17 @@ ARM_LIFT = _rpc(
     m.LiftReply,
     30.0,
     "raise the palm (default 0.10 m) and hold; the tactile verdict",
+    acts=True,
 )
-HAND_OPEN = _rpc("icub/right_hand/open", "icub-sim", m.Empty, m.MotionReply, 30.0, "open the hand")
+HAND_OPEN = _rpc("icub/right_hand/open", "icub-sim", m.Empty, m.MotionReply, 30.0, "open the hand", acts=True)
 ARM_HOME = _rpc(
-    "icub/right_arm/home", "icub-sim", m.Empty, m.MotionReply, 30.0, "return the arm and hand to the home posture"
+    "icub/right_arm/home",
+    "icub-sim",
+    m.Empty,
+    m.MotionReply,
+    30.0,
+    "return the arm and hand to the home posture",
+    acts=True,
 )
 
 # -- icub-sim: the world (sim only) ---------------------------------------------------------------------
@@ -200,6 +233,7 @@ WORLD_OBJECTS = _rpc(
     5.0,
     "the object catalog: names, shape, size, mass, set",
     sim_only=True,
+    max_bytes=256 * KIB,
 )
 WORLD_PLACE = _rpc(
     "world/place",
@@ -209,6 +243,7 @@ WORLD_PLACE = _rpc(
     30.0,
     "put an object on the table at (x, y, yaw), wait until it settles -> scene_seq",
     sim_only=True,
+    acts=True,
 )
 WORLD_STATE = _pub(
     "world/state",
@@ -227,6 +262,7 @@ WORLD_GEOMETRY = _rpc(
     10.0,
     "the shapes of every body (table, objects, robot links), for a render replica",
     sim_only=True,
+    max_bytes=MIB,
 )
 WORLD_TRUTH = _rpc(
     "world/truth",
@@ -247,9 +283,16 @@ KINECT_POINTS = _pub(
     30.0,
     FRAMES,
     "organized 480x640x3 float32 XYZ in the kinect frame, NaN where no return",
+    max_bytes=4 * MIB,
 )
 KINECT_DEPTH = _pub(
-    "kinect/depth", "kinect-sim", m.DepthFrame, 30.0, FRAMES, "480x640 uint16 depth in mm and the intrinsics"
+    "kinect/depth",
+    "kinect-sim",
+    m.DepthFrame,
+    30.0,
+    FRAMES,
+    "480x640 uint16 depth in mm and the intrinsics",
+    max_bytes=MIB,
 )
 KINECT_SNAPSHOT = _rpc(
     "kinect/snapshot",
@@ -258,6 +301,7 @@ KINECT_SNAPSHOT = _rpc(
     m.PointCloudFrame,
     10.0,
     "the newest frame with scene_seq >= N, waiting up to a timeout",
+    max_bytes=4 * MIB,
 )
 KINECT_TF = _rpc(
     "tf/kinect/robot",
@@ -285,6 +329,7 @@ FEATURES = _rpc(
     m.ObjectFeatures,
     15.0,
     "the 127 named features of the object of interest in a frame showing scene >= N",
+    max_bytes=256 * KIB,
 )
 FEATURES_STREAM = _pub(
     "featurizer/object",
@@ -293,6 +338,7 @@ FEATURES_STREAM = _pub(
     None,
     STREAM,
     "the same features, for every frame the featurizer keeps up with",
+    max_bytes=256 * KIB,
 )
 
 # -- learner ------------------------------------------------------------------------------------------------
@@ -303,6 +349,8 @@ LEARNER_TRIALS = _rpc(
     m.TrialAck,
     10.0,
     "append one trial record; acknowledged only once committed -> id",
+    acts=True,
+    max_bytes=256 * KIB,
 )
 LEARNER_TRAIN = _rpc(
     "learner/train",
@@ -311,6 +359,8 @@ LEARNER_TRAIN = _rpc(
     m.TrainReply,
     120.0,
     "fit stage1 / stage2 / control for a style -> model id, selected features, weights",
+    acts=True,
+    max_bytes=MIB,
 )
 LEARNER_PREDICT = _rpc(
     "learner/predict",
@@ -319,6 +369,7 @@ LEARNER_PREDICT = _rpc(
     m.PredictReply,
     10.0,
     "offsets and standard deviations from every trained model for a style",
+    max_bytes=256 * KIB,
 )
 LEARNER_EVALUATE = _rpc(
     "learner/evaluate",
@@ -327,6 +378,7 @@ LEARNER_EVALUATE = _rpc(
     m.EvaluateReply,
     600.0,
     "k-fold cross-validation with repeats -> per-axis error; threshold sweep",
+    max_bytes=MIB,
 )
 
 # -- caregiver-sim and coordinator ----------------------------------------------------------------------
@@ -337,6 +389,7 @@ CAREGIVER_CORRECT = _rpc(
     m.CorrectReply,
     60.0,
     "the hand is held before the grasp: move it to where a grasp holds",
+    acts=True,
 )
 COORDINATOR_STATUS = _pub(
     "coordinator/status", "coordinator", m.CoordinatorStatus, 1.0, STATUS, "mode, phase, object, trial counts, progress"
@@ -344,7 +397,13 @@ COORDINATOR_STATUS = _pub(
 
 # -- benchmarks and tests (no service owns these; `graspling bench bus` and the tests use them) -------------
 BENCH_FRAMES = _pub(
-    "bench/frames", "bench", m.PointCloudFrame, None, FRAMES, "full-size point-cloud frames for `graspling bench bus`"
+    "bench/frames",
+    "bench",
+    m.PointCloudFrame,
+    None,
+    FRAMES,
+    "full-size point-cloud frames for `graspling bench bus`",
+    max_bytes=4 * MIB,
 )
 BENCH_ECHO = _rpc("bench/echo", "bench", m.Echo, m.Echo, 5.0, "a 64-byte echo for `graspling bench bus`")
 
