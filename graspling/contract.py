@@ -76,8 +76,12 @@ def contract_markdown() -> str:
         f"`ObjectFeatures` name their feature set `{doc['feature_set']['id']}`: the "
         f"{len(doc['feature_set']['names'])} names of `shared/feature_schema.py`, in that order.",
         "",
-        "| key | kind | owner | message (pub) / request → reply (rpc) | rate | QoS | sim only | carries |",
-        "|---|---|---|---|---|---|---|---|",
+        "An rpc that *acts* moves the robot, changes the world or writes a store: under `graspling up --secure`",
+        "only a controller identity may call it ([security.md](security.md)). *Max* is the largest payload the",
+        "key carries either way; a bigger one is dropped or refused before it is decoded.",
+        "",
+        "| key | kind | owner | message (pub) / request → reply (rpc) | rate | QoS | sim only | acts | max | carries |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in doc["keys"]:
         if row["kind"] == "rpc":
@@ -91,9 +95,11 @@ def contract_markdown() -> str:
         qos_text = ("reliable" if qos["reliable"] else "best effort") + (", block" if qos["block"] else ", drop")
         qos_text += (", express" if qos["express"] else "") + f", {qos['priority']}"
         sim = "yes" if row["sim_only"] else ""
+        acts = "yes" if row["acts"] else ""
+        limit = _size(row["max_bytes"]) if row["kind"] != "liveliness" else ""
         lines.append(
             f"| `{row['key']}` | {row['kind']} | {row['owner']} | {types} | {rate} | {qos_text} "
-            f"| {sim} | {row['description']} |"
+            f"| {sim} | {acts} | {limit} | {row['description']} |"
         )
     lines += ["", "## Messages", ""]
     for schema, entry in sorted(doc["schemas"].items()):
@@ -106,6 +112,13 @@ def contract_markdown() -> str:
             lines.append(f"| `{f['name']}` | `{f['type']}` | {array} | {f.get('doc', '')} |")
         lines.append("")
     return "\n".join(lines)
+
+
+def _size(n_bytes: int) -> str:
+    """64 KiB, 4 MiB: a key's payload limit as a person reads it."""
+    if n_bytes % keys.MIB == 0:
+        return f"{n_bytes // keys.MIB} MiB"
+    return f"{n_bytes // keys.KIB} KiB" if n_bytes % keys.KIB == 0 else f"{n_bytes} B"
 
 
 def contract_text() -> str:
