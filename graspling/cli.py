@@ -1,6 +1,7 @@
 """The `graspling` command.
 
     graspling up                         # router + every service on this machine (Ctrl-C stops all)
+    graspling up --secure                # ... each with its own credentials, behind an access policy
     graspling run icub-sim               # one service alone (compose, hardware swaps)
     graspling router                     # zenoh's router mode on tcp/127.0.0.1:7447
     graspling bus ls --json              # who is alive
@@ -65,12 +66,52 @@ def cmd_run(args: argparse.Namespace, rest: list[str]) -> int:
 
 def cmd_router(args: argparse.Namespace) -> int:
     from graspling.router import run_router
+    from graspling.security.exposure import refusal
+    from graspling.security.secrets import SecretsFolder
 
     listen = args.listen or [DEFAULT_ROUTER]  # the router listens where told, not on GRASPLING_LISTEN
-    return run_router(listen, bus_config_from(args).zenoh_config)
+    zenoh_config = bus_config_from(args).zenoh_config
+    if args.secure:  # the router config `graspling up --secure` wrote (credentials and policy)
+        zenoh_config = str(SecretsFolder(Path(args.secrets)).router_config)
+        if not Path(zenoh_config).is_file():
+            raise SystemExit(f"graspling router: no {zenoh_config}; `graspling up --secure --only-secrets` makes it")
+    reason = refusal(listen, zenoh_config, args.insecure)
+    if reason:
+        print(f"graspling router: {reason}", file=sys.stderr)
+        return 2
+    return run_router(listen, zenoh_config)
+
+
+def _up_secrets(args: argparse.Namespace, bus: BusConfig, router_listen: list[str] | None) -> dict[str, str]:
+    """`up --secure`: create or reuse the credentials, write every config; each child's config file."""
+    from graspling.security import policy, secrets
+
+    if bus.zenoh_config:
+        raise SystemExit("graspling up: --secure writes every process's zenoh config; drop --zenoh-config")
+    connect, listen, dictionary_at = bus.connect, router_listen or bus.connect, None
+    if args.compose:  # the configs compose.yaml mounts into its containers
+        connect, listen, dictionary_at = secrets.COMPOSE_CONNECT, secrets.COMPOSE_LISTEN, secrets.COMPOSE_DICTIONARY
+    folder, made = secrets.ensure(
+        Path(args.secrets), connect, listen, bus.namespace.split("/")[0], args.rotate_secrets, dictionary_at
+    )
+    controller = folder.client_config(policy.CONTROLLER)
+    if args.json:
+        print(json.dumps({"event": "secure", "secrets": str(folder.path), "new": made, "controller": str(controller)}))
+    else:
+        said = "new passwords for " + ", ".join(made) if made else "passwords kept"
+        print(f"[up] secure    {folder.path}: {said}; tools join with --zenoh-config {controller}", flush=True)
+    if args.compose and os.geteuid() == 0:  # the containers' user reads them (mounted with mode 0600)
+        for path in secrets.container_files(folder):
+            os.chown(path, secrets.IMAGE_UID, secrets.IMAGE_UID)
+    elif args.compose:
+        files = " ".join(str(path) for path in secrets.container_files(folder))
+        print(f"[up] the containers read these as uid {secrets.IMAGE_UID}: sudo chown {secrets.IMAGE_UID} {files}")
+    configs = {name: str(folder.client_config(name)) for name in policy.SERVICE_IDENTITIES}
+    return {**configs, "router": str(folder.router_config)}
 
 
 def cmd_up(args: argparse.Namespace) -> int:
+    from graspling.security.exposure import refusal
     from graspling.services.coordinator.supervision.launcher import Launcher
 
     names = [entry.name for entry in always_on()]
@@ -79,11 +120,20 @@ def cmd_up(args: argparse.Namespace) -> int:
         for name in wanted:
             service(name)  # unknown names fail here, naming the known ones
         names = wanted
+    if (args.only_secrets or args.compose or args.rotate_secrets) and not args.secure:
+        raise SystemExit("graspling up: --only-secrets, --compose and --rotate-secrets go with --secure")
     bus = bus_config_from(args)
     bus.mode = "client"
     bus.listen = []
     router_listen = None if args.no_router else (args.listen or bus.connect)
-    launcher = Launcher(names, bus, router_listen, Path(args.log_dir), emit_json=args.json)
+    child_configs = _up_secrets(args, bus, router_listen) if args.secure else None
+    if args.only_secrets:
+        return 0
+    reason = refusal(router_listen or [], child_configs["router"] if child_configs else None, args.insecure)
+    if reason:
+        print(f"graspling up: {reason}", file=sys.stderr)
+        return 2
+    launcher = Launcher(names, bus, router_listen, Path(args.log_dir), emit_json=args.json, child_configs=child_configs)
     return launcher.run()
 
 
@@ -201,6 +251,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     router = verbs.add_parser("router", help="run zenoh's router mode (the embedded router)")
     add_bus_arguments(router)
+    _add_exposure_arguments(router, "use <secrets>/router.json5 (made by `graspling up --secure`)")
 
     up = verbs.add_parser("up", help="router + every service as child processes; Ctrl-C stops all")
     add_bus_arguments(up)
@@ -208,6 +259,12 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--no-router", action="store_true", help="use a router that is already running")
     up.add_argument("--log-dir", default="logs", help="one log file per service here (default logs/)")
     up.add_argument("--json", action="store_true", help="events as JSON lines")
+    _add_exposure_arguments(up, "credentials, access control and one zenoh config per identity (docs/security.md)")
+    up.add_argument("--rotate-secrets", action="store_true", help="with --secure: new passwords for every identity")
+    up.add_argument("--only-secrets", action="store_true", help="with --secure: write the secrets folder and exit")
+    up.add_argument(
+        "--compose", action="store_true", help="with --only-secrets: the configs compose.yaml mounts (tcp/router:7447)"
+    )
 
     bus = verbs.add_parser("bus", help="inspect and probe a running bus")
     bus_verbs = bus.add_subparsers(dest="bus_verb", required=True)
@@ -257,6 +314,17 @@ def build_parser() -> argparse.ArgumentParser:
     verbs.add_parser("compare", help="two-stage against the control over several run folders", add_help=False)
     verbs.add_parser("fidelity", help="the simulated lab measured: workspace, success regions, errors", add_help=False)
     return parser
+
+
+def _add_exposure_arguments(parser: argparse.ArgumentParser, secure_help: str) -> None:
+    """--secure, --secrets and --insecure of `up` and `router`."""
+    parser.add_argument("--secure", action="store_true", help=secure_help)
+    parser.add_argument(
+        "--secrets", default=".graspling/secrets", help="the secrets folder (default .graspling/secrets/, mode 0700)"
+    )
+    parser.add_argument(
+        "--insecure", action="store_true", help="allow an open router on a non-loopback address (a network of yours)"
+    )
 
 
 PASSTHROUGH = {

@@ -17,6 +17,7 @@ The typed clients of :mod:`graspling.shared.clients` call a service's keys throu
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import logging
 import threading
@@ -68,13 +69,39 @@ class BusConfig:
     listen: list[str] = setting(
         default_factory=list, help="endpoint(s) to listen on (peer and router mode)", metavar="ENDPOINT"
     )
-    zenoh_config: str | None = setting(None, "zenoh json5 file applied first; the flags above override it")
+    zenoh_config: str | None = setting(
+        None, "zenoh json5 file applied first; the flags above override it where given (not their defaults)"
+    )
     multicast: bool = setting(False, "multicast scouting: off, so runs are deterministic, Docker-friendly", flag=False)
     open_timeout_s: float = setting(10.0, "s to keep trying to reach the router when opening", flag=False)
 
 
+_FILE_SETTINGS = {"mode": "mode", "connect": "connect/endpoints", "listen": "listen/endpoints"}
+
+
+def resolved(config: BusConfig) -> BusConfig:
+    """``config`` with the file's own mode and endpoints where ``config`` leaves them at their defaults.
+
+    Flags, environment and code override the file, but a default does not: a file that names its router
+    (a secure identity's config) is not pointed back at the default 127.0.0.1:7447 because no --connect
+    was given. A value given that equals the default does not override the file either.
+    """
+    if not config.zenoh_config:
+        return config
+    conf, blank, default = zenoh.Config.from_file(config.zenoh_config), zenoh.Config(), BusConfig()
+    taken: dict[str, Any] = {}
+    for field_name, path in _FILE_SETTINGS.items():
+        own = conf.get_json(path)
+        if getattr(config, field_name) == getattr(default, field_name) and own != blank.get_json(path):
+            value = json.loads(own)
+            if field_name == "mode" or isinstance(value, list):  # per-mode endpoint maps: left to the flags
+                taken[field_name] = value
+    return dataclasses.replace(config, **taken) if taken else config
+
+
 def zenoh_config(config: BusConfig) -> zenoh.Config:
-    """The zenoh.Config for a BusConfig: file first, then mode, endpoints, scouting off."""
+    """The zenoh.Config for a BusConfig: file first, then mode, endpoints, scouting off (see :func:`resolved`)."""
+    config = resolved(config)
     conf = zenoh.Config.from_file(config.zenoh_config) if config.zenoh_config else zenoh.Config()
     conf.insert_json5("mode", json.dumps(config.mode))
     conf.insert_json5("connect/endpoints", json.dumps(config.connect))

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import dataclasses
 import json
 import os
 import signal
@@ -94,7 +95,10 @@ class Launcher:
         log_dir: Path,
         emit_json: bool = False,
         extra_args: dict[str, list[str]] | None = None,
+        child_configs: dict[str, str] | None = None,
     ) -> None:
+        """``child_configs``: a zenoh config file per child ("router" included) in place of the bus's own
+        (on a secure bus each process joins as its own identity, with its own credentials)."""
         self.bus = bus
         self.log_dir = log_dir
         self.emit_json = emit_json
@@ -110,12 +114,14 @@ class Launcher:
             # The router's token lives in the default namespace, as `graspling router` declares it.
             token = keys.alive_key(keys.DEFAULT_NAMESPACE, "router", graspling_version())
             argv = [sys.executable, "-m", ROUTER_CHILD_MODULE, "--router", token, *router_listen]
-            if bus.zenoh_config:
-                argv += ["--zenoh-config", bus.zenoh_config]
+            router_config = (child_configs or {}).get("router", bus.zenoh_config)
+            if router_config:
+                argv += ["--zenoh-config", router_config]
             self.children.append(Child("router", argv, log_dir / "router.log"))
 
         for name in services:
-            argv = base + ["run", name] + service_flags(bus) + (extra_args or {}).get(name, [])
+            own = dataclasses.replace(bus, zenoh_config=(child_configs or {}).get(name, bus.zenoh_config))
+            argv = base + ["run", name] + service_flags(own) + (extra_args or {}).get(name, [])
             self.children.append(Child(name, argv, log_dir / f"{name}.log"))
 
     def event(self, kind: str, child: Child, **extra: object) -> None:

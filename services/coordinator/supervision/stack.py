@@ -21,7 +21,7 @@ from typing import Any
 from urllib.parse import urlsplit
 
 from graspling.services.coordinator.supervision.launcher import Child, Launcher
-from graspling.shared.bus import Bus, BusConfig
+from graspling.shared.bus import Bus, BusConfig, resolved
 from graspling.shared.services import experiment_services
 
 log = logging.getLogger("graspling.coordinator")
@@ -48,6 +48,21 @@ def endpoint_listening(endpoint: str, timeout_s: float = 0.5) -> bool:
             return True
     except OSError:
         return False
+
+
+SECRETS_MARKER = "dictionary.txt"  # a secrets folder of `graspling up --secure` holds it (graspling.security)
+
+
+def identity_configs(zenoh_config: str | None, children: list[str]) -> dict[str, str]:
+    """Each child's own identity config, when the experiment's config sits in a secrets folder of
+    `graspling up --secure`: ``<folder>/<child>.json5`` ("router" included). Otherwise none: the
+    children take the experiment's file, as before."""
+    if not zenoh_config:
+        return {}
+    folder = Path(zenoh_config).parent
+    if not (folder / SECRETS_MARKER).is_file():
+        return {}
+    return {name: str(folder / f"{name}.json5") for name in children if (folder / f"{name}.json5").is_file()}
 
 
 class QuietLauncher(Launcher):
@@ -84,7 +99,7 @@ class Stack:
 
     def start_router_if_needed(self) -> bool:
         """Start a router on the endpoint when nothing listens there; True if one was started."""
-        endpoint = self.bus_config.connect[0]
+        endpoint = resolved(self.bus_config).connect[0]  # a secure identity's file names its router
         if endpoint_listening(endpoint):
             return False
         log.info("no router at %s: starting one", endpoint)
@@ -167,7 +182,11 @@ class Stack:
             zenoh_config=self.bus_config.zenoh_config,
         )
         extra = {name: list(self.extra_args.get(name, [])) for name in services}
-        launcher = QuietLauncher(services, config, router_listen, self.run_dir / "logs", extra_args=extra)
+        children = [*services, *(["router"] if router_listen else [])]
+        own = identity_configs(self.bus_config.zenoh_config, children)
+        launcher = QuietLauncher(
+            services, config, router_listen, self.run_dir / "logs", extra_args=extra, child_configs=own
+        )
         if namespace != self.bus_config.namespace:  # one log file per service and robot
             suffix = namespace.rsplit("/", 1)[-1]
             for child in launcher.children:
