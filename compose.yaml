@@ -12,8 +12,18 @@
 #
 # Docker networks carry no multicast: nothing is scouted, every service names the router by its explicit
 # endpoint tcp/router:7447 on the `bus` network. The router's port is published on the host's loopback
-# only by default (GRASPLING_ROUTER_PORT, default 7447), so host tools can join the bus and nothing
-# else can.
+# only by default (GRASPLING_ROUTER_PORT, default 7447).
+#
+# The bus is secure (docs/security.md): every container joins as its own identity, with its own password,
+# and the router lets each do only what the policy generated from the key table allows. The router
+# listens on 0.0.0.0 inside its container, which `graspling router` refuses with an open config: so it
+# runs secure rather than --insecure, also because the port may be published on a LAN address for a
+# hardware bridge. Each container's config is a Docker secret mounted where the image's open file was
+# (/etc/graspling/zenoh/client.json5 becomes that service's own identity). Make them once, before `up`:
+#
+#   graspling up --secure --only-secrets --compose --secrets deploy/secrets
+#   (not as root: sudo chown 10001 <the files it names>; the image's user reads them)
+#   graspling bus ls --zenoh-config deploy/secrets/observer.json5 --connect tcp/127.0.0.1:7447
 #
 # Written to the Compose Specification for `docker compose` (v2); tested here with Debian's `docker-compose`
 # 1.29, which reads it as it is (no v2 plugin was at hand to run it with).
@@ -41,26 +51,37 @@ services:
     ports:
       # GRASPLING_ROUTER_HOST_IP=<this host's LAN address> lets a hardware bridge on another machine join.
       - "${GRASPLING_ROUTER_HOST_IP:-127.0.0.1}:${GRASPLING_ROUTER_PORT:-7447}:7447"
+    secrets:
+      - {source: router, target: /etc/graspling/zenoh/router.json5}     # its policy and its password
+      - {source: dictionary, target: /run/secrets/graspling-dictionary.txt}   # every identity's password
 
   icub-sim:
     <<: *service
     command: [run, icub-sim, --connect, "tcp/router:7447", --mode, client,
               --zenoh-config, /etc/graspling/zenoh/client.json5]
+    secrets:
+      - {source: icub-sim, target: /etc/graspling/zenoh/client.json5}
 
   kinect-sim:
     <<: *service
     command: [run, kinect-sim, --connect, "tcp/router:7447", --mode, client,
               --zenoh-config, /etc/graspling/zenoh/client.json5]
+    secrets:
+      - {source: kinect-sim, target: /etc/graspling/zenoh/client.json5}
 
   featurizer:
     <<: *service
     command: [run, featurizer, --connect, "tcp/router:7447", --mode, client,
               --zenoh-config, /etc/graspling/zenoh/client.json5]
+    secrets:
+      - {source: featurizer, target: /etc/graspling/zenoh/client.json5}
 
   learner:
     <<: *service
     command: [run, learner, --connect, "tcp/router:7447", --mode, client,
               --zenoh-config, /etc/graspling/zenoh/client.json5]
+    secrets:
+      - {source: learner, target: /etc/graspling/zenoh/client.json5}
     volumes:
       - "${GRASPLING_RUNS:-runs}:/runs"     # the trial store lives in the run folder
 
@@ -68,6 +89,8 @@ services:
     <<: *service
     command: [run, caregiver-sim, --connect, "tcp/router:7447", --mode, client,
               --zenoh-config, /etc/graspling/zenoh/client.json5]
+    secrets:
+      - {source: caregiver-sim, target: /etc/graspling/zenoh/client.json5}
 
   # One experiment, then the container exits: `docker compose --profile experiment run --rm experiment`.
   # graspling-wait holds it until every service's liveliness token is on the bus (compose only orders
@@ -89,11 +112,25 @@ services:
       GRASPLING_ZENOH_CONFIG: /etc/graspling/zenoh/client.json5
       GRASPLING_WAIT_FOR: icub-sim,kinect-sim,featurizer,learner,caregiver-sim
       GRASPLING_RUN_ID: ${GRASPLING_RUN_ID:-}      # empty: a fresh runs/<config>-<date>-<time>
+    secrets:
+      - {source: controller, target: /etc/graspling/zenoh/client.json5}   # it commands the arm, appends trials
     volumes:
       - "${GRASPLING_RUNS:-runs}:/runs"     # runs/<run-id>/: journal, metrics.json, report.md, figures
 
 networks:
   bus: {}
+
+# Made by `graspling up --secure --only-secrets --compose --secrets deploy/secrets` (GRASPLING_SECRETS
+# picks another folder); mode 0600, never committed (.gitignore) nor sent to a build (.dockerignore).
+secrets:
+  router: {file: "${GRASPLING_SECRETS:-./deploy/secrets}/router.json5"}
+  dictionary: {file: "${GRASPLING_SECRETS:-./deploy/secrets}/dictionary.txt"}
+  icub-sim: {file: "${GRASPLING_SECRETS:-./deploy/secrets}/icub-sim.json5"}
+  kinect-sim: {file: "${GRASPLING_SECRETS:-./deploy/secrets}/kinect-sim.json5"}
+  featurizer: {file: "${GRASPLING_SECRETS:-./deploy/secrets}/featurizer.json5"}
+  learner: {file: "${GRASPLING_SECRETS:-./deploy/secrets}/learner.json5"}
+  caregiver-sim: {file: "${GRASPLING_SECRETS:-./deploy/secrets}/caregiver-sim.json5"}
+  controller: {file: "${GRASPLING_SECRETS:-./deploy/secrets}/controller.json5"}
 
 volumes:
   runs: {}
