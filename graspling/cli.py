@@ -87,7 +87,9 @@ def _up_secrets(args: argparse.Namespace, bus: BusConfig, router_listen: list[st
     from graspling.security import policy, secrets
 
     if bus.zenoh_config:
-        raise SystemExit("graspling up: --secure writes every process's zenoh config; drop --zenoh-config")
+        raise SystemExit(
+            "graspling up: --secure writes every process's zenoh config; drop --zenoh-config (GRASPLING_ZENOH_CONFIG)"
+        )
     connect, listen, dictionary_at = bus.connect, router_listen or bus.connect, None
     if args.compose:  # the configs compose.yaml mounts into its containers
         connect, listen, dictionary_at = secrets.COMPOSE_CONNECT, secrets.COMPOSE_LISTEN, secrets.COMPOSE_DICTIONARY
@@ -122,6 +124,8 @@ def cmd_up(args: argparse.Namespace) -> int:
         names = wanted
     if (args.only_secrets or args.compose or args.rotate_secrets) and not args.secure:
         raise SystemExit("graspling up: --only-secrets, --compose and --rotate-secrets go with --secure")
+    if args.compose and not args.only_secrets:  # its configs name tcp/router:7447, compose's network
+        raise SystemExit("graspling up: --compose writes compose's configs; it goes with --only-secrets")
     bus = bus_config_from(args)
     bus.mode = "client"
     bus.listen = []

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 
+from graspling.security import secrets
 from graspling.security.exposure import is_loopback, refusal
 from tests.conftest import free_port, graspling_cmd
 
@@ -30,8 +31,10 @@ def test_loopback_endpoints_are_told_from_reachable_ones(endpoint: str, loopback
     assert is_loopback(endpoint) is loopback
 
 
-def test_only_an_exposed_open_router_is_refused() -> None:
+def test_only_an_exposed_open_router_is_refused(tmp_path: Path) -> None:
     assert refusal(["tcp/127.0.0.1:7447"], None, insecure=False) is None
+    folder, _ = secrets.ensure(tmp_path, ["tcp/127.0.0.1:7447"], ["tcp/0.0.0.0:7447"], "graspling")
+    assert refusal(["tcp/0.0.0.0:7447"], str(folder.router_config), insecure=False) is None
     assert refusal(["tcp/0.0.0.0:7447"], None, insecure=True) is None
     reason = refusal(["tcp/0.0.0.0:7447"], None, insecure=False)
     assert reason is not None and "--secure" in reason and "--insecure" in reason and "\n" not in reason
