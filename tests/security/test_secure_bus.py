@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 import zenoh
 
+import graspling
 from graspling.bench.synthetic_trials import SyntheticWorld
 from graspling.shared import keys
 from graspling.shared import messages as m
@@ -148,6 +149,15 @@ def test_an_observer_cannot_move_the_arm_place_an_object_or_publish_the_world(se
         assert not after.moving
         assert all(state.names != ["forged"] for state in seen), "the observer's world state reached someone"
         assert seen[-1].scene_seq == scene_before, "the scene changed: something was placed"
+
+
+def test_an_observer_cannot_declare_a_token_in_a_services_name(secure_bus: SecureBus) -> None:
+    with secure_bus.identity("observer") as observer, secure_bus.identity("controller") as controller:
+        observer.declare_alive("learner", "9.9.9")
+        arm, _ = controller.latest(keys.ARM_STATE)
+        wait_until(lambda: arm.get(), 30, "the arm's state")  # the token had the time of a round trip
+        versions = {(entry["service"], entry["version"]) for entry in controller.alive(1.0)}
+        assert ("learner", "9.9.9") not in versions and ("learner", graspling.__version__) in versions
 
 
 def test_an_observer_serving_the_trial_store_is_not_reached(secure_bus: SecureBus) -> None:
