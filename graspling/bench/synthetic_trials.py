@@ -104,7 +104,7 @@ class SyntheticWorld:
         calibration = np.cross(rotation, point - camera)
         phase = np.array([0.0, 1.0, 2.0])
         kinematic = 0.012 * np.sin(9.0 * (x + 0.35) + phase) * np.cos(7.0 * y + phase)
-        return calibration + kinematic
+        return np.asarray(calibration + kinematic)
 
     def true_offset(self, obj: SyntheticObject, position: tuple[float, float]) -> np.ndarray:
         """The offset that makes the grasp hold (m)."""

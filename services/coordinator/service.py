@@ -357,7 +357,7 @@ def _run_trials(run: RunContext, interrupt: threading.Event, stopping: threading
     )
     outcome = manager.run(run.styles)
     progress.close()
-    sessions = [
+    sessions: list[dict[str, Any]] = [
         *run.journal.meta("sessions", []),
         {
             "wall_s": time.monotonic() - run.began,

@@ -101,7 +101,8 @@ def _window_sums(images: np.ndarray, rows: np.ndarray, cols: np.ndarray, half_wi
     np.cumsum(np.cumsum(images, axis=1), axis=2, out=integral[:, 1:, 1:])
     top, bottom = np.clip(rows - half_window, 0, height), np.clip(rows + half_window + 1, 0, height)
     left, right = np.clip(cols - half_window, 0, width), np.clip(cols + half_window + 1, 0, width)
-    return integral[:, bottom, right] - integral[:, top, right] - integral[:, bottom, left] + integral[:, top, left]
+    corners = integral[:, bottom, right] - integral[:, top, right] - integral[:, bottom, left] + integral[:, top, left]
+    return np.asarray(corners)
 
 
 def smooth_depth(points_kinect: np.ndarray, rows: np.ndarray, cols: np.ndarray, half_window: int) -> np.ndarray:

@@ -90,7 +90,7 @@ def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
         axis = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
         axis = axis - a * np.dot(axis, a)
         axis /= np.linalg.norm(axis)
-        return 2 * np.outer(axis, axis) - np.eye(3)
+        return np.asarray(2 * np.outer(axis, axis) - np.eye(3))
     vx = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
     return np.asarray(np.eye(3) + vx + vx @ vx / (1.0 + c))
 

@@ -401,7 +401,7 @@ def _rotation_errors(current: np.ndarray, target: np.ndarray) -> np.ndarray:
     cos_angle = np.clip((np.trace(relative, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
     angle = np.arctan2(sin_angle, cos_angle)
     scale = np.where(sin_angle > 1e-9, angle / np.maximum(sin_angle, 1e-12), 1.0)
-    return axis * scale[:, None]
+    return np.asarray(axis * scale[:, None])
 
 
 def rotation_error(current: np.ndarray, target: np.ndarray) -> np.ndarray:
@@ -416,7 +416,7 @@ def rotation_error(current: np.ndarray, target: np.ndarray) -> np.ndarray:
             return np.zeros(3)
         # 180 degrees: take the axis from the symmetric part
         values, vectors = np.linalg.eigh((relative + np.eye(3)) / 2.0)
-        return vectors[:, int(np.argmax(values))] * angle
+        return np.asarray(vectors[:, int(np.argmax(values))] * angle)
     return np.asarray(axis / norm * angle)
 
 

@@ -209,4 +209,4 @@ class DepthCamera:
 def depth_to_mm(depth: np.ndarray) -> np.ndarray:
     """Depth in m (NaN = no return) as the uint16 millimetre image a Kinect sends (0 = no return)."""
     millimetres = np.nan_to_num(depth * np.float32(1000.0), nan=0.0)
-    return np.clip(np.round(millimetres), 0, 65535).astype(np.uint16)
+    return np.asarray(np.clip(np.round(millimetres), 0, 65535).astype(np.uint16))
