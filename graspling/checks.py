@@ -31,6 +31,8 @@ from graspling.shared.keys import AnyKey, Kind
 
 RATE_TOLERANCE = 0.98  # a publication passes at >= 98 % of its declared rate (window edges)
 
+CHECK_OWNER = "graspling-bus-check"  # the checker's id on the arm's lease; its last probe releases it
+
 # Valid requests that are safe to send to a live robot (they move nothing). A service issue that adds
 # keys adds its probes here; keys with no probe are still checked against malformed requests.
 PROBES: dict[str, list[Callable[[], Any]]] = {
@@ -42,7 +44,12 @@ PROBES: dict[str, list[Callable[[], Any]]] = {
     keys.KINECT_SNAPSHOT.path: [lambda: m.SnapshotRequest(min_scene_seq=0, timeout_s=2.0)],
     keys.FEATURES.path: [lambda: m.FeaturesRequest(min_scene_seq=0, timeout_s=2.0)],
     keys.WORLD_PLACE.path: [lambda: m.PlaceRequest(object="no-such-object", x=-0.3, y=0.1)],
-    keys.ARM_REACH.path: [lambda: m.ReachRequest(target=np.array([5.0, 5.0, 5.0]), style="side")],
+    # out of reach: refused before any motion (busy instead while another owner holds the arm)
+    keys.ARM_REACH.path: [lambda: m.ReachRequest(target=np.array([5.0, 5.0, 5.0]), style="side", owner=CHECK_OWNER)],
+    keys.ARM_LEASE.path: [
+        lambda: m.LeaseRequest(action="status"),
+        lambda: m.LeaseRequest(action="release", owner=CHECK_OWNER),  # what the reach probe took
+    ],
     keys.LEARNER_PREDICT.path: [
         lambda: m.PredictRequest(run_id="contract-check", style="side", feature_names=["f"], features=np.zeros(1))
     ],
@@ -86,8 +93,10 @@ def malformed_payloads(key: AnyKey) -> dict[str, bytes]:
     assert request is not None
     other = m.Empty if request is not m.Empty else m.SnapshotRequest
     names = [f.name for f in dataclasses.fields(request)]
-    # Every field of the wrong type; a message without fields gets a schema version that does not exist.
-    wrong: dict[str, Any] = {name: "not-a-valid-value" for name in names} if names else {"_v": 999}
+    # Every field of the wrong type (a list of a string: no message's fields are all lists of strings, and a
+    # plain string would be a valid owner of a motion request); a message without fields gets a schema
+    # version that does not exist.
+    wrong: dict[str, Any] = {name: ["not-a-valid-value"] for name in names} if names else {"_v": 999}
     return {
         "garbage bytes": b"\xc1\x00\xffnot msgpack at all",
         "empty payload": b"",

@@ -13,24 +13,43 @@ the caller's policy.
 
     with temporary_bus(BusConfig()) as bus:  # with the router of `graspling up`
         placed = WorldClient(bus).place("soup_can", -0.32, 0.12)
-        IcubClient(bus).home()
+        with IcubClient(bus, owner="alice@lab") as icub:  # holds the arm's lease until the block ends
+            icub.home()
+
+Every motion names the client's ``owner`` (its id on the arm's lease, ``icub/right_arm/lease``): the first
+motion takes the lease, a :class:`LeaseKeeper` keeps it alive between motions, and :meth:`IcubClient.release`
+(or leaving the ``with`` block) gives the arm up.
 """
 
 from __future__ import annotations
 
+import logging
+import os
+import socket
+import sys
 import threading
 from collections.abc import Callable
+from pathlib import Path
+from types import TracebackType
 
 import numpy as np
 
 from graspling.shared import keys
 from graspling.shared import messages as m
 from graspling.shared.bus import Bus, Latest
-from graspling.shared.errors import CallFailed
+from graspling.shared.errors import BUSY, CallFailed, RpcError
 from graspling.shared.keys import AnyKey, Key, ReplyT, RequestT
 from graspling.shared.vocabulary import GraspStyle
 
 SilenceHandler = Callable[[AnyKey, CallFailed], Exception]  # the exception to raise when nothing answered
+
+log = logging.getLogger("graspling.clients")
+
+
+def default_owner(program: str | None = None) -> str:
+    """``<program>@<host>:<pid>``: this process as an owner of the arm's lease (``icub/right_arm/lease``)."""
+    name = program or Path(sys.argv[0]).name or "python"
+    return f"{name}@{socket.gethostname()}:{os.getpid()}"
 
 
 class ServiceClient:
@@ -60,34 +79,162 @@ class ServiceClient:
             raise self.on_silence(key, error) from None
 
 
-class IcubClient(ServiceClient):
-    """icub-sim's robot keys (or a real iCub's): the arm, the hand and the arm's state."""
+class LeaseKeeper:
+    """Keeps an owner's lease on the arm alive between its motions: a renew every quarter of the lease's ttl.
 
-    def __init__(self, bus: Bus, on_silence: SilenceHandler | None = None) -> None:
+    An experiment pauses between motions for seconds to minutes (training, cross-validation); without a
+    renew the lease would lapse and icub-sim would put the arm away. A refused renew (the lease lapsed and
+    the arm was put away, or was never taken) ends the keeper with a warning: the owner's next motion takes
+    the lease again and starts it anew. A renew nothing answered (icub-sim restarting) is tried again.
+    """
+
+    RETRY_S = 1.0  # s between renews until the first answer says the ttl
+
+    def __init__(self, bus: Bus, owner: str) -> None:
+        self.bus = bus
+        self.owner = owner
+        self.renewals = 0
+        self._lock = threading.Lock()
+        self._stopping = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    @property
+    def running(self) -> bool:
+        """Whether the keeper renews the lease now."""
+        return self._thread is not None and self._thread.is_alive()
+
+    def start(self) -> None:
+        """Start renewing, unless it does already (the first renew goes out at once)."""
+        with self._lock:
+            if self.running:
+                return
+            self._stopping = threading.Event()
+            self._thread = threading.Thread(
+                target=self._run, args=(self._stopping,), name=f"lease-keeper:{self.bus.namespace}", daemon=True
+            )
+            self._thread.start()
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        """Stop renewing (the lease then lapses after its ttl unless released)."""
+        with self._lock:
+            thread, self._thread = self._thread, None
+            self._stopping.set()
+        if thread is not None and thread is not threading.current_thread():
+            thread.join(timeout_s)
+
+    def _run(self, stopping: threading.Event) -> None:
+        period_s = self.RETRY_S
+        while not stopping.is_set():
+            try:
+                reply = self.bus.call(keys.ARM_LEASE, m.LeaseRequest(action="renew", owner=self.owner))
+                period_s = max(0.05, reply.ttl_s / 4)
+                self.renewals += 1
+            except RpcError as error:
+                if not stopping.is_set():
+                    log.warning("%s: the arm's lease of %s ended (%s)", self.bus.namespace, self.owner, error)
+                return
+            except CallFailed:
+                period_s = self.RETRY_S  # icub-sim silent (restarting?): it may answer the next one
+            except Exception:  # the session was closed under the keeper
+                log.debug("lease keeper of %s stops", self.owner, exc_info=True)
+                return
+            stopping.wait(period_s)
+
+
+class IcubClient(ServiceClient):
+    """icub-sim's robot keys (or a real iCub's): the arm, the hand, the arm's state and its lease.
+
+    ``owner`` is the id every motion carries (default ``<program>@<host>:<pid>``): the client's first
+    motion takes the arm's lease for it, and, with ``keep_lease``, a :class:`LeaseKeeper` renews it in
+    the background until :meth:`release` or :meth:`close`. A client moving the arm on another's behalf
+    (the caregiver) passes that owner and ``keep_lease=False``: the owner keeps its lease itself.
+    """
+
+    def __init__(
+        self,
+        bus: Bus,
+        on_silence: SilenceHandler | None = None,
+        owner: str | None = None,
+        keep_lease: bool = True,
+    ) -> None:
         super().__init__(bus, on_silence)
+        self.owner = owner or default_owner()
+        self.keeper = LeaseKeeper(bus, self.owner) if keep_lease else None
         self._arm_state: Latest[m.ArmState] | None = None
         self._lock = threading.Lock()
 
+    def __enter__(self) -> IcubClient:
+        return self
+
+    def __exit__(
+        self, kind: type[BaseException] | None, error: BaseException | None, trace: TracebackType | None
+    ) -> None:
+        self.close()
+
+    def _move(self, key: Key[RequestT, ReplyT], request: RequestT) -> ReplyT:
+        """A motion: the reply, and the lease kept from now on (not after ``busy``: another holds it)."""
+        try:
+            reply = self.call(key, request)
+        except RpcError as error:
+            if error.code != BUSY and self.keeper is not None:
+                self.keeper.start()
+            raise
+        if self.keeper is not None:
+            self.keeper.start()
+        return reply
+
     def reach(self, target: np.ndarray, style: GraspStyle, duration_s: float) -> m.ReachReply:
         """``icub/right_arm/reach``: move the palm to ``target`` (m, robot frame), oriented for ``style``."""
-        request = m.ReachRequest(target=np.asarray(target, dtype=float), style=style, duration_s=duration_s)
-        return self.call(keys.ARM_REACH, request)
+        request = m.ReachRequest(
+            target=np.asarray(target, dtype=float), style=style, duration_s=duration_s, owner=self.owner
+        )
+        return self._move(keys.ARM_REACH, request)
 
     def grasp(self, request: m.GraspRequest | None = None) -> m.GraspReply:
         """``icub/right_hand/grasp``: close the fingers until they touch (the service's defaults if None)."""
-        return self.call(keys.HAND_GRASP, request or m.GraspRequest())
+        base = request or m.GraspRequest()
+        grasp = m.GraspRequest(taxel_threshold=base.taxel_threshold, duration_s=base.duration_s, owner=self.owner)
+        return self._move(keys.HAND_GRASP, grasp)
 
     def lift(self, height_m: float, duration_s: float = 1.5, hold_s: float = 1.0) -> m.LiftReply:
         """``icub/right_arm/lift``: raise the palm ``height_m`` and hold; the reply holds the tactile verdict."""
-        return self.call(keys.ARM_LIFT, m.LiftRequest(height_m=height_m, hold_s=hold_s, duration_s=duration_s))
+        request = m.LiftRequest(height_m=height_m, hold_s=hold_s, duration_s=duration_s, owner=self.owner)
+        return self._move(keys.ARM_LIFT, request)
 
     def open_hand(self) -> m.MotionReply:
         """``icub/right_hand/open``."""
-        return self.call(keys.HAND_OPEN, m.Empty())
+        return self._move(keys.HAND_OPEN, m.MotionRequest(owner=self.owner))
 
     def home(self) -> m.MotionReply:
         """``icub/right_arm/home``: the arm and hand back to the home posture."""
-        return self.call(keys.ARM_HOME, m.Empty())
+        return self._move(keys.ARM_HOME, m.MotionRequest(owner=self.owner))
+
+    def claim(self, ttl_s: float = 0.0) -> m.LeaseReply:
+        """``icub/right_arm/lease`` claim: take the arm before moving (``busy`` names who holds it);
+        ``ttl_s`` 0 is the service's ttl. Starts the keeper."""
+        reply = self.call(keys.ARM_LEASE, m.LeaseRequest(action="claim", owner=self.owner, ttl_s=ttl_s))
+        if self.keeper is not None:
+            self.keeper.start()
+        return reply
+
+    def lease(self) -> m.LeaseReply:
+        """``icub/right_arm/lease`` status: who holds the arm, and for how long without a renew."""
+        return self.call(keys.ARM_LEASE, m.LeaseRequest(action="status"))
+
+    def release(self, timeout_s: float | None = None) -> m.LeaseReply:
+        """Give the arm up: stop the keeper and release the lease (``busy`` if another owner holds it)."""
+        if self.keeper is not None:
+            self.keeper.stop()
+        return self.call(keys.ARM_LEASE, m.LeaseRequest(action="release", owner=self.owner), timeout_s)
+
+    def close(self, timeout_s: float = 2.0) -> None:
+        """:meth:`release`, quietly: a robot gone or taken by another needs no release."""
+        if self.keeper is not None and not self.keeper.running:
+            return  # never moved (or already released): nothing to give up
+        try:
+            self.release(timeout_s)
+        except Exception as error:  # RpcError, CallFailed, or what on_silence makes of it
+            log.info("%s: releasing the arm of %s: %s", self.namespace, self.owner, error)
 
     def arm_state(self) -> Latest[m.ArmState]:
         """The newest ``icub/right_arm/state`` sample (subscribed on first use, closed with the bus)."""
@@ -172,7 +319,15 @@ class LearnerClient(ServiceClient):
 
 
 class CaregiverClient(ServiceClient):
-    """caregiver-sim's key: the person who moves the held hand to where a grasp would hold."""
+    """caregiver-sim's key: the person who moves the held hand to where a grasp would hold.
+
+    The caregiver moves the arm on the caller's behalf, under the caller's lease: ``owner`` is the id the
+    caller's own :class:`IcubClient` moves with (default ``<program>@<host>:<pid>``, as that one's).
+    """
+
+    def __init__(self, bus: Bus, on_silence: SilenceHandler | None = None, owner: str | None = None) -> None:
+        super().__init__(bus, on_silence)
+        self.owner = owner or default_owner()
 
     def correct(self, style: GraspStyle, attempt: int, placed_position: np.ndarray | None = None) -> m.CorrectReply:
         """``caregiver/correct`` of the hand held before a ``style`` grasp (``attempt`` 0 first, 1.. after a
@@ -181,5 +336,6 @@ class CaregiverClient(ServiceClient):
             style=style,
             attempt=attempt,
             placed_position=None if placed_position is None else np.asarray(placed_position, dtype=float),
+            owner=self.owner,
         )
         return self.call(keys.CAREGIVER_CORRECT, request)

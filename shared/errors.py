@@ -10,6 +10,7 @@ NOT_READY = "not_ready"
 NOT_FOUND = "not_found"
 TIMEOUT = "timeout"
 FAILED = "failed"
+BUSY = "busy"  # another owner holds the arm's lease (icub/right_arm/lease); the message names it
 INTERNAL = "internal"
 
 

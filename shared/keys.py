@@ -22,7 +22,8 @@ MIB = 1024 * KIB
 RequestT = TypeVar("RequestT", bound=Message)
 ReplyT = TypeVar("ReplyT", bound=Message)
 
-CONTRACT_VERSION = 3  # 2: icub/torso/state, WorldTruth 2; 3: ObjectFeatures 3 names its feature set by id
+CONTRACT_VERSION = 4  # 2: icub/torso/state, WorldTruth 2; 3: ObjectFeatures 3 names its feature set by id;
+# 4: the arm's lease (icub/right_arm/lease), an owner on every motion request and on CorrectRequest
 DEFAULT_NAMESPACE = "graspling"
 
 
@@ -213,14 +214,24 @@ ARM_LIFT = _rpc(
     "raise the palm (default 0.10 m) and hold; the tactile verdict",
     acts=True,
 )
-HAND_OPEN = _rpc("icub/right_hand/open", "icub-sim", m.Empty, m.MotionReply, 30.0, "open the hand", acts=True)
+HAND_OPEN = _rpc("icub/right_hand/open", "icub-sim", m.MotionRequest, m.MotionReply, 30.0, "open the hand", acts=True)
 ARM_HOME = _rpc(
     "icub/right_arm/home",
     "icub-sim",
-    m.Empty,
+    m.MotionRequest,
     m.MotionReply,
     30.0,
     "return the arm and hand to the home posture",
+    acts=True,
+)
+ARM_LEASE = _rpc(
+    "icub/right_arm/lease",
+    "icub-sim",
+    m.LeaseRequest,
+    m.LeaseReply,
+    5.0,
+    "claim, renew or release the arm for one owner (one commander at a time; another's motion is refused "
+    "busy); a lease not renewed for its ttl lapses and the arm opens the hand and goes home",
     acts=True,
 )
 

@@ -51,10 +51,12 @@ from graspling.services.caregiver_sim.service import BusArm
 from graspling.shared import keys, workspace
 from graspling.shared import messages as m
 from graspling.shared.bus import Bus, temporary_bus
+from graspling.shared.clients import default_owner
 from graspling.shared.config import add_bus_arguments, bus_config_from
 from graspling.shared.errors import RpcError
 from graspling.shared.grasp_surface import grasp_style
 
+OWNER = default_owner("calibrate-caregiver")  # this tool's id on the arm's lease (every motion carries it)
 STAGE1_POSITIONS = workspace.FIXED_POSITIONS  # m, where the coordinator's stage 1 places the objects
 DEFAULT_GRID = {  # m, per style: offsets tried along x, y, z from the true surface centre
     "side": (np.linspace(-0.02, 0.02, 5), np.linspace(-0.035, 0.005, 5), np.linspace(-0.02, 0.02, 5)),
@@ -90,15 +92,15 @@ def run_one(
     try:
         arm.reach(spot, grasp, 2.0)
         caregiver.correct(arm, grasp)
-        bus.call(keys.HAND_GRASP, m.GraspRequest())
-        lift = bus.call(keys.ARM_LIFT, m.LiftRequest())
+        bus.call(keys.HAND_GRASP, m.GraspRequest(owner=OWNER))
+        lift = bus.call(keys.ARM_LIFT, m.LiftRequest(owner=OWNER))
         rose = arm.truth().object_height_m > rose_threshold_m
         held = bool(lift.held)
     except RpcError:
         held = rose = False
     error = caregiver.last.final_error_m if caregiver.last else float("nan")
-    bus.call(keys.HAND_OPEN, m.Empty())
-    bus.call(keys.ARM_HOME, m.Empty())
+    bus.call(keys.HAND_OPEN, m.MotionRequest(owner=OWNER))
+    bus.call(keys.ARM_HOME, m.MotionRequest(owner=OWNER))
     return held, bool(rose), error
 
 
@@ -111,7 +113,7 @@ def sweep(
     progress: bool = True,
 ) -> list[Outcome]:
     """Every grid offset on every object and position, with a noiseless caregiver."""
-    arm = BusArm(bus)
+    arm = BusArm(bus).acting_for(OWNER)
     shapes = arm.shapes()
     outcomes = []
     points = list(itertools.product(*grid))
@@ -211,7 +213,7 @@ def check(
     repeats: int,
 ) -> dict[str, dict[str, float]]:
     """The rules with the person's noise: success rate per style over objects x positions x repeats."""
-    arm = BusArm(bus)
+    arm = BusArm(bus).acting_for(OWNER)
     shapes = arm.shapes()
     out = {}
     for style in rules:

@@ -6,8 +6,10 @@
 While the hand is held before the grasp, a correction looks at ``world/truth`` (where the object and the
 palm really are), aims the palm at the calibrated grasp rule's spot (plus σ = 3 mm of human imprecision)
 and pushes the hand there with ``icub/right_arm/reach`` — the motion a push on a compliant arm would
-cause. It answers the correction as the robot measured it (controller palm after − before). The logic
-lives in :mod:`.caregiver`; the rules in ``calibration.yaml`` (see docs/caregiver.md).
+cause. It pushes on the caller's behalf: each reach carries the request's ``owner`` (the caller's id on
+the arm's lease), so the correction moves the arm under the caller's lease and is no second commander.
+It answers the correction as the robot measured it (controller palm after − before). The logic lives in
+:mod:`.caregiver`; the rules in ``calibration.yaml`` (see docs/caregiver.md).
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ from graspling.shared.bus import Bus, Latest
 from graspling.shared.catalog import has_round_footprint
 from graspling.shared.clients import IcubClient, WorldClient
 from graspling.shared.config import section, setting
-from graspling.shared.errors import NOT_READY, CallFailed, RpcError
+from graspling.shared.errors import BAD_REQUEST, NOT_READY, CallFailed, RpcError
 from graspling.shared.keys import AnyKey
 from graspling.shared.runner import ServiceConfig, run_service
 from graspling.shared.vocabulary import GraspStyle
@@ -62,12 +64,28 @@ def robot_gone(key: AnyKey, error: CallFailed) -> RpcError:
 
 
 class BusArm:
-    """The caregiver's Arm over the robot's keys: world/truth, icub/right_arm/reach, the arm state."""
+    """The caregiver's Arm over the robot's keys: world/truth, icub/right_arm/reach, the arm state.
+
+    It reaches for one owner at a time (:meth:`acting_for`): the caller of the correction it serves.
+    """
 
     def __init__(self, bus: Bus) -> None:
-        self.icub = IcubClient(bus, robot_gone)
+        self.bus = bus
+        self.icub: IcubClient | None = None  # the reaching client of the correction being served
         self.world = WorldClient(bus, robot_gone)
-        self.state: Latest[m.ArmState] = self.icub.arm_state()
+        self.state: Latest[m.ArmState] = IcubClient(bus, robot_gone, keep_lease=False).arm_state()
+
+    def acting_for(self, owner: str) -> BusArm:
+        """Reach from now on as ``owner`` (the caller's lease covers the pushes); no keeper: the caller keeps it."""
+        if not owner.strip():
+            raise RpcError(
+                BAD_REQUEST,
+                "caregiver/correct moves the arm for its caller: name the caller's arm owner id (the one its "
+                "own motions carry), so the correction runs under the caller's lease",
+                "owner",
+            )
+        self.icub = IcubClient(self.bus, robot_gone, owner=owner, keep_lease=False)
+        return self
 
     def truth(self) -> m.WorldTruth:
         return self.world.truth()
@@ -79,6 +97,8 @@ class BusArm:
         return np.array(state.palm_position, dtype=float)
 
     def reach(self, target: np.ndarray, style: GraspStyle, duration_s: float) -> m.ReachReply:
+        if self.icub is None:
+            raise RpcError(NOT_READY, "no owner to reach for: acting_for(owner) first")
         return self.icub.reach(target, style, duration_s)
 
     def shapes(self) -> dict[str, bool]:
@@ -96,9 +116,10 @@ def serve(config: Config, bus: Bus, stopping: threading.Event) -> None:
     log.info("grasp rules from %s for %s; noise %.1f mm", path, ", ".join(rules), 1000 * config.person.noise_m)
 
     def correct(request: m.CorrectRequest) -> m.CorrectReply:
+        acting = arm.acting_for(request.owner)  # before anything: no owner, no correction
         if not caregiver.round_objects:
             caregiver.round_objects = arm.shapes()
-        reply = caregiver.correct(arm, request.style, request.attempt, request.placed_position)
+        reply = caregiver.correct(acting, request.style, request.attempt, request.placed_position)
         done = caregiver.last
         if done is not None:
             log.info(

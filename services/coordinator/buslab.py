@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import logging
 import math
+import socket
 import sys
 import time
 from collections.abc import Callable
@@ -31,6 +32,12 @@ from graspling.shared.vocabulary import GraspStyle
 
 log = logging.getLogger("graspling.coordinator")
 PLACE_TRIES = 3  # world/place refused as "not home": send the arm home and try again, this often in all
+
+
+def arm_owner(run_id: str) -> str:
+    """The coordinator's id on the arm's lease: the run's, so a resumed run (a new process) is the same owner
+    and takes over the arm its interrupted session still held, instead of being refused ``busy``."""
+    return f"coordinator/{run_id}@{socket.gethostname()}"
 
 
 def service_lost(key: AnyKey, error: CallFailed) -> ServiceLost:
@@ -114,7 +121,11 @@ class TerminalCaregiver:
 
 class BusRobot:
     """A Robot over the keys of one namespace (see :mod:`.lab`): the typed clients of icub, world,
-    featurizer and caregiver, or the person at the terminal in place of world and caregiver."""
+    featurizer and caregiver, or the person at the terminal in place of world and caregiver.
+
+    Its motions, and the caregiver's corrections, carry ``owner`` (:func:`arm_owner`; by default this
+    process's id): the first takes the arm's lease, a keeper renews it through the pauses between trials
+    (training, cross-validation), and :meth:`close` gives the arm up."""
 
     def __init__(
         self,
@@ -122,16 +133,17 @@ class BusRobot:
         world: TerminalWorld | None = None,
         caregiver: TerminalCaregiver | None = None,
         features_timeout_s: float = 5.0,
+        owner: str | None = None,
     ) -> None:
         self.bus = bus
         self.name = bus.namespace
         self.world = world  # None: the world keys answer (simulation)
         self.caregiver = caregiver  # None: caregiver-sim answers
         self.features_timeout_s = features_timeout_s
-        self.icub = IcubClient(bus, service_lost)
+        self.icub = IcubClient(bus, service_lost, owner=owner)
         self.world_keys = WorldClient(bus, service_lost)
         self.featurizer = FeaturizerClient(bus, service_lost)
-        self.caregiver_keys = CaregiverClient(bus, service_lost)
+        self.caregiver_keys = CaregiverClient(bus, service_lost, owner=self.icub.owner)
 
     def palm_now(self, timeout_s: float = 2.0) -> np.ndarray:
         """The palm position from the newest arm state (the robot's own estimate)."""
@@ -185,6 +197,10 @@ class BusRobot:
     def release(self) -> None:
         self.icub.open_hand()
         self.icub.home()
+
+    def close(self) -> None:
+        """Give the arm's lease up (the experiment is over, or stops): another owner may command it."""
+        self.icub.close()
 
     def wait_for(self, service: str, timeout_s: float) -> bool:
         if service == keys.CAREGIVER_CORRECT.owner and self.caregiver is not None:

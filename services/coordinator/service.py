@@ -37,6 +37,7 @@ from graspling.services.coordinator.buslab import (
     BusRobot,
     TerminalCaregiver,
     TerminalWorld,
+    arm_owner,
     world_present,
 )
 from graspling.services.coordinator.experiment import plan
@@ -158,7 +159,9 @@ def _status_publisher(bus: Bus, progress: ConsoleProgress, stopping: threading.E
     return thread
 
 
-def _robots(base: Bus, namespaces: list[str], catalog: Path | None, use_running: bool) -> list[BusRobot]:
+def _robots(
+    base: Bus, namespaces: list[str], catalog: Path | None, use_running: bool, owner: str | None = None
+) -> list[BusRobot]:
     robots = []
     for namespace in namespaces:
         bus = base.view(namespace)
@@ -171,7 +174,7 @@ def _robots(base: Bus, namespaces: list[str], catalog: Path | None, use_running:
             except (OSError, ValueError) as error:
                 raise SystemExit(f"--catalog: {error}") from None
             log.warning("%s: no world/* — a person places the objects", namespace)
-        robot = BusRobot(bus, world)
+        robot = BusRobot(bus, world, owner=owner)
         if use_running and not any(e["service"] == "caregiver-sim" for e in alive_in(bus, namespace)):
             caregiver = TerminalCaregiver(robot.palm_now)
             robot.caregiver = caregiver
@@ -350,12 +353,16 @@ def _run_trials(run: RunContext, interrupt: threading.Event, stopping: threading
         progress.note("started " + "; ".join(f"{ns}: {', '.join(s)}" for ns, s in started.items()))
     startup_s = time.monotonic() - run.began
     catalog = Path(args.catalog) if args.catalog else None
-    robots = _robots(base, run.namespaces, catalog, args.use_running)
+    robots = _robots(base, run.namespaces, catalog, args.use_running, arm_owner(run.run_id))
     _status_publisher(base, progress, stopping)
     manager = ExperimentManager(
         run.config, run.run_id, robots, BusLearner(base), run.journal, progress, stopping=interrupt
     )
-    outcome = manager.run(run.styles)
+    try:
+        outcome = manager.run(run.styles)
+    finally:
+        for robot in robots:  # the arms' leases: given up, so nothing puts an arm away after the run
+            robot.close()
     progress.close()
     sessions = [
         *run.journal.meta("sessions", []),

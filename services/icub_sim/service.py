@@ -6,7 +6,10 @@
 Publishes ``icub/right_arm/state``, ``icub/torso/state`` and ``icub/skin/right_hand`` (``state_rate_hz``,
 wall clock) and
 ``world/state`` (``world_rate_hz`` and on every scene change); answers the ``icub/*`` behaviours and the
-sim-only ``world/*`` keys. The logic lives in :mod:`.sim`; this module only wires it to the bus.
+sim-only ``world/*`` keys. Every motion runs under its owner's lease on the arm (``icub/right_arm/lease``,
+:mod:`.lease`): another owner's is refused ``busy``, and a lease left ``lease_ttl_s`` without a motion or a
+renew puts the arm away (hand open, home). The logic lives in :mod:`.sim` and :mod:`.lease`; this module
+only wires them to the bus.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from graspling.services.icub_sim.controller_config import ControllerConfig
+from graspling.services.icub_sim.lease import DEFAULT_TTL_S, MAX_TTL_S, ArmLease, LeaseWatchdog
 from graspling.services.icub_sim.safety import Refused
 from graspling.services.icub_sim.sim import IcubSim
 from graspling.services.icub_sim.world import WorldConfig
@@ -56,6 +60,10 @@ class Config(ServiceConfig):
     catalog: str | None = setting(None, "object catalog YAML; the shipped 15 objects when unset")
     state_rate_hz: float = setting(100.0, "Hz, arm state and skin publishing (wall clock; the contract asks >= 50)")
     world_rate_hz: float = setting(40.0, "Hz, world/state publishing (wall clock; the contract asks >= 30)")
+    lease_ttl_s: float = setting(
+        DEFAULT_TTL_S, "s an owner keeps the arm without a motion or a renew; then the hand opens, the arm goes home"
+    )
+    lease_max_ttl_s: float = setting(MAX_TTL_S, "s, the longest lease a claim may ask for (a person at a terminal)")
     behaviours: ControllerConfig = section(
         ControllerConfig,
         flags={"wall_timeout_s": "s of wall time after which a motion stops and holds"},
@@ -94,11 +102,15 @@ def serve(config: Config, bus: Bus, stopping: threading.Event) -> None:
         torso_publisher = bus.publisher(keys.TORSO_STATE)
         skin_publisher = bus.publisher(keys.SKIN)
         world_publisher = bus.publisher(keys.WORLD_STATE)
-        bus.serve(keys.ARM_REACH, _guard(sim.reach))
-        bus.serve(keys.HAND_GRASP, _guard(sim.grasp))
-        bus.serve(keys.ARM_LIFT, _guard(sim.lift))
-        bus.serve(keys.HAND_OPEN, _guard(lambda _request: sim.open()))
-        bus.serve(keys.ARM_HOME, _guard(lambda _request: sim.home()))
+        lease = ArmLease(config.lease_ttl_s, config.lease_max_ttl_s)
+        bus.serve(keys.ARM_REACH, _guard(lease.leased(sim.reach)))
+        bus.serve(keys.HAND_GRASP, _guard(lease.leased(sim.grasp)))
+        bus.serve(keys.ARM_LIFT, _guard(lease.leased(sim.lift)))
+        bus.serve(keys.HAND_OPEN, _guard(lease.leased(lambda _request: sim.open())))
+        bus.serve(keys.ARM_HOME, _guard(lease.leased(lambda _request: sim.home())))
+        bus.serve(keys.ARM_LEASE, _guard(lease.answer))
+        watchdog = LeaseWatchdog(lease, sim.lock, lambda: _put_away(sim))
+        threading.Thread(target=watchdog.run, args=(stopping,), name="lease-watchdog", daemon=True).start()
         bus.serve(keys.WORLD_OBJECTS, _guard(lambda _request: sim.objects()))
         bus.serve(keys.WORLD_PLACE, _guard(sim.place))
         bus.serve(keys.WORLD_GEOMETRY, _guard(lambda _request: sim.geometry()))
@@ -111,6 +123,12 @@ def serve(config: Config, bus: Bus, stopping: threading.Event) -> None:
         _publish(sim, config, arm_publisher, torso_publisher, skin_publisher, world_publisher, stopping)
     finally:
         sim.close()
+
+
+def _put_away(sim: IcubSim) -> None:
+    """What a lapsed lease leaves: the hand open (whatever it held drops) and the arm home."""
+    sim.open()
+    sim.home()
 
 
 def _publish(

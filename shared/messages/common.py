@@ -12,7 +12,7 @@ from graspling.shared.codec import array_field
 
 @dataclass(frozen=True)
 class Empty:
-    """A request that carries nothing (open, home, the catalog, the calibration)."""
+    """A request that carries nothing (the catalog, the geometry, the truth, the calibration)."""
 
     SCHEMA: ClassVar[str] = "Empty"
     VERSION: ClassVar[int] = 1
@@ -26,6 +26,7 @@ class ErrorReply:
     ``unreachable`` (a target outside the workspace or joint limits), ``not_ready`` (the service lacks
     what it needs yet: no frame, no model), ``not_found`` (unknown object, model or id),
     ``timeout`` (the work overran its deadline), ``failed`` (the work ran and went wrong),
+    ``busy`` (another owner holds the arm's lease; the message names the holder),
     ``internal`` (a bug: the service stays up and says so).
     """
 

@@ -16,13 +16,16 @@ class CorrectRequest:
     """``caregiver/correct``: the hand is held before the grasp; move it to where a grasp would hold."""
 
     SCHEMA: ClassVar[str] = "CorrectRequest"
-    VERSION: ClassVar[int] = 2
+    VERSION: ClassVar[int] = 3  # 3: owner
 
     style: GraspStyle
     attempt: int = 0  # 0 for the first correction, 1.. after a failed grasp
     placed_position: np.ndarray | None = optional_array_field(
         "<f8", (3,), doc="m, robot frame: where the object was put; a person refuses to correct if it was knocked away"
     )
+    # the caller's arm-owner id: the caregiver moves the arm on the caller's behalf, under the caller's lease
+    # (icub/right_arm/lease), so a correction is no second commander; "" is refused
+    owner: str = ""
 
 
 @dataclass(frozen=True)

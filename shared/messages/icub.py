@@ -1,4 +1,9 @@
-"""The simulated (or real) iCub's right arm and hand: state, skin and the reach-grasp-lift rpcs."""
+"""The simulated (or real) iCub's right arm and hand: state, skin, the reach-grasp-lift rpcs and the arm's lease.
+
+Every motion request names its ``owner``: the id of the one client commanding the arm, which holds the
+arm's lease (``icub/right_arm/lease``; docs/icub-sim.md, "One commander at a time"). A request without
+one is refused ``bad_request``; another owner's, while the lease is held, ``busy``.
+"""
 
 from __future__ import annotations
 
@@ -12,6 +17,7 @@ from graspling.shared.vocabulary import GraspStyle
 
 FINGERS = ("index", "middle", "ring", "little", "thumb")
 SKIN_SLOTS = 192  # iCub's right_hand_comp port: fingertips 12 each at 0-59, palm 48 at 96-143
+LeaseAction = Literal["claim", "renew", "release", "status"]
 
 
 @dataclass(frozen=True)
@@ -63,11 +69,12 @@ class ReachRequest:
     """``icub/right_arm/reach``: move the palm to ``target`` along a minimum-jerk Cartesian path."""
 
     SCHEMA: ClassVar[str] = "ReachRequest"
-    VERSION: ClassVar[int] = 1
+    VERSION: ClassVar[int] = 2  # 2: owner
 
     target: np.ndarray = array_field("<f8", (3,), doc="m, palm target in the robot frame")
     style: GraspStyle = "side"  # palm orientation: side = parallel to the right surface, top = palm down
     duration_s: float = 2.0  # s of simulated motion
+    owner: str = ""  # who commands the arm (the lease holder's id, e.g. coordinator/run@host); "" is refused
 
 
 @dataclass(frozen=True)
@@ -88,10 +95,11 @@ class GraspRequest:
     """``icub/right_hand/grasp``: close each finger until its taxels pass a threshold or a safe limit."""
 
     SCHEMA: ClassVar[str] = "GraspRequest"
-    VERSION: ClassVar[int] = 1
+    VERSION: ClassVar[int] = 2  # 2: owner
 
     taxel_threshold: float = 0.0  # sum of a fingertip's taxels that stops it; 0 = the service default
     duration_s: float = 1.5  # s, the longest the closing may take
+    owner: str = ""  # who commands the arm (the lease holder's id, e.g. coordinator/run@host); "" is refused
 
 
 @dataclass(frozen=True)
@@ -121,11 +129,12 @@ class LiftRequest:
     """``icub/right_arm/lift``: raise the palm straight up, then hold, watching the skin."""
 
     SCHEMA: ClassVar[str] = "LiftRequest"
-    VERSION: ClassVar[int] = 1
+    VERSION: ClassVar[int] = 2  # 2: owner
 
     height_m: float = 0.10
     hold_s: float = 1.0
     duration_s: float = 1.5
+    owner: str = ""  # who commands the arm (the lease holder's id, e.g. coordinator/run@host); "" is refused
 
 
 @dataclass(frozen=True)
@@ -142,6 +151,16 @@ class LiftReply:
 
 
 @dataclass(frozen=True)
+class MotionRequest:
+    """``icub/right_hand/open`` and ``icub/right_arm/home``: nothing to say but who asks."""
+
+    SCHEMA: ClassVar[str] = "MotionRequest"
+    VERSION: ClassVar[int] = 1
+
+    owner: str = ""  # who commands the arm (the lease holder's id, e.g. coordinator/run@host); "" is refused
+
+
+@dataclass(frozen=True)
 class MotionReply:
     """``icub/right_hand/open`` and ``icub/right_arm/home``: done, and where the palm is."""
 
@@ -151,3 +170,33 @@ class MotionReply:
     done: bool
     palm_position: np.ndarray = array_field("<f8", (3,))
     palm_orientation: np.ndarray = array_field("<f8", (4,))
+
+
+@dataclass(frozen=True)
+class LeaseRequest:
+    """``icub/right_arm/lease``: claim, renew or release the arm for ``owner``; ``status`` asks who holds it.
+
+    A claim takes a free lease (or renews the owner's own); a renew keeps the owner's lease alive and is
+    refused ``not_found`` when the owner holds none (it lapsed, or was never taken); a release frees it.
+    Another owner's claim, renew or release while the lease is held is refused ``busy``.
+    """
+
+    SCHEMA: ClassVar[str] = "LeaseRequest"
+    VERSION: ClassVar[int] = 1
+
+    action: LeaseAction = "status"
+    owner: str = ""  # who claims, renews or releases; status needs none
+    ttl_s: float = 0.0  # s the lease lasts without a renew, from claim or renew on; 0 = as it was (new: the default)
+
+
+@dataclass(frozen=True)
+class LeaseReply:
+    """Who holds the arm after the request, and for how long without a renew."""
+
+    SCHEMA: ClassVar[str] = "LeaseReply"
+    VERSION: ClassVar[int] = 1
+
+    holder: str | None  # the owner holding the arm's lease; None: the arm is free
+    remaining_s: float  # s until the lease lapses without a renew (0 when free; the ttl while a motion runs)
+    ttl_s: float  # s the lease lasts from each renew (a keeper renews every quarter of it)
+    moving: bool = False  # a motion of the holder runs now (a lease never lapses during one)

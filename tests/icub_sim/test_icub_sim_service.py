@@ -26,6 +26,8 @@ from tests.waiting import wait_for_answer, wait_until
 
 pytestmark = pytest.mark.timeout(300)
 
+OWNER = "test_icub_sim_service"  # the tests' id on the arm's lease: every motion names its owner
+
 
 @pytest.fixture(scope="module")
 def running() -> Iterator[tuple[Bus, subprocess.Popen]]:
@@ -120,17 +122,19 @@ def test_place_reach_grasp_lift_over_the_bus_with_skin_during_the_hold(running) 
     target = np.array([placed.position[0] + 0.035, placed.position[1] + 0.033 - 0.005, placed.position[2]])
     skin = Counter()
     subscription = bus.subscribe(keys.SKIN, skin)
-    reach = bus.call(keys.ARM_REACH, m.ReachRequest(target=target, style="side", duration_s=1.5), timeout=60.0)
+    reach = bus.call(
+        keys.ARM_REACH, m.ReachRequest(target=target, style="side", duration_s=1.5, owner=OWNER), timeout=60.0
+    )
     assert reach.reached and reach.error_m < 0.01
-    grasp = bus.call(keys.HAND_GRASP, m.GraspRequest(), timeout=60.0)
+    grasp = bus.call(keys.HAND_GRASP, m.GraspRequest(owner=OWNER), timeout=60.0)
     assert grasp.contact
-    lift = bus.call(keys.ARM_LIFT, m.LiftRequest(duration_s=1.0), timeout=60.0)
+    lift = bus.call(keys.ARM_LIFT, m.LiftRequest(duration_s=1.0, owner=OWNER), timeout=60.0)
     assert lift.held
     assert bus.call(keys.WORLD_TRUTH, m.Empty()).object_height_m > 0.05
     assert skin.last.taxels.sum() > 0  # the hold is felt, on the published skin
     subscription.close()
-    bus.call(keys.HAND_OPEN, m.Empty(), timeout=60.0)
-    home = bus.call(keys.ARM_HOME, m.Empty(), timeout=60.0)
+    bus.call(keys.HAND_OPEN, m.MotionRequest(owner=OWNER), timeout=60.0)
+    home = bus.call(keys.ARM_HOME, m.MotionRequest(owner=OWNER), timeout=60.0)
     assert home.done
     geometry = bus.call(keys.WORLD_GEOMETRY, m.Empty())
     assert {body.name for body in geometry.bodies} >= {"table", "object/soup_can", "robot/r_hand"}
@@ -145,6 +149,7 @@ def test_place_reach_grasp_lift_over_the_bus_with_skin_during_the_hold(running) 
         keys.WORLD_PLACE,
         keys.HAND_OPEN,
         keys.ARM_HOME,
+        keys.ARM_LEASE,
         keys.WORLD_OBJECTS,
         keys.WORLD_GEOMETRY,
         keys.WORLD_TRUTH,
@@ -161,13 +166,13 @@ def test_malformed_bodies_are_bad_requests(running, key) -> None:
 def test_nan_and_unreachable_targets_move_nothing(running) -> None:
     bus, _ = running
     before = _rates(bus, 0.2)[keys.ARM_STATE.path][1].arm_joints.copy()
-    nan_reach = m.ReachRequest(target=np.array([math.nan, 0.1, 0.0]), style="side")
+    nan_reach = m.ReachRequest(target=np.array([math.nan, 0.1, 0.0]), style="side", owner=OWNER)
     with pytest.raises(RpcError) as caught:
         request_raw(bus.session, keys.ARM_REACH, bus.namespace, codec.encode(nan_reach), timeout=10.0)
     assert caught.value.code == "bad_request"
     for target in ([-1.2, 0.2, 0.0], [-0.37, 0.17, -0.3]):
         with pytest.raises(RpcError) as caught:
-            bus.call(keys.ARM_REACH, m.ReachRequest(target=np.array(target), style="side"), timeout=30.0)
+            bus.call(keys.ARM_REACH, m.ReachRequest(target=np.array(target), style="side", owner=OWNER), timeout=30.0)
         assert caught.value.code == "unreachable"
     with pytest.raises(RpcError) as caught:
         bus.call(keys.WORLD_PLACE, m.PlaceRequest(object="unicorn", x=-0.37, y=0.14), timeout=30.0)

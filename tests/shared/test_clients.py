@@ -42,7 +42,7 @@ def test_a_client_sends_its_keys_request_and_returns_the_reply(peer_pair: tuple[
         lambda: answered(lambda: icub.reach(np.array([-0.3, 0.1, 0.05]), "top", 1.0)), 5.0, "a reach reply"
     )
     assert isinstance(reply, m.ReachReply) and reply.reached
-    assert reaches[-1].style == "top" and reaches[-1].duration_s == 1.0
+    assert reaches[-1].style == "top" and reaches[-1].duration_s == 1.0 and reaches[-1].owner == icub.owner
     np.testing.assert_allclose(reaches[-1].target, [-0.3, 0.1, 0.05])
 
 

@@ -139,15 +139,15 @@ def test_plain_msgpack_client_decodes_every_field(message) -> None:  # type: ign
         (b"", None),
         (b"\xc1garbage", None),
         (codec.encode(m.SkinFrame(stamp=1.0, seq=1, taxels=np.zeros(192, np.uint8))), "_schema"),
-        (codec.pack({"_schema": "ReachRequest", "_v": 2, "target": np.zeros(3)}), "_schema"),
-        (codec.pack({"_schema": "ReachRequest", "_v": 1, "target": np.zeros(4)}), "$.target"),
-        (codec.pack({"_schema": "ReachRequest", "_v": 1, "target": np.zeros(3, np.float32)}), "$.target"),
-        (codec.pack({"_schema": "ReachRequest", "_v": 1, "target": np.array([0.0, np.nan, 0.0])}), "$.target"),
-        (codec.pack({"_schema": "ReachRequest", "_v": 1, "target": np.zeros(3), "style": "sideways"}), "$.style"),
-        (codec.pack({"_schema": "ReachRequest", "_v": 1, "target": [0.0, 0.0, 0.0]}), "$.target"),
-        (codec.pack({"_schema": "ReachRequest", "_v": 1}), None),
+        (codec.pack({"_schema": "ReachRequest", "_v": 1, "target": np.zeros(3)}), "_schema"),  # the old version
+        (codec.pack({"_schema": "ReachRequest", "_v": 2, "target": np.zeros(4)}), "$.target"),
+        (codec.pack({"_schema": "ReachRequest", "_v": 2, "target": np.zeros(3, np.float32)}), "$.target"),
+        (codec.pack({"_schema": "ReachRequest", "_v": 2, "target": np.array([0.0, np.nan, 0.0])}), "$.target"),
+        (codec.pack({"_schema": "ReachRequest", "_v": 2, "target": np.zeros(3), "style": "sideways"}), "$.style"),
+        (codec.pack({"_schema": "ReachRequest", "_v": 2, "target": [0.0, 0.0, 0.0]}), "$.target"),
+        (codec.pack({"_schema": "ReachRequest", "_v": 2}), None),
         (
-            codec.pack({"_schema": "ReachRequest", "_v": 1, "target": np.zeros(3), "duration_s": float("inf")}),
+            codec.pack({"_schema": "ReachRequest", "_v": 2, "target": np.zeros(3), "duration_s": float("inf")}),
             "$.duration_s",
         ),
     ],
@@ -164,12 +164,12 @@ def test_malformed_array_extension_is_an_error_not_a_crash() -> None:
     import msgspec
 
     bad_ext = msgspec.msgpack.Ext(1, b"\x03<f8\x01\x05\x00\x00\x00" + b"\x00" * 8)  # says 5 floats, has 1
-    payload = msgspec.msgpack.encode({"_schema": "ReachRequest", "_v": 1, "target": bad_ext})
+    payload = msgspec.msgpack.encode({"_schema": "ReachRequest", "_v": 2, "target": bad_ext})
     with pytest.raises(codec.DecodeError, match="malformed array"):
         codec.decode(payload, m.ReachRequest)
     with pytest.raises(codec.DecodeError):
         codec.decode(
-            msgspec.msgpack.encode({"_schema": "ReachRequest", "_v": 1, "target": msgspec.msgpack.Ext(7, b"")}),
+            msgspec.msgpack.encode({"_schema": "ReachRequest", "_v": 2, "target": msgspec.msgpack.Ext(7, b"")}),
             m.ReachRequest,
         )
 
