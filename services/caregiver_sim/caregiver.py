@@ -18,6 +18,9 @@ A person does not correct a hand that knocked the object away: if the object sta
 and a correction there would teach the robot a palm position relative to an object that is elsewhere.
 The person refuses (``failed``); the coordinator gives the pose up and places the object elsewhere.
 
+The person pushes on the caller's behalf, under the caller's lease on the arm: a push refused ``busy``
+(another owner commands the arm) ends the correction with that error, not with a correction of zero.
+
 The correction is the palm's displacement as the robot measures it (the controller's palm estimate
 after minus before), so the learner can add it to the offsets the robot reached with: reaching with
 offset + correction puts the palm where the person put it.
@@ -34,7 +37,7 @@ from typing import Protocol
 import numpy as np
 
 from graspling.services.caregiver_sim.rules import GraspRule, true_surface_centre
-from graspling.shared.errors import FAILED, NOT_READY, RpcError
+from graspling.shared.errors import BUSY, FAILED, NOT_READY, RpcError
 from graspling.shared.messages import CorrectReply, ReachReply, WorldTruth
 from graspling.shared.vocabulary import GraspStyle
 
@@ -134,8 +137,10 @@ class Caregiver:
                 break
             try:
                 reply = arm.reach(believed + error, style, self.settings.push_duration_s)
-            except RpcError as refusal:  # the arm will not go there: the person stops where it is
-                refused = f"{refusal.code}: {refusal.message}"
+            except RpcError as refusal:
+                if refusal.code == BUSY:  # another owner commands the arm: not the caller's to correct
+                    raise
+                refused = f"{refusal.code}: {refusal.message}"  # it will not go there: the person stops
                 break
             pushes += 1
             believed = np.asarray(reply.palm_position, dtype=float)

@@ -14,11 +14,13 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
+from graspling.services.caregiver_sim.caregiver import Caregiver
 from graspling.services.caregiver_sim.service import Config, serve
 from graspling.shared import keys
 from graspling.shared import messages as m
 from graspling.shared.bus import Bus
 from graspling.shared.errors import RpcError, RpcUnavailable
+from tests.caregiver_sim.test_caregiver import RULES, ToyArm
 from tests.waiting import wait_until
 
 pytestmark = pytest.mark.timeout(60)
@@ -117,3 +119,13 @@ def test_a_correction_naming_no_owner_is_refused_before_any_push(caregiver: tupl
     error = wait_until(lambda: correct(bus, ""), 20.0, "the refusal")
     assert isinstance(error, RpcError) and error.code == "bad_request" and error.field == "owner"
     assert robot.reach_owners == []
+
+
+def test_a_push_refused_busy_refuses_the_correction() -> None:
+    class HeldByAnother(ToyArm):
+        def reach(self, target, style, duration_s):  # type: ignore[no-untyped-def]
+            raise RpcError("busy", "the arm is held by 'someone@else'", "owner")
+
+    with pytest.raises(RpcError) as refused:
+        Caregiver(RULES).correct(HeldByAnother(), "side")
+    assert refused.value.code == "busy" and "someone@else" in refused.value.message
