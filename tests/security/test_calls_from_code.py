@@ -17,14 +17,16 @@ from graspling.security import policy
 from graspling.shared import keys
 
 REPO = Path(__file__).resolve().parents[2]
+# the methods that send an rpc: Bus.call, ServiceClient.call, IcubClient._move (a motion, with its owner)
+CALLERS = ("call", "_move")
 PACKAGES = {name: REPO / "services" / name.replace("-", "_") for name in policy.SERVICE_IDENTITIES}
 
 
 def _key_names(node: ast.AST) -> set[str]:
-    """``keys.X`` names passed as the first argument of a ``.call(...)`` anywhere under ``node``."""
+    """``keys.X`` names passed as the first argument of a ``.call(...)`` (or ``._move(...)``) under ``node``."""
     found = set()
     for call in ast.walk(node):
-        if isinstance(call, ast.Call) and isinstance(call.func, ast.Attribute) and call.func.attr == "call":
+        if isinstance(call, ast.Call) and isinstance(call.func, ast.Attribute) and call.func.attr in CALLERS:
             first = call.args[0] if call.args else None
             if isinstance(first, ast.Attribute) and isinstance(first.value, ast.Name) and first.value.id == "keys":
                 found.add(first.attr)
