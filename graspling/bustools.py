@@ -5,6 +5,10 @@ graspling bus echo icub/right_arm/state --count 3
 graspling bus hz kinect/points --seconds 10
 graspling bus call world/place '{"object": "soup_can", "x": -0.3, "y": 0.15}'
 graspling bus contract --markdown
+
+Failures are :class:`CommandFailed` with the exit codes the README states: 1 when nothing answered or
+arrived (``no_answer``, ``timeout``, ``no_samples``, ``bad_reply``), 2 for an error reply (the service's
+own code), a usage error (``unknown_key``, ``wrong_kind``, ``bad_request``).
 """
 
 from __future__ import annotations
@@ -15,10 +19,11 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
+from graspling.json_stdout import CommandFailed
 from graspling.jsonmsg import payload_from_json, to_json
 from graspling.shared import codec, keys
 from graspling.shared.bus import Bus, Subscription, request_raw
-from graspling.shared.errors import CallFailed, RpcError
+from graspling.shared.errors import CallFailed, RpcError, RpcTimeout
 from graspling.shared.keys import AnyKey, Kind
 
 
@@ -27,18 +32,24 @@ def list_alive(bus: Bus, timeout_s: float = 1.0) -> list[dict[str, str]]:
     return bus.alive(timeout_s)
 
 
+# exit codes of the bus verbs (README, "A tour of the CLI")
+NOTHING = 1  # no answer, nothing received
+REFUSED = 2  # an error reply, a usage error, no bus to ask
+
+
 def table_key(path: str) -> AnyKey:
-    """The key table's entry for ``path``; a one-line SystemExit naming the listing if there is none."""
+    """The key table's entry for ``path``; ``unknown_key`` naming the listing if there is none."""
     try:
         return keys.by_path(path)
     except KeyError as error:
-        raise SystemExit(error.args[0]) from None
+        raise CommandFailed("unknown_key", str(error.args[0]), REFUSED, key=path) from None
 
 
 def pub_key(path: str) -> AnyKey:
+    """The table's entry for a publication; ``wrong_kind`` for an rpc key."""
     key = table_key(path)
     if key.kind is not Kind.PUB:
-        raise SystemExit(f"{path} is an {key.kind.value} key, not a publication")
+        raise CommandFailed("wrong_kind", f"{path} is an {key.kind.value} key, not a publication", REFUSED, key=path)
     return key
 
 
@@ -107,30 +118,32 @@ def measure_rate(bus: Bus, path: str, seconds: float) -> RateReport:
     )
 
 
-@dataclass
-class CallOutcome:
-    exit_code: int  # 0 result, 2 structured error, 1 no answer
-    body: Any
+def call_json(bus: Bus, path: str, body_text: str, timeout_s: float | None) -> Any:
+    """Call an rpc key with a JSON body (sent as written, so the service judges it); the reply as JSON data.
 
-
-def call_json(bus: Bus, path: str, body_text: str, timeout_s: float | None) -> CallOutcome:
-    """Call an rpc key with a JSON body (sent as written, so the service judges it)."""
+    Raises :class:`CommandFailed`: the service's own code for its error reply (exit 2, ``reply: true``),
+    ``bad_request`` for a body that is not JSON (2), ``no_answer`` / ``timeout`` / ``bad_reply`` (1).
+    """
     key = table_key(path)
     if key.kind is not Kind.RPC:
-        raise SystemExit(f"{path} is a {key.kind.value} key, not an rpc")
+        raise CommandFailed("wrong_kind", f"{path} is a {key.kind.value} key, not an rpc", REFUSED, key=path)
     assert key.request is not None and key.reply is not None, f"{path}: an rpc key without its types"
     try:
         body = json.loads(body_text) if body_text.strip() else {}
     except json.JSONDecodeError as error:
-        return CallOutcome(2, {"code": "bad_request", "message": f"the body is not JSON: {error}", "field": None})
+        raise CommandFailed("bad_request", f"the body is not JSON: {error}", REFUSED, key=path) from None
     payload = payload_from_json(body, key.request)
     try:
         reply = request_raw(bus.session, key, bus.namespace, payload, timeout_s)
     except RpcError as error:
-        return CallOutcome(2, to_json(error.to_reply()))
-    except CallFailed as error:
-        return CallOutcome(1, {"error": type(error).__name__, "message": str(error)})
+        message = f"{path} answered {error.code}: {error.message}"
+        raise CommandFailed(error.code, message, REFUSED, key=path, field=error.field, reply=True) from None
+    except RpcTimeout as error:
+        raise CommandFailed("timeout", str(error), NOTHING, key=path) from None
+    except CallFailed as error:  # RpcUnavailable: no service answers the key
+        raise CommandFailed("no_answer", str(error), NOTHING, key=path) from None
     try:
-        return CallOutcome(0, to_json(codec.decode(reply, key.reply)))
+        return to_json(codec.decode(reply, key.reply))
     except codec.DecodeError as error:
-        return CallOutcome(1, {"error": "bad_reply", "message": f"the reply is not a {key.reply.__name__}: {error}"})
+        message = f"the reply is not a {key.reply.__name__}: {error}"
+        raise CommandFailed("bad_reply", message, NOTHING, key=path) from None

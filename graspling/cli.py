@@ -33,7 +33,7 @@ from typing import Any
 
 import zenoh
 
-from graspling.json_stdout import JsonOutput, json_alone_on_stdout
+from graspling.json_stdout import CommandFailed, JsonOutput, json_alone_on_stdout
 from graspling.shared.bus import DEFAULT_ROUTER, BusConfig, temporary_bus
 from graspling.shared.config import add_bus_arguments, bus_config_from
 from graspling.shared.services import SERVICES, always_on, service
@@ -125,26 +125,30 @@ def cmd_bus(args: argparse.Namespace) -> int:
             return 0
         if args.bus_verb == "echo":
             samples = bustools.echo(bus, args.key, args.count, args.timeout, args.full)
+            if not samples:
+                message = f"no sample of {args.key} within {args.timeout:g} s"
+                raise CommandFailed("no_samples", message, bustools.NOTHING, key=args.key)
             for sample in samples:  # --json: one document a line, as they come (JSON Lines)
                 print(json.dumps(sample, indent=None if args.json else 2))
-            if not samples:
-                print(f"graspling bus echo: no sample of {args.key} within {args.timeout:g} s", file=sys.stderr)
-            return 0 if samples else 1
+            return 0
         if args.bus_verb == "hz":
             rate = bustools.measure_rate(bus, args.key, args.seconds)
-            data = rate.__dict__
+            if not rate.samples:
+                message = f"no sample of {args.key} in {rate.seconds:g} s" + (
+                    f" (declared {rate.declared_hz:g} Hz)" if rate.declared_hz else ""
+                )
+                raise CommandFailed("no_samples", message, bustools.NOTHING, key=args.key, rate=rate.__dict__)
             text = (
                 f"{rate.key}: {rate.rate_hz or 0:.1f} Hz from publisher stamps "
                 f"({rate.arrival_rate_hz:.1f} Hz arrivals), {rate.samples} samples in "
                 f"{rate.seconds:.1f} s, {rate.dropped} dropped, {rate.malformed} malformed"
                 + (f"; declared >= {rate.declared_hz:g} Hz" if rate.declared_hz else "")
             )
-            _print(args, data, text)
-            return 0 if rate.samples else 1
+            _print(args, rate.__dict__, text)
+            return 0
         if args.bus_verb == "call":
-            outcome = bustools.call_json(bus, args.key, args.body, args.timeout)
-            print(json.dumps(outcome.body, indent=2))
-            return outcome.exit_code
+            print(json.dumps(bustools.call_json(bus, args.key, args.body, args.timeout), indent=2))
+            return 0
     raise AssertionError(args.bus_verb)
 
 
@@ -222,7 +226,7 @@ def build_parser() -> argparse.ArgumentParser:
     hz = bus_verbs.add_parser("hz", help="rate of a key from its publisher's stamps, plus drops")
     hz.add_argument("key")
     hz.add_argument("--seconds", type=float, default=5.0)
-    call = bus_verbs.add_parser("call", help="call an rpc with a JSON body; exit 0 result, 2 error, 1 none")
+    call = bus_verbs.add_parser("call", help="call an rpc with a JSON body; exit 0 result, 1 no answer, 2 error")
     call.add_argument("key")
     call.add_argument("body", nargs="?", default="{}")
     call.add_argument("--timeout", type=float, default=None, help="s (default: the key's own timeout)")
@@ -242,7 +246,7 @@ def build_parser() -> argparse.ArgumentParser:
         sub.add_argument(
             "--json",
             action="store_true",
-            help='JSON alone on stdout, a failure as {"error": ...}'
+            help='JSON alone on stdout, a failure as {"error": {"code": ..., "message": ...}}'
             + (" (one document a line, a sample each)" if sub is echo else ""),
         )
 
@@ -281,7 +285,11 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     verb = argv[0] if argv else None
     if verb not in TOOL_VERBS:
-        return _main(argv)
+        try:
+            return _main(argv)
+        except CommandFailed as failed:  # `up` or `router` with no bus to open: one line, no traceback
+            print(f"graspling {verb}: {failed.message}", file=sys.stderr)
+            return failed.exit_code
     if "--json" not in argv:
         return _tool(verb, argv, None)
     with json_alone_on_stdout() as output:
@@ -289,29 +297,50 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _tool(verb: str, argv: list[str], output: JsonOutput | None) -> int:
-    """A tool verb, its failures as one line on stderr; with ``output`` (--json) as ``{"error": …}`` too."""
+    """A tool verb, its failure as one line on stderr; with ``output`` (--json) as ``{"error": {…}}`` too.
+
+    The error object's ``code``: a :class:`CommandFailed`'s own, ``usage`` for argparse's errors,
+    ``interrupted``, ``failed`` for a command's ``SystemExit("why")`` (or the ``error_code`` of the error it
+    was raised from: ``bad_file`` for a damaged journal) or a non-zero exit it did not explain, ``internal``
+    for an unexpected exception. The message is the line printed on stderr.
+    """
+    failure: CommandFailed | None = None
+    code = 0
     try:
         code = _main(argv)
+    except CommandFailed as failed:
+        line = f"graspling {verb}: {failed.message}"
+        print(line, file=sys.stderr)
+        failure = CommandFailed(failed.code, line, failed.exit_code, **failed.details)
     except SystemExit as exit:  # argparse's usage errors (already on stderr), a command's SystemExit("why")
         if not exit.code:
             return 0  # --help
         if isinstance(exit.code, int):
-            code = exit.code
+            kind = "usage" if exit.code == 2 else "failed"
+            said = output.last_error_line if output is not None else ""
+            failure = CommandFailed(kind, said or f"graspling {verb} failed (exit code {exit.code})", exit.code)
         else:
             print(exit.code, file=sys.stderr)
-            code = 1
+            # a SystemExit raised from an error that has a code (a damaged journal: bad_file) keeps it
+            failure = CommandFailed(str(getattr(exit.__cause__, "error_code", "failed")), str(exit.code), 1)
     except KeyboardInterrupt:
         print(f"graspling {verb}: interrupted", file=sys.stderr)
-        code = 130
+        failure = CommandFailed("interrupted", f"graspling {verb}: interrupted", 130)
     except Exception as error:
         if os.environ.get("GRASPLING_TRACEBACK"):
             raise
-        print(f"graspling {verb}: {type(error).__name__}: {error} (GRASPLING_TRACEBACK=1 shows where)", file=sys.stderr)
-        code = 1
-    if output is not None and code != 0 and not output.printed:
+        line = f"graspling {verb}: {type(error).__name__}: {error} (GRASPLING_TRACEBACK=1 shows where)"
+        print(line, file=sys.stderr)
+        failure = CommandFailed("internal", line, 1)
+    if failure is None and code != 0 and output is not None and not output.printed:
         # a failure that printed nothing: its reason, the line a person reads on stderr, as the JSON
-        print(json.dumps({"error": output.last_error_line or f"graspling {verb} failed (exit code {code})"}))
-    return code
+        said = output.last_error_line or f"graspling {verb} failed (exit code {code})"
+        failure = CommandFailed("failed", said, code)
+    if failure is None:
+        return code
+    if output is not None and not output.printed:
+        print(json.dumps(failure.as_json()))
+    return failure.exit_code
 
 
 def _main(argv: list[str]) -> int:
@@ -326,12 +355,9 @@ def _main(argv: list[str]) -> int:
         return handlers[args.verb](args)
     except zenoh.ZError as error:  # no router at --connect, a malformed endpoint: say so in one line
         where = ", ".join(bus_config_from(args).connect) if hasattr(args, "connect") else DEFAULT_ROUTER
-        print(
-            f"graspling {args.verb}: cannot open the bus (is a router at {where}? `graspling up` starts one): "
-            f"{str(error).split(' at /')[0]}",
-            file=sys.stderr,
-        )  # zenoh's source location helps nobody here
-        return 2
+        reason = str(error).split(" at /")[0]  # zenoh's source location helps nobody here
+        message = f"cannot open the bus (is a router at {where}? `graspling up` starts one): {reason}"
+        raise CommandFailed("no_router", message, 2, connect=where) from None
 
 
 if __name__ == "__main__":

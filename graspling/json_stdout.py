@@ -9,8 +9,9 @@ calls in icub-sim's world: the command is where it is known that stdout is for J
 library's output, at any call, is caught, not only the calls known to print today. A service run as
 such (``graspling run icub-sim``) keeps its chatter in its own log.
 
-It also watches what is written, so the command can end in ``{"error": …}`` when it failed without
-printing anything (an argparse usage error, a ``SystemExit("…")``): stdout parses as JSON either way.
+It also watches what is written, so the command can end in ``{"error": {"code": …, "message": …}}`` when
+it failed without printing anything (an argparse usage error, a ``SystemExit("…")``, a
+:class:`CommandFailed`): stdout parses as JSON either way.
 """
 
 from __future__ import annotations
@@ -22,6 +23,32 @@ import os
 import sys
 from collections.abc import Iterator
 from typing import Any, TextIO, cast
+
+
+class CommandFailed(Exception):
+    """A tool verb's failure, said once: its line on stderr and, under ``--json``, :meth:`as_json` on stdout.
+
+    ``code`` is a short word a script can test (``unknown_key``, ``no_router``, ``no_answer``, ``timeout``,
+    ``bad_request``, ``usage``, or a service's own error code); ``exit_code`` is the verb's, as the README
+    states it (bus verbs: 1 no answer or nothing received, 2 an error reply, a usage error, no bus).
+    ``details`` go into the JSON beside the code and message.
+    """
+
+    def __init__(self, code: str, message: str, exit_code: int = 1, **details: Any) -> None:
+        super().__init__(message)
+        self.code = code
+        self.message = message
+        self.exit_code = exit_code
+        self.details = details
+
+    def as_json(self) -> dict[str, Any]:
+        """``{"error": {"code": …, "message": …, **details}}``."""
+        return error_json(self.code, self.message, **self.details)
+
+
+def error_json(code: str, message: str, **details: Any) -> dict[str, Any]:
+    """The failure document every tool verb prints under ``--json``: ``{"error": {"code", "message", …}}``."""
+    return {"error": {"code": code, "message": message, **details}}
 
 
 class _Watched:

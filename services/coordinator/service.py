@@ -40,7 +40,7 @@ from graspling.services.coordinator.buslab import (
     world_present,
 )
 from graspling.services.coordinator.experiment import plan
-from graspling.services.coordinator.experiment.journal import Journal
+from graspling.services.coordinator.experiment.journal import Journal, JournalError
 from graspling.services.coordinator.experiment.manager import ExperimentManager
 from graspling.services.coordinator.experiment.pool import Interrupted
 from graspling.services.coordinator.experiment.progress import ConsoleProgress, LogHandler
@@ -107,7 +107,10 @@ def _run_folder(args: argparse.Namespace) -> tuple[Path, str, plan.ExperimentCon
         journal_path = folder / JOURNAL_NAME
         if not journal_path.exists():
             raise SystemExit(f"--resume {folder}: no {JOURNAL_NAME} there; is it a run folder?")
-        journal = Journal(journal_path)
+        try:
+            journal = Journal.open_existing(journal_path)
+        except JournalError as error:
+            raise SystemExit(f"--resume {folder}: {error}") from error  # the cause says bad_file
         try:
             config = plan.config_from_dict(journal.meta("config"))
             run_id = journal.meta("run_id")

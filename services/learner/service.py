@@ -19,7 +19,7 @@ from pathlib import Path
 from graspling.services.learner.gpr import import_sklearn, one_blas_thread
 from graspling.services.learner.learner import Learner, LearnerSettings
 from graspling.services.learner.models import KernelChoice
-from graspling.services.learner.store import TrialStore
+from graspling.services.learner.store import StoreError, TrialStore
 from graspling.shared import keys
 from graspling.shared.bus import Bus
 from graspling.shared.config import section, setting
@@ -71,7 +71,13 @@ def serve(config: Config, bus: Bus, stopping: threading.Event) -> None:
     path = config.store_path()
     # Tiny matrices: one BLAS thread is faster than two, and leaves the other core to the simulator.
     blas = one_blas_thread()
-    with TrialStore(path) as store:
+    try:
+        store = TrialStore(path)
+    except StoreError as error:  # one line in the log and a non-zero exit: no traceback, no token
+        log.error("cannot open the trial store: %s", error)
+        blas.restore_original_limits()
+        raise SystemExit(1) from None
+    with store:
         learner = Learner(store, settings)
         log.info("trial store %s: %d trials", path, store.trial_count())
         bus.serve(keys.LEARNER_TRIALS, learner.append)

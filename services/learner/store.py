@@ -14,6 +14,11 @@ Schema (version 1, ``PRAGMA user_version``; see docs/learner.md for the column r
   once: the first committed record of a key wins and a repeat returns its id with ``duplicate = True``.
 * ``models(model_id, run_id, style, stage, generation, trained_at, n_trials, spec_json)`` — trained models
   as JSON data (never pickles); ``generation`` orders them, the newest per (run, style, stage) is current.
+
+An existing file is looked at before it is opened for writing: an empty, cut-short or garbled file, or an
+SQLite file that is not a trial store, is a :class:`StoreError` naming the file and what is wrong, and
+the file is left byte for byte as it was (opening it as usual would write a fresh schema into an empty
+file, or switch a stranger's database to WAL).
 """
 
 from __future__ import annotations
@@ -34,6 +39,7 @@ from graspling.shared.messages.learner import TrialRecord
 from graspling.shared.vocabulary import GraspStyle, TrialPhase
 
 SCHEMA_VERSION = 1
+SQLITE_MAGIC = b"SQLite format 3\x00"
 
 _SCHEMA = """
 CREATE TABLE feature_sets (
@@ -78,7 +84,54 @@ CREATE INDEX models_by_run ON models (run_id, style, stage, generation);
 
 
 class StoreError(Exception):
-    """The store file cannot be used (unknown schema version, not a graspling store)."""
+    """The store file cannot be used (damaged, unknown schema version, not a graspling store).
+
+    The message is one line naming the file and what is wrong with it.
+    """
+
+    error_code = "bad_file"
+
+
+def _read_only(path: Path) -> sqlite3.Connection:
+    return sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True)
+
+
+def _damage(path: Path) -> str | None:
+    """What is wrong with an existing SQLite file, read without writing a byte; None if it looks whole.
+
+    Empty, no SQLite header, shorter than the page count its header states (cut short), what SQLite's
+    ``quick_check`` finds, or a database of another schema. (The coordinator's journal makes the same
+    checks of its own file; a service does not import another service's code.)
+    """
+    size = path.stat().st_size
+    if size == 0:
+        return "the file is empty (0 bytes)"
+    with path.open("rb") as file:
+        header = file.read(100)
+    if len(header) < 100 or not header.startswith(SQLITE_MAGIC):
+        return "not an SQLite database (its header is garbled)"
+    page_size = int.from_bytes(header[16:18], "big")
+    page_size = 65536 if page_size == 1 else page_size
+    pages = int.from_bytes(header[28:32], "big")
+    if header[24:28] == header[92:96] and size < page_size * pages:  # the header's page count is current
+        return f"cut short: {size} bytes of the {page_size * pages} its header states"
+    try:
+        database = _read_only(path)
+        try:
+            verdict = database.execute("PRAGMA quick_check").fetchone()[0]
+            version = database.execute("PRAGMA user_version").fetchone()[0]
+            tables = database.execute("SELECT count(*) FROM sqlite_master WHERE type='table'").fetchone()[0]
+        finally:
+            database.close()
+    except sqlite3.DatabaseError as error:
+        return f"damaged ({error})"
+    if verdict != "ok":
+        return f"damaged (quick_check: {verdict})"
+    if version > SCHEMA_VERSION:
+        return f"schema version {version}; this learner knows {SCHEMA_VERSION}"
+    if version != SCHEMA_VERSION and tables:
+        return f"not a graspling trial store (user_version {version}, {tables} tables)"
+    return None
 
 
 @dataclass(frozen=True)
@@ -99,6 +152,8 @@ class TrialStore:
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        if self.path.exists() and (problem := _damage(self.path)) is not None:
+            raise StoreError(f"{self.path}: {problem}; the file is left as it is")
         # One connection, serialised by a lock: the learner's rpcs run on separate threads, and SQLite
         # allows one writer anyway. isolation_level=None: transactions are opened explicitly below.
         self._connection = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None, timeout=10.0)

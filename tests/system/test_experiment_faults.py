@@ -1,8 +1,7 @@
-"""Faults during an experiment: a service SIGKILLed mid-run, and the experiment itself interrupted.
+"""Faults during an experiment: the experiment itself interrupted, and the helpers the fault tests share.
 
-* kill test: `graspling up` runs the services; the experiment uses them. icub-sim, then the featurizer
-  and the learner, are SIGKILLed while trials run; `up` restarts them, the coordinator waits for their
-  liveliness and redoes the interrupted trial. The run completes with every planned trial stored once.
+Services (and the router) killed mid-run are the fault matrix of ``tests/system/test_faults.py``.
+
 * resume test: the experiment (with its own embedded stack) is interrupted; `--resume` continues it;
   every trial acknowledged before the interruption is kept unchanged, none is stored twice, and the
   planned phases are complete.
@@ -17,12 +16,11 @@ import sqlite3
 import subprocess
 from pathlib import Path
 
-import psutil
 import pytest
 
 from graspling.services.coordinator.experiment import plan
 from graspling.services.coordinator.supervision.stack import BASE_SERVICES, ROBOT_SERVICES
-from tests.conftest import free_port, graspling_cmd, stop_process
+from tests.conftest import free_port, graspling_cmd
 from tests.system.test_experiment_quick import graspling_processes, journal_keys, store_keys
 from tests.system.test_up import bus_ls
 from tests.waiting import wait_until
@@ -85,52 +83,6 @@ def check_complete(folder: Path, store: Path) -> dict:
     # the planned poses, and a new one for each pose given up without a grasp (knocked, say)
     assert stage2["poses"] - stage2["poses_redrawn"] == quick.training_objects * quick.stage2_positions
     return metrics
-
-
-def test_services_killed_mid_run_are_restarted_and_no_trial_is_lost_or_doubled(tmp_path: Path) -> None:
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    up = subprocess.Popen(
-        graspling_cmd("up", "--connect", endpoint, "--json", "--log-dir", str(tmp_path / "logs")),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        cwd=tmp_path,
-        env=dict(os.environ, PYTHONUNBUFFERED="1"),
-    )
-    out = tmp_path / "run"
-    experiment = None
-    try:
-        # as a person would: the experiment starts once `graspling up` shows its services alive
-        wait_until(lambda: all_alive(endpoint), 120, "`graspling up` to show its services alive", 0.5, process=up)
-        experiment = subprocess.Popen(
-            graspling_cmd("experiment", "--out", str(out), "--connect", endpoint, "--no-progress", *SMALL),
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-            cwd=tmp_path,
-            env=dict(os.environ, PYTHONUNBUFFERED="1"),
-        )
-        killed = []
-        for victim, after in (("icub-sim", 5), ("featurizer", 14), ("learner", 24)):
-            wait_until(
-                lambda after=after: acked(out) >= after or experiment.poll() is not None,
-                600,
-                f"progress to {after} trials",
-                0.2,
-            )
-            assert experiment.poll() is None, experiment.stdout.read()[-3000:] if experiment.stdout else ""
-            child = next(c for c in psutil.Process(up.pid).children() if "run" in c.cmdline() and victim in c.cmdline())
-            child.send_signal(signal.SIGKILL)
-            killed.append((victim, acked(out)))
-        code = experiment.wait(900)
-        output = experiment.stdout.read() if experiment.stdout else ""
-        assert code == 0, output[-4000:]
-    finally:
-        if experiment is not None and experiment.poll() is None:
-            experiment.kill()
-        stop_process(up, 10)
-    metrics = check_complete(out, tmp_path / "runs" / "learner" / "trials.db")
-    print(f"killed {killed}; {metrics['retried_trials']} attempts redone; {metrics['trials_total']} trials")
 
 
 def test_an_interrupted_experiment_resumes_without_losing_or_repeating_a_trial(tmp_path: Path) -> None:

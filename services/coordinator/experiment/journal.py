@@ -12,6 +12,11 @@ Tables (``coordinator.sqlite`` in the run folder, WAL, ``synchronous=FULL``):
 * ``trials(seq, trial_key, state, record, extras_json)`` — ``record`` is the TrialRecord as it travels
   on the bus (msgpack, graspling's codec), ``extras_json`` what only the coordinator keeps.
 * ``steps(name, schema, payload)`` — a completed step's reply message, codec-encoded.
+
+A journal to resume is looked at before it is opened for writing (:meth:`Journal.open_existing`): an
+empty, cut-short or garbled file, or an SQLite file that is not a journal, is a :class:`JournalError`
+naming the file and what is wrong, and the file is left byte for byte as it was — opening it as usual
+would write a fresh schema into an empty file and hide the loss.
 """
 
 from __future__ import annotations
@@ -27,6 +32,9 @@ from graspling.shared.messages import TrialRecord
 
 T = TypeVar("T", bound=codec.Message)
 
+SQLITE_MAGIC = b"SQLite format 3\x00"
+META_NEEDED = ("run_id", "config", "styles")  # what a resumed run reads back
+
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 CREATE TABLE IF NOT EXISTS trials (
@@ -41,8 +49,63 @@ CREATE TABLE IF NOT EXISTS steps (name TEXT PRIMARY KEY, schema TEXT NOT NULL, p
 """
 
 
+class JournalError(Exception):
+    """A journal that cannot be resumed: the message names the file and what is wrong with it."""
+
+    error_code = "bad_file"  # what `graspling experiment --json` reports it as
+
+
+def sqlite_damage(path: Path) -> str | None:
+    """What is wrong with an existing SQLite file, read without writing a byte; None if it looks whole.
+
+    Empty, no SQLite header, shorter than the page count its header states (cut short), or what
+    SQLite's ``quick_check`` finds.
+    """
+    size = path.stat().st_size
+    if size == 0:
+        return "the file is empty (0 bytes)"
+    with path.open("rb") as file:
+        header = file.read(100)
+    if len(header) < 100 or not header.startswith(SQLITE_MAGIC):
+        return "not an SQLite database (its header is garbled)"
+    page_size = int.from_bytes(header[16:18], "big")
+    page_size = 65536 if page_size == 1 else page_size
+    pages = int.from_bytes(header[28:32], "big")
+    if header[24:28] == header[92:96] and size < page_size * pages:  # the header's page count is current
+        return f"cut short: {size} bytes of the {page_size * pages} its header states"
+    try:
+        database = sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True)
+        try:
+            verdict = database.execute("PRAGMA quick_check").fetchone()[0]
+        finally:
+            database.close()
+    except sqlite3.DatabaseError as error:
+        return f"damaged ({error})"
+    return None if verdict == "ok" else f"damaged (quick_check: {verdict})"
+
+
 class Journal:
     """The run's journal; thread-safe (parallel robots journal their trials through one instance)."""
+
+    @classmethod
+    def open_existing(cls, path: Path) -> Journal:
+        """The journal of a run to resume; JournalError (the file untouched) if it is damaged or not one."""
+        problem = sqlite_damage(path)
+        if problem is None:
+            try:
+                database = sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True)
+                try:
+                    names = {row[0] for row in database.execute("SELECT key FROM meta")}
+                finally:
+                    database.close()
+            except sqlite3.DatabaseError:
+                names = set()
+            missing = [name for name in META_NEEDED if name not in names]
+            if missing:
+                problem = f"not a graspling journal (its meta table lacks {', '.join(missing)})"
+        if problem is not None:
+            raise JournalError(f"{path}: {problem}; the file is left as it is")
+        return cls(path)
 
     def __init__(self, path: Path) -> None:
         self.path = path

@@ -1,0 +1,93 @@
+"""`--resume` on a damaged journal (empty, cut in half, garbled header): one line, the file untouched."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+
+from graspling.services.coordinator.experiment.journal import Journal, JournalError
+from tests.conftest import free_port
+
+
+def _empty(data: bytes) -> bytes:
+    return b""
+
+
+def _cut_in_half(data: bytes) -> bytes:
+    return data[: len(data) // 2]
+
+
+def _garbled_header(data: bytes) -> bytes:
+    return b"\x00garbled\x00" * 10 + data[100:]
+
+
+DAMAGES: dict[str, tuple[Callable[[bytes], bytes], str]] = {
+    "empty": (_empty, "empty"),
+    "cut-in-half": (_cut_in_half, "cut short"),
+    "garbled-header": (_garbled_header, "garbled"),
+}
+
+
+def damaged_run(tmp_path: Path, damage: str) -> Path:
+    """A run folder whose journal (several pages of meta, closed cleanly) is then damaged on disk."""
+    folder = tmp_path / "run"
+    journal = Journal(folder / "coordinator.sqlite")
+    journal.set_meta("run_id", "run")
+    journal.set_meta("config", {"name": "quick", "padding": "x" * 40_000})  # a journal of many pages
+    journal.set_meta("styles", ["side"])
+    journal.close()
+    path = folder / "coordinator.sqlite"
+    path.write_bytes(DAMAGES[damage][0](path.read_bytes()))
+    return path
+
+
+@pytest.mark.parametrize("damage", sorted(DAMAGES))
+def test_open_existing_names_the_file_and_the_damage_and_writes_nothing(tmp_path, damage) -> None:
+    path = damaged_run(tmp_path, damage)
+    before = path.read_bytes()
+    with pytest.raises(JournalError) as refused:
+        Journal.open_existing(path)
+    message = str(refused.value)
+    assert "\n" not in message and str(path) in message and DAMAGES[damage][1] in message
+    assert path.read_bytes() == before
+
+
+def test_an_sqlite_file_that_is_not_a_journal_is_refused(tmp_path) -> None:
+    import sqlite3
+
+    path = tmp_path / "coordinator.sqlite"
+    with sqlite3.connect(path) as other:
+        other.execute("CREATE TABLE meta (key TEXT, value TEXT)")
+    with pytest.raises(JournalError, match="not a graspling journal"):
+        Journal.open_existing(path)
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("json_flag", [[], ["--json"]], ids=["text", "json"])
+@pytest.mark.parametrize("damage", sorted(DAMAGES))
+def test_resume_on_a_damaged_journal_is_one_line_and_the_journal_keeps_its_bytes(tmp_path, damage, json_flag) -> None:
+    path = damaged_run(tmp_path, damage)
+    before = path.read_bytes()
+    nowhere = f"tcp/127.0.0.1:{free_port()}"  # it must say so before it looks for a bus
+    out = subprocess.run(
+        [sys.executable, "-m", "graspling", "experiment", "--resume", str(path.parent), "--connect", nowhere]
+        + ["--no-progress", *json_flag],
+        capture_output=True,
+        text=True,
+        timeout=90,
+    )
+    assert out.returncode == 1, out.stderr
+    assert "Traceback" not in out.stderr
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and str(path) in lines[0] and DAMAGES[damage][1] in lines[0], out.stderr
+    if json_flag:
+        error = json.loads(out.stdout)["error"]
+        assert error["code"] == "bad_file" and str(path) in error["message"]
+    else:
+        assert out.stdout == ""
+    assert path.read_bytes() == before
