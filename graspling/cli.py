@@ -9,6 +9,7 @@
     graspling bus contract --markdown
     graspling bus check --service icub-sim
     graspling bench bus --json
+    graspling bench soak --seconds 120 --json   # the stack left running: rates, lost, RSS growth, restarts
     graspling record kinect/points icub/right_arm/state --out r.mcap --seconds 10
     graspling replay r.mcap --loop       # stands in for kinect-sim: featurizer and bus check work on it
     graspling experiment --config quick  # the whole experiment, ending in a report
@@ -44,6 +45,7 @@ BENCHES = {
     "perception": "graspling.bench.perception",
     "learner": "graspling.bench.learner",
     "record": "graspling.bench.record",
+    "soak": "graspling.bench.soak",
 }
 
 
