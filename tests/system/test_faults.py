@@ -20,6 +20,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import sqlite3
 import subprocess
 import time
 from collections.abc import Iterator
@@ -29,6 +30,8 @@ from pathlib import Path
 import psutil
 import pytest
 
+from graspling.shared import codec
+from graspling.shared.messages import TrialRecord
 from tests.conftest import free_port, graspling_cmd, stop_process
 from tests.system.test_experiment_faults import SMALL, acked, all_alive, check_complete
 from tests.system.test_experiment_quick import journal_keys, store_keys
@@ -101,10 +104,16 @@ def _child(up: subprocess.Popen, victim: str) -> psutil.Process | None:  # type:
     return None
 
 
+def acked_trial_started_after(folder: Path, wall_time: float) -> bool:
+    """Whether the journal holds an acknowledged trial that started after ``wall_time`` (s, wall clock):
+    a whole trial done by the recovered stack, not one that was in flight when the fault came."""
+    with sqlite3.connect(folder / "coordinator.sqlite") as db:
+        rows = db.execute("SELECT record FROM trials WHERE state = 'acked' ORDER BY seq DESC LIMIT 4").fetchall()
+    return any(codec.decode(bytes(row[0]), TrialRecord).started_at > wall_time for row in rows)
+
+
 def _stored_against_journal(folder: Path, store: Path, before: list[str]) -> tuple[list[str], list[str]]:
     """(acked keys of ``before`` missing from the store, store keys the journal does not hold)."""
-    import sqlite3
-
     with sqlite3.connect(folder / "coordinator.sqlite") as db:
         run_id = json.loads(db.execute("SELECT value FROM meta WHERE key = 'run_id'").fetchone()[0])
         journaled = {row[0] for row in db.execute("SELECT trial_key FROM trials")}
@@ -127,7 +136,7 @@ def _deal(
         return outcome
     before, _pending = journal_keys(folder)
     outcome.acked_at_fault, outcome.pid_before = len(before), victim.pid
-    dealt = time.monotonic()
+    dealt, dealt_at = time.monotonic(), time.time()
     victim.send_signal(fault.signal)
     try:
         replaced = wait_until(
@@ -140,9 +149,9 @@ def _deal(
         outcome.pid_after = replaced.pid
         wait_until(lambda: all_alive(endpoint), RECOVERY_S, "every service alive again", 0.5, process=up)
         wait_until(
-            lambda: acked(folder) > outcome.acked_at_fault,
+            lambda: acked_trial_started_after(folder, dealt_at),
             RECOVERY_S,
-            f"a trial acknowledged after the {fault.name}",
+            f"a trial started after the {fault.name} and acknowledged",
             0.5,
             process=experiment,
         )
