@@ -2,11 +2,12 @@
 
 `graspling up` runs the router and the services on a private port; the experiment uses them
 (``--use-running``). While its trials run, each fault of :data:`FAULTS` is dealt in turn: SIGKILL of each
-always-on service, SIGKILL of the router, SIGTERM of the router. `up` restarts whatever exits. Before the
-next fault, the stack has recovered: the victim is a new process, every service is alive on the bus
-again, and a trial has been acknowledged since the fault. At the end the run has completed and no
-acknowledged trial is lost or doubled: the coordinator's journal of acked trials and the learner's store
-hold the same keys.
+always-on service, SIGKILL of the router, SIGTERM of the router (the caregiver's kill and the router
+restart in stage 2, where the caregiver is asked). `up` restarts whatever exits. Before the next fault the
+stack has recovered: the victim is a new process, every service is alive on the bus again, and a trial
+that started after the fault has been acknowledged. At the end the run has completed and no acknowledged
+trial is lost or doubled: the coordinator's journal of acked trials and the learner's store hold the same
+keys, after each fault and at the end.
 
 One experiment carries all seven faults (each experiment takes minutes; the suite's budget is ~20 min on
 2 cores): the run happens once, in a module fixture, and each fault is its own parametrized case that
@@ -46,6 +47,7 @@ class Fault:
 
     victim: str  # the child's name in `up` (a service, or "router")
     signal: signal.Signals
+    during: str | None = None  # dealt once the run's trials are of this stage (where the victim is needed)
 
     @property
     def name(self) -> str:
@@ -57,13 +59,14 @@ FAULTS = (
     Fault("kinect-sim", signal.SIGKILL),
     Fault("featurizer", signal.SIGKILL),
     Fault("learner", signal.SIGKILL),
-    Fault("caregiver-sim", signal.SIGKILL),
     Fault("router", signal.SIGKILL),
-    Fault("router", signal.SIGTERM),  # a router restart: it stops cleanly, and `up` starts it again
+    Fault("caregiver-sim", signal.SIGKILL, during="stage2"),  # it is asked only in stage 2
+    Fault("router", signal.SIGTERM, during="stage2"),  # a router restart: it stops cleanly, `up` starts it again
 )
 TRIALS_BEFORE_FIRST = 3  # acked trials before the first fault (the run is under way)
 TRIALS_BETWEEN = 2  # acked trials after one fault's recovery before the next
 RECOVERY_S = 240  # a killed child back, every service alive and a new acked trial, at most this long
+STAGE_WAIT_S = 600  # for a fault dealt in a later stage: training and the tests between stages take a while
 
 
 @dataclass
@@ -72,6 +75,7 @@ class Outcome:
 
     fault: Fault
     acked_at_fault: int = 0
+    stage_at_fault: str | None = None
     pid_before: int = 0
     pid_after: int | None = None
     recovery_s: float | None = None
@@ -112,6 +116,20 @@ def acked_trial_started_after(folder: Path, wall_time: float) -> bool:
     return any(codec.decode(bytes(row[0]), TrialRecord).started_at > wall_time for row in rows)
 
 
+def latest_stage(folder: Path) -> str | None:
+    """The stage of the newest journaled trial (stage1, stage2, test), or None before the first."""
+    with sqlite3.connect(folder / "coordinator.sqlite") as db:
+        row = db.execute("SELECT record FROM trials ORDER BY seq DESC LIMIT 1").fetchone()
+    return None if row is None else codec.decode(bytes(row[0]), TrialRecord).stage
+
+
+def ready_for(fault: Fault, folder: Path, wanted: int) -> bool:
+    try:
+        return acked(folder) >= wanted and (fault.during is None or latest_stage(folder) == fault.during)
+    except sqlite3.Error:  # the journal not written yet
+        return False
+
+
 def _stored_against_journal(folder: Path, store: Path, before: list[str]) -> tuple[list[str], list[str]]:
     """(acked keys of ``before`` missing from the store, store keys the journal does not hold)."""
     with sqlite3.connect(folder / "coordinator.sqlite") as db:
@@ -136,6 +154,7 @@ def _deal(
         return outcome
     before, _pending = journal_keys(folder)
     outcome.acked_at_fault, outcome.pid_before = len(before), victim.pid
+    outcome.stage_at_fault = latest_stage(folder)
     dealt, dealt_at = time.monotonic(), time.time()
     victim.send_signal(fault.signal)
     try:
@@ -190,9 +209,9 @@ def matrix(tmp_path_factory: pytest.TempPathFactory) -> Iterator[MatrixRun]:
         for fault in FAULTS:
             try:
                 wait_until(
-                    lambda wanted=wanted: acked(folder) >= wanted,
-                    RECOVERY_S,
-                    f"{wanted} acked trials",
+                    lambda fault=fault, wanted=wanted: ready_for(fault, folder, wanted),
+                    STAGE_WAIT_S if fault.during else RECOVERY_S,
+                    f"{wanted} acked trials" + (f" and a {fault.during} trial" if fault.during else ""),
                     0.5,
                     process=experiment,
                 )
