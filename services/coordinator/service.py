@@ -40,7 +40,12 @@ from graspling.services.coordinator.buslab import (
     world_present,
 )
 from graspling.services.coordinator.experiment import plan
-from graspling.services.coordinator.experiment.journal import Journal, JournalError
+from graspling.services.coordinator.experiment.journal import (
+    DamagedFile,
+    Journal,
+    JournalError,
+    sqlite_damage,
+)
 from graspling.services.coordinator.experiment.manager import ExperimentManager
 from graspling.services.coordinator.experiment.pool import Interrupted
 from graspling.services.coordinator.experiment.progress import ConsoleProgress, LogHandler
@@ -56,6 +61,7 @@ log = logging.getLogger("graspling.coordinator")
 
 SERVICE = "coordinator"
 JOURNAL_NAME = "coordinator.sqlite"
+LEARNER_STORE_NAME = "trials.db"  # the store of a learner started with --run-dir <run folder>
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -117,6 +123,11 @@ def _run_folder(args: argparse.Namespace) -> tuple[Path, str, plan.ExperimentCon
             styles = tuple(journal.meta("styles"))
         finally:
             journal.close()
+        store = folder / LEARNER_STORE_NAME
+        if not args.use_running and store.exists() and (problem := sqlite_damage(store)) is not None:
+            # the learner this command would start refuses it, and `up`-style restarts would hide why
+            damaged = DamagedFile(f"{store}: {problem}; the file is left as it is")
+            raise SystemExit(f"--resume {folder}: {damaged}") from damaged
         return folder, run_id, config, styles, True
     config = plan.preset(args.config)
     if args.seed is not None:

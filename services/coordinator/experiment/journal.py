@@ -49,10 +49,14 @@ CREATE TABLE IF NOT EXISTS steps (name TEXT PRIMARY KEY, schema TEXT NOT NULL, p
 """
 
 
-class JournalError(Exception):
-    """A journal that cannot be resumed: the message names the file and what is wrong with it."""
+class DamagedFile(Exception):
+    """A run folder's file that cannot be used: the message names the file and what is wrong with it."""
 
     error_code = "bad_file"  # what `graspling experiment --json` reports it as
+
+
+class JournalError(DamagedFile):
+    """A journal that cannot be resumed (damaged, or not a journal)."""
 
 
 def sqlite_damage(path: Path) -> str | None:
