@@ -248,7 +248,10 @@ def test_the_run_completes_with_no_acked_trial_lost_or_doubled(matrix: MatrixRun
     assert matrix.experiment_code == 0, matrix.experiment_output[-4000:]
     metrics = check_complete(matrix.folder, matrix.store)
     recovered = {name: o.recovery_s for name, o in matrix.outcomes.items()}
+    redone = [line for line in matrix.experiment_output.splitlines() if "waiting for" in line]
     print(
         f"matrix run {matrix.seconds} s; recovery s {recovered}; "
-        f"{metrics['retried_trials']} attempts redone; {metrics['trials_total']} trials"
+        f"{metrics['retried_trials']} attempts redone; {metrics['trials_total']} trials",
+        *redone,
+        sep="\n",
     )
