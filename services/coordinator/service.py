@@ -41,7 +41,12 @@ from graspling.services.coordinator.buslab import (
     world_present,
 )
 from graspling.services.coordinator.experiment import plan
-from graspling.services.coordinator.experiment.journal import Journal
+from graspling.services.coordinator.experiment.journal import (
+    DamagedFile,
+    Journal,
+    JournalError,
+    sqlite_damage,
+)
 from graspling.services.coordinator.experiment.manager import ExperimentManager
 from graspling.services.coordinator.experiment.pool import Interrupted
 from graspling.services.coordinator.experiment.progress import ConsoleProgress, LogHandler
@@ -57,6 +62,7 @@ log = logging.getLogger("graspling.coordinator")
 
 SERVICE = "coordinator"
 JOURNAL_NAME = "coordinator.sqlite"
+LEARNER_STORE_NAME = "trials.db"  # the store of a learner started with --run-dir <run folder>
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -108,13 +114,21 @@ def _run_folder(args: argparse.Namespace) -> tuple[Path, str, plan.ExperimentCon
         journal_path = folder / JOURNAL_NAME
         if not journal_path.exists():
             raise SystemExit(f"--resume {folder}: no {JOURNAL_NAME} there; is it a run folder?")
-        journal = Journal(journal_path)
+        try:
+            journal = Journal.open_existing(journal_path)
+        except JournalError as error:
+            raise SystemExit(f"--resume {folder}: {error}") from error  # the cause says bad_file
         try:
             config = plan.config_from_dict(journal.meta("config"))
             run_id = journal.meta("run_id")
             styles = tuple(journal.meta("styles"))
         finally:
             journal.close()
+        store = folder / LEARNER_STORE_NAME
+        if not args.use_running and store.exists() and (problem := sqlite_damage(store)) is not None:
+            # the learner this command would start refuses it, and `up`-style restarts would hide why
+            damaged = DamagedFile(f"{store}: {problem}; the file is left as it is")
+            raise SystemExit(f"--resume {folder}: {damaged}") from damaged
         return folder, run_id, config, styles, True
     config = plan.preset(args.config)
     if args.seed is not None:
