@@ -41,12 +41,7 @@ from graspling.services.coordinator.buslab import (
     world_present,
 )
 from graspling.services.coordinator.experiment import plan
-from graspling.services.coordinator.experiment.journal import (
-    DamagedFile,
-    Journal,
-    JournalError,
-    sqlite_damage,
-)
+from graspling.services.coordinator.experiment.journal import DamagedFile, Journal, JournalError
 from graspling.services.coordinator.experiment.manager import ExperimentManager
 from graspling.services.coordinator.experiment.pool import Interrupted
 from graspling.services.coordinator.experiment.progress import ConsoleProgress, LogHandler
@@ -56,6 +51,7 @@ from graspling.shared.bus import Bus, BusConfig, open_session
 from graspling.shared.catalog import load_catalog
 from graspling.shared.config import add_bus_arguments, bus_config_from
 from graspling.shared.messages import EvaluateReply, TrainReply
+from graspling.shared.sqlite_files import sqlite_damage
 from graspling.shared.vocabulary import GRASP_STYLES, GraspStyle
 
 log = logging.getLogger("graspling.coordinator")

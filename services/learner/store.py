@@ -36,10 +36,10 @@ from typing import Literal, cast
 import numpy as np
 
 from graspling.shared.messages.learner import TrialRecord
+from graspling.shared.sqlite_files import read_only, sqlite_damage
 from graspling.shared.vocabulary import GraspStyle, TrialPhase
 
 SCHEMA_VERSION = 1
-SQLITE_MAGIC = b"SQLite format 3\x00"
 
 _SCHEMA = """
 CREATE TABLE feature_sets (
@@ -92,41 +92,21 @@ class StoreError(Exception):
     error_code = "bad_file"
 
 
-def _read_only(path: Path) -> sqlite3.Connection:
-    return sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True)
-
-
 def _damage(path: Path) -> str | None:
-    """What is wrong with an existing SQLite file, read without writing a byte; None if it looks whole.
-
-    Empty, no SQLite header, shorter than the page count its header states (cut short), what SQLite's
-    ``quick_check`` finds, or a database of another schema. (The coordinator's journal makes the same
-    checks of its own file; a service does not import another service's code.)
-    """
-    size = path.stat().st_size
-    if size == 0:
-        return "the file is empty (0 bytes)"
-    with path.open("rb") as file:
-        header = file.read(100)
-    if len(header) < 100 or not header.startswith(SQLITE_MAGIC):
-        return "not an SQLite database (its header is garbled)"
-    page_size = int.from_bytes(header[16:18], "big")
-    page_size = 65536 if page_size == 1 else page_size
-    pages = int.from_bytes(header[28:32], "big")
-    if header[24:28] == header[92:96] and size < page_size * pages:  # the header's page count is current
-        return f"cut short: {size} bytes of the {page_size * pages} its header states"
+    """What is wrong with an existing store file, read without writing a byte; None if it looks whole:
+    what :func:`sqlite_damage` finds, or a database of another schema."""
+    problem = sqlite_damage(path)
+    if problem is not None:
+        return problem
     try:
-        database = _read_only(path)
+        database = read_only(path)
         try:
-            verdict = database.execute("PRAGMA quick_check").fetchone()[0]
             version = database.execute("PRAGMA user_version").fetchone()[0]
             tables = database.execute("SELECT count(*) FROM sqlite_master WHERE type='table'").fetchone()[0]
         finally:
             database.close()
     except sqlite3.DatabaseError as error:
         return f"damaged ({error})"
-    if verdict != "ok":
-        return f"damaged (quick_check: {verdict})"
     if version > SCHEMA_VERSION:
         return f"schema version {version}; this learner knows {SCHEMA_VERSION}"
     if version != SCHEMA_VERSION and tables:
