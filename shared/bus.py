@@ -29,16 +29,19 @@ from typing import Any, Generic, TypeVar, cast
 
 import zenoh
 
-from graspling.shared import codec, keys
+from graspling.shared import codec, guards, keys
 from graspling.shared.config import setting
 from graspling.shared.errors import (
     BAD_REQUEST,
     INTERNAL,
+    DuplicateServer,
+    RouterLost,
     RpcError,
     RpcTimeout,
     RpcUnavailable,
 )
 from graspling.shared.keys import AnyKey, Key, Kind, QoS, ReplyT, RequestT
+from graspling.shared.latest import Latest as Latest  # re-exported: it was born here
 from graspling.shared.messages import ErrorReply
 
 log = logging.getLogger("graspling.bus")
@@ -84,12 +87,16 @@ def zenoh_config(config: BusConfig) -> zenoh.Config:
         # A client without a router keeps retrying instead of failing at once, so a service started
         # before the router (compose, `up`) joins as soon as the router is there.
         conf.insert_json5("connect/timeout_ms", json.dumps(int(config.open_timeout_s * 1000)))
+    if json.loads(conf.get_json("transport/link/rx/max_message_size")) == guards.ZENOH_DEFAULT_MAX_MESSAGE_BYTES:
+        conf.insert_json5("transport/link/rx/max_message_size", json.dumps(guards.MAX_MESSAGE_BYTES))
     return conf
 
 
 def open_session(config: BusConfig) -> zenoh.Session:
     """Open a zenoh session for ``config``; raises zenoh.ZError when the router can't be reached."""
-    return zenoh.open(zenoh_config(config))
+    session = zenoh.open(zenoh_config(config))
+    guards.remember_endpoints(session, config.connect)
+    return session
 
 
 _PRIORITIES = {
@@ -158,10 +165,12 @@ class Publisher(Generic[T]):
 
 @dataclass
 class SubscriptionStats:
-    """What a subscriber saw: samples decoded, malformed ones, and gaps in the publisher's ``seq``."""
+    """What a subscriber saw: samples decoded, malformed ones, oversized ones (dropped unread: bigger than
+    the key's ``max_bytes``), and gaps in the publisher's ``seq``."""
 
     received: int = 0
     malformed: int = 0
+    oversized: int = 0
     dropped: int = 0  # samples the publisher numbered but this subscriber never got
     last_seq: int | None = None
     last_error: str | None = None
@@ -190,12 +199,19 @@ class Subscription(Generic[T]):
         self._subscriber = session.declare_subscriber(key_expr or key.under(namespace), self._on_sample)
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
+        problem = guards.oversize_problem(len(sample.payload), self.key)
+        if problem is not None:
+            self.stats.oversized += 1
+            self.stats.last_error = problem
+            if guards.should_log(self.stats.oversized):
+                log.warning("oversized sample on %s (%d so far): %s", self.key.path, self.stats.oversized, problem)
+            return
         try:
             message: Any = codec.decode(sample.payload.to_bytes(), self._type)
         except codec.DecodeError as error:
             self.stats.malformed += 1
             self.stats.last_error = str(error)
-            if self.stats.malformed in (1, 10, 100) or self.stats.malformed % 1000 == 0:
+            if guards.should_log(self.stats.malformed):
                 log.warning("malformed sample on %s (%d so far): %s", self.key.path, self.stats.malformed, error)
             return
         self.stats.received += 1
@@ -218,7 +234,9 @@ class RawSubscription:
     """Hands one key's payloads undecoded, with their arrival time in ns, to a callback (a recorder).
 
     The callback runs on zenoh's receive thread and gets the payload's bytes (one copy, as
-    :class:`Subscription` pays): keep it short and do any heavy work on a thread of your own.
+    :class:`Subscription` pays): keep it short and do any heavy work on a thread of your own. A payload
+    bigger than the key's ``max_bytes`` is counted in ``oversized`` and not handed on: a recording keeps
+    what the services were given, and nothing a conforming publisher sends is that big.
     """
 
     def __init__(
@@ -227,11 +245,18 @@ class RawSubscription:
         assert key.kind is Kind.PUB, f"{key.path} is not a pub key"
         self.key = key
         self.received = 0
+        self.oversized = 0
         self._callback = callback
         self._subscriber = session.declare_subscriber(key.under(namespace), self._on_sample)
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         arrived_ns = time.time_ns()
+        problem = guards.oversize_problem(len(sample.payload), self.key)
+        if problem is not None:
+            self.oversized += 1
+            if guards.should_log(self.oversized):
+                log.warning("oversized sample on %s not recorded (%d): %s", self.key.path, self.oversized, problem)
+            return
         self.received += 1
         try:
             self._callback(sample.payload.to_bytes(), arrived_ns)
@@ -240,39 +265,6 @@ class RawSubscription:
 
     def close(self) -> None:
         self._subscriber.undeclare()
-
-
-class Latest(Generic[T]):
-    """Keeps the newest message of a subscription and lets a thread wait for one that fits."""
-
-    def __init__(self) -> None:
-        self._condition = threading.Condition()
-        self._message: T | None = None
-        self._received_at = 0.0
-
-    def __call__(self, message: T) -> None:
-        with self._condition:
-            self._message = message
-            self._received_at = time.monotonic()
-            self._condition.notify_all()
-
-    def get(self, max_age_s: float | None = None) -> T | None:
-        """The newest message, or None if none arrived (or it is older than ``max_age_s``)."""
-        with self._condition:
-            if max_age_s is not None and time.monotonic() - self._received_at > max_age_s:
-                return None
-            return self._message
-
-    def wait_for(self, predicate: Callable[[T], bool], timeout_s: float) -> T | None:
-        """Block until the newest message satisfies ``predicate``; None after ``timeout_s``."""
-        deadline = time.monotonic() + timeout_s
-        with self._condition:
-            while self._message is None or not predicate(self._message):
-                remaining = deadline - time.monotonic()
-                if remaining <= 0:
-                    return None
-                self._condition.wait(remaining)
-            return self._message
 
 
 # ----------------------------------------------------------------------------------------------- rpc
@@ -287,7 +279,8 @@ class Server:
     """Answers one rpc key: decodes the request, calls the handler on its own worker thread, replies.
 
     Queries are handled one at a time in arrival order (a robot does one motion at a time); different
-    keys have different workers. Malformed requests are answered ``bad_request`` without reaching the
+    keys have different workers. Malformed requests, and requests bigger than the key's ``max_bytes``
+    (refused unread, counted in ``oversized``), are answered ``bad_request`` without reaching the
     handler; a handler's :class:`RpcError` becomes a structured error reply; any other exception is
     logged and answered ``internal`` — the service stays up.
     """
@@ -305,6 +298,7 @@ class Server:
         self._reply_type = cast(type, key.reply)
         self.handled = 0
         self.errors = 0
+        self.oversized = 0
         self._handler = handler
         self._reply_encoding = _encoding(self._reply_type)
         self._error_encoding = _encoding(ErrorReply)
@@ -331,6 +325,10 @@ class Server:
 
     def _answer(self, query: zenoh.Query) -> None:
         try:
+            problem = guards.oversize_problem(len(query.payload) if query.payload is not None else 0, self.key)
+            if problem is not None:
+                self.oversized += 1
+                raise RpcError(BAD_REQUEST, problem)
             payload = query.payload.to_bytes() if query.payload is not None else b""
             try:
                 request: Any = codec.decode(payload, self._request_type)
@@ -371,28 +369,44 @@ class Server:
 
 
 def call(
-    session: zenoh.Session, key: Key[RequestT, ReplyT], namespace: str, request: RequestT, timeout: float | None = None
+    session: zenoh.Session,
+    key: Key[RequestT, ReplyT],
+    namespace: str,
+    request: RequestT,
+    timeout: float | None = None,
+    every_server: bool = False,
 ) -> ReplyT:
     """Call an rpc key and return its decoded reply.
 
     Raises :class:`RpcError` for a structured error answer, :class:`RpcTimeout` when a responder
-    exists but did not answer in time, :class:`RpcUnavailable` when nothing answers the key.
+    exists but did not answer in time, :class:`RpcUnavailable` when nothing answers the key,
+    :class:`RouterLost` when nothing answered because the session lost its router, and (with
+    ``every_server``) :class:`DuplicateServer` when two servers answered.
     """
     assert key.kind is Kind.RPC and key.request is not None and key.reply is not None, f"{key.path} is not an rpc key"
     if type(request) is not key.request:
         raise TypeError(f"{key.path} takes {key.request.__name__}, not {type(request).__name__}")
     codec.validate(request)
-    reply = request_raw(session, key, namespace, codec.encode_payload(request), timeout)
+    reply = request_raw(session, key, namespace, codec.encode_payload(request), timeout, every_server)
     return codec.decode(reply, key.reply)
 
 
 def request_raw(
-    session: zenoh.Session, key: AnyKey, namespace: str, payload: bytes | bytearray, timeout: float | None = None
+    session: zenoh.Session,
+    key: AnyKey,
+    namespace: str,
+    payload: bytes | bytearray,
+    timeout: float | None = None,
+    every_server: bool = False,
 ) -> bytes:
     """Send an already-encoded request to an rpc key; return the reply's payload bytes.
 
-    Raises like :func:`call`. The first reply is the answer; zenoh ends the stream with its own
-    "Timeout" error only after the deadline, so reading stops at the first reply.
+    Raises like :func:`call`. Without ``every_server`` the query goes to the best-matching server and its
+    first reply is the answer (zenoh ends the stream with its own "Timeout" error only after the
+    deadline, so reading stops there). With it, every server of the key is asked (``QueryTarget.ALL``)
+    and the stream is read to its end, which zenoh closes as soon as each server has replied (one server
+    costs no wait); replies from two zenoh ids raise :class:`DuplicateServer`. A reply bigger than the
+    key's ``max_bytes`` is refused unread (``RpcError`` ``oversized``).
     """
     timeout_s = key.timeout_s if timeout is None else timeout
     request_type = cast(type, key.request)
@@ -402,19 +416,28 @@ def request_raw(
         payload=payload,
         encoding=_encoding(request_type),
         timeout=timeout_s,
-        target=zenoh.QueryTarget.BEST_MATCHING,
+        target=zenoh.QueryTarget.ALL if every_server else zenoh.QueryTarget.BEST_MATCHING,
         consolidation=zenoh.ConsolidationMode.NONE,
         **_qos_kwargs(key.qos),
     )
+    answers: list[tuple[zenoh.Reply, ErrorReply | None]] = []
     for reply in replies:
-        if reply.ok is not None:
-            answer: bytes = reply.ok.payload.to_bytes()
-            return answer
-        try:
-            error = codec.decode(reply.err.payload.to_bytes(), ErrorReply)
-        except codec.DecodeError:
+        error = None if reply.ok is not None else guards.service_error(reply)
+        if reply.ok is None and error is None:
             break  # zenoh's own error (its timeout), not a service's answer
-        raise RpcError.from_reply(error)
+        answers.append((reply, error))
+        if not every_server:
+            break
+    if every_server:
+        repliers = sorted({str(reply.replier_id.zid) for reply, _ in answers if reply.replier_id is not None})
+        if len(repliers) > 1:
+            named = [f"zenoh id {zid}" for zid in repliers]
+            raise DuplicateServer(key.path, named, guards.owner_tokens(session, namespace, key))
+    if answers:
+        return guards.reply_payload(key, *answers[0])
+    router = guards.lost_router(session)
+    if router is not None:
+        raise RouterLost(key.path, router)
     if time.monotonic() - started >= timeout_s * 0.9:
         raise RpcTimeout(f"{key.path}: no reply within {timeout_s:g} s")
     raise RpcUnavailable(f"{key.path}: no service answers {key.under(namespace)}")
@@ -435,6 +458,7 @@ class Bus:
         self._declared: list[Any] = []
         self._views: dict[str, Bus] = {}
         self._lock = threading.Lock()
+        self._servers_checked: set[str] = set()  # rpc keys whose first call found one server only
 
     @classmethod
     def open(cls, config: BusConfig) -> Bus:
@@ -488,8 +512,20 @@ class Bus:
         return self._keep(Server(self.session, key, self.namespace, handler))
 
     def call(self, key: Key[RequestT, ReplyT], request: RequestT, timeout: float | None = None) -> ReplyT:
-        """Call an rpc key; see :func:`call` for what it raises."""
-        return call(self.session, key, self.namespace, request, timeout)
+        """Call an rpc key; see :func:`call` for what it raises.
+
+        The first call of each key through this bus (this namespace's view) asks every server of the key
+        and raises :class:`DuplicateServer` if two answer; once one server alone has answered, later calls
+        go to the best-matching server only.
+        """
+        first = key.path not in self._servers_checked
+        try:
+            reply = call(self.session, key, self.namespace, request, timeout, every_server=first)
+        except RpcError:
+            self._servers_checked.add(key.path)  # one server answered, with an error
+            raise
+        self._servers_checked.add(key.path)
+        return reply
 
     def declare_alive(self, service: str, version: str) -> zenoh.LivelinessToken:
         """Declare this process's liveliness token ``@{ns}/alive/{service}/{version}/c{contract}``."""

@@ -45,3 +45,35 @@ class RpcTimeout(CallFailed):
 
 class RpcUnavailable(CallFailed):
     """No service answers this key (not running, or not reachable through the router)."""
+
+
+# -- issue 20: the bus refuses what it cannot trust --------------------------------------------------------
+OVERSIZED = "oversized"  # a reply bigger than its key's max_bytes (an oversized request is a bad_request)
+DUPLICATE_SERVER = "duplicate_server"
+
+
+class DuplicateServer(Exception):
+    """Two servers answered one rpc: only a key's owner may speak for it, so the caller refuses to go on.
+
+    Not an :class:`RpcError` (no handler may take it for a refusal and carry on) nor a :class:`CallFailed`
+    (waiting for the service would not mend it). ``servers`` names each replier (its zenoh id, and what
+    the liveliness tokens tell).
+    """
+
+    code = DUPLICATE_SERVER
+
+    def __init__(self, key: str, servers: list[str], note: str = "") -> None:
+        named = " and ".join(servers) + (f"; {note}" if note else "")
+        super().__init__(f"{DUPLICATE_SERVER}: {len(servers)} servers answer {key}: {named}")
+        self.key = key
+        self.servers = servers
+
+
+class RouterLost(CallFailed):
+    """An rpc got no answer and the session has no router (nor any peer) left: the router is gone, not the
+    key's owner. ``endpoint`` is where the session was told to find it."""
+
+    def __init__(self, key: str, endpoint: str) -> None:
+        super().__init__(f"the router at {endpoint} is lost during {key}")
+        self.key = key
+        self.endpoint = endpoint
