@@ -46,6 +46,11 @@ class FrameStore(Generic[F]):
             self._newest = frame
             self._condition.notify_all()
 
+    def forget(self) -> None:
+        """Drop the newest frame (the world it shows is gone); waiters wait for the next one."""
+        with self._condition:
+            self._newest = None
+
     def newest(self) -> F | None:
         """The newest frame, or None before the first."""
         with self._condition:

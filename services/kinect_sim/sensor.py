@@ -25,6 +25,7 @@ from graspling.services.kinect_sim.frames import FrameStore
 from graspling.services.kinect_sim.geometry import ShapeError
 from graspling.services.kinect_sim.noise import NoiseConfig, PreparedDepth
 from graspling.services.kinect_sim.replica import ReplicaScene
+from graspling.services.kinect_sim.scene_follower import FollowerConfig, SceneFollower, Verdict
 from graspling.shared import messages as m
 
 log = logging.getLogger(__name__)
@@ -75,6 +76,8 @@ class SensorStats:
     renders: int = 0  # clean renders (the rest were re-noised)
     states: int = 0  # world states accepted
     rejected_states: int = 0  # world states refused as malformed
+    ignored_states: int = 0  # world states out of line with the scene_seq followed (late, or a far jump)
+    resyncs: int = 0  # times the scene_seq followed was given up for what the world publishes now
     geometries: int = 0  # geometries installed
     rejected_geometries: int = 0  # geometries refused
 
@@ -90,6 +93,7 @@ class KinectSim:
         rotation_error_deg: float = 1.5,
         translation_error_m: float = 0.01,
         seed: int = 0,
+        follower: FollowerConfig | None = None,
     ) -> None:
         placement = placement or CameraPlacement()
         self.calibration: Calibration = calibrate(
@@ -100,6 +104,9 @@ class KinectSim:
         self.frames: FrameStore[m.PointCloudFrame] = FrameStore()
         self.stats = SensorStats()
         self._lock = threading.Lock()
+        self._state_arrived = threading.Condition(self._lock)
+        self._follower = SceneFollower(follower)
+        self._epoch = 0  # bumped on a resync: a frame rendered from a state before it shows no world now
         self._state: m.WorldState | None = None
         self._replica: ReplicaScene | None = None
         self._first_seen: dict[str, float] = {}  # body name -> monotonic time it joined the world state
@@ -111,11 +118,16 @@ class KinectSim:
         self._prepared: PreparedDepth | None = None
         self._rendered_key = 0  # what the render shows (scene_key), and the frames noised from it so far:
         self._frames_of_render = 0  # together they seed a frame's noise (see next_frame)
+        self._rendered_epoch = 0  # the resync epoch of the render: an older one shows a world that is gone
         self._seq = 0
 
     # -- intake (any thread) --------------------------------------------------------------------------
-    def on_world_state(self, state: m.WorldState) -> None:
-        """Take a ``world/state`` sample; raise :class:`BadWorldState` (and keep the old one) if broken."""
+    def on_world_state(self, state: m.WorldState) -> Verdict:
+        """Take a ``world/state`` sample; raise :class:`BadWorldState` (and keep the old one) if broken.
+
+        The scene_seq rule of :mod:`.scene_follower` judges it: the verdict says whether it was taken,
+        ignored as out of line, or taken as a resync (the caller logs that); on a resync the frames of the
+        old sequence are forgotten, so no snapshot hands one out as showing the new."""
         try:
             check_world_state(state)
         except BadWorldState:
@@ -124,13 +136,43 @@ class KinectSim:
             raise
         now = time.monotonic()
         with self._lock:
-            if self._state is not None and state.scene_seq < self._state.scene_seq:
-                return  # an older scene arriving late: the world never goes back
+            verdict = self._follower.offer(state.scene_seq)
+            self.stats.ignored_states = self._follower.ignored
+            self.stats.resyncs = self._follower.resyncs
+            self._state_arrived.notify_all()
+            if verdict is Verdict.IGNORE:
+                return verdict
+            if verdict is Verdict.RESYNC:
+                self._epoch += 1
+                self.frames.forget()
             if self._state is None or state.names != self._state.names:
                 # A body that left and came back is new again: its old shapes may not be its shapes.
                 self._first_seen = {name: self._first_seen.get(name, now) for name in state.names}
             self._state = state
             self.stats.states += 1
+        return verdict
+
+    @property
+    def follower_config(self) -> FollowerConfig:
+        return self._follower.config
+
+    @property
+    def scene_seq_followed(self) -> int | None:
+        """The high mark of the world's scene_seq (None before the first state)."""
+        with self._lock:
+            return self._follower.high
+
+    @property
+    def last_resync(self) -> tuple[int, int] | None:
+        """(old high mark, new scene_seq) of the last resync, for the log line."""
+        with self._lock:
+            return self._follower.last_resync
+
+    def wait_scene_settled(self, timeout_s: float) -> bool:
+        """Wait while the world's states are all out of line with the scene followed (a resync may be
+        coming: the newest frame may show a world that is gone); False if still so after ``timeout_s``."""
+        with self._lock:
+            return self._state_arrived.wait_for(lambda: not self._follower.pending, timeout=max(timeout_s, 0.0))
 
     def geometry_wanted(self) -> bool:
         """Whether ``world/geometry`` should be fetched now: the newest state names a body the replica
@@ -182,7 +224,7 @@ class KinectSim:
         """The next frame (points and depth, same ``seq``), or None while there is nothing to show yet
         (no world state, no geometry). Renders only if the scene moved since the last render."""
         with self._lock:
-            state, replica = self._state, self._replica
+            state, replica, epoch = self._state, self._replica, self._epoch
             drawable = (
                 state is not None
                 and replica is not None
@@ -192,8 +234,9 @@ class KinectSim:
             self._prepared = self.camera.prepare(self.camera.render_clean(replica, state))
             self._rendered_state, self._rendered_replica = state, replica
             self._rendered_key, self._frames_of_render = scene_key(state), 0
+            self._rendered_epoch = epoch
             self.stats.renders += 1
-        if self._prepared is None or self._rendered_state is None:
+        if self._prepared is None or self._rendered_state is None or self._rendered_epoch != epoch:
             return None
         # The noise is drawn from what the frame shows and how many frames of it came before, not from
         # every frame ever measured: the first frame of a scene is the same whenever (and on whichever of
@@ -217,6 +260,9 @@ class KinectSim:
             cy=intrinsics.cy,
             depth_mm=measurement.depth_mm,
         )
+        with self._lock:
+            if epoch != self._epoch:  # a resync came while this frame was measured: it shows the old world
+                return None
         self.frames.put(points)
         self.stats.frames += 1
         return points, depth

@@ -14,6 +14,7 @@ streams),
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -24,6 +25,7 @@ from graspling.services.kinect_sim.camera import Intrinsics
 from graspling.services.kinect_sim.frames import StoreClosed, snapshot_request_problem
 from graspling.services.kinect_sim.geometry import ShapeError
 from graspling.services.kinect_sim.noise import NoiseConfig
+from graspling.services.kinect_sim.scene_follower import FollowerConfig, Verdict
 from graspling.services.kinect_sim.sensor import BadWorldState, KinectSim, frame_period
 from graspling.shared import keys
 from graspling.shared import messages as m
@@ -81,6 +83,9 @@ class Config(ServiceConfig):
         },
     )
     geometry_retry_s: float = setting(1.0, "s between world/geometry attempts while it fails")
+    resync_after_s: float = setting(
+        1.0, "s of world states all out of line with the scene_seq followed before following theirs"
+    )
 
 
 def build_sensor(config: Config) -> KinectSim:
@@ -90,8 +95,16 @@ def build_sensor(config: Config) -> KinectSim:
         if len(vector) != 3:
             raise ValueError(f"camera_{name} needs three numbers (x, y, z), got {list(vector)}")
     noise = config.depth_noise if config.noise else NoiseConfig.exact()
+    if not (math.isfinite(config.resync_after_s) and 0.0 < config.resync_after_s <= 60.0):
+        raise ValueError(f"resync_after_s must lie in (0, 60] s, got {config.resync_after_s}")
     return KinectSim(
-        config.placement, config.intrinsics, noise, config.rotation_error_deg, config.translation_error_m, config.seed
+        config.placement,
+        config.intrinsics,
+        noise,
+        config.rotation_error_deg,
+        config.translation_error_m,
+        config.seed,
+        FollowerConfig(resync_after_s=config.resync_after_s),
     )
 
 
@@ -114,21 +127,28 @@ def serve(config: Config, bus: Bus, stopping: threading.Event) -> None:
 
     def on_world_state(state: m.WorldState) -> None:
         try:
-            sim.on_world_state(state)
+            verdict = sim.on_world_state(state)
         except BadWorldState as error:
             rejected = sim.stats.rejected_states
             if rejected in (1, 10, 100) or rejected % 1000 == 0:
                 log.warning("ignoring a bad world/state (%d so far): %s", rejected, error)
+            return
+        _log_verdict(sim, verdict, state)
 
     def snapshot(request: m.SnapshotRequest) -> m.PointCloudFrame:
         problem = snapshot_request_problem(request.min_scene_seq, request.timeout_s)
         if problem is not None:
             raise RpcError(BAD_REQUEST, *problem)
+        # while the world's states are all out of line, the newest frame may show a world that is gone
+        # (a restarted simulator): wait for the resync or the next state in line first
+        began = time.monotonic()
+        sim.wait_scene_settled(request.timeout_s)
+        remaining_s = max(0.0, request.timeout_s - (time.monotonic() - began))
         # while nobody streams, the newest frame may be old (the arm has moved since): wait for a new one
         newest = sim.frames.newest()
         after = newest.seq if newest is not None and not streaming.is_set() else None
         try:
-            frame = sim.frames.wait_for(request.min_scene_seq, request.timeout_s, after)
+            frame = sim.frames.wait_for(request.min_scene_seq, remaining_s, after)
         except StoreClosed:
             raise RpcError(NOT_READY, "kinect-sim is stopping") from None
         if frame is None:
@@ -165,6 +185,27 @@ def serve(config: Config, bus: Bus, stopping: threading.Event) -> None:
         fetcher.join(timeout=1.0)
 
 
+def _log_verdict(sim: KinectSim, verdict: Verdict, state: m.WorldState) -> None:
+    """A resync at warning, always; states ignored as out of line at warning, now and then."""
+    stats = sim.stats
+    if verdict is Verdict.RESYNC:
+        old, new = sim.last_resync or (None, state.scene_seq)
+        log.warning(
+            "world/state: scene_seq %s followed, but only %d came for %.1f s: following it now (resync %d)",
+            old,
+            new,
+            sim.follower_config.resync_after_s,
+            stats.resyncs,
+        )
+    elif verdict is Verdict.IGNORE and (stats.ignored_states in (1, 10, 100) or stats.ignored_states % 1000 == 0):
+        log.warning(
+            "world/state of scene %d ignored: out of line with scene %s followed (%d ignored so far)",
+            state.scene_seq,
+            sim.scene_seq_followed,
+            stats.ignored_states,
+        )
+
+
 def _frame_loop(
     sim: KinectSim,
     put_points: Callable[[m.PointCloudFrame], None],
@@ -199,12 +240,14 @@ def _frame_loop(
         if now > next_report:
             stats = sim.stats
             log.info(
-                "%d frames, %d renders, %d stalls, %d world states (%d refused), %d geometries",
+                "%d frames, %d renders, %d stalls, %d world states (%d refused, %d ignored, %d resyncs), %d geometries",
                 stats.frames,
                 stats.renders,
                 stalls,
                 stats.states,
                 stats.rejected_states,
+                stats.ignored_states,
+                stats.resyncs,
                 stats.geometries,
             )
             next_report = now + STATS_EVERY_S
