@@ -19,9 +19,9 @@ from collections.abc import Callable
 
 import numpy as np
 
-from graspling.services.coordinator.experiment.lab import ServiceLost
+from graspling.services.coordinator.experiment.lab import ROUTER, RouterLost, ServiceLost
 from graspling.services.coordinator.supervision.stack import alive_in
-from graspling.shared import keys
+from graspling.shared import errors, keys
 from graspling.shared import messages as m
 from graspling.shared.bus import Bus
 from graspling.shared.clients import CaregiverClient, FeaturizerClient, IcubClient, LearnerClient, WorldClient
@@ -34,15 +34,28 @@ PLACE_TRIES = 3  # world/place refused as "not home": send the arm home and try 
 
 
 def service_lost(key: AnyKey, error: CallFailed) -> ServiceLost:
-    """What a client of the experiment raises when nothing answered ``key``: the key's owner is lost."""
+    """What a client of the experiment raises when nothing answered ``key``: the key's owner is lost, or
+    the router, when the session has none left (:class:`RouterLost`)."""
+    if isinstance(error, errors.RouterLost):
+        return RouterLost(error.endpoint, key.path)
     return ServiceLost(key.owner, key.path, str(error))
 
 
+def has_router(bus: Bus) -> bool:
+    """Whether the bus's session is connected to a router (or, in peer mode, to any peer)."""
+    info = bus.session.info
+    return bool(list(info.routers_zid()) or list(info.peers_zid()))
+
+
 def wait_alive(bus: Bus, service: str, timeout_s: float, poll_s: float = 0.3) -> bool:
-    """Block until ``service`` has a liveliness token in the bus's namespace (True) or time runs out."""
+    """Block until ``service`` has a liveliness token in the bus's namespace (True) or time runs out;
+    ``ROUTER``: until the session has its router again. Without a router no token is visible, so a
+    wait for a service waits for the router first."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
-        if any(entry["service"] == service for entry in alive_in(bus, bus.namespace)):
+        if has_router(bus) and (
+            service == ROUTER or any(entry["service"] == service for entry in alive_in(bus, bus.namespace))
+        ):
             return True
         time.sleep(poll_s)
     return False

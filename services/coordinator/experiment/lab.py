@@ -34,7 +34,9 @@ from graspling.shared.messages import (
 )
 from graspling.shared.vocabulary import GraspStyle
 
-__all__ = ["Learner", "Robot", "RpcError", "ServiceLost"]
+__all__ = ["ROUTER", "Learner", "Robot", "RouterLost", "RpcError", "ServiceLost"]
+
+ROUTER = "router"  # what a RouterLost says is lost: ``wait_for(ROUTER)`` waits for the bus's router
 
 
 class ServiceLost(Exception):
@@ -45,6 +47,18 @@ class ServiceLost(Exception):
         self.service = service
         self.key = key
         self.cause = cause
+
+
+class RouterLost(ServiceLost):
+    """Nothing answered because the router is gone (the session has none): wait for the router, not for
+    the key's owner, then redo the trial."""
+
+    def __init__(self, endpoint: str, key: str, cause: str = "") -> None:
+        Exception.__init__(self, f"the router at {endpoint} is lost during {key}")
+        self.service = ROUTER
+        self.key = key
+        self.cause = cause or f"no router at {endpoint}"
+        self.endpoint = endpoint
 
 
 class Robot(Protocol):
@@ -91,7 +105,8 @@ class Robot(Protocol):
         ...
 
     def wait_for(self, service: str, timeout_s: float) -> bool:
-        """Block until ``service`` is alive again (True), or ``timeout_s`` passed (False)."""
+        """Block until ``service`` is alive again (True), or ``timeout_s`` passed (False); ``ROUTER``:
+        until the bus has its router again."""
         ...
 
 

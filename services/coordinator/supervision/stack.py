@@ -28,6 +28,23 @@ log = logging.getLogger("graspling.coordinator")
 
 ROBOT_SERVICES = experiment_services(per_robot=True)  # in every robot namespace
 BASE_SERVICES = experiment_services(per_robot=False)  # once, under the base namespace
+# s a service may show two liveliness tokens before the experiment refuses to go on: a service SIGKILLed
+# and restarted shows its old token until the router sees the old session close (at once on one host)
+DUPLICATE_GRACE_S = 3.0
+
+
+class DuplicateService(RuntimeError):
+    """Two liveliness tokens of one service in one namespace: two processes would answer its keys, and
+    only the owner may speak for a key. ``tokens`` are their keys."""
+
+    def __init__(self, namespace: str, service: str, tokens: list[str]) -> None:
+        super().__init__(
+            f"{len(tokens)} {service} services are alive in {namespace}: {' and '.join(tokens)}; "
+            "stop all but one (only one process may speak for a service's keys)"
+        )
+        self.namespace = namespace
+        self.service = service
+        self.tokens = tokens
 
 
 def robot_namespaces(base: str, sims: int) -> list[str]:
@@ -111,9 +128,14 @@ class Stack:
         return {namespace: bus.view(namespace) for namespace in self.wanted()}
 
     def _missing_in(self, views: dict[str, Bus]) -> dict[str, list[str]]:
+        """Per namespace, the services with no token; :class:`DuplicateService` when one shows two tokens
+        for longer than ``DUPLICATE_GRACE_S``."""
         out = {}
         for namespace, services in self.wanted().items():
-            alive = alive_services(views[namespace])
+            tokens = alive_in(views[namespace], namespace)
+            if duplicated_tokens(tokens):
+                tokens = _refuse_duplicates(views[namespace], namespace)
+            alive = {entry["service"] for entry in tokens}
             absent = [s for s in services if s not in alive]
             if absent:
                 out[namespace] = absent
@@ -198,6 +220,29 @@ class Stack:
 def alive_services(view: Bus, timeout_s: float = 0.5) -> set[str]:
     """The services with a liveliness token in the view's own namespace (not its sub-namespaces)."""
     return {entry["service"] for entry in view.alive(timeout_s) if "/" not in entry["service"]}
+
+
+def duplicated_tokens(tokens: list[dict[str, str]]) -> dict[str, list[str]]:
+    """The services with more than one liveliness token among ``tokens``: service -> their keys."""
+    by_service: dict[str, set[str]] = {}
+    for entry in tokens:
+        by_service.setdefault(entry["service"], set()).add(entry["key"])
+    return {service: sorted(found) for service, found in by_service.items() if len(found) > 1}
+
+
+def _refuse_duplicates(view: Bus, namespace: str) -> list[dict[str, str]]:
+    """Give a service showing two tokens ``DUPLICATE_GRACE_S`` to lose one (a restart's old token); the
+    tokens then, or :class:`DuplicateService` naming both."""
+    deadline = time.monotonic() + DUPLICATE_GRACE_S
+    while True:
+        tokens = alive_in(view, namespace)
+        duplicates = duplicated_tokens(tokens)
+        if not duplicates:
+            return tokens
+        if time.monotonic() > deadline:
+            service, keys_found = next(iter(sorted(duplicates.items())))
+            raise DuplicateService(namespace, service, keys_found)
+        time.sleep(0.5)
 
 
 def alive_in(bus: Bus, namespace: str, timeout_s: float = 0.5) -> list[dict[str, str]]:
