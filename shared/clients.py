@@ -26,11 +26,12 @@ import numpy as np
 from graspling.shared import keys
 from graspling.shared import messages as m
 from graspling.shared.bus import Bus, Latest
-from graspling.shared.errors import CallFailed
+from graspling.shared.errors import CallFailed, DuplicateServer
 from graspling.shared.keys import AnyKey, Key, ReplyT, RequestT
 from graspling.shared.vocabulary import GraspStyle
 
 SilenceHandler = Callable[[AnyKey, CallFailed], Exception]  # the exception to raise when nothing answered
+ConflictHandler = Callable[[DuplicateServer], BaseException]  # the exception to raise when two servers answered
 
 
 class ServiceClient:
@@ -39,7 +40,11 @@ class ServiceClient:
     ``on_silence``, if given, turns a call nothing answered (:class:`CallFailed`) into the exception the
     caller's policy wants: the coordinator's ``ServiceLost`` (wait for the service, redo the trial), the
     caregiver's ``not_ready`` error reply. Structured error answers (:class:`RpcError`) always pass through.
+    ``on_conflict``, if set, turns :class:`DuplicateServer` (two servers answered a key's first call) into
+    the caller's own stop (the coordinator's: end the experiment, naming both).
     """
+
+    on_conflict: ConflictHandler | None = None
 
     def __init__(self, bus: Bus, on_silence: SilenceHandler | None = None) -> None:
         self.bus = bus
@@ -58,6 +63,10 @@ class ServiceClient:
             if self.on_silence is None:
                 raise
             raise self.on_silence(key, error) from None
+        except DuplicateServer as error:
+            if self.on_conflict is None:
+                raise
+            raise self.on_conflict(error) from None
 
 
 class IcubClient(ServiceClient):

@@ -19,7 +19,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from graspling.services.coordinator.experiment.lab import ROUTER, RouterLost, ServiceLost
+from graspling.services.coordinator.experiment.lab import ROUTER, LabConflict, RouterLost, ServiceLost
 from graspling.services.coordinator.supervision.stack import alive_in
 from graspling.shared import errors, keys
 from graspling.shared import messages as m
@@ -39,6 +39,11 @@ def service_lost(key: AnyKey, error: CallFailed) -> ServiceLost:
     if isinstance(error, errors.RouterLost):
         return RouterLost(error.endpoint, key.path)
     return ServiceLost(key.owner, key.path, str(error))
+
+
+def refuse_duplicate(error: errors.DuplicateServer) -> LabConflict:
+    """What a client of the experiment raises when two servers answered a key: the experiment stops."""
+    return LabConflict(str(error))
 
 
 def has_router(bus: Bus) -> bool:
@@ -145,6 +150,8 @@ class BusRobot:
         self.world_keys = WorldClient(bus, service_lost)
         self.featurizer = FeaturizerClient(bus, service_lost)
         self.caregiver_keys = CaregiverClient(bus, service_lost)
+        for client in (self.icub, self.world_keys, self.featurizer, self.caregiver_keys):
+            client.on_conflict = refuse_duplicate
 
     def palm_now(self, timeout_s: float = 2.0) -> np.ndarray:
         """The palm position from the newest arm state (the robot's own estimate)."""
@@ -210,6 +217,7 @@ class BusLearner(LearnerClient):
 
     def __init__(self, bus: Bus) -> None:
         super().__init__(bus, service_lost)
+        self.on_conflict = refuse_duplicate
 
     def wait_for(self, service: str, timeout_s: float) -> bool:
         return wait_alive(self.bus, service, timeout_s)

@@ -34,7 +34,7 @@ from graspling.shared.messages import (
 )
 from graspling.shared.vocabulary import GraspStyle
 
-__all__ = ["ROUTER", "Learner", "Robot", "RouterLost", "RpcError", "ServiceLost"]
+__all__ = ["ROUTER", "LabConflict", "Learner", "Robot", "RouterLost", "RpcError", "ServiceLost"]
 
 ROUTER = "router"  # what a RouterLost says is lost: ``wait_for(ROUTER)`` waits for the bus's router
 
@@ -59,6 +59,17 @@ class RouterLost(ServiceLost):
         self.key = key
         self.cause = cause or f"no router at {endpoint}"
         self.endpoint = endpoint
+
+
+class LabConflict(SystemExit):
+    """Two processes speak for one key (or show one service's token twice): no trial can be trusted, so
+    the experiment stops at once with this one-line message and a non-zero exit. A SystemExit, not an
+    Exception, so no retry or refusal handler on the way takes it for a fault to wait through; the
+    trials already acknowledged stay in the journal."""
+
+    def __init__(self, reason: str) -> None:
+        super().__init__(f"the experiment stops: {reason}")
+        self.reason = reason
 
 
 class Robot(Protocol):

@@ -33,14 +33,15 @@ BASE_SERVICES = experiment_services(per_robot=False)  # once, under the base nam
 DUPLICATE_GRACE_S = 3.0
 
 
-class DuplicateService(RuntimeError):
+class DuplicateService(SystemExit):
     """Two liveliness tokens of one service in one namespace: two processes would answer its keys, and
-    only the owner may speak for a key. ``tokens`` are their keys."""
+    only the owner may speak for a key. ``tokens`` are their keys. A SystemExit: the command stops with
+    this one line (no traceback), and nothing on the way takes it for a fault to wait through."""
 
     def __init__(self, namespace: str, service: str, tokens: list[str]) -> None:
         super().__init__(
-            f"{len(tokens)} {service} services are alive in {namespace}: {' and '.join(tokens)}; "
-            "stop all but one (only one process may speak for a service's keys)"
+            f"the experiment stops: {len(tokens)} {service} services are alive in {namespace}: "
+            f"{' and '.join(tokens)}; stop all but one (only one process may speak for a service's keys)"
         )
         self.namespace = namespace
         self.service = service
