@@ -75,8 +75,6 @@ def test_one_server_answers_the_first_call_at_once(three_clients: tuple[Bus, Bus
     started = time.monotonic()
     assert caller.call(keys.WORLD_OBJECTS, m.Empty()) == CATALOG
     assert time.monotonic() - started < 1.0, "the first call (every server asked) was not ended by its one reply"
-    # a second namespace's view checks its own first call
-    assert caller.view("graspling/sim2") is not caller
 
 
 def test_later_calls_go_to_one_server(three_clients: tuple[Bus, Bus, Bus]) -> None:

@@ -82,8 +82,9 @@ def test_two_tokens_of_one_service_stop_the_stack_naming_both(router_endpoint: s
         stack = Stack(BusConfig(connect=[router_endpoint]), ["graspling"], tmp_path)
         wait_until(lambda: "icub-sim" not in stack.missing(observer).get("graspling", []), 10, "the real token")
         second.declare_alive("icub-sim", "9.9.9")
+        wait_until(lambda: len(observer.alive()) == 2, 10, "the second token")
         with pytest.raises(DuplicateService) as raised:
-            wait_until(lambda: stack.missing(observer) and False, 10, "the stack to refuse")
+            stack.missing(observer)
         text = str(raised.value)
         assert "@graspling/alive/icub-sim/0.1.0/" in text and "@graspling/alive/icub-sim/9.9.9/" in text
         with pytest.raises(DuplicateService):
