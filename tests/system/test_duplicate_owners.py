@@ -69,6 +69,7 @@ def test_a_second_learner_trials_server_stops_the_experiment(up: tuple[str, Path
         queryable.undeclare()
         impostor.close()
     assert done.returncode != 0, done.stdout[-2000:] + done.stderr[-2000:]
+    print(done.stderr.strip().splitlines()[-1])
     assert "Traceback" not in done.stderr
     assert "duplicate_server" in done.stderr and "learner/trials" in done.stderr
     assert str(impostor.session.zid()) in done.stderr, done.stderr[-2000:]
@@ -84,6 +85,7 @@ def test_a_second_icub_sim_token_stops_the_experiment(up: tuple[str, Path], tmp_
     finally:
         impostor.close()
     assert done.returncode != 0, done.stdout[-2000:] + done.stderr[-2000:]
+    print(done.stderr.strip().splitlines()[-1])
     assert "Traceback" not in done.stderr
     assert "@graspling/alive/icub-sim/9.9.9/" in done.stderr, done.stderr[-2000:]
     assert done.stderr.count("@graspling/alive/icub-sim/") >= 2, done.stderr[-2000:]
