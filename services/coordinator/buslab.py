@@ -20,9 +20,9 @@ from collections.abc import Callable
 
 import numpy as np
 
-from graspling.services.coordinator.experiment.lab import ServiceLost
+from graspling.services.coordinator.experiment.lab import ROUTER, LabConflict, RouterLost, ServiceLost
 from graspling.services.coordinator.supervision.stack import alive_in
-from graspling.shared import keys
+from graspling.shared import errors, keys
 from graspling.shared import messages as m
 from graspling.shared.bus import Bus
 from graspling.shared.clients import CaregiverClient, FeaturizerClient, IcubClient, LearnerClient, WorldClient
@@ -41,15 +41,33 @@ def arm_owner(run_id: str) -> str:
 
 
 def service_lost(key: AnyKey, error: CallFailed) -> ServiceLost:
-    """What a client of the experiment raises when nothing answered ``key``: the key's owner is lost."""
+    """What a client of the experiment raises when nothing answered ``key``: the key's owner is lost, or
+    the router, when the session has none left (:class:`RouterLost`)."""
+    if isinstance(error, errors.RouterLost):
+        return RouterLost(error.endpoint, key.path)
     return ServiceLost(key.owner, key.path, str(error))
 
 
+def refuse_duplicate(error: errors.DuplicateServer) -> LabConflict:
+    """What a client of the experiment raises when two servers answered a key: the experiment stops."""
+    return LabConflict(str(error))
+
+
+def has_router(bus: Bus) -> bool:
+    """Whether the bus's session is connected to a router (or, in peer mode, to any peer)."""
+    info = bus.session.info
+    return bool(list(info.routers_zid()) or list(info.peers_zid()))
+
+
 def wait_alive(bus: Bus, service: str, timeout_s: float, poll_s: float = 0.3) -> bool:
-    """Block until ``service`` has a liveliness token in the bus's namespace (True) or time runs out."""
+    """Block until ``service`` has a liveliness token in the bus's namespace (True) or time runs out;
+    ``ROUTER``: until the session has its router again. Without a router no token is visible, so a
+    wait for a service waits for the router first."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
-        if any(entry["service"] == service for entry in alive_in(bus, bus.namespace)):
+        if has_router(bus) and (
+            service == ROUTER or any(entry["service"] == service for entry in alive_in(bus, bus.namespace))
+        ):
             return True
         time.sleep(poll_s)
     return False
@@ -144,6 +162,8 @@ class BusRobot:
         self.world_keys = WorldClient(bus, service_lost)
         self.featurizer = FeaturizerClient(bus, service_lost)
         self.caregiver_keys = CaregiverClient(bus, service_lost, owner=self.icub.owner)
+        for client in (self.icub, self.world_keys, self.featurizer, self.caregiver_keys):
+            client.on_conflict = refuse_duplicate
 
     def palm_now(self, timeout_s: float = 2.0) -> np.ndarray:
         """The palm position from the newest arm state (the robot's own estimate)."""
@@ -213,6 +233,7 @@ class BusLearner(LearnerClient):
 
     def __init__(self, bus: Bus) -> None:
         super().__init__(bus, service_lost)
+        self.on_conflict = refuse_duplicate
 
     def wait_for(self, service: str, timeout_s: float) -> bool:
         return wait_alive(self.bus, service, timeout_s)
