@@ -108,7 +108,12 @@ def test_update_writes_references_the_check_then_passes(tmp_path, capsys):
     assert check.main([str(RECORDING), "--references", str(references), "--update"]) == 0
     assert "references of 8 frames" in capsys.readouterr().out
     written = json.loads(references.read_text())
-    assert json.loads(REFERENCES.read_text())["frames"] == written["frames"]
+    committed = json.loads(REFERENCES.read_text())["frames"]
+    assert [(f["seq"], f["scene_seq"]) for f in committed] == [(f["seq"], f["scene_seq"]) for f in written["frames"]]
+    for old, new in zip(committed, written["frames"], strict=True):
+        # the same numbers up to another machine's floating point: the curvature features (k1, k2), fitted by
+        # BLAS, moved by up to 8e-5 on values of 169 (5e-7 relative) between two CPUs
+        assert new["values"] == pytest.approx(old["values"], rel=1e-4, abs=1e-6)
     assert check.main([str(RECORDING), "--references", str(references), "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["ok"] is True
 
