@@ -42,6 +42,16 @@ def free_port() -> int:
         return int(sock.getsockname()[1])
 
 
+def stop_child(process: subprocess.Popen[Any], grace_s: float = 5.0) -> None:
+    """SIGTERM a bench's child process, SIGKILL it if it is not gone after ``grace_s``."""
+    process.terminate()
+    try:
+        process.wait(grace_s)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        process.wait(5)
+
+
 def _worker(*args: str) -> list[str]:
     return [sys.executable, "-m", "graspling.bench.bus_worker", *args]
 
@@ -145,11 +155,7 @@ def measure_rpc(topology: Topology, calls: int, first: str) -> dict[str, dict[st
         client = _spawn(_worker("rpc-client", str(calls), "--first", first, *topology.sender_args()))
         result = _read_json(client, 180)
     finally:
-        server.terminate()
-        try:
-            server.wait(5)
-        except subprocess.TimeoutExpired:
-            server.kill()
+        stop_child(server)
     return result
 
 

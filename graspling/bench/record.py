@@ -25,7 +25,7 @@ from typing import Any
 
 from mcap.reader import make_reader
 
-from graspling.bench.bus import free_port
+from graspling.bench.bus import free_port, stop_child
 from graspling.shared import keys
 from graspling.shared.bus import Bus, BusConfig
 
@@ -114,12 +114,7 @@ def run_bench(seconds: float, use_running: bool, endpoint: str, namespace: str) 
             _wait_alive(endpoint, namespace, {"icub-sim", "kinect-sim"}, up)
             return measure(endpoint, namespace, seconds, out)
         finally:
-            up.terminate()
-            try:
-                up.wait(30)
-            except subprocess.TimeoutExpired:
-                up.kill()
-                up.wait(5)
+            stop_child(up, grace_s=30)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -39,7 +39,7 @@ from typing import IO, Any
 
 import psutil
 
-from graspling.bench.bus import free_port
+from graspling.bench.bus import free_port, stop_child
 from graspling.shared import keys, workspace
 from graspling.shared.bus import Bus, BusConfig, Subscription
 from graspling.shared.clients import WorldClient
@@ -306,12 +306,7 @@ def own_stack(log_dir: Path) -> Iterator[tuple[str, str, subprocess.Popen[str], 
     try:
         yield endpoint, SOAK_NAMESPACE, up, UpEvents(up.stdout)
     finally:
-        up.terminate()
-        try:
-            up.wait(30)
-        except subprocess.TimeoutExpired:
-            up.kill()
-            up.wait(5)
+        stop_child(up, grace_s=30)
 
 
 def wait_alive(bus: Bus, services: set[str], up: subprocess.Popen[str] | None) -> None:

@@ -23,30 +23,12 @@ from graspling.shared.bus import Bus, BusConfig
 from graspling.shared.errors import RpcUnavailable
 from graspling.shared.services import always_on
 from tests.conftest import free_port, graspling_cmd, stop_process
+from tests.system.test_experiment_faults import SMALL
 from tests.waiting import wait_for_answer, wait_for_port, wait_until
 
 pytestmark = [pytest.mark.system, pytest.mark.timeout(600)]
 
 EVERYONE = {entry.name for entry in always_on()} | {"router"}
-# The small experiment of tests/system/test_experiment_faults.py: one style, ~40 trials.
-SMALL = [
-    "--config",
-    "quick",
-    "--style",
-    "side",
-    "--set",
-    "exploration=[random]",
-    "--set",
-    "curve_sizes=[]",
-    "--set",
-    "correction_sweep_steps=0",
-    "--set",
-    "test_random=4",
-    "--set",
-    "cv_repeats=5",
-    "--set",
-    "sweep_thresholds=[0.02,0.04]",
-]
 
 
 @dataclass
