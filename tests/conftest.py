@@ -8,6 +8,7 @@ import socket
 import subprocess
 import sys
 from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -42,9 +43,9 @@ def stop_process(process: subprocess.Popen, timeout_s: float = 5.0) -> int | Non
     return process.returncode
 
 
-@pytest.fixture
-def router_endpoint() -> Iterator[str]:
-    """A `graspling router` process on a free loopback port, stopped after the test."""
+@contextmanager
+def running_router() -> Iterator[tuple[str, subprocess.Popen]]:  # type: ignore[type-arg]
+    """A `graspling router` process on a free loopback port: its endpoint and the process, stopped after."""
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     process = subprocess.Popen(
@@ -55,9 +56,16 @@ def router_endpoint() -> Iterator[str]:
     )
     try:
         wait_for_port("127.0.0.1", port, timeout_s=15, what="the router", process=process)
-        yield endpoint
+        yield endpoint, process
     finally:
         stop_process(process)
+
+
+@pytest.fixture
+def router_endpoint() -> Iterator[str]:
+    """A `graspling router` process on a free loopback port, stopped after the test."""
+    with running_router() as (endpoint, _process):
+        yield endpoint
 
 
 @pytest.fixture

@@ -10,7 +10,6 @@ import json
 import sqlite3
 import subprocess
 import sys
-from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -18,25 +17,7 @@ import pytest
 from graspling.services.coordinator.experiment import plan
 from graspling.services.coordinator.experiment.journal import Journal, JournalError
 from tests.conftest import free_port
-
-
-def _empty(data: bytes) -> bytes:
-    return b""
-
-
-def _cut_in_half(data: bytes) -> bytes:
-    return data[: len(data) // 2]
-
-
-def _garbled_header(data: bytes) -> bytes:
-    return b"\x00garbled\x00" * 10 + data[100:]
-
-
-DAMAGES: dict[str, tuple[Callable[[bytes], bytes], str]] = {
-    "empty": (_empty, "empty"),
-    "cut-in-half": (_cut_in_half, "cut short"),
-    "garbled-header": (_garbled_header, "garbled"),
-}
+from tests.damage import DAMAGES
 
 
 def damaged_run(tmp_path: Path, damage: str) -> Path:

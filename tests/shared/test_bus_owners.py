@@ -7,7 +7,6 @@ the session lost its router says so (:class:`RouterLost`) instead of blaming the
 
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
 import time
@@ -20,8 +19,8 @@ from graspling.shared import codec, keys
 from graspling.shared import messages as m
 from graspling.shared.bus import Bus, BusConfig
 from graspling.shared.errors import DuplicateServer, RouterLost, RpcUnavailable
-from tests.conftest import free_port, graspling_cmd, stop_process
-from tests.waiting import wait_for_port, wait_for_server, wait_until
+from tests.conftest import running_router
+from tests.waiting import wait_for_server, wait_until
 
 
 def client_bus(endpoint: str) -> Bus:
@@ -92,19 +91,8 @@ def test_later_calls_go_to_one_server(three_clients: tuple[Bus, Bus, Bus]) -> No
 
 @pytest.fixture
 def killable_router() -> Iterator[tuple[str, subprocess.Popen]]:  # type: ignore[type-arg]
-    port = free_port()
-    endpoint = f"tcp/127.0.0.1:{port}"
-    process = subprocess.Popen(
-        graspling_cmd("router", "--listen", endpoint),
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        env=dict(os.environ, PYTHONUNBUFFERED="1"),
-    )
-    try:
-        wait_for_port("127.0.0.1", port, timeout_s=15, what="the router", process=process)
-        yield endpoint, process
-    finally:
-        stop_process(process)
+    with running_router() as router:
+        yield router
 
 
 def test_a_call_after_the_router_died_names_the_router(killable_router: tuple[str, subprocess.Popen]) -> None:  # type: ignore[type-arg]
