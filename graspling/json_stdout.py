@@ -24,6 +24,8 @@ import sys
 from collections.abc import Iterator
 from typing import Any, TextIO, cast
 
+from graspling.shared.errors import error_document
+
 
 class CommandFailed(Exception):
     """A tool verb's failure, said once: its line on stderr and, under ``--json``, :meth:`as_json` on stdout.
@@ -43,12 +45,7 @@ class CommandFailed(Exception):
 
     def as_json(self) -> dict[str, Any]:
         """``{"error": {"code": …, "message": …, **details}}``."""
-        return error_json(self.code, self.message, **self.details)
-
-
-def error_json(code: str, message: str, **details: Any) -> dict[str, Any]:
-    """The failure document every tool verb prints under ``--json``: ``{"error": {"code", "message", …}}``."""
-    return {"error": {"code": code, "message": message, **details}}
+        return error_document(self.code, self.message, **self.details)
 
 
 class _Watched:

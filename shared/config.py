@@ -19,7 +19,7 @@ sections, or the flat names at the top), the environment, the flags::
     GRASPLING_NOISE_M=0.005 graspling run caregiver-sim
 
 The bus flags every command takes (``--ns --mode --connect --listen --zenoh-config``) are the flag
-leaves of :class:`~graspling.shared.bus.BusConfig`; :func:`add_bus_arguments` adds them to any
+leaves of :class:`~graspling.shared.session.BusConfig`; :func:`add_bus_arguments` adds them to any
 parser, so the services and the CLI read them the same way.
 """
 
@@ -37,8 +37,8 @@ from typing import TYPE_CHECKING, Any, TypeVar
 
 import yaml
 
-if TYPE_CHECKING:  # shared.bus declares BusConfig's fields with setting(): imported where used
-    from graspling.shared.bus import BusConfig
+if TYPE_CHECKING:  # shared.session declares BusConfig's fields with setting(): imported where used
+    from graspling.shared.session import BusConfig
 
 C = TypeVar("C")
 
@@ -355,7 +355,7 @@ def load_config(config_type: type[C], argv: list[str] | None, prog: str, descrip
 
 def bus_leaves() -> list[Leaf]:
     """The bus flags: the flag leaves of BusConfig."""
-    from graspling.shared.bus import BusConfig
+    from graspling.shared.session import BusConfig
 
     return flag_leaves(BusConfig)
 
@@ -371,7 +371,7 @@ def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
 
 def bus_config_from(args: argparse.Namespace, environ: Mapping[str, str] | None = None) -> BusConfig:
     """The BusConfig the parsed bus flags describe (flags over environment over defaults)."""
-    from graspling.shared.bus import BusConfig
+    from graspling.shared.session import BusConfig
 
     leaves = bus_leaves()
     values = {**environment_values(leaves, environ), **_flag_values(leaves, args)}

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 from graspling.shared.messages import ErrorReply
 
 BAD_REQUEST = "bad_request"
@@ -78,3 +80,12 @@ class RouterLost(CallFailed):
         super().__init__(f"the router at {endpoint} is lost during {key}")
         self.key = key
         self.endpoint = endpoint
+
+
+def error_document(code: str, message: str, **details: Any) -> dict[str, Any]:
+    """The failure document a command prints under ``--json``: ``{"error": {"code", "message", …}}``.
+
+    ``code`` names the kind of failure (``no_router``, ``bad_file``, ``usage``, …, or a service's own error
+    code), ``message`` is the one line a person reads on stderr.
+    """
+    return {"error": {"code": code, "message": message, **details}}

@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from graspling.fidelity.config import FidelityConfig, quick
+from graspling.shared.errors import error_document
 
 
 def _positions(text: str) -> tuple[tuple[float, float], ...]:
@@ -191,11 +192,15 @@ def main(argv: list[str] | None = None) -> int:
         try:
             result = run(args, argv)
         except ValueError as error:  # a flag or a name the measurement cannot use
-            stdout.write(json.dumps({"error": str(error)}) + "\n")
+            print(f"graspling fidelity: {error}", file=sys.stderr)
+            stdout.write(json.dumps(error_document("bad_request", str(error))) + "\n")
             return 2
-        except Exception as error:  # anything else still answers in JSON; the traceback goes to stderr
-            traceback.print_exc()
-            stdout.write(json.dumps({"error": f"{type(error).__name__}: {error}"}) + "\n")
+        except Exception as error:  # anything else still answers in JSON, and in one line on stderr
+            if os.environ.get("GRASPLING_TRACEBACK"):
+                traceback.print_exc()
+            message = f"{type(error).__name__}: {error}"
+            print(f"graspling fidelity: {message} (GRASPLING_TRACEBACK=1 shows where)", file=sys.stderr)
+            stdout.write(json.dumps(error_document("failed", message)) + "\n")
             return 1
         stdout.write(json.dumps({"figures": result}, indent=1) + "\n")
     return 0

@@ -46,6 +46,7 @@ from graspling.recording.process_replay import (
 )
 from graspling.shared import codec, keys
 from graspling.shared import messages as m
+from graspling.shared.errors import error_document
 
 EXIT_OK, EXIT_MOVED, EXIT_BAD_INPUT = 0, 1, 2
 SERVICES = ("featurizer",)  # the services a process replay can check
@@ -228,13 +229,13 @@ def _main(argv: list[str], as_json: bool) -> int:
         code, result, text = run(args)
     except SystemExit as exit:  # --help (0), or an unknown flag: argparse printed its usage line already
         if exit.code and as_json:
-            print(json.dumps({"error": "graspling replay --check: bad arguments (see --help)"}))
+            print(json.dumps(error_document("usage", "graspling replay --check: bad arguments (see --help)")))
         return EXIT_BAD_INPUT if exit.code else EXIT_OK
     except (argparse.ArgumentError, RecordingError, ReferenceError) as error:
         message = f"graspling replay --check: {error}"
         print(message, file=sys.stderr)
         if as_json:
-            print(json.dumps({"error": message}))
+            print(json.dumps(error_document("bad_input", message)))
         return EXIT_BAD_INPUT
     print(json.dumps(result) if as_json else text)
     return code

@@ -40,7 +40,7 @@ from graspling.shared import codec, keys
 from graspling.shared import messages as m
 from graspling.shared.bus import Bus, BusConfig, request_raw
 from graspling.shared.config import add_bus_arguments, bus_config_from
-from graspling.shared.errors import CallFailed, RpcError
+from graspling.shared.errors import CallFailed, RpcError, error_document
 from graspling.shared.keys import AnyKey, Kind
 
 # the rpc answers a replay can give again: the calibration, its truth, the catalog, the geometry
@@ -367,7 +367,7 @@ def _alive(pid: int) -> bool:
 def _fail(args: argparse.Namespace, reason: str, code: int = EXIT_BAD_INPUT) -> int:
     print(f"graspling record: {reason}", file=sys.stderr)
     if args.json:
-        print(json.dumps({"error": reason}))
+        print(json.dumps(error_document("bad_input" if code == EXIT_BAD_INPUT else "failed", reason)))
     return code
 
 

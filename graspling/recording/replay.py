@@ -44,7 +44,7 @@ from graspling.shared import codec, keys
 from graspling.shared import messages as m
 from graspling.shared.bus import Bus
 from graspling.shared.config import add_bus_arguments, bus_config_from
-from graspling.shared.errors import BAD_REQUEST, NOT_FOUND, NOT_READY, TIMEOUT, RpcError
+from graspling.shared.errors import BAD_REQUEST, NOT_FOUND, NOT_READY, TIMEOUT, RpcError, error_document
 from graspling.shared.keys import AnyKey, Kind
 
 EXIT_OK, EXIT_BAD_INPUT = 0, 2
@@ -307,7 +307,7 @@ def build_parser() -> argparse.ArgumentParser:
 def _fail(args: argparse.Namespace, reason: str) -> int:
     print(f"graspling replay: {reason}", file=sys.stderr)
     if args.json:
-        print(json.dumps({"error": reason}))
+        print(json.dumps(error_document("bad_input", reason)))
     return EXIT_BAD_INPUT
 
 

@@ -50,6 +50,7 @@ from graspling.shared import keys
 from graspling.shared.bus import Bus, BusConfig, open_session
 from graspling.shared.catalog import load_catalog
 from graspling.shared.config import add_bus_arguments, bus_config_from
+from graspling.shared.errors import error_document
 from graspling.shared.messages import EvaluateReply, TrainReply
 from graspling.shared.sqlite_files import sqlite_damage
 from graspling.shared.vocabulary import GRASP_STYLES, GraspStyle
@@ -224,10 +225,10 @@ def _jsonable(value: Any) -> Any:
     return str(value)
 
 
-def _resumable(error: str, folder: Path, trials_safe: int) -> dict[str, Any]:
-    """--json's answer when the run stopped short: why, and how to go on."""
+def _resumable(code: str, message: str, folder: Path, trials_safe: int) -> dict[str, Any]:
+    """--json's answer when the run stopped short: why (the failure document), and how to go on."""
     return {
-        "error": error,
+        **error_document(code, message),
         "folder": str(folder),
         "trials_safe": trials_safe,
         "resume": f"graspling experiment --resume {folder}",
@@ -422,7 +423,7 @@ def _say_interrupted(run: RunContext) -> None:
         file=sys.stderr,
     )
     if run.args.json:
-        print(json.dumps(_resumable("interrupted", run.folder, safe)))
+        print(json.dumps(_resumable("interrupted", "interrupted", run.folder, safe)))
 
 
 def _say_failed(run: RunContext, error: Exception) -> None:
@@ -434,7 +435,8 @@ def _say_failed(run: RunContext, error: Exception) -> None:
         file=sys.stderr,
     )
     if run.args.json:
-        print(json.dumps(_resumable(f"{type(error).__name__}: {error}", run.folder, run.journal.count("acked"))))
+        message = f"{type(error).__name__}: {error}"
+        print(json.dumps(_resumable("failed", message, run.folder, run.journal.count("acked"))))
 
 
 def _close(run: RunContext) -> None:

@@ -61,7 +61,8 @@ def test_a_usage_error_under_json_is_an_error_in_json(capsys):
 
 def test_compare_and_experiment_failures_under_json_are_errors_in_json(tmp_path, capsys):
     assert graspling(["compare", str(tmp_path), "--json"]) == 2
-    assert "no metrics.json" in json.loads(capsys.readouterr().out)["error"]  # compare's own answer, a string
+    error = json.loads(capsys.readouterr().out)["error"]  # compare's own answer, in the one form
+    assert error["code"] == "bad_input" and "no metrics.json" in error["message"]
     assert graspling(["experiment", "--resume", str(tmp_path), "--json"]) == 1
     error = json.loads(capsys.readouterr().out)["error"]
     assert error["code"] == "failed" and "is it a run folder?" in error["message"]

@@ -61,7 +61,8 @@ def test_a_session_stopped_short_says_how_to_resume_and_is_journaled(
     monkeypatch.setattr(service, "_run_trials", stopped)
     assert service.run_experiment(run) == code
     answer = json.loads(capsys.readouterr().out)
-    assert answer["error"] == error and answer["resume"] == f"graspling experiment --resume {folder}"
+    assert answer["error"] == {"code": ended, "message": error}
+    assert answer["resume"] == f"graspling experiment --resume {folder}"
     journal = Journal(folder / service.JOURNAL_NAME)
     try:
         sessions = journal.meta("sessions")

@@ -153,5 +153,5 @@ def test_the_command_fails_in_one_line_and_as_json(tmp_path, argv, reason) -> No
     command = ["record", *argv, "--out", str(tmp_path / "x.mcap"), "--connect", endpoint, "--open-timeout", "0.5"]
     done = subprocess.run(graspling_cmd(*command, "--json"), capture_output=True, text=True, timeout=60)
     assert done.returncode == 2
-    assert reason in json.loads(done.stdout)["error"]
+    assert reason in json.loads(done.stdout)["error"]["message"]
     assert "Traceback" not in done.stderr and len(done.stderr.strip().splitlines()) == 1

@@ -101,7 +101,7 @@ def test_the_command_refuses_bad_files_in_one_line(tmp_path, make, reason) -> No
     path = tmp_path / "bad.mcap"
     make(path)
     done = subprocess.run(graspling_cmd("replay", str(path), "--json"), capture_output=True, text=True, timeout=60)
-    assert done.returncode == 2 and reason in json.loads(done.stdout)["error"]
+    assert done.returncode == 2 and reason in json.loads(done.stdout)["error"]["message"]
     assert "Traceback" not in done.stderr and len(done.stderr.strip().splitlines()) == 1
 
 
@@ -210,4 +210,5 @@ def test_check_hands_every_flag_to_process_replay(tmp_path) -> None:
     argv = ["replay", "--check", str(missing), "--service", "featurizer", "--references", "r.json", "--json"]
     done = subprocess.run(graspling_cmd(*argv), capture_output=True, text=True, timeout=60)
     assert done.returncode == 2
-    assert json.loads(done.stdout)["error"].startswith("graspling replay --check:")  # process replay's own answer
+    message = json.loads(done.stdout)["error"]["message"]
+    assert message.startswith("graspling replay --check:")  # process replay's own answer

@@ -129,4 +129,4 @@ def test_the_same_seed_measures_the_same_lab_with_one_robot(
 def test_fidelity_json_reports_an_error_as_json(tmp_path: Path) -> None:
     done = _run("--quick", "--json", "--object", "no_such_thing", "--out", str(tmp_path / "x"), cwd=tmp_path)
     assert done.returncode != 0
-    assert "no_such_thing" in json.loads(done.stdout)["error"]
+    assert "no_such_thing" in json.loads(done.stdout)["error"]["message"]

@@ -24,6 +24,7 @@ from typing import Any
 
 from graspling.services.coordinator.analysis.effects import OBJECT_EFFECT_ALPHA, POSITION_EFFECT_ALPHA
 from graspling.services.coordinator.experiment.plan import AXES
+from graspling.shared.errors import error_document
 
 
 @dataclasses.dataclass(frozen=True)
@@ -234,7 +235,7 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as error:
         print(f"graspling compare: {error}", file=sys.stderr)
         if args.json:
-            print(json.dumps({"error": str(error)}))
+            print(json.dumps(error_document("bad_input", str(error))))
         return 2
     print(json.dumps(comparison, indent=2) if args.json else markdown(comparison), end="" if not args.json else "\n")
     return 0
