@@ -8,6 +8,7 @@
 #   graspling bus ls --connect tcp/127.0.0.1:7447
 #   docker compose --profile experiment run --rm experiment     # one quick experiment, in a fresh
 #                                                               # /runs/quick-<date>-<time>/
+#   open http://127.0.0.1:8765/                 # the live view (GRASPLING_VIEW_PORT), read-only
 #   docker compose down -v
 #
 # Docker networks carry no multicast: nothing is scouted, every service names the router by its explicit
@@ -92,6 +93,17 @@ services:
     secrets:
       - {source: caregiver-sim, target: /etc/graspling/zenoh/client.json5}
 
+  # The live view (graspling view): a read-only page of the robots, as the observer identity, which may
+  # read every publication and call only the rpcs that move nothing. Published on the host's loopback.
+  view:
+    <<: *service
+    command: [view, --host, "0.0.0.0", --port, "8765", --connect, "tcp/router:7447", --mode, client,
+              --zenoh-config, /etc/graspling/zenoh/client.json5]
+    ports:
+      - "${GRASPLING_VIEW_HOST_IP:-127.0.0.1}:${GRASPLING_VIEW_PORT:-8765}:8765"
+    secrets:
+      - {source: observer, target: /etc/graspling/zenoh/client.json5}   # it only reads
+
   # One experiment, then the container exits: `docker compose --profile experiment run --rm experiment`.
   # graspling-wait holds it until every service's liveliness token is on the bus (compose only orders
   # the starts), and --use-running keeps it from starting services of its own beside these. Each run
@@ -131,6 +143,7 @@ secrets:
   learner: {file: "${GRASPLING_SECRETS:-./deploy/secrets}/learner.json5"}
   caregiver-sim: {file: "${GRASPLING_SECRETS:-./deploy/secrets}/caregiver-sim.json5"}
   controller: {file: "${GRASPLING_SECRETS:-./deploy/secrets}/controller.json5"}
+  observer: {file: "${GRASPLING_SECRETS:-./deploy/secrets}/observer.json5"}
 
 volumes:
   runs: {}

@@ -7,8 +7,9 @@ set -eu
 cd "$(dirname "$0")/.."
 
 # libusb: Open3D's module links it even when no device is used. docker-compose: the compose file is
-# validated by the tests with it (it needs no Docker engine).
-packages="libusb-1.0-0 docker-compose"
+# validated by the tests with it (it needs no Docker engine). libjs-three, libjs-chart.js: the browser
+# libraries `graspling view` serves. chromium: the headless browser its test and `bench view` drive.
+packages="libusb-1.0-0 docker-compose libjs-three libjs-chart.js chromium"
 missing=""
 for package in $packages; do
     dpkg-query -W -f='${Status}\n' "$package" 2>/dev/null | grep -q "install ok installed" \

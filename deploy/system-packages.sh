@@ -4,7 +4,8 @@
 set -eu
 # python3 + venv: the interpreter and the virtual environment the project is installed into;
 # libusb, libGL/EGL/X11, OpenMP: shared libraries Open3D's module loads even when it renders nothing.
-packages="python3 python3-venv libusb-1.0-0 libgl1 libegl1 libx11-6 libgomp1 ca-certificates"
+# libjs-three, libjs-chart.js: the browser libraries the view container serves.
+packages="python3 python3-venv libusb-1.0-0 libgl1 libegl1 libx11-6 libgomp1 ca-certificates libjs-three libjs-chart.js"
 missing=""
 for package in $packages; do
     dpkg-query -W -f='${Status}\n' "$package" 2>/dev/null | grep -q "install ok installed" \

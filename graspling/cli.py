@@ -11,12 +11,14 @@
     graspling bus check --service icub-sim
     graspling bench bus --json
     graspling bench soak --seconds 120 --json   # the stack left running: rates, lost, RSS growth, restarts
+    graspling bench view --json                 # the live view's cost: the stack's CPU, page open or not
     graspling record kinect/points icub/right_arm/state --out r.mcap --seconds 10
     graspling replay r.mcap --loop       # stands in for kinect-sim: featurizer and bus check work on it
     graspling experiment --config quick  # the whole experiment, ending in a report
     graspling experiment --config quick --record   # ... with its bus traffic in <run folder>/bus.mcap
     graspling compare runs/seed0 runs/seed1   # two-stage against the control over several runs
     graspling fidelity --sims 2 --json   # the simulated lab measured: workspace, success regions, errors
+    graspling view                       # the robots live in the browser: http://127.0.0.1:8765/
 
 Every verb takes the bus flags (--mode, --connect, --listen, --ns, --zenoh-config) and --json.
 """
@@ -47,6 +49,7 @@ BENCHES = {
     "learner": "graspling.bench.learner",
     "record": "graspling.bench.record",
     "soak": "graspling.bench.soak",
+    "view": "graspling.bench.view",
 }
 
 
@@ -242,6 +245,11 @@ def cmd_fidelity(args: argparse.Namespace, rest: list[str]) -> int:
     return int(module.main(rest) or 0)
 
 
+def cmd_view(args: argparse.Namespace, rest: list[str]) -> int:
+    module = importlib.import_module("graspling.view.command")
+    return int(module.main(rest) or 0)
+
+
 def cmd_perceive(args: argparse.Namespace, rest: list[str]) -> int:
     module = importlib.import_module("graspling.perceive")
     return int(module.main(rest) or 0)
@@ -323,6 +331,7 @@ def build_parser() -> argparse.ArgumentParser:
     verbs.add_parser("perceive", help="Figure 5.1/5.2 pictures of the placed object", add_help=False)
     verbs.add_parser("compare", help="two-stage against the control over several run folders", add_help=False)
     verbs.add_parser("fidelity", help="the simulated lab measured: workspace, success regions, errors", add_help=False)
+    verbs.add_parser("view", help="a live, read-only view of the robots in the browser (see --help)", add_help=False)
     return parser
 
 
@@ -346,6 +355,7 @@ PASSTHROUGH = {
     "perceive": cmd_perceive,
     "compare": cmd_compare,
     "fidelity": cmd_fidelity,
+    "view": cmd_view,
 }
 
 

@@ -22,8 +22,9 @@ MIB = 1024 * KIB
 RequestT = TypeVar("RequestT", bound=Message)
 ReplyT = TypeVar("ReplyT", bound=Message)
 
-CONTRACT_VERSION = 4  # 2: icub/torso/state, WorldTruth 2; 3: ObjectFeatures 3 names its feature set by id;
-# 4: the arm's lease (icub/right_arm/lease), an owner on every motion request and on CorrectRequest
+CONTRACT_VERSION = 5  # 2: icub/torso/state, WorldTruth 2; 3: ObjectFeatures 3 names its feature set by id;
+# 4: the arm's lease (icub/right_arm/lease), an owner on every motion request and on CorrectRequest;
+# 5: ArmState 2 (reach_goal), CoordinatorStatus 2 (tallies, cross_validation), for the live view
 DEFAULT_NAMESPACE = "graspling"
 
 
@@ -403,7 +404,12 @@ CAREGIVER_CORRECT = _rpc(
     acts=True,
 )
 COORDINATOR_STATUS = _pub(
-    "coordinator/status", "coordinator", m.CoordinatorStatus, 1.0, STATUS, "mode, phase, object, trial counts, progress"
+    "coordinator/status",
+    "coordinator",
+    m.CoordinatorStatus,
+    1.0,
+    STATUS,
+    "mode, phase, object, trial counts, progress; tallies per condition and cross-validation so far",
 )
 
 # -- benchmarks and tests (no service owns these; `graspling bench bus` and the tests use them) -------------

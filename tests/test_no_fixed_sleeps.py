@@ -1,8 +1,9 @@
-"""Tests wait on conditions, never on the clock, and skip only where no Docker engine is at hand.
+"""Tests wait on conditions, never on the clock, and skip only where no Docker engine (or, for the view's
+browser test, no Chromium) is at hand.
 
 A ``time.sleep`` in a test file is allowed only with a ``# not a wait:`` comment on its line saying
 why it is not synchronisation (a publisher's pace, the window a rate is measured over); everything
-else waits through ``tests/waiting.py``. A skip must name the missing Docker engine: a renamed or
+else waits through ``tests/waiting.py``. A skip must name the missing Docker engine or Chromium: a renamed or
 missing module must fail the suite, not hide in a skip. Run: ``pytest -q tests/test_no_fixed_sleeps.py``.
 """
 
@@ -17,7 +18,7 @@ THIS_FILE = Path(__file__).resolve()
 SLEEP_CALL = re.compile(r"(?<![\w.])(time\.)?sleep\(")
 NOT_A_WAIT = "# not a wait:"
 SKIP_CALLS = {"skip", "skipif", "importorskip"}
-ENGINE_WORDS = ("docker", "engine")
+ENGINE_WORDS = ("docker", "engine", "chromium")  # what a machine may lack: an engine, a browser
 
 
 def checked_files() -> list[Path]:
@@ -70,7 +71,9 @@ def test_tests_skip_only_for_a_missing_docker_engine() -> None:
         for path in checked_files()
         for number, code in skips_for_something_else(path.read_text())
     ]
-    assert not offenders, "a skip hides missing code; only a missing Docker engine may skip:\n" + "\n".join(offenders)
+    assert not offenders, "a skip hides missing code; only a missing Docker engine or Chromium may skip:\n" + "\n".join(
+        offenders
+    )
 
 
 def test_the_checks_catch_what_they_look_for() -> None:

@@ -22,7 +22,9 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import signal
+import subprocess
 import sys
 import threading
 import time
@@ -45,11 +47,12 @@ from graspling.services.coordinator.experiment.journal import DamagedFile, Journ
 from graspling.services.coordinator.experiment.manager import ExperimentManager
 from graspling.services.coordinator.experiment.pool import Interrupted
 from graspling.services.coordinator.experiment.progress import ConsoleProgress, LogHandler
+from graspling.services.coordinator.supervision.launcher import Child, graspling_command
 from graspling.services.coordinator.supervision.stack import Stack, alive_in, robot_namespaces
 from graspling.shared import keys
 from graspling.shared.bus import Bus, BusConfig, open_session
 from graspling.shared.catalog import load_catalog
-from graspling.shared.config import add_bus_arguments, bus_config_from
+from graspling.shared.config import add_bus_arguments, bus_config_from, service_flags
 from graspling.shared.errors import error_document
 from graspling.shared.messages import EvaluateReply, TrainReply
 from graspling.shared.sqlite_files import sqlite_damage
@@ -60,6 +63,7 @@ log = logging.getLogger("graspling.coordinator")
 SERVICE = "coordinator"
 JOURNAL_NAME = "coordinator.sqlite"
 LEARNER_STORE_NAME = "trials.db"  # the store of a learner started with --run-dir <run folder>
+VIEW_PORT = 8765  # graspling view's default port
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -97,6 +101,14 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--startup-timeout", type=float, default=240.0, help="s to wait for the services")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar (logs instead)")
     parser.add_argument("--json", action="store_true", help="print metrics.json at the end")
+    parser.add_argument(
+        "--view",
+        nargs="?",
+        type=int,
+        const=VIEW_PORT,
+        metavar="PORT",
+        help=f"serve the live view of the run at http://127.0.0.1:PORT/ (default {VIEW_PORT}; graspling view)",
+    )
     add_bus_arguments(parser)
     return parser
 
@@ -265,6 +277,7 @@ class RunContext:
     namespaces: list[str]
     stack: Stack
     session: Any = None  # the zenoh session, once opened
+    view: Child | None = None  # `graspling view` of the run (--view), once started
     ended: str = "interrupted"  # how this session ended, as its entry in the journal's sessions says
 
 
@@ -352,6 +365,8 @@ def _run_trials(run: RunContext, interrupt: threading.Event, stopping: threading
     )
     if not args.use_running:
         run.stack.start_router_if_needed()
+    if args.view is not None:
+        run.view = _start_view(run, args.view)
     run.session = open_session(run.bus_config)
     base = Bus(run.session, run.bus_config.namespace, owns_session=False)
     if args.use_running:
@@ -439,8 +454,33 @@ def _say_failed(run: RunContext, error: Exception) -> None:
         print(json.dumps(_resumable("failed", message, run.folder, run.journal.count("acked"))))
 
 
+def _start_view(run: RunContext, port: int) -> Child:
+    """``graspling view`` on ``port`` for the run's bus, as a child whose log is logs/view.log."""
+    argv = [*graspling_command(), "view", "--port", str(port), *service_flags(run.bus_config)]
+    (run.folder / "logs").mkdir(parents=True, exist_ok=True)
+    view = Child("view", argv, run.folder / "logs" / "view.log")
+    view.start(dict(os.environ, PYTHONUNBUFFERED="1"))
+    run.progress.note(f"live view: http://127.0.0.1:{port}/ (logs/view.log)")
+    return view
+
+
+def _stop_view(view: Child) -> None:
+    process = view.process
+    if process is not None and process.poll() is None:
+        process.terminate()
+        try:
+            process.wait(timeout=5.0)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait(timeout=5.0)
+    if view.log_file is not None:
+        view.log_file.close()
+
+
 def _close(run: RunContext) -> None:
     """Close the session, stop the services this command started, close the journal."""
+    if run.view is not None:
+        _stop_view(run.view)
     if run.session is not None:
         try:
             run.session.close()

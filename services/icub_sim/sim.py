@@ -22,7 +22,7 @@ import numpy as np
 
 from graspling.services.icub_sim import robot_model as model
 from graspling.services.icub_sim.catalog import DEFAULT_CATALOG, scaled_mesh
-from graspling.services.icub_sim.controller import Controller
+from graspling.services.icub_sim.controller import Controller, ReachResult
 from graspling.services.icub_sim.controller_config import ControllerConfig
 from graspling.services.icub_sim.safety import MotionTimeout, Refused
 from graspling.services.icub_sim.world import World, WorldConfig
@@ -69,6 +69,7 @@ class IcubSim:
         self._snapshot_lock = threading.Lock()
         self._last_snapshot = 0.0
         self.snapshots_taken = 0
+        self.reach_goal: np.ndarray | None = None  # ArmState.reach_goal: the target of the reach under way
         self.controller = Controller(self.world, controller_config, on_tick=self._on_tick)
         self._snapshot = self._take_snapshot()
 
@@ -132,6 +133,7 @@ class IcubSim:
             palm_position=snapshot.palm_position,
             palm_orientation=snapshot.palm_orientation,
             moving=snapshot.moving,
+            reach_goal=self.reach_goal,
         )
 
     def torso_state(self, snapshot: Snapshot, seq: int) -> m.TorsoState:
@@ -184,15 +186,22 @@ class IcubSim:
 
     def reach(self, request: m.ReachRequest) -> m.ReachReply:
         """``icub/right_arm/reach``."""
-        result = self._motion(
-            lambda: self.controller.reach(np.asarray(request.target), request.style, request.duration_s)
-        )
+        result = self._motion(lambda: self._reach_to(np.asarray(request.target), request.style, request.duration_s))
         return m.ReachReply(
             reached=result.reached,
             error_m=result.error_m,
             palm_position=result.palm[:3, 3].copy(),
             palm_orientation=model.quaternion_from_matrix(result.palm[:3, :3]),
         )
+
+    def _reach_to(self, target: np.ndarray, style: str, duration_s: float) -> ReachResult:
+        """The controller's reach, its target published as ArmState.reach_goal while it runs and after."""
+        self.reach_goal = target.copy()
+        try:
+            return self.controller.reach(target, style, duration_s)
+        except BaseException:
+            self.reach_goal = None  # refused (or cut short): no goal the arm is going to
+            raise
 
     def grasp(self, request: m.GraspRequest) -> m.GraspReply:
         """``icub/right_hand/grasp``."""
@@ -220,6 +229,7 @@ class IcubSim:
     def home(self) -> m.MotionReply:
         """``icub/right_arm/home``."""
         self._motion(self.controller.home)
+        self.reach_goal = None
         position, orientation = self._palm_reply()
         return m.MotionReply(done=True, palm_position=position, palm_orientation=orientation)
 

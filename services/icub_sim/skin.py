@@ -15,11 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from graspling.services.icub_sim import robot_model as model
-from graspling.shared.messages.icub import FINGERS, SKIN_SLOTS
+from graspling.shared.messages.icub import FINGERS, FINGERTIP_TAXELS, PALM_FIRST_SLOT, PALM_TAXELS, SKIN_SLOTS
 
-FINGERTIP_TAXELS = 12
-PALM_TAXELS = 48
-PALM_FIRST_SLOT = 96
 TAXELS = FINGERTIP_TAXELS * len(FINGERS) + PALM_TAXELS  # 108
 
 

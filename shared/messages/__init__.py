@@ -6,7 +6,13 @@ messages; the key table (:mod:`graspling.shared.keys`) says which key carries wh
 """
 
 from graspling.shared.messages.common import Echo, Empty, ErrorReply, Pose
-from graspling.shared.messages.experiment import CoordinatorStatus, CorrectReply, CorrectRequest
+from graspling.shared.messages.experiment import (
+    CoordinatorStatus,
+    CorrectReply,
+    CorrectRequest,
+    CrossValidation,
+    Tally,
+)
 from graspling.shared.messages.features import FeaturesRequest, ObjectFeatures
 from graspling.shared.messages.icub import (
     ArmState,
@@ -57,6 +63,8 @@ __all__ = [
     "BodyGeometry",
     "CatalogObject",
     "CoordinatorStatus",
+    "CrossValidation",
+    "Tally",
     "CorrectReply",
     "CorrectRequest",
     "DepthFrame",

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import ClassVar
 
 import numpy as np
 
 from graspling.shared.codec import array_field, optional_array_field
+from graspling.shared.messages.learner import AxisError
 from graspling.shared.vocabulary import GraspStyle
 
 
@@ -40,11 +41,39 @@ class CorrectReply:
 
 
 @dataclass(frozen=True)
+class Tally:
+    """Attempts and tactile successes of one condition so far (CoordinatorStatus.tallies)."""
+
+    SCHEMA: ClassVar[str] = "Tally"
+    VERSION: ClassVar[int] = 1
+
+    style: str
+    stage: str  # stage1, stage2, test
+    condition: str  # explore-random, caregiver, two-stage, control, hand-coded, ...
+    run: str  # "" the run's own attempts; "curve-20": the learning-curve point trained on 20 stage-2 trials
+    attempts: int
+    successes: int
+
+
+@dataclass(frozen=True)
+class CrossValidation:
+    """One cross-validation table's row as it came back from ``learner/evaluate`` (Tables 7.2-7.6)."""
+
+    SCHEMA: ClassVar[str] = "CrossValidation"
+    VERSION: ClassVar[int] = 1
+
+    style: str
+    model: str  # stage1, two_stage, control
+    n_trials: int
+    axes: list[AxisError]
+
+
+@dataclass(frozen=True)
 class CoordinatorStatus:
-    """``coordinator/status``: what the experiment is doing."""
+    """``coordinator/status``: what the experiment is doing, and its results so far."""
 
     SCHEMA: ClassVar[str] = "CoordinatorStatus"
-    VERSION: ClassVar[int] = 1
+    VERSION: ClassVar[int] = 2  # 2: tallies, cross_validation
 
     stamp: float
     seq: int
@@ -57,3 +86,5 @@ class CoordinatorStatus:
     successes: int
     planned: int
     progress: float  # 0..1
+    tallies: list[Tally] = field(default_factory=list)  # per style, stage, condition and learning-curve run
+    cross_validation: list[CrossValidation] = field(default_factory=list)  # as each evaluation comes back

@@ -12,11 +12,14 @@ from typing import ClassVar, Literal
 
 import numpy as np
 
-from graspling.shared.codec import array_field
+from graspling.shared.codec import array_field, optional_array_field
 from graspling.shared.vocabulary import GraspStyle
 
 FINGERS = ("index", "middle", "ring", "little", "thumb")
 SKIN_SLOTS = 192  # iCub's right_hand_comp port: fingertips 12 each at 0-59, palm 48 at 96-143
+FINGERTIP_TAXELS = 12  # per fingertip, the fingers in FINGERS order from slot 0
+PALM_TAXELS = 48
+PALM_FIRST_SLOT = 96
 LeaseAction = Literal["claim", "renew", "release", "status"]
 
 
@@ -25,7 +28,7 @@ class ArmState:
     """``icub/right_arm/state``: joint angles (rad) and the palm pose in the robot frame."""
 
     SCHEMA: ClassVar[str] = "ArmState"
-    VERSION: ClassVar[int] = 1
+    VERSION: ClassVar[int] = 2  # 2: reach_goal
 
     stamp: float  # s, publisher's wall clock (time.time())
     seq: int  # increments by one per published sample, so consumers count drops
@@ -36,6 +39,9 @@ class ArmState:
     palm_position: np.ndarray = array_field("<f8", (3,), doc="m, robot frame")
     palm_orientation: np.ndarray = array_field("<f8", (4,), doc="unit quaternion x, y, z, w")
     moving: bool = False  # an rpc is moving the arm or hand right now
+    # the goal of the reach under way or last carried out, as iCub's Cartesian controller reports its
+    # desired pose (getDesired); None before the first reach, after a refused one and after home
+    reach_goal: np.ndarray | None = optional_array_field("<f8", (3,), doc="m, robot frame, the reach's target")
 
 
 @dataclass(frozen=True)

@@ -55,6 +55,9 @@ class CountingProgress:
     def note(self, text):
         pass
 
+    def evaluated(self, style, name, reply):
+        pass
+
     def trial_done(self, attempt, replayed):
         self.done += 1
         self.replayed += int(replayed)

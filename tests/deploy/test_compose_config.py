@@ -92,7 +92,7 @@ def networks(service: dict[str, Any]) -> set[str]:
 
 
 def test_services_are_router_the_always_on_table_and_the_experiment(config: dict[str, Any]) -> None:
-    expected = {"router", "experiment"} | {entry.name for entry in ALWAYS_ON}
+    expected = {"router", "experiment", "view"} | {entry.name for entry in ALWAYS_ON}
     assert set(config["services"]) == expected
 
 
@@ -214,3 +214,16 @@ def test_experiment_command_parses_with_the_experiment_cli(config: dict[str, Any
     assert args.verb == "experiment"
     parsed = module.build_parser().parse_args(rest)
     assert (parsed.config, parsed.use_running, parsed.connect) == ("quick", True, [ROUTER_ENDPOINT])
+
+
+def test_the_view_reads_as_the_observer_and_is_published_on_loopback(config: dict[str, Any]) -> None:
+    from graspling.view.command import build_parser as view_parser
+
+    view = config["services"]["view"]
+    args, rest = build_parser().parse_known_args(view["command"])
+    assert args.verb == "view"
+    parsed = view_parser().parse_args(rest)
+    assert (parsed.host, parsed.port, parsed.connect) == ("0.0.0.0", 8765, [ROUTER_ENDPOINT])
+    assert parsed.zenoh_config == f"{ZENOH_DIR_IN_IMAGE}/client.json5"
+    assert [s["source"] for s in view["secrets"]] == ["observer"]  # it only reads: no controller rights
+    assert published_ports(view) == [("127.0.0.1", "8765", 8765)]

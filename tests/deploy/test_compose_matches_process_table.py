@@ -17,7 +17,7 @@ import yaml
 from graspling.shared.services import SERVICES, always_on, experiment_services, service
 
 COMPOSE_FILE = Path(__file__).resolve().parents[2] / "compose.yaml"
-NOT_IN_THE_TABLE = {"router", "experiment"}  # the bus itself, and the one-shot coordinator run
+NOT_IN_THE_TABLE = {"router", "experiment", "view"}  # the bus, the one-shot coordinator run, the live view
 
 
 @pytest.fixture(scope="module")

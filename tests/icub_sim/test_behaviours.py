@@ -249,6 +249,35 @@ def test_state_snapshots_refresh_while_the_arm_moves() -> None:
         simulation.close()
 
 
+def test_the_arm_state_carries_the_reach_goal_while_it_reaches_until_home() -> None:
+    """ArmState.reach_goal: what the live view draws as the reach's target, as iCub's Cartesian controller
+    reports its desired pose; none after home or a refused reach."""
+    simulation = IcubSim(WorldConfig(seed=2), snapshot_period_s=0.0)
+    try:
+        goal = np.array([-0.30, 0.25, 0.10])
+        assert simulation.arm_state(simulation.snapshot(), 1).reach_goal is None
+        seen: list[np.ndarray | None] = []
+        publish = simulation.controller.on_tick
+
+        def watch() -> None:
+            publish()
+            seen.append(simulation.arm_state(simulation.snapshot(max_age_s=0.0), 1).reach_goal)
+
+        simulation.controller.on_tick = watch
+        simulation.reach(m.ReachRequest(target=goal, style="top", duration_s=1.0))
+        assert seen and all(g is not None and np.allclose(g, goal) for g in seen)  # during the motion
+        assert np.allclose(simulation.arm_state(simulation.snapshot(), 2).reach_goal, goal)  # and after it
+        with pytest.raises(Refused):
+            simulation.reach(m.ReachRequest(target=np.array([-1.5, 0.2, 0.0]), style="side", duration_s=1.0))
+        assert simulation.arm_state(simulation.snapshot(), 3).reach_goal is None  # no goal the arm goes to
+        simulation.controller.on_tick = publish
+        simulation.reach(m.ReachRequest(target=goal, style="top", duration_s=1.0))
+        simulation.home()
+        assert simulation.arm_state(simulation.snapshot(), 4).reach_goal is None
+    finally:
+        simulation.close()
+
+
 def test_a_restarted_world_never_shows_an_older_scene_counter() -> None:
     """A camera keeps the newest scene and ignores older ones; a restarted icub-sim must not look older
     than the one that died, or the camera would go on showing the dead world's scene."""

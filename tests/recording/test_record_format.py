@@ -58,7 +58,7 @@ def test_the_layout_is_what_the_format_says(recording):
         channels = {channel.topic: channel for channel in summary.channels.values()}
         arm = channels["icub/right_arm/state"]
         assert arm.message_encoding == "graspling-msgpack"
-        assert arm.metadata == {"kind": "publication", "schema": "ArmState", "schema_version": "1"}
+        assert arm.metadata == {"kind": "publication", "schema": "ArmState", "schema_version": "2"}
         schema = summary.schemas[arm.schema_id]
         assert schema.name == "ArmState" and schema.encoding == "graspling-msgpack"
         assert json.loads(schema.data)["fields"][:2] == ["stamp", "seq"]

@@ -19,7 +19,7 @@ from graspling.services.coordinator.experiment.lab import Learner, Robot
 from graspling.services.coordinator.experiment.plan import ExperimentConfig, TrialSpec, rng_for
 from graspling.services.coordinator.experiment.pool import RobotPool
 from graspling.services.coordinator.experiment.trial import Attempt, PerceptionCache, TrialSettings
-from graspling.shared.messages import TrainReply
+from graspling.shared.messages import EvaluateReply, TrainReply
 from graspling.shared.vocabulary import GraspStyle
 
 
@@ -33,6 +33,8 @@ class ProgressSink(Protocol):
     def add_planned(self, count: int) -> None: ...
 
     def trial_done(self, attempt: Attempt, replayed: bool) -> None: ...
+
+    def evaluated(self, style: str, name: str, reply: EvaluateReply) -> None: ...
 
     def note(self, text: str) -> None: ...
 
@@ -50,6 +52,9 @@ class NullProgress:
         return None
 
     def trial_done(self, attempt: Attempt, replayed: bool) -> None:
+        return None
+
+    def evaluated(self, style: str, name: str, reply: EvaluateReply) -> None:
         return None
 
     def note(self, text: str) -> None:

@@ -48,6 +48,7 @@ def run_evaluations(ctx: RunContext, style: GraspStyle) -> dict[str, EvaluateRep
         known = ctx.journal.step(step, EvaluateReply)
         if known is not None:
             results[name] = known
+            ctx.progress.evaluated(style, name, known)
             continue
         try:
             reply = learner_call(ctx, partial(ctx.learner.evaluate, request))
@@ -57,4 +58,5 @@ def run_evaluations(ctx: RunContext, style: GraspStyle) -> dict[str, EvaluateRep
             continue
         ctx.journal.set_step(step, reply)
         results[name] = reply
+        ctx.progress.evaluated(style, name, reply)
     return results

@@ -18,7 +18,7 @@ from tqdm import tqdm
 
 from graspling.services.coordinator.experiment.plan import TrialSpec
 from graspling.services.coordinator.experiment.trial import Attempt
-from graspling.shared.messages import CoordinatorStatus
+from graspling.shared.messages import CoordinatorStatus, CrossValidation, EvaluateReply, Tally
 
 
 class ConsoleProgress:
@@ -35,6 +35,9 @@ class ConsoleProgress:
         self.phase = ""
         self.object = ""
         self.seq = 0
+        # (style, stage, condition, run) -> [attempts, successes]; run "" or a learning-curve point's "curve-N"
+        self.tallies: dict[tuple[str, str, str, str], list[int]] = defaultdict(lambda: [0, 0])
+        self.evaluations: dict[tuple[str, str], CrossValidation] = {}
         self.mode_seconds: dict[str, float] = defaultdict(float)  # wall time per mode, for the report
         self._mode_started = time.monotonic()
         self._lock = threading.Lock()
@@ -71,11 +74,22 @@ class ConsoleProgress:
             self.trials += 1
             self.replayed += int(replayed)
             self.successes += int(attempt.success)
+            record = attempt.record
+            run = record.run_id[len(self.run_id) + 1 :] if record.run_id.startswith(self.run_id + ".") else ""
+            tally = self.tallies[(record.style, record.stage, record.condition, run)]
+            tally[0] += 1
+            tally[1] += int(attempt.success)
             if self.trials > self.planned:
                 self.planned = self.trials
                 self.bar.total = self.planned
             self.bar.update(1)
             self._postfix()
+
+    def evaluated(self, style: str, name: str, reply: EvaluateReply) -> None:
+        """A cross-validation came back (``name``: stage1, two_stage, control; the sweep is not a table)."""
+        if reply.axes:
+            with self._lock:
+                self.evaluations[(style, name)] = CrossValidation(style, name, reply.n_trials, list(reply.axes))
 
     def note(self, text: str) -> None:
         with self._lock:
@@ -103,6 +117,8 @@ class ConsoleProgress:
                 successes=self.successes,
                 planned=self.planned,
                 progress=min(1.0, self.trials / self.planned) if self.planned else 0.0,
+                tallies=[Tally(*key, *counts) for key, counts in sorted(self.tallies.items())],
+                cross_validation=list(self.evaluations.values()),
             )
 
     def close(self) -> None:
