@@ -10,8 +10,8 @@
 | `/api/robots` | the robot namespaces watched |
 | `/api/hand` | where each taxel is drawn |
 | `/api/state?ns=` | the newest world poses, arm, skin, box and status (JSON) |
-| `/api/depth.png?ns=` | the newest depth image (204 while there is none) |
-| `/api/cloud?ns=` | the decimated cloud, object points apart (:func:`.scene.cloud_bytes`; 204 while none) |
+| `/api/depth.png?ns=&after=` | the depth image of the newest camera frame (204 while none newer than `after`) |
+| `/api/cloud?ns=&after=` | the decimated cloud, object points apart (:func:`.scene.cloud_bytes`; 204 as above) |
 | `/api/geometry?ns=` | the shapes of every body (204 while world/geometry does not answer) |
 
 Every endpoint only reads; the handlers are plain functions, which Starlette runs in its thread pool, so
@@ -50,8 +50,10 @@ def create_app(watch: Watch) -> Starlette:
     """The app serving ``watch``'s robots."""
 
     def robot(request: Request) -> RobotWatch | None:
-        robots = watch.robots()
-        return robots.get(request.query_params.get("ns", watch.bus.namespace))
+        found = watch.robots().get(request.query_params.get("ns", watch.bus.namespace))
+        if found is not None:
+            found.touch()  # a page looks: subscribe (undone after a while without requests)
+        return found
 
     def index(request: Request) -> Response:
         return FileResponse(STATIC / "index.html", headers=NO_STORE)
@@ -74,24 +76,33 @@ def create_app(watch: Watch) -> Starlette:
             return JSONResponse({"error": "no such robot namespace"}, status_code=404)
         return JSONResponse(found.state(), headers=NO_STORE)
 
+    def after(request: Request) -> int | None:
+        """``?after=SEQ``: the page has that frame already (an answer only for a newer one)."""
+        text = request.query_params.get("after", "")
+        return int(text) if text.lstrip("-").isdigit() else None
+
+    def framed(answer: tuple[int, bytes] | None, media_type: str) -> Response:
+        if answer is None:
+            return Response(status_code=204)
+        seq, body = answer
+        return Response(body, media_type=media_type, headers={**NO_STORE, "X-Frame-Seq": str(seq)})
+
     def depth(request: Request) -> Response:
         found = robot(request)
-        png = None if found is None else found.depth_png()
-        return Response(status_code=204) if png is None else Response(png, media_type="image/png", headers=NO_STORE)
+        return framed(None if found is None else found.depth_png(after(request)), "image/png")
 
     def cloud(request: Request) -> Response:
         found = robot(request)
-        data = None if found is None else found.cloud()
-        if data is None:
-            return Response(status_code=204)
-        return Response(data, media_type="application/octet-stream", headers=NO_STORE)
+        return framed(None if found is None else found.cloud(after(request)), "application/octet-stream")
 
     def geometry(request: Request) -> Response:
         found = robot(request)
-        shapes = None if found is None else found.scene_geometry()
-        return Response(status_code=204) if shapes is None else JSONResponse(shapes, headers=NO_STORE)
+        shapes = None if found is None else found.geometry()
+        if shapes is None:
+            return Response(status_code=204)
+        return Response(shapes, media_type="application/json", headers=NO_STORE)
 
-    return Starlette(
+    app = Starlette(
         routes=[
             Route("/", index),
             Route("/vendor/{name}", vendor),
@@ -104,3 +115,5 @@ def create_app(watch: Watch) -> Starlette:
             Mount("/static", StaticFiles(directory=STATIC), name="static"),
         ]
     )
+    app.state.watch = watch
+    return app

@@ -1,8 +1,8 @@
 """What the live view draws, from bus messages: bus-free, so each piece is tested alone.
 
     from graspling.view import scene
-    png = scene.depth_png(frame.depth_mm)                     # the Kinect's depth, coloured, half size
-    points = scene.cloud_in_robot(frame, camera_to_robot)     # a decimated cloud in the robot frame
+    png = scene.depth_png(scene.depth_mm(frame.points))       # the Kinect's depth, coloured, half size
+    points = scene.cloud_in_robot(frame.points, camera_to_robot)   # a decimated cloud in the robot frame
     inside = scene.inside_box(points, features.bbox_center, features.bbox_size)
 
 Everything returned is JSON-ready (lists, floats rounded to what a browser can show) or bytes.
@@ -11,6 +11,7 @@ Everything returned is JSON-ready (lists, floats rounded to what a browser can s
 from __future__ import annotations
 
 import io
+import json
 from collections import defaultdict
 from collections.abc import Iterable
 from typing import Any
@@ -40,17 +41,18 @@ def depth_png(depth_mm: np.ndarray, scale: int = 2) -> bytes:
     return buffer.getvalue()
 
 
-def cloud_in_robot(frame: m.DepthFrame, camera_to_robot: np.ndarray, stride: int = CLOUD_STRIDE) -> np.ndarray:
-    """The depth frame's points (every ``stride``-th pixel) in the robot frame, (N, 3) float32, m."""
-    depth = np.asarray(frame.depth_mm)[::stride, ::stride].astype(np.float64) / 1000.0
-    rows, cols = np.mgrid[0 : frame.depth_mm.shape[0] : stride, 0 : frame.depth_mm.shape[1] : stride]
-    valid = depth > 0
-    z = depth[valid]
-    x = (cols[valid] - frame.cx) * z / frame.fx
-    y = (rows[valid] - frame.cy) * z / frame.fy
-    camera = np.stack([x, y, z], axis=1)
+def depth_mm(points: np.ndarray) -> np.ndarray:
+    """The depth image of an organized cloud (H x W x 3, kinect frame, NaN where no return): z in mm, 0 none."""
+    z = np.asarray(points)[..., 2]
+    return np.where(np.isfinite(z), np.round(z * 1000.0), 0.0).astype(np.uint16)
+
+
+def cloud_in_robot(points: np.ndarray, camera_to_robot: np.ndarray, stride: int = CLOUD_STRIDE) -> np.ndarray:
+    """An organized cloud's points (every ``stride``-th pixel, returns only) in the robot frame, (N, 3) f4, m."""
+    camera = np.asarray(points)[::stride, ::stride].reshape(-1, 3).astype(np.float64)
+    camera = camera[np.isfinite(camera).all(axis=1)]
     robot = camera @ np.asarray(camera_to_robot)[:3, :3].T + np.asarray(camera_to_robot)[:3, 3]
-    return robot.astype(np.float32)
+    return np.asarray(robot, dtype=np.float32)
 
 
 def inside_box(points: np.ndarray, center: np.ndarray, size: np.ndarray, margin_m: float = BOX_MARGIN_M) -> np.ndarray:
@@ -89,6 +91,11 @@ def geometry_json(geometry: m.SceneGeometry) -> dict[str, Any]:
             shapes.append(entry)
         bodies.append({"name": body.name, "shapes": shapes})
     return {"scene_seq": geometry.scene_seq, "bodies": bodies}
+
+
+def json_bytes(document: Any) -> bytes:
+    """``document`` as compact JSON (a large one, the geometry, is encoded once and served as it is)."""
+    return json.dumps(document, separators=(",", ":")).encode()
 
 
 def world_json(state: m.WorldState) -> dict[str, Any]:
@@ -191,7 +198,7 @@ def learning_curve(tallies: Iterable[m.Tally]) -> dict[str, dict[str, list[list[
     A learning-curve point's tests run under ``curve-N`` (trained on the first N stage-2 trials); the
     run's own tests are the full-data point, trained on every stage-2 trial of the style.
     """
-    stage2 = defaultdict(int)
+    stage2: dict[str, int] = defaultdict(int)
     tests: dict[tuple[str, str], list[tuple[int | None, int, int]]] = defaultdict(list)
     for tally in tallies:
         if tally.stage == "stage2" and not tally.run:

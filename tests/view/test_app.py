@@ -57,16 +57,23 @@ def test_nothing_published_yet_is_said_as_nothing(served) -> None:
     assert client.get("/api/state", params={"ns": "graspling/nobody"}).status_code == 404
 
 
-def test_the_skin_and_the_depth_follow_the_robot(served) -> None:
+def test_the_skin_and_the_camera_follow_the_robot(served) -> None:
     robot, client = served
     skin = robot.publisher(keys.SKIN)
-    depth = robot.publisher(keys.KINECT_DEPTH)
-    image = np.full((480, 640), 900, dtype=np.uint16)
+    points = np.full((480, 640, 3), np.nan, dtype=np.float32)
+    points[200:280, 300:340] = (0.0, 0.0, 0.9)  # something 0.9 m in front of the camera
+    asked: list[int] = []
+
+    def snapshot(request: m.SnapshotRequest) -> m.PointCloudFrame:
+        asked.append(request.min_scene_seq)
+        return m.PointCloudFrame(time.time(), 1, 1, points)  # one frame, however often asked
+
+    robot.serve(keys.KINECT_SNAPSHOT, snapshot)
+    robot.serve(keys.KINECT_TF, lambda _request: m.Transform("kinect", "robot", 0.01, 1.0, np.eye(4)))
 
     def published_and_seen() -> bool:
         skin.put(_skin({3: 200, 100: 40}))
-        depth.put(m.DepthFrame(time.time(), 7, 1, 525.0, 525.0, 319.5, 239.5, image))
-        taxels = client.get("/api/state").json()["taxels"]
+        taxels = client.get("/api/state").json()["taxels"]  # the first ask subscribes
         return taxels is not None and taxels[3] == 200
 
     wait_until(published_and_seen, 10, "the view to see the skin")
@@ -76,19 +83,58 @@ def test_the_skin_and_the_depth_follow_the_robot(served) -> None:
     png = client.get("/api/depth.png")
     assert png.headers["content-type"] == "image/png"
     assert Image.open(io.BytesIO(png.content)).size == (320, 240)
+    cloud = client.get("/api/cloud")
+    assert cloud.status_code == 200 and np.frombuffer(cloud.content[:8], "<u4").tolist() == [20 * 10, 0]
+    seq = int(png.headers["x-frame-seq"])
+    assert client.get("/api/depth.png", params={"after": seq}).status_code == 204  # nothing newer yet
+    for _ in range(5):
+        client.get("/api/depth.png")
+    assert len(asked) <= 3  # the camera is asked at most twice a second, however often the page polls
+
+
+def test_no_page_no_subscription(served) -> None:
+    """The view costs the stack nothing while no page looks: it subscribes on the first ask, and gives
+    the subscriptions up once pages stop asking."""
+    _robot, client = served
+    watched = client.app.state.watch.robots()["graspling"]
+    assert not watched.subscribed
+    client.get("/api/state")
+    assert watched.subscribed and not watched.release_if_idle(idle_s=60.0)
+    assert watched.release_if_idle(idle_s=0.0) and not watched.subscribed
 
 
 def test_the_view_only_reads() -> None:
-    """Its rpcs are the key table's non-acting ones, and no module of the view calls any other."""
+    """Its rpcs are the key table's non-acting ones, all asked through RobotWatch._ask, and nothing in the
+    view declares a publisher, a server or a token."""
     assert all(not key.acts for key in CALLED_KEYS)
     assert all(key.kind == keys.Kind.PUB for key in READ_KEYS)
     called = set()
     for path in VIEW_PACKAGE.glob("*.py"):
-        for node in ast.walk(ast.parse(path.read_text())):
-            if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and node.func.attr == "call":
-                key = node.args[0]
-                assert isinstance(key, ast.Attribute), f"{path.name}: a call whose key is not keys.<NAME>"
-                called.add(key.attr)
-            if isinstance(node, ast.Attribute) and node.attr in ("publisher", "serve", "declare_alive"):
-                raise AssertionError(f"{path.name} declares something on the bus: {node.attr}")
+        tree = ast.parse(path.read_text())
+        for function in (n for n in ast.walk(tree) if isinstance(n, ast.FunctionDef)):
+            for node in ast.walk(function):
+                if not (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)):
+                    continue
+                if node.func.attr == "call" and function.name != "_ask":
+                    raise AssertionError(f"{path.name}:{node.lineno}: an rpc called beside RobotWatch._ask")
+                if node.func.attr == "_ask":
+                    key = node.args[0]
+                    assert isinstance(key, ast.Attribute), f"{path.name}:{node.lineno}: a key that is not keys.X"
+                    called.add(key.attr)
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Attribute) and node.attr in ("publisher", "serve", "declare_alive", "put"):
+                raise AssertionError(f"{path.name} declares or sends something on the bus: {node.attr}")
     assert called == {name for name in dir(keys) if getattr(keys, name) in CALLED_KEYS}
+
+
+def test_a_second_robot_is_found_under_the_namespace(served) -> None:
+    robot, client = served
+    robot.view("graspling/sim2").declare_alive("icub-sim", "0.1.0")
+    watch = client.app.state.watch
+
+    def found() -> bool:
+        watch.refresh(timeout_s=0.5)
+        return "graspling/sim2" in client.get("/api/robots").json()["robots"]
+
+    wait_until(found, 10, "the view to find the robot of graspling/sim2")
+    assert client.get("/api/state", params={"ns": "graspling/sim2"}).json()["namespace"] == "graspling/sim2"

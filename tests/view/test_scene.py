@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import io
-import time
 
 import numpy as np
 import pytest
@@ -14,15 +13,19 @@ from graspling.shared import messages as m
 from graspling.view import scene
 
 
-def _depth(depth_mm: np.ndarray) -> m.DepthFrame:
-    return m.DepthFrame(time.time(), 1, 1, 525.0, 525.0, 319.5, 239.5, depth_mm.astype(np.uint16))
+def _cloud(depth_m: np.ndarray) -> np.ndarray:
+    """An organized cloud of a pinhole camera seeing ``depth_m`` (NaN: no return)."""
+    rows, cols = np.mgrid[0:480, 0:640]
+    return np.stack([(cols - 319.5) * depth_m / 525.0, (rows - 239.5) * depth_m / 525.0, depth_m], axis=-1)
 
 
 def test_the_depth_image_is_half_size_coloured_near_to_far_and_black_where_nothing_returns() -> None:
-    depth = np.full((480, 640), 600, dtype=np.uint16)
-    depth[:, 320:] = 1900
-    depth[:100, :] = 0
-    image = np.asarray(Image.open(io.BytesIO(scene.depth_png(depth))).convert("RGB")).astype(int)
+    depth = np.full((480, 640), 0.6)
+    depth[:, 320:] = 1.9
+    depth[:100, :] = np.nan
+    depth_mm = scene.depth_mm(_cloud(depth))
+    assert depth_mm[200, 10] == 600 and depth_mm[200, 600] == 1900 and depth_mm[50, 50] == 0
+    image = np.asarray(Image.open(io.BytesIO(scene.depth_png(depth_mm))).convert("RGB")).astype(int)
     assert image.shape == (240, 320, 3)
     assert (image[:50] == 0).all()  # no return
     near, far = image[150, 50], image[150, 250]
@@ -30,11 +33,11 @@ def test_the_depth_image_is_half_size_coloured_near_to_far_and_black_where_nothi
 
 
 def test_the_cloud_is_decimated_and_carried_into_the_robot_frame() -> None:
-    depth = np.full((480, 640), 1000, dtype=np.uint16)
-    depth[:, :320] = 0  # half the image returns nothing
+    depth = np.full((480, 640), 1.0)
+    depth[:, :320] = np.nan  # half the image returns nothing
     camera_to_robot = np.eye(4)
     camera_to_robot[:3, 3] = [0.5, -0.2, 0.1]
-    points = scene.cloud_in_robot(_depth(depth), camera_to_robot)
+    points = scene.cloud_in_robot(_cloud(depth).astype(np.float32), camera_to_robot)
     assert points.shape == (120 * 80, 3) and points.dtype == np.float32
     assert np.allclose(points[:, 2], 1.1)  # 1 m deep, shifted up 0.1 m
     assert points[:, 0].min() > 0.5  # only the right half of the image, x > principal point

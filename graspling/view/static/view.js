@@ -3,9 +3,10 @@
 "use strict";
 
 const STATE_MS = 200;    // world poses, arm, skin, status
-const DEPTH_MS = 250;    // the depth image
+const DEPTH_MS = 500;    // the depth image (the server asks the camera for a frame at most twice a second)
 const CLOUD_MS = 500;    // the decimated cloud
 const ROBOTS_MS = 3000;  // which robots there are
+const GEOMETRY_RETRY_MS = 1000;  // between asks for the shapes while world/state names a body they lack
 const SVG = "http://www.w3.org/2000/svg";
 
 const robots = new Map();  // namespace -> Robot
@@ -17,6 +18,11 @@ async function getJson(url) {
   if (response.status === 204) return null;
   if (!response.ok) throw new Error(`${url}: ${response.status}`);
   return response.json();
+}
+
+// a text set only when it changes: any write makes the browser lay out and repaint the page again
+function setText(element, text) {
+  if (element.textContent !== text) element.textContent = text;
 }
 
 function quaternion(q) { return new THREE.Quaternion(q[0], q[1], q[2], q[3]); }
@@ -65,7 +71,9 @@ function bodyMaterial(name) {
 
 class Scene3D {
   constructor(element) {
-    this.renderer = new THREE.WebGLRenderer({ antialias: true, preserveDrawingBuffer: true });
+    // no antialiasing: without a GPU the browser draws in software, and 4x samples cost 4x the time
+    this.renderer = new THREE.WebGLRenderer({ antialias: false });
+    this.renderer.setPixelRatio(1);
     this.renderer.setSize(element.clientWidth, element.clientHeight);
     this.renderer.setClearColor(0xeef1f4);
     element.appendChild(this.renderer.domElement);
@@ -81,6 +89,8 @@ class Scene3D {
     this.controls.target.set(-0.3, 0.05, 0.0);
     this.controls.update();
     this.controls.addEventListener("change", () => this.render());
+    this.drawn = "";  // what the last frame showed (poses, box, arm, cloud): a frame is drawn only on a change
+    this.cloudSeq = 0;
     this.bodies = new Map();  // name -> Object3D
     this.geometrySeq = null;
     this.points = null;
@@ -129,6 +139,7 @@ class Scene3D {
   }
 
   setCloud(buffer) {
+    this.cloudSeq += 1;
     const counts = new Uint32Array(buffer, 0, 2);
     const scene = new Float32Array(buffer, 8, counts[0] * 3);
     const object = new Float32Array(buffer, 8 + counts[0] * 12, counts[1] * 3);
@@ -164,6 +175,14 @@ class Scene3D {
   }
 
   render() { this.renderer.render(this.scene, this.camera); }
+
+  renderIfChanged(world, box, arm) {
+    const shown = JSON.stringify([world && world.positions, world && world.orientations, box, arm && arm.palm_position,
+      arm && arm.reach_goal, this.cloudSeq, this.geometrySeq]);
+    if (shown === this.drawn) return;
+    this.drawn = shown;
+    this.render();
+  }
 }
 
 // ------------------------------------------------------------------------------------------ a robot
@@ -211,6 +230,12 @@ class Robot {
     this.taxels = drawHand(node.querySelector("svg.hand"));
     this.busy = { state: false, depth: false, cloud: false, geometry: false };
     this.names = [];
+    this.geometryAskedAt = 0;
+    this.depthFrame = -1;  // the camera frames shown
+    this.cloudFrame = -1;
+    this.depthSeq = node.querySelector(".depth-seq");
+    this.litCount = node.querySelector(".lit-count");
+    this.armText = node.querySelector("p.arm");
   }
 
   query() { return `ns=${encodeURIComponent(this.namespace)}`; }
@@ -232,25 +257,28 @@ class Robot {
       }
       this.scene.setBox(state.box);
       this.scene.setArm(state.arm);
-      this.scene.render();
+      this.scene.renderIfChanged(state.world, state.box, state.arm);
       this.showTaxels(state.taxels);
       this.showArm(state.arm);
-      this.node.querySelector(".depth-seq").textContent = state.depth_seq === null ? "(no frames)" : `frame ${state.depth_seq}`;
+      setText(this.depthSeq, state.frame_seq === null ? "(no frame yet)" : `frame ${state.frame_seq}`);
       if (state.status) showStatus(state.status);
     });
   }
 
   pollGeometry() {
+    if (Date.now() - this.geometryAskedAt < GEOMETRY_RETRY_MS) return null;
+    this.geometryAskedAt = Date.now();
     return this.once("geometry", async () => {
       const geometry = await getJson(`/api/geometry?${this.query()}`);
-      if (geometry) this.scene.setGeometry(geometry);
+      if (geometry && geometry.scene_seq !== this.scene.geometrySeq) this.scene.setGeometry(geometry);
     });
   }
 
   pollDepth() {
     return this.once("depth", async () => {
-      const response = await fetch(`/api/depth.png?${this.query()}`, { cache: "no-store" });
-      if (response.status !== 200) return;
+      const response = await fetch(`/api/depth.png?${this.query()}&after=${this.depthFrame}`, { cache: "no-store" });
+      if (response.status !== 200) return;  // 204: no frame newer than the one shown
+      this.depthFrame = Number(response.headers.get("X-Frame-Seq"));
       const url = URL.createObjectURL(await response.blob());
       await new Promise((resolve) => { this.image.onload = resolve; this.image.onerror = resolve; this.image.src = url; });
       if (this.imageUrl) URL.revokeObjectURL(this.imageUrl);
@@ -260,10 +288,10 @@ class Robot {
 
   pollCloud() {
     return this.once("cloud", async () => {
-      const response = await fetch(`/api/cloud?${this.query()}`, { cache: "no-store" });
+      const response = await fetch(`/api/cloud?${this.query()}&after=${this.cloudFrame}`, { cache: "no-store" });
       if (response.status !== 200) return;
+      this.cloudFrame = Number(response.headers.get("X-Frame-Seq"));
       this.scene.setCloud(await response.arrayBuffer());
-      this.scene.render();
     });
   }
 
@@ -272,18 +300,20 @@ class Robot {
     for (const [slot, circle] of this.taxels) {
       const value = taxels ? taxels[slot] : 0;
       if (value > 0) lit += 1;
-      circle.setAttribute("fill", taxelColour(value));
+      if (circle.dataset.value !== String(value)) {  // only the taxels that changed are repainted
+        circle.dataset.value = String(value);
+        circle.setAttribute("fill", taxelColour(value));
+      }
     }
-    this.node.querySelector(".lit-count").textContent = String(lit);
+    setText(this.litCount, String(lit));
   }
 
   showArm(arm) {
-    const text = this.node.querySelector("p.arm");
-    if (!arm) { text.textContent = "no icub/right_arm/state"; return; }
+    if (!arm) { setText(this.armText, "no icub/right_arm/state"); return; }
     const goal = arm.reach_goal ? ` · reach goal ${arm.reach_goal.map((v) => v.toFixed(3)).join(", ")} m` : "";
     const torso = arm.torso_joints_deg ? ` · torso ${arm.torso_joints_deg.join(", ")}°` : "";
-    text.textContent = `palm ${arm.palm_position.map((v) => v.toFixed(3)).join(", ")} m${goal}${torso}` +
-      (arm.moving ? " · moving" : "");
+    setText(this.armText, `palm ${arm.palm_position.map((v) => v.toFixed(3)).join(", ")} m${goal}${torso}` +
+      (arm.moving ? " · moving" : ""));
   }
 }
 
@@ -302,13 +332,18 @@ function fillTable(table, rows) {
   }));
 }
 
+let shownStatus = "";
+
 function showStatus(status) {
+  const text = JSON.stringify(status);
+  if (text === shownStatus) return;  // the coordinator publishes once a second; the page asks 5 times
+  shownStatus = text;
   document.getElementById("no-experiment").hidden = true;
   document.getElementById("experiment-body").hidden = false;
   for (const field of ["mode", "style", "phase", "object", "trials", "planned", "successes"]) {
-    document.getElementById(field).textContent = String(status[field]);
+    setText(document.getElementById(field), String(status[field]));
   }
-  document.getElementById("run-id").textContent = status.run_id;
+  setText(document.getElementById("run-id"), status.run_id);
   fillTable(document.getElementById("tallies"), status.tallies.map((t) => [
     t.style, t.stage, t.condition, t.run || "—", t.attempts, t.successes,
     t.attempts ? `${Math.round(100 * t.successes / t.attempts)} %` : "—"]));
@@ -357,9 +392,9 @@ async function pollRobots() {
     for (const namespace of namespaces) {
       if (!robots.has(namespace)) robots.set(namespace, new Robot(namespace));
     }
-    document.getElementById("connection").textContent = `watching ${namespaces.join(", ")}`;
+    setText(document.getElementById("connection"), `watching ${namespaces.join(", ")}`);
   } catch (error) {
-    document.getElementById("connection").textContent = "the view server does not answer";
+    setText(document.getElementById("connection"), "the view server does not answer");
   }
 }
 
