@@ -20,6 +20,7 @@ import numpy as np
 from matplotlib import colormaps
 from PIL import Image
 
+from graspling.services.icub_sim.robot_model import TORSO_PORT_ORDER, ArmKinematics
 from graspling.shared import messages as m
 from graspling.shared.messages.icub import FINGERS, FINGERTIP_TAXELS, PALM_FIRST_SLOT, PALM_TAXELS, SKIN_SLOTS
 
@@ -108,8 +109,21 @@ def world_json(state: m.WorldState) -> dict[str, Any]:
     }
 
 
+_MODEL = ArmKinematics()  # iKin's iCubArm chain, torso included, with no joint offsets: the controller's model
+
+
+def arm_skeleton(arm: m.ArmState, torso: m.TorsoState) -> list[list[float]]:
+    """The arm as its joint readings and iKin's chain put it: the origin of each of the 10 joints (torso
+    pitch, roll, yaw, then the arm's seven) and the palm, robot frame, m. On a robot without world/state
+    (hardware) it is the arm the view draws; beside a simulated body it shows the controller's model."""
+    torso_chain = np.asarray(torso.joints)[list(TORSO_PORT_ORDER)]  # the port's yaw, roll, pitch reversed
+    frames = _MODEL.frames(np.concatenate([torso_chain, np.asarray(arm.arm_joints)]))
+    return _rounded([frame[:3, 3] for frame in frames])
+
+
 def arm_json(arm: m.ArmState, torso: m.TorsoState | None) -> dict[str, Any]:
-    """The palm, the reach's goal and the joints: what a robot without world/state still shows."""
+    """The palm, the reach's goal, the joints and the kinematic skeleton: what a robot without world/state
+    still shows."""
     return {
         "palm_position": _rounded(arm.palm_position),
         "palm_orientation": _rounded(arm.palm_orientation, 5),
@@ -117,6 +131,7 @@ def arm_json(arm: m.ArmState, torso: m.TorsoState | None) -> dict[str, Any]:
         "moving": bool(arm.moving),
         "arm_joints_deg": _rounded(np.degrees(arm.arm_joints), 1),
         "torso_joints_deg": None if torso is None else _rounded(np.degrees(torso.joints), 1),
+        "skeleton": None if torso is None else arm_skeleton(arm, torso),
     }
 
 

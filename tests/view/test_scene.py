@@ -90,3 +90,22 @@ def test_a_mesh_body_keeps_its_vertices_and_triangles() -> None:
     mesh, cube = drawn["bodies"][0]["shapes"]
     assert mesh["vertices"] == pytest.approx([0, 0, 0, 0.1, 0, 0, 0, 0.1, 0]) and mesh["triangles"] == [0, 1, 2]
     assert "vertices" not in cube and cube["size"] == pytest.approx([0.1, 0.2, 0.3])
+
+
+def test_the_skeleton_ends_at_the_palm_the_arm_state_reports() -> None:
+    """The kinematic skeleton is iKin's chain on the joint readings: its last point is the palm that
+    icub-sim's ArmState gives (the controller's model on the same encoders), whatever the torso does."""
+    from graspling.services.icub_sim.sim import IcubSim
+    from graspling.services.icub_sim.world import WorldConfig
+
+    simulation = IcubSim(WorldConfig(seed=2), snapshot_period_s=0.0)
+    try:
+        simulation.reach(m.ReachRequest(target=np.array([-0.30, 0.25, 0.10]), style="top", duration_s=1.0))
+        snapshot = simulation.snapshot(max_age_s=0.0)
+        arm, torso = simulation.arm_state(snapshot, 1), simulation.torso_state(snapshot, 1)
+        assert np.abs(torso.joints).max() > 0.01  # the torso took part in the reach
+        skeleton = scene.arm_skeleton(arm, torso)
+        assert len(skeleton) == 11
+        assert skeleton[-1] == pytest.approx(arm.palm_position.tolist(), abs=1e-4)
+    finally:
+        simulation.close()

@@ -105,7 +105,10 @@ class Scene3D {
     this.palm = new THREE.Mesh(new THREE.SphereBufferGeometry(0.006, 12, 8),
       new THREE.MeshBasicMaterial({ color: 0x2060ff }));
     this.palm.visible = false;
-    this.scene.add(this.box, this.goal, this.palm);
+    // the arm as its joint readings and iKin's chain put it (the controller's model; on hardware the arm)
+    this.skeleton = new THREE.Line(new THREE.BufferGeometry(), new THREE.LineBasicMaterial({ color: 0x1d3557 }));
+    this.skeleton.visible = false;
+    this.scene.add(this.box, this.goal, this.palm, this.skeleton);
     this.render();
   }
 
@@ -172,12 +175,17 @@ class Scene3D {
     if (this.goal.visible) this.goal.position.set(...arm.reach_goal);
     this.palm.visible = Boolean(arm);
     if (arm) this.palm.position.set(...arm.palm_position);
+    this.skeleton.visible = Boolean(arm && arm.skeleton);
+    if (this.skeleton.visible) {
+      this.skeleton.geometry.setAttribute("position", new THREE.Float32BufferAttribute(arm.skeleton.flat(), 3));
+      this.skeleton.geometry.computeBoundingSphere();
+    }
   }
 
   render() { this.renderer.render(this.scene, this.camera); }
 
   renderIfChanged(world, box, arm) {
-    const shown = JSON.stringify([world && world.positions, world && world.orientations, box, arm && arm.palm_position,
+    const shown = JSON.stringify([world && world.positions, world && world.orientations, box, arm && arm.skeleton,
       arm && arm.reach_goal, this.cloudSeq, this.geometrySeq]);
     if (shown === this.drawn) return;
     this.drawn = shown;
