@@ -10,7 +10,7 @@ It costs the stack nothing while no page looks: a robot's subscriptions are decl
 asks for it and undeclared after :data:`IDLE_S` without a request. It never switches a stream on for
 itself: the camera's frames come from ``kinect/snapshot`` (the newest frame of the scene world/state
 names, at most one per :data:`FRAME_EVERY_S`), not from a subscription that would have kinect-sim render
-30 frames a second, and the featurizer's box from one ``featurizer/features`` call per scene, not from
+30 frames a second, and the featurizer's box from one ``featurizer/features`` call each time the object moves, not from
 ``featurizer/object``, which would have the featurizer featurize every frame.
 
 It only reads: publications by subscription, and the rpcs that move nothing (:data:`CALLED_KEYS`, none of
@@ -40,6 +40,7 @@ CALLED_KEYS = (keys.KINECT_SNAPSHOT, keys.KINECT_TF, keys.FEATURES, keys.WORLD_G
 IDLE_S = 10.0  # a robot no page asked about for this long is no longer subscribed to
 FRAME_EVERY_S = 0.5  # at most two camera frames a second
 RETRY_S = 2.0  # between tries of an rpc that failed, or between boxes of a changing scene
+BOX_EVERY_S = 5.0  # without world/state (hardware): a box asked this often
 FRESH_S = 2.0  # a publication older than this is not shown
 GEOMETRY_RETRY_S = 1.0  # between asks for the shapes while world/state names a body they lack
 
@@ -58,7 +59,7 @@ class RobotWatch:
         self._frame_at = -FRAME_EVERY_S
         self._frame_lock = threading.Lock()
         self._features: m.ObjectFeatures | None = None
-        self._features_scene: int | None = None  # the scene the last box was asked for
+        self._features_key: tuple[Any, ...] | None = None  # what the last box was asked for (_box_key)
         self._geometry: tuple[int, bytes, set[str]] | None = None  # scene_seq, JSON, body names
         self._camera: np.ndarray | None = None
         self._tried: dict[str, float] = {}
@@ -130,13 +131,23 @@ class RobotWatch:
                 self._frame = self._ask(keys.KINECT_SNAPSHOT, request, 3.0) or self._frame
             return self._frame
 
+    def _box_key(self) -> tuple[Any, ...]:
+        """What the box depends on: the object and where it stands (to 5 mm) when world/state says so, else
+        a slot of :data:`BOX_EVERY_S` (hardware, no world/state). A motion that leaves the object where it
+        was asks the featurizer nothing."""
+        world: m.WorldState | None = self.newest(keys.WORLD_STATE)
+        if world is None:
+            return ("every", int(time.monotonic() // BOX_EVERY_S))
+        objects = [i for i, name in enumerate(world.names) if name.startswith("object/")]
+        return tuple((world.names[i], *np.round(np.asarray(world.positions[i]) / 0.005).astype(int)) for i in objects)
+
     def features(self) -> m.ObjectFeatures | None:
-        """The featurizer's box of the object in view, asked once per scene (at most every RETRY_S) on a
-        thread of its own, so a state poll never waits for a featurization."""
-        scene_seq = self._scene_seq()
-        if scene_seq != self._features_scene and self._due("features"):
-            self._features_scene = scene_seq
-            threading.Thread(target=self._featurize, args=(scene_seq,), name="view-features", daemon=True).start()
+        """The featurizer's box of the object in view, asked when the object moved (at most every RETRY_S)
+        on a thread of its own, so a state poll never waits for a featurization."""
+        key = self._box_key()
+        if key != self._features_key and self._due("features"):
+            self._features_key = key
+            threading.Thread(target=self._featurize, args=(self._scene_seq(),), daemon=True).start()
         return self._features
 
     def _featurize(self, scene_seq: int) -> None:

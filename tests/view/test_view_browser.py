@@ -135,9 +135,9 @@ def test_the_page_follows_a_quick_experiment(tmp_path: Path, browser: Any) -> No
         page = Page(browser, url)
         wait_until(lambda: page.number("#trials") >= 1, 300, "the page to count an attempt", 0.2, process=experiment)
         counted = page.number("#trials")
+        wait_until(lambda: page.number("#trials") > counted, 300, "the count to rise", 0.2, process=experiment)
         wait_until(lambda: page.number(".lit-count") > 0, 300, "taxels lit during a grasp", 0.1, process=experiment)
         lit = page.page.screenshot()
-        wait_until(lambda: page.number("#trials") > counted, 300, "the count to rise", 0.2, process=experiment)
         assert page.page.locator("#tallies tbody tr").count() >= 1  # the per-condition table fills in
         assert page.errors == [], page.errors
         keep = os.environ.get("GRASPLING_VIEW_SCREENSHOT")

@@ -106,7 +106,9 @@ class Scene3D {
       new THREE.MeshBasicMaterial({ color: 0x2060ff }));
     this.palm.visible = false;
     // the arm as its joint readings and iKin's chain put it (the controller's model; on hardware the arm)
-    this.skeleton = new THREE.Line(new THREE.BufferGeometry(), new THREE.LineBasicMaterial({ color: 0x1d3557 }));
+    this.skeleton = new THREE.Line(new THREE.BufferGeometry(),
+      new THREE.LineBasicMaterial({ color: 0x1d3557, depthTest: false }));  // drawn over the links it runs in
+    this.skeleton.renderOrder = 1;
     this.skeleton.visible = false;
     this.scene.add(this.box, this.goal, this.palm, this.skeleton);
     this.render();
