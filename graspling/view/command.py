@@ -8,7 +8,8 @@
 The page shows, per robot namespace (the bus's own and each ``<ns>/simN``): the depth image, the cloud
 with the featurizer's box and the reach's goal in 3-D beside the arm, hand and objects, the taxels on a
 hand map and the coordinator's status, tallies, learning curve and cross-validation tables. Exit codes:
-0 stopped by Ctrl-C or SIGTERM, 1 no bus, 2 bad arguments or the browser libraries are missing.
+0 stopped by Ctrl-C or SIGTERM, 1 no bus or the port cannot be served (in use), 2 bad arguments or the
+browser libraries are missing.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from __future__ import annotations
 import argparse
 import logging
 import signal
+import socket
 import sys
 import threading
 from types import FrameType
@@ -36,6 +38,18 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _cannot_serve(host: str, port: int) -> str | None:
+    """Why ``host:port`` cannot be listened on (in use, no such address), or None: said before anything
+    starts, in one line, rather than by the web server after the bus is open."""
+    try:
+        with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET) as probe:
+            probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            probe.bind((host, port))
+    except OSError as error:
+        return error.strerror or str(error)
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     import uvicorn
@@ -49,11 +63,16 @@ def main(argv: list[str] | None = None) -> int:
     if missing:
         print(f"graspling view: missing {', '.join(missing)}; deploy/setup.sh installs them", file=sys.stderr)
         return 2
+    problem = _cannot_serve(args.host, args.port)
+    if problem:
+        print(f"graspling view: cannot serve on {args.host}:{args.port}: {problem}", file=sys.stderr)
+        return 1
     config = bus_config_from(args)
     try:
         bus = Bus.open(config)
-    except zenoh.ZError as error:
-        print(f"graspling view: no bus at {', '.join(config.connect)} ({error})", file=sys.stderr)
+    except zenoh.ZError:
+        where = ", ".join(config.connect)
+        print(f"graspling view: no router answers at {where} (graspling up starts one)", file=sys.stderr)
         return 1
     stop = threading.Event()
     watch = Watch(bus)
