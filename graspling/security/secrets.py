@@ -157,6 +157,8 @@ def ensure(
 
 def container_files(folder: SecretsFolder) -> list[Path]:
     """The files compose's containers read (the router, the dictionary, the services, the experiment's
-    controller): the image's user must own them, since they are mounted with their host mode 0600."""
+    controller, the view's observer): the image's user must own them, since they are mounted with their host
+    mode 0600."""
     services = [folder.client_config(name) for name in policy.SERVICE_IDENTITIES]
-    return [folder.router_config, folder.dictionary, *services, folder.client_config(policy.CONTROLLER)]
+    roles = [folder.client_config(policy.CONTROLLER), folder.client_config(policy.OBSERVER)]
+    return [folder.router_config, folder.dictionary, *services, *roles]

@@ -1,6 +1,7 @@
-"""`docker compose up` for real: build the image, start the router and every always-on service, and see
-each one's liveliness token on the bus, from the host (through the router's port published on 127.0.0.1)
-and from a container on the compose network. Cleans up even on failure.
+"""`docker compose up` for real: build the image, make the secrets (`graspling up --secure --only-secrets
+--compose`), start the router, every always-on service and the live view, and see each service's liveliness
+token on the bus from the host as the observer (through the router's port published on 127.0.0.1), and the
+view's page on its published port. Cleans up even on failure.
 
 Needs a Docker engine (`deploy/start-dockerd.sh` starts one where dockerd is installed) and
 `docker compose` or `docker-compose`. Without a reachable image registry the base image is made
@@ -17,6 +18,7 @@ import socket
 import subprocess
 import sys
 import time
+import urllib.request
 import uuid
 from collections.abc import Iterator
 from pathlib import Path
@@ -89,18 +91,10 @@ def _run(
     return result
 
 
-def alive(connect: str, via: list[str] | None = None) -> tuple[set[tuple[str, str, int]], str]:
+def alive(connect: str, zenoh_config: Path) -> tuple[set[tuple[str, str, int]], str]:
     """(service, version, contract) of every token `graspling bus ls --json` sees, and its raw output."""
-    command = [
-        *(via or [sys.executable, "-m", "graspling"]),
-        "bus",
-        "ls",
-        "--json",
-        "--connect",
-        connect,
-        "--timeout",
-        "1.5",
-    ]
+    command = [sys.executable, "-m", "graspling", "bus", "ls", "--json", "--connect", connect, "--timeout", "1.5"]
+    command += ["--zenoh-config", str(zenoh_config)]
     try:
         result = subprocess.run(command, capture_output=True, text=True, timeout=60)
     except subprocess.TimeoutExpired:
@@ -135,9 +129,17 @@ def restart_counts(base: list[str], env: dict[str, str]) -> dict[str, int]:
     return counts
 
 
+def make_secrets(folder: Path) -> None:
+    """Every identity's credentials and config for compose (as root, owned by the image's user, who reads
+    them in the containers; otherwise the engine's user must be able to read them)."""
+    command = [sys.executable, "-m", "graspling", "up", "--secure", "--only-secrets", "--compose"]
+    _run([*command, "--secrets", str(folder)], timeout=120)
+
+
 @pytest.fixture(scope="module")
-def compose_project() -> Iterator[dict[str, object]]:
-    """Build the image, `compose up -d` router + expected services; `compose down -v` afterwards."""
+def compose_project(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, object]]:
+    """Build the image, make the secrets, `compose up -d` router + expected services + the view; `compose
+    down -v` afterwards."""
     no_docker_engine = _why_no_docker_engine()
     if no_docker_engine:
         pytest.skip(no_docker_engine)
@@ -152,17 +154,22 @@ def compose_project() -> Iterator[dict[str, object]]:
     print(build.stderr[-3000:])  # the build script's own timings: base, wheelhouse, docker build
 
     project = f"grasplingtest{uuid.uuid4().hex[:8]}"
-    port = _free_port()
+    port, view_port = _free_port(), _free_port()
+    secrets = tmp_path_factory.mktemp("secrets")
+    make_secrets(secrets)
     env = {k: v for k, v in os.environ.items() if not k.startswith(("GRASPLING_", "COMPOSE_"))}
     env.update(GRASPLING_IMAGE=IMAGE, GRASPLING_ROUTER_PORT=str(port), COMPOSE_PROJECT_NAME=project)
+    env.update(GRASPLING_SECRETS=str(secrets), GRASPLING_VIEW_PORT=str(view_port))
     base = [*compose, "--project-directory", str(REPO), "-f", str(REPO / "compose.yaml"), "-p", project]
     try:
         start = time.monotonic()
-        _run([*base, "up", "-d", "router", *services], timeout=300, env=env)
+        _run([*base, "up", "-d", "router", *services, "view"], timeout=300, env=env)
         timings["compose_up_returned_s"] = round(time.monotonic() - start, 1)
         yield {
             "services": services,
             "port": port,
+            "view_port": view_port,
+            "observer": secrets / "observer.json5",
             "project": project,
             "base": base,
             "env": env,
@@ -193,7 +200,7 @@ def test_compose_up_brings_every_service_token_to_the_bus(compose_project: dict[
 
     def every_token_seen() -> bool:
         nonlocal seen, output
-        seen, output = alive(f"tcp/127.0.0.1:{compose_project['port']}")
+        seen, output = alive(f"tcp/127.0.0.1:{compose_project['port']}", Path(str(compose_project["observer"])))
         for name, _, _ in seen:
             first_seen.setdefault(name, round(time.monotonic() - up_started, 1))
         if wanted <= {(name, version) for name, version, _ in seen}:
@@ -219,3 +226,17 @@ def test_compose_up_brings_every_service_token_to_the_bus(compose_project: dict[
     finally:
         timings["up_to_all_tokens_s"] = round(time.monotonic() - up_started, 1)
         print(f"tokens seen from the host: {sorted(seen)}; first seen after (s): {first_seen}")
+
+
+@pytest.mark.timeout(BUILD_TIMEOUT_S + TOKENS_TIMEOUT_S + 600)
+def test_compose_serves_the_live_view_on_its_published_port(compose_project: dict[str, object]) -> None:
+    url = f"http://127.0.0.1:{compose_project['view_port']}/api/robots"
+
+    def robots() -> list[str]:
+        try:
+            with urllib.request.urlopen(url, timeout=2.0) as answer:
+                return list(json.loads(answer.read())["robots"])
+        except OSError:
+            return []
+
+    assert wait_until(lambda: robots() == ["graspling"], TOKENS_TIMEOUT_S, "the view's page", POLL_INTERVAL_S)
