@@ -44,6 +44,40 @@ def stop_process(process: subprocess.Popen, timeout_s: float = 5.0) -> int | Non
 
 
 @contextmanager
+def service_beside(module: str, *flags: str) -> Iterator[tuple[Bus, subprocess.Popen]]:  # type: ignore[type-arg]
+    """A peer bus listening on a free loopback port and ``python -m module`` joined to it as a peer (quiet
+    logs, ``flags`` after); the service is stopped (:func:`stop_process`) and the bus closed after. Its exit
+    code is the process's ``returncode`` then."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    test_bus = Bus.open(BusConfig(mode="peer", connect=[], listen=[endpoint]))
+    command = [sys.executable, "-m", module, "--mode", "peer", "--connect", endpoint, "--log-level", "warning"]
+    service = subprocess.Popen([*command, *flags])
+    try:
+        yield test_bus, service
+    finally:
+        stop_process(service, 15.0)
+        test_bus.close()
+
+
+@contextmanager
+def graspling_up(folder: Path) -> Iterator[tuple[str, subprocess.Popen]]:  # type: ignore[type-arg]
+    """`graspling up` on a free loopback port, run in ``folder`` (its logs in folder/logs, the learner's
+    store below it), quiet; (endpoint, process), stopped after. The caller waits for what it needs alive."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    process = subprocess.Popen(
+        graspling_cmd("up", "--connect", endpoint, "--log-dir", str(folder / "logs")),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        cwd=folder,
+        env=dict(os.environ, PYTHONUNBUFFERED="1"),
+    )
+    try:
+        yield endpoint, process
+    finally:
+        stop_process(process, 30)
+
+
+@contextmanager
 def running_router() -> Iterator[tuple[str, subprocess.Popen]]:  # type: ignore[type-arg]
     """A `graspling router` process on a free loopback port: its endpoint and the process, stopped after."""
     port = free_port()

@@ -76,6 +76,12 @@ class KeyCount:
     lost: int = 0  # gaps in the publishers' seq
     malformed: int = 0
 
+    def add(self, stamp: float) -> None:
+        """One more sample, published at ``stamp``."""
+        self.samples += 1
+        self.first_stamp = stamp if self.first_stamp is None else min(self.first_stamp, stamp)
+        self.last_stamp = stamp if self.last_stamp is None else max(self.last_stamp, stamp)
+
 
 def key_figures(count: KeyCount, seconds: float) -> dict[str, Any]:
     """A publication's figures: rate from the publishers' stamps ((n - 1) / span), arrivals per second."""
@@ -163,11 +169,8 @@ class Watch:
 
     def _keep(self, count: KeyCount, message: Any) -> None:
         stamp = getattr(message, "stamp", None)
-        stamp = stamp if isinstance(stamp, float) else time.time()
         with self._lock:
-            count.samples += 1
-            count.first_stamp = stamp if count.first_stamp is None else min(count.first_stamp, stamp)
-            count.last_stamp = stamp if count.last_stamp is None else max(count.last_stamp, stamp)
+            count.add(stamp if isinstance(stamp, float) else time.time())
 
     def close(self) -> list[KeyCount]:
         """Stop watching; the counts, with each subscription's lost and malformed samples."""

@@ -78,9 +78,7 @@ class PointsCount:
     def _keep(self, frame: m.PointCloudFrame) -> None:
         count = self.count
         if count is not None:
-            count.samples += 1
-            count.first_stamp = frame.stamp if count.first_stamp is None else min(count.first_stamp, frame.stamp)
-            count.last_stamp = frame.stamp if count.last_stamp is None else max(count.last_stamp, frame.stamp)
+            count.add(frame.stamp)
 
     def start(self) -> None:
         self._dropped_at_start = self.subscription.stats.dropped

@@ -21,6 +21,7 @@ from matplotlib import colormaps
 from PIL import Image
 
 from graspling.services.icub_sim.robot_model import TORSO_PORT_ORDER, ArmKinematics
+from graspling.shared import codec
 from graspling.shared import messages as m
 from graspling.shared.messages.icub import FINGERS, FINGERTIP_TAXELS, PALM_FIRST_SLOT, PALM_TAXELS, SKIN_SLOTS
 
@@ -183,17 +184,7 @@ def status_json(status: m.CoordinatorStatus) -> dict[str, Any]:
         "successes": status.successes,
         "planned": status.planned,
         "progress": round(status.progress, 4),
-        "tallies": [
-            {
-                "style": t.style,
-                "stage": t.stage,
-                "condition": t.condition,
-                "run": t.run,
-                "attempts": t.attempts,
-                "successes": t.successes,
-            }
-            for t in status.tallies
-        ],
+        "tallies": [codec.to_builtins(tally) for tally in status.tallies],
         "learning_curve": learning_curve(status.tallies),
         "cross_validation": [
             {

@@ -9,9 +9,7 @@ scouting off.
 
 from __future__ import annotations
 
-import signal
 import subprocess
-import sys
 import threading
 import time
 from collections.abc import Iterator
@@ -21,10 +19,10 @@ import pytest
 
 from graspling.shared import codec, keys
 from graspling.shared import messages as m
-from graspling.shared.bus import Bus, BusConfig, request_raw
+from graspling.shared.bus import Bus, request_raw
 from graspling.shared.errors import RpcError
 from graspling.shared.feature_schema import FEATURE_SET, feature_names_of
-from tests.conftest import free_port
+from tests.conftest import service_beside
 from tests.featurizer.synthetic_scene import Primitive, Scene, render
 from tests.waiting import wait_for_answer, wait_until
 
@@ -78,41 +76,20 @@ class FakeKinect:
 
 @pytest.fixture(scope="module")
 def running() -> Iterator[tuple[Bus, subprocess.Popen]]:
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    test_bus = Bus.open(BusConfig(mode="peer", connect=[], listen=[endpoint]))
-    kinect = FakeKinect(test_bus)
-    featurizer = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "graspling.services.featurizer.service",
-            "--mode",
-            "peer",
-            "--connect",
-            endpoint,
-            "--log-level",
-            "warning",
-        ]
-    )
-    try:
-        wait_for_answer(
-            lambda: test_bus.call(keys.FEATURES, m.FeaturesRequest(min_scene_seq=1, timeout_s=2.0), timeout=5.0),
-            60.0,
-            "the featurizer to answer features",
-            interval_s=0.3,
-            process=featurizer,
-        )
-        yield test_bus, featurizer
-    finally:
-        featurizer.send_signal(signal.SIGTERM)
+    with service_beside("graspling.services.featurizer.service") as (test_bus, featurizer):
+        kinect = FakeKinect(test_bus)
         try:
-            code = featurizer.wait(timeout=10.0)
-        except subprocess.TimeoutExpired:
-            featurizer.kill()
-            code = featurizer.wait(timeout=5.0)
-        kinect.stop()
-        test_bus.close()
-    assert code == 0
+            wait_for_answer(
+                lambda: test_bus.call(keys.FEATURES, m.FeaturesRequest(min_scene_seq=1, timeout_s=2.0), timeout=5.0),
+                60.0,
+                "the featurizer to answer features",
+                interval_s=0.3,
+                process=featurizer,
+            )
+            yield test_bus, featurizer
+        finally:
+            kinect.stop()
+    assert featurizer.returncode == 0
 
 
 def test_features_of_the_can(running) -> None:

@@ -7,9 +7,7 @@ connected to the test's session on a free loopback port; multicast scouting is o
 from __future__ import annotations
 
 import math
-import signal
 import subprocess
-import sys
 import threading
 import time
 from collections.abc import Iterator
@@ -19,9 +17,9 @@ import pytest
 
 from graspling.shared import codec, keys
 from graspling.shared import messages as m
-from graspling.shared.bus import Bus, BusConfig, request_raw
+from graspling.shared.bus import Bus, request_raw
 from graspling.shared.errors import RpcError
-from tests.conftest import free_port
+from tests.conftest import service_beside
 from tests.waiting import wait_for_answer, wait_until
 
 pytestmark = pytest.mark.timeout(300)
@@ -31,29 +29,9 @@ OWNER = "test_icub_sim_service"  # the tests' id on the arm's lease: every motio
 
 @pytest.fixture(scope="module")
 def running() -> Iterator[tuple[Bus, subprocess.Popen]]:
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    test_bus = Bus.open(BusConfig(mode="peer", connect=[], listen=[endpoint]))
-    service = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "graspling.services.icub_sim.service",
-            "--mode",
-            "peer",
-            "--connect",
-            endpoint,
-            "--log-level",
-            "warning",
-            "--seed",
-            "0",
-            # a freshly calibrated body (offsets within 2 deg): the sequence aims the hand by hand
-            "--joint-offset-std-deg",
-            "1.0",
-            "--joint-offset-max-deg",
-            "2.0",
-        ]
-    )
-    try:
+    # a freshly calibrated body (offsets within 2 deg): the sequence aims the hand by hand
+    flags = ("--seed", "0", "--joint-offset-std-deg", "1.0", "--joint-offset-max-deg", "2.0")
+    with service_beside("graspling.services.icub_sim.service", *flags) as (test_bus, service):
         wait_for_answer(
             lambda: test_bus.call(keys.WORLD_OBJECTS, m.Empty(), timeout=5.0),
             90.0,
@@ -62,15 +40,7 @@ def running() -> Iterator[tuple[Bus, subprocess.Popen]]:
             process=service,
         )
         yield test_bus, service
-    finally:
-        service.send_signal(signal.SIGTERM)
-        try:
-            code = service.wait(timeout=15.0)
-        except subprocess.TimeoutExpired:
-            service.kill()
-            code = service.wait(timeout=5.0)
-        test_bus.close()
-    assert code == 0
+    assert service.returncode == 0
 
 
 class Counter:

@@ -7,9 +7,6 @@ a release lets the other in; a holder gone silent loses the arm, which opens the
 
 from __future__ import annotations
 
-import signal
-import subprocess
-import sys
 import threading
 from collections.abc import Iterator
 
@@ -18,10 +15,10 @@ import pytest
 
 from graspling.shared import codec, keys
 from graspling.shared import messages as m
-from graspling.shared.bus import Bus, BusConfig, request_raw
+from graspling.shared.bus import Bus, request_raw
 from graspling.shared.clients import IcubClient
 from graspling.shared.errors import RpcError
-from tests.conftest import free_port
+from tests.conftest import service_beside
 from tests.waiting import wait_for_answer, wait_until
 
 pytestmark = pytest.mark.timeout(300)
@@ -33,26 +30,8 @@ ELSEWHERE = np.array([-0.32, 0.22, 0.12])
 
 @pytest.fixture(scope="module")
 def running() -> Iterator[Bus]:
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    test_bus = Bus.open(BusConfig(mode="peer", connect=[], listen=[endpoint]))
-    service = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "graspling.services.icub_sim.service",
-            "--mode",
-            "peer",
-            "--connect",
-            endpoint,
-            "--log-level",
-            "warning",
-            "--seed",
-            "0",
-            "--lease-ttl-s",
-            str(TTL_S),
-        ]
-    )
-    try:
+    flags = ("--seed", "0", "--lease-ttl-s", str(TTL_S))
+    with service_beside("graspling.services.icub_sim.service", *flags) as (test_bus, service):
         wait_for_answer(
             lambda: test_bus.call(keys.ARM_LEASE, m.LeaseRequest(action="status"), timeout=5.0),
             90.0,
@@ -61,15 +40,7 @@ def running() -> Iterator[Bus]:
             process=service,
         )
         yield test_bus
-    finally:
-        service.send_signal(signal.SIGTERM)
-        try:
-            code = service.wait(timeout=15.0)
-        except subprocess.TimeoutExpired:
-            service.kill()
-            code = service.wait(timeout=5.0)
-        test_bus.close()
-    assert code == 0
+    assert service.returncode == 0
 
 
 class LatestArm:

@@ -21,7 +21,7 @@ import pytest
 from graspling.shared import codec, keys
 from graspling.shared import messages as m
 from graspling.shared.bus import Bus, BusConfig
-from tests.conftest import free_port, graspling_cmd, stop_process
+from tests.conftest import graspling_cmd, graspling_up
 from tests.system.test_experiment_faults import SMALL, all_alive
 from tests.waiting import wait_until
 
@@ -31,19 +31,9 @@ pytestmark = [pytest.mark.system, pytest.mark.timeout(600)]
 @pytest.fixture(scope="module")
 def up(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, Path]]:
     folder = tmp_path_factory.mktemp("up")
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    process = subprocess.Popen(
-        graspling_cmd("up", "--connect", endpoint, "--log-dir", str(folder / "logs")),
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        cwd=folder,
-        env=dict(os.environ, PYTHONUNBUFFERED="1"),
-    )
-    try:
+    with graspling_up(folder) as (endpoint, process):
         wait_until(lambda: all_alive(endpoint), 180, "`graspling up` to show its services alive", 0.5, process=process)
         yield endpoint, folder
-    finally:
-        stop_process(process, 15)
 
 
 def experiment(endpoint: str, out: Path) -> subprocess.CompletedProcess[str]:

@@ -25,7 +25,7 @@ from PIL import Image
 from graspling.shared.bus import Bus, BusConfig
 from graspling.shared.clients import WorldClient
 from graspling.view.browser import find_chromium, launch
-from tests.conftest import free_port, graspling_cmd, stop_process
+from tests.conftest import free_port, graspling_cmd, graspling_up, stop_process
 from tests.system.test_up import always_on_services, bus_ls
 from tests.waiting import wait_until
 
@@ -73,48 +73,37 @@ def _image(png: bytes) -> np.ndarray:
 
 
 def test_the_page_shows_the_running_stack_and_follows_the_scene(tmp_path: Path, browser: Any) -> None:
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
     port = free_port()
     url = f"http://127.0.0.1:{port}/"
-    up = subprocess.Popen(
-        graspling_cmd("up", "--connect", endpoint, "--log-dir", str(tmp_path / "logs")),
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        cwd=tmp_path,
-        env=dict(os.environ, PYTHONUNBUFFERED="1"),
-    )
-    view = subprocess.Popen(
-        graspling_cmd("view", "--port", str(port), "--connect", endpoint),
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    bus = None
-    try:
-        expected = sorted([*always_on_services(), "router"])
-        wait_until(lambda: bus_ls(endpoint) == expected, 120, "the stack to be alive", 0.5, process=up)
-        wait_until(lambda: _answers(url), 30, "the view to serve", 0.2, process=view)
-        page = Page(browser, url)
-        depth = page.page.locator("img.depth").first
-        page.page.wait_for_function("() => document.querySelector('img.depth')?.naturalWidth > 0", timeout=30_000)
-        first, first_depth = page.page.screenshot(), depth.screenshot()
-        taken = time.monotonic()
-        bus = Bus.open(BusConfig(connect=[endpoint]))
-        WorldClient(bus).place("soup_can", -0.30, 0.10, 0.0)  # the scene changes: so must the picture
-        wait_until(lambda: time.monotonic() - taken >= 4.0, 10, "4 s between the screenshots", 0.25)
-        second, second_depth = page.page.screenshot(), depth.screenshot()
-        for shot in (first, second):
-            assert _image(shot).std() > 10, "a blank page"
-        assert np.abs(_image(first_depth) - _image(second_depth)).mean() > 1.0, "the depth image did not change"
-        assert page.number(".lit-count") == 0  # nothing touches the hand
-        assert page.errors == [], page.errors
-        (tmp_path / "stack.png").write_bytes(second)
-    finally:
-        if bus is not None:
-            bus.close()
-        stop_process(view)
-        up.send_signal(signal.SIGINT)
-        stop_process(up, 30)
+    with graspling_up(tmp_path) as (endpoint, up):
+        view = subprocess.Popen(
+            graspling_cmd("view", "--port", str(port), "--connect", endpoint),
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        bus = None
+        try:
+            expected = sorted([*always_on_services(), "router"])
+            wait_until(lambda: bus_ls(endpoint) == expected, 120, "the stack to be alive", 0.5, process=up)
+            wait_until(lambda: _answers(url), 30, "the view to serve", 0.2, process=view)
+            page = Page(browser, url)
+            depth = page.page.locator("img.depth").first
+            page.page.wait_for_function("() => document.querySelector('img.depth')?.naturalWidth > 0", timeout=30_000)
+            first, first_depth = page.page.screenshot(), depth.screenshot()
+            taken = time.monotonic()
+            bus = Bus.open(BusConfig(connect=[endpoint]))
+            WorldClient(bus).place("soup_can", -0.30, 0.10, 0.0)  # the scene changes: so must the picture
+            wait_until(lambda: time.monotonic() - taken >= 4.0, 10, "4 s between the screenshots", 0.25)
+            second, second_depth = page.page.screenshot(), depth.screenshot()
+            for shot in (first, second):
+                assert _image(shot).std() > 10, "a blank page"
+            assert np.abs(_image(first_depth) - _image(second_depth)).mean() > 1.0, "the depth image did not change"
+            assert page.number(".lit-count") == 0  # nothing touches the hand
+            assert page.errors == [], page.errors
+        finally:
+            if bus is not None:
+                bus.close()
+            stop_process(view)
 
 
 def test_the_page_follows_a_quick_experiment(tmp_path: Path, browser: Any) -> None:
