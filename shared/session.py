@@ -8,6 +8,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 from dataclasses import dataclass
@@ -92,3 +93,21 @@ def open_session(config: BusConfig) -> zenoh.Session:
     session = zenoh.open(zenoh_config(config))
     guards.remember_endpoints(session, config.connect)
     return session
+
+
+def no_session_message(config: BusConfig, error: Exception) -> str:
+    """The one line to show when :func:`open_session` failed for ``config``. zenoh says the same for a
+    router that is not there and one that refused the credentials, so the line asks about both when a
+    config file (credentials) was given, and names the credentials a secure router wants when none was."""
+    reason = str(error).split(" at /")[0]  # zenoh's source location helps nobody here
+    with contextlib.suppress(zenoh.ZError, ValueError):  # an unreadable file: the reason says so
+        config = resolved(config)
+    where = ", ".join(config.connect) or "127.0.0.1:7447"
+    if config.zenoh_config:
+        question = f"is a router at {where}, and does it admit the credentials in {config.zenoh_config}?"
+    else:
+        question = (
+            f"is a router at {where}? `graspling up` starts one; "
+            "one started with --secure admits only clients given --zenoh-config FILE"
+        )
+    return f"cannot open the bus ({question}): {reason}"

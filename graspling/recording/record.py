@@ -42,6 +42,7 @@ from graspling.shared.bus import Bus, BusConfig, request_raw
 from graspling.shared.config import add_bus_arguments, bus_config_from
 from graspling.shared.errors import CallFailed, RpcError, error_document
 from graspling.shared.keys import AnyKey, Kind
+from graspling.shared.session import no_session_message
 
 # the rpc answers a replay can give again: the calibration, its truth, the catalog, the geometry
 RECORDED_RPCS: tuple[AnyKey, ...] = (keys.KINECT_TF, keys.KINECT_TF_TRUTH, keys.WORLD_OBJECTS, keys.WORLD_GEOMETRY)
@@ -391,8 +392,7 @@ def main(argv: list[str] | None = None) -> int:
             bus = Bus.open(config)
         except zenoh.ZError as error:
             out.unlink(missing_ok=True)
-            where = ", ".join(config.connect)
-            return _fail(args, f"cannot open the bus at {where}: {str(error).split(' at /')[0]}")
+            return _fail(args, no_session_message(config, error))
         with bus:
             report = record(bus, args, record_keys, stopping)
     if args.json:

@@ -46,6 +46,7 @@ from graspling.shared.bus import Bus
 from graspling.shared.config import add_bus_arguments, bus_config_from
 from graspling.shared.errors import BAD_REQUEST, NOT_FOUND, NOT_READY, TIMEOUT, RpcError, error_document
 from graspling.shared.keys import AnyKey, Kind
+from graspling.shared.session import no_session_message
 
 EXIT_OK, EXIT_BAD_INPUT = 0, 2
 REPLACEABLE = ("kinect-sim",)  # the services a replay can stand in for: sensors, whose output is all recorded
@@ -323,9 +324,7 @@ def replay(args: argparse.Namespace) -> int:
         try:
             bus = Bus.open(config)
         except zenoh.ZError as error:
-            raise BadInput(
-                f"cannot open the bus at {', '.join(config.connect)}: {str(error).split(' at /')[0]}"
-            ) from None
+            raise BadInput(no_session_message(config, error)) from None
         with bus:
             alive = {entry["service"] for entry in bus.alive(timeout_s=0.5)}
             plan = make_plan(recording, wanted, alive)

@@ -23,6 +23,7 @@ import threading
 from types import FrameType
 
 from graspling.shared.config import add_bus_arguments, bus_config_from
+from graspling.shared.session import no_session_message
 
 DEFAULT_PORT = 8765
 DISCOVERY_PERIOD_S = 3.0  # how often the view looks for robots that came up
@@ -70,9 +71,8 @@ def main(argv: list[str] | None = None) -> int:
     config = bus_config_from(args)
     try:
         bus = Bus.open(config)
-    except zenoh.ZError:
-        where = ", ".join(config.connect)
-        print(f"graspling view: no router answers at {where} (graspling up starts one)", file=sys.stderr)
+    except zenoh.ZError as error:
+        print(f"graspling view: {no_session_message(config, error)}", file=sys.stderr)
         return 1
     stop = threading.Event()
     watch = Watch(bus)

@@ -37,14 +37,22 @@ class FrameStore(Generic[F]):
     def __init__(self) -> None:
         self._condition = threading.Condition()
         self._newest: F | None = None
+        self._puts = 0  # how many times a frame was put: a put after a request means "checked since"
         self._closed = False
         self._waiters: list[Callable[[], bool]] = []  # each waiting caller's "is the newest frame mine?"
 
     def put(self, frame: F) -> None:
-        """Replace the newest frame and wake everyone waiting."""
+        """Replace the newest frame (or put the same one again: it still shows the scene) and wake
+        everyone waiting."""
         with self._condition:
             self._newest = frame
+            self._puts += 1
             self._condition.notify_all()
+
+    def puts(self) -> int:
+        """How many times a frame was put so far: pass it to :meth:`wait_for` as ``after_put``."""
+        with self._condition:
+            return self._puts
 
     def forget(self) -> None:
         """Drop the newest frame (the world it shows is gone); waiters wait for the next one."""
@@ -62,15 +70,15 @@ class FrameStore(Generic[F]):
         with self._condition:
             return any(not ready() for ready in self._waiters)
 
-    def wait_for(self, min_scene_seq: int, timeout_s: float, after_seq: int | None = None) -> F | None:
-        """The newest frame with ``scene_seq >= min_scene_seq`` (and ``seq > after_seq``, when given: a
-        frame measured after that one), waiting up to ``timeout_s`` for one; None on timeout. Raises
-        :class:`StoreClosed` if the store closes meanwhile."""
+    def wait_for(self, min_scene_seq: int, timeout_s: float, after_put: int | None = None) -> F | None:
+        """The newest frame with ``scene_seq >= min_scene_seq`` (and put after the ``after_put``-th put,
+        when given: a frame the camera confirmed after that moment), waiting up to ``timeout_s`` for one;
+        None on timeout. Raises :class:`StoreClosed` if the store closes meanwhile."""
 
         def ready() -> bool:
             frame = self._newest
             return self._closed or (
-                frame is not None and frame.scene_seq >= min_scene_seq and (after_seq is None or frame.seq > after_seq)
+                frame is not None and frame.scene_seq >= min_scene_seq and (after_put is None or self._puts > after_put)
             )
 
         with self._condition:

@@ -1,8 +1,11 @@
 """kinect-sim's logic without the bus: world states and geometry in, Kinect frames out.
 
 :class:`KinectSim` keeps the newest ``world/state``, knows when the replica needs (new) geometry from
-``world/geometry``, re-renders only when the scene moved, and re-noises every frame, as a real sensor's
-noise changes from frame to frame. Every frame carries the ``scene_seq`` of the world state it shows. A
+``world/geometry``, re-renders only when the scene moved, and re-noises every streamed frame, as a real sensor's
+noise changes from frame to frame. A snapshot is the first frame measured of the newest render: the
+same whoever else streams or asks, so a watcher never changes what the experiment sees (the noise of a
+render's first frame follows from the scene alone). Every frame carries the ``scene_seq`` of the world
+state it shows. A
 frame never claims a scene whose bodies it cannot draw yet: while new geometry is on its way, frames keep
 showing the last scene that was drawn completely (and say so by its ``scene_seq``). A geometry reply
 speaks for every body the world named before it was asked for; one it leaves out has no shapes.
@@ -30,8 +33,6 @@ from graspling.shared import messages as m
 
 log = logging.getLogger(__name__)
 
-POSITION_TOLERANCE = 1e-5  # m; bodies that moved less than this since the last render are not re-drawn
-ORIENTATION_TOLERANCE = 1e-5  # quaternion component change below which a body counts as still
 WORKSPACE_LIMIT = 100.0  # m; a body farther from the robot than this is a broken message
 
 
@@ -119,6 +120,7 @@ class KinectSim:
         self._rendered_key = 0  # what the render shows (scene_key), and the frames noised from it so far:
         self._frames_of_render = 0  # together they seed a frame's noise (see next_frame)
         self._rendered_epoch = 0  # the resync epoch of the render: an older one shows a world that is gone
+        self._first_of_render: m.PointCloudFrame | None = None  # what snapshots answer while the scene stays
         self._seq = 0
 
     # -- intake (any thread) --------------------------------------------------------------------------
@@ -220,9 +222,13 @@ class KinectSim:
         ]
 
     # -- output (the frame loop's thread) -----------------------------------------------------------
-    def next_frame(self, stamp: float) -> tuple[m.PointCloudFrame, m.DepthFrame] | None:
-        """The next frame (points and depth, same ``seq``), or None while there is nothing to show yet
-        (no world state, no geometry). Renders only if the scene moved since the last render."""
+    def next_frame(self, stamp: float, stream: bool = True) -> tuple[m.PointCloudFrame, m.DepthFrame] | None:
+        """One tick of the camera; None while there is nothing to show yet (no world state, no geometry).
+
+        Renders only if the scene moved since the last render, and puts the render's first frame in
+        :attr:`frames` for the snapshots. With ``stream`` it measures a new frame (points and depth, same
+        ``seq``) and returns it; without, it measures only a new render's first frame, returns None, and
+        costs next to nothing while the scene stays as it was."""
         with self._lock:
             state, replica, epoch = self._state, self._replica, self._epoch
             drawable = (
@@ -235,9 +241,23 @@ class KinectSim:
             self._rendered_state, self._rendered_replica = state, replica
             self._rendered_key, self._frames_of_render = scene_key(state), 0
             self._rendered_epoch = epoch
+            self._first_of_render = None
             self.stats.renders += 1
         if self._prepared is None or self._rendered_state is None or self._rendered_epoch != epoch:
             return None
+        made = self._measure(stamp) if stream or self._first_of_render is None else None
+        with self._lock:
+            if epoch != self._epoch:  # a resync came while this frame was measured: it shows the old world
+                return None
+        if made is not None and self._first_of_render is None:
+            self._first_of_render = made[0]
+        if self._first_of_render is not None:
+            self.frames.put(self._first_of_render)
+        return made if stream else None
+
+    def _measure(self, stamp: float) -> tuple[m.PointCloudFrame, m.DepthFrame]:
+        """A new frame of the current render, stamped ``stamp``."""
+        assert self._prepared is not None and self._rendered_state is not None
         # The noise is drawn from what the frame shows and how many frames of it came before, not from
         # every frame ever measured: the first frame of a scene is the same whenever (and on whichever of
         # several simulated robots) it is taken, so the same seed gives the same experiment.
@@ -247,6 +267,7 @@ class KinectSim:
         self._frames_of_render += 1
         measurement = self.camera.measure(self._prepared, rng)
         self._seq += 1
+        self.stats.frames += 1
         scene_seq = self._rendered_state.scene_seq
         intrinsics = self.camera.intrinsics
         points = m.PointCloudFrame(stamp=stamp, seq=self._seq, scene_seq=scene_seq, points=measurement.points)
@@ -260,14 +281,13 @@ class KinectSim:
             cy=intrinsics.cy,
             depth_mm=measurement.depth_mm,
         )
-        with self._lock:
-            if epoch != self._epoch:  # a resync came while this frame was measured: it shows the old world
-                return None
-        self.frames.put(points)
-        self.stats.frames += 1
         return points, depth
 
     def _needs_render(self, state: m.WorldState, replica: ReplicaScene) -> bool:
+        """Whether ``state`` shows another scene than the render: any body moved by 1 µm (the digest's
+        rounding), a body came or went, or the scene_seq changed. No coarser tolerance: a render kept
+        while the world moved on by less would make what a snapshot shows depend on when the camera
+        happened to render (streaming or not), not on the scene."""
         last = self._rendered_state
         if last is None or replica is not self._rendered_replica:
             return True
@@ -275,10 +295,7 @@ class KinectSim:
             return False
         if state.scene_seq != last.scene_seq or list(state.names) != list(last.names):
             return True
-        return bool(
-            np.abs(state.positions - last.positions).max(initial=0.0) > POSITION_TOLERANCE
-            or np.abs(state.orientations - last.orientations).max(initial=0.0) > ORIENTATION_TOLERANCE
-        )
+        return scene_key(state) != self._rendered_key
 
     # -- calibration --------------------------------------------------------------------------------
     def published_transform(self) -> m.Transform:

@@ -4,9 +4,9 @@
     python -m graspling.services.kinect_sim.service --connect tcp/127.0.0.1:7447 --seed 3
 
 Publishes ``kinect/points`` and ``kinect/depth`` at 30 Hz (wall clock) while anyone subscribes to either;
-answers ``kinect/snapshot`` (with the next frame, measured on the frame clock's next tick, when nobody
-streams),
-``tf/kinect/robot`` and the sim-only ``tf/kinect/robot/truth``. Reads ``world/state`` and fetches
+answers ``kinect/snapshot`` (the first frame of the scene as the frame clock's next tick finds it: the
+same whether or not anyone streams or other callers ask), ``tf/kinect/robot`` and the sim-only
+``tf/kinect/robot/truth``. Reads ``world/state`` and fetches
 ``world/geometry`` whenever the world names bodies the replica lacks. The logic lives in
 :mod:`.sensor`; this module only wires it to the bus.
 """
@@ -115,15 +115,10 @@ def serve(config: Config, bus: Bus, stopping: threading.Event) -> None:
     period = frame_period(config.rate_hz) / (1.0 + FRAME_CLOCK_MARGIN)
     points_out = bus.publisher(keys.KINECT_POINTS)
     depth_out = bus.publisher(keys.KINECT_DEPTH)
-    streaming = threading.Event()  # set while someone subscribes to the frames (each tick measures one)
 
-    def wanted() -> bool:
-        """Whether this tick's frame has a taker: a subscriber to either stream, or a snapshot waiting."""
-        if points_out.has_subscribers() or depth_out.has_subscribers():
-            streaming.set()
-            return True
-        streaming.clear()
-        return bool(sim.frames.waiting())
+    def streaming() -> bool:
+        """Whether anyone subscribes to either stream (then each tick measures a frame)."""
+        return bool(points_out.has_subscribers() or depth_out.has_subscribers())
 
     def on_world_state(state: m.WorldState) -> None:
         try:
@@ -144,9 +139,8 @@ def serve(config: Config, bus: Bus, stopping: threading.Event) -> None:
         began = time.monotonic()
         sim.wait_scene_settled(request.timeout_s)
         remaining_s = max(0.0, request.timeout_s - (time.monotonic() - began))
-        # while nobody streams, the newest frame may be old (the arm has moved since): wait for a new one
-        newest = sim.frames.newest()
-        after = newest.seq if newest is not None and not streaming.is_set() else None
+        # the newest frame may be old (the arm has moved since): wait for the next tick to look again
+        after = sim.frames.puts()
         try:
             frame = sim.frames.wait_for(request.min_scene_seq, remaining_s, after)
         except StoreClosed:
@@ -179,7 +173,7 @@ def serve(config: Config, bus: Bus, stopping: threading.Event) -> None:
         config.seed,
     )
     try:
-        _frame_loop(sim, points_out.put, depth_out.put, wanted, period, stopping)
+        _frame_loop(sim, points_out.put, depth_out.put, streaming, period, stopping)
     finally:
         sim.frames.close()
         fetcher.join(timeout=1.0)
@@ -210,7 +204,7 @@ def _frame_loop(
     sim: KinectSim,
     put_points: Callable[[m.PointCloudFrame], None],
     put_depth: Callable[[m.DepthFrame], None],
-    wanted: Callable[[], bool],
+    streaming: Callable[[], bool],
     period: float,
     stopping: threading.Event,
 ) -> None:
@@ -218,8 +212,9 @@ def _frame_loop(
     stamps the capture, not the moment the host got round to it). A frame that comes late (the machine
     was busy) is made up by the next ones following at once, so the rate holds on average; after a stall
     longer than ``MAX_CATCH_UP_S`` the clock restarts instead (those ticks are skipped, never numbered,
-    so no frame goes missing from the ``seq`` count). A tick nobody ``wanted`` measures nothing and is
-    not numbered either: rendering and measuring 30 frames a second for nobody cost a third of a core."""
+    so no frame goes missing from the ``seq`` count). A tick with nobody ``streaming`` measures a frame
+    only for a snapshot waiting on a scene not measured yet, and a tick with no taker at all does
+    nothing: rendering and measuring 30 frames a second for nobody cost a third of a core."""
     wall_minus_monotonic = time.time() - time.monotonic()
     next_due = time.monotonic()
     next_report = next_due + STATS_EVERY_S
@@ -229,7 +224,10 @@ def _frame_loop(
         if now < next_due:
             stopping.wait(next_due - now)
             continue
-        frame = sim.next_frame(next_due + wall_minus_monotonic) if wanted() else None
+        stream = streaming()
+        frame = None
+        if stream or sim.frames.waiting():
+            frame = sim.next_frame(next_due + wall_minus_monotonic, stream)
         if frame is not None:
             put_points(frame[0])
             put_depth(frame[1])

@@ -66,6 +66,53 @@ def test_the_first_frame_of_a_scene_is_the_same_whatever_was_measured_before():
     assert not np.array_equal(busy.next_frame(1.1)[0].points, expected.points, equal_nan=True)  # then fresh noise
 
 
+def test_a_snapshot_is_the_scenes_first_frame_whoever_streams_or_asks_before():
+    """What a snapshot shows follows from the scene alone: a camera that streamed frames, or answered
+    other snapshots of the scene first, hands the experiment the same frame as an idle one."""
+    geo, state = table_top_scene(scene_seq=1)
+    _, moved = table_top_scene(object_xy=(-0.40, 0.20), scene_seq=2)
+    idle, streaming = KinectSim(seed=4), KinectSim(seed=4)
+    for sim in (idle, streaming):
+        sim.on_world_state(state)
+        sim.on_geometry(geo)
+    assert idle.next_frame(0.0, stream=False) is None  # measured for the snapshot, not streamed
+    streamed = [streaming.next_frame(0.1 * i)[0] for i in range(4)]
+    assert not np.array_equal(streamed[1].points, streamed[2].points, equal_nan=True)  # the stream re-noises
+    for sim in (idle, streaming):
+        assert np.array_equal(sim.frames.newest().points, streamed[0].points, equal_nan=True)
+    frames_before = idle.stats.frames
+    for i in range(3):  # more snapshots of the unchanged scene: the same frame, nothing measured
+        idle.next_frame(1.0 + i, stream=False)
+    assert idle.stats.frames == frames_before and idle.frames.newest() is idle.frames.newest()
+    for sim in (idle, streaming):
+        sim.on_world_state(moved)
+    idle.next_frame(2.0, stream=False)
+    streaming.next_frame(2.0)
+    streaming.next_frame(2.1)
+    assert idle.frames.newest().scene_seq == streaming.frames.newest().scene_seq == 2
+    assert np.array_equal(idle.frames.newest().points, streaming.frames.newest().points, equal_nan=True)
+
+
+def test_a_move_of_a_few_micrometres_is_a_new_render():
+    """No tolerance beyond the digest's rounding: the render always shows the newest pose."""
+    geo, state = table_top_scene(scene_seq=1)
+    sim = KinectSim(seed=1)
+    sim.on_world_state(state)
+    sim.on_geometry(geo)
+    sim.next_frame(0.0, stream=False)
+    nudged = m.WorldState(
+        stamp=0.0,
+        seq=2,
+        scene_seq=1,
+        names=state.names,
+        positions=state.positions + 3e-6,
+        orientations=state.orientations,
+    )
+    sim.on_world_state(nudged)
+    sim.next_frame(0.1, stream=False)
+    assert sim.stats.renders == 2 and sim.stats.frames == 2
+
+
 def test_a_new_body_waits_for_geometry_and_frames_keep_the_old_scene():
     sim = KinectSim(seed=2)
     geo, state = table_top_scene(scene_seq=1)

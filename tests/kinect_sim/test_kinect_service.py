@@ -151,13 +151,24 @@ def test_points_and_depth_stream_at_30_hz_without_gaps(running):
     assert points.stats.dropped == 0 and depth.stats.dropped == 0 and len(depth_seqs) >= len(seqs) - 2
 
 
-def _snapshot_once_idle(bus: Bus, request: m.SnapshotRequest, deadline_s: float = 10.0) -> m.PointCloudFrame:
-    """A snapshot taken once the camera has noticed that nobody streams any more (a subscriber that just
-    left can still count as matched for a moment): two snapshots 0.3 s apart one frame apart."""
+SPOTS = ((-0.35, 0.15), (-0.40, 0.25))  # where the tests' object stands, in turn
+
+
+def _place_and_snapshot(bus: Bus, world: FakeWorld, spot: tuple[float, float]) -> m.PointCloudFrame:
+    """The object put at ``spot`` as a new scene, and the snapshot that shows it."""
+    scene = world.state.scene_seq + 1
+    world.place(spot, scene)
+    return bus.call(keys.KINECT_SNAPSHOT, m.SnapshotRequest(min_scene_seq=scene, timeout_s=5.0))
+
+
+def _snapshot_once_idle(bus: Bus, world: FakeWorld, deadline_s: float = 10.0) -> m.PointCloudFrame:
+    """A snapshot of a new scene taken once the camera has noticed that nobody streams any more (a
+    subscriber that just left can still count as matched for a moment): two new scenes 0.3 s apart
+    measured one frame apart."""
     snapshots: list[m.PointCloudFrame] = []
 
     def next_is_one_frame_on() -> m.PointCloudFrame | None:
-        frame = bus.call(keys.KINECT_SNAPSHOT, request)
+        frame = _place_and_snapshot(bus, world, SPOTS[len(snapshots) % 2])
         snapshots.append(frame)
         return frame if len(snapshots) > 1 and frame.seq == snapshots[-2].seq + 1 else None
 
@@ -166,14 +177,40 @@ def _snapshot_once_idle(bus: Bus, request: m.SnapshotRequest, deadline_s: float 
 
 
 def test_an_idle_camera_measures_only_the_frames_snapshots_ask_for(running):
-    bus, _ = running
-    request = m.SnapshotRequest(min_scene_seq=1, timeout_s=5.0)
-    first = _snapshot_once_idle(bus, request)
+    bus, world = running
+    first = _snapshot_once_idle(bus, world)
     time.sleep(1.0)  # not a wait: 30 ticks of the frame clock with nobody streaming, which must make no frame
-    second = bus.call(keys.KINECT_SNAPSHOT, request)
-    # the second snapshot is a new frame (measured after it was asked for), and none was made in between
-    assert second.seq == first.seq + 1
-    assert second.stamp > first.stamp + 0.9
+    again = bus.call(keys.KINECT_SNAPSHOT, m.SnapshotRequest(min_scene_seq=first.scene_seq, timeout_s=5.0))
+    # the scene stayed as it was: the same frame, and nothing measured for it
+    assert again.seq == first.seq and np.array_equal(again.points, first.points, equal_nan=True)
+    moved = _place_and_snapshot(bus, world, SPOTS[0])
+    # a new scene is a new frame (measured after it was asked for), and none was made in between
+    assert moved.seq == first.seq + 1 and moved.stamp > first.stamp + 0.9
+
+
+def test_a_snapshot_is_the_same_frame_whether_or_not_anyone_streams(running):
+    """A watcher of the camera (`bus hz`, a recorder) must not change what the experiment perceives:
+    the snapshot of a scene is the scene's first frame, however many frames were streamed since."""
+    bus, world = running
+    streamed: list[m.PointCloudFrame] = []
+    subscription = bus.subscribe(keys.KINECT_POINTS, streamed.append)
+    try:
+        wait_until(lambda: streamed, 10.0, "the first streamed frame")
+        scene = world.state.scene_seq + 1
+        world.place(SPOTS[1], scene)
+        wait_until(
+            lambda: sum(frame.scene_seq == scene for frame in streamed) >= 4, 10.0, "four frames of the new scene"
+        )
+        while_streaming = bus.call(keys.KINECT_SNAPSHOT, m.SnapshotRequest(min_scene_seq=scene, timeout_s=5.0))
+    finally:
+        subscription.close()
+    of_scene = [frame for frame in streamed if frame.scene_seq == scene]
+    assert while_streaming.seq == of_scene[0].seq < of_scene[-1].seq
+    _snapshot_once_idle(bus, world)  # ends with the object at SPOTS[0] or SPOTS[1]: put it elsewhere first
+    _place_and_snapshot(bus, world, (-0.30, 0.05))
+    idle = _place_and_snapshot(bus, world, SPOTS[1])  # the same scene again, nobody streaming
+    assert idle.seq > while_streaming.seq
+    assert np.array_equal(idle.points, while_streaming.points, equal_nan=True)
 
 
 def test_published_calibration_is_off_by_the_configured_error(running):

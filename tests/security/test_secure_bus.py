@@ -86,6 +86,16 @@ def test_a_client_without_credentials_or_with_a_wrong_password_cannot_join(secur
     wrong.write_text(json.dumps(config))
     with pytest.raises(zenoh.ZError):
         Bus.open(BusConfig(zenoh_config=str(wrong), open_timeout_s=2.0))
+    # the command line says which it may be: no router there, or credentials it does not admit
+    stranger = subprocess.run(
+        graspling_cmd("bus", "ls", "--connect", secure_bus.endpoint), capture_output=True, text=True, timeout=60
+    )
+    assert stranger.returncode == 2 and "--secure admits only clients given --zenoh-config" in stranger.stderr
+    refused = subprocess.run(
+        graspling_cmd("bus", "ls", "--zenoh-config", str(wrong)), capture_output=True, text=True, timeout=60
+    )
+    assert refused.returncode == 2 and f"does it admit the credentials in {wrong}?" in refused.stderr
+    assert secure_bus.endpoint.removeprefix("tcp/") in refused.stderr and "Traceback" not in refused.stderr
 
 
 def test_an_observer_reads_the_cloud_and_the_catalog(secure_bus: SecureBus) -> None:

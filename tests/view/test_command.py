@@ -12,7 +12,8 @@ def test_no_router_is_one_line_and_exit_1() -> None:
     command = graspling_cmd("view", "--connect", f"tcp/127.0.0.1:{free_port()}", "--port", str(free_port()))
     done = subprocess.run(command, capture_output=True, text=True, timeout=60)
     assert done.returncode == 1
-    assert done.stderr.strip().splitlines() == [done.stderr.strip()] and "no router answers at" in done.stderr
+    assert done.stderr.strip().splitlines() == [done.stderr.strip()]
+    assert "cannot open the bus (is a router at" in done.stderr
     assert "Traceback" not in done.stderr
 
 
