@@ -4,9 +4,10 @@
     graspling experiment --record --record-cloud-every 10       # one kinect reading in ten (3 Hz)
 
 The coordinator knows nothing of recording (a service never imports the command line's tools): this
-command opens the run as ``graspling experiment`` does, starts ``graspling record`` beside it as a
-child process on the run's bus (its first robot's namespace), runs the experiment and stops the recorder
-at the end, which closes the file and writes its report into ``<run folder>/bus-record.json``. The
+command opens the run as ``graspling experiment`` does, starts one ``graspling record`` per robot beside
+it as child processes on the run's bus, runs the experiment and stops the recorders at the end, which
+close their files and write their reports into ``<run folder>/bus-record.json`` (one robot) or
+``bus-sim1.mcap`` and ``bus-sim1-record.json`` … (``--sims N``: a replay stands in for one robot). The
 recorder waits for the router the run starts itself. Clouds and depth images are decimated
 (``--record-cloud-every N``, default ``DEFAULT_CLOUD_EVERY``: one reading a second) so a thesis run
 stays under the size docs/record-replay.md states. Recording costs the run CPU: a subscriber to
@@ -47,27 +48,45 @@ def split_record_flags(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
     return parser.parse_known_args(argv)
 
 
-def recording_path(folder: Path) -> Path:
-    """``bus.mcap``; a resumed run's later sessions get ``bus-2.mcap``, ``bus-3.mcap`` …"""
-    path, session = folder / RECORDING_NAME, 1
+def recording_path(folder: Path, robot: str | None = None) -> Path:
+    """``bus.mcap`` (``bus-<robot>.mcap`` for one of several robots); a resumed run's later sessions get
+    ``bus-2.mcap``, ``bus-3.mcap`` … (``bus-<robot>-2.mcap`` …)."""
+    stem = "bus" if robot is None else f"bus-{robot}"
+    path, session = folder / f"{stem}.mcap", 1
     while path.exists():
         session += 1
-        path = folder / f"bus-{session}.mcap"
+        path = folder / f"{stem}-{session}.mcap"
     return path
 
 
-def start_recorder(folder: Path, bus_flags: list[str], namespace: str, cloud_every: int) -> subprocess.Popen[bytes]:
-    """``graspling record`` of every default key into the folder's recording, its report beside it."""
-    command = [sys.executable, "-m", "graspling", "record", *RECORDED_KEYS, "--out", str(recording_path(folder))]
+def report_path(folder: Path, robot: str | None = None) -> Path:
+    """Where the recorder of ``robot`` (None: the only one) writes its report."""
+    return folder / (REPORT_NAME if robot is None else f"bus-{robot}-record.json")
+
+
+def robot_names(namespaces: list[str]) -> list[str | None]:
+    """Each robot's name in the recordings' file names: none for a lone robot (``bus.mcap``), else the
+    last part of its namespace (``graspling/sim2`` -> ``sim2``)."""
+    return [None] if len(namespaces) == 1 else [namespace.rsplit("/", 1)[-1] for namespace in namespaces]
+
+
+def start_recorder(
+    folder: Path, bus_flags: list[str], namespace: str, cloud_every: int, robot: str | None = None
+) -> subprocess.Popen[bytes]:
+    """``graspling record`` of every default key of ``namespace`` into the folder's recording of
+    ``robot``, its report beside it."""
+    out = recording_path(folder, robot)
+    command = [sys.executable, "-m", "graspling", "record", *RECORDED_KEYS, "--out", str(out)]
     command += ["--cloud-every", str(cloud_every), "--open-timeout", str(RECORDER_OPEN_TIMEOUT_S), "--json"]
     command += ["--parent-pid", str(os.getpid())]
     command += [*bus_flags, "--ns", namespace]
-    with open(folder / REPORT_NAME, "wb") as report, open(folder / "logs" / "recorder.log", "ab") as log:
+    log_name = "recorder.log" if robot is None else f"recorder-{robot}.log"
+    with open(report_path(folder, robot), "wb") as report, open(folder / "logs" / log_name, "ab") as log:
         # its own session: Ctrl-C at the terminal stops the run, and the run stops the recorder after it
         return subprocess.Popen(command, stdout=report, stderr=log, start_new_session=True)
 
 
-def stop_recorder(recorder: subprocess.Popen[bytes], folder: Path) -> str:
+def stop_recorder(recorder: subprocess.Popen[bytes], folder: Path, robot: str | None = None) -> str:
     """SIGTERM (the recorder then closes the file), and the one-line summary of its report."""
     if recorder.poll() is None:
         recorder.send_signal(signal.SIGTERM)
@@ -77,9 +96,10 @@ def stop_recorder(recorder: subprocess.Popen[bytes], folder: Path) -> str:
             recorder.kill()
             recorder.wait(5)
     try:
-        report = json.loads((folder / REPORT_NAME).read_text())
+        report = json.loads(report_path(folder, robot).read_text())
     except (OSError, ValueError):
-        return f"the recorder exited with code {recorder.returncode}; see {folder / 'logs' / 'recorder.log'}"
+        log_name = "recorder.log" if robot is None else f"recorder-{robot}.log"
+        return f"the recorder exited with code {recorder.returncode}; see {folder / 'logs' / log_name}"
     if "error" in report:
         return f"recording failed: {report['error']}"
     return (
@@ -101,15 +121,23 @@ def main(argv: list[str] | None = None) -> int:
     run = coordinator.open_run(coordinator.build_parser().parse_args(rest), began)
     (run.folder / "logs").mkdir(parents=True, exist_ok=True)
     bus_flags = _without_namespace(service_flags(run.bus_config))
-    recorder = start_recorder(run.folder, bus_flags, run.namespaces[0], flags.record_cloud_every)
+    robots = list(zip(robot_names(run.namespaces), run.namespaces, strict=True))
+    recorders = [
+        (robot, start_recorder(run.folder, bus_flags, namespace, flags.record_cloud_every, robot))
+        for robot, namespace in robots
+    ]
     try:
         return coordinator.run_experiment(run)
     finally:
-        print(f"graspling experiment: {stop_recorder(recorder, run.folder)}", file=sys.stderr, flush=True)
+        for _robot, recorder in recorders:  # SIGTERM to each first: they close their files side by side
+            if recorder.poll() is None:
+                recorder.send_signal(signal.SIGTERM)
+        for robot, recorder in recorders:
+            print(f"graspling experiment: {stop_recorder(recorder, run.folder, robot)}", file=sys.stderr, flush=True)
 
 
 def _without_namespace(bus_flags: list[str]) -> list[str]:
-    """The bus flags less ``--ns`` (the recorder is given the first robot's namespace instead)."""
+    """The bus flags less ``--ns`` (each recorder is given its robot's namespace instead)."""
     kept: list[str] = []
     skip = False
     for flag in bus_flags:

@@ -14,6 +14,8 @@ from graspling.recording import mcap_format as fmt
 from graspling.recording.experiment_record import (
     DEFAULT_CLOUD_EVERY,
     recording_path,
+    report_path,
+    robot_names,
     split_record_flags,
     start_recorder,
     stop_recorder,
@@ -39,6 +41,20 @@ def test_a_resumed_run_records_beside_the_first_session(tmp_path) -> None:
     (tmp_path / "bus.mcap").write_bytes(b"")
     (tmp_path / "bus-2.mcap").write_bytes(b"")
     assert recording_path(tmp_path) == tmp_path / "bus-3.mcap"
+
+
+def test_each_of_several_robots_gets_its_own_recording() -> None:
+    assert robot_names(["graspling"]) == [None]
+    assert robot_names(["graspling/sim1", "graspling/sim2"]) == ["sim1", "sim2"]
+
+
+def test_a_robots_recording_and_report_are_named_after_it(tmp_path) -> None:
+    assert recording_path(tmp_path, "sim2") == tmp_path / "bus-sim2.mcap"
+    assert report_path(tmp_path, "sim2") == tmp_path / "bus-sim2-record.json"
+    assert report_path(tmp_path) == tmp_path / "bus-record.json"
+    (tmp_path / "bus-sim2.mcap").write_bytes(b"")
+    assert recording_path(tmp_path, "sim2") == tmp_path / "bus-sim2-2.mcap"
+    assert recording_path(tmp_path, "sim1") == tmp_path / "bus-sim1.mcap"
 
 
 def test_the_recorder_beside_a_run_decimates_clouds_and_closes_its_file(router_endpoint: str, tmp_path) -> None:
