@@ -41,7 +41,7 @@ from graspling.json_stdout import CommandFailed, JsonOutput, json_alone_on_stdou
 from graspling.shared.bus import DEFAULT_ROUTER, BusConfig, temporary_bus
 from graspling.shared.config import add_bus_arguments, bus_config_from
 from graspling.shared.services import SERVICES, always_on, service
-from graspling.shared.session import no_session_message
+from graspling.shared.session import no_session_message, tried_endpoints
 
 BENCHES = {
     "bus": "graspling.bench.bus",
@@ -440,8 +440,8 @@ def _main(argv: list[str]) -> int:
         return handlers[args.verb](args)
     except zenoh.ZError as error:  # no router at --connect, a malformed endpoint: say so in one line
         config = bus_config_from(args) if hasattr(args, "connect") else BusConfig()
-        where = ", ".join(config.connect) or DEFAULT_ROUTER
-        raise CommandFailed("no_router", no_session_message(config, error), 2, connect=where) from None
+        message = no_session_message(config, error)
+        raise CommandFailed("no_router", message, 2, connect=tried_endpoints(config)) from None
 
 
 if __name__ == "__main__":

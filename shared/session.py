@@ -100,9 +100,7 @@ def no_session_message(config: BusConfig, error: Exception) -> str:
     router that is not there and one that refused the credentials, so the line asks about both when a
     config file (credentials) was given, and names the credentials a secure router wants when none was."""
     reason = str(error).split(" at /")[0]  # zenoh's source location helps nobody here
-    with contextlib.suppress(zenoh.ZError, ValueError):  # an unreadable file: the reason says so
-        config = resolved(config)
-    where = ", ".join(config.connect) or "127.0.0.1:7447"
+    where = tried_endpoints(config)
     if config.zenoh_config:
         question = f"is a router at {where}, and does it admit the credentials in {config.zenoh_config}?"
     else:
@@ -111,3 +109,11 @@ def no_session_message(config: BusConfig, error: Exception) -> str:
             "one started with --secure admits only clients given --zenoh-config FILE"
         )
     return f"cannot open the bus ({question}): {reason}"
+
+
+def tried_endpoints(config: BusConfig) -> str:
+    """The router endpoints a session for ``config`` connects to (its config file's, unless flags say
+    otherwise), comma-separated."""
+    with contextlib.suppress(zenoh.ZError, ValueError):  # an unreadable file: its own error says so
+        config = resolved(config)
+    return ", ".join(config.connect) or DEFAULT_ROUTER
