@@ -70,6 +70,11 @@ def robot_names(namespaces: list[str]) -> list[str | None]:
     return [None] if len(namespaces) == 1 else [namespace.rsplit("/", 1)[-1] for namespace in namespaces]
 
 
+def log_path(folder: Path, robot: str | None = None) -> Path:
+    """Where the recorder of ``robot`` (None: the only one) logs."""
+    return folder / "logs" / ("recorder.log" if robot is None else f"recorder-{robot}.log")
+
+
 def start_recorder(
     folder: Path, bus_flags: list[str], namespace: str, cloud_every: int, robot: str | None = None
 ) -> subprocess.Popen[bytes]:
@@ -80,32 +85,42 @@ def start_recorder(
     command += ["--cloud-every", str(cloud_every), "--open-timeout", str(RECORDER_OPEN_TIMEOUT_S), "--json"]
     command += ["--parent-pid", str(os.getpid())]
     command += [*bus_flags, "--ns", namespace]
-    log_name = "recorder.log" if robot is None else f"recorder-{robot}.log"
-    with open(report_path(folder, robot), "wb") as report, open(folder / "logs" / log_name, "ab") as log:
+    with open(report_path(folder, robot), "wb") as report, open(log_path(folder, robot), "ab") as log:
         # its own session: Ctrl-C at the terminal stops the run, and the run stops the recorder after it
         return subprocess.Popen(command, stdout=report, stderr=log, start_new_session=True)
 
 
-def stop_recorder(recorder: subprocess.Popen[bytes], folder: Path, robot: str | None = None) -> str:
-    """SIGTERM (the recorder then closes the file), and the one-line summary of its report."""
+def ask_to_stop(recorder: subprocess.Popen[bytes]) -> None:
+    """SIGTERM, once: the recorder then closes its file and writes its report. A second one could come
+    after it restored the default handler, and kill it before the report is out."""
     if recorder.poll() is None:
         recorder.send_signal(signal.SIGTERM)
-        try:
-            recorder.wait(RECORDER_STOP_TIMEOUT_S)
-        except subprocess.TimeoutExpired:
-            recorder.kill()
-            recorder.wait(5)
+
+
+def recorder_summary(recorder: subprocess.Popen[bytes], folder: Path, robot: str | None = None) -> str:
+    """Wait for a recorder asked to stop (killed after ``RECORDER_STOP_TIMEOUT_S``) and give the one-line
+    summary of its report."""
+    try:
+        recorder.wait(RECORDER_STOP_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        recorder.kill()
+        recorder.wait(5)
     try:
         report = json.loads(report_path(folder, robot).read_text())
     except (OSError, ValueError):
-        log_name = "recorder.log" if robot is None else f"recorder-{robot}.log"
-        return f"the recorder exited with code {recorder.returncode}; see {folder / 'logs' / log_name}"
+        return f"the recorder exited with code {recorder.returncode}; see {log_path(folder, robot)}"
     if "error" in report:
         return f"recording failed: {report['error']}"
     return (
         f"{report['out']}: {report['samples']} samples on {report['keys']} keys, {report['dropped']} dropped "
         f"({report['file_bytes'] / 1e6:.1f} MB)"
     )
+
+
+def stop_recorder(recorder: subprocess.Popen[bytes], folder: Path, robot: str | None = None) -> str:
+    """SIGTERM (the recorder then closes the file), and the one-line summary of its report."""
+    ask_to_stop(recorder)
+    return recorder_summary(recorder, folder, robot)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -129,11 +144,11 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return coordinator.run_experiment(run)
     finally:
-        for _robot, recorder in recorders:  # SIGTERM to each first: they close their files side by side
-            if recorder.poll() is None:
-                recorder.send_signal(signal.SIGTERM)
+        for _robot, recorder in recorders:  # each asked first: they close their files side by side
+            ask_to_stop(recorder)
         for robot, recorder in recorders:
-            print(f"graspling experiment: {stop_recorder(recorder, run.folder, robot)}", file=sys.stderr, flush=True)
+            summary = recorder_summary(recorder, run.folder, robot)
+            print(f"graspling experiment: {summary}", file=sys.stderr, flush=True)
 
 
 def _without_namespace(bus_flags: list[str]) -> list[str]:

@@ -8,10 +8,11 @@
 
 It costs the stack nothing while no page looks: a robot's subscriptions are declared when a page first
 asks for it and undeclared after :data:`IDLE_S` without a request. It never switches a stream on for
-itself: the camera's frames come from ``kinect/snapshot`` (the newest frame of the scene world/state
-names, at most one per :data:`FRAME_EVERY_S`), not from a subscription that would have kinect-sim render
-30 frames a second, and the featurizer's box from one ``featurizer/features`` call each time the object moves, not from
-``featurizer/object``, which would have the featurizer featurize every frame.
+itself: the camera's frames come from ``kinect/snapshot`` (the first frame of the scene world/state
+names, the one the experiment gets too, at most one per :data:`FRAME_EVERY_S`), not from a subscription
+that would have kinect-sim render 30 frames a second, and the featurizer's box from one
+``featurizer/features`` call each time the object moves, not from ``featurizer/object``, which would
+have the featurizer featurize every frame.
 
 It only reads: publications by subscription, and the rpcs that move nothing (:data:`CALLED_KEYS`, none of
 which ``acts`` in the key table; tests/view holds the code to that).
