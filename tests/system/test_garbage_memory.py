@@ -4,10 +4,13 @@ The issue measured +106 MB in caregiver-sim, +78 MB in the router and +90 MB in 
 garbage samples, still there after a soak. Here a router, kinect-sim (a ``world/state`` subscriber) and
 caregiver-sim (an ``icub/right_arm/state`` subscriber) run as their own processes; the test publishes
 20 samples of 30 MB on each key, and each process's resident memory, once settled, must have grown by at
-most ``MAX_GROWTH_MB``. Then it floods both keys three times with ~31 MB of garbage of legal size (random bytes
-just under ``max_bytes``): the first floods grow zenoh's own buffers to a high-water mark that stays
-(malloc_trim frees nothing of it: the memory is held, not merely cached by glibc); the third flood must
-add nothing (no leak).
+most ``MAX_GROWTH_MB``. Then it floods both keys with ~31 MB of garbage of legal size (random bytes just
+under ``max_bytes``), again and again: each flood grows zenoh's own buffers by ~20 MB per process until a
+high-water mark (~40 MB, measured) that stays (malloc_trim frees nothing of it: the memory is held, not
+merely cached by glibc). How many floods reach it depends on the machine's load (two on an idle machine,
+three on a busy one; a flood may add nothing and the next ~20 MB), so the test floods until two floods in a
+row add at most ``MAX_PLATEAU_FLOOD_MB`` to every process (at most ``MAX_GARBAGE_FLOODS`` floods), and the
+high-water mark must stay under ``MAX_HIGH_WATER_MB``: a leak keeps growing with every flood and fails both.
 """
 
 from __future__ import annotations
@@ -35,7 +38,10 @@ MIB = 1024 * 1024
 MAX_GROWTH_MB = 20.0
 BIG_SAMPLES = 20
 BIG_BYTES = 30 * MIB
-LEGAL_GARBAGE = 496  # samples of random bytes just under each key's max_bytes
+LEGAL_GARBAGE = 496  # samples of random bytes just under each key's max_bytes, per flood
+MAX_GARBAGE_FLOODS = 8
+MAX_PLATEAU_FLOOD_MB = 5.0
+MAX_HIGH_WATER_MB = 60.0
 
 
 def spawn(args: list[str], log: Path) -> subprocess.Popen:  # type: ignore[type-arg]
@@ -93,6 +99,11 @@ def flood(bus: Bus, samples: list[bytes], repeat: int) -> None:
             publisher.undeclare()
 
 
+def quiet(floods: list[dict[str, float]]) -> bool:
+    """Whether these are two floods that each added at most ``MAX_PLATEAU_FLOOD_MB`` to every process."""
+    return len(floods) == 2 and all(growth <= MAX_PLATEAU_FLOOD_MB for one in floods for growth in one.values())
+
+
 def test_garbage_and_oversized_samples_leave_no_memory_behind(stack) -> None:  # type: ignore[no-untyped-def]
     endpoint, processes = stack
     bus = Bus.open(BusConfig(mode="client", connect=[endpoint]))
@@ -104,22 +115,22 @@ def test_garbage_and_oversized_samples_leave_no_memory_behind(stack) -> None:  #
         before = {name: settled_rss_mb(process, name) for name, process in watched.items()}
         flood(bus, [rng.integers(0, 256, BIG_BYTES, dtype=np.uint8).tobytes()], BIG_SAMPLES)
         after_big = {name: settled_rss_mb(process, name) for name, process in watched.items()}
-        # garbage of legal size is decoded (and refused): the first floods grow zenoh's buffers to a
-        # high-water mark (measured), a third flood must add nothing
+        # garbage of legal size is decoded (and refused): floods until two in a row add (almost) nothing
         garbage = [rng.integers(0, 256, keys.ARM_STATE.max_bytes - 16, dtype=np.uint8).tobytes() for _ in range(8)]
-        flood(bus, garbage, LEGAL_GARBAGE // len(garbage))
-        flood(bus, garbage, LEGAL_GARBAGE // len(garbage))
-        after_first = {name: settled_rss_mb(process, name) for name, process in watched.items()}
-        flood(bus, garbage, LEGAL_GARBAGE // len(garbage))
-        after_second = {name: settled_rss_mb(process, name) for name, process in watched.items()}
+        floods: list[dict[str, float]] = []  # each flood's growth per process
+        settled = after_big
+        while len(floods) < MAX_GARBAGE_FLOODS and not quiet(floods[-2:]):
+            flood(bus, garbage, LEGAL_GARBAGE // len(garbage))
+            previous, settled = settled, {name: settled_rss_mb(process, name) for name, process in watched.items()}
+            floods.append({name: round(settled[name] - previous[name], 1) for name in before})
     finally:
         bus.close()
     big = {name: round(after_big[name] - before[name], 1) for name in before}
-    first = {name: round(after_first[name] - after_big[name], 1) for name in before}
-    second = {name: round(after_second[name] - after_first[name], 1) for name in before}
+    high_water = {name: round(settled[name] - after_big[name], 1) for name in before}
     print(f"resident memory (MB) before {before}; growth: 30 MB samples {big}")
-    print(f"growth: two garbage floods {first}, a third {second}")
+    print(f"growth: garbage floods {floods}, high-water mark {high_water}")
     for name, process in processes.items():
         assert process.poll() is None, f"{name} died"
     assert all(value <= MAX_GROWTH_MB for value in big.values()), big
-    assert all(value <= 5.0 for value in second.values()), second
+    assert quiet(floods[-2:]), f"still growing after {len(floods)} floods: {floods}"
+    assert all(value <= MAX_HIGH_WATER_MB for value in high_water.values()), high_water
