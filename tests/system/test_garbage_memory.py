@@ -7,8 +7,8 @@ caregiver-sim (an ``icub/right_arm/state`` subscriber) run as their own processe
 most ``MAX_GROWTH_MB``. Then it floods both keys with ~31 MB of garbage of legal size (random bytes just
 under ``max_bytes``), again and again: each flood grows zenoh's own buffers by ~20 MB per process until a
 high-water mark (~40 MB, measured) that stays (malloc_trim frees nothing of it: the memory is held, not
-merely cached by glibc). How many floods reach it depends on the machine's load (two on an idle machine,
-three on a busy one; a flood may add nothing and the next ~20 MB), so the test floods until two floods in a
+merely cached by glibc). How many floods reach it depends on the machine's load (one to three here; a
+flood may add nothing and the next ~20 MB), so the test floods until two floods in a
 row add at most ``MAX_PLATEAU_FLOOD_MB`` to every process (at most ``MAX_GARBAGE_FLOODS`` floods), and the
 high-water mark must stay under ``MAX_HIGH_WATER_MB``: a leak keeps growing with every flood and fails both.
 """
