@@ -117,12 +117,6 @@ def recorder_summary(recorder: subprocess.Popen[bytes], folder: Path, robot: str
     )
 
 
-def stop_recorder(recorder: subprocess.Popen[bytes], folder: Path, robot: str | None = None) -> str:
-    """SIGTERM (the recorder then closes the file), and the one-line summary of its report."""
-    ask_to_stop(recorder)
-    return recorder_summary(recorder, folder, robot)
-
-
 def main(argv: list[str] | None = None) -> int:
     """``graspling experiment [--record [--record-cloud-every N]] …``; without --record, the plain command."""
     from graspling.services.coordinator import service as coordinator

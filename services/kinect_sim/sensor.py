@@ -1,14 +1,14 @@
 """kinect-sim's logic without the bus: world states and geometry in, Kinect frames out.
 
 :class:`KinectSim` keeps the newest ``world/state``, knows when the replica needs (new) geometry from
-``world/geometry``, re-renders only when the scene moved, and re-noises every streamed frame, as a real sensor's
-noise changes from frame to frame. A snapshot is the first frame measured of the newest render: the
-same whoever else streams or asks, so a watcher never changes what the experiment sees (the noise of a
-render's first frame follows from the scene alone). Every frame carries the ``scene_seq`` of the world
-state it shows. A
-frame never claims a scene whose bodies it cannot draw yet: while new geometry is on its way, frames keep
-showing the last scene that was drawn completely (and say so by its ``scene_seq``). A geometry reply
-speaks for every body the world named before it was asked for; one it leaves out has no shapes.
+``world/geometry``, re-renders only when the scene moved, and re-noises every streamed frame, as a real
+sensor's noise changes from frame to frame. A snapshot is the first frame measured of the newest render:
+the same whoever else streams or asks, so a watcher never changes what the experiment sees (the noise of
+a render's first frame follows from the scene alone). Every frame carries the ``scene_seq`` of the world
+state it shows. A frame never claims a scene whose bodies it cannot draw yet: while new geometry is on its
+way, frames keep showing the last scene that was drawn completely (and say so by its ``scene_seq``). A
+geometry reply speaks for every body the world named before it was asked for; one it leaves out has no
+shapes.
 """
 
 from __future__ import annotations

@@ -13,12 +13,13 @@ import pytest
 from graspling.recording import mcap_format as fmt
 from graspling.recording.experiment_record import (
     DEFAULT_CLOUD_EVERY,
+    ask_to_stop,
+    recorder_summary,
     recording_path,
     report_path,
     robot_names,
     split_record_flags,
     start_recorder,
-    stop_recorder,
 )
 from graspling.shared import keys
 from graspling.shared import messages as m
@@ -72,7 +73,8 @@ def test_the_recorder_beside_a_run_decimates_clouds_and_closes_its_file(router_e
         path = tmp_path / "bus.mcap"
         wait_until(lambda: path.stat().st_size > 3 * points.nbytes, 60, "three kept clouds in the file")
     finally:
-        summary = stop_recorder(recorder, tmp_path)
+        ask_to_stop(recorder)
+        summary = recorder_summary(recorder, tmp_path)
         bus.close()
     report = json.loads((tmp_path / "bus-record.json").read_text())
     assert summary.startswith(str(tmp_path / "bus.mcap")) and f"{report['dropped']} dropped" in summary
