@@ -9,8 +9,10 @@ over to similar objects; before any success anywhere it fills the range space-fi
 offsets that already failed. ``OperatorExplorer`` is what the thesis' lab actually did: "the operator
 gives offsets to the system for a successful grasp" (§6.6.2) — the robot reaches to the middle of the
 range and a person moves the hand to where it grasps, before the grasp (the caregiver's correction, as
-in stage 2), so a stage-1 label is the offset plus that push. All are plain numpy and scipy; nothing
-here knows of a bus.
+in stage 2), so a stage-1 label is the offset plus that push. ``RegionExplorer`` goes beyond the thesis: with the
+same budget it keeps reaching after the first success to bound the success region along each axis, and
+its label is the region's estimated centre rather than whichever point of it held first. All are plain
+numpy and scipy; nothing here knows of a bus.
 """
 
 from __future__ import annotations
@@ -47,10 +49,17 @@ class ExploreContext:
 
 
 class Explorer(Protocol):
-    """A stage-1 strategy: propose an offset for a context, then learn the attempt's outcome."""
+    """A stage-1 strategy: propose an offset for a context, learn the attempt's outcome, say when it is done.
+
+    Stage 1 tries an object-position pair until ``done`` (or its budget is spent). Where ``label_reach``
+    is False the pair's label is a held try itself (``label`` says which offset: the first that held);
+    where it is True ``label`` is an offset not necessarily tried, and stage 1 reaches there once more
+    (within the budget) so that the label is a grasp that held, not a guess.
+    """
 
     name: str
     corrected: bool  # a person moves the hand before the grasp (the label is offset + correction)
+    label_reach: bool  # the label needs a reach of its own (it is an estimate, not a try that held)
 
     def propose(self, context: ExploreContext, rng: np.random.Generator) -> np.ndarray:
         """The offset (m, 3) to try next in ``context``."""
@@ -60,24 +69,74 @@ class Explorer(Protocol):
         """Record the outcome of trying ``offset`` in ``context``."""
         ...
 
+    def done(self, context: ExploreContext) -> bool:
+        """Whether ``context``'s object-position pair needs no more exploration tries."""
+        ...
 
-class RandomExplorer:
+    def label(self, context: ExploreContext) -> np.ndarray | None:
+        """The pair's stage-1 label offset (m, 3), or None while nothing has held there."""
+        ...
+
+
+class _HeldOffsets:
+    """The offsets that held per style and object-position pair: today's stop rule and label.
+
+    The thesis' explorers stop a pair at ``successes`` held grasps (``stage1_successes``) and label it
+    with what held; thread-safe because parallel robots report to one explorer.
+    """
+
+    def __init__(self, successes: int) -> None:
+        self.successes = successes
+        self._held: dict[tuple[str, str], list[np.ndarray]] = {}
+        self._lock = threading.Lock()
+
+    def observe(self, context: ExploreContext, offset: np.ndarray, success: bool) -> None:
+        if success:
+            with self._lock:
+                self._held.setdefault(_pair(context), []).append(np.asarray(offset, dtype=float).copy())
+
+    def done(self, context: ExploreContext) -> bool:
+        with self._lock:
+            return len(self._held.get(_pair(context), [])) >= self.successes
+
+    def label(self, context: ExploreContext) -> np.ndarray | None:
+        """The first offset that held (the operator's push, if any, is in that trial's record)."""
+        with self._lock:
+            held = self._held.get(_pair(context))
+            return None if not held else held[0].copy()
+
+
+class _LabelledByWhatHeld:
+    """``done`` and ``label`` of the thesis' explorers: a pair is done at its successes, labelled by them."""
+
+    _held: _HeldOffsets
+
+    def done(self, context: ExploreContext) -> bool:
+        return self._held.done(context)
+
+    def label(self, context: ExploreContext) -> np.ndarray | None:
+        return self._held.label(context)
+
+
+class RandomExplorer(_LabelledByWhatHeld):
     """The thesis' explorer: offsets uniform in the style's range, independent of everything seen."""
 
     name = "random"
     corrected = False
+    label_reach = False
 
-    def __init__(self, ranges: dict[str, Box3]) -> None:
+    def __init__(self, ranges: dict[str, Box3], successes: int = 1) -> None:
         self.ranges = ranges
+        self._held = _HeldOffsets(successes)
 
     def propose(self, context: ExploreContext, rng: np.random.Generator) -> np.ndarray:
-        return self.ranges[context.style].draw(rng)
+        return np.asarray(self.ranges[context.style].draw(rng), dtype=float)
 
     def observe(self, context: ExploreContext, offset: np.ndarray, success: bool) -> None:
-        return None  # random exploration learns nothing
+        self._held.observe(context, offset, success)  # random proposals learn nothing; the stop rule counts
 
 
-class OperatorExplorer:
+class OperatorExplorer(_LabelledByWhatHeld):
     """The thesis' lab: the robot reaches to the middle of the range, a person puts the hand where it grasps.
 
     The person is the caregiver of stage 2 (``caregiver/correct``: caregiver-sim, or someone at the
@@ -87,16 +146,18 @@ class OperatorExplorer:
 
     name = "operator"
     corrected = True
+    label_reach = False
 
-    def __init__(self, ranges: dict[str, Box3]) -> None:
+    def __init__(self, ranges: dict[str, Box3], successes: int = 1) -> None:
         self.ranges = ranges
+        self._held = _HeldOffsets(successes)
 
     def propose(self, context: ExploreContext, rng: np.random.Generator) -> np.ndarray:
         box = self.ranges[context.style]
         return np.asarray((np.asarray(box.low, dtype=float) + np.asarray(box.high, dtype=float)) / 2)
 
     def observe(self, context: ExploreContext, offset: np.ndarray, success: bool) -> None:
-        return None
+        self._held.observe(context, offset, success)
 
 
 @dataclass
@@ -106,7 +167,7 @@ class _History:
     contexts: list[str] = field(default_factory=list)  # "object/position" of each row
 
 
-class GuidedExplorer:
+class GuidedExplorer(_LabelledByWhatHeld):
     """Expected success from a GP classifier over (scaled offset, scaled context); argmax over candidates.
 
     Thread-safe: parallel robots share one explorer per style, so every success anywhere guides all.
@@ -115,11 +176,18 @@ class GuidedExplorer:
 
     name = "guided"
     corrected = False
+    label_reach = False
 
     def __init__(
-        self, ranges: dict[str, Box3], candidates: int = 256, max_history: int = 300, success_repulsion: float = 0.5
+        self,
+        ranges: dict[str, Box3],
+        candidates: int = 256,
+        max_history: int = 300,
+        success_repulsion: float = 0.5,
+        successes: int = 1,
     ) -> None:
         self.ranges = ranges
+        self._held = _HeldOffsets(successes)
         self.candidates = candidates
         self.max_history = max_history
         # once this context has a success, further proposals keep this far (scaled units) from it, so a
@@ -153,6 +221,7 @@ class GuidedExplorer:
         return np.asarray(offsets[int(np.argmax(score))], dtype=float)
 
     def observe(self, context: ExploreContext, offset: np.ndarray, success: bool) -> None:
+        self._held.observe(context, offset, success)
         row = self._inputs(np.asarray(offset, dtype=float)[None, :], context)[0]
         with self._lock:
             history = self._histories.setdefault(context.style, _History())
@@ -161,6 +230,12 @@ class GuidedExplorer:
             history.contexts.append(_context_id(context))
             if len(history.inputs) > self.max_history:
                 del history.inputs[0], history.labels[0], history.contexts[0]
+
+    def any_success(self, style: str) -> bool:
+        """Whether a grasp of ``style`` has held anywhere in the history (so the classifier has a target)."""
+        with self._lock:
+            history = self._histories.get(style)
+            return history is not None and 1 in history.labels
 
     # ------------------------------------------------------------------------------------ internals
 
@@ -280,15 +355,194 @@ def _context_id(context: ExploreContext) -> str:
     return f"{context.object}/{context.position_index}"
 
 
-def make_explorer(name: str, ranges: dict[str, Box3], candidates: int = 256) -> Explorer:
-    """An explorer by name: ``random`` (the thesis), ``guided`` (GP classifier) or ``operator`` (a person)."""
+def _pair(context: ExploreContext) -> tuple[str, str]:
+    """The style and object-position pair a try belongs to (what stage 1 budgets and labels)."""
+    return context.style, _context_id(context)
+
+
+@dataclass(frozen=True)
+class RegionBounds:
+    """What one pair's tries say about its success region, per axis (m, arrays of 3).
+
+    ``inner_*`` is the extent of the tries that held: the region reaches at least this far. ``outer_*``
+    is the nearest *clean* failure beyond it — one whose other two coordinates lie within the held
+    extent, so that (the region being an axis-aligned box) it failed because of this axis alone — or
+    the range's end: the region's edge lies in [outer_low, inner_low] and [inner_high, outer_high].
+    """
+
+    inner_low: np.ndarray
+    inner_high: np.ndarray
+    outer_low: np.ndarray
+    outer_high: np.ndarray
+
+    def centre(self) -> np.ndarray:
+        """The region's centre with each edge at the middle of its bracket."""
+        return np.asarray((self.inner_low + self.outer_low + self.inner_high + self.outer_high) / 4)
+
+    def uncertainty(self) -> np.ndarray:
+        """The largest error ``centre`` can have on each axis (m): half of each edge's bracket, averaged."""
+        return np.asarray(((self.inner_low - self.outer_low) + (self.outer_high - self.inner_high)) / 4)
+
+
+def region_bounds(held: np.ndarray, failed: np.ndarray, box: Box3) -> RegionBounds:
+    """Brackets of a success region's edges from held (n, 3) and failed (m, 3) offsets inside ``box``."""
+    inner_low, inner_high = held.min(axis=0), held.max(axis=0)
+    outer_low, outer_high = np.array(box.low, dtype=float), np.array(box.high, dtype=float)
+    inside = (failed >= inner_low - 1e-9) & (failed <= inner_high + 1e-9)  # per failure and axis
+    for axis in range(3):
+        others = np.delete(inside, axis, axis=1).all(axis=1)
+        below = failed[others & (failed[:, axis] < inner_low[axis]), axis]
+        above = failed[others & (failed[:, axis] > inner_high[axis]), axis]
+        if len(below):
+            outer_low[axis] = max(outer_low[axis], below.max())
+        if len(above):
+            outer_high[axis] = min(outer_high[axis], above.min())
+    return RegionBounds(inner_low, inner_high, outer_low, outer_high)
+
+
+@dataclass
+class _PairTries:
+    offsets: list[np.ndarray] = field(default_factory=list)  # m, every try of one object-position pair
+    held: list[bool] = field(default_factory=list)
+
+
+class RegionExplorer:
+    """Find a grasp as the guided explorer does, then bound its success region; label it with the centre.
+
+    Why brackets and not the GP's most certain success: a success region is, to the resolution stage 1
+    can afford, an axis-aligned box of offsets (each axis has its own "too shallow / too deep" edges).
+    For a box, every held try lies inside it and a failure whose other two coordinates are inside the
+    held extent lies beyond an edge of the remaining axis, so the held tries and those failures bracket
+    each of the six edges (:func:`region_bounds`); the centre of the bracketed edges comes with a
+    guaranteed error bound, which is what makes a stop rule honest. A GP classifier's argmax of P(held)
+    has no such bound and slides with its length scale and with where the tries happened to fall.
+
+    Before the pair's first success the proposals are the thesis' uniform draws until a grasp of the
+    style has held anywhere, then the guided explorer's (which carries over what other objects taught
+    it); not its space-filling start, whose farthest-from-every-failure picks crowd the range's corners
+    while success regions lie inside it. After the first success, each try is a probe along one axis
+    through the current centre estimate (kept inside the held extent, so a failure is clean), at the
+    middle of the widest edge bracket: the middle is where a binary outcome tells most about an edge
+    whose place in the bracket is unknown, and the widest bracket contributes most to the centre's
+    error. For a region symmetric per axis (a box, an ellipsoid) the middle of such a chord is the
+    region's centre on that axis, whichever line it is measured on.
+
+    A pair is ``done`` once the centre is pinned — its error bound is at most ``centre_tolerance_m`` on
+    every axis — or when one try of the ``budget`` is left for the label reach, or, with nothing held,
+    when the budget is spent. The label is the estimated centre, kept inside the held extent so that
+    the label reach lands where grasps held; where a reach there already failed, the held try nearest
+    the centre instead.
+    """
+
+    name = "region"
+    corrected = False
+    label_reach = True
+
+    def __init__(
+        self,
+        ranges: dict[str, Box3],
+        candidates: int = 256,
+        budget: int = 15,
+        centre_tolerance_m: float = 0.004,
+    ) -> None:
+        self.ranges = ranges
+        self.budget = budget  # tries per pair, the label reach included (stage1_max_attempts)
+        # 4 mm, a worst case (the typical error is about half): a sixth of the body's own palm miss (p95
+        # 2.5 cm). On synthetic boxes 1-6 cm wide in the 5 cm side range it stops about half the pairs
+        # early at a ~2 mm mean error; 2.5 mm stops almost none for the same error, 5 mm most for ~2.5 mm
+        self.centre_tolerance_m = centre_tolerance_m
+        self._search = GuidedExplorer(ranges, candidates=candidates)
+        self._pairs: dict[tuple[str, str], _PairTries] = {}
+        self._lock = threading.Lock()
+
+    def propose(self, context: ExploreContext, rng: np.random.Generator) -> np.ndarray:
+        bounds = self.bounds(context)
+        if bounds is None:
+            if self._search.any_success(context.style):
+                return self._search.propose(context, rng)
+            return np.asarray(self.ranges[context.style].draw(rng), dtype=float)
+        if self.done(context):
+            label = self.label(context)
+            assert label is not None  # something held, so there is a label
+            return label
+        gaps = np.stack([bounds.inner_low - bounds.outer_low, bounds.outer_high - bounds.inner_high])
+        side, axis = np.unravel_index(int(np.argmax(gaps)), gaps.shape)
+        probe = self._anchor(bounds)
+        inner = bounds.inner_low if side == 0 else bounds.inner_high
+        outer = bounds.outer_low if side == 0 else bounds.outer_high
+        probe[axis] = (inner[axis] + outer[axis]) / 2
+        return probe
+
+    def observe(self, context: ExploreContext, offset: np.ndarray, success: bool) -> None:
+        self._search.observe(context, offset, success)
+        with self._lock:
+            tries = self._pairs.setdefault(_pair(context), _PairTries())
+            tries.offsets.append(np.asarray(offset, dtype=float).copy())
+            tries.held.append(bool(success))
+
+    def done(self, context: ExploreContext) -> bool:
+        bounds = self.bounds(context)
+        tries = self.tries(context)
+        if bounds is None:
+            return tries >= self.budget
+        if tries >= self.budget - 1:
+            return True
+        return bool(bounds.uncertainty().max() <= self.centre_tolerance_m)
+
+    def label(self, context: ExploreContext) -> np.ndarray | None:
+        bounds = self.bounds(context)
+        if bounds is None:
+            return None
+        centre = self._anchor(bounds)
+        offsets, held = self._arrays(context)
+        failed = offsets[~held]
+        if len(failed) and np.linalg.norm(failed - centre, axis=1).min() <= self.centre_tolerance_m:
+            successes = offsets[held]
+            return np.asarray(successes[int(np.argmin(np.linalg.norm(successes - centre, axis=1)))])
+        return centre
+
+    def bounds(self, context: ExploreContext) -> RegionBounds | None:
+        """The pair's edge brackets so far; None while nothing has held there."""
+        offsets, held = self._arrays(context)
+        if not held.any():
+            return None
+        return region_bounds(offsets[held], offsets[~held], self.ranges[context.style])
+
+    def tries(self, context: ExploreContext) -> int:
+        """How many tries the pair has had (the label reach included, once observed)."""
+        with self._lock:
+            return len(self._pairs.get(_pair(context), _PairTries()).offsets)
+
+    def _arrays(self, context: ExploreContext) -> tuple[np.ndarray, np.ndarray]:
+        with self._lock:
+            tries = self._pairs.get(_pair(context), _PairTries())
+            offsets = np.array(tries.offsets, dtype=float).reshape(-1, 3)
+            return offsets, np.array(tries.held, dtype=bool)
+
+    @staticmethod
+    def _anchor(bounds: RegionBounds) -> np.ndarray:
+        """The centre estimate, moved into the held extent (inside a box region by construction)."""
+        return np.asarray(np.clip(bounds.centre(), bounds.inner_low, bounds.inner_high), dtype=float)
+
+
+def make_explorer(
+    name: str, ranges: dict[str, Box3], candidates: int = 256, successes: int = 1, budget: int = 15
+) -> Explorer:
+    """An explorer by name: ``random`` (the thesis), ``guided`` (GP classifier), ``operator`` (a person) or
+    ``region`` (bounds the success region, labels its centre).
+
+    ``successes`` is where the first three stop a pair (``stage1_successes``); ``budget`` is the tries
+    per pair the region explorer plans with, its label reach included (``stage1_max_attempts``).
+    """
     if name == "random":
-        return RandomExplorer(ranges)
+        return RandomExplorer(ranges, successes)
     if name == "guided":
-        return GuidedExplorer(ranges, candidates=candidates)
+        return GuidedExplorer(ranges, candidates=candidates, successes=successes)
     if name == "operator":
-        return OperatorExplorer(ranges)
-    raise KeyError(f"no exploration strategy {name!r}; known: random, guided, operator")
+        return OperatorExplorer(ranges, successes)
+    if name == "region":
+        return RegionExplorer(ranges, candidates=candidates, budget=budget)
+    raise KeyError(f"no exploration strategy {name!r}; known: random, guided, operator, region")
 
 
 def attempts_per_success(attempts: int, successes: int) -> float | None:
