@@ -246,6 +246,11 @@ def cmd_fidelity(args: argparse.Namespace, rest: list[str]) -> int:
     return int(module.main(rest) or 0)
 
 
+def cmd_knowledge(args: argparse.Namespace, rest: list[str]) -> int:
+    module = importlib.import_module("graspling.tools.caregiver_knowledge")
+    return int(module.main(rest) or 0)
+
+
 def cmd_view(args: argparse.Namespace, rest: list[str]) -> int:
     module = importlib.import_module("graspling.view.command")
     return int(module.main(rest) or 0)
@@ -333,6 +338,9 @@ def build_parser() -> argparse.ArgumentParser:
     verbs.add_parser("compare", help="two-stage against the control over several run folders", add_help=False)
     verbs.add_parser("fidelity", help="the simulated lab measured: workspace, success regions, errors", add_help=False)
     verbs.add_parser("view", help="a live, read-only view of the robots in the browser (see --help)", add_help=False)
+    verbs.add_parser(
+        "knowledge", help="the caregiver's measured success regions: make them (scan) or check them", add_help=False
+    )
     return parser
 
 
@@ -357,13 +365,14 @@ PASSTHROUGH = {
     "compare": cmd_compare,
     "fidelity": cmd_fidelity,
     "view": cmd_view,
+    "knowledge": cmd_knowledge,
 }
 
 
 # The verbs a person or a script runs to get an answer (run, router and up are long-lived processes whose
 # stdout is a log or a stream of events): their --json output is JSON alone, failures included, and none
 # ends in a traceback.
-TOOL_VERBS = frozenset({"bus", "bench", "experiment", "compare", "perceive", "record", "replay"})
+TOOL_VERBS = frozenset({"bus", "bench", "experiment", "compare", "perceive", "record", "replay", "knowledge"})
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -126,7 +126,7 @@ def stdout_kept_for_json() -> Iterator[IO[str]]:
         stream.close()
 
 
-def _progress_bars(enabled: bool) -> Callable[[str, int], Callable[[int], object]]:
+def progress_bars(enabled: bool) -> Callable[[str, int], Callable[[int], object]]:
     """One tqdm bar per phase on stderr; a phase's bar closes when the next starts (or with total 0)."""
     bars: list[Any] = []
 
@@ -166,7 +166,7 @@ def run(args: argparse.Namespace, argv: list[str]) -> dict[str, Any]:
 
     config = config_from(args)
     out = args.out or Path("runs") / time.strftime("fidelity-%Y%m%d-%H%M%S")
-    progress = _progress_bars(not args.no_progress)
+    progress = progress_bars(not args.no_progress)
     measurement = measure(config, progress)
     progress("", 0)  # close the last bar
     result = figures(measurement)

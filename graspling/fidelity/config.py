@@ -27,6 +27,10 @@ class FidelityConfig:
     # apart, as the palm error) or "seed" (the seed's body, which misses by its palm error everywhere)
     workspace_body: str = "calibrated"
     sims: int = 2  # simulated robots (processes) running trials in parallel
+    catalog: str | None = None  # the objects' catalog (icub-sim's YAML format); None = icub-sim's own
+    # False: no workspace map (the success regions and perception alone, at the stage-1 positions and the
+    # given ``positions``): what the caregiver's knowledge of a new catalog needs
+    workspace: bool = True
 
     def scan_deltas(self) -> list[float]:
         """The offsets (m) each axis is scanned at, relative to the good offset."""

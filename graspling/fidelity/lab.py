@@ -16,6 +16,7 @@ import multiprocessing
 import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -84,12 +85,13 @@ def lift_plan_error(controller: Controller, joints: np.ndarray, height_m: float)
 class _Worker:
     """What one process holds: the robot of the seed, the catalog, the truth threshold."""
 
-    def __init__(self, seed: int, rose_m: float) -> None:
+    def __init__(self, seed: int, rose_m: float, catalog: Path | None = None) -> None:
         self.seed = seed
         self.rose_m = rose_m
         self.robots = Robots()
         self.calibrated = Robots(world_overrides={"joint_offset_std_deg": 0.0, "position_loop_error": 0.0})
-        self.catalog = load_catalog(DEFAULT_CATALOG)
+        self.catalog_path = catalog
+        self.catalog = load_catalog(catalog or DEFAULT_CATALOG)
 
     def run(self, job: Job) -> dict[str, Any]:
         """The job's result, with the CPU seconds this process spent on it (``cpu_s``): on a shared
@@ -157,7 +159,7 @@ class _Worker:
         from graspling.services.featurizer.errors import FeaturizerError
 
         try:
-            errors = perception_error(job.object, job.x, job.y, job.yaw)
+            errors = perception_error(job.object, job.x, job.y, job.yaw, self.catalog_path)
         except FeaturizerError as error:
             return {"error": f"{error.code}: {error.message}"}
         return {style: [round(100 * float(v), 3) for v in error] for style, error in errors.items()}
@@ -170,9 +172,9 @@ class _Worker:
 _worker: _Worker | None = None  # this process's, in a pool's worker
 
 
-def _start_worker(seed: int, rose_m: float) -> None:
+def _start_worker(seed: int, rose_m: float, catalog: Path | None) -> None:
     global _worker
-    _worker = _Worker(seed, rose_m)
+    _worker = _Worker(seed, rose_m, catalog)
 
 
 def _run_indexed(item: tuple[int, Job]) -> tuple[int, dict[str, Any]]:
@@ -188,21 +190,24 @@ class Lab:
     file descriptors (the command points stdout at stderr before it opens the lab).
     """
 
-    def __init__(self, sims: int = 2, seed: int = 0, rose_m: float = 0.03) -> None:
+    def __init__(self, sims: int = 2, seed: int = 0, rose_m: float = 0.03, catalog: Path | None = None) -> None:
         if sims < 1:
             raise ValueError("sims must be at least 1")
         self.sims = sims
         self.seed = seed
         self.rose_m = rose_m
+        self.catalog = catalog
         self._pool: Any = None
         self._local: _Worker | None = None
 
     def __enter__(self) -> Lab:
         if self.sims == 1:
-            self._local = _Worker(self.seed, self.rose_m)
+            self._local = _Worker(self.seed, self.rose_m, self.catalog)
         else:
             context = multiprocessing.get_context("fork")
-            self._pool = context.Pool(self.sims, initializer=_start_worker, initargs=(self.seed, self.rose_m))
+            self._pool = context.Pool(
+                self.sims, initializer=_start_worker, initargs=(self.seed, self.rose_m, self.catalog)
+            )
         return self
 
     def __exit__(self, *exc: object) -> None:

@@ -22,6 +22,7 @@ import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -38,7 +39,7 @@ from graspling.fidelity.lab import (
 from graspling.services.icub_sim.catalog import DEFAULT_CATALOG
 from graspling.services.icub_sim.world import WorldConfig
 from graspling.shared import workspace
-from graspling.shared.catalog import load_catalog
+from graspling.shared.catalog import ObjectSpec, load_catalog
 from graspling.shared.vocabulary import GRASP_STYLES
 from graspling.tools.reliability import good_offset
 
@@ -91,19 +92,22 @@ def _timed(measurement: Measurement, phase: str) -> Iterator[None]:
 
 def measure(config: FidelityConfig, progress: Progress = _no_progress) -> Measurement:
     """Run the whole measurement on ``config.sims`` robots."""
-    catalog = load_catalog(DEFAULT_CATALOG)
+    catalog_path = Path(config.catalog) if config.catalog else None
+    catalog = load_catalog(catalog_path or DEFAULT_CATALOG)
     names = list(config.objects) if config.objects else [s.name for s in catalog.values() if s.set == "training"]
-    for name in [config.object, *names]:
+    for name in [config.object, *names] if config.workspace else names:
         if name not in catalog:
             raise ValueError(f"no object {name!r} in the catalog")
+    if not config.workspace and config.positions is None:
+        raise ValueError("without the workspace map the extra positions must be given (positions)")
     measurement = Measurement(config)
     started = time.monotonic()
-    with Lab(config.sims, config.seed, config.rose_m) as lab:
+    with Lab(config.sims, config.seed, config.rose_m, catalog_path) as lab:
         with _timed(measurement, "workspace"):
-            measurement.cells = _workspace(lab, config, progress)
+            measurement.cells = _workspace(lab, config, progress) if config.workspace else []
         measurement.positions, measurement.positions_from = _positions(measurement.cells, config)
         with _timed(measurement, "success_regions"):
-            measurement.scans = _scans(lab, config, names, measurement.positions, progress)
+            measurement.scans = _scans(lab, config, catalog, names, measurement.positions, progress)
         with _timed(measurement, "perception"):
             jobs = [PerceptionJob(name, x, y) for name in names for x, y in measurement.positions]
             results = lab.run(jobs, progress("perception", len(jobs)))
@@ -185,11 +189,11 @@ def _positions(cells: list[dict[str, Any]], config: FidelityConfig) -> tuple[lis
 def _scans(
     lab: Lab,
     config: FidelityConfig,
+    catalog: dict[str, ObjectSpec],
     names: list[str],
     positions: list[tuple[float, float]],
     progress: Progress,
 ) -> list[dict[str, Any]]:
-    catalog = load_catalog(DEFAULT_CATALOG)
     deltas = config.scan_deltas()
     rows: list[dict[str, Any]] = []
     unique: dict[tuple[str, str, tuple[float, float], tuple[float, float, float]], int] = {}
@@ -340,6 +344,12 @@ def _trial_cpu_mean(measurement: Measurement) -> float | None:
 
 
 Centres = dict[tuple[str, str, str, str], float]  # (style, object, position label, axis) -> centre cm
+
+
+def success_regions(measurement: Measurement) -> dict[str, Any]:
+    """Per style, object, position label and axis: the success region's centre (commanded and true palm,
+    cm) and width, as ``figures`` reports them under ``success_regions``."""
+    return _success_regions(measurement)[0]
 
 
 def _success_regions(measurement: Measurement) -> tuple[dict[str, Any], dict[str, float | None], Centres]:

@@ -10,6 +10,8 @@ the box rule and the calibration error together.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from graspling.bench.perception_error import measure
@@ -20,11 +22,13 @@ _KINECT = KinectConfig()
 LAB_CALIBRATION_ERROR = (_KINECT.rotation_error_deg, _KINECT.translation_error_m)  # deg, m
 
 
-def perception_error(name: str, x: float, y: float, yaw: float = 0.0) -> dict[str, np.ndarray]:
+def perception_error(
+    name: str, x: float, y: float, yaw: float = 0.0, catalog: Path | None = None
+) -> dict[str, np.ndarray]:
     """Perceived minus true grasp-surface centre (m, robot frame), per style, for catalog object ``name``
-    standing at (x, y) turned by ``yaw`` (rad).
+    (of ``catalog``, default icub-sim's) standing at (x, y) turned by ``yaw`` (rad).
 
     Raises the featurizer's ``FeaturizerError`` when it finds no object in the frame.
     """
-    rows = measure(name, x, y, yaw, GRASP_STYLES, ("visible",), LAB_CALIBRATION_ERROR)
+    rows = measure(name, x, y, yaw, GRASP_STYLES, ("visible",), LAB_CALIBRATION_ERROR, catalog)
     return {row.style: np.asarray(row.error, dtype=float) for row in rows}

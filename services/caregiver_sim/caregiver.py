@@ -1,9 +1,12 @@
 """The simulated caregiver of stage 2: a person who moves the held hand to where a grasp holds.
 
 What the person knows: where the object really is and how big it is (``world/truth``, the sim-only key
-a person's eyes stand in for) and a grasp rule — where the palm goes relative to the object for each
-grasp style, learned by "practice" in simulation (``graspling/tools/calibrate_caregiver.py``,
-stored in ``calibration.yaml``).
+a person's eyes stand in for) and, for each object they have handled, where its grasps hold: the centre
+of its success region at several table positions, measured by a scan (``knowledge.json``, made by
+``graspling knowledge``; :mod:`graspling.shared.caregiver_knowledge`), so
+they guide the hand to where *this* object grasps, as the thesis' person did. For an object they have
+no scan of they fall back on a grasp rule per style — one spot relative to the object's face, fitted by
+``graspling/tools/calibrate_caregiver.py`` and stored in ``calibration.yaml`` — and say so.
 What the person does: look at the hand, push it toward where it should be, look again, and push again
 (at most ``max_pushes`` times, until it is within ``tolerance_m``). Each push is an
 ``icub/right_arm/reach`` from where the controller believes the palm is by the error the person sees
@@ -30,16 +33,21 @@ Nothing here knows of a bus: the person acts through an :class:`Arm` (truth, rea
 
 from __future__ import annotations
 
+import logging
 import zlib
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
 
 from graspling.services.caregiver_sim.rules import GraspRule, true_surface_centre
+from graspling.shared.caregiver_knowledge import Knowledge
 from graspling.shared.errors import BUSY, FAILED, NOT_READY, RpcError
 from graspling.shared.messages import CorrectReply, ReachReply, WorldTruth
 from graspling.shared.vocabulary import GraspStyle
+
+log = logging.getLogger("graspling.caregiver")
 
 
 class Arm(Protocol):
@@ -86,20 +94,49 @@ def situation_key(truth: WorldTruth, style: str) -> int:
 
 
 class Caregiver:
-    """Corrects the held hand by the grasp rule of each style."""
+    """Corrects the held hand: to the measured centre of this object's success region where the person
+    knows the object (``knowledge``), else by the grasp rule of the style (the fallback, with a warning)."""
 
-    def __init__(self, rules: dict[str, GraspRule], settings: CaregiverSettings | None = None) -> None:
+    def __init__(
+        self,
+        rules: dict[str, GraspRule],
+        settings: CaregiverSettings | None = None,
+        knowledge: Knowledge | None = None,
+        warn: Callable[[str], None] = log.warning,
+    ) -> None:
         self.rules = rules
         self.settings = settings or CaregiverSettings()
+        self.knowledge = knowledge
+        self.warn = warn
         self.round_objects: dict[str, bool] = {}  # object -> its footprint is round (yaw changes nothing)
         self.last: CorrectionLog | None = None
+        self._warned: set[tuple[str, str]] = set()  # (style, object) the rule stood in for, said once each
 
-    def aim(self, style: str, truth: WorldTruth, rng: np.random.Generator) -> np.ndarray:
-        """Where the person wants the true palm: the rule's spot for this object, plus their eye–hand
-        noise on every axis."""
+    def spot(self, style: str, truth: WorldTruth) -> tuple[np.ndarray, str]:
+        """Where the person wants the true palm, before their noise, and what they went by: ``knowledge``
+        (this object's measured success region here, interpolated between the scanned positions) or
+        ``rule`` (the style's grasp rule: an object the person has no scan of)."""
+        name = truth.object or ""
+        round_footprint = self.round_objects.get(name, False)
+        if self.knowledge is not None:
+            x, y = (float(v) for v in truth.object_position[:2])
+            offset = self.knowledge.palm_offset(style, name, x, y, truth.object_size)
+            if offset is not None:
+                return np.asarray(true_surface_centre(truth, style, round_footprint) + offset), "knowledge"
         if style not in self.rules:
             raise RpcError("bad_request", f"no grasp rule for style {style!r}; known: {', '.join(self.rules)}", "style")
-        spot = self.rules[style].palm_target(truth, style, self.round_objects.get(truth.object or "", False))
+        if (style, name) not in self._warned:
+            self._warned.add((style, name))
+            size = np.round(100 * np.asarray(truth.object_size, dtype=float), 1).tolist()
+            self.warn(
+                f"no measured success region of {name!r} ({size} cm) for {style}: the person goes by the "
+                "style's grasp rule (graspling knowledge --scan makes it)"
+            )
+        return self.rules[style].palm_target(truth, style, round_footprint), "rule"
+
+    def aim(self, style: str, truth: WorldTruth, rng: np.random.Generator) -> np.ndarray:
+        """Where the person aims the true palm: :meth:`spot` plus their eye–hand noise on every axis."""
+        spot, _source = self.spot(style, truth)
         return np.asarray(spot + rng.normal(0.0, self.settings.noise_m, 3))
 
     def correct(

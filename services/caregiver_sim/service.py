@@ -4,12 +4,15 @@
     graspling run caregiver-sim --noise-m 0.005 --ns graspling/sim2
 
 While the hand is held before the grasp, a correction looks at ``world/truth`` (where the object and the
-palm really are), aims the palm at the calibrated grasp rule's spot (plus σ = 3 mm of human imprecision)
+palm really are), aims the palm at the centre of this object's measured success region there
+(``knowledge.json``; the calibrated grasp rule's spot for an object without one), plus σ = 3 mm of
+human imprecision,
 and pushes the hand there with ``icub/right_arm/reach`` — the motion a push on a compliant arm would
 cause. It pushes on the caller's behalf: each reach carries the request's ``owner`` (the caller's id on
 the arm's lease), so the correction moves the arm under the caller's lease and is no second commander.
 It answers the correction as the robot measured it (controller palm after − before). The logic lives in
-:mod:`.caregiver`; the rules in ``calibration.yaml`` (see docs/caregiver.md).
+:mod:`.caregiver`; the knowledge in ``knowledge.json``, the rules in ``calibration.yaml`` (see
+docs/caregiver.md).
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from graspling.services.caregiver_sim.rules import CALIBRATION_FILE, load_rules
 from graspling.shared import keys
 from graspling.shared import messages as m
 from graspling.shared.bus import Bus, Latest
+from graspling.shared.caregiver_knowledge import KNOWLEDGE_FILE, KnowledgeError, load_knowledge
 from graspling.shared.catalog import has_round_footprint
 from graspling.shared.clients import IcubClient, WorldClient
 from graspling.shared.config import section, setting
@@ -55,6 +59,11 @@ class Config(ServiceConfig):
         },
     )
     calibration: str = setting("", "grasp-rule YAML; empty = the calibration.yaml shipped with the service")
+    knowledge: str = setting(
+        "",
+        "the person's measured success regions (JSON); empty = the knowledge.json shipped with the service; "
+        "'none' = the grasp rules alone",
+    )
 
 
 def robot_gone(key: AnyKey, error: CallFailed) -> RpcError:
@@ -111,9 +120,20 @@ def serve(config: Config, bus: Bus, stopping: threading.Event) -> None:
     """Answer caregiver/correct until ``stopping`` is set."""
     path = Path(config.calibration) if config.calibration else CALIBRATION_FILE
     rules = load_rules(path)
-    caregiver = Caregiver(rules, config.person)
+    try:
+        knowledge = None if config.knowledge == "none" else load_knowledge(config.knowledge or None)
+    except KnowledgeError as error:  # one line in the log and a non-zero exit: no traceback, no token
+        log.error("cannot read the person's knowledge: %s", error)
+        raise SystemExit(1) from None
+    caregiver = Caregiver(rules, config.person, knowledge)
     arm = BusArm(bus)
     log.info("grasp rules from %s for %s; noise %.1f mm", path, ", ".join(rules), 1000 * config.person.noise_m)
+    if knowledge is not None:
+        log.info(
+            "success regions from %s: %s",
+            config.knowledge or KNOWLEDGE_FILE,
+            "; ".join(f"{style} {len(knowledge.objects(style))} objects" for style in ("side", "top")),
+        )
 
     def correct(request: m.CorrectRequest) -> m.CorrectReply:
         acting = arm.acting_for(request.owner)  # before anything: no owner, no correction
