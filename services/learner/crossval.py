@@ -19,6 +19,12 @@ Holding the hyper-parameters is what makes 4,500 fits a few seconds instead of h
 with restarts costs ~0.3 s; a fold with held hyper-parameters is one batched 27x27 Cholesky solve). It lets
 the test rows inform three numbers per axis; ``refit_per_fold=True`` re-fits them in every fold (with the
 same restarts) to measure what that costs — use it with few repeats.
+
+Leaving one object out (``folds_by="object"``): one fold per object, holding out every trial of that
+object, so each prediction is of an object the fold's models never saw — what a robot meets. The folds
+are the objects in sorted order, deterministic, so there is one repeat and no seed. The same things are
+re-fitted and held as above. For stage 2 the held-out object's stage-1 offset inputs stay as recorded:
+stage 1 was trained at the fixed positions on the training objects, the held-out one among them.
 """
 
 from __future__ import annotations
@@ -26,7 +32,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
@@ -43,6 +49,7 @@ from graspling.services.learner.models import (
     train_model,
 )
 from graspling.services.learner.relieff import THESIS_NEIGHBOURS, rrelieff_weights, selection_masks
+from graspling.shared.messages.learner import FoldsBy
 from graspling.shared.vocabulary import ModelFamily
 
 Evaluation = Literal[ModelFamily, "two_stage"]
@@ -58,6 +65,7 @@ class CVOutcome:
     mean_fold_feature_counts: tuple[float, float, float]  # the same, averaged over the folds
     seconds: float
     fold_of: np.ndarray  # (repeats, n) the fold that predicted each trial in each repeat
+    fold_objects: tuple[str, ...] = ()  # folds by object: the object each fold held out; else empty
 
     @property
     def mean_cm(self) -> np.ndarray:
@@ -91,6 +99,30 @@ def fold_assignments(n_rows: int, folds: int, repeats: int, seed: int) -> np.nda
     return assignment
 
 
+def object_folds(objects: Sequence[str]) -> tuple[np.ndarray, tuple[str, ...]]:
+    """(1, n) fold number of every row when each object is held out in turn, and the objects in fold order.
+
+    Fold ``i`` holds out every row of the ``i``-th object in sorted order: the same rows give the same folds.
+    """
+    names = tuple(sorted(set(objects)))
+    fold_of = {name: index for index, name in enumerate(names)}
+    return np.array([[fold_of[name] for name in objects]], dtype=np.int64).reshape(1, len(objects)), names
+
+
+def _assignment(
+    data: TrainingData, folds_by: FoldsBy, folds: int, repeats: int, seed: int
+) -> tuple[np.ndarray, int, tuple[str, ...]]:
+    """The fold of every row in every repeat, the number of folds, and (folds by object) the objects."""
+    if folds_by == "object":
+        assignment, objects = object_folds(data.objects)
+        if len(objects) < 2:
+            raise ValueError(f"leaving one object out needs at least 2 objects, got {len(objects)}")
+        return assignment, len(objects), objects
+    if not 2 <= folds <= len(data):
+        raise ValueError(f"folds must be in 2..{len(data)} (the number of trials), got {folds}")
+    return fold_assignments(len(data), folds, repeats, seed), folds, ()
+
+
 @dataclass(frozen=True)
 class _FoldPlan:
     """The folds of an evaluation and each fold's RReliefF weights (shared by a threshold sweep)."""
@@ -101,10 +133,9 @@ class _FoldPlan:
     fold_weights: np.ndarray  # (s, 3, relief columns)
 
 
-def _plan(data: TrainingData, folds: int, repeats: int, seed: int, n_neighbors: int) -> _FoldPlan:
-    assignment = fold_assignments(len(data), folds, repeats, seed)
+def _plan(data: TrainingData, assignment: np.ndarray, folds: int, n_neighbors: int) -> _FoldPlan:
     train_masks = (assignment[:, None, :] != np.arange(folds)[None, :, None]).reshape(-1, len(data))
-    repeat_of = np.repeat(np.arange(repeats), folds)
+    repeat_of = np.repeat(np.arange(len(assignment)), folds)
     relief_columns, _ = data.relief_inputs()
     weights = rrelieff_weights(relief_columns, data.targets, n_neighbors, subsets=train_masks)
     return _FoldPlan(assignment, train_masks, repeat_of, weights)
@@ -121,6 +152,7 @@ def cross_validate(
     restarts: int = 4,
     refit_per_fold: bool = False,
     n_neighbors: int = THESIS_NEIGHBOURS,
+    folds_by: FoldsBy = "trials",
 ) -> CVOutcome:
     """Cross-validate one model family on its training data (see the module docstring).
 
@@ -128,9 +160,10 @@ def cross_validate(
     given corrections; ``control`` the control group's offsets vs the final offsets; ``two_stage`` the
     stored stage-1 prediction + the predicted correction vs the final offsets (the proposed system of
     Tables 7.3 / 7.6). ``data`` must be the matching family's (stage2 data for ``two_stage``).
+    ``folds_by="object"`` leaves one object out instead (``folds``, ``repeats`` and ``seed`` unused).
     """
     return threshold_sweep(
-        data, evaluation, [selection], folds, repeats, seed, kernel, restarts, refit_per_fold, n_neighbors
+        data, evaluation, [selection], folds, repeats, seed, kernel, restarts, refit_per_fold, n_neighbors, folds_by
     )[0]
 
 
@@ -145,67 +178,66 @@ def threshold_sweep(
     restarts: int = 4,
     refit_per_fold: bool = False,
     n_neighbors: int = THESIS_NEIGHBOURS,
+    folds_by: FoldsBy = "trials",
 ) -> list[CVOutcome]:
     """Cross-validate under several selection rules on the same folds (Figures 7.2 / 7.3 sweep thresholds).
 
     The folds and each fold's RReliefF weights are computed once and shared by every rule.
     """
-    with one_blas_thread():
-        return _sweep(data, evaluation, selections, folds, repeats, seed, kernel, restarts, refit_per_fold, n_neighbors)
-
-
-def _sweep(
-    data: TrainingData,
-    evaluation: Evaluation,
-    selections: Sequence[SelectionRuleSpec],
-    folds: int,
-    repeats: int,
-    seed: int,
-    kernel: KernelChoice,
-    restarts: int,
-    refit_per_fold: bool,
-    n_neighbors: int,
-) -> list[CVOutcome]:
     expected = "stage2" if evaluation in ("stage2", "two_stage") else evaluation
     if data.stage != expected:
         raise ValueError(f"{evaluation} evaluation needs {expected} data, got {data.stage}")
-    if not 2 <= folds <= len(data):
-        raise ValueError(f"folds must be in 2..{len(data)} (the number of trials), got {folds}")
-    plan = _plan(data, folds, repeats, seed, n_neighbors)
-    outcomes = []
-    for selection in selections:
-        started = time.perf_counter()
-        full = train_model(data, "", "", selection, kernel, restarts, seed, n_neighbors)
-        n_features = len(data.feature_names)
-        masks = selection_masks(
-            plan.fold_weights[:, :, :n_features], selection.rule, selection.k, selection.threshold
-        )  # (s, 3, d)
-        predictions = np.empty((repeats, len(data), 3))
-        for a in range(len(AXES)):
-            if refit_per_fold:
-                _predict_refit(data, plan, masks[:, a, :], a, full, predictions)
-            else:
-                _predict_held(data, plan, masks[:, a, :], a, full, predictions)
-        if evaluation == "two_stage":
-            assert data.stage1_offsets is not None
-            errors = np.abs(data.final_offsets[None] - (data.stage1_offsets[None] + predictions))
+    assignment, folds, objects = _assignment(data, folds_by, folds, repeats, seed)
+    with one_blas_thread():
+        plan = _plan(data, assignment, folds, n_neighbors)
+        outcomes = [
+            _outcome(data, evaluation, plan, selection, kernel, restarts, seed, refit_per_fold, n_neighbors)
+            for selection in selections
+        ]
+    return [replace(outcome, fold_objects=objects) for outcome in outcomes]
+
+
+def _outcome(
+    data: TrainingData,
+    evaluation: Evaluation,
+    plan: _FoldPlan,
+    selection: SelectionRuleSpec,
+    kernel: KernelChoice,
+    restarts: int,
+    seed: int,
+    refit_per_fold: bool,
+    n_neighbors: int,
+) -> CVOutcome:
+    """Every fold's predictions under one selection rule, and their errors."""
+    started = time.perf_counter()
+    full = train_model(data, "", "", selection, kernel, restarts, seed, n_neighbors)
+    n_features = len(data.feature_names)
+    masks = selection_masks(
+        plan.fold_weights[:, :, :n_features], selection.rule, selection.k, selection.threshold
+    )  # (s, 3, d)
+    predictions = np.empty((len(plan.assignment), len(data), 3))
+    for a in range(len(AXES)):
+        if refit_per_fold:
+            _predict_refit(data, plan, masks[:, a, :], a, full, predictions)
         else:
-            errors = np.abs(data.targets[None] - predictions)
-        # one model axis and one mask row per axis: three of each
-        count_x, count_y, count_z = (
-            sum(1 for name in axis.inputs if not name.startswith("stage1-offset-")) for axis in full.axes
-        )
-        fold_x, fold_y, fold_z = (float(c) for c in masks.sum(axis=2).mean(axis=0))
-        outcomes.append(
-            CVOutcome(
-                errors,
-                (count_x, count_y, count_z),
-                (fold_x, fold_y, fold_z),
-                time.perf_counter() - started,
-                plan.assignment,
-            )
-        )
-    return outcomes
+            _predict_held(data, plan, masks[:, a, :], a, full, predictions)
+    if evaluation == "two_stage":
+        assert data.stage1_offsets is not None
+        errors = np.abs(data.final_offsets[None] - (data.stage1_offsets[None] + predictions))
+    else:
+        errors = np.abs(data.targets[None] - predictions)
+    # one model axis and one mask row per axis: three of each
+    count_x, count_y, count_z = (
+        sum(1 for name in axis.inputs if not name.startswith("stage1-offset-")) for axis in full.axes
+    )
+    fold_x, fold_y, fold_z = (float(c) for c in masks.sum(axis=2).mean(axis=0))
+    return CVOutcome(
+        errors,
+        (count_x, count_y, count_z),
+        (fold_x, fold_y, fold_z),
+        time.perf_counter() - started,
+        plan.assignment,
+    )
 
 
 def _design(data: TrainingData, axis: int) -> np.ndarray:

@@ -11,6 +11,7 @@ import logging
 import math
 import threading
 import time
+from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -199,41 +200,28 @@ class Learner:
     # ------------------------------------------------------------------------------- evaluate
 
     def evaluate(self, request: EvaluateRequest) -> EvaluateReply:
-        """k-fold x repeats cross-validation of a model family, and optionally a threshold sweep."""
+        """Cross-validation of a model family — k-fold x repeats, or leaving one object out — and
+        optionally a threshold sweep on the same folds."""
         _validate(request)
         started = time.perf_counter()
         if request.stage not in ("stage1", "stage2", "control", "two_stage"):
             raise LearnerError(BAD_REQUEST, f"unknown stage {request.stage!r}", "stage")
+        if request.folds_by not in ("trials", "object"):
+            raise LearnerError(BAD_REQUEST, f"unknown folds_by {request.folds_by!r}; use trials or object", "folds_by")
         family: ModelFamily = "stage2" if request.stage == "two_stage" else request.stage
         selection = _selection(request.selection, request.k, request.threshold)
         data = training_data(family, self.store.trials(request.run_id, request.style))
-        if request.folds < 2:
-            raise LearnerError(BAD_REQUEST, f"folds must be at least 2, got {request.folds}", "folds")
-        if request.repeats < 1 or request.repeats > self.settings.max_repeats:
-            raise LearnerError(
-                BAD_REQUEST, f"repeats must be in 1..{self.settings.max_repeats}, got {request.repeats}", "repeats"
-            )
-        self._require_rows(len(data), family, request.run_id, request.style)
-        if request.folds > len(data):
-            raise LearnerError(
-                BAD_REQUEST, f"folds ({request.folds}) is larger than the {len(data)} usable {family} trials", "folds"
-            )
-        # Every training part must be large enough to train on, as a model would be.
-        smallest_train = len(data) - math.ceil(len(data) / request.folds)
-        if smallest_train < self.settings.min_train_trials:
-            raise LearnerError(
-                BAD_REQUEST,
-                f"with {request.folds} folds a training part holds "
-                f"{smallest_train} of {len(data)} trials; at least "
-                f"{self.settings.min_train_trials} are needed",
-                "folds",
-            )
+        if request.folds_by == "trials":
+            folds, repeats = self._check_trial_folds(request, len(data), family)
+        else:
+            self._require_rows(len(data), family, request.run_id, request.style)
+            folds, repeats = self._check_object_folds(data.objects), 1
         for i, value in enumerate(request.sweep_thresholds):
             if not math.isfinite(value):
                 raise LearnerError(BAD_REQUEST, "threshold is not finite", f"sweep_thresholds[{i}]")
         selections = [selection] + [SelectionRuleSpec("threshold", request.k, t) for t in request.sweep_thresholds]
         if request.refit_per_fold:
-            fits = request.folds * request.repeats * len(selections)
+            fits = folds * repeats * len(selections)
             if fits > self.settings.max_refit_fits:
                 raise LearnerError(
                     BAD_REQUEST,
@@ -252,6 +240,7 @@ class Learner:
             self.settings.restarts,
             request.refit_per_fold,
             self.settings.n_neighbors,
+            request.folds_by,
         )
         main = outcomes[0]
         sweep = [
@@ -264,15 +253,59 @@ class Learner:
         ]
         return EvaluateReply(
             n_trials=len(data),
-            folds=request.folds,
-            repeats=request.repeats,
+            folds=folds,
+            repeats=repeats,
             axes=_axis_errors(main.mean_cm, main.std_cm),
             sweep=sweep,
             seconds=time.perf_counter() - started,
             feature_counts=[int(c) for c in main.feature_counts],
             refit_per_fold=request.refit_per_fold,
             fold_mean_cm=main.fold_means_cm,
+            fold_objects=list(main.fold_objects),
         )
+
+    def _check_trial_folds(self, request: EvaluateRequest, rows: int, family: ModelFamily) -> tuple[int, int]:
+        """The folds and repeats of a k-fold evaluation; bad_request / not_ready for ones it cannot run."""
+        if request.folds < 2:
+            raise LearnerError(BAD_REQUEST, f"folds must be at least 2, got {request.folds}", "folds")
+        if request.repeats < 1 or request.repeats > self.settings.max_repeats:
+            raise LearnerError(
+                BAD_REQUEST, f"repeats must be in 1..{self.settings.max_repeats}, got {request.repeats}", "repeats"
+            )
+        self._require_rows(rows, family, request.run_id, request.style)
+        if request.folds > rows:
+            raise LearnerError(
+                BAD_REQUEST, f"folds ({request.folds}) is larger than the {rows} usable {family} trials", "folds"
+            )
+        # Every training part must be large enough to train on, as a model would be.
+        smallest_train = rows - math.ceil(rows / request.folds)
+        if smallest_train < self.settings.min_train_trials:
+            raise LearnerError(
+                BAD_REQUEST,
+                f"with {request.folds} folds a training part holds "
+                f"{smallest_train} of {rows} trials; at least "
+                f"{self.settings.min_train_trials} are needed",
+                "folds",
+            )
+        return request.folds, request.repeats
+
+    def _check_object_folds(self, objects: Sequence[str]) -> int:
+        """The folds of leaving one object out (one per object); bad_request when there are fewer than two
+        objects or holding one out leaves fewer than ``min_train_trials`` to train on."""
+        counts = Counter(objects)
+        if len(counts) < 2:
+            raise LearnerError(
+                BAD_REQUEST, f"leaving one object out needs trials of at least 2 objects, got {len(counts)}", "folds_by"
+            )
+        held, largest = max((count, name) for name, count in counts.items())
+        if len(objects) - held < self.settings.min_train_trials:
+            raise LearnerError(
+                BAD_REQUEST,
+                f"holding out {largest!r} leaves {len(objects) - held} of {len(objects)} trials; at least "
+                f"{self.settings.min_train_trials} are needed",
+                "folds_by",
+            )
+        return len(counts)
 
     def _require_rows(self, rows: int, stage: ModelFamily, run_id: str, style: str) -> None:
         if rows < self.settings.min_train_trials:

@@ -33,7 +33,7 @@ from graspling.services.learner.relieff import (
     rrelieff_weights,
     selection_masks,
 )
-from graspling.shared.messages.learner import TrialRecord
+from graspling.shared.messages.learner import TrialRecord, stage1_label
 from graspling.shared.vocabulary import ModelFamily
 
 Axis = Literal["x", "y", "z"]
@@ -58,6 +58,7 @@ class TrainingData:
     stage1_offsets: np.ndarray | None  # (n, 3) m, stage 2 only: what stage 1 predicted for the trial
     final_offsets: np.ndarray  # (n, 3) m, the offset that grasped: offset (+ correction in stage 2)
     trial_ids: tuple[int, ...]
+    objects: tuple[str, ...]  # the object of each row: leave-one-object-out folds hold out each in turn
 
     def __len__(self) -> int:
         return len(self.trial_ids)
@@ -92,18 +93,18 @@ def training_data(stage: ModelFamily, trials: Sequence[tuple[int, TrialRecord]])
             )
     n_features = len(names)
     features = np.array([r.features for _, r in rows], dtype=np.float64).reshape(len(rows), n_features)
-    offsets = np.array([r.offset for _, r in rows], dtype=np.float64).reshape(len(rows), 3)
-    # a stage-1 trial carries a correction only when an operator moved the hand (stage 2 always does)
-    corrections = np.array(
-        [np.zeros(3) if r.correction is None else r.correction for _, r in rows], dtype=np.float64
-    ).reshape(len(rows), 3)
-    final = offsets + corrections
     stage1_offsets = None
-    if source_stage == "stage2":
+    if source_stage == "stage1":  # the one stage-1 label rule: an operator's push is part of the label
+        final = np.array([stage1_label(r) for _, r in rows], dtype=np.float64).reshape(len(rows), 3)
+        targets = final
+    else:  # append refuses a stage-2 trial without its correction
+        offsets = np.array([r.offset for _, r in rows], dtype=np.float64).reshape(len(rows), 3)
+        corrections = np.array(
+            [np.zeros(3) if r.correction is None else r.correction for _, r in rows], dtype=np.float64
+        ).reshape(len(rows), 3)
+        final = offsets + corrections
         stage1_offsets = np.array([r.stage1_prediction for _, r in rows], dtype=np.float64).reshape(-1, 3)
         targets = corrections if stage == "stage2" else final
-    else:
-        targets = final
     return TrainingData(
         stage,
         names,
@@ -112,6 +113,7 @@ def training_data(stage: ModelFamily, trials: Sequence[tuple[int, TrialRecord]])
         stage1_offsets if stage == "stage2" else None,
         final,
         tuple(tid for tid, _ in rows),
+        tuple(r.object for _, r in rows),
     )
 
 

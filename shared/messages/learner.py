@@ -8,9 +8,11 @@ from typing import ClassVar, Literal
 import numpy as np
 
 from graspling.shared.codec import array_field, optional_array_field
-from graspling.shared.vocabulary import GraspStyle, ModelFamily, TrialPhase
+from graspling.shared.vocabulary import PROBE_PREFIX, GraspStyle, ModelFamily, TrialPhase
 
 Selection = Literal["top_k", "threshold", "thesis"]
+# how cross-validation folds are made: seeded splits of the trials, or one fold per object (leave one out)
+FoldsBy = Literal["trials", "object"]
 
 
 @dataclass(frozen=True)
@@ -123,7 +125,7 @@ class EvaluateRequest:
     """``learner/evaluate``: k-fold cross-validation with repeats (the thesis: 3-fold x 500)."""
 
     SCHEMA: ClassVar[str] = "EvaluateRequest"
-    VERSION: ClassVar[int] = 1
+    VERSION: ClassVar[int] = 2
 
     run_id: str
     style: GraspStyle
@@ -138,6 +140,10 @@ class EvaluateRequest:
     # False: kernel hyper-parameters fitted once per axis on all the trials and held in every fold (fast,
     # the default); True: re-fitted in every fold (slow: keep folds x repeats small). See docs/learner.md.
     refit_per_fold: bool = False
+    # "trials": folds x repeats seeded splits of the trials; "object": leave one object out, every trial of
+    # one object held out per fold, one fold per object (folds and repeats are then not used: the reply
+    # says folds = the number of objects, repeats = 1). See docs/learner.md, "Leaving one object out".
+    folds_by: FoldsBy = "trials"
 
 
 @dataclass(frozen=True)
@@ -177,3 +183,19 @@ class EvaluateReply:
     # z). Evaluations of the same trials with the same seed share their folds, so two families' rows pair
     # up for a paired test (docs/learner.md, "Comparing two families").
     fold_mean_cm: np.ndarray | None = optional_array_field("<f8", (-1, 3), doc="cm, per (repeat, fold)")
+    # folds_by "object": the object each fold held out, in the order of fold_mean_cm's rows; else empty
+    fold_objects: list[str] = field(default_factory=list)
+
+
+def stage1_label(record: TrialRecord) -> np.ndarray | None:
+    """The offset a stage-1 trial teaches stage 1 (m): the offset reached with, plus the correction where
+    someone moved the hand (an operator's push); None unless the trial is a stage-1 one whose tactile
+    verdict held.
+
+    The one rule for a stage-1 label: the learner trains stage 1 on these (docs/learner.md, "Which trials
+    train what") and the coordinator's analysis scores them against the caregiver's measured regions.
+    """
+    if record.stage != "stage1" or not record.tactile_success or record.condition.startswith(PROBE_PREFIX):
+        return None  # a probe (region's bounding tries) teaches nothing: its pair's label reach does
+    correction = np.zeros(3) if record.correction is None else np.asarray(record.correction, dtype=np.float64)
+    return np.asarray(record.offset, dtype=np.float64) + correction
