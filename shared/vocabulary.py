@@ -28,3 +28,9 @@ MODEL_FAMILIES: tuple[ModelFamily, ...] = get_args(ModelFamily)
 
 TrialPhase = Literal["stage1", "stage2", "test"]  # the part of the experiment a trial record belongs to
 TRIAL_PHASES: tuple[TrialPhase, ...] = get_args(TrialPhase)
+
+# Stage-1 trial conditions: ``explore-<strategy>`` is a try whose held grasp is a label (random, guided, the
+# operator); an explorer whose label is an estimate (region: the success region's centre) marks its tries
+# ``probe-<strategy>``, which teach stage 1 nothing, and the reach at its label ``label-<strategy>``.
+PROBE_PREFIX = "probe-"
+LABEL_PREFIX = "label-"

@@ -47,6 +47,7 @@ from graspling.services.coordinator.experiment.journal import DamagedFile, Journ
 from graspling.services.coordinator.experiment.manager import ExperimentManager
 from graspling.services.coordinator.experiment.pool import Interrupted
 from graspling.services.coordinator.experiment.progress import ConsoleProgress, LogHandler
+from graspling.services.coordinator.supervision.knowledge import KnowledgeSource, ensure_knowledge
 from graspling.services.coordinator.supervision.launcher import Child, graspling_command
 from graspling.services.coordinator.supervision.stack import Stack, alive_in, robot_namespaces
 from graspling.shared import keys
@@ -74,7 +75,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--config",
         default="thesis",
         choices=sorted(plan.PRESETS),
-        help="amounts: thesis (the thesis' amounts), quick (CI), large (5x, for the learning curve)",
+        help="thesis (the thesis' protocol: the operator's stage 1), autonomous (the robot's own stage 1), "
+        "quick (CI), large (5x, for the learning curve)",
     )
     parser.add_argument("--style", default="both", choices=["side", "top", "both"], help="grasp style(s)")
     parser.add_argument("--out", help="the run folder (default runs/<config>-<date>-<time>)")
@@ -363,6 +365,7 @@ def _run_trials(run: RunContext, interrupt: threading.Event, stopping: threading
         f"run {run.run_id} ({run.config.name}, {', '.join(run.styles)}) in {run.folder}"
         + (" — resuming" if run.resumed else "")
     )
+    knowledge = _caregiver_knowledge(run)
     if not args.use_running:
         run.stack.start_router_if_needed()
     if args.view is not None:
@@ -413,8 +416,28 @@ def _run_trials(run: RunContext, interrupt: threading.Event, stopping: threading
         "service_restarts": run.stack.restarts(),
         "started_services": run.stack.started,
         "mode_seconds": dict(progress.mode_seconds),
+        "caregiver_knowledge": None if knowledge is None else knowledge.describe(),
     }
     return build_metrics(run.journal, run.config, run.run_id, run.styles, extra)
+
+
+def _caregiver_knowledge(run: RunContext) -> KnowledgeSource | None:
+    """The knowledge the caregiver-sim this run starts goes by (scanned now when its catalog has none: the
+    run says so), handed to it with ``--knowledge``; None under ``--use-running``, where the running
+    caregiver's own knowledge is what it is (its log names it)."""
+    if run.args.use_running:
+        return None
+    catalog = Path(run.args.catalog) if run.args.catalog else None
+    try:
+        source = ensure_knowledge(catalog, run.args.sims, run.folder / "logs")
+    except (OSError, ValueError) as error:
+        raise SystemExit(f"--catalog: {error}") from None
+    if source.how == "scanned":
+        run.progress.note(f"the caregiver's knowledge of this catalog: scanned now in {source.scan_s:.0f} s")
+    elif source.how == "cached":
+        run.progress.note(f"the caregiver's knowledge of this catalog: an earlier scan ({source.path})")
+    run.stack.extra_args.setdefault("caregiver-sim", []).extend(["--knowledge", str(source.path)])
+    return source
 
 
 def _report(run: RunContext, metrics: dict[str, Any]) -> None:

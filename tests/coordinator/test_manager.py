@@ -18,6 +18,7 @@ from graspling.services.learner.models import training_data
 from tests.coordinator.toylab import TOY_CONFIG, ToyLearner, ToyRobot, toy_catalog
 
 SMALL = TOY_CONFIG.with_overrides(
+    exploration=("operator", "region"),  # the thesis' protocol trains stage 1, the robot's own beside it
     test_random=4,
     cv_repeats=3,
     correction_sweep_steps=1,
@@ -93,7 +94,9 @@ def test_every_mode_runs_and_the_report_is_written(tmp_path):
     assert counts["stage2/caregiver"] >= 8 and counts["test/two-stage"] == 4 and counts["test/hand-coded"] == 4
     assert counts["curve-6/test/two-stage"] == 2
     assert counts["test/stage1-only"] == 4 and counts["test/correction-sweep-x"] == 2
-    assert side["novel_success"]["n"] == 4 and side["stage1_attempts_per_success"]["random"] >= 1
+    assert side["novel_success"]["n"] == 4 and side["stage1_attempts_per_success"]["operator"] >= 1
+    # region bounds each pair's success region with probes, then reaches for its estimated centre
+    assert counts["stage1/probe-region"] >= 8 and 8 <= counts["stage1/label-region"] <= 16
     assert side["stage1_cv_cm"] is not None and side["two_stage_cv_cm"] is not None
     assert side["learning_curve"] and side["learning_curve"][0]["stage2_trials"] == 6
     # the journal and the learner's store hold the same attempts (curve copies live under their own runs)

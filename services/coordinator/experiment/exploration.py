@@ -140,8 +140,9 @@ class OperatorExplorer(_LabelledByWhatHeld):
     """The thesis' lab: the robot reaches to the middle of the range, a person puts the hand where it grasps.
 
     The person is the caregiver of stage 2 (``caregiver/correct``: caregiver-sim, or someone at the
-    terminal on hardware), who leaves a hand that is already good where it is and, after a failed grasp,
-    moves it to their own best spot. The explorer itself learns nothing.
+    terminal on hardware), who moves the hand to where *this* object grasps (caregiver-sim: the centre of
+    its measured success region, docs/caregiver.md) and, after a failed grasp, tries again with fresh
+    eye-hand noise. The explorer itself learns nothing.
     """
 
     name = "operator"

@@ -1,4 +1,4 @@
-"""What an experiment does and how much of it: the configs (thesis, quick, large), poses and seeds.
+"""What an experiment does and how much of it: the configs (thesis, autonomous, quick, large), poses and seeds.
 
 Everything the coordinator decides before a single trial runs lives here, as plain data: which objects
 train and which test, where the two stage-1 positions are, how random poses and random offsets are
@@ -89,7 +89,9 @@ class ExperimentConfig:
     stage1_successes: int = 1  # per object and fixed position: 10 objects x 2 positions -> 20 (thesis)
     stage1_max_attempts: int = 15  # per object and position: an explorer that finds nothing stops here
     offset_ranges: dict[str, Box3] = field(default_factory=default_offset_ranges)
-    exploration: tuple[str, ...] = ("random", "guided")  # strategies run; the first trains stage 1
+    # stage-1 strategies run; the first trains stage 1. The thesis' lab: "the operator gives offsets to the
+    # system for a successful grasp" (§6.6.2), the same person who corrects stage 2
+    exploration: tuple[str, ...] = ("operator",)
     guided_candidates: int = 256  # offsets the guided explorer scores per attempt
     # stage 2 (caregiver corrections at random positions)
     stage2_positions: int = 4  # random poses per training object: 10 x 4 = 40 (thesis)
@@ -110,10 +112,11 @@ class ExperimentConfig:
     correction_sweep_steps: int = 5  # Figure 7.6: positions along x and along y after the stage-1 position
     correction_sweep_step_m: float = 0.025  # m between them: 5 x 2.5 = 12.5 cm along each line (§7.5)
     correction_sweep_objects: int = 2  # training objects placed along each line
-    curve_sizes: tuple[int, ...] = (10, 20)  # learning curve: stage-2 trials trained on (full = stage 2)
-    # novel-object test poses per curve point and condition: the thesis config keeps the curve cheap (its
-    # end point is the main test of test_random poses); `large` is the config for a curve worth reading
-    curve_test_trials: int = 10
+    # learning curve: stage-2 trials trained on; its last point is the full stage 2 (40 poses) and the main test
+    curve_sizes: tuple[int, ...] = (10, 20)
+    # novel-object test poses per curve point and condition: 30, so a point's 95 % interval is about +-15
+    # points at 80 % success (the scheme's promise is fewer corrections: the curve must be readable)
+    curve_test_trials: int = 30
     # the trial itself
     reach_duration_s: float = 1.5  # s of simulated motion per reach (icub-sim's reliability table was measured so)
     lift_height_m: float = 0.10  # thesis §6.6.1: the palm rises 10 cm
@@ -144,10 +147,21 @@ class ExperimentConfig:
 
 
 def thesis() -> ExperimentConfig:
-    """The thesis' amounts: 10 training / 5 novel objects; 20 stage-1 successes, 40 stage-2 poses; tests 10 + 50.
+    """The thesis' experiment as the thesis ran it: 10 training / 5 novel objects; stage 1 labelled by the
+    operator (20 labels, one per training object and fixed position, §6.6.2), 40 stage-2 poses corrected by
+    the same person; tests 10 + 50.
 
     Its perception is the thesis' too: the box of the visible points (``bbox_kind="visible"``)."""
     return ExperimentConfig(name="thesis", bbox_kind="visible")
+
+
+def autonomous() -> ExperimentConfig:
+    """The thesis' amounts with the robot's own stage 1: it explores within 15 tries per object and position.
+
+    ``region`` (the estimated centre of the success region, from failures as well as successes) trains
+    stage 1; the thesis' ``random`` explorer and the ``guided`` one run the same protocol beside it, so
+    their labels and attempts per success compare side by side."""
+    return ExperimentConfig(name="autonomous", bbox_kind="visible", exploration=("region", "random", "guided"))
 
 
 def quick() -> ExperimentConfig:
@@ -196,11 +210,11 @@ def large() -> ExperimentConfig:
     )
 
 
-PRESETS = {"thesis": thesis, "quick": quick, "large": large}
+PRESETS = {"thesis": thesis, "autonomous": autonomous, "quick": quick, "large": large}
 
 
 def preset(name: str) -> ExperimentConfig:
-    """A config by name (thesis, quick, large); KeyError naming the known ones."""
+    """A config by name (thesis, autonomous, quick, large); KeyError naming the known ones."""
     if name not in PRESETS:
         raise KeyError(f"no config {name!r}; known: {', '.join(PRESETS)}")
     return PRESETS[name]()
