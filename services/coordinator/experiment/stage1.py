@@ -19,8 +19,7 @@ from graspling.services.coordinator.experiment.exploration import ExploreContext
 from graspling.services.coordinator.experiment.plan import ObjectInfo, TrialSpec
 from graspling.services.coordinator.experiment.trial import OffsetChoice
 from graspling.shared.messages import ObjectFeatures
-from graspling.shared.vocabulary import LABEL_PREFIX, PROBE_PREFIX
-from graspling.shared.vocabulary import GraspStyle
+from graspling.shared.vocabulary import LABEL_PREFIX, PROBE_PREFIX, GraspStyle
 
 
 def exploration_run_id(ctx: RunContext, index: int) -> str:

@@ -17,7 +17,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from graspling.services.coordinator.supervision.launcher import graspling_command
-from graspling.shared.caregiver_knowledge import KNOWLEDGE_FILE, Knowledge, KnowledgeError, catalog_digest, load_knowledge
+from graspling.shared.caregiver_knowledge import (
+    KNOWLEDGE_FILE,
+    Knowledge,
+    KnowledgeError,
+    catalog_digest,
+    load_knowledge,
+)
 
 log = logging.getLogger("graspling.coordinator")
 
