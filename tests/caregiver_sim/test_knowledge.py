@@ -142,3 +142,15 @@ def test_a_small_real_scan_makes_knowledge_of_the_catalogs_object(tmp_path: Path
     save_knowledge(knowledge, path)
     ordered = sorted(knowledge.entries, key=lambda e: (e.style, e.object, e.position))
     assert [e.to_dict() for e in load_knowledge(path).entries] == [e.to_dict() for e in ordered]
+
+
+def test_the_shipped_knowledge_is_the_frozen_labs_scan() -> None:
+    """knowledge.json is made from docs/fidelity/fidelity.json, never by hand: re-made, it is the same."""
+    from graspling.tools.caregiver_knowledge import from_fidelity
+
+    fidelity = Path(__file__).resolve().parents[2] / "docs" / "fidelity" / "fidelity.json"
+    made = from_fidelity(fidelity)
+    shipped = load_knowledge()
+    ordered = sorted(made.entries, key=lambda e: (e.style, e.object, e.position))
+    assert [e.to_dict() for e in shipped.entries] == [e.to_dict() for e in ordered]
+    assert shipped.about["catalog_sha256"] == made.about["catalog_sha256"]
