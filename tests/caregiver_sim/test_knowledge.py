@@ -154,3 +154,25 @@ def test_the_shipped_knowledge_is_the_frozen_labs_scan() -> None:
     ordered = sorted(made.entries, key=lambda e: (e.style, e.object, e.position))
     assert [e.to_dict() for e in shipped.entries] == [e.to_dict() for e in ordered]
     assert shipped.about["catalog_sha256"] == made.about["catalog_sha256"]
+
+
+def test_the_check_prints_json_alone_and_a_bad_file_one_error_document(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    command = [sys.executable, "-m", "graspling", "knowledge"]
+    done = subprocess.run(
+        [*command, "--check", "--poses", "1", "--sims", "1", "--json"], capture_output=True, text=True, timeout=300
+    )
+    assert done.returncode == 0, done.stderr
+    result = json.loads(done.stdout)  # PyBullet's own lines went to stderr
+    for style in ("side", "top"):
+        assert result[style]["n"] == 1 and result[style]["by_rule"] == 0
+        assert 0.0 <= result[style]["first_correction_success"] <= 1.0
+    bad = tmp_path / "bad.json"
+    bad.write_text("[]")
+    done = subprocess.run(
+        [*command, "--check", "--knowledge", str(bad), "--json"], capture_output=True, text=True, timeout=60
+    )
+    assert done.returncode == 2 and "Traceback" not in done.stderr
+    assert json.loads(done.stdout)["error"]["code"] == "bad_input"
