@@ -12,6 +12,7 @@ be low: a bounded region, as in the thesis' Figure 1.1.
     python -m graspling.tools.reliability --objects soup_can --styles side --bad
     python -m graspling.tools.reliability --set controller.squeeze=0.5 --set world.solver_iterations=20
     python -m graspling.tools.reliability --set trial.reach_s=1.2     # another reach duration
+    python -m graspling.tools.reliability --styles side --shove       # and how far each reach shoved
 
 Runs in this process and at most one worker process (``--workers 1``; 0 = this process only).
 """
@@ -121,6 +122,7 @@ class Outcome:
     held: bool
     lift_m: float
     rose: bool
+    shove_m: float | None = None  # how far the reach alone moved the object on the table (None: refused)
 
     @property
     def success(self) -> bool:
@@ -149,7 +151,7 @@ def _run(attempt: Try, rose_m: float) -> Outcome:
         **_overrides["trial"],
     )
     lift = result.object_lift_m
-    return Outcome(attempt, result.refused, result.held, lift, lift >= rose_m)
+    return Outcome(attempt, result.refused, result.held, lift, lift >= rose_m, result.reach_shove_m)
 
 
 def _run_chunk(args: tuple[list[Try], float, dict[str, dict[str, Any]]]) -> list[Outcome]:
@@ -304,6 +306,18 @@ def print_table(outcomes: list[Outcome]) -> None:
     )
 
 
+def shove_summary(outcomes: list[Outcome]) -> str:
+    """How far the reaches alone moved their objects on the table: median, p90 and how many > 2 cm."""
+    shoves = np.array([o.shove_m for o in outcomes if o.shove_m is not None])
+    if not len(shoves):
+        return "the reach moved the object: no reach ran"
+    median, p90 = np.percentile(100 * shoves, [50, 90])
+    return (
+        f"the reach moved the object: median {median:.2f} cm, p90 {p90:.2f} cm, "
+        f"{int((shoves > 0.02).sum())} of {len(shoves)} reaches over 2 cm"
+    )
+
+
 def _parse_override(text: str) -> tuple[str, str, object]:
     target, _, assignment = text.partition(".")
     key, _, value = assignment.partition("=")
@@ -349,6 +363,7 @@ def main(argv: list[str] | None = None) -> int:
         type=_parse_override,
         help="controller.KEY=VALUE, world.KEY=VALUE or trial.reach_s|lift_s=VALUE (tuning runs)",
     )
+    parser.add_argument("--shove", action="store_true", help="also say how far the reaches moved the objects")
     parser.add_argument("--json", type=Path, help="write every outcome here")
     parser.add_argument("--scan", help="offset grid, e.g. 'x=-0.01,0,0.01;z=0,0.01' (m): tries per cell")
     arguments = parser.parse_args(argv)
@@ -385,12 +400,21 @@ def main(argv: list[str] | None = None) -> int:
         print_scan(outcomes)
     else:
         print_table(outcomes)
+    if arguments.shove:
+        print(shove_summary(outcomes))
     print(f"{len(outcomes)} tries in {time.monotonic() - started:.0f} s wall")
     if arguments.json:
         arguments.json.write_text(
             json.dumps(
                 [
-                    {**asdict(o.attempt), "refused": o.refused, "held": o.held, "lift_m": o.lift_m, "rose": o.rose}
+                    {
+                        **asdict(o.attempt),
+                        "refused": o.refused,
+                        "held": o.held,
+                        "lift_m": o.lift_m,
+                        "rose": o.rose,
+                        "shove_m": o.shove_m,
+                    }
                     for o in outcomes
                 ],
                 indent=0,

@@ -43,6 +43,9 @@ class TrialResult:
     # ground truth: where the true palm stood after the reach, from the surface centre the offset is added to
     # (m, robot frame; None when the reach was refused): the offset the body really reached with
     true_palm_offset: tuple[float, float, float] | None = None
+    # ground truth: how far (m) the reach alone moved the object on the table, its xy after the reach from where
+    # it settled when placed (None when the reach was refused): the shove of a hand that comes in badly
+    reach_shove_m: float | None = None
 
     @property
     def success(self) -> bool:
@@ -103,6 +106,7 @@ def run_trial(
         return TrialResult(spec.name, style, offset, refusal.code, math.nan, False, False, False, 0, "reach")
     palm = world.true_palm()[:3, 3] - (target - np.asarray(offset))
     true_offset = (float(palm[0]), float(palm[1]), float(palm[2]))
+    shove = float(np.linalg.norm(world.object_pose()[0][:2] - position[:2]))
     fingers = controller.grasp()
     contact = any(f.contact for f in fingers if f.finger == "thumb") and any(
         f.contact for f in fingers if f.finger != "thumb"
@@ -116,7 +120,19 @@ def run_trial(
             controller.open()
             controller.home()
         return TrialResult(
-            spec.name, style, offset, refusal.code, reach.error_m, contact, False, False, 0, "lift", 0.0, true_offset
+            spec.name,
+            style,
+            offset,
+            refusal.code,
+            reach.error_m,
+            contact,
+            False,
+            False,
+            0,
+            "lift",
+            0.0,
+            true_offset,
+            shove,
         )
     if fast:
         controller.reset()
@@ -135,6 +151,7 @@ def run_trial(
         lift.min_contact_fingers,
         object_lift_m=lift.object_lift_m,
         true_palm_offset=true_offset,
+        reach_shove_m=shove,
     )
 
 
