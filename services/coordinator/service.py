@@ -52,6 +52,7 @@ from graspling.services.coordinator.supervision.launcher import Child, graspling
 from graspling.services.coordinator.supervision.stack import Stack, alive_in, robot_namespaces
 from graspling.shared import keys
 from graspling.shared.bus import Bus, BusConfig, open_session
+from graspling.shared.caregiver_knowledge import Knowledge
 from graspling.shared.catalog import load_catalog
 from graspling.shared.config import add_bus_arguments, bus_config_from, service_flags
 from graspling.shared.errors import error_document
@@ -215,9 +216,15 @@ def _steps(journal: Journal) -> dict[str, Any]:
 
 
 def build_metrics(
-    journal: Journal, config: plan.ExperimentConfig, run_id: str, styles: tuple[str, ...], extra: dict[str, Any]
+    journal: Journal,
+    config: plan.ExperimentConfig,
+    run_id: str,
+    styles: tuple[str, ...],
+    extra: dict[str, Any],
+    knowledge: Knowledge | None = None,
 ) -> dict[str, Any]:
-    """metrics.json from the journal (every trial and step of the run) and the session's figures."""
+    """metrics.json from the journal (every trial and step of the run) and the session's figures;
+    ``knowledge``, the caregiver's measured success regions, scores the stage-1 labels (None: it is null)."""
     # in trial-key order, not journal order (which parallel robots change): the same trials, the same figures
     records = sorted((record for record, _extras, _state in journal.trials()), key=lambda r: r.trial_key)
     metrics: dict[str, Any] = {
@@ -225,7 +232,7 @@ def build_metrics(
         **extra,
         "config": config.to_dict(),
         "trials_total": len(records),
-        "styles": analysis.analyse(records, _steps(journal), config, run_id, styles),
+        "styles": analysis.analyse(records, _steps(journal), config, run_id, styles, knowledge),
     }
     plain: dict[str, Any] = json.loads(json.dumps(metrics, default=_jsonable))
     return plain
@@ -418,7 +425,7 @@ def _run_trials(run: RunContext, interrupt: threading.Event, stopping: threading
         "mode_seconds": dict(progress.mode_seconds),
         "caregiver_knowledge": None if knowledge is None else knowledge.describe(),
     }
-    return build_metrics(run.journal, run.config, run.run_id, run.styles, extra)
+    return build_metrics(run.journal, run.config, run.run_id, run.styles, extra, knowledge=None)
 
 
 def _caregiver_knowledge(run: RunContext) -> KnowledgeSource | None:

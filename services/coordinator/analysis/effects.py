@@ -14,6 +14,7 @@ import numpy as np
 
 from graspling.services.coordinator.experiment.plan import AXES
 from graspling.shared.messages import TrialRecord
+from graspling.shared.messages.learner import stage1_label
 
 OBJECT_EFFECT_ALPHA = 0.05  # an ANOVA p below this: the labels depend on the object
 POSITION_EFFECT_ALPHA = 0.05  # a regression p below this: the labels depend on where the object stood
@@ -28,9 +29,7 @@ def _labels(records: Sequence[TrialRecord], style: str, run_id: str) -> dict[str
     """
     rows = [r for r in records if r.style == style and r.run_id == run_id and r.tactile_success]
     return {
-        "stage1": [  # an operator's push is part of the stage-1 label (the learner's too)
-            (r, np.add(r.offset, 0.0 if r.correction is None else r.correction)) for r in rows if r.stage == "stage1"
-        ],
+        "stage1": [(r, label) for r in rows if (label := stage1_label(r)) is not None],  # the learner's rule
         "stage2_final": [
             (r, np.add(r.offset, r.correction)) for r in rows if r.stage == "stage2" and r.correction is not None
         ],

@@ -23,6 +23,12 @@ from graspling.services.coordinator.analysis.effects import (
     object_effect,
     position_effect,
 )
+from graspling.services.coordinator.analysis.held_out import (
+    LOO_FAMILIES,
+    loo_cv,
+    stage1_label_error,
+    strategy_conditions,
+)
 from graspling.services.coordinator.analysis.statistics import (
     Rate,
     best_threshold,
@@ -40,6 +46,7 @@ from graspling.services.coordinator.experiment.plan import (
     is_redraw,
     sweep_positions,
 )
+from graspling.shared.caregiver_knowledge import Knowledge
 from graspling.shared.messages import TrialRecord
 
 # ----------------------------------------------------------------------------------- the analysis
@@ -51,10 +58,12 @@ def by(records: Iterable[TrialRecord], **match: Any) -> list[TrialRecord]:
 
 
 def stage1_exploration(records: Sequence[TrialRecord], style: str, strategies: Sequence[str]) -> dict[str, Any]:
-    """Attempts per success of each strategy, and each strategy's running count for the figure."""
+    """Attempts per success of each strategy (its tries, probes and label reaches alike), and each
+    strategy's running count for the figure."""
     out: dict[str, Any] = {}
     for strategy in strategies:
-        rows = [r for r in records if r.style == style and r.stage == "stage1" and r.condition == f"explore-{strategy}"]
+        conditions = strategy_conditions(strategy)
+        rows = [r for r in records if r.style == style and r.stage == "stage1" and r.condition in conditions]
         successes = sum(bool(r.tactile_success) for r in rows)
         per_group: dict[str, list[bool]] = defaultdict(list)
         for record in sorted(rows, key=lambda r: r.trial_key):
@@ -205,16 +214,21 @@ def learning_curve(
 
 
 def analyse(
-    records: Sequence[TrialRecord], steps: dict[str, Any], config: ExperimentConfig, run_id: str, styles: Sequence[str]
+    records: Sequence[TrialRecord],
+    steps: dict[str, Any],
+    config: ExperimentConfig,
+    run_id: str,
+    styles: Sequence[str],
+    knowledge: Knowledge | None = None,
 ) -> dict[str, Any]:
-    """metrics.json's ``styles`` part: everything the report shows, per style."""
+    """metrics.json's ``styles`` part: everything the report shows, per style. ``knowledge``: the success
+    regions the caregiver measured, to score the stage-1 labels by (None: ``stage1_label_error_cm`` null)."""
     out: dict[str, Any] = {}
+    names = ("stage1", "two_stage", "control", "sweep") + tuple(f"loo_{family}" for family in LOO_FAMILIES)
     for style in styles:
         main = [r for r in records if r.run_id == run_id and r.style == style]
         tests = by(main, stage="test")
-        evaluations = {
-            name: steps.get(f"{style}/evaluate/{name}") for name in ("stage1", "two_stage", "control", "sweep")
-        }
+        evaluations = {name: steps.get(f"{style}/evaluate/{name}") for name in names}
         trains = {stage: steps.get(f"{style}/train/{stage}") for stage in ("stage1", "stage2", "control")}
         exploration = stage1_exploration(records, style, config.exploration)
         stage2 = stage2_summary(records, style, run_id)
@@ -228,6 +242,8 @@ def analyse(
             # two-stage minus control per axis (negative: two-stage lower), paired over the same folds
             "cv_difference_cm": paired_cv_difference(evaluations["two_stage"], evaluations["control"]),
             "cv_tables_cm": {name: cv_table(evaluations[name]) for name in ("stage1", "two_stage", "control")},
+            # leaving one object out: what a new object costs each family, two-stage minus control over objects
+            "loo_cv_cm": loo_cv(evaluations),
             "cv_settings": {
                 name: (
                     {
@@ -248,6 +264,7 @@ def analyse(
             "novel_success_tactile": rate_of(by(tests, condition="two-stage"), tactile=True).as_dict(),
             "stage1_attempts_per_success": {name: data["attempts_per_success"] for name, data in exploration.items()},
             "stage1_exploration": exploration,
+            "stage1_label_error_cm": stage1_label_error(records, style, config.exploration, knowledge),
             "stage2": stage2,
             "object_effect": object_effect(records, style, run_id),
             "position_effect": position_effect(records, style, run_id),

@@ -106,14 +106,17 @@ def paired_cv_difference(first: EvaluateReply | None, second: EvaluateReply | No
     by the test/train size ratio, in the repeated k-fold form of Bouckaert & Frank (2004):
     ``var = (1/J + 1/(k-1)) s^2`` over the J = k x repeats fold differences, with J - 1 degrees of freedom.
     scikit-learn and scipy have no such test, hence these few lines. Returns ``{axis: {"mean", "ci95":
-    [lo, hi], "p"}}`` in cm, or None when either side lacks fold errors or their trial count, folds or
-    repeats differ (the seed is not in the reply: the coordinator asks both with the run's).
+    [lo, hi], "p"}}`` in cm, or None when either side lacks fold errors or their trial count, folds,
+    repeats or held-out objects differ (the seed is not in the reply: the coordinator asks both with the
+    run's). Leaving one object out, the folds are the K objects (J = k = K, one repeat): the same test
+    pairs the two families object by object.
     """
     if first is None or second is None or first.fold_mean_cm is None or second.fold_mean_cm is None:
         return None
     if (
         (first.n_trials, first.folds, first.repeats) != (second.n_trials, second.folds, second.repeats)
         or first.fold_mean_cm.shape != second.fold_mean_cm.shape
+        or list(first.fold_objects) != list(second.fold_objects)
         or len(first.fold_mean_cm) < 2
     ):
         return None

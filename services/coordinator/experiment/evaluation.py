@@ -1,5 +1,6 @@
 """The evaluations of chapter 7, asked of the learner and journaled as steps: cross-validation of stage 1,
-two-stage and control (Tables 7.2, 7.3, 7.5, 7.6) and the relevancy-threshold sweep (Figures 7.2, 7.3).
+two-stage and control (Tables 7.2, 7.3, 7.5, 7.6), the relevancy-threshold sweep (Figures 7.2, 7.3), and
+the same three families with one object left out per fold (``loo_*``: what a new object costs).
 """
 
 from __future__ import annotations
@@ -13,15 +14,22 @@ from graspling.services.coordinator.experiment.lab import RpcError
 from graspling.shared.messages import EvaluateReply, EvaluateRequest
 from graspling.shared.vocabulary import GraspStyle
 
+Family = Literal["stage1", "two_stage", "control"]
+LOO_FAMILIES: tuple[Family, ...] = ("stage1", "two_stage", "control")  # evaluated leaving one object out
+
 
 def evaluation_requests(ctx: RunContext, style: GraspStyle) -> dict[str, EvaluateRequest]:
-    """The four evaluations of a style, by name: three cross-validations on the run's seed and the sweep."""
+    """The evaluations of a style, by name: three k-fold cross-validations on the run's seed, the sweep,
+    and the three leaving one object out (``loo_<family>``; deterministic, one fold per training object)."""
     c = ctx.config
 
-    def cross_validation(stage: Literal["stage1", "two_stage", "control"]) -> EvaluateRequest:
+    def cross_validation(stage: Family) -> EvaluateRequest:
         return EvaluateRequest(
             run_id=ctx.run_id, style=style, stage=stage, folds=c.cv_folds, repeats=c.cv_repeats, seed=c.seed
         )
+
+    def leave_one_object_out(stage: Family) -> EvaluateRequest:
+        return EvaluateRequest(run_id=ctx.run_id, style=style, stage=stage, repeats=1, seed=c.seed, folds_by="object")
 
     return {
         "stage1": cross_validation("stage1"),
@@ -37,6 +45,7 @@ def evaluation_requests(ctx: RunContext, style: GraspStyle) -> dict[str, Evaluat
             selection="threshold",
             sweep_thresholds=list(c.sweep_thresholds),
         ),
+        **{f"loo_{family}": leave_one_object_out(family) for family in LOO_FAMILIES},
     }
 
 
