@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
+import pytest
+
 from graspling.cli import main as graspling
 from graspling.services.coordinator.analysis import compare
 
@@ -76,3 +79,63 @@ def test_the_graspling_command_compares_run_folders(tmp_path, capsys):
     assert graspling(["compare", str(folder), "--json"]) == 0
     printed = json.loads(capsys.readouterr().out)
     assert printed["tally"]["lower_on_every_axis"] == ["s0"] and printed["runs"][0]["seed"] == 0
+
+
+def _loo_folder(tmp_path, name, seed, loo_x, curve, label_error):
+    """A run folder with a leave-one-object-out difference on x, a learning curve and a label error."""
+    folder = _run_folder(tmp_path, name, seed, {"x": (-0.1, -0.2, -0.01)}, {"x": 0.001})
+    metrics = json.loads((folder / "metrics.json").read_text())
+    mean, low, high = loo_x
+    metrics["styles"]["side"]["loo_cv_cm"] = {"difference": {"x": {"mean": mean, "ci95": [low, high], "p": 0.1}}}
+    metrics["styles"]["side"]["learning_curve"] = [
+        {"stage2_trials": n, "two_stage": {"rate": s / t, "n": t, "successes": s, "ci95": [0.5, 0.99]}, "control": None}
+        for n, s, t in curve
+    ]
+    metrics["styles"]["side"]["stage1_label_error_cm"] = label_error
+    (folder / "metrics.json").write_text(json.dumps(metrics))
+    return folder
+
+
+def test_leaving_one_object_out_learning_curves_and_label_errors_are_compared_over_runs(tmp_path):
+    from scipy import stats
+
+    error = {"x": 1.0, "y": 2.0, "z": 3.0, "mean": 2.0, "n_labels": 20, "n_without_centre": 2}
+    first = _loo_folder(tmp_path, "s0", 0, (-0.3, -0.5, -0.1), [(10, 8, 10), (40, 9, 10)], {"operator": error})
+    second = _loo_folder(
+        tmp_path,
+        "s1",
+        1,
+        (-0.1, -0.4, 0.2),
+        [(10, 6, 10)],
+        {"operator": {**error, "x": 3.0, "mean": 2.5, "n_without_centre": 0}, "region": None},
+    )
+    third = _run_folder(tmp_path, "s2", 2, {"x": (-0.1, -0.2, -0.01)}, {"x": 0.001})  # from before: no LOO
+    result = compare.compare([first, second, third])
+    assert [(r["run"], r["mean"]) for r in result["loo_runs"]] == [("s0", -0.3), ("s1", -0.1)]
+    over = result["loo_over_runs"]["side x"]
+    half = stats.t.ppf(0.975, 1) * np.std([-0.3, -0.1], ddof=1) / np.sqrt(2)
+    assert over["mean"] == pytest.approx(-0.2) and over["ci95"] == pytest.approx([-0.2 - half, -0.2 + half])
+    assert (over["runs"], over["clearly_lower"]) == (2, 1)
+    assert result["runs"][0]["learning_curve"]["side"][1]["stage2_trials"] == 40
+    operator = result["label_error_over_runs"]["side"]["operator"]
+    assert operator["x"] == pytest.approx(2.0) and operator["mean"] == pytest.approx(2.25)
+    assert (operator["runs"], operator["labels"]) == (2, 38)
+    assert "region" not in result["label_error_over_runs"]["side"]
+    text = compare.markdown(result)
+    assert "| s0 | side | **-0.300 (-0.50 … -0.10)** | — | — |" in text
+    assert "| s1 | side | -0.100 (-0.40 … +0.20) | — | — |" in text
+    assert (
+        f"| over the runs | side | -0.200 ({-0.2 - half:+.2f} … {-0.2 + half:+.2f}; 1 of 2 runs clearly lower)" in text
+    )
+    assert "| s0 | side | 40 | 90.0 % (9/10; 95 % CI 59.6–98.2 %) | — |" in text
+    assert "| side | operator | 2.00 | 2.00 | 3.00 | 2.25 | 2 | 38 |" in text
+    # the tally of the k-fold differences is what it was
+    assert result["tally"]["axis_runs"] == 3 and "Below the control on every axis: s0, s1, s2." in text
+
+
+def test_runs_from_before_leave_the_new_sections_out(tmp_path):
+    folder = _run_folder(tmp_path, "s0", 0, {"x": (-0.1, -0.2, -0.01)}, {"x": 0.001})
+    result = compare.compare([folder])
+    assert result["loo_runs"] == [] and result["loo_over_runs"] == {} and result["label_error_over_runs"] == {}
+    text = compare.markdown(result)
+    assert "Leaving one object out" not in text and "Learning curves" not in text and "Stage-1 labels" not in text

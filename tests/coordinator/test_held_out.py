@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from graspling.services.coordinator.analysis import held_out, metrics
+from graspling.services.coordinator.analysis import held_out, metrics, statistics
 from graspling.services.coordinator.experiment import plan
 from graspling.shared.caregiver_knowledge import Knowledge, RegionEntry
 from graspling.shared.messages import AxisError, EvaluateReply, TrialRecord
@@ -144,3 +144,32 @@ def test_metrics_carry_the_label_error_only_with_knowledge_and_count_a_strategy_
     scored = metrics.analyse(records, steps, config, "run", ("side",), knowledge=_knowledge())["side"]
     assert scored["stage1_label_error_cm"]["operator"]["mean"] == pytest.approx(0.0)
     assert scored["stage1_label_error_cm"]["region"]["n_labels"] == 1  # the label reach, not the probe
+
+
+def test_the_report_shows_the_loo_table_the_learning_curve_with_intervals_and_the_label_error(tmp_path):
+    from graspling.services.coordinator.analysis.report import write_report
+
+    rng = np.random.default_rng(2)
+    control = rng.uniform(0.5, 1.5, (5, 3))
+    steps = {"side/evaluate/loo_two_stage": _loo(control - 0.2), "side/evaluate/loo_control": _loo(control)}
+    records = [_stage1("ball", [0.03, 0.01, 0.01]), _stage1("box", [0.0, 0.0, 0.0])]
+    config = replace(plan.quick(), exploration=("operator", "random"))
+    side = metrics.analyse(records, steps, config, "run", ("side",), knowledge=_knowledge())["side"]
+    seven, five = statistics.Rate(7, 10).as_dict(), statistics.Rate(5, 10).as_dict()
+    side["learning_curve"] = [{"stage2_trials": 10, "two_stage": seven, "control": five}]
+    report = write_report(tmp_path, {"run_id": "r", "styles": {"side": side}}).read_text()
+    assert "### Leaving one object out" in report
+    loo = side["loo_cv_cm"]
+    x = loo["difference"]["x"]
+    assert (
+        f"| X | — | {loo['two_stage']['x']:.3f} | {loo['control']['x']:.3f} | -0.200 | "
+        f"{x['ci95'][0]:+.3f} … {x['ci95'][1]:+.3f} |" in report
+    )
+    assert "| 10 | 70.0 % (7/10; 95 % CI 39.7–89.2 %) | 50.0 % (5/10; 95 % CI 23.7–76.3 %) |" in report
+    # the ball's label is 1, 1, 0 cm off its centre; the box has no measured perceived centre
+    label_cell = "0.67 (1.00 / 1.00 / 0.00; 2 labels, 1 without a measured centre)"
+    assert f"| operator | 2 | 2 | 1.00 | 0 of 2 | {label_cell} |" in report
+    assert "| random | 0 | 0 | — | 0 of 0 | — |" in report
+    bare = metrics.analyse(records, {}, config, "run", ("side",))
+    text = write_report(tmp_path, {"run_id": "r", "styles": bare}).read_text()
+    assert "### Leaving one object out" not in text and "— (no caregiver knowledge)" in text

@@ -9,7 +9,10 @@ run the main command with ``--seed 0 … N`` and compare the folders. Each run's
 holds the paired difference per axis (two-stage minus control, with the 95 % interval of the corrected
 resampled t-test), whether the final offsets depend on the object (a one-way ANOVA) and whether they
 depend on where the object stood (a linear regression on the pose); this module only reads them and
-counts. Bus-free: it needs nothing but the run folders.
+counts. Beside them: the same difference when one object is left out per fold (``loo_cv_cm``: per run,
+with its interval over the held-out objects, and over the runs, with a t-interval over the seeds), each
+run's learning curve with its intervals, and each stage-1 strategy's label error against the caregiver's
+measured regions averaged over the runs. Bus-free: it needs nothing but the run folders.
 """
 
 from __future__ import annotations
@@ -22,7 +25,10 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from graspling.services.coordinator.analysis.effects import OBJECT_EFFECT_ALPHA, POSITION_EFFECT_ALPHA
+from graspling.services.coordinator.analysis.report_tables import rate_text
 from graspling.services.coordinator.experiment.plan import AXES
 from graspling.shared.errors import error_document
 
@@ -132,12 +138,78 @@ def tally(rows: Sequence[AxisRun]) -> dict[str, Any]:
     }
 
 
+def loo_runs(name: str, metrics: dict[str, Any]) -> list[dict[str, Any]]:
+    """Every style and axis of one run with a leave-one-object-out difference (two-stage minus control, cm,
+    paired over the held-out objects): ``{"run", "style", "axis", "mean", "ci95"}``."""
+    rows = []
+    for style, figures in metrics["styles"].items():
+        difference = (figures.get("loo_cv_cm") or {}).get("difference") or {}
+        for axis in AXES:
+            found = difference.get(axis)
+            if found:
+                low, high = found["ci95"]
+                rows.append(
+                    {"run": name, "style": style, "axis": axis, "mean": float(found["mean"]), "ci95": [low, high]}
+                )
+    return rows
+
+
+def over_runs(values: Sequence[float]) -> dict[str, Any]:
+    """The mean of independent runs' figures with its 95 % t-interval (None for a single run)."""
+    data = np.asarray(values, dtype=float)
+    mean = float(data.mean())
+    if len(data) < 2:
+        return {"mean": mean, "ci95": None, "runs": len(data)}
+    from scipy import stats
+
+    half = float(stats.t.ppf(0.975, len(data) - 1) * data.std(ddof=1) / np.sqrt(len(data)))
+    return {"mean": mean, "ci95": [mean - half, mean + half], "runs": len(data)}
+
+
+def loo_over_runs(rows: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Per style and axis (``"side x"``), the leave-one-object-out difference over the runs: the runs'
+    mean with its 95 % interval (runs are independent seeds: a plain t-interval), and how many runs'
+    own intervals lie below zero."""
+    out = {}
+    for style, axis in sorted({(r["style"], r["axis"]) for r in rows}):
+        mine = [r for r in rows if (r["style"], r["axis"]) == (style, axis)]
+        out[f"{style} {axis}"] = {
+            **over_runs([r["mean"] for r in mine]),
+            "clearly_lower": sum(r["ci95"][1] < 0 for r in mine),
+        }
+    return out
+
+
+def label_errors_over_runs(all_metrics: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """``stage1_label_error_cm`` averaged over the runs that have it: per style and strategy ``{x, y, z,
+    mean}`` (cm, the mean of the runs' means), ``runs`` and ``labels`` (scored labels over those runs)."""
+    collected: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for metrics in all_metrics:
+        for style, figures in metrics["styles"].items():
+            for strategy, found in (figures.get("stage1_label_error_cm") or {}).items():
+                if found and found.get("mean") is not None:
+                    collected.setdefault((style, strategy), []).append(found)
+    out: dict[str, dict[str, Any]] = {}
+    for (style, strategy), found in sorted(collected.items()):
+        out.setdefault(style, {})[strategy] = {
+            **{key: float(np.mean([f[key] for f in found])) for key in (*AXES, "mean")},
+            "runs": len(found),
+            "labels": sum(int(f["n_labels"]) - int(f.get("n_without_centre", 0)) for f in found),
+        }
+    return out
+
+
 def compare(folders: Sequence[Path]) -> dict[str, Any]:
-    """Read the runs and compare them: ``{"runs": [...], "axis_runs": [...], "tally": {...}}``."""
+    """Read the runs and compare them: ``{"runs": [...], "axis_runs": [...], "tally": {...}, "loo_runs":
+    [...], "loo_over_runs": {...}, "label_error_over_runs": {...}}``; each run also lists its learning
+    curve per style."""
     runs: list[dict[str, Any]] = []
     rows: list[AxisRun] = []
+    loo: list[dict[str, Any]] = []
+    every: list[dict[str, Any]] = []
     for folder in folders:
         metrics = load_metrics(folder)
+        every.append(metrics)
         name = str(metrics.get("run_id") or Path(folder).name)
         if any(r["run"] == name for r in runs):
             name = f"{name} ({folder})"  # two folders of one run id stay apart
@@ -153,13 +225,20 @@ def compare(folders: Sequence[Path]) -> dict[str, Any]:
                     }
                     for style, figures in metrics["styles"].items()
                 },
+                "learning_curve": {
+                    style: figures.get("learning_curve") or [] for style, figures in metrics["styles"].items()
+                },
             }
         )
         rows += axis_runs(name, metrics)
+        loo += loo_runs(name, metrics)
     return {
         "runs": runs,
         "axis_runs": [{**dataclasses.asdict(r), "ci95_cm": list(r.ci95_cm)} for r in rows],
         "tally": tally(rows),
+        "loo_runs": loo,
+        "loo_over_runs": loo_over_runs(loo),
+        "label_error_over_runs": label_errors_over_runs(every),
     }
 
 
@@ -199,7 +278,97 @@ def markdown(comparison: dict[str, Any]) -> str:
         "Per axis: " + "; ".join(f"{name} {v['lower']} of {v['of']}" for name, v in counts["per_axis"].items()) + ".",
         "Below the control on every axis: " + (", ".join(every) if every else "no run") + ".",
     ]
+    lines += _loo_markdown(comparison) + _curve_markdown(comparison) + _label_error_markdown(comparison)
     return "\n".join(lines) + "\n"
+
+
+def _interval(ci95: Sequence[float] | None) -> str:
+    return "—" if ci95 is None else f"{ci95[0]:+.2f} … {ci95[1]:+.2f}"
+
+
+def _loo_markdown(comparison: dict[str, Any]) -> list[str]:
+    """Leaving one object out, per run and over the runs: two-stage minus control per style and axis."""
+    rows = comparison.get("loo_runs") or []
+    if not rows:
+        return []
+    lines = [
+        "",
+        "Leaving one object out: two-stage minus control (cm; the mean over the held-out objects, the 95 % "
+        "interval of the paired test over them; **bold**: below zero). Over the runs: their mean, with the "
+        "95 % t-interval over the runs.",
+        "",
+        "| run | style | x | y | z |",
+        "|---|---|---|---|---|",
+    ]
+    for run in comparison["runs"]:
+        for style in run["novel_success"]:
+            mine = {r["axis"]: r for r in rows if (r["run"], r["style"]) == (run["run"], style)}
+            if mine:
+                lines.append(f"| {run['run']} | {style} | " + " | ".join(_loo_cell(mine.get(a)) for a in AXES) + " |")
+    over = comparison.get("loo_over_runs") or {}
+    for style in sorted({key.split(" ")[0] for key in over}):
+        cells = []
+        for axis in AXES:
+            found = over.get(f"{style} {axis}")
+            cells.append(
+                "—"
+                if not found
+                else f"{found['mean']:+.3f} ({_interval(found['ci95'])}; {found['clearly_lower']} of "
+                f"{found['runs']} runs clearly lower)"
+            )
+        lines.append(f"| over the runs | {style} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def _loo_cell(row: dict[str, Any] | None) -> str:
+    if row is None:
+        return "—"
+    text = f"{row['mean']:+.3f} ({_interval(row['ci95'])})"
+    return f"**{text}**" if row["ci95"][1] < 0 else text
+
+
+def _curve_markdown(comparison: dict[str, Any]) -> list[str]:
+    """Each run's learning curve: novel-object success per stage-2 training trials, with Wilson intervals."""
+    lines = [
+        "",
+        "Learning curves: novel-object success after training on n stage-2 trials (95 % interval).",
+        "",
+        "| run | style | stage-2 trials | two-stage | control |",
+        "|---|---|---|---|---|",
+    ]
+    points = 0
+    for run in comparison["runs"]:
+        for style, curve in (run.get("learning_curve") or {}).items():
+            for point in curve:
+                points += 1
+                lines.append(
+                    f"| {run['run']} | {style} | {point['stage2_trials']} | {rate_text(point.get('two_stage'))} | "
+                    f"{rate_text(point.get('control'))} |"
+                )
+    return lines if points else []
+
+
+def _label_error_markdown(comparison: dict[str, Any]) -> list[str]:
+    """Each stage-1 strategy's label error against the caregiver's measured regions, averaged over runs."""
+    errors = comparison.get("label_error_over_runs") or {}
+    if not errors:
+        return []
+    lines = [
+        "",
+        "Stage-1 labels against the success regions the caregiver measured: mean absolute distance (cm), "
+        "averaged over the runs that have it.",
+        "",
+        "| style | strategy | x | y | z | mean | runs | labels |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for style, strategies in errors.items():
+        for strategy, found in strategies.items():
+            lines.append(
+                f"| {style} | {strategy} | "
+                + " | ".join(f"{found[key]:.2f}" for key in (*AXES, "mean"))
+                + f" | {found['runs']} | {found['labels']} |"
+            )
+    return lines
 
 
 def _cell(row: AxisRun | None) -> str:

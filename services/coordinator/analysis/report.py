@@ -21,6 +21,13 @@ import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first
 
 from graspling.services.coordinator.analysis.effects import OBJECT_EFFECT_ALPHA, POSITION_EFFECT_ALPHA  # noqa: E402
 from graspling.services.coordinator.analysis.metrics import verdicts  # noqa: E402
+from graspling.services.coordinator.analysis.report_tables import cm_text as _cm  # noqa: E402
+from graspling.services.coordinator.analysis.report_tables import (  # noqa: E402
+    label_error_cell,
+    learning_curve_rows,
+    loo_rows,
+)
+from graspling.services.coordinator.analysis.report_tables import rate_text as _rate  # noqa: E402
 from graspling.services.coordinator.analysis.statistics import Rate  # noqa: E402
 from graspling.services.coordinator.analysis.thesis import (  # noqa: E402
     THESIS_BEST_THRESHOLD,
@@ -33,16 +40,6 @@ from graspling.services.coordinator.experiment.plan import AXES  # noqa: E402
 AXIS_COLOURS = {"x": "tab:red", "y": "tab:green", "z": "tab:blue"}
 TABLE_NUMBERS = {"side": ("7.1", "7.2", "7.3"), "top": ("7.4", "7.5", "7.6")}
 SWEEP_FIGURE = {"side": "7.2", "top": "7.3"}
-
-
-def _cm(value: float | None, digits: int = 3) -> str:
-    return "—" if value is None or (isinstance(value, float) and math.isnan(value)) else f"{value:.{digits}f}"
-
-
-def _rate(data: dict[str, Any] | None) -> str:
-    if not data or not data.get("n"):
-        return "—"
-    return Rate(int(data["successes"]), int(data["n"])).text()
 
 
 def _moved(spread: dict[str, Any] | None) -> str:
@@ -429,6 +426,7 @@ def _tables_section(style: str, data: dict[str, Any]) -> list[str]:
             lines += _difference_rows(style, data)
             lines += _object_effect_rows(data)
             lines += _position_effect_rows(data)
+            lines += loo_rows(data)
     return lines
 
 
@@ -455,30 +453,26 @@ def _figures_section(style: str, data: dict[str, Any], figures: dict[str, str]) 
     lines += ["", "### Learning curve", ""]
     if "curve" in figures:
         lines += [f"![learning curve]({figures['curve']})", ""]
-        for point in data.get("learning_curve", []):
-            lines.append(
-                f"- {point['stage2_trials']} stage-2 trials: two-stage {_rate(point['two_stage'])}; "
-                f"control {_rate(point['control'])}"
-            )
-    else:
-        lines += ["(no learning-curve points)"]
-    return lines
+    return lines + learning_curve_rows(data.get("learning_curve", []))
 
 
 def _exploration_section(data: dict[str, Any], figures: dict[str, str]) -> list[str]:
-    """Stage 1's exploration strategies side by side: attempts per success."""
+    """Stage 1's exploration strategies side by side: attempts per success, and how far each one's labels
+    sit from the success regions the caregiver measured (cm: the mean of x, y, z, then each axis)."""
     exploration = data.get("stage1_exploration", {})
+    errors = data.get("stage1_label_error_cm")
     lines = [
         "",
         "### Stage-1 exploration strategies",
         "",
-        "| strategy | attempts | successes | attempts per success | object-positions without a success |",
-        "|---|---|---|---|---|",
+        "| strategy | attempts | successes | attempts per success | object-positions without a success "
+        "| label error, cm (x / y / z) |",
+        "|---|---|---|---|---|---|",
     ]
     for name, info in exploration.items():
         lines.append(
             f"| {name} | {info['attempts']} | {info['successes']} | {_cm(info['attempts_per_success'], 2)} | "
-            f"{info['pairs_without_success']} of {info['pairs']} |"
+            f"{info['pairs_without_success']} of {info['pairs']} | {label_error_cell(errors, name)} |"
         )
     if "exploration" in figures:
         lines += ["", f"![exploration]({figures['exploration']})"]
