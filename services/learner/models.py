@@ -75,16 +75,20 @@ class TrainingData:
 def training_data(stage: ModelFamily, trials: Sequence[tuple[int, TrialRecord]]) -> TrainingData:
     """Select and shape the rows a model family trains on from stored (trial id, record) pairs.
 
-    stage1 uses the successful stage-1 trials; stage2 and control the successful stage-2 trials, in the
-    order of their trial keys: not the order they were stored in, which parallel robots change from run
-    to run, so the same trials give the same model and the same cross-validation folds.
+    stage1 uses the stage-1 trials with a label (``stage1_label``: held, and not an explorer's probe);
+    stage2 and control the successful stage-2 trials, in the order of their trial keys: not the order
+    they were stored in, which parallel robots change from run to run, so the same trials give the same
+    model and the same cross-validation folds.
     Raises LearnerError(bad_request) when the rows do not share one list of feature names.
     """
     source_stage = "stage1" if stage == "stage1" else "stage2"
-    rows = sorted(
-        ((tid, r) for tid, r in trials if r.stage == source_stage and r.tactile_success),
-        key=lambda row: row[1].trial_key,
-    )
+
+    def trains(record: TrialRecord) -> bool:  # stage 1: the one label rule (a probe that held is no label)
+        if source_stage == "stage1":
+            return stage1_label(record) is not None
+        return record.stage == "stage2" and record.tactile_success
+
+    rows = sorted(((tid, r) for tid, r in trials if trains(r)), key=lambda row: row[1].trial_key)
     names: tuple[str, ...] = tuple(rows[0][1].feature_names) if rows else ()
     for tid, record in rows:
         if tuple(record.feature_names) != names:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 
@@ -15,6 +16,17 @@ from graspling.services.learner.models import (
 )
 
 from .conftest import held_out
+
+
+def test_stage1_trains_on_held_tries_and_pushed_labels_never_on_probes(numbered):
+    trial_id, record = next((tid, r) for tid, r in numbered if r.stage == "stage1" and r.tactile_success)
+    probe = replace(record, trial_key="probe/0", condition="probe-region", offset=np.full(3, 0.9))
+    failed = replace(record, trial_key="failed/0", tactile_success=False)
+    pushed = replace(record, trial_key="pushed/0", condition="explore-operator", correction=np.full(3, 0.01))
+    plain = training_data("stage1", numbered)
+    data = training_data("stage1", [*numbered, (990, probe), (991, failed), (992, pushed)])
+    assert 990 not in data.trial_ids and 991 not in data.trial_ids and len(data) == len(plain) + 1
+    np.testing.assert_allclose(data.targets[data.trial_ids.index(992)], record.offset + 0.01)
 
 
 def test_each_family_trains_on_its_rows_and_labels(numbered):
