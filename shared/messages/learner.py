@@ -122,7 +122,8 @@ class PredictReply:
 
 @dataclass(frozen=True)
 class EvaluateRequest:
-    """``learner/evaluate``: k-fold cross-validation with repeats (the thesis: 3-fold x 500)."""
+    """``learner/evaluate``: k-fold cross-validation with repeats (the thesis: 3-fold x 500), or leaving one
+    object out (``folds_by="object"``)."""
 
     SCHEMA: ClassVar[str] = "EvaluateRequest"
     VERSION: ClassVar[int] = 2
