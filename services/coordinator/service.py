@@ -52,7 +52,7 @@ from graspling.services.coordinator.supervision.launcher import Child, graspling
 from graspling.services.coordinator.supervision.stack import Stack, alive_in, robot_namespaces
 from graspling.shared import keys
 from graspling.shared.bus import Bus, BusConfig, open_session
-from graspling.shared.caregiver_knowledge import Knowledge
+from graspling.shared.caregiver_knowledge import Knowledge, load_knowledge
 from graspling.shared.catalog import load_catalog
 from graspling.shared.config import add_bus_arguments, bus_config_from, service_flags
 from graspling.shared.errors import error_document
@@ -425,7 +425,10 @@ def _run_trials(run: RunContext, interrupt: threading.Event, stopping: threading
         "mode_seconds": dict(progress.mode_seconds),
         "caregiver_knowledge": None if knowledge is None else knowledge.describe(),
     }
-    return build_metrics(run.journal, run.config, run.run_id, run.styles, extra, knowledge=None)
+    # the labels are scored against the regions the caregiver went by (the simulator's truth); under
+    # --use-running (a real lab, perhaps) there is none to score against
+    scored_by = None if knowledge is None else load_knowledge(knowledge.path)
+    return build_metrics(run.journal, run.config, run.run_id, run.styles, extra, knowledge=scored_by)
 
 
 def _caregiver_knowledge(run: RunContext) -> KnowledgeSource | None:
