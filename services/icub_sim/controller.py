@@ -67,8 +67,8 @@ class Controller(ControllerCore):
         self.sent_home = True
         self.truth = TrialTruth()
         self._reach_radius_m = safety.reach_radius(self.kinematics)
-        # the open hand's points (model) in each style's pre-shape (the side pre-shape opposes the thumb,
-        # which then stands ~8 cm out of the palm): what a path must keep clear of the object and the table
+        # the open hand's points (model) in each style's pre-shape, the hand as it is during the approach (the
+        # thumb opposes only when the grasp starts): what a path must keep clear of the object and the table
         self._open_hand_points = {style: self._preshaped_hand_points(style) for style in STYLE_ROTATIONS}
         world.reset_robot(self.home_joints, self.open_hand)
         world.command_hand(self.open_hand, self._hand_forces())
@@ -276,6 +276,8 @@ class Controller(ControllerCore):
         stopped: dict[str, StopReason] = {}
         self.moving = True
         try:
+            if cfg.thumb_swing_first and not any(closure.values()):
+                self._oppose_thumb(deadline)
             ticks = max(1, round(duration_s / (CONTROL_STEPS * TIME_STEP)))
             for _ in range(ticks):
                 frame = self.skin_frame()
@@ -318,6 +320,17 @@ class Controller(ControllerCore):
             for finger in FINGERS
         ]
 
+    def _oppose_thumb(self, deadline: float) -> None:
+        """Swing the open hand's thumb from its pre-shape into opposition (min-jerk), the fingers still open."""
+        cfg = self.config
+        start = cfg.thumb_open_rad if self.hand.thumb_preshape is None else self.hand.thumb_preshape
+        ticks = max(1, round(cfg.thumb_swing_s / (CONTROL_STEPS * TIME_STEP)))
+        for tick in range(1, ticks + 1):
+            thumb = start + min_jerk(tick / ticks) * (cfg.thumb_oppose_rad - start)
+            self.world.command_hand(self.hand_targets(self.hand.closure, thumb), self._hand_forces())
+            self._tick(deadline)
+        self.hand.thumb_preshape = cfg.thumb_oppose_rad
+
     # ------------------------------------------------------------------------------------------ lift
 
     def plan_lift(self, start_q: np.ndarray, height_m: float) -> tuple[np.ndarray, float]:
@@ -346,7 +359,7 @@ class Controller(ControllerCore):
         return np.array(path), short
 
     def lift(self, height_m: float = 0.10, hold_s: float = 1.0, duration_s: float = 1.5) -> LiftResult:
-        """Raise the palm straight up, hold, and judge the grasp by touch (and record the truth)."""
+        """Raise the palm straight up, hold, and judge the grasp by skin and encoders (and record the truth)."""
         self.sent_home = False
         cfg = self.config
         safety.require_in_range("height_m", height_m, 0.0, 0.25)
@@ -370,12 +383,12 @@ class Controller(ControllerCore):
                 self.world.command_chain(waypoints[index] + fraction * (waypoints[index + 1] - waypoints[index]))
                 self._tick(deadline)
                 if tick % 5 == 0:
-                    tracker.sample(*self.tactile_grip(self.skin_frame()))
+                    tracker.sample(*self.grasp_check(self.skin_frame()))
             for tick in range(max(1, round(hold_s / (CONTROL_STEPS * TIME_STEP)))):
                 self._tick(deadline)
                 if tick % 5 == 0:
-                    tracker.sample(*self.tactile_grip(self.skin_frame()))
-            tracker.sample(*self.tactile_grip(self.skin_frame()), final=True)
+                    tracker.sample(*self.grasp_check(self.skin_frame()))
+            tracker.sample(*self.grasp_check(self.skin_frame()), final=True)
         finally:
             self.moving = False
         held, min_fingers = tracker.held, tracker.min_fingers

@@ -36,10 +36,14 @@ class ControllerConfig:
     # thumb opposition (iKin's chain angle, 10-90 deg) of the open hand: the thumb lies beside the palm
     # on its radial side, out of the way of a palm-down hand coming onto an object's top
     thumb_open_rad: float = math.radians(10)
-    # the side grasp's pre-shape: the thumb is opposed before the hand comes in (iCub's power-grasp
-    # pre-shape), standing out of the palm on its wrist side, so the object slides in between the thumb
-    # and the fingers; swinging it in only once the palm is at the object sweeps the object away
-    thumb_side_preshape_rad: float = math.radians(89)
+    # the side grasp's pre-shape: the open hand's, as iCub's pre-grasp posture keeps the thumb open during the
+    # approach and opposes it at the goal. Opposed before the approach (89 deg, what shipped before) the thumb
+    # stood ~8 cm out of the palm and, with the hand arriving 1-3 cm off, shoved and knocked objects on the way in
+    thumb_side_preshape_rad: float = math.radians(10)
+    # True: the grasp first swings the thumb from its pre-shape into opposition, fingers still open, then
+    # closes; False: the swing is the first part of the thumb's closure (thumb_swing_share), beside the fingers
+    thumb_swing_first: bool = False
+    thumb_swing_s: float = 0.3  # s to swing the thumb into opposition when thumb_swing_first
     # the top grasp's: the open hand's. Opposed before a palm-down approach the thumb stands on the
     # object's top (30, 45, 60 deg held 28, 12, 13 % of 75 top tries, against 31 % at 10 deg)
     thumb_top_preshape_rad: float = math.radians(10)
@@ -60,7 +64,10 @@ class ControllerConfig:
     thumb_oppose_torque_nm: float = 1.0  # the opposition joint's cap
     ring_little_share: float = 1.0  # ring and little each get this share of finger_torque_nm
     taxel_threshold: float = 150.0  # fingertip taxel sum that stops a closing finger
-    contact_threshold: float = 10.0  # fingertip taxel sum that counts as "touching" for the verdict
+    contact_threshold: float = 10.0  # fingertip (or palm) taxel sum that counts as "touching" for the verdict
+    # rad a finger's joint may stand short of the empty hand's closure before the verdict calls it blocked: the
+    # empty hand sags up to 0.015 rad, a finger an object stops stands 0.5-2.6 rad short (600 lifts)
+    blocked_finger_rad: float = 0.1
     contact_dropout_s: float = 0.25  # s, a loss of touch shorter than this does not break the verdict
     settle_s: float = 0.15  # s to let the arm settle after a Cartesian path
     lift_rise_fraction: float = 0.5  # truth: the object rose at least this share of the lift height

@@ -23,7 +23,7 @@ from graspling.services.icub_sim import robot_model as model
 from graspling.services.icub_sim.controller_config import ControllerConfig
 from graspling.services.icub_sim.safety import MotionTimeout
 from graspling.services.icub_sim.skin import Skin
-from graspling.services.icub_sim.verdict import fingers_touching, grip_of
+from graspling.services.icub_sim.verdict import HandReading, fingers_touching, holding
 from graspling.services.icub_sim.world import TIME_STEP, World
 from graspling.shared.messages.icub import FINGERS
 
@@ -243,9 +243,28 @@ class ControllerCore:
         """The fingers whose fingertip taxel sum in ``frame`` reaches the contact threshold."""
         return fingers_touching(self.skin.finger_sums(frame), self.config.contact_threshold)
 
-    def tactile_grip(self, frame: np.ndarray) -> tuple[bool, int]:
-        """(thumb and an opposing finger touch, number of fingertips touching)."""
-        return grip_of(self.fingers_in_contact(frame))
+    def hand_reading(self, frame: np.ndarray) -> HandReading:
+        """The skin ``frame`` and the hand's encoders now, as the grasp verdict reads them.
+
+        A finger's shortfall is measured against the commanded targets: the empty hand reaches them (measured
+        on both styles' palm orientations, closures 0..1, thumb open and opposed: every joint within 0.015 rad
+        of its target, the fingers' sag under gravity), so the targets are the empty hand's closure and no
+        empty closing need be measured apart.
+        """
+        shortfall = self.hand_targets(self.hand.closure, self.hand.thumb_preshape) - self.world.hand_angles()
+        joints = {finger: [] for finger in FINGERS}
+        for index, name in enumerate(model.HAND_JOINT_NAMES):
+            joints[name.split("_")[1]].append(index)
+        return HandReading(
+            self.skin.finger_sums(frame),
+            float(frame[self.skin.palm_slots].sum()),
+            {finger: float(shortfall[indices].max()) for finger, indices in joints.items()},
+        )
+
+    def grasp_check(self, frame: np.ndarray) -> tuple[bool, int]:
+        """(the hand holds something, number of fingertips touching): :func:`verdict.holding` now."""
+        cfg = self.config
+        return holding(self.hand_reading(frame), cfg.contact_threshold, cfg.blocked_finger_rad)
 
     # ------------------------------------------------------------------------------------------ paths
 

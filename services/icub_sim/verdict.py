@@ -1,11 +1,16 @@
-"""The tactile verdict of a grasp: did the hand hold the object, judged by touch alone as the robot would.
+"""The grasp verdict: did the hand hold the object, judged as the real iCub's grasp check judges it.
 
-A grip is the thumb and at least one opposing fingertip touching (fingertip taxel sum at or above the
-contact threshold). Over a lift the grip must hold at every sample, forgiving short dropouts, and at the
-last one. The truth (did the object really rise) is kept apart in :class:`TrialTruth`, for the trials'
-records only; the verdict never reads it. Tested through the lift:
+iCub's check reads the skin and the fingers' encoders: a hand whose torque-capped fingers stopped short of
+where the same command puts an empty hand holds something. So a sample reads "holding" when the thumb and
+an opposing fingertip touch (fingertip taxel sum at or above the contact threshold), or when some finger is
+blocked (its joints short of the empty hand's closure) while the skin feels something (a fingertip or the
+palm): an object held on the thumb's phalanges or against the palm, with no lasting fingertip contact.
+A dropped object frees the fingers, which reach the empty hand's closure, and nothing touches. Over a lift
+the reading must hold at every sample, forgiving short dropouts, and at the last one. The truth (did the
+object really rise) is kept apart in :class:`TrialTruth`, for the trials' records only; the verdict never
+reads it (no object pose). Tested on readings and through the lift:
 
-    nice -n 10 .venv/bin/python -m pytest -q tests/icub_sim/test_behaviours.py
+    nice -n 10 .venv/bin/python -m pytest -q tests/icub_sim/test_verdict.py
 """
 
 from __future__ import annotations
@@ -20,7 +25,7 @@ from graspling.shared.messages.icub import FINGERS
 
 @dataclass
 class LiftResult:
-    held: bool  # the tactile verdict
+    held: bool  # the grasp verdict (skin and encoders)
     min_contact_fingers: int
     palm: np.ndarray
     object_rose: bool  # ground truth: the object rose with the hand (sim only)
@@ -46,8 +51,31 @@ def grip_of(touching: set[str]) -> tuple[bool, int]:
     return "thumb" in touching and len(touching) >= 2, len(touching)
 
 
+@dataclass(frozen=True)
+class HandReading:
+    """What the hand senses at one instant: skin and encoders, nothing of the world."""
+
+    finger_sums: dict[str, float]  # each fingertip's taxel sum (0..3060)
+    palm_sum: float  # the palm's 48 taxels' sum (0..12240)
+    # rad, per finger: how far its joints stand short of the empty hand's closure at the same command (the
+    # largest over its joints, positive toward open): a finger the object blocks stands short by 0.5-2.6 rad
+    shortfall_rad: dict[str, float]
+
+
+def holding(reading: HandReading, contact_threshold: float, blocked_rad: float) -> tuple[bool, int]:
+    """(the hand holds something, number of fingertips touching) at one reading: a fingertip grip, or a
+    finger blocked more than ``blocked_rad`` short of the empty hand's closure while a fingertip or the palm
+    feels at least ``contact_threshold``. A blocked finger alone is not enough: a finger still moving toward
+    its target (just after a drop) reads short for a few ticks with nothing in the hand."""
+    touching = fingers_touching(reading.finger_sums, contact_threshold)
+    grip, fingertips = grip_of(touching)
+    blocked = any(shortfall > blocked_rad for shortfall in reading.shortfall_rad.values())
+    felt = bool(touching) or reading.palm_sum >= contact_threshold
+    return grip or (blocked and felt), fingertips
+
+
 class GripTracker:
-    """The tactile verdict over a lift: the grip must hold at every sample, forgiving dropouts of up to
+    """The verdict over a lift: the hand must hold (:func:`holding`) at every sample, forgiving dropouts of up to
     ``tolerated`` consecutive samples (a taxel reading flickers as a pad rolls on the surface), but never
     at the last sample."""
 
@@ -58,7 +86,7 @@ class GripTracker:
         self._missing = 0
 
     def sample(self, grip: bool, fingers: int, final: bool = False) -> None:
-        """Record one reading: whether the grip holds and how many fingertips touch."""
+        """Record one reading: whether the hand holds and how many fingertips touch."""
         self._missing = 0 if grip else self._missing + 1
         if self._missing > self.tolerated or (final and not grip):
             self.held = False
