@@ -90,7 +90,7 @@ class Knowledge:
     entries: list[RegionEntry]
     about: dict[str, Any] = field(default_factory=dict)  # how it was made: command, commit, catalog digest, date
 
-    def regions(self, style: str, name: str, size_m: Sequence[float] | None = None) -> list[RegionEntry]:
+    def regions(self, style: str, name: str, size_m: Sequence[float] | np.ndarray | None = None) -> list[RegionEntry]:
         """The entries of ``name`` in ``style`` (of that size when given: another size is another object)."""
         return [
             entry
@@ -98,12 +98,12 @@ class Knowledge:
             if entry.style == style and entry.object == name and (size_m is None or _same_size(entry.size_m, size_m))
         ]
 
-    def knows(self, style: str, name: str, size_m: Sequence[float] | None = None) -> bool:
+    def knows(self, style: str, name: str, size_m: Sequence[float] | np.ndarray | None = None) -> bool:
         """Whether a success region of this object (and size) was measured in this style."""
         return bool(self.regions(style, name, size_m))
 
     def palm_offset(
-        self, style: str, name: str, x: float, y: float, size_m: Sequence[float] | None = None
+        self, style: str, name: str, x: float, y: float, size_m: Sequence[float] | np.ndarray | None = None
     ) -> np.ndarray | None:
         """Where the true palm goes (m, from the true grasp surface) for this object standing at (x, y):
         the measured centre at a measured position, between them the inverse-square-distance mean of the
@@ -113,7 +113,7 @@ class Knowledge:
         )
 
     def label_centre(
-        self, style: str, name: str, x: float, y: float, size_m: Sequence[float] | None = None
+        self, style: str, name: str, x: float, y: float, size_m: Sequence[float] | np.ndarray | None = None
     ) -> np.ndarray | None:
         """The success region's centre as a stage-1 label would hold it (m, from the perceived surface), at
         (x, y) as :meth:`palm_offset` interpolates; None without a measured perception of the object."""
@@ -198,7 +198,7 @@ def _interpolate(
     return np.asarray(weights @ centres / weights.sum())
 
 
-def _same_size(a: Sequence[float], b: Sequence[float]) -> bool:
+def _same_size(a: Sequence[float], b: Sequence[float] | np.ndarray) -> bool:
     return all(abs(float(u) - float(v)) <= SIZE_TOLERANCE_M for u, v in zip(a, b, strict=True))
 
 

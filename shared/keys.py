@@ -22,9 +22,10 @@ MIB = 1024 * KIB
 RequestT = TypeVar("RequestT", bound=Message)
 ReplyT = TypeVar("ReplyT", bound=Message)
 
-CONTRACT_VERSION = 5  # 2: icub/torso/state, WorldTruth 2; 3: ObjectFeatures 3 names its feature set by id;
+CONTRACT_VERSION = 6  # 2: icub/torso/state, WorldTruth 2; 3: ObjectFeatures 3 names its feature set by id;
 # 4: the arm's lease (icub/right_arm/lease), an owner on every motion request and on CorrectRequest;
-# 5: ArmState 2 (reach_goal), CoordinatorStatus 2 (tallies, cross_validation), for the live view
+# 5: ArmState 2 (reach_goal), CoordinatorStatus 2 (tallies, cross_validation), for the live view;
+# 6: EvaluateRequest 2 (folds_by: leave one object out)
 DEFAULT_NAMESPACE = "graspling"
 
 
@@ -389,7 +390,7 @@ LEARNER_EVALUATE = _rpc(
     m.EvaluateRequest,
     m.EvaluateReply,
     600.0,
-    "k-fold cross-validation with repeats -> per-axis error; threshold sweep",
+    "k-fold cross-validation with repeats, or one object left out per fold -> per-axis error; threshold sweep",
     max_bytes=MIB,
 )
 

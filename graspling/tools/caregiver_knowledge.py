@@ -242,7 +242,7 @@ def _operator_offset(style: str) -> np.ndarray:
     from graspling.services.coordinator.experiment.plan import default_offset_ranges
 
     box = default_offset_ranges()[style]
-    return (np.asarray(box.low, dtype=float) + np.asarray(box.high, dtype=float)) / 2
+    return np.asarray((np.asarray(box.low, dtype=float) + np.asarray(box.high, dtype=float)) / 2)
 
 
 class _SimArm:

@@ -36,7 +36,7 @@ from graspling.shared.config import section, setting
 from graspling.shared.errors import BAD_REQUEST, NOT_READY, CallFailed, RpcError
 from graspling.shared.keys import AnyKey
 from graspling.shared.runner import ServiceConfig, run_service
-from graspling.shared.vocabulary import GraspStyle
+from graspling.shared.vocabulary import GRASP_STYLES, GraspStyle
 
 log = logging.getLogger("graspling.caregiver")
 
@@ -132,7 +132,7 @@ def serve(config: Config, bus: Bus, stopping: threading.Event) -> None:
         log.info(
             "success regions from %s: %s",
             config.knowledge or KNOWLEDGE_FILE,
-            "; ".join(f"{style} {len(knowledge.objects(style))} objects" for style in ("side", "top")),
+            "; ".join(f"{style} {len(knowledge.objects(style))} objects" for style in GRASP_STYLES),
         )
 
     def correct(request: m.CorrectRequest) -> m.CorrectReply:

@@ -173,3 +173,14 @@ def test_the_report_shows_the_loo_table_the_learning_curve_with_intervals_and_th
     bare = metrics.analyse(records, {}, config, "run", ("side",))
     text = write_report(tmp_path, {"run_id": "r", "styles": bare}).read_text()
     assert "### Leaving one object out" not in text and "— (no caregiver knowledge)" in text
+
+
+def test_the_report_says_what_the_caregiver_went_by(tmp_path) -> None:
+    from graspling.services.coordinator.analysis.report import write_report
+
+    scanned = {"path": ".graspling/knowledge/ab.json", "how": "scanned", "catalog_sha256": "ab", "scan_s": 97.4}
+    text = write_report(tmp_path, {"run_id": "r", "styles": {}, "caregiver_knowledge": scanned}).read_text()
+    assert "this run scanned of the catalog's objects first (97 s)" in text and "ab.json" in text
+    shipped = dict(scanned, how="shipped", scan_s=None)
+    text = write_report(tmp_path, {"run_id": "r", "styles": {}, "caregiver_knowledge": shipped}).read_text()
+    assert "caregiver-sim's own measured success regions" in text

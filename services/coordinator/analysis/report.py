@@ -517,6 +517,20 @@ def _trials_section(data: dict[str, Any]) -> list[str]:
     return lines + [f"| {name} | {count} |" for name, count in trials.items()] + ["", "</details>"]
 
 
+def _knowledge_lines(knowledge: dict[str, Any] | None) -> list[str]:
+    """What the caregiver went by: the shipped scan of icub-sim's objects, an earlier scan of this
+    catalog, or one this run made (docs/caregiver.md, "The person's knowledge")."""
+    if not knowledge:
+        return []
+    said = {
+        "shipped": "caregiver-sim's own measured success regions of icub-sim's objects",
+        "cached": "the success regions an earlier run scanned of this catalog's objects",
+        "scanned": "the success regions this run scanned of the catalog's objects first "
+        f"({_cm(knowledge.get('scan_s'), 0)} s)",
+    }.get(str(knowledge.get("how")), str(knowledge.get("how")))
+    return [f"The caregiver went by {said}: `{knowledge.get('path')}`.", ""]
+
+
 def write_report(folder: Path, metrics: dict[str, Any]) -> Path:
     """Write report.md and its PNG figures into ``folder``; returns the report's path."""
     folder.mkdir(parents=True, exist_ok=True)
@@ -529,6 +543,7 @@ def write_report(folder: Path, metrics: dict[str, Any]) -> Path:
         f"{', '.join(styles) or '—'}; {metrics.get('retried_trials', 0)} attempts redone after a service "
         "was lost.",
         "",
+        *_knowledge_lines(metrics.get("caregiver_knowledge")),
     ]
     checks = verdicts(styles, metrics)
     if checks:
