@@ -306,6 +306,9 @@ def print_table(outcomes: list[Outcome]) -> None:
     )
 
 
+OUTCOME_COLUMNS = ("refused", "held", "lift_m", "rose", "shove_m")  # what --json writes of each outcome
+
+
 def shove_summary(outcomes: list[Outcome]) -> str:
     """How far the reaches alone moved their objects on the table: median, p90 and how many > 2 cm."""
     shoves = np.array([o.shove_m for o in outcomes if o.shove_m is not None])
@@ -406,17 +409,7 @@ def main(argv: list[str] | None = None) -> int:
     if arguments.json:
         arguments.json.write_text(
             json.dumps(
-                [
-                    {
-                        **asdict(o.attempt),
-                        "refused": o.refused,
-                        "held": o.held,
-                        "lift_m": o.lift_m,
-                        "rose": o.rose,
-                        "shove_m": o.shove_m,
-                    }
-                    for o in outcomes
-                ],
+                [{**asdict(o.attempt), **{key: getattr(o, key) for key in OUTCOME_COLUMNS}} for o in outcomes],
                 indent=0,
             )
         )

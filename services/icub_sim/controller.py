@@ -149,6 +149,7 @@ class Controller(ControllerCore):
         if not any(self.hand.closure.values()):
             # an open hand takes the style's pre-shape on the way (a closed one keeps its grip)
             self.hand.thumb_preshape = self.style_preshape(style)
+            self.hand.style = style
             self.world.command_hand(self.hand_targets(self.hand.closure, self.hand.thumb_preshape), self._hand_forces())
         try:
             if nudge:
@@ -276,7 +277,7 @@ class Controller(ControllerCore):
         stopped: dict[str, StopReason] = {}
         self.moving = True
         try:
-            if cfg.thumb_swing_first and not any(closure.values()):
+            if self.hand.style == "side" and cfg.thumb_side_swing_first and not any(closure.values()):
                 self._oppose_thumb(deadline)
             ticks = max(1, round(duration_s / (CONTROL_STEPS * TIME_STEP)))
             for _ in range(ticks):
@@ -417,6 +418,7 @@ class Controller(ControllerCore):
                 self._tick(deadline)
             self.hand.closure = dict.fromkeys(FINGERS, 0.0)
             self.hand.thumb_preshape = None
+            self.hand.style = None
         finally:
             self.moving = False
         return self.palm_estimate()

@@ -40,10 +40,12 @@ class ControllerConfig:
     # approach and opposes it at the goal. Opposed before the approach (89 deg, what shipped before) the thumb
     # stood ~8 cm out of the palm and, with the hand arriving 1-3 cm off, shoved and knocked objects on the way in
     thumb_side_preshape_rad: float = math.radians(10)
-    # True: the grasp first swings the thumb from its pre-shape into opposition, fingers still open, then
-    # closes; False: the swing is the first part of the thumb's closure (thumb_swing_share), beside the fingers
-    thumb_swing_first: bool = False
-    thumb_swing_s: float = 0.3  # s to swing the thumb into opposition when thumb_swing_first
+    # True: a side grasp first swings the thumb from its pre-shape into opposition, the fingers still open, then
+    # closes as the tuned side grasp did with the thumb opposed beforehand; False: the swing is the first part
+    # of the thumb's closure (thumb_swing_share), beside the fingers, as the top grasp's. Good offsets, 150 side
+    # tries: 100 held swinging first, 98 swinging with the closure, 101 with the thumb opposed before the approach
+    thumb_side_swing_first: bool = True
+    thumb_swing_s: float = 0.3  # s to swing the thumb into opposition when it swings first
     # the top grasp's: the open hand's. Opposed before a palm-down approach the thumb stands on the
     # object's top (30, 45, 60 deg held 28, 12, 13 % of 75 top tries, against 31 % at 10 deg)
     thumb_top_preshape_rad: float = math.radians(10)

@@ -42,6 +42,7 @@ class HandState:
 
     closure: dict[str, float] = field(default_factory=lambda: dict.fromkeys(FINGERS, 0.0))
     thumb_preshape: float | None = None  # rad, the thumb's opposition at closure 0 (None: the open hand's)
+    style: str | None = None  # the grasp style the open hand was pre-shaped for by the last reach
 
 
 class ControllerCore:
