@@ -176,3 +176,16 @@ def test_the_check_prints_json_alone_and_a_bad_file_one_error_document(tmp_path:
     )
     assert done.returncode == 2 and "Traceback" not in done.stderr
     assert json.loads(done.stdout)["error"]["code"] == "bad_input"
+
+
+def test_icub_sims_own_catalog_needs_no_scan_and_its_copy_is_the_same_content(tmp_path: Path) -> None:
+    """The experiment's choice: the shipped knowledge for icub-sim's catalog (by content, not by path)."""
+    import shutil
+
+    from graspling.services.coordinator.supervision.knowledge import ensure_knowledge, shipped_catalog
+
+    source = ensure_knowledge(None, 1, tmp_path / "logs", cache=tmp_path / "cache")
+    assert source.how == "shipped" and not (tmp_path / "logs").exists()
+    copy = tmp_path / "catalog"
+    shutil.copytree(shipped_catalog().parent, copy)
+    assert ensure_knowledge(copy / "objects.yaml", 1, tmp_path / "logs", cache=tmp_path / "cache").how == "shipped"
