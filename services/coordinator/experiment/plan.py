@@ -167,15 +167,15 @@ def autonomous() -> ExperimentConfig:
 def quick() -> ExperimentConfig:
     """Small enough for CI (a few minutes on 2 cores): every step runs, on fewer objects and trials.
 
-    The thesis' box (``bbox_kind="visible"``): CI runs the perception the main job runs."""
+    The thesis' protocol (the operator's stage 1) and the thesis' box (``bbox_kind="visible"``): CI runs
+    what the main job runs."""
     return ExperimentConfig(
         # training objects both of icub-sim's styles hold over the widest share of their offset scans
         # (docs/fidelity.md, success regions), so CI tests the flow and not the hand's limits
         name="quick",
         bbox_kind="visible",
         # five objects at two positions: stage 1's cross-validation needs 8 labels (3 folds, 5 to train on),
-        # and the faithful hand's random exploration finds a side grasp in ~9 attempts, so an object-position
-        # may end with none within its 15
+        # and an object-position may end without one (a grasp that fails every try of its budget)
         training_objects=5,
         novel_objects=2,
         stage2_positions=3,
