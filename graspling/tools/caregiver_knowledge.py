@@ -289,11 +289,11 @@ class _SimArm:
         )
 
 
-def check_jobs(knowledge: Knowledge, poses: int, seed: int) -> list[CheckJob]:
-    """``poses`` random poses per style in the experiment's band, the known training objects in turn."""
+def check_jobs(names: list[str], poses: int, seed: int) -> list[CheckJob]:
+    """``poses`` random poses per style in the experiment's band, the training objects ``names`` in turn
+    (those the person has no region of too: they go by the rule, and the check counts them)."""
     jobs = []
     for style in GRASP_STYLES:
-        names = knowledge.objects(style)
         rng = np.random.default_rng([seed, GRASP_STYLES.index(style), 7])
         for index in range(poses):
             pose = (
@@ -314,8 +314,11 @@ def check(
     catalog: Path | None = None,
 ) -> dict[str, Any]:
     """The person's first corrections at ``poses`` random poses per style: how many held, and why not."""
-    knowledge = load_knowledge(knowledge_path)
-    jobs = check_jobs(knowledge, poses, seed)
+    from graspling.services.icub_sim.catalog import DEFAULT_CATALOG
+
+    load_knowledge(knowledge_path)  # a file that cannot be read says so before any process starts
+    training = [name for name, spec in load_catalog(catalog or DEFAULT_CATALOG).items() if spec.set == "training"]
+    jobs = check_jobs(training, poses, seed)
     args = (
         None if knowledge_path is None else str(knowledge_path),
         None if catalog is None else str(catalog),
@@ -371,7 +374,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.from_fidelity:
             knowledge_made = from_fidelity(Path(args.from_fidelity))
         elif args.scan:
-            knowledge_made = scan(Path(args.catalog) if args.catalog else None, args.sims, args.seed, not args.json)
+            catalog = Path(args.catalog) if args.catalog else None
+            knowledge_made = scan(catalog, args.sims, args.seed, not args.json, step_m=args.step_m)
         else:
             raise CommandFailed("usage", "say what to do: --from-fidelity FILE, --scan or --check", exit_code=2)
     except (KnowledgeError, CatalogError, OSError, ValueError) as error:
@@ -415,6 +419,7 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--sims", type=int, default=2, help="simulated robots (processes)")
     parser.add_argument("--seed", type=int, default=0, help="the body (as fidelity's) and the check's poses")
     parser.add_argument("--noise-m", type=float, default=0.003, help="--check: the person's noise (m, per axis)")
+    parser.add_argument("--step-m", type=float, default=0.01, help="--scan: each axis over +-3 cm in these steps (m)")
     parser.add_argument("--json", action="store_true", help="JSON alone on stdout")
     return parser
 

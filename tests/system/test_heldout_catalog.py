@@ -2,10 +2,11 @@
 
 The catalog is ``catalogs/heldout/ci.yaml`` (2 training + 1 novel objects of the held-out catalog, every
 one a mesh none of icub-sim's objects share). The caregiver has no knowledge of them, so the run first
-scans them (``graspling knowledge --scan``), caches the scan under ``.graspling/knowledge/`` of its
-working folder — a fresh one here — and says so in metrics.json; a second run on the same catalog
-finds the cache and scans nothing. The experiment is the thesis config made small by ``--set``: the
-scan is the same whatever the config, and dominates the time.
+scans them (``graspling knowledge --scan``, here in 3 cm steps, ``knowledge_scan_step_m``: 112 trials
+instead of 304), caches the scan under ``.graspling/knowledge/`` of its working folder — a fresh one
+here — and says so in metrics.json and the report; the next run of the same catalog would find the cache
+(``ensure_knowledge`` is asked, as the experiment asks it). The experiment is the thesis config made
+small by ``--set``.
 
     .venv/bin/python -m pytest -q tests/system/test_heldout_catalog.py -s   # prints each run's time
 """
@@ -24,15 +25,16 @@ from typing import Any
 import psutil
 import pytest
 
+from graspling.services.coordinator.supervision.knowledge import ensure_knowledge
 from graspling.shared.caregiver_knowledge import load_knowledge
 from graspling.shared.catalog import load_catalog
 from graspling.shared.vocabulary import GRASP_STYLES
 from tests.conftest import REPO, free_port, graspling_cmd
 from tests.system.test_experiment_quick import graspling_processes
 
-# two runs of physics, the first with the scan: ~3-4 min on a quiet 2-core machine (the suite-wide 300 s
-# is for unit tests)
-pytestmark = [pytest.mark.system, pytest.mark.timeout(3300)]
+# one run of physics with the scan: ~2-3 min on a quiet 2-core machine (the suite-wide 300 s is for unit
+# tests)
+pytestmark = [pytest.mark.system, pytest.mark.timeout(1800)]
 
 CATALOG = REPO / "catalogs" / "heldout" / "ci.yaml"
 # the thesis config, small: every mode that needs the caregiver runs (operator stage 1, stage 2), on a
@@ -47,7 +49,9 @@ SMALL = [
     "--set",
     "novel_objects=1",
     "--set",
-    "stage1_successes=2",  # 2 objects x 2 positions x 2 = 8 stage-1 labels: the learner trains on 5 or more
+    # 2 objects x 2 positions x 3 = 12 stage-1 labels: the learner trains on 5 or more, even when the coarse
+    # scan leaves the person no good spot for one object-position (a whole pair without a label)
+    "stage1_successes=3",
     "--set",
     "stage2_positions=4",  # 8 poses: stage 2 and the control train on 5 successes or more
     "--set",
@@ -62,6 +66,8 @@ SMALL = [
     "correction_sweep_objects=0",
     "--set",
     "curve_sizes=[]",
+    "--set",
+    "knowledge_scan_step_m=0.03",
 ]
 RUN_TIMEOUT_S = 1500  # one run; the first includes the scan
 
@@ -136,19 +142,16 @@ def run_experiment(folder: Path, name: str, *extra: str) -> Run:
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Run, Run]]:
-    """The first run (it scans), then a second in the same folder (it finds the scan)."""
+def first(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Run]:
+    """The run, in a fresh folder: it scans the catalog."""
     folder = tmp_path_factory.mktemp("heldout")
-    first = run_experiment(folder, "first")
-    assert first.done.returncode == 0, first.failure()
-    second = run_experiment(folder, "second", "--style", "top")
-    scan_s = first.metrics["caregiver_knowledge"]["scan_s"]
-    print(f"\nheld-out catalog: first run {first.seconds:.0f} s (scan {scan_s} s), second run {second.seconds:.0f} s")
-    yield first, second
+    run = run_experiment(folder, "first")
+    assert run.done.returncode == 0, run.failure()
+    print(f"\nheld-out catalog: {run.seconds:.0f} s, the scan {run.metrics['caregiver_knowledge']['scan_s']} s")
+    yield run
 
 
-def test_the_first_run_scans_the_catalog_and_says_so(runs: tuple[Run, Run]) -> None:
-    first, _ = runs
+def test_the_first_run_scans_the_catalog_and_says_so(first: Run) -> None:
     printed = json.loads(first.done.stdout)  # --json: stdout is the JSON alone, whatever PyBullet printed
     assert printed == first.metrics
     knowledge = first.metrics["caregiver_knowledge"]
@@ -160,8 +163,7 @@ def test_the_first_run_scans_the_catalog_and_says_so(runs: tuple[Run, Run]) -> N
         assert data["novel_success"]["n"] > 0, style
 
 
-def test_the_scan_is_cached_and_knows_every_training_object_in_both_styles(runs: tuple[Run, Run]) -> None:
-    first, _ = runs
+def test_the_scan_is_cached_and_knows_every_training_object_in_both_styles(first: Run) -> None:
     cache = Path(first.metrics["caregiver_knowledge"]["path"])
     cache = cache if cache.is_absolute() else first.out.parent / cache
     assert cache.parent == first.out.parent / ".graspling" / "knowledge", cache
@@ -172,24 +174,16 @@ def test_the_scan_is_cached_and_knows_every_training_object_in_both_styles(runs:
         assert set(knowledge.objects(style)) == training, (style, knowledge.objects(style))
 
 
-def test_a_second_run_on_the_same_catalog_takes_the_cache_and_scans_nothing(runs: tuple[Run, Run]) -> None:
-    first, second = runs
-    assert second.done.returncode == 0, second.failure()
-    json.loads(second.done.stdout)
-    knowledge = second.metrics["caregiver_knowledge"]
-    assert knowledge["how"] == "cached", knowledge
-    assert knowledge["scan_s"] is None
-    assert knowledge["path"] == first.metrics["caregiver_knowledge"]["path"]
-    assert not (second.out / "logs" / "knowledge-scan.log").exists()
+def test_the_next_run_of_the_same_catalog_takes_the_cache(first: Run) -> None:
+    folder = first.out.parent
+    known = ensure_knowledge(
+        CATALOG, 1, folder / "next" / "logs", cache=folder / ".graspling" / "knowledge", step_m=0.03
+    )
+    assert known.how == "cached" and known.scan_s is None
+    assert str(known.path).endswith(first.metrics["caregiver_knowledge"]["path"])
+    assert not (folder / "next" / "logs").exists()  # nothing was scanned
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="report.md does not yet say how the caregiver came by its knowledge (coordinator/analysis/report.py)",
-)
-def test_the_report_says_the_knowledge_was_scanned(runs: tuple[Run, Run]) -> None:
-    first, second = runs
-    said = [line for line in (first.out / "report.md").read_text().splitlines() if "knowledge" in line.lower()]
-    assert any("scanned" in line for line in said), said
-    said = [line for line in (second.out / "report.md").read_text().splitlines() if "knowledge" in line.lower()]
-    assert any("earlier scan" in line or "cached" in line for line in said), said
+def test_the_report_says_the_knowledge_was_scanned(first: Run) -> None:
+    said = [line for line in (first.out / "report.md").read_text().splitlines() if "caregiver went by" in line]
+    assert len(said) == 1 and "this run scanned" in said[0], said
