@@ -7,20 +7,11 @@ import numpy as np
 import pytest
 
 from graspling.services.icub_sim import robot_model as model
-from graspling.services.icub_sim.controller import Controller
-from graspling.services.icub_sim.world import World, WorldConfig
 
 pytestmark = pytest.mark.timeout(120)
 
 OPPOSE = model.HAND_JOINT_NAMES.index("r_thumb_oppose")
 TOLERANCE_RAD = 0.05  # the thumb's position loop settles within this of its command
-
-
-@pytest.fixture(scope="module")
-def robot():
-    world = World(WorldConfig(seed=0, joint_offset_std_deg=0.0, position_loop_error=0.0))
-    yield world, Controller(world)
-    world.close()
 
 
 def test_the_side_reach_keeps_the_thumb_open_and_the_grasp_opposes_it(robot) -> None:

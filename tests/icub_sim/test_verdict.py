@@ -10,10 +10,8 @@ import numpy as np
 import pytest
 
 from graspling.services.icub_sim.catalog import DEFAULT_CATALOG
-from graspling.services.icub_sim.controller import Controller
 from graspling.services.icub_sim.trial import FIXED_POSITIONS
 from graspling.services.icub_sim.verdict import HandReading, holding
-from graspling.services.icub_sim.world import World, WorldConfig
 from graspling.shared.catalog import load_catalog
 from graspling.shared.messages.icub import FINGERS
 
@@ -43,13 +41,6 @@ def test_an_empty_closed_hand_and_a_drop_do_not_hold() -> None:
     assert not _holds(NO_TOUCH, 300.0, FREE)  # the palm pressed on something the fingers do not close on
     assert not _holds(NO_TOUCH, 0.0, BLOCKED)  # just after a drop: fingers still closing, nothing felt
     assert not _holds({**NO_TOUCH, "thumb": 200.0}, 0.0, FREE)  # a thumb alone, nothing blocked
-
-
-@pytest.fixture(scope="module")
-def robot():
-    world = World(WorldConfig(seed=0, joint_offset_std_deg=0.0, position_loop_error=0.0))
-    yield world, Controller(world)
-    world.close()
 
 
 def test_the_controller_compares_its_encoders_with_the_commanded_closure(robot) -> None:
