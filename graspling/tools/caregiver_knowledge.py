@@ -170,7 +170,7 @@ class CheckJob:
 _check_state: dict[str, Any] = {}
 
 
-def _check_worker(knowledge_path: str | None, catalog: str | None, seed: int, noise_m: float) -> None:
+def _check_worker(knowledge_path: str | None, catalog: str | None, seed: int, noise_m: float, max_pushes: int) -> None:
     from graspling.services.caregiver_sim.caregiver import Caregiver, CaregiverSettings
     from graspling.services.caregiver_sim.rules import load_rules
     from graspling.services.icub_sim.catalog import DEFAULT_CATALOG
@@ -178,7 +178,7 @@ def _check_worker(knowledge_path: str | None, catalog: str | None, seed: int, no
 
     specs = load_catalog(Path(catalog) if catalog else DEFAULT_CATALOG)
     knowledge = load_knowledge(knowledge_path)
-    settings = CaregiverSettings(noise_m=noise_m, seed=seed)
+    settings = CaregiverSettings(noise_m=noise_m, seed=seed, max_pushes=max_pushes)
     warnings: list[str] = []
     _check_state.update(
         robots=Robots(),
@@ -237,12 +237,12 @@ def _check_one(job: CheckJob) -> dict[str, Any]:
 
 
 def _operator_offset(style: str) -> np.ndarray:
-    """The middle of the style's stage-1 offset range: where the operator's stage 1 reaches before the
-    person moves the hand (the coordinator's OperatorExplorer)."""
+    """Where the operator's stage 1 reaches before the person moves the hand (the coordinator's
+    OperatorExplorer, from the perceived surface)."""
+    from graspling.services.coordinator.experiment.exploration import operator_start
     from graspling.services.coordinator.experiment.plan import default_offset_ranges
 
-    box = default_offset_ranges()[style]
-    return np.asarray((np.asarray(box.low, dtype=float) + np.asarray(box.high, dtype=float)) / 2)
+    return operator_start(default_offset_ranges()[style])
 
 
 class _SimArm:
@@ -312,6 +312,7 @@ def check(
     seed: int = 0,
     noise_m: float = 0.003,
     catalog: Path | None = None,
+    max_pushes: int = 3,
 ) -> dict[str, Any]:
     """The person's first corrections at ``poses`` random poses per style: how many held, and why not."""
     from graspling.services.icub_sim.catalog import DEFAULT_CATALOG
@@ -324,6 +325,7 @@ def check(
         None if catalog is None else str(catalog),
         seed,
         noise_m,
+        max_pushes,
     )
     started = time.monotonic()
     if sims <= 1:
@@ -333,6 +335,7 @@ def check(
         with multiprocessing.get_context("fork").Pool(sims, initializer=_check_worker, initargs=args) as pool:
             results = pool.map(_check_one, jobs, chunksize=1)
     out: dict[str, Any] = {
+        "max_pushes": max_pushes,
         "poses_per_style": poses,
         "noise_m": noise_m,
         "seconds": round(time.monotonic() - started, 1),
@@ -368,7 +371,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.check:
             knowledge = Path(args.knowledge) if args.knowledge else None
             catalog = Path(args.catalog) if args.catalog else None
-            result = check(knowledge, args.poses, args.sims, args.seed, args.noise_m, catalog)
+            result = check(knowledge, args.poses, args.sims, args.seed, args.noise_m, catalog, args.max_pushes)
             _say_check(result, args.json)
             return 0
         if args.from_fidelity:
@@ -419,6 +422,7 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--sims", type=int, default=2, help="simulated robots (processes)")
     parser.add_argument("--seed", type=int, default=0, help="the body (as fidelity's) and the check's poses")
     parser.add_argument("--noise-m", type=float, default=0.003, help="--check: the person's noise (m, per axis)")
+    parser.add_argument("--max-pushes", type=int, default=3, help="--check: the person's pushes per correction")
     parser.add_argument("--step-m", type=float, default=0.01, help="--scan: each axis over +-3 cm in these steps (m)")
     parser.add_argument("--json", action="store_true", help="JSON alone on stdout")
     return parser

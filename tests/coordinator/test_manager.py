@@ -178,10 +178,11 @@ def test_an_operator_stage_1_learns_where_the_person_put_the_hand(tmp_path):
         journal.close()
     operator = sorted((r for r in records if r.run_id == "run"), key=lambda r: r.trial_key)
     assert operator and all(r.condition == "explore-operator" and r.correction is not None for r in operator)
-    # the robot reached to the middle of the range; the person's push made every grasp hold at once
+    # the robot reached above the middle of the range (its top in z); the person's push made every grasp
+    # hold at once
     box = config.offset_ranges["side"]
-    middle = (np.array(box.low) + np.array(box.high)) / 2
-    assert all(np.allclose(r.offset, middle) and r.tactile_success for r in operator)
+    start = [(box.low[0] + box.high[0]) / 2, (box.low[1] + box.high[1]) / 2, box.high[2]]
+    assert all(np.allclose(r.offset, start) and r.tactile_success for r in operator)
     assert metrics["styles"]["side"]["stage1_attempts_per_success"]["operator"] == 1.0
     # the label stage 1 trains on is the offset plus the push, not the offset the robot chose
     data = training_data("stage1", learner.store.trials("run", "side"))

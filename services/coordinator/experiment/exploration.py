@@ -137,7 +137,12 @@ class RandomExplorer(_LabelledByWhatHeld):
 
 
 class OperatorExplorer(_LabelledByWhatHeld):
-    """The thesis' lab: the robot reaches to the middle of the range, a person puts the hand where it grasps.
+    """The thesis' lab: the robot holds its hand near the object, a person puts the hand where it grasps.
+
+    The robot reaches to the middle of the range in x and y and to its top in z: above the object's
+    middle, so that the side-turned hand (it spans ~7 cm) clears the table beside a short object (at the
+    middle, the arm refused the reach for objects up to 8 cm tall: "the hand would go into the table"),
+    and the person moves it down to their spot.
 
     The person is the caregiver of stage 2 (``caregiver/correct``: caregiver-sim, or someone at the
     terminal on hardware), who moves the hand to where *this* object grasps (caregiver-sim: the centre of
@@ -154,11 +159,17 @@ class OperatorExplorer(_LabelledByWhatHeld):
         self._held = _HeldOffsets(successes)
 
     def propose(self, context: ExploreContext, rng: np.random.Generator) -> np.ndarray:
-        box = self.ranges[context.style]
-        return np.asarray((np.asarray(box.low, dtype=float) + np.asarray(box.high, dtype=float)) / 2)
+        return operator_start(self.ranges[context.style])
 
     def observe(self, context: ExploreContext, offset: np.ndarray, success: bool) -> None:
         self._held.observe(context, offset, success)
+
+
+def operator_start(box: Box3) -> np.ndarray:
+    """Where the operator's stage 1 holds the hand before the person moves it (m, from the perceived grasp
+    surface): the middle of the style's range in x and y, its top in z (:class:`OperatorExplorer`)."""
+    low, high = np.asarray(box.low, dtype=float), np.asarray(box.high, dtype=float)
+    return np.array([(low[0] + high[0]) / 2, (low[1] + high[1]) / 2, high[2]])
 
 
 @dataclass
