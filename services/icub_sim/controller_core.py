@@ -253,7 +253,7 @@ class ControllerCore:
         empty closing need be measured apart.
         """
         shortfall = self.hand_targets(self.hand.closure, self.hand.thumb_preshape) - self.world.hand_angles()
-        joints = {finger: [] for finger in FINGERS}
+        joints: dict[str, list[int]] = {finger: [] for finger in FINGERS}
         for index, name in enumerate(model.HAND_JOINT_NAMES):
             joints[name.split("_")[1]].append(index)
         return HandReading(
