@@ -439,7 +439,7 @@ def _caregiver_knowledge(run: RunContext) -> KnowledgeSource | None:
         return None
     catalog = Path(run.args.catalog) if run.args.catalog else None
     try:
-        source = ensure_knowledge(catalog, run.args.sims, run.folder / "logs")
+        source = ensure_knowledge(catalog, run.args.sims, run.folder / "logs", step_m=run.config.knowledge_scan_step_m)
     except (OSError, ValueError) as error:
         raise SystemExit(f"--catalog: {error}") from None
     if source.how == "scanned":

@@ -130,6 +130,9 @@ class ExperimentConfig:
     # starts is told; one found running must already use it (a trial refuses features of the other box).
     bbox_kind: BoxKind = "visible"
     max_trial_retries: int = 5  # redo a trial from place this often when a service dies during it
+    # m: the steps of the caregiver's scan of a catalog it has no knowledge of (each axis over +-3 cm), as
+    # graspling fidelity scans the lab's objects (1 cm); a coarser scan is cheaper and cached apart
+    knowledge_scan_step_m: float = 0.01
 
     def __post_init__(self) -> None:
         if self.bbox_kind not in get_args(BoxKind):

@@ -28,6 +28,7 @@ from graspling.shared.caregiver_knowledge import (
 log = logging.getLogger("graspling.coordinator")
 
 CACHE = Path(".graspling") / "knowledge"
+SCAN_STEP_M = 0.01  # graspling fidelity's own steps, the shipped knowledge's
 
 
 @dataclass(frozen=True)
@@ -54,20 +55,24 @@ def shipped_catalog() -> Path:
     return Path(__file__).resolve().parents[2] / "icub_sim" / "catalog" / "objects.yaml"
 
 
-def ensure_knowledge(catalog: Path | None, sims: int, log_folder: Path, cache: Path = CACHE) -> KnowledgeSource:
+def ensure_knowledge(
+    catalog: Path | None, sims: int, log_folder: Path, cache: Path = CACHE, step_m: float = SCAN_STEP_M
+) -> KnowledgeSource:
     """The knowledge for ``catalog`` (None: icub-sim's): caregiver-sim's own when it was measured on this
-    catalog's content, else an earlier scan's from ``cache``, else a scan made now (its log in
-    ``log_folder/knowledge-scan.log``); RuntimeError when the scan fails."""
+    catalog's content, else an earlier scan's (in steps of ``step_m``) from ``cache``, else a scan made now
+    (its log in ``log_folder/knowledge-scan.log``); RuntimeError when the scan fails."""
     digest = catalog_digest(catalog or shipped_catalog())
     shipped = _readable(KNOWLEDGE_FILE)
     if shipped is not None and shipped.about.get("catalog_sha256") == digest:
         return KnowledgeSource(KNOWLEDGE_FILE, "shipped", digest)
-    cached = cache / f"{digest[:16]}.json"
+    coarse = "" if abs(step_m - SCAN_STEP_M) < 1e-9 else f"-step{1000 * step_m:g}mm"
+    cached = cache / f"{digest[:16]}{coarse}.json"
     if (known := _readable(cached)) is not None and known.about.get("catalog_sha256") == digest:
         return KnowledgeSource(cached, "cached", digest)
     log_folder.mkdir(parents=True, exist_ok=True)
     scan_log = log_folder / "knowledge-scan.log"
     argv = [*graspling_command(), "knowledge", "--scan", "--out", str(cached), "--sims", str(max(1, sims))]
+    argv += ["--step-m", f"{step_m:g}"]
     if catalog is not None:
         argv += ["--catalog", str(catalog)]
     log.warning("the caregiver has no scan of this catalog's objects: scanning them now (%s)", scan_log)
