@@ -4,7 +4,7 @@
 objects:
   # a hexagonal prism (a pencil pot), corners along x
   - {name: hex_prism, set: training, shape: mesh, size: [0.0620, 0.0537, 0.1000], mesh: meshes/hex_prism.obj, mass: 0.18, friction: 0.90, color: [0.85, 0.35, 0.15]}
-  # a vase: foot, round belly, narrow neck, flared lip
-  - {name: vase, set: training, shape: mesh, size: [0.0660, 0.0660, 0.1250], mesh: meshes/vase.obj, mass: 0.30, friction: 0.85, color: [0.20, 0.45, 0.70]}
+  # a triangular prism (a chocolate box on end), a tip toward -x
+  - {name: tri_prism, set: training, shape: mesh, size: [0.0579, 0.0654, 0.0900], mesh: meshes/tri_prism.obj, mass: 0.12, friction: 0.80, color: [0.90, 0.80, 0.30]}
   # a barrel: flat ends, the middle bulging
   - {name: barrel, set: novel, shape: mesh, size: [0.0620, 0.0620, 0.0900], mesh: meshes/barrel.obj, mass: 0.20, friction: 0.90, color: [0.60, 0.40, 0.20]}

@@ -396,7 +396,7 @@ def entries() -> list[Entry]:
 
 # ------------------------------------------------------------------------------------------- the files
 
-CI_OBJECTS = ("hex_prism", "vase", "barrel")  # the system test's catalog: 2 training + 1 novel
+CI_OBJECTS = ("hex_prism", "tri_prism", "barrel")  # the system test's catalog: 2 training + 1 novel
 
 
 def obj_text(entry: Entry) -> str:

@@ -85,8 +85,12 @@ def test_quick_experiment_runs_end_to_end_and_writes_the_report(tmp_path: Path) 
             assert data[name] is not None and set(data[name]) == {"x", "y", "z"}, (style, name)
         for name in ("novel_success", "control_success"):
             assert data[name]["n"] > 0 and len(data[name]["ci95"]) == 2
-        assert set(data["stage1_attempts_per_success"]) == {"random", "guided"}
+        # the thesis' protocol: the operator labels stage 1, scored against the regions the caregiver knows
+        assert set(data["stage1_attempts_per_success"]) == {"operator"}
+        assert data["stage1_label_error_cm"]["operator"]["n_labels"] > 0
+        assert data["loo_cv_cm"] is not None
         assert data["verdict_agreement"] is not None
+    assert metrics["caregiver_knowledge"]["how"] == "shipped"
     report = (out / "report.md").read_text()
     assert "Table 7.1" in report and "Table 7.6" in report and "## The figures, plainly" in report
     for png in ("success_side.png", "sweep_top.png", "correction_side.png", "exploration_top.png"):

@@ -2,13 +2,12 @@
 
 The catalog is ``catalogs/heldout/ci.yaml`` (2 training + 1 novel objects of the held-out catalog, every
 one a mesh none of icub-sim's objects share). The caregiver has no knowledge of them, so the run first
-scans them (``graspling knowledge --scan``, here in 3 cm steps, ``knowledge_scan_step_m``: 112 trials
-instead of 304), caches the scan under ``.graspling/knowledge/`` of its working folder — a fresh one
-here — and says so in metrics.json and the report; the next run of the same catalog would find the cache
-(``ensure_knowledge`` is asked, as the experiment asks it). The experiment is the thesis config made
-small by ``--set``.
+scans them (``graspling knowledge --scan``: 304 trials, about a minute on two quiet cores), caches the
+scan under ``.graspling/knowledge/`` of its working folder — a fresh one here — and says so in
+metrics.json and the report; the next run of the same catalog would find the cache (``ensure_knowledge``
+is asked, as the experiment asks it). The experiment is the thesis config made small by ``--set``.
 
-    .venv/bin/python -m pytest -q tests/system/test_heldout_catalog.py -s   # prints each run's time
+    .venv/bin/python -m pytest -q tests/system/test_heldout_catalog.py -s   # prints the run's time
 """
 
 from __future__ import annotations
@@ -49,9 +48,9 @@ SMALL = [
     "--set",
     "novel_objects=1",
     "--set",
-    # 2 objects x 2 positions x 3 = 12 stage-1 labels: the learner trains on 5 or more, even when the coarse
-    # scan leaves the person no good spot for one object-position (a whole pair without a label)
-    "stage1_successes=3",
+    # 2 objects x 2 positions x 4 = 16 stage-1 labels: the learner trains on 5 or more, even when the
+    # person's spot misses one object-position (a whole pair without a label)
+    "stage1_successes=4",
     "--set",
     "stage2_positions=4",  # 8 poses: stage 2 and the control train on 5 successes or more
     "--set",
@@ -66,8 +65,6 @@ SMALL = [
     "correction_sweep_objects=0",
     "--set",
     "curve_sizes=[]",
-    "--set",
-    "knowledge_scan_step_m=0.03",
 ]
 RUN_TIMEOUT_S = 1500  # one run; the first includes the scan
 
@@ -176,9 +173,7 @@ def test_the_scan_is_cached_and_knows_every_training_object_in_both_styles(first
 
 def test_the_next_run_of_the_same_catalog_takes_the_cache(first: Run) -> None:
     folder = first.out.parent
-    known = ensure_knowledge(
-        CATALOG, 1, folder / "next" / "logs", cache=folder / ".graspling" / "knowledge", step_m=0.03
-    )
+    known = ensure_knowledge(CATALOG, 1, folder / "next" / "logs", cache=folder / ".graspling" / "knowledge")
     assert known.how == "cached" and known.scan_s is None
     assert str(known.path).endswith(first.metrics["caregiver_knowledge"]["path"])
     assert not (folder / "next" / "logs").exists()  # nothing was scanned
