@@ -181,6 +181,9 @@ def quick() -> ExperimentConfig:
         # and an object-position may end without one (a grasp that fails every try of its budget)
         training_objects=5,
         novel_objects=2,
+        # two labels per object and position: the operator's top grasp finds no label at some pairs (seed 0
+        # of the thesis config: 5 of 20), and stage 1's cross-validation needs 8
+        stage1_successes=2,
         stage2_positions=3,
         object_names=("soup_can", "juice_box", "water_bottle", "cup", "spray_can", "coffee_can", "cracker_box"),
         test_fixed_per_position=1,
