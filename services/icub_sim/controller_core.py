@@ -59,6 +59,10 @@ class ControllerCore:
         self.moving = False
         self._skin_link_ids = self.skin.skin_links
         self._hand_limits = self._hand_joint_limits()
+        # each finger's hand joints (model order), for the grasp check's shortfall per finger
+        self._finger_joints: dict[str, list[int]] = {finger: [] for finger in FINGERS}
+        for index, name in enumerate(model.HAND_JOINT_NAMES):
+            self._finger_joints[name.split("_")[1]].append(index)
         self._seeds = self._ik_seeds()
         self.home_joints = self._solve_home()
         self.hand = HandState()
@@ -253,9 +257,7 @@ class ControllerCore:
         empty closing need be measured apart.
         """
         shortfall = self.hand_targets(self.hand.closure, self.hand.thumb_preshape) - self.world.hand_angles()
-        joints: dict[str, list[int]] = {finger: [] for finger in FINGERS}
-        for index, name in enumerate(model.HAND_JOINT_NAMES):
-            joints[name.split("_")[1]].append(index)
+        joints = self._finger_joints
         return HandReading(
             self.skin.finger_sums(frame),
             float(frame[self.skin.palm_slots].sum()),
